@@ -1,0 +1,5 @@
+import sys
+
+from occjax.cli import main
+
+sys.exit(main())

@@ -1,0 +1,135 @@
+"""Camera conventions shared by every stage (OpenCV calib3d conventions).
+
+- Camera frame: x right, y down, z forward (optical axis). Pixels: u right, v down, origin at the
+  centre of the top-left pixel, K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]].
+- World frame: z up; ceiling LEDs have z > camera z.
+- ``rvec, tvec`` map world to camera, ``X_c = R(rvec) @ X_w + tvec``, as ``cv2.solvePnP`` returns.
+  The camera centre is ``C = -R.T @ tvec``.
+- Attitude (IMU convention of ``imu.csv``): the camera-to-world rotation is
+  ``R_wc = Rz(yaw) @ Ry(pitch) @ Rx(roll)``. At roll = pitch = yaw = 0 the camera looks straight up
+  (optical axis = world +z) with camera x = world x and camera y = world y. Roll turns about the
+  camera x axis, pitch about the camera y axis (the paper's beta and alpha); gravity fixes roll and
+  pitch, not yaw.
+- Radial distortion (optional) is OpenCV's k1, k2 on normalised coordinates.
+
+All functions are JAX, batch-first where they take arrays of points, differentiable and NaN-safe
+at zero rotation.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+jax.config.update("jax_enable_x64", True)
+
+
+def _skew(w):
+    z = jnp.zeros_like(w[..., 0])
+    return jnp.stack(
+        [
+            jnp.stack([z, -w[..., 2], w[..., 1]], -1),
+            jnp.stack([w[..., 2], z, -w[..., 0]], -1),
+            jnp.stack([-w[..., 1], w[..., 0], z], -1),
+        ],
+        -2,
+    )
+
+
+def so3_exp(rvec):
+    """Rotation matrix of an axis-angle vector (Rodrigues). rvec: (..., 3) rad -> (..., 3, 3).
+
+    Uses a Taylor series below 1e-4 rad (squared-norm guarded), so value and gradient are exact
+    and finite at zero rotation.
+    """
+    rvec = jnp.asarray(rvec)
+    theta2 = jnp.sum(rvec * rvec, -1)
+    small = theta2 < 1e-8
+    safe2 = jnp.where(small, 1.0, theta2)
+    theta = jnp.sqrt(safe2)
+    a = jnp.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, jnp.sin(theta) / theta)
+    b = jnp.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - jnp.cos(theta)) / safe2)
+    K = _skew(rvec)
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=rvec.dtype), K.shape)
+    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def so3_log(R):
+    """Axis-angle vector of a rotation matrix. R: (..., 3, 3) -> (..., 3); valid for angles < pi - 1e-6."""
+    R = jnp.asarray(R)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    cos = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    w = jnp.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    small = cos > 1.0 - 1e-10
+    theta = jnp.arccos(jnp.where(small, 0.0, cos))
+    sin = jnp.sin(theta)
+    factor = jnp.where(small, 0.5 + (1.0 - cos) / 12.0, theta / (2.0 * jnp.where(small, 1.0, sin)))
+    return factor[..., None] * w
+
+
+def rot_x(a):
+    c, s, o, z = jnp.cos(a), jnp.sin(a), jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([o, z, z], -1), jnp.stack([z, c, -s], -1), jnp.stack([z, s, c], -1)], -2)
+
+
+def rot_y(a):
+    c, s, o, z = jnp.cos(a), jnp.sin(a), jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([c, z, s], -1), jnp.stack([z, o, z], -1), jnp.stack([-s, z, c], -1)], -2)
+
+
+def rot_z(a):
+    c, s, o, z = jnp.cos(a), jnp.sin(a), jnp.ones_like(a), jnp.zeros_like(a)
+    return jnp.stack([jnp.stack([c, -s, z], -1), jnp.stack([s, c, z], -1), jnp.stack([z, z, o], -1)], -2)
+
+
+def attitude_to_R_wc(roll, pitch, yaw=0.0):
+    """Camera-to-world rotation from IMU roll, pitch, yaw (rad): Rz(yaw) Ry(pitch) Rx(roll)."""
+    roll, pitch, yaw = jnp.broadcast_arrays(*(jnp.asarray(v, dtype=jnp.float64) for v in (roll, pitch, yaw)))
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def R_wc_to_attitude(R_wc):
+    """Inverse of :func:`attitude_to_R_wc`: (..., 3, 3) -> roll, pitch, yaw (rad), |pitch| < pi/2."""
+    pitch = jnp.arcsin(jnp.clip(-R_wc[..., 2, 0], -1.0, 1.0))
+    roll = jnp.arctan2(R_wc[..., 2, 1], R_wc[..., 2, 2])
+    yaw = jnp.arctan2(R_wc[..., 1, 0], R_wc[..., 0, 0])
+    return roll, pitch, yaw
+
+
+def pose_from_attitude(position_m, roll, pitch, yaw=0.0):
+    """OpenCV (rvec, tvec) of a camera at world ``position_m`` (3,) with the given attitude."""
+    R_wc = attitude_to_R_wc(roll, pitch, yaw)
+    R_cw = jnp.swapaxes(R_wc, -1, -2)
+    tvec = -(R_cw @ jnp.asarray(position_m, dtype=jnp.float64)[..., None])[..., 0]
+    return so3_log(R_cw), tvec
+
+
+def camera_center(rvec, tvec):
+    """World position of the camera centre, C = -R^T t. (..., 3), (..., 3) -> (..., 3) m."""
+    R = so3_exp(rvec)
+    return -(jnp.swapaxes(R, -1, -2) @ jnp.asarray(tvec)[..., None])[..., 0]
+
+
+def intrinsics(fx, fy=None, cx=0.0, cy=0.0):
+    """K (3, 3) in pixels."""
+    fy = fx if fy is None else fy
+    z = jnp.zeros_like(jnp.asarray(fx, dtype=jnp.float64))
+    return jnp.array([[fx, z, cx], [z, fy, cy], [z, z, z + 1.0]], dtype=jnp.float64)
+
+
+def world_to_camera(points_w, rvec, tvec):
+    """(N, 3) world points -> (N, 3) camera-frame points (m)."""
+    return jnp.asarray(points_w) @ so3_exp(rvec).T + tvec
+
+
+def project(points_w, rvec, tvec, fx, fy=None, cx=0.0, cy=0.0, k1=0.0, k2=0.0):
+    """Pinhole projection with optional radial distortion. (N, 3) world m -> (N, 2) pixels.
+
+    Matches ``cv2.projectPoints(points, rvec, tvec, K, (k1, k2, 0, 0))``.
+    """
+    fy = fx if fy is None else fy
+    Xc = world_to_camera(points_w, rvec, tvec)
+    xn = Xc[..., :2] / Xc[..., 2:3]
+    r2 = jnp.sum(xn * xn, -1, keepdims=True)
+    xd = xn * (1.0 + k1 * r2 + k2 * r2 * r2)
+    return jnp.stack([fx * xd[..., 0] + cx, fy * xd[..., 1] + cy], -1)
