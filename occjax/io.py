@@ -1,0 +1,398 @@
+"""Recordings on disk: read with validation, write atomically. Format: ``docs/recording-format.md``.
+
+A recording is a directory holding ``meta.json``, the frames (image files or one video),
+optionally ``imu.csv`` and ``truth.csv``, and any extra files. The reader fails with
+:class:`RecordingError` naming the file and the field at fault; frames are read one at a time
+(never all loaded), and a frame that is missing or unreadable raises :class:`FrameError` naming it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from occjax.protocol import FRAMINGS, LineCode
+
+FORMAT = "occjax-recording/1"
+SCHEMES = ("2fsook", "tone")
+IMU_COLUMNS = ("frame", "t_s", "roll_rad", "pitch_rad", "yaw_rad")
+TRUTH_COLUMNS = ("frame", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
+_REQUIRED = {"imu.csv": 4, "truth.csv": 4}  # the first N columns of each are required
+
+
+class RecordingError(ValueError):
+    """A recording is malformed; the message names the file and the field."""
+
+
+class FrameError(RecordingError):
+    """One frame is missing or unreadable; ``name`` is its file (or ``video:<i>``)."""
+
+    def __init__(self, name: str, reason: str):
+        super().__init__(f"frame {name}: {reason}")
+        self.name = name
+        self.reason = reason
+
+
+def _fail(path: Path, field: str, msg: str):
+    raise RecordingError(f"{path}: field '{field}': {msg}")
+
+
+def _number(meta_path, field, value, *, positive=False, integer=False, allow_none=True):
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        _fail(meta_path, field, f"expected a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        _fail(meta_path, field, f"must be finite, got {value!r}")
+    if integer and int(value) != value:
+        _fail(meta_path, field, f"expected an integer, got {value!r}")
+    if positive and value <= 0:
+        _fail(meta_path, field, f"must be positive, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _read_csv(path: Path, columns: tuple[str, ...], n_required: int) -> np.ndarray:
+    """CSV with a header -> structured float array; optional columns absent -> NaN."""
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read: {exc}") from exc
+    rows = list(csv.reader(_io.StringIO(text)))
+    if not rows:
+        raise RecordingError(f"{path}: empty file (expected a header {','.join(columns)})")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in columns[:n_required] if c not in header]
+    if missing:
+        raise RecordingError(f"{path}: missing column(s) {missing} (header is {header})")
+    out = np.full(len(rows) - 1, np.nan, dtype=[(c, "f8") for c in columns])
+    for r, row in enumerate(rows[1:], start=2):
+        if len(row) != len(header):
+            raise RecordingError(f"{path}: line {r}: {len(row)} values for {len(header)} columns")
+        for c in columns:
+            if c not in header:
+                continue
+            raw = row[header.index(c)].strip()
+            try:
+                v = float(raw)
+            except ValueError:
+                raise RecordingError(f"{path}: line {r}, column '{c}': not a number: {raw!r}") from None
+            if not math.isfinite(v):
+                raise RecordingError(f"{path}: line {r}, column '{c}': {raw!r} is not finite")
+            out[c][r - 2] = v
+    if out.size and np.any(out["frame"] != np.round(out["frame"])):
+        raise RecordingError(f"{path}: column 'frame' must hold integers")
+    return out
+
+
+class Recording:
+    """A validated recording. See the module docstring and ``docs/recording-format.md``."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        meta_path = self.path / "meta.json"
+        if not self.path.is_dir():
+            raise RecordingError(f"{self.path}: not a recording directory")
+        if not meta_path.is_file():
+            raise RecordingError(f"{meta_path}: missing (a recording needs meta.json)")
+        try:
+            meta = json.loads(meta_path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise RecordingError(f"{meta_path}: not valid JSON: {exc}") from exc
+        if not isinstance(meta, dict):
+            _fail(meta_path, "<root>", "must be a JSON object")
+        self.meta = meta
+        self._meta_path = meta_path
+        self._validate()
+
+    # -- validation -------------------------------------------------------------------------
+    def _validate(self):
+        m, p = self.meta, self._meta_path
+        if "format" not in m:
+            _fail(p, "format", f"missing (expected {FORMAT!r})")
+        if m["format"] != FORMAT:
+            _fail(p, "format", f"unknown format version {m['format']!r} (this reader knows {FORMAT!r})")
+        cam = m.get("camera")
+        if not isinstance(cam, dict):
+            _fail(p, "camera", "missing or not an object")
+        self.width = _number(p, "camera.width", cam.get("width"), positive=True, integer=True, allow_none=False)
+        self.height = _number(p, "camera.height", cam.get("height"), positive=True, integer=True, allow_none=False)
+        self.camera = {k: _number(p, f"camera.{k}", cam.get(k), positive=k in ("fx", "fy")) for k in ("fx", "fy", "cx", "cy")}
+        for k in ("k1", "k2"):
+            self.camera[k] = _number(p, f"camera.{k}", cam.get(k, 0.0)) or 0.0
+        if self.camera["fx"] is not None and self.camera["fy"] is None:
+            self.camera["fy"] = self.camera["fx"]
+        src = {**m, **cam}  # row_time_s etc. may sit at top level or inside camera
+        self.row_time_s = _number(p, "row_time_s", src.get("row_time_s"), positive=True)
+        self.exposure_s = _number(p, "exposure_s", src.get("exposure_s"), positive=True)
+        self.fps = _number(p, "fps", src.get("fps"), positive=True)
+        self.readout_axis = src.get("readout_axis", "rows")
+        if self.readout_axis not in ("rows", "cols"):
+            _fail(p, "readout_axis", f"must be 'rows' or 'cols', got {self.readout_axis!r}")
+
+        mod = m.get("modulation")
+        if not isinstance(mod, dict):
+            _fail(p, "modulation", "missing or not an object")
+        self.scheme = mod.get("scheme")
+        if self.scheme not in SCHEMES:
+            _fail(p, "modulation.scheme", f"must be one of {SCHEMES}, got {self.scheme!r}")
+        self.line_code = None
+        if self.scheme == "2fsook":
+            framing = mod.get("framing", "paper")
+            if framing not in FRAMINGS:
+                _fail(p, "modulation.framing", f"must be one of {FRAMINGS}, got {framing!r}")
+            kw = {}
+            for k in ("f0_hz", "f1_hz", "symbol_rate_hz"):
+                if k in mod:
+                    kw[k] = _number(p, f"modulation.{k}", mod[k], positive=True, allow_none=False)
+            if "id_bits" in mod:
+                kw["id_bits"] = _number(p, "modulation.id_bits", mod["id_bits"], positive=True, integer=True, allow_none=False)
+            try:
+                self.line_code = LineCode(framing=framing, **kw)
+            except ValueError as exc:
+                _fail(p, "modulation", str(exc))
+
+        leds = m.get("leds")
+        if not isinstance(leds, list) or not leds:
+            _fail(p, "leds", "missing, empty or not a list")
+        self.leds = []
+        seen = set()
+        for k, led in enumerate(leds):
+            f = f"leds[{k}]"
+            if not isinstance(led, dict):
+                _fail(p, f, "must be an object")
+            led_id = _number(p, f"{f}.id", led.get("id"), integer=True, allow_none=False)
+            if led_id < 0:
+                _fail(p, f"{f}.id", f"must be >= 0, got {led_id}")
+            if self.line_code is not None and led_id >= self.line_code.n_ids:
+                _fail(p, f"{f}.id", f"{led_id} does not fit in id_bits={self.line_code.id_bits}")
+            if led_id in seen:
+                _fail(p, f"{f}.id", f"duplicate LED id {led_id}")
+            seen.add(led_id)
+            pos = led.get("position_m")
+            if not (isinstance(pos, list) and len(pos) == 3):
+                _fail(p, f"{f}.position_m", f"expected [x, y, z] in metres, got {pos!r}")
+            pos = np.array([_number(p, f"{f}.position_m[{j}]", v, allow_none=False) for j, v in enumerate(pos)])
+            diameter = _number(p, f"{f}.diameter_m", led.get("diameter_m"), positive=True)
+            tone = _number(p, f"{f}.tone_hz", led.get("tone_hz"), positive=True)
+            if self.scheme == "tone" and tone is None:
+                _fail(p, f"{f}.tone_hz", "required for scheme 'tone'")
+            self.leds.append({"id": led_id, "position_m": pos, "diameter_m": diameter, "tone_hz": tone})
+
+        self._resolve_frames()
+        self.imu = self._optional_csv("imu.csv", IMU_COLUMNS)
+        self.truth = self._optional_csv("truth.csv", TRUTH_COLUMNS)
+
+    def _resolve_frames(self):
+        p, fr = self._meta_path, self.meta.get("frames")
+        self._video = None
+        if isinstance(fr, list):
+            if not all(isinstance(n, str) and n for n in fr):
+                _fail(p, "frames", "a list of frames must hold file names (strings)")
+            self._names = list(fr)
+        elif isinstance(fr, dict) and "pattern" in fr:
+            count = _number(p, "frames.count", fr.get("count"), integer=True, allow_none=False)
+            if count < 0:
+                _fail(p, "frames.count", "must be >= 0")
+            pattern = fr["pattern"]
+            if not isinstance(pattern, str):
+                _fail(p, "frames.pattern", "must be a string like 'frames/%06d.png'")
+            start = _number(p, "frames.start", fr.get("start", 0), integer=True, allow_none=False)
+            try:
+                self._names = [pattern % (start + i) for i in range(count)]
+            except (TypeError, ValueError) as exc:
+                _fail(p, "frames.pattern", f"{pattern!r} is not a printf pattern with one integer: {exc}")
+        elif isinstance(fr, dict) and "video" in fr:
+            video = self.path / str(fr["video"])
+            if not video.is_file():
+                _fail(p, "frames.video", f"video file {video} not found")
+            cap = cv2.VideoCapture(str(video))
+            if not cap.isOpened():
+                _fail(p, "frames.video", f"OpenCV cannot open {video}")
+            n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+            cap.release()
+            self._video = video
+            self._names = [f"video:{i}" for i in range(n)]
+        else:
+            _fail(p, "frames", "missing; expected a list of names, {'pattern', 'count'} or {'video'}")
+
+    def _optional_csv(self, name, columns):
+        path = self.path / name
+        if not path.exists():
+            return None
+        return _read_csv(path, columns, _REQUIRED[name])
+
+    # -- access -----------------------------------------------------------------------------
+    @property
+    def n_frames(self) -> int:
+        return len(self._names)
+
+    def frame_names(self) -> list[str]:
+        return list(self._names)
+
+    def led_positions(self) -> dict[int, np.ndarray]:
+        return {led["id"]: led["position_m"] for led in self.leds}
+
+    def extra_path(self, name: str) -> Path:
+        return self.path / name
+
+    def read_frame(self, i: int) -> np.ndarray:
+        """Frame ``i`` as stored: (H, W) or (H, W, 3) uint8/uint16 (colour in BGR, OpenCV order)."""
+        if not 0 <= i < self.n_frames:
+            raise IndexError(f"frame index {i} out of range 0..{self.n_frames - 1}")
+        if self._video is not None:
+            return next(self._iter_video(start=i, stop=i + 1))[1]
+        name = self._names[i]
+        path = self.path / name
+        if not path.is_file():
+            raise FrameError(name, f"file {path} not found")
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise FrameError(name, f"OpenCV cannot decode {path} (corrupt or not an image)")
+        return self._check_shape(name, img)
+
+    def _check_shape(self, name, img):
+        if img.ndim == 3 and img.shape[2] == 4:
+            img = img[..., :3]
+        if img.shape[:2] != (self.height, self.width):
+            raise FrameError(name, f"size {img.shape[1]}x{img.shape[0]} differs from camera {self.width}x{self.height}")
+        return img
+
+    def _iter_video(self, start=0, stop=None):
+        cap = cv2.VideoCapture(str(self._video))
+        try:
+            if start:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+            i = start
+            stop = self.n_frames if stop is None else stop
+            while i < stop:
+                ok, img = cap.read()
+                name = self._names[i]
+                if not ok:
+                    yield i, FrameError(name, f"cannot read frame {i} of {self._video}")
+                else:
+                    try:
+                        yield i, self._check_shape(name, img)
+                    except FrameError as exc:
+                        yield i, exc
+                i += 1
+        finally:
+            cap.release()
+
+    def iter_frames(self) -> Iterator[tuple[int, np.ndarray | FrameError]]:
+        """Stream ``(index, image)``; a bad frame yields ``(index, FrameError)`` instead of raising."""
+        if self._video is not None:
+            yield from self._iter_video()
+            return
+        for i in range(self.n_frames):
+            try:
+                yield i, self.read_frame(i)
+            except FrameError as exc:
+                yield i, exc
+
+    def __repr__(self):
+        return f"Recording({str(self.path)!r}, {self.width}x{self.height}, {self.n_frames} frames, {len(self.leds)} LEDs)"
+
+
+def read_recording(path: str | os.PathLike) -> Recording:
+    """Open and validate a recording directory."""
+    return Recording(path)
+
+
+def _csv_text(table, columns) -> str:
+    if isinstance(table, dict):
+        cols = [c for c in columns if c in table] + [c for c in table if c not in columns]
+        data = {c: np.asarray(table[c]) for c in cols}
+    else:
+        cols = list(table.dtype.names)
+        data = {c: table[c] for c in cols}
+    n = len(next(iter(data.values())))
+    lines = [",".join(cols)]
+    for r in range(n):
+        vals = []
+        for c in cols:
+            v = data[c][r]
+            if np.isnan(v):
+                raise ValueError(f"column '{c}' row {r} is NaN: leave the column out instead")
+            vals.append(str(int(v)) if c == "frame" else repr(float(v)))
+        lines.append(",".join(vals))
+    return "\n".join(lines) + "\n"
+
+
+def write_recording(
+    path: str | os.PathLike,
+    meta: dict,
+    frames: Iterable[np.ndarray],
+    *,
+    frame_format: str = "png",
+    jpeg_quality: int = 95,
+    imu=None,
+    truth=None,
+    extra_files: dict[str, bytes | str] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write a recording atomically: everything goes to a temporary sibling, then one rename.
+
+    frames: iterable of (H, W) or (H, W, 3) uint8/uint16 arrays, streamed to ``frames/%06d.<ext>``.
+    imu, truth: structured arrays or dicts of columns (``frame`` first). Returns the final path.
+    A crash leaves at most a ``.<name>.tmp-*`` directory, never a half recording under ``path``.
+    """
+    path = Path(path)
+    if frame_format not in ("png", "jpg"):
+        raise ValueError(f"frame_format must be 'png' or 'jpg', got {frame_format!r}")
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    try:
+        (tmp / "frames").mkdir()
+        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if frame_format == "jpg" else []
+        count = 0
+        for img in frames:
+            img = np.asarray(img)
+            if img.dtype not in (np.uint8, np.uint16):
+                raise ValueError(f"frame {count}: dtype {img.dtype}, expected uint8 or uint16")
+            if not cv2.imwrite(str(tmp / "frames" / f"{count:06d}.{frame_format}"), img, params):
+                raise OSError(f"frame {count}: OpenCV could not write it")
+            count += 1
+        meta = dict(meta)
+        meta["format"] = FORMAT
+        meta["frames"] = {"pattern": f"frames/%06d.{frame_format}", "count": count}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default) + "\n")
+        if imu is not None:
+            (tmp / "imu.csv").write_text(_csv_text(imu, IMU_COLUMNS))
+        if truth is not None:
+            (tmp / "truth.csv").write_text(_csv_text(truth, TRUTH_COLUMNS))
+        for name, content in (extra_files or {}).items():
+            target = tmp / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(content if isinstance(content, bytes) else content.encode())
+        Recording(tmp)  # validate what we wrote before it becomes visible
+        if path.exists():
+            old = path.with_name(f".{path.name}.old-{os.getpid()}")
+            path.rename(old)
+            tmp.rename(path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -1,0 +1,174 @@
+"""Recording format: round trip and one failing case per kind of bad input."""
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from occjax.io import FrameError, RecordingError, read_recording, write_recording
+
+
+def _meta(**over):
+    m = {
+        "camera": {"width": 40, "height": 30, "fx": 50.0, "cx": 20.0, "cy": 15.0},
+        "row_time_s": 41.7e-6,
+        "exposure_s": 1 / 8000,
+        "fps": 20.0,
+        "modulation": {"scheme": "2fsook", "framing": "robust"},
+        "leds": [{"id": 3, "position_m": [0.0, 0.0, 2.0], "diameter_m": 0.17}, {"id": 9, "position_m": [0.5, 0, 2]}],
+    }
+    m.update(over)
+    return m
+
+
+def _frames(n=3, shape=(30, 40)):
+    rng = np.random.default_rng(0)
+    return [rng.integers(0, 255, shape, dtype=np.uint8) for _ in range(n)]
+
+
+@pytest.fixture
+def rec_dir(tmp_path):
+    imu = {"frame": [0, 1, 2], "t_s": [0, 0.05, 0.1], "roll_rad": [0.01, 0.02, 0.0], "pitch_rad": [0, 0, 0.1]}
+    truth = {"frame": [0, 1, 2], "x_m": [0, 1, 2], "y_m": [0, 0, 0], "z_m": [0.5, 0.5, 0.5]}
+    return write_recording(tmp_path / "rec", _meta(), _frames(), imu=imu, truth=truth, extra_files={"notes.txt": "hi"})
+
+
+def test_round_trip(rec_dir):
+    rec = read_recording(rec_dir)
+    assert (rec.width, rec.height, rec.n_frames) == (40, 30, 3)
+    assert rec.camera["fy"] == 50.0 and rec.camera["k1"] == 0.0
+    assert rec.line_code.framing == "robust" and rec.line_code.f0_hz == 2000.0
+    np.testing.assert_array_equal(rec.read_frame(1), _frames()[1])
+    np.testing.assert_array_equal(rec.led_positions()[9], [0.5, 0, 2])
+    assert rec.imu["pitch_rad"][2] == 0.1 and np.isnan(rec.imu["yaw_rad"]).all()
+    assert rec.truth["x_m"].tolist() == [0, 1, 2]
+    assert [i for i, _ in rec.iter_frames()] == [0, 1, 2]
+    assert rec.extra_path("notes.txt").read_text() == "hi"
+    assert not [p for p in rec_dir.parent.iterdir() if p.name.startswith(".")]  # no temp left
+
+
+def test_jpeg_16bit_colour_and_list_frames(tmp_path):
+    rec = read_recording(write_recording(tmp_path / "j", _meta(), _frames(2, (30, 40, 3)), frame_format="jpg"))
+    assert rec.read_frame(0).shape == (30, 40, 3)
+    d = tmp_path / "l"
+    d.mkdir()
+    img16 = (np.arange(1200, dtype=np.uint16).reshape(30, 40) * 50)
+    cv2.imwrite(str(d / "a.png"), img16)
+    (d / "meta.json").write_text(json.dumps({**_meta(), "format": "occjax-recording/1", "frames": ["a.png"]}))
+    out = read_recording(d).read_frame(0)
+    assert out.dtype == np.uint16 and np.array_equal(out, img16)
+
+
+def test_video_frames(tmp_path):
+    d = tmp_path / "v"
+    d.mkdir()
+    w = cv2.VideoWriter(str(d / "c.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 20, (40, 30))
+    for f in _frames(4, (30, 40, 3)):
+        w.write(f)
+    w.release()
+    (d / "meta.json").write_text(json.dumps({**_meta(), "format": "occjax-recording/1", "frames": {"video": "c.avi"}}))
+    rec = read_recording(d)
+    assert rec.n_frames == 4
+    frames = list(rec.iter_frames())
+    assert len(frames) == 4 and all(isinstance(f, np.ndarray) for _, f in frames)
+    assert rec.read_frame(2).shape == (30, 40, 3)
+
+
+def _edit(rec_dir, fn):
+    m = json.loads((rec_dir / "meta.json").read_text())
+    fn(m)
+    (rec_dir / "meta.json").write_text(json.dumps(m))
+
+
+BAD_META = [
+    ("format", lambda m: m.pop("format"), "format"),
+    ("version", lambda m: m.update(format="occjax-recording/9"), "unknown format version"),
+    ("width", lambda m: m["camera"].pop("width"), "camera.width"),
+    ("width type", lambda m: m["camera"].update(width="40"), "camera.width"),
+    ("fx negative", lambda m: m["camera"].update(fx=-1), "camera.fx"),
+    ("scheme", lambda m: m["modulation"].update(scheme="ook"), "modulation.scheme"),
+    ("framing", lambda m: m["modulation"].update(framing="x"), "modulation.framing"),
+    ("leds", lambda m: m.update(leds=[]), "leds"),
+    ("led pos", lambda m: m["leds"][0].update(position_m=[0, 1]), "leds[0].position_m"),
+    ("led id dup", lambda m: m["leds"][1].update(id=3), "duplicate"),
+    ("led id bits", lambda m: m["leds"][1].update(id=99), "id_bits"),
+    ("tone", lambda m: m["modulation"].update(scheme="tone"), "tone_hz"),
+    ("readout", lambda m: m.update(readout_axis="diag"), "readout_axis"),
+    ("frames", lambda m: m.pop("frames"), "frames"),
+    ("pattern", lambda m: m["frames"].update(pattern="frames/x.png"), "frames.pattern"),
+    ("nan", lambda m: m.update(row_time_s=float("nan")), "row_time_s"),
+]
+
+
+@pytest.mark.parametrize("name,edit,expect", BAD_META, ids=[b[0] for b in BAD_META])
+def test_bad_meta_names_file_and_field(rec_dir, name, edit, expect):
+    _edit(rec_dir, edit)
+    with pytest.raises(RecordingError, match="meta.json") as exc:
+        read_recording(rec_dir)
+    assert expect in str(exc.value)
+
+
+def test_not_json_and_missing_meta(rec_dir, tmp_path):
+    (rec_dir / "meta.json").write_text("{nope")
+    with pytest.raises(RecordingError, match="not valid JSON"):
+        read_recording(rec_dir)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(RecordingError, match="meta.json: missing"):
+        read_recording(tmp_path / "empty")
+
+
+@pytest.mark.parametrize(
+    "csv_text,expect",
+    [
+        ("frame,t_s,roll_rad\n0,0,0\n", "missing column"),
+        ("frame,t_s,roll_rad,pitch_rad\n0,0,nan,0\n", "not finite"),
+        ("frame,t_s,roll_rad,pitch_rad\n0,0,abc,0\n", "not a number"),
+        ("frame,t_s,roll_rad,pitch_rad\n0,0,0\n", "values for"),
+    ],
+)
+def test_bad_csv(rec_dir, csv_text, expect):
+    (rec_dir / "imu.csv").write_text(csv_text)
+    with pytest.raises(RecordingError, match=expect) as exc:
+        read_recording(rec_dir)
+    assert "imu.csv" in str(exc.value)
+
+
+def test_missing_and_corrupt_frames_are_named_and_skipped(rec_dir):
+    (rec_dir / "frames" / "000001.png").unlink()
+    (rec_dir / "frames" / "000002.png").write_bytes(b"not a png")
+    rec = read_recording(rec_dir)
+    with pytest.raises(FrameError, match="000001.png"):
+        rec.read_frame(1)
+    got = dict(rec.iter_frames())
+    assert isinstance(got[0], np.ndarray)
+    assert isinstance(got[1], FrameError) and "not found" in str(got[1])
+    assert isinstance(got[2], FrameError) and got[2].name == "frames/000002.png"
+
+
+def test_wrong_frame_size(rec_dir):
+    cv2.imwrite(str(rec_dir / "frames" / "000000.png"), np.zeros((10, 10), np.uint8))
+    with pytest.raises(FrameError, match="differs from camera"):
+        read_recording(rec_dir).read_frame(0)
+
+
+def test_atomic_writer_leaves_nothing_on_crash(tmp_path):
+    def frames():
+        yield np.zeros((30, 40), np.uint8)
+        raise RuntimeError("camera unplugged")
+
+    with pytest.raises(RuntimeError):
+        write_recording(tmp_path / "crash", _meta(), frames())
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="dtype"):
+        write_recording(tmp_path / "f", _meta(), [np.zeros((30, 40), np.float32)])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_overwrite_guard(rec_dir):
+    with pytest.raises(FileExistsError):
+        write_recording(rec_dir, _meta(), _frames())
+    write_recording(rec_dir, _meta(), _frames(1), overwrite=True)
+    assert read_recording(rec_dir).n_frames == 1
+    shutil.rmtree(rec_dir)
