@@ -1,0 +1,90 @@
+"""Quantities derived from ``theta``: camera->LED distances and the paper's per-pair anchors.
+
+The paper (eq. 12-15) turns every LED pair (A, B) into one trilateration anchor: I_E is the
+foot of the perpendicular from the principal point I_G onto the image line I_A I_B; E is the
+point of the world line AB that images to I_E; the range is EF = |E - F| with F the camera
+centre. Here that is a function of ``theta`` (using the *model-predicted* image points, so the
+posterior over ``theta`` induces a posterior over E and EF):
+
+- the image line point ``I_E = a + s (b - a)``, ``s = (p - a).(b - a) / |b - a|^2``;
+- perspective maps the image parameter ``s`` to the world parameter
+  ``lam = s z_A / (z_B (1 - s) + s z_A)`` (``z`` = camera-frame depths) and
+  ``E = A + lam (B - A)``.
+
+Definitions used for eq. (19), per pair k = (i, j):
+
+- ``sigma_distance_k``: posterior standard deviation of the paper's range EF = |E_k - C|
+  (3-D, metres);
+- ``sigma_x_k``, ``sigma_y_k``: posterior standard deviations of the world x and y coordinates
+  of the anchor E_k (metres; E moves along AB as the pose changes);
+- ``w_k = 1 / sqrt(sigma_distance_k^2 + sigma_x_k^2 + sigma_y_k^2)``.
+
+Per-LED camera->LED distances ``|P_i - C|`` are reported as well.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from occjax.uncertainty.model import camera_points, depth_m, project
+
+
+def all_pairs(n: int) -> np.ndarray:
+    """(K, 2) int index pairs i < j, K = n (n - 1) / 2, in lexicographic order."""
+    return np.asarray(list(itertools.combinations(range(n), 2)), dtype=np.int32).reshape(-1, 2)
+
+
+def foot_points(theta, data, pairs):
+    """Paper anchors E (K, 3) m for ``pairs (K, 2)``."""
+    uv = project(theta, data.leds_m, data.R0_wc, data.principal_px)
+    z = camera_points(theta, data.leds_m, data.R0_wc)[:, 2]
+    ia, ib = pairs[:, 0], pairs[:, 1]
+    a, b = uv[ia], uv[ib]
+    ab = b - a
+    s = jnp.sum((data.principal_px - a) * ab, -1) / jnp.sum(ab * ab, -1)
+    za, zb = z[ia], z[ib]
+    lam = s * za / (zb * (1.0 - s) + s * za)
+    A, B = data.leds_m[ia], data.leds_m[ib]
+    return A + lam[:, None] * (B - A)
+
+
+def derived(theta, data, pairs):
+    """Dict of derived quantities of one ``theta``:
+
+    ``position (3,)``, ``focal ()``, ``depth ()`` (mean LED depth, m), ``led_distance (N,)``,
+    ``anchor (K, 3)`` (E), ``pair_range (K,)`` (|E - C|).
+    """
+    C = theta[:3]
+    E = foot_points(theta, data, pairs)
+    return {
+        "position": C,
+        "focal": theta[6],
+        "depth": depth_m(theta, data),
+        "led_distance": jnp.linalg.norm(data.leds_m - C, axis=-1),
+        "anchor": E,
+        "pair_range": jnp.linalg.norm(E - C, axis=-1),
+    }
+
+
+_derived_vmap = jax.jit(jax.vmap(derived, in_axes=(0, None, None)))
+
+
+def derived_batch(thetas, data, pairs, chunk: int = 4096):
+    """:func:`derived` over samples ``thetas (M, 7)``; every leaf gains a leading M axis.
+
+    Jitted, evaluated in fixed chunks (the last one padded) so any M reuses one compilation."""
+    thetas = jnp.asarray(thetas)
+    m = thetas.shape[0]
+    n_chunks = max(1, -(-m // chunk))
+    pad = jnp.concatenate([thetas, jnp.broadcast_to(thetas[:1], (n_chunks * chunk - m, thetas.shape[1]))])
+    outs = [_derived_vmap(pad[i * chunk : (i + 1) * chunk], data, jnp.asarray(pairs)) for i in range(n_chunks)]
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:m], *outs)
+
+
+def eq19_weights(sigma_distance, sigma_x, sigma_y):
+    """Eq. (19): ``w = 1 / sqrt(sigma_d^2 + sigma_x^2 + sigma_y^2)`` (1/m), elementwise."""
+    return 1.0 / jnp.sqrt(sigma_distance**2 + sigma_x**2 + sigma_y**2)

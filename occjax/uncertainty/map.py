@@ -1,0 +1,87 @@
+"""MAP start for the posterior: yaw scan + linear camera centre, then Levenberg-Marquardt.
+
+Small on purpose (the project's joint solver lives in :mod:`occjax.solve`); this one is pure JAX
+so it can be ``vmap``-ed over Monte Carlo trials and differentiated.
+
+Initialisation: with roll/pitch from the gyroscope and the prior focal length, the ray
+directions ``d_i`` of the LED centres are known up to yaw; for each yaw in a grid the camera
+centre minimising the distance to the lines ``P_i + t d_i`` is linear
+(``sum_i (I - d_i d_i^T) (C - P_i) = 0``); the yaw with the smallest whitened cost starts LM.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+from occjax import camera
+from occjax.uncertainty.model import FrameData, recentre, residuals
+
+
+class MapResult(eqx.Module):
+    """MAP estimate. ``theta (7,)`` with ``omega = 0`` about ``R_wc (3, 3)``; ``cost`` is
+    ``0.5 |r|^2``; ``ok`` True when LM converged to a finite point with all LEDs in front."""
+
+    theta: jax.Array
+    R_wc: jax.Array
+    cost: jax.Array
+    ok: jax.Array
+    steps: jax.Array
+
+
+def _init_centre(data: FrameData, R_wc, f):
+    xn = (data.uv_px - data.principal_px) / f
+    d = jnp.concatenate([xn, jnp.ones_like(xn[:, :1])], -1) @ R_wc.T
+    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    M = jnp.eye(3) - d[:, :, None] * d[:, None, :]
+    M = M * data.mask[:, None, None]
+    A = jnp.sum(M, 0)
+    b = jnp.sum(M @ data.leds_m[:, :, None], 0)[:, 0]
+    return jnp.linalg.solve(A + 1e-12 * jnp.eye(3), b)
+
+
+def initial_guess(data: FrameData, n_yaw: int = 36):
+    """``(theta0 (7,), R0_wc (3, 3))`` from the yaw scan (see module doc)."""
+    f0 = data.f_prior_px
+    yaws = jnp.linspace(-jnp.pi, jnp.pi, n_yaw, endpoint=False)
+    g = jnp.where(jnp.isfinite(data.sigma_gyro_rad), data.gyro_rad, 0.0)
+
+    def cand(yaw):
+        R = camera.attitude_to_R_wc(g[0], g[1], yaw)
+        C = _init_centre(data, R, f0)
+        th = jnp.concatenate([C, jnp.zeros(3), f0[None]])
+        r = residuals(th, eqx.tree_at(lambda d: d.R0_wc, data, R))
+        cost = jnp.sum(r * r)
+        return th, R, jnp.where(jnp.isfinite(cost), cost, jnp.inf)
+
+    ths, Rs, costs = jax.vmap(cand)(yaws)
+    k = jnp.argmin(costs)
+    return ths[k], Rs[k]
+
+
+def _fn(theta, data):
+    return residuals(theta, data)
+
+
+@eqx.filter_jit
+def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200) -> MapResult:
+    """MAP of the frame posterior. Without ``theta0`` uses :func:`initial_guess`.
+
+    ``theta0`` is interpreted in the chart of ``R0_wc`` (default ``data.R0_wc``).
+    """
+    if theta0 is None:
+        theta0, R0 = initial_guess(data)
+    else:
+        R0 = data.R0_wc if R0_wc is None else R0_wc
+    d0 = eqx.tree_at(lambda d: d.R0_wc, data, R0)
+    solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10)
+    sol = optx.least_squares(_fn, solver, theta0, args=d0, max_steps=max_steps, throw=False)
+    theta, R = recentre(sol.value, R0)
+    d1 = eqx.tree_at(lambda d: d.R0_wc, data, R)
+    r = residuals(theta, d1)
+    z = (data.leds_m - theta[:3]) @ R
+    in_front = jnp.all((z[:, 2] > 0) | (data.mask == 0))
+    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(theta)) & in_front & (theta[6] > 0)
+    return MapResult(theta=theta, R_wc=R, cost=0.5 * jnp.sum(r * r), ok=ok, steps=sol.stats["num_steps"])
