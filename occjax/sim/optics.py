@@ -1,0 +1,331 @@
+"""Camera geometry and the exact rendering of an LED disc's image (numpy, float64).
+
+Conventions are those of :mod:`occjax.camera` (OpenCV): ``X_c = R_cw X_w + t``; pixel centres at
+integer coordinates; attitude ``R_wc = Rz(yaw) Ry(pitch) Rx(roll)`` (camera looks up at zero).
+
+The disc is rendered by back-projection: every (sub)pixel ray is undistorted, cast from the camera
+centre and intersected with the LED plane; it is lit when the hit lies within the disc radius. A
+tilted camera therefore sees the exact perspective ellipse (and its distorted version).
+
+Radiometry. A generalised Lambertian LED of order ``m`` has radiant intensity
+``I(phi) = I0 cos^m(phi)`` and radiance ``L(phi) ~ cos^(m-1)(phi)``; a pixel that sees the LED at
+angle ``theta`` off the optical axis collects ``L cos^4(theta)`` (aperture foreshortening and the
+pinhole's pixel solid angle ``cos^3(theta) / (fx fy)``). Summed over the LED image this is exactly
+the paper's eq. (27) line-of-sight gain ``H ~ (m+1)/(2 pi D^2) cos^m(phi) cos(theta)``: the total
+signal of an LED falls as 1/D^2 while the level of a resolved pixel does not depend on distance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+
+
+def _rx(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+
+
+def _rz(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
+def attitude_R_wc(roll: float, pitch: float, yaw: float = 0.0) -> np.ndarray:
+    """Camera-to-world rotation Rz(yaw) Ry(pitch) Rx(roll), as :func:`occjax.camera.attitude_to_R_wc`."""
+    return _rz(yaw) @ _ry(pitch) @ _rx(roll)
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraModel:
+    """Intrinsics, rolling shutter and lens of a camera.
+
+    width, height: pixels. fx, fy, cx, cy: pixels. k1, k2: OpenCV radial distortion.
+    row_time_s: rolling-shutter line time (s); line n starts exposing at t_frame + n * row_time_s,
+    where a line is a row (``readout_axis="rows"``) or a column (``"cols"``).
+    exposure_s: exposure of every line (s). fps: frame rate. psf_sigma_px: Gaussian lens PSF (px).
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    row_time_s: float
+    exposure_s: float
+    fps: float
+    k1: float = 0.0
+    k2: float = 0.0
+    readout_axis: str = "rows"
+    psf_sigma_px: float = 0.7
+
+    def __post_init__(self):
+        if self.readout_axis not in ("rows", "cols"):
+            raise ValueError(f"readout_axis must be 'rows' or 'cols', got {self.readout_axis!r}")
+        if not (self.width > 0 and self.height > 0 and self.fx > 0 and self.fy > 0):
+            raise ValueError("camera width, height, fx, fy must be positive")
+        if not (self.row_time_s > 0 and self.exposure_s > 0 and self.fps > 0):
+            raise ValueError("row_time_s, exposure_s and fps must be positive")
+        if self.n_lines * self.row_time_s > 1.0 / self.fps + 1e-12:
+            raise ValueError(
+                f"readout of {self.n_lines} lines x {self.row_time_s} s exceeds the frame period 1/{self.fps} s"
+            )
+
+    @property
+    def n_lines(self) -> int:
+        return self.height if self.readout_axis == "rows" else self.width
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist(self) -> np.ndarray:
+        return np.array([self.k1, self.k2, 0.0, 0.0])
+
+    def meta(self) -> dict:
+        return {
+            "width": int(self.width),
+            "height": int(self.height),
+            "fx": float(self.fx),
+            "fy": float(self.fy),
+            "cx": float(self.cx),
+            "cy": float(self.cy),
+            "k1": float(self.k1),
+            "k2": float(self.k2),
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class Pose:
+    """Camera centre (world, m) and attitude (rad)."""
+
+    position_m: tuple
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+
+    @property
+    def R_wc(self) -> np.ndarray:
+        return attitude_R_wc(self.roll, self.pitch, self.yaw)
+
+    @property
+    def R_cw(self) -> np.ndarray:
+        return self.R_wc.T
+
+    @property
+    def C(self) -> np.ndarray:
+        return np.asarray(self.position_m, dtype=np.float64)
+
+    @property
+    def tvec(self) -> np.ndarray:
+        return -self.R_cw @ self.C
+
+    @property
+    def rvec(self) -> np.ndarray:
+        return cv2.Rodrigues(self.R_cw)[0][:, 0]
+
+
+def distort(xn, k1: float, k2: float):
+    """Normalised undistorted (..., 2) -> distorted (..., 2) (OpenCV radial model)."""
+    r2 = np.sum(xn * xn, -1, keepdims=True)
+    return xn * (1.0 + k1 * r2 + k2 * r2 * r2)
+
+
+def undistort(xd, k1: float, k2: float, iters: int = 30):
+    """Inverse of :func:`distort` by fixed-point iteration (as cv2.undistortPoints)."""
+    if k1 == 0.0 and k2 == 0.0:
+        return xd
+    xn = xd.copy()
+    for _ in range(iters):
+        r2 = np.sum(xn * xn, -1, keepdims=True)
+        xn = xd / (1.0 + k1 * r2 + k2 * r2 * r2)
+    return xn
+
+
+def project_points(points_w, camera: CameraModel, pose: Pose):
+    """World points (N, 3) -> pixels (N, 2) and camera depth z (N,). Matches cv2.projectPoints."""
+    Xc = np.asarray(points_w, dtype=np.float64) @ pose.R_cw.T + pose.tvec
+    z = Xc[:, 2]
+    xn = Xc[:, :2] / np.where(np.abs(z) > 1e-12, z, 1e-12)[:, None]
+    xd = distort(xn, camera.k1, camera.k2)
+    uv = np.stack([camera.fx * xd[:, 0] + camera.cx, camera.fy * xd[:, 1] + camera.cy], -1)
+    return uv, z
+
+
+@dataclasses.dataclass
+class LED:
+    """One LED disc in the scene.
+
+    index: unique index within the scene. led_id: line-code ID (-1 for illumination LEDs).
+    kind: "occ" (2FSOOK), "tone" or "illumination". position_m: disc centre (world, m).
+    normal: unit emission axis (default straight down). radiance_e_per_s: electrons per second
+    collected by a fully covered pixel on the optical axis facing the LED head-on while it is on.
+    lambertian_m: Lambertian order m (1 = ideal diffuser). waveform: a :class:`Waveform`.
+    """
+
+    index: int
+    led_id: int
+    kind: str
+    position_m: np.ndarray
+    diameter_m: float
+    waveform: object
+    radiance_e_per_s: float
+    lambertian_m: float = 1.0
+    normal: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+
+    def __post_init__(self):
+        self.position_m = np.asarray(self.position_m, dtype=np.float64)
+        n = np.asarray(self.normal, dtype=np.float64)
+        self.normal = n / np.linalg.norm(n)
+        if not self.diameter_m > 0:
+            raise ValueError(f"LED {self.index}: diameter_m must be positive")
+
+    def basis(self):
+        """Two unit vectors spanning the LED plane."""
+        n = self.normal
+        a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 = np.cross(n, a)
+        e1 /= np.linalg.norm(e1)
+        return e1, np.cross(n, e1)
+
+    def rim(self, n: int = 128) -> np.ndarray:
+        """(n, 3) world points on the disc rim."""
+        e1, e2 = self.basis()
+        t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+        r = 0.5 * self.diameter_m
+        return self.position_m + r * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+
+
+def ellipse_from_points(uv: np.ndarray):
+    """Least-squares conic through (N, 2) points -> (cu, cv, a, b, angle): centre, semi-axes a >= b
+    (px) and the angle (rad, in [0, pi)) of the major axis from +u towards +v. Exact for points on
+    an ellipse."""
+    m = uv.mean(0)
+    s = uv.std(0).mean() + 1e-12
+    x, y = ((uv - m) / s).T
+    D = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], -1)
+    A, B, Cc, Dd, E, F = np.linalg.svd(D, full_matrices=False)[2][-1]
+    M = np.array([[A, B / 2], [B / 2, Cc]])
+    c = np.linalg.solve(2 * M, [-Dd, -E])
+    Fc = A * c[0] ** 2 + B * c[0] * c[1] + Cc * c[1] ** 2 + Dd * c[0] + E * c[1] + F
+    lam, vec = np.linalg.eigh(M)
+    axes = np.sqrt(np.maximum(-Fc / lam, 0.0))
+    order = np.argsort(-axes)
+    a, b = axes[order] * s
+    v = vec[:, order[0]]
+    angle = math.atan2(v[1], v[0]) % math.pi
+    return c[0] * s + m[0], c[1] * s + m[1], float(a), float(b), float(angle)
+
+
+@dataclasses.dataclass
+class LedGeometry:
+    """Where one LED lands in one frame (pixels; NaN where not applicable)."""
+
+    in_front: bool
+    facing: bool
+    u_px: float
+    v_px: float
+    ellipse: tuple  # (cu, cv, a, b, angle)
+    bbox: tuple  # (u0, v0, u1, v1) float extent of the rim projection
+    distance_m: float
+    cos_phi: float  # irradiance angle at the LED (normal vs direction to camera)
+    cos_theta: float  # incidence angle at the camera (optical axis vs direction to LED)
+
+    @property
+    def renderable(self) -> bool:
+        return self.in_front and self.facing
+
+
+def led_geometry(led: LED, camera: CameraModel, pose: Pose, n_rim: int = 128) -> LedGeometry:
+    """Projection of the LED's centre and rim for a camera pose."""
+    d = pose.C - led.position_m
+    dist = float(np.linalg.norm(d))
+    cos_phi = float(led.normal @ d / dist)
+    Xc = pose.R_cw @ led.position_m + pose.tvec
+    cos_theta = float(Xc[2] / np.linalg.norm(Xc))
+    rim_uv, rim_z = project_points(led.rim(n_rim), camera, pose)
+    in_front = bool(np.all(rim_z > 1e-6))
+    facing = cos_phi > 1e-9
+    nan = float("nan")
+    if not in_front:
+        return LedGeometry(False, facing, nan, nan, (nan,) * 5, (nan,) * 4, dist, cos_phi, cos_theta)
+    c_uv, _ = project_points(led.position_m[None], camera, pose)
+    ell = ellipse_from_points(rim_uv)
+    bbox = (*rim_uv.min(0), *rim_uv.max(0))
+    return LedGeometry(
+        True, facing, float(c_uv[0, 0]), float(c_uv[0, 1]), ell, tuple(map(float, bbox)), dist, cos_phi, cos_theta
+    )
+
+
+def _ray_weights(led: LED, camera: CameraModel, pose: Pose, u, v):
+    """For pixel positions u, v (same shape): radiometric weight of the LED along each ray
+    (cos^(m-1) phi cos^4 theta where the ray hits the disc, else 0)."""
+    xd = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy], -1)
+    xn = undistort(xd, camera.k1, camera.k2)
+    ray = np.concatenate([xn, np.ones(xn.shape[:-1] + (1,))], -1)  # camera frame, z = 1
+    n_c = pose.R_cw @ led.normal
+    P_c = pose.R_cw @ led.position_m + pose.tvec
+    denom = ray @ n_c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = (P_c @ n_c) / denom
+    hit = lam[..., None] * ray
+    r2 = np.sum((hit - P_c) ** 2, -1)
+    inside = (lam > 0) & (r2 <= (0.5 * led.diameter_m) ** 2)
+    norm = np.sqrt(np.sum(ray * ray, -1))
+    cos_theta = 1.0 / norm
+    cos_phi = np.clip(-(denom / norm), 0.0, 1.0)  # ray direction vs LED normal (facing: n . ray < 0)
+    w = cos_theta**4
+    if led.lambertian_m != 1.0:
+        w = w * cos_phi ** (led.lambertian_m - 1.0)
+    return np.where(inside, w, 0.0)
+
+
+def render_led_patch(led: LED, camera: CameraModel, pose: Pose, geom: LedGeometry, supersample: int = 4):
+    """Blurred radiometric coverage of one LED: (patch (h, w) float, u0, v0) with the patch's top-left
+    pixel at (u0, v0), already cropped to the image; None when nothing lands in the image.
+
+    Each pixel is the mean weight of ``supersample**2`` rays over the pixel's square where the disc
+    edge passes (pixels whose 5x5 neighbourhood is all inside or all outside take the centre ray);
+    then the Gaussian PSF. Multiply by the LED's radiance and on-time to get electrons.
+    """
+    if not geom.renderable:
+        return None
+    pad = int(math.ceil(4.0 * camera.psf_sigma_px)) + 2
+    u_lo, v_lo, u_hi, v_hi = geom.bbox
+    u0 = max(int(math.floor(u_lo)) - pad, -pad)
+    v0 = max(int(math.floor(v_lo)) - pad, -pad)
+    u1 = min(int(math.ceil(u_hi)) + pad + 1, camera.width + pad)
+    v1 = min(int(math.ceil(v_hi)) + pad + 1, camera.height + pad)
+    if u1 <= max(u0, 0) or v1 <= max(v0, 0) or u0 >= camera.width or v0 >= camera.height:
+        return None
+    uu, vv = np.meshgrid(np.arange(u0, u1, dtype=np.float64), np.arange(v0, v1, dtype=np.float64))
+    w_c = _ray_weights(led, camera, pose, uu, vv)
+    small = geom.ellipse[3] < 4.0
+    if supersample > 1:
+        mask = (w_c > 0).astype(np.uint8)
+        k = np.ones((5, 5), np.uint8)
+        edge = np.ones_like(mask, bool) if small else cv2.dilate(mask, k) != cv2.erode(mask, k)
+        if edge.any():
+            iy, ix = np.nonzero(edge)
+            o = (np.arange(supersample) + 0.5) / supersample - 0.5
+            ou, ov = np.meshgrid(o, o)
+            su = uu[iy, ix][:, None] + ou.ravel()[None]
+            sv = vv[iy, ix][:, None] + ov.ravel()[None]
+            w_c = w_c.copy()
+            w_c[iy, ix] = _ray_weights(led, camera, pose, su, sv).mean(-1)
+    if camera.psf_sigma_px > 0:
+        w_c = cv2.GaussianBlur(w_c, (0, 0), camera.psf_sigma_px, borderType=cv2.BORDER_CONSTANT)
+    cu0, cv0 = max(u0, 0), max(v0, 0)
+    cu1, cv1 = min(u1, camera.width), min(v1, camera.height)
+    patch = w_c[cv0 - v0 : cv1 - v0, cu0 - u0 : cu1 - u0]
+    return patch, cu0, cv0

@@ -1,0 +1,346 @@
+"""Named simulation scenarios (cameras, LED layouts, trajectories) and their realisation.
+
+World frame: z up, floor at z = 0. Every scenario documents its camera orientation: ``width`` is
+the image's u extent and ``height`` its v extent; with ``readout_axis="rows"`` the rolling shutter
+advances down the ``height`` rows. See docs/simulator.md for the table of scenarios.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from occjax.protocol import LineCode, safe_ids
+from occjax.sim import trajectory as T
+from occjax.sim.optics import LED, CameraModel
+from occjax.sim.render import Scene
+from occjax.sim.sensor import SensorModel
+from occjax.sim.waveform import FSOOK, Constant, Tone, random_clock
+
+DEG = np.pi / 180.0
+
+
+@dataclasses.dataclass(frozen=True)
+class LedSpec:
+    """kind: "occ" (2FSOOK, needs led_id), "tone" (needs tone_hz) or "illumination"."""
+
+    kind: str
+    position_m: tuple
+    led_id: int = -1
+    diameter_m: float = 0.17
+    tone_hz: float | None = None
+    brightness: float = 1.0  # relative to the scenario's led_on_dn
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """Everything random about a recording is drawn by :meth:`scene` and ``trajectory`` from the seed.
+
+    led_on_dn: DN above black of a fully covered pixel on the optical axis, LED on for the whole
+    exposure (sets each LED's radiance). ambient_dn: ambient light level in DN per exposure.
+    clock_max_offset: LED clock offsets are uniform in +-this (fraction). trajectory:
+    ``f(n_frames, fps, rng) -> Trajectory``.
+    """
+
+    name: str
+    description: str
+    camera: CameraModel
+    sensor: SensorModel
+    leds: tuple
+    trajectory: Callable
+    scheme: str = "2fsook"
+    code: LineCode | None = LineCode()
+    led_on_dn: float = 200.0
+    ambient_dn: float = 8.0
+    lambertian_m: float = 1.0
+    clock_max_offset: float = 0.01
+    imu: T.ImuModel = T.ImuModel()
+    default_frames: int = 120
+    jpeg_quality: int | None = None
+
+    @property
+    def radiance_e_per_s(self) -> float:
+        return self.led_on_dn / (self.sensor.gain_dn_per_e * self.camera.exposure_s)
+
+    @property
+    def ambient_e_per_s(self) -> float:
+        return self.ambient_dn / (self.sensor.gain_dn_per_e * self.camera.exposure_s)
+
+    def scene(self, rng: np.random.Generator) -> Scene:
+        """Realise the LEDs: random clock offset and phase per modulated LED, random packet phase."""
+        leds = []
+        rate = self.code.symbol_rate_hz if self.code is not None else self.camera.fps
+        for i, s in enumerate(self.leds):
+            if s.kind == "occ":
+                if self.code is None:
+                    raise ValueError(f"scenario {self.name}: OCC LED needs a line code")
+                clock = random_clock(rng, self.clock_max_offset, self.code.symbol_rate_hz)
+                P = self.code.packet_length
+                wf = FSOOK(s.led_id, self.code, clock, int(rng.integers(P)), float(rng.uniform()))
+            elif s.kind == "tone":
+                wf = Tone(s.tone_hz, random_clock(rng, self.clock_max_offset, rate), float(rng.uniform()))
+            elif s.kind == "illumination":
+                wf = Constant()
+            else:
+                raise ValueError(f"scenario {self.name}: unknown LED kind {s.kind!r}")
+            leds.append(
+                LED(
+                    i,
+                    s.led_id if s.kind != "illumination" else -1,
+                    s.kind,
+                    np.asarray(s.position_m, float),
+                    s.diameter_m,
+                    wf,
+                    self.radiance_e_per_s * s.brightness,
+                    self.lambertian_m,
+                )
+            )
+        return Scene(leds, self.ambient_e_per_s)
+
+
+def row_time_for(stripe_px: float, f_hz: float) -> float:
+    """Line time giving bands of ``stripe_px`` pixels at ``f_hz`` (eq. 20: w = 1 / (2 f t_r))."""
+    return 1.0 / (2.0 * f_hz * stripe_px)
+
+
+def _paper_camera(**kw) -> CameraModel:
+    # Table 3: 600 x 800 px at 20 fps, shutter 1/8000 s. Landscape sensor: 800 wide, 600 rows read
+    # out top to bottom (25 ms of the 50 ms frame). t_r = 1/(2 * 4 kHz * 3 px) = 41.67 us.
+    base = dict(
+        width=800,
+        height=600,
+        fx=650.0,
+        fy=650.0,
+        cx=399.5,
+        cy=299.5,
+        row_time_s=row_time_for(3, 4000.0),
+        exposure_s=1 / 8000,
+        fps=20.0,
+        psf_sigma_px=0.7,
+    )
+    base.update(kw)
+    return CameraModel(**base)
+
+
+def _occ_ids(n: int, code: LineCode = LineCode()) -> list[int]:
+    ids = [i for i in safe_ids(code) if i not in (0, code.n_ids - 1)]
+    step = max(1, len(ids) // n)
+    return ids[::step][:n]
+
+
+def _grid_leds(nx, ny, spacing, z, n_occ, code=LineCode(), diameter=0.17):
+    """nx x ny ceiling grid centred on (0, 0); ``n_occ`` of them (spread out) are OCC LEDs."""
+    xs = (np.arange(nx) - (nx - 1) / 2) * spacing
+    ys = (np.arange(ny) - (ny - 1) / 2) * spacing
+    pts = [(float(x), float(y), float(z)) for y in ys for x in xs]
+    occ_slots = np.linspace(0, len(pts) - 1, n_occ).round().astype(int) if n_occ else []
+    ids = iter(_occ_ids(n_occ, code))
+    out = []
+    for k, p in enumerate(pts):
+        if k in set(occ_slots):
+            out.append(LedSpec("occ", p, next(ids), diameter))
+        else:
+            out.append(LedSpec("illumination", p, -1, diameter))
+    return tuple(out)
+
+
+CEILING_Z = 3.0
+HAND_Z = 1.0
+_PAPER_IDS = _occ_ids(4)
+_PAPER_LEDS = (
+    LedSpec("occ", (-0.5, -0.35, CEILING_Z), _PAPER_IDS[0]),
+    LedSpec("occ", (0.5, -0.35, CEILING_Z), _PAPER_IDS[1]),
+    LedSpec("occ", (-0.5, 0.35, CEILING_Z), _PAPER_IDS[2]),
+    LedSpec("occ", (0.5, 0.35, CEILING_Z), _PAPER_IDS[3]),
+    LedSpec("illumination", (0.0, -0.35, CEILING_Z)),
+    LedSpec("illumination", (0.0, 0.35, CEILING_Z)),
+)
+
+
+def paper_table3() -> Scenario:
+    return Scenario(
+        "paper-table3",
+        "Le & Jang Table 3: 800x600 (600 rows), 20 fps, 1/8000 s, 2/4 kHz, 17 cm LEDs 2 m above a hand-held "
+        "camera; 4 OCC + 2 illumination LEDs; static camera with hand tremor.",
+        _paper_camera(),
+        SensorModel(),
+        _PAPER_LEDS,
+        lambda n, fps, rng: T.static(n, (0.05, -0.03, HAND_Z), 0.0, 0.0, 0.0, tremor_rad=0.3 * DEG, rng=rng),
+    )
+
+
+def paper_grid() -> Scenario:
+    s = paper_table3()
+    pos = [(x, y, HAND_Z) for y in (-0.3, 0.0, 0.3) for x in (-0.3, 0.0, 0.3)]
+    return dataclasses.replace(
+        s,
+        name="paper-grid",
+        description="paper-table3 camera and LEDs; camera visits a 3x3 grid (0.3 m pitch), 24 frames each.",
+        trajectory=lambda n, fps, rng: T.grid(n, pos, hold=24, tremor_rad=0.3 * DEG, rng=rng),
+        default_frames=216,
+    )
+
+
+def paper_walk() -> Scenario:
+    s = paper_table3()
+    return dataclasses.replace(
+        s,
+        name="paper-walk",
+        description="paper camera under a 5x5 ceiling grid (0.6 m pitch, 9 OCC); random walk at 0.3 m/s "
+        "rms with 3 deg attitude wobble (pose constant within a frame).",
+        leds=_grid_leds(5, 5, 0.6, CEILING_Z, 9),
+        trajectory=lambda n, fps, rng: T.walk(n, fps, ((-0.8, 0.8), (-0.8, 0.8)), HAND_Z, 0.3, 3 * DEG, rng),
+        default_frames=400,
+    )
+
+
+def phone_1080p() -> Scenario:
+    # Portrait phone: the 1920x1080 landscape sensor is stored rotated (1080 wide x 1920 tall), so
+    # its read-out lines are image columns (readout_axis="cols"): 1080 lines x 20 us = 21.6 ms.
+    cam = CameraModel(
+        width=1080,
+        height=1920,
+        fx=1500.0,
+        fy=1500.0,
+        cx=539.5,
+        cy=959.5,
+        row_time_s=20e-6,
+        exposure_s=1 / 10000,
+        fps=30.0,
+        k1=-0.03,
+        k2=0.01,
+        readout_axis="cols",
+        psf_sigma_px=1.0,
+    )
+    code = LineCode(symbol_rate_hz=30.0)
+    leds = (
+        LedSpec("occ", (-0.4, -0.6, CEILING_Z + 0.5), 3),
+        LedSpec("occ", (0.4, -0.6, CEILING_Z + 0.5), 9),
+        LedSpec("occ", (0.0, 0.0, CEILING_Z + 0.5), 12),
+        LedSpec("occ", (-0.4, 0.6, CEILING_Z + 0.5), 20),
+        LedSpec("illumination", (0.4, 0.6, CEILING_Z + 0.5)),
+        LedSpec("illumination", (0.4, 0.0, CEILING_Z + 0.5)),
+    )
+    return Scenario(
+        "phone-1080p",
+        "Portrait phone 1080x1920 (readout along columns, 20 us/line, stripes 6.25/12.5 px), 30 fps, "
+        "1/10000 s, mild barrel distortion, LEDs 2.5 m above, 30 symbols/s.",
+        cam,
+        SensorModel(read_noise_e=2.5),
+        leds,
+        lambda n, fps, rng: T.static(n, (0.0, 0.0, HAND_Z), 3 * DEG, -2 * DEG, 0.0, tremor_rad=0.3 * DEG, rng=rng),
+        code=code,
+        default_frames=90,
+    )
+
+
+def camera_4000x3000_jpeg() -> Scenario:
+    cam = CameraModel(
+        width=4000,
+        height=3000,
+        fx=3000.0,
+        fy=3000.0,
+        cx=1999.5,
+        cy=1499.5,
+        row_time_s=8e-6,
+        exposure_s=1 / 8000,
+        fps=10.0,
+        k1=-0.02,
+        readout_axis="rows",
+        psf_sigma_px=1.2,
+    )
+    return Scenario(
+        "camera-4000x3000-jpeg",
+        "12 MP camera 4000x3000, 8 us/row (stripes 15.6/31 px), 10 fps, 1/8000 s, JPEG q=90, paper LEDs "
+        "2 m above, 10 symbols/s.",
+        cam,
+        SensorModel(gain_dn_per_e=0.03, full_well_e=9000.0),
+        _PAPER_LEDS,
+        lambda n, fps, rng: T.static(n, (0.0, 0.0, HAND_Z), 0.0, 0.0, 0.2, tremor_rad=0.2 * DEG, rng=rng),
+        code=LineCode(symbol_rate_hz=10.0),
+        default_frames=20,
+        jpeg_quality=90,
+    )
+
+
+def tone() -> Scenario:
+    tones = (1500.0, 2000.0, 2500.0, 3000.0, 3500.0)
+    pos = ((-0.5, -0.35), (0.5, -0.35), (-0.5, 0.35), (0.5, 0.35), (0.0, 0.0))
+    leds = tuple(LedSpec("tone", (x, y, CEILING_Z), i + 1, tone_hz=f) for i, ((x, y), f) in enumerate(zip(pos, tones)))
+    leds += (LedSpec("illumination", (0.0, -0.35, CEILING_Z)), LedSpec("illumination", (0.0, 0.35, CEILING_Z)))
+    return Scenario(
+        "tone",
+        "Luxapose-style beacons: 5 LEDs each a constant square-wave tone 1.5..3.5 kHz (crystal clocks, "
+        "+-0.1%), paper camera, camera visits a 3x3 grid.",
+        _paper_camera(),
+        SensorModel(),
+        leds,
+        lambda n, fps, rng: T.grid(
+            n, [(x, y, HAND_Z) for y in (-0.2, 0.2) for x in (-0.2, 0.0, 0.2)], hold=10, tremor_rad=0.3 * DEG, rng=rng
+        ),
+        scheme="tone",
+        code=None,
+        clock_max_offset=0.001,
+        default_frames=60,
+    )
+
+
+DISTANCES_M = tuple(float(d) for d in range(1, 9))
+SWEEP_CEILING_Z = 8.5
+
+
+def distance_sweep() -> Scenario:
+    leds = (
+        LedSpec("occ", (-0.25, 0.0, SWEEP_CEILING_Z), _PAPER_IDS[0]),
+        LedSpec("occ", (0.25, 0.0, SWEEP_CEILING_Z), _PAPER_IDS[1]),
+        LedSpec("occ", (0.0, 0.25, SWEEP_CEILING_Z), _PAPER_IDS[2]),
+        LedSpec("illumination", (0.0, -0.25, SWEEP_CEILING_Z)),
+    )
+
+    def traj(n, fps, rng):
+        pos = [(0.0, 0.0, SWEEP_CEILING_Z - d) for d in DISTANCES_M]
+        return T.grid(n, pos, hold=max(1, n // len(pos)), tremor_rad=0.2 * DEG, rng=rng)
+
+    return Scenario(
+        "distance-sweep",
+        "Paper camera level below 3 OCC + 1 illumination LEDs at distances 1..8 m (n_frames/8 frames each), "
+        "for symbol-error-rate vs distance.",
+        _paper_camera(),
+        SensorModel(),
+        leds,
+        traj,
+        default_frames=8 * 48,
+    )
+
+
+def calibration() -> Scenario:
+    return Scenario(
+        "calibration",
+        "Paper camera under a 5x5 ceiling grid (0.6 m pitch, 9 OCC LEDs), static poses held 10 frames each, "
+        "roll/pitch uniform in +-25 deg, yaw random, position within +-0.3 m (x, y), +-0.2 m (z).",
+        _paper_camera(),
+        SensorModel(),
+        _grid_leds(5, 5, 0.6, CEILING_Z, 9),
+        lambda n, fps, rng: T.calibration(n, 10, (0.0, 0.0, HAND_Z), (0.3, 0.3, 0.2), 25 * DEG, rng),
+        default_frames=200,
+    )
+
+
+SCENARIOS: dict[str, Callable[[], Scenario]] = {
+    "paper-table3": paper_table3,
+    "paper-grid": paper_grid,
+    "paper-walk": paper_walk,
+    "phone-1080p": phone_1080p,
+    "camera-4000x3000-jpeg": camera_4000x3000_jpeg,
+    "tone": tone,
+    "distance-sweep": distance_sweep,
+    "calibration": calibration,
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]()

@@ -1,0 +1,125 @@
+"""Image sensor: electrons -> shot noise, read noise, gain, black level, saturation, 8-bit, JPEG."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import cv2
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorModel:
+    """Pixel electronics.
+
+    gain_dn_per_e: digital numbers per electron. read_noise_e: Gaussian read noise (e- rms).
+    full_well_e: electrons at which a pixel saturates. black_level_dn: offset added before
+    quantisation. dark_current_e_per_s: thermal electrons per second. shot_noise / read_noise switch
+    the two noise sources (``noise=False`` in :meth:`digitise` turns both off).
+    jpeg_quality: None for raw frames, else the JPEG quality applied by :meth:`digitise`.
+    """
+
+    gain_dn_per_e: float = 0.05
+    read_noise_e: float = 3.0
+    full_well_e: float = 6000.0
+    black_level_dn: float = 2.0
+    dark_current_e_per_s: float = 50.0
+    shot_noise: bool = True
+    jpeg_quality: int | None = None
+
+    def __post_init__(self):
+        if not self.gain_dn_per_e > 0:
+            raise ValueError("gain_dn_per_e must be positive")
+        if self.jpeg_quality is not None and not 1 <= int(self.jpeg_quality) <= 100:
+            raise ValueError(f"jpeg_quality must be in 1..100, got {self.jpeg_quality}")
+
+    def digitise(
+        self,
+        electrons: np.ndarray,
+        exposure_s: float,
+        rng: np.random.Generator | None,
+        noise: bool = True,
+        background_e: float | None = None,
+    ):
+        """Mean electrons (H, W) -> uint8 frame (H, W). rng may be None when noise is False.
+
+        background_e: optional level shared by most pixels (the ambient); those pixels are drawn
+        from the exact distribution of their DN (Poisson, read noise, gain, rounding, clipping
+        summed analytically) by inverse-CDF lookup, which is faster than per-pixel Poisson.
+        """
+        e = np.asarray(electrons, dtype=np.float64)
+        if not noise:
+            return self._finish(np.clip(np.rint(self.expected_dn(e, exposure_s)), 0, 255).astype(np.uint8))
+        img = np.empty(e.shape, np.uint8)
+        rest = np.ones(e.shape, bool)
+        if background_e is not None:
+            bg = e == background_e
+            cdf = _cdf_cached(self, float(background_e), float(exposure_s))
+            img[bg] = np.searchsorted(cdf, rng.random(int(bg.sum())), side="right")
+            rest = ~bg
+        er = e[rest] + self.dark_current_e_per_s * exposure_s
+        if self.shot_noise:
+            er = rng.poisson(np.maximum(er, 0.0)).astype(np.float64)
+        er = np.minimum(er, self.full_well_e)
+        if self.read_noise_e > 0:
+            er = er + rng.normal(0.0, self.read_noise_e, size=er.shape)
+        img[rest] = np.clip(np.rint(er * self.gain_dn_per_e + self.black_level_dn), 0, 255).astype(np.uint8)
+        return self._finish(img)
+
+    def dn_distribution(self, electrons: float, exposure_s: float) -> np.ndarray:
+        """Probabilities (256,) of each 8-bit output of a pixel with this mean electron count."""
+        lam = float(electrons) + self.dark_current_e_per_s * exposure_s
+        if self.shot_noise:
+            lo, hi = max(0, int(lam - 12 * math.sqrt(lam) - 10)), int(lam + 12 * math.sqrt(lam) + 10)
+            n = np.arange(lo, hi + 1, dtype=np.float64)
+            logp = n * math.log(max(lam, 1e-300)) - lam - np.array([math.lgamma(k + 1) for k in n])
+            pn = np.exp(logp)
+            pn /= pn.sum()
+        else:
+            n, pn = np.array([lam]), np.array([1.0])
+        n = np.minimum(n, self.full_well_e)
+        # DN d is produced when e*g + b lies in [d - 1/2, d + 1/2) (clipped ends absorb the tails)
+        edges = (np.arange(257) - 0.5 - self.black_level_dn) / self.gain_dn_per_e  # electrons
+        edges[0], edges[-1] = -np.inf, np.inf
+        if self.read_noise_e > 0:
+            z = (edges[None, :] - n[:, None]) / (self.read_noise_e * math.sqrt(2.0))
+            cdf = 0.5 * (1.0 + _erf(z))
+        else:
+            cdf = (n[:, None] >= edges[None, :]).astype(np.float64)
+        p = (pn[:, None] * np.diff(cdf, axis=1)).sum(0)
+        return p / p.sum()
+
+    def _finish(self, img):
+        if self.jpeg_quality is not None:
+            img = jpeg_roundtrip(img, int(self.jpeg_quality))
+        return img
+
+    def expected_dn(self, electrons: np.ndarray, exposure_s: float) -> np.ndarray:
+        """Noise-free mean level in DN before quantisation (saturation applied), float."""
+        e = np.asarray(electrons, dtype=np.float64) + self.dark_current_e_per_s * exposure_s
+        return np.clip(np.minimum(e, self.full_well_e) * self.gain_dn_per_e + self.black_level_dn, 0, 255)
+
+
+def jpeg_roundtrip(img: np.ndarray, quality: int) -> np.ndarray:
+    """Compress and decompress an 8-bit gray image with OpenCV's JPEG codec."""
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+
+
+@functools.lru_cache(maxsize=64)
+def _cdf_cached(sensor: SensorModel, electrons: float, exposure_s: float) -> np.ndarray:
+    return np.cumsum(sensor.dn_distribution(electrons, exposure_s))[:-1]
+
+
+def _erf(x):
+    """Vectorised erf (float64 accurate to ~1e-15 via math.erf)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    finite = np.isfinite(x)
+    out[~finite] = np.sign(x[~finite])
+    out[finite] = np.frompyfunc(math.erf, 1, 1)(x[finite]).astype(np.float64)
+    return out

@@ -1,0 +1,172 @@
+"""A realised scenario: scene, trajectory, IMU and a streaming frame generator, plus the recording
+metadata and truth tables. Deterministic per seed: every frame draws its noise from its own
+``SeedSequence([seed, 3, frame])``, so frames can be rendered in any order or in parallel."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterator
+
+import numpy as np
+
+from occjax.sim.render import TRUTH_LED_COLUMNS, led_truth, render_electrons, render_frame
+from occjax.sim.scenarios import Scenario, get_scenario
+
+
+def _rng(seed: int, *stream: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), *stream]))
+
+
+class Simulation:
+    """scenario: a :class:`Scenario` or its name. n_frames: default the scenario's.
+
+    jpeg_in_render: apply the scenario's JPEG compression inside :meth:`frame` (set False when the
+    writer stores JPEG files itself, so frames are compressed once).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario | str,
+        n_frames: int | None = None,
+        seed: int = 0,
+        jpeg_quality: int | None = None,
+        jpeg_in_render: bool = True,
+        supersample: int = 4,
+    ):
+        import dataclasses
+
+        self.scenario = get_scenario(scenario) if isinstance(scenario, str) else scenario
+        self.seed = int(seed)
+        self.n_frames = int(self.scenario.default_frames if n_frames is None else n_frames)
+        if self.n_frames < 1:
+            raise ValueError(f"n_frames must be >= 1, got {self.n_frames}")
+        self.jpeg_quality = self.scenario.jpeg_quality if jpeg_quality is None else int(jpeg_quality)
+        self.camera = self.scenario.camera
+        self.sensor = dataclasses.replace(
+            self.scenario.sensor, jpeg_quality=self.jpeg_quality if jpeg_in_render else None
+        )
+        self.supersample = supersample
+        self.scene = self.scenario.scene(_rng(seed, 0))
+        self.trajectory = self.scenario.trajectory(self.n_frames, self.camera.fps, _rng(seed, 1))
+        self.imu, self.imu_bias = self.scenario.imu.readings(self.trajectory, self.camera.fps, _rng(seed, 2))
+
+    def t_frame(self, i: int) -> float:
+        """Camera time (s) at which line 0 of frame i starts exposing."""
+        return i / self.camera.fps
+
+    def frame(self, i: int, with_truth: bool = True):
+        """(image uint8 (H, W), truth rows or None) of frame i."""
+        pose = self.trajectory.pose(i)
+        rng = _rng(self.seed, 3, i)
+        if with_truth:
+            return render_frame(
+                self.scene, self.camera, pose, self.t_frame(i), rng, self.sensor, frame=i, supersample=self.supersample
+            )
+        e, _ = render_electrons(self.scene, self.camera, pose, self.t_frame(i), self.supersample)
+        bg = self.scene.ambient_e_per_s * self.camera.exposure_s
+        return self.sensor.digitise(e, self.camera.exposure_s, rng, background_e=bg), None
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """Stream all frames (never held in memory together)."""
+        for i in range(self.n_frames):
+            yield self.frame(i, with_truth=False)[0]
+
+    def led_truth_rows(self) -> Iterator[dict]:
+        """truth_leds.csv rows for every frame and LED (geometry and waveform only, no pixels)."""
+        for i in range(self.n_frames):
+            pose = self.trajectory.pose(i)
+            for led in self.scene.leds:
+                yield led_truth(led, self.camera, pose, self.t_frame(i), i)
+
+    def truth_leds_csv(self) -> str:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, TRUTH_LED_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for row in self.led_truth_rows():
+            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+        return buf.getvalue()
+
+    def truth(self) -> dict:
+        t = self.trajectory
+        return {
+            "frame": np.arange(self.n_frames),
+            "x_m": t.position_m[:, 0],
+            "y_m": t.position_m[:, 1],
+            "z_m": t.position_m[:, 2],
+            "roll_rad": t.roll,
+            "pitch_rad": t.pitch,
+            "yaw_rad": t.yaw,
+        }
+
+    def meta(self) -> dict:
+        sc, cam = self.scenario, self.camera
+        mod = {"scheme": sc.scheme}
+        if sc.scheme == "2fsook":
+            c = sc.code
+            mod.update(
+                f0_hz=c.f0_hz, f1_hz=c.f1_hz, symbol_rate_hz=c.symbol_rate_hz, id_bits=c.id_bits, framing=c.framing
+            )
+        leds, illum = [], []
+        for led in self.scene.leds:
+            if led.kind == "illumination":
+                illum.append({"index": led.index, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m})
+                continue
+            d = {"id": led.led_id, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m}
+            if led.kind == "tone":
+                d["tone_hz"] = led.waveform.f_hz
+            leds.append(d)
+        return {
+            "camera": cam.meta(),
+            "row_time_s": cam.row_time_s,
+            "readout_axis": cam.readout_axis,
+            "exposure_s": cam.exposure_s,
+            "fps": cam.fps,
+            "modulation": mod,
+            "leds": leds,
+            "simulation": {
+                "generator": "occjax.sim",
+                "scenario": sc.name,
+                "description": sc.description,
+                "seed": self.seed,
+                "n_frames": self.n_frames,
+                "frame_time_s": "t_frame(i) = i / fps: camera time at which line 0 of frame i starts exposing",
+                "psf_sigma_px": cam.psf_sigma_px,
+                "jpeg_quality": self.jpeg_quality,
+                "sensor": {
+                    k: getattr(self.sensor, k)
+                    for k in ("gain_dn_per_e", "read_noise_e", "full_well_e", "black_level_dn", "dark_current_e_per_s")
+                },
+                "led_on_dn": sc.led_on_dn,
+                "ambient_dn": sc.ambient_dn,
+                "lambertian_m": sc.lambertian_m,
+                "clock_max_offset": sc.clock_max_offset,
+                "led_waveforms": [dict(index=led.index, **led.waveform.describe()) for led in self.scene.leds],
+                "illumination_leds": illum,
+                "imu_bias_rad": self.imu_bias,
+                "imu_noise_rad": {"roll_pitch": sc.imu.noise_rad, "yaw": sc.imu.yaw_noise_rad},
+                "truth_leds": "truth_leds.csv",
+            },
+        }
+
+    def write(self, out, frame_format: str | None = None, overwrite: bool = False, progress: bool = False):
+        """Write the recording with :func:`occjax.io.write_recording`; returns its path."""
+        from occjax.io import write_recording
+
+        fmt = frame_format or ("jpg" if self.jpeg_quality is not None else "png")
+        frames = self.frames()
+        if progress:
+            from tqdm import tqdm
+
+            frames = tqdm(frames, total=self.n_frames, unit="frame", leave=False)
+        return write_recording(
+            out,
+            self.meta(),
+            frames,
+            frame_format=fmt,
+            jpeg_quality=self.jpeg_quality or 95,
+            imu=self.imu,
+            truth=self.truth(),
+            extra_files={"truth_leds.csv": self.truth_leds_csv()},
+            overwrite=overwrite,
+        )

@@ -1,0 +1,142 @@
+"""Camera trajectories (one pose per frame) and IMU readings.
+
+A :class:`Trajectory` holds per-frame arrays: camera centre (world, m) and attitude roll, pitch,
+yaw (rad) in the convention of :mod:`occjax.camera` (``R_wc = Rz(yaw) Ry(pitch) Rx(roll)``, zero
+= looking straight up). The pose is constant within a frame (no motion during readout).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from occjax.sim.optics import Pose
+
+
+@dataclasses.dataclass
+class Trajectory:
+    position_m: np.ndarray  # (N, 3)
+    roll: np.ndarray  # (N,)
+    pitch: np.ndarray
+    yaw: np.ndarray
+
+    def __post_init__(self):
+        self.position_m = np.asarray(self.position_m, dtype=np.float64).reshape(-1, 3)
+        n = len(self.position_m)
+        self.roll, self.pitch, self.yaw = (
+            np.broadcast_to(np.asarray(a, dtype=np.float64), (n,)).copy() for a in (self.roll, self.pitch, self.yaw)
+        )
+
+    def __len__(self) -> int:
+        return len(self.position_m)
+
+    def pose(self, i: int) -> Pose:
+        return Pose(tuple(self.position_m[i]), float(self.roll[i]), float(self.pitch[i]), float(self.yaw[i]))
+
+
+def _ar1(n: int, std: float, corr_frames: float, rng: np.random.Generator) -> np.ndarray:
+    """Stationary AR(1) sequence (n,) with the given std and correlation length in frames."""
+    if std <= 0 or n == 0:
+        return np.zeros(n)
+    a = float(np.exp(-1.0 / max(corr_frames, 1e-9)))
+    e = rng.normal(0.0, std * np.sqrt(1 - a * a), n)
+    e[0] = rng.normal(0.0, std)
+    out = np.empty(n)
+    acc = 0.0
+    for i in range(n):  # scalar recursion; 10k frames take milliseconds
+        acc = e[0] if i == 0 else a * acc + e[i]
+        out[i] = acc
+    return out
+
+
+def static(n, position_m, roll=0.0, pitch=0.0, yaw=0.0, tremor_rad=0.0, rng=None) -> Trajectory:
+    """Camera held at one pose; optional hand tremor (smooth AR(1) attitude jitter, rad std)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    pos = np.broadcast_to(np.asarray(position_m, dtype=np.float64), (n, 3))
+    jr, jp, jy = (_ar1(n, tremor_rad, 10.0, rng) for _ in range(3))
+    return Trajectory(pos, roll + jr, pitch + jp, yaw + jy)
+
+
+def grid(n, positions_m, attitudes=None, hold: int | None = None, tremor_rad=0.0, rng=None) -> Trajectory:
+    """Visit ``positions_m`` (K, 3) in order, ``hold`` frames each (default n // K), cycling.
+
+    attitudes: (K, 3) roll, pitch, yaw per position (default level)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    P = np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)
+    K = len(P)
+    A = np.zeros((K, 3)) if attitudes is None else np.asarray(attitudes, dtype=np.float64).reshape(K, 3)
+    hold = max(1, n // K) if hold is None else int(hold)
+    idx = (np.arange(n) // hold) % K
+    jr, jp, jy = (_ar1(n, tremor_rad, 10.0, rng) for _ in range(3))
+    return Trajectory(P[idx], A[idx, 0] + jr, A[idx, 1] + jp, A[idx, 2] + jy)
+
+
+def walk(n, fps, bounds_xy, z_m, speed_mps=0.5, tilt_std_rad=0.05, rng=None) -> Trajectory:
+    """Random walk inside the box ``bounds_xy = ((x0, x1), (y0, y1))`` at height ``z_m``.
+
+    The velocity is an Ornstein-Uhlenbeck process (rms ``speed_mps``, 2 s correlation) reflected at
+    the walls; heading follows the velocity (yaw), roll/pitch wobble with ``tilt_std_rad``."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    (x0, x1), (y0, y1) = bounds_xy
+    dt = 1.0 / fps
+    vel = np.stack([_ar1(n, speed_mps / np.sqrt(2), 2.0 * fps, rng) for _ in range(2)], -1)
+    pos = np.empty((n, 3))
+    p = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+    sign = np.ones(2)
+    lo, hi = np.array([x0, y0]), np.array([x1, y1])
+    for i in range(n):
+        pos[i, :2] = p
+        p = p + sign * vel[i] * dt
+        for d in range(2):
+            if p[d] < lo[d] or p[d] > hi[d]:
+                sign[d] = -sign[d]
+                p[d] = np.clip(p[d], lo[d], hi[d])
+    pos[:, 2] = z_m
+    v = np.gradient(pos[:, :2], axis=0) if n > 1 else np.zeros((n, 2))
+    yaw = np.unwrap(np.arctan2(v[:, 1], v[:, 0] + 1e-12))
+    return Trajectory(pos, _ar1(n, tilt_std_rad, fps, rng), _ar1(n, tilt_std_rad, fps, rng), yaw)
+
+
+def calibration(n, hold, center_m, spread_m, tilt_max_rad, rng=None) -> Trajectory:
+    """Static poses held ``hold`` frames each: positions uniform in ``center_m +- spread_m`` and
+    roll/pitch uniform in +-tilt_max_rad (yaw uniform in +-pi)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    K = int(np.ceil(n / hold))
+    c, s = np.asarray(center_m, dtype=np.float64), np.asarray(spread_m, dtype=np.float64)
+    P = c + rng.uniform(-1, 1, (K, 3)) * s
+    A = np.stack(
+        [
+            rng.uniform(-tilt_max_rad, tilt_max_rad, K),
+            rng.uniform(-tilt_max_rad, tilt_max_rad, K),
+            rng.uniform(-np.pi, np.pi, K),
+        ],
+        -1,
+    )
+    idx = np.arange(n) // hold
+    return Trajectory(P[idx], A[idx, 0], A[idx, 1], A[idx, 2])
+
+
+@dataclasses.dataclass(frozen=True)
+class ImuModel:
+    """Attitude sensor: reading = truth + bias (drawn once per recording) + white noise (rad)."""
+
+    noise_rad: float = np.deg2rad(0.3)
+    bias_std_rad: float = np.deg2rad(0.5)
+    yaw_noise_rad: float = np.deg2rad(1.0)
+    yaw_bias_std_rad: float = np.deg2rad(5.0)
+
+    def readings(self, traj: Trajectory, fps: float, rng: np.random.Generator):
+        """(imu columns dict, biases dict): frame, t_s, roll_rad, pitch_rad, yaw_rad (wrapped to +-pi)."""
+        n = len(traj)
+        b = {
+            "roll": float(rng.normal(0, self.bias_std_rad)),
+            "pitch": float(rng.normal(0, self.bias_std_rad)),
+            "yaw": float(rng.normal(0, self.yaw_bias_std_rad)),
+        }
+        roll = traj.roll + b["roll"] + rng.normal(0, self.noise_rad, n)
+        pitch = traj.pitch + b["pitch"] + rng.normal(0, self.noise_rad, n)
+        yaw = traj.yaw + b["yaw"] + rng.normal(0, self.yaw_noise_rad, n)
+        yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+        cols = {"frame": np.arange(n), "t_s": np.arange(n) / fps, "roll_rad": roll, "pitch_rad": pitch, "yaw_rad": yaw}
+        return cols, b
