@@ -66,8 +66,10 @@ def led_truth(led: LED, camera: CameraModel, pose: Pose, t_frame: float, frame: 
     visible = False
     if g.in_front:
         row.update(u_px=g.u_px, v_px=g.v_px)
-        row.update(zip(("ellipse_u_px", "ellipse_v_px", "semi_major_px", "semi_minor_px", "angle_rad"), g.ellipse))
-        row.update(zip(("bbox_u0", "bbox_v0", "bbox_u1", "bbox_v1"), g.bbox))
+        row.update(
+            zip(("ellipse_u_px", "ellipse_v_px", "semi_major_px", "semi_minor_px", "angle_rad"), g.ellipse, strict=True)
+        )
+        row.update(zip(("bbox_u0", "bbox_v0", "bbox_u1", "bbox_v1"), g.bbox, strict=True))
         e1, e2 = led.basis()
         pts = led.position_m + 0.5 * led.diameter_m * (_DISC[:, :1] * e1 + _DISC[:, 1:] * e2)
         uv, _ = project_points(pts, camera, pose)
@@ -155,5 +157,5 @@ def render_frame(
     img = sensor.digitise(
         e, camera.exposure_s, rng, noise=noise, background_e=scene.ambient_e_per_s * camera.exposure_s
     )
-    truth = [led_truth(led, camera, pose, t_frame, frame, g) for led, g in zip(scene.leds, geoms)]
+    truth = [led_truth(led, camera, pose, t_frame, frame, g) for led, g in zip(scene.leds, geoms, strict=True)]
     return img, truth

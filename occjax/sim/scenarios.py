@@ -268,7 +268,10 @@ def camera_4000x3000_jpeg() -> Scenario:
 def tone() -> Scenario:
     tones = (1500.0, 2000.0, 2500.0, 3000.0, 3500.0)
     pos = ((-0.5, -0.35), (0.5, -0.35), (-0.5, 0.35), (0.5, 0.35), (0.0, 0.0))
-    leds = tuple(LedSpec("tone", (x, y, CEILING_Z), i + 1, tone_hz=f) for i, ((x, y), f) in enumerate(zip(pos, tones)))
+    leds = tuple(
+        LedSpec("tone", (x, y, CEILING_Z), i + 1, tone_hz=f)
+        for i, ((x, y), f) in enumerate(zip(pos, tones, strict=True))
+    )
     leds += (LedSpec("illumination", (0.0, -0.35, CEILING_Z)), LedSpec("illumination", (0.0, 0.35, CEILING_Z)))
     return Scenario(
         "tone",

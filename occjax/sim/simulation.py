@@ -18,6 +18,14 @@ def _rng(seed: int, *stream: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), *stream]))
 
 
+def _fmt(v):
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(int(v))
+    return repr(float(v))
+
+
 class Simulation:
     """scenario: a :class:`Scenario` or its name. n_frames: default the scenario's.
 
@@ -84,7 +92,7 @@ class Simulation:
         w = csv.DictWriter(buf, TRUTH_LED_COLUMNS, lineterminator="\n")
         w.writeheader()
         for row in self.led_truth_rows():
-            w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+            w.writerow({k: _fmt(v) for k, v in row.items()})
         return buf.getvalue()
 
     def truth(self) -> dict:
@@ -158,7 +166,7 @@ class Simulation:
         if progress:
             from tqdm import tqdm
 
-            frames = tqdm(frames, total=self.n_frames, unit="frame", leave=False)
+            frames = tqdm(frames, total=self.n_frames, unit="frame", leave=False, disable=None)
         return write_recording(
             out,
             self.meta(),

@@ -1,0 +1,69 @@
+"""``occjax simulate``: render a scenario into a recording (deterministic per seed)."""
+
+from __future__ import annotations
+
+import time
+
+
+def register(subparsers) -> None:
+    from occjax.sim.scenarios import SCENARIOS
+
+    p = subparsers.add_parser(
+        "simulate",
+        help="render a simulated recording (rolling-shutter 2FSOOK/tone LEDs)",
+        description="Render a named scenario into an occjax recording directory: frames, meta.json, imu.csv, "
+        "truth.csv and truth_leds.csv. Same seed, same recording.",
+    )
+    p.add_argument("--scenario", default="paper-table3", choices=sorted(SCENARIOS), help="scenario name")
+    p.add_argument("--frames", type=int, default=None, help="number of frames (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--out", required=True, help="output recording directory")
+    p.add_argument("--jpeg", type=int, default=None, metavar="Q", help="store JPEG frames at quality Q (1..100)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing recording")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from occjax.sim.scenarios import SCENARIOS, get_scenario
+    from occjax.sim.simulation import Simulation
+
+    if args.list:
+        for name, make in SCENARIOS.items():
+            print(f"{name}: {make().description}")
+        return 0
+    if args.jpeg is not None and not 1 <= args.jpeg <= 100:
+        raise ValueError(f"--jpeg must be in 1..100, got {args.jpeg}")
+    sim = Simulation(get_scenario(args.scenario), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False)
+    t0 = time.perf_counter()
+    path = sim.write(args.out, overwrite=args.overwrite, progress=True)
+    dt = time.perf_counter() - t0
+    cam = sim.camera
+    occ = [led for led in sim.scene.leds if led.kind != "illumination"]
+    n_illum = len(sim.scene.leds) - len(occ)
+    rows = list(sim.led_truth_rows())
+    vis = np.array([r["visible"] for r in rows if r["kind"] != "illumination"], bool)
+    bnd = np.array([r["boundary_in_image"] == 1 for r in rows if r["kind"] == "occ" and r["visible"]], bool)
+    offsets = [led.waveform.clock.offset for led in occ]
+    print(
+        f"wrote {path}: scenario {sim.scenario.name}, seed {sim.seed}, {sim.n_frames} frames "
+        f"{cam.width}x{cam.height} ({f'jpg q={sim.jpeg_quality}' if sim.jpeg_quality else 'png'}) in {dt:.1f} s "
+        f"({1e3 * dt / sim.n_frames:.0f} ms/frame)"
+    )
+    print(
+        f"  camera fx={cam.fx:g} px, row time {cam.row_time_s * 1e6:.2f} us ({cam.readout_axis}), exposure "
+        f"{cam.exposure_s * 1e6:.0f} us, {cam.fps:g} fps"
+    )
+    print(
+        f"  {len(occ)} {sim.scenario.scheme} LEDs (ids {[led.led_id for led in occ]}), {n_illum} illumination LEDs;"
+        f" clock offsets {', '.join(f'{o * 100:+.2f}%' for o in offsets)}"
+    )
+    if vis.size:
+        print(f"  modulated LED visible in {100 * vis.mean():.1f}% of LED-frames", end="")
+        if bnd.size:
+            share = 100 * bnd.mean()
+            print(f"; symbol boundary inside the LED image in {share:.1f}% of visible OCC LED-frames", end="")
+        print()
+    return 0
