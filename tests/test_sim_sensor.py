@@ -70,3 +70,17 @@ def test_noise_switch_and_rng_required():
     assert np.abs(a.astype(float) - c.astype(float)).mean() < 2.0
     with pytest.raises(ValueError, match="rng"):
         render_frame(scene, cam, Pose((0, 0, 0)), 0.0, None)
+
+
+def test_gamma_tone_curve():
+    lin = SensorModel(black_level_dn=0.0, dark_current_e_per_s=0.0, gain_dn_per_e=1.0, full_well_e=1e9)
+    g22 = SensorModel(black_level_dn=0.0, dark_current_e_per_s=0.0, gain_dn_per_e=1.0, full_well_e=1e9, gamma=2.2)
+    e = np.array([[0.0, 10.0, 64.0, 128.0, 255.0]])
+    np.testing.assert_array_equal(lin.digitise(e, 1e-4, None, noise=False), [[0, 10, 64, 128, 255]])
+    want = np.rint(255 * (e / 255) ** (1 / 2.2))
+    np.testing.assert_array_equal(g22.digitise(e, 1e-4, None, noise=False), want)
+    for bg in (64.0, None):  # table sampler and direct sampling agree
+        noisy = g22.digitise(np.full((200, 200), 64.0), 1e-4, np.random.default_rng(0), background_e=bg)
+        assert abs(noisy.mean() - want[0, 2]) < 1.0
+        sd_ref = (64 / 255) ** (1 / 2.2 - 1) / 2.2 * np.sqrt(64 + 3.0**2)  # d tone / dx * sqrt(shot + read)
+        assert abs(noisy.std() / sd_ref - 1) < 0.08

@@ -253,13 +253,15 @@ def camera_4000x3000_jpeg() -> Scenario:
     )
     return Scenario(
         "camera-4000x3000-jpeg",
-        "12 MP camera 4000x3000, 8 us/row (stripes 15.6/31 px), 10 fps, 1/8000 s, JPEG q=90, paper LEDs "
+        "12 MP camera 4000x3000, 8 us/row (stripes 15.6/31 px), 10 fps, 1/8000 s, gamma 2.2 + JPEG q=90, paper LEDs "
         "2 m above, 10 symbols/s.",
         cam,
-        SensorModel(gain_dn_per_e=0.03, full_well_e=9000.0),
+        SensorModel(gain_dn_per_e=0.03, full_well_e=9000.0, black_level_dn=0.5, gamma=2.2),
         _PAPER_LEDS,
         lambda n, fps, rng: T.static(n, (0.0, 0.0, HAND_Z), 0.0, 0.0, 0.2, tremor_rad=0.2 * DEG, rng=rng),
         code=LineCode(symbol_rate_hz=10.0),
+        led_on_dn=160.0,
+        ambient_dn=0.5,
         default_frames=20,
         jpeg_quality=90,
     )

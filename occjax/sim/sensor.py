@@ -19,6 +19,8 @@ class SensorModel:
     quantisation. dark_current_e_per_s: thermal electrons per second. shot_noise / read_noise switch
     the two noise sources (``noise=False`` in :meth:`digitise` turns both off).
     jpeg_quality: None for raw frames, else the JPEG quality applied by :meth:`digitise`.
+    gamma: output tone curve ``255 (x / 255)^(1 / gamma)`` applied to the linear level x before
+    rounding (1 = linear raw-like output; about 2.2 for processed phone/camera JPEGs).
     """
 
     gain_dn_per_e: float = 0.05
@@ -28,6 +30,7 @@ class SensorModel:
     dark_current_e_per_s: float = 50.0
     shot_noise: bool = True
     jpeg_quality: int | None = None
+    gamma: float = 1.0
 
     def __post_init__(self):
         if not self.gain_dn_per_e > 0:
@@ -51,7 +54,7 @@ class SensorModel:
         """
         e = np.asarray(electrons, dtype=np.float64)
         if not noise:
-            return self._finish(np.clip(np.rint(self.expected_dn(e, exposure_s)), 0, 255).astype(np.uint8))
+            return self._finish(np.rint(self._tone(self.expected_dn(e, exposure_s))).astype(np.uint8))
         img = np.empty(e.shape, np.uint8)
         rest = np.ones(e.shape, bool)
         if background_e is not None:
@@ -65,7 +68,7 @@ class SensorModel:
         er = np.minimum(er, self.full_well_e)
         if self.read_noise_e > 0:
             er = er + rng.normal(0.0, self.read_noise_e, size=er.shape)
-        img[rest] = np.clip(np.rint(er * self.gain_dn_per_e + self.black_level_dn), 0, 255).astype(np.uint8)
+        img[rest] = np.rint(self._tone(er * self.gain_dn_per_e + self.black_level_dn)).astype(np.uint8)
         return self._finish(img)
 
     def dn_distribution(self, electrons: float, exposure_s: float) -> np.ndarray:
@@ -80,8 +83,10 @@ class SensorModel:
         else:
             n, pn = np.array([lam]), np.array([1.0])
         n = np.minimum(n, self.full_well_e)
-        # DN d is produced when e*g + b lies in [d - 1/2, d + 1/2) (clipped ends absorb the tails)
-        edges = (np.arange(257) - 0.5 - self.black_level_dn) / self.gain_dn_per_e  # electrons
+        # code d is produced when tone(e*g + b) lies in [d - 1/2, d + 1/2) (clipped ends absorb the tails)
+        y = np.clip((np.arange(257) - 0.5) / 255.0, 0.0, None)
+        lin = 255.0 * y**self.gamma  # linear level at each output code edge (inverse tone curve)
+        edges = (lin - self.black_level_dn) / self.gain_dn_per_e  # electrons
         edges[0], edges[-1] = -np.inf, np.inf
         if self.read_noise_e > 0:
             z = (edges[None, :] - n[:, None]) / (self.read_noise_e * math.sqrt(2.0))
@@ -90,6 +95,11 @@ class SensorModel:
             cdf = (n[:, None] >= edges[None, :]).astype(np.float64)
         p = (pn[:, None] * np.diff(cdf, axis=1)).sum(0)
         return p / p.sum()
+
+    def _tone(self, x):
+        """Linear level (DN) -> output level in [0, 255] through the tone curve."""
+        x = np.clip(x, 0.0, 255.0)
+        return x if self.gamma == 1.0 else 255.0 * (x / 255.0) ** (1.0 / self.gamma)
 
     def _finish(self, img):
         if self.jpeg_quality is not None:
