@@ -1,0 +1,190 @@
+"""The paper's localisation pipeline: pairwise ranging (eq. 6-15) then trilateration (eq. 16-19).
+
+For every valid LED pair (i < j): anchor E (on the LED line, eq. 15), range EF (eq. 12) and the
+camera height h below the LED plane (eq. 6). The camera height is the (weighted) mean over pairs
+(the paper computes z "from the photography calculation"), the horizontal ranges
+``rho = sqrt(EF^2 - (z_E - z)^2)`` go to the 2D trilateration of eq. (16)-(19).
+
+``weights``: None (eq. 18, unweighted), ``"propagated"`` (eq. 19 with sigma_distance, sigma_x,
+sigma_y of each anchor from first-order propagation of ``pixel_sigma`` through eq. 6-15), or an
+array (P,) of per-pair weights (P = N (N - 1) / 2, pairs in ``numpy.triu_indices(N, 1)`` order).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from occjax.camera import R_wc_to_attitude
+from occjax.pose_init import similarity_init
+from occjax.ranging import pair_ranging
+from occjax.trilateration import STATUS as TRI_STATUS
+from occjax.trilateration import eq19_weights, trilaterate_linear, trilaterate_refine
+
+STATUS = TRI_STATUS
+
+
+class PaperResult(NamedTuple):
+    position_m: jnp.ndarray  # (3,)
+    status: jnp.ndarray  # int32, key of occjax.trilateration.STATUS
+    ranges_m: jnp.ndarray  # (P,) EF per pair, NaN for invalid pairs
+    anchors_m: jnp.ndarray  # (P, 3) E per pair, NaN for invalid pairs
+
+
+class PaperDetails(NamedTuple):
+    heights_m: jnp.ndarray  # (P,) h per pair
+    horizontal_ranges_m: jnp.ndarray  # (P,)
+    weights: jnp.ndarray  # (P,)
+    pair_mask: jnp.ndarray  # (P,) bool
+    cond: jnp.ndarray  # () condition number of the trilateration system
+
+
+def _pairs(n):
+    i, j = jnp.triu_indices(n, 1)
+    return i, j
+
+
+def _pair_quantities(pa, pb, A, B, f, cx, cy, roll, pitch, variant, yaw):
+    r = pair_ranging(A, B, pa, pb, f, cx, cy, roll, pitch, variant, yaw)
+    return jnp.stack([r.EF, r.E[0], r.E[1], r.h])
+
+
+def paper_pipeline_details(
+    image_points,
+    led_world,
+    mask,
+    focal_px,
+    roll,
+    pitch,
+    cx,
+    cy,
+    weights=None,
+    pixel_sigma=1.0,
+    variant="paper",
+    refine=False,
+    yaw=None,
+):
+    """Full pipeline for one frame; returns (PaperResult, PaperDetails). Use jax.vmap for batches.
+
+    yaw: heading (rad) for the sensor normal of eq. (7)-(11); None estimates it in closed form from
+    the tilt-rectified image (:func:`occjax.pose_init.similarity_init`)."""
+    ip = jnp.asarray(image_points, jnp.float64)
+    lw = jnp.asarray(led_world, jnp.float64)
+    n = ip.shape[0]
+    m = jnp.ones(n, bool) if mask is None else jnp.asarray(mask, bool)
+    i, j = _pairs(n)
+    pm = m[i] & m[j]
+    # keep masked pairs finite: substitute a harmless pair geometry
+    safe_p = lambda p, q: jnp.where(pm[:, None], p, q)
+    pa = safe_p(ip[i], jnp.array([0.0, 0.0]))
+    pb = safe_p(ip[j], jnp.array([1.0, 0.0]))
+    A = safe_p(lw[i], jnp.array([0.0, 0.0, 1.0]))
+    B = safe_p(lw[j], jnp.array([1.0, 0.0, 1.0]))
+    if yaw is None:
+        R_cw = similarity_init(ip, lw, m, focal_px, cx, cy, roll, pitch)[0]
+        yaw = R_wc_to_attitude(R_cw.T)[2]
+    args = (focal_px, cx, cy, roll, pitch, variant, yaw)
+    r = pair_ranging(A, B, pa, pb, focal_px, cx, cy, roll, pitch, variant, yaw)
+    EF, Ex, Ey, zE, h = r.EF, r.E[:, 0], r.E[:, 1], r.E[:, 2], r.h
+    if isinstance(weights, str):
+        if weights != "propagated":
+            raise ValueError(f"paper_pipeline: weights must be None, 'propagated' or an array, got {weights!r}")
+        jac = jax.vmap(jax.jacfwd(_pair_quantities, argnums=(0, 1)), in_axes=(0, 0, 0, 0) + (None,) * 7)
+        Ja, Jb = jac(pa, pb, A, B, *args)  # (P, 4, 2) each
+        var = (jnp.sum(Ja**2, -1) + jnp.sum(Jb**2, -1)) * pixel_sigma**2  # (P, 4)
+        sd = jnp.sqrt(var)
+        w = eq19_weights(sd[:, 0], sd[:, 1:3])
+        wz = 1.0 / jnp.maximum(var[:, 3], 1e-300)
+    elif weights is None:
+        w = jnp.ones(i.shape[0])
+        wz = w
+    else:
+        w = jnp.asarray(weights, jnp.float64)
+        wz = w**2
+    w = jnp.where(pm, w, 0.0)
+    wz = jnp.where(pm, wz, 0.0)
+    z = jnp.sum(wz * (zE - h)) / jnp.maximum(jnp.sum(wz), 1e-300)
+    rho = jnp.sqrt(jnp.clip(EF**2 - (zE - z) ** 2, 0.0))
+    anchors = jnp.stack([Ex, Ey], -1)
+    tri = trilaterate_refine if refine else trilaterate_linear
+    res = tri(anchors, rho, pm, w)
+    pos = jnp.concatenate([res.position, z[None]])
+    status = jnp.where((res.status == 0) & ~jnp.all(jnp.isfinite(pos)), 4, res.status).astype(jnp.int32)
+    nan = jnp.nan
+    out = PaperResult(
+        position_m=pos,
+        status=status,
+        ranges_m=jnp.where(pm, EF, nan),
+        anchors_m=jnp.where(pm[:, None], jnp.stack([Ex, Ey, zE], -1), nan),
+    )
+    return out, PaperDetails(h, rho, w, pm, res.cond)
+
+
+def paper_pipeline(
+    image_points,
+    led_world,
+    mask,
+    focal_px,
+    roll,
+    pitch,
+    cx,
+    cy,
+    weights=None,
+    pixel_sigma=1.0,
+    variant="paper",
+    refine=False,
+    yaw=None,
+) -> PaperResult:
+    """The paper's pipeline for one frame -> (position_m (3,), status, ranges_m (P,), anchors_m (P, 3)).
+
+    image_points (N, 2) px, led_world (N, 3) m, mask (N,) bool, focal_px (known), gyroscope roll
+    and pitch (rad, convention of occjax.camera), principal point cx, cy (px). ``variant``:
+    "paper" (eq. 6-15 as printed), "derived" or "rectified" (see :mod:`occjax.ranging`).
+    Needs >= 3 LEDs (>= 3 non-collinear anchors); status from occjax.trilateration.STATUS.
+    """
+    return paper_pipeline_details(
+        image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights, pixel_sigma, variant, refine, yaw
+    )[0]
+
+
+@functools.lru_cache(maxsize=32)
+def _batched(weights, variant, refine):
+    f = lambda a, b, c, d, e, g, h, k, s: paper_pipeline(a, b, c, d, e, g, h, k, weights, s, variant, refine)
+    return jax.jit(jax.vmap(f))
+
+
+def paper_pipeline_batch(
+    image_points,
+    led_world,
+    mask,
+    focal_px,
+    roll,
+    pitch,
+    cx,
+    cy,
+    weights=None,
+    pixel_sigma=1.0,
+    variant="paper",
+    refine=False,
+) -> PaperResult:
+    """jit(vmap) of :func:`paper_pipeline` over a leading B; every argument (B, ...) or scalar.
+
+    ``weights`` here is None or "propagated" (static)."""
+    ip = jnp.asarray(image_points, jnp.float64)
+    B, N = ip.shape[:2]
+    bc = lambda x, s: jnp.broadcast_to(jnp.asarray(x, jnp.float64), (B,) + s)
+    m = jnp.ones((B, N), bool) if mask is None else jnp.broadcast_to(jnp.asarray(mask, bool), (B, N))
+    return _batched(weights, variant, bool(refine))(
+        ip,
+        bc(led_world, (N, 3)),
+        m,
+        bc(focal_px, ()),
+        bc(roll, ()),
+        bc(pitch, ()),
+        bc(cx, ()),
+        bc(cy, ()),
+        bc(pixel_sigma, ()),
+    )

@@ -1,0 +1,421 @@
+"""Joint pose + focal-length solver: reprojection of LED centres, gyroscope priors, focal prior.
+
+Model (conventions of :mod:`occjax.camera`): ``R_cw = exp([delta]) R0`` (local increment on the
+init rotation R0, NaN-safe at 0), camera centre ``C`` (world m), ``f = f_ref exp(phi)`` (fx = fy),
+optional principal-point offsets ``(cx, cy) = (cx0, cy0) + f_ref (pu, pv)``. Whitened residuals:
+
+- reprojection ``(project(L_i) - u_i) / pixel_sigma`` for each valid LED (optional robust loss,
+  Huber or Cauchy per point, scale in pixels),
+- gyroscope ``wrap(roll - roll_imu) / imu_sigma`` and the same for pitch (yaw is free),
+- focal prior ``(f - mean) / sigma``.
+
+Solved by optimistix Levenberg-Marquardt (``throw=False``; a status per frame), batched with
+``jit(vmap)`` over frames with padded LEDs (``mask``). Covariance is the Laplace approximation
+``(J^T J)^-1`` of the whitened residuals at the solution, reported in physical parameters
+``[delta (3) rad, position (3) m, focal px, (cx px, cy px)]``. Gradients through the solve use
+optimistix's implicit adjoint; the init is stop-gradiented.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from occjax.camera import R_wc_to_attitude, so3_exp, so3_log
+from occjax.pose_init import homography_init, similarity_init
+
+STATUS = {
+    0: "ok",
+    1: "not_converged",
+    2: "too_few_leds",
+    3: "nonfinite",
+    4: "ill_conditioned",
+    5: "behind_camera",
+}
+MAX_COND = 1e14
+DEFAULT_FOCAL_PX = 1000.0
+
+
+class SolveConfig(NamedTuple):
+    """Static solver options (hashable; one compilation per distinct config)."""
+
+    estimate_focal: bool = True
+    estimate_pp: bool = False
+    robust: str | None = None  # None | "huber" | "cauchy"
+    robust_scale_px: float = 2.0
+    max_steps: int = 100
+    rtol: float = 1e-10
+    atol: float = 1e-10
+
+    @property
+    def n_params(self):
+        return 6 + int(self.estimate_focal) + 2 * int(self.estimate_pp)
+
+
+class FrameData(NamedTuple):
+    """Dynamic inputs of one frame (leading batch dims under vmap)."""
+
+    image_points: jnp.ndarray  # (N, 2) px
+    led_world: jnp.ndarray  # (N, 3) m
+    mask: jnp.ndarray  # (N,) bool
+    focal_px: jnp.ndarray  # () known focal, or initial guess when estimated
+    focal_prior: jnp.ndarray  # (2,) mean px, 1/sigma (0: no prior)
+    imu_rp: jnp.ndarray  # (2,) roll, pitch rad
+    imu_w: jnp.ndarray  # () 1/imu_sigma (0: no IMU)
+    pixel_sigma: jnp.ndarray  # () px
+    cx: jnp.ndarray  # () px
+    cy: jnp.ndarray  # () px
+    use_h_focal: jnp.ndarray  # () bool: take the focal init from the homography when valid
+
+
+class FrameSolution(eqx.Module):
+    """Per-frame result (leading batch dim B in :func:`solve_batch`)."""
+
+    position_m: jnp.ndarray  # (3,) camera centre, world m
+    rvec: jnp.ndarray  # (3,) world->camera (OpenCV)
+    tvec: jnp.ndarray  # (3,) world->camera (OpenCV), m
+    focal_px: jnp.ndarray  # ()
+    cx: jnp.ndarray  # ()
+    cy: jnp.ndarray  # ()
+    cov: jnp.ndarray  # (k, k) [delta rad (3), position m (3), focal px, (cx, cy) px]
+    sigma_position_m: jnp.ndarray  # (3,)
+    sigma_focal_px: jnp.ndarray  # () (0 when focal is known)
+    status: jnp.ndarray  # int32, key of STATUS
+    n_iter: jnp.ndarray  # int32 LM steps
+    rms_px: jnp.ndarray  # () RMS reprojection error over valid LEDs
+    cond: jnp.ndarray  # () condition number of J^T J (column-scaled)
+
+    @property
+    def status_str(self):
+        codes = np.asarray(self.status)
+        if codes.ndim == 0:
+            return STATUS.get(int(codes), f"unknown_{int(codes)}")
+        return [STATUS.get(int(c), f"unknown_{int(c)}") for c in codes.ravel()]
+
+
+# ---------------------------------------------------------------- model
+
+
+def _unpack(p, args, config):
+    data, R0, f_ref = args
+    R = so3_exp(p[:3]) @ R0
+    C = p[3:6]
+    k = 6
+    if config.estimate_focal:
+        f = f_ref * jnp.exp(p[k])
+        k += 1
+    else:
+        f = data.focal_px
+    cx, cy = data.cx, data.cy
+    if config.estimate_pp:
+        cx, cy = cx + f_ref * p[k], cy + f_ref * p[k + 1]
+    return R, C, f, cx, cy
+
+
+def _project(R, C, f, cx, cy, led_world, mask):
+    Xc = (led_world - C) @ R.T
+    z = jnp.where(mask, Xc[:, 2], 1.0)
+    z = jnp.where(jnp.abs(z) < 1e-9, 1e-9, z)
+    uv = f * Xc[:, :2] / z[:, None] + jnp.stack([cx, cy])
+    return uv, Xc[:, 2]
+
+
+def _wrap(a):
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def _robust_scale(e, config, pixel_sigma):
+    """Per-point factor sqrt(rho(s) / s), s = |e|^2 (whitened), so sum(scaled^2) = sum rho."""
+    if config.robust is None:
+        return jnp.ones(e.shape[0])
+    k = config.robust_scale_px / pixel_sigma
+    s = jnp.sum(e * e, -1)
+    ss = jnp.where(s > 1e-12, s, 1.0)
+    if config.robust == "huber":
+        rho = jnp.where(ss <= k * k, ss, 2.0 * k * jnp.sqrt(ss) - k * k)
+    elif config.robust == "cauchy":
+        rho = k * k * jnp.log1p(ss / (k * k))
+    else:
+        raise ValueError(f"solve: robust must be None, 'huber' or 'cauchy', got {config.robust!r}")
+    return jnp.where(s > 1e-12, jnp.sqrt(rho / ss), 1.0)
+
+
+def residuals(p, args, config):
+    """Whitened residual vector (2N + 3,) for parameters ``p`` (k,)."""
+    data = args[0]
+    R, C, f, cx, cy = _unpack(p, args, config)
+    uv, _ = _project(R, C, f, cx, cy, data.led_world, data.mask)
+    e = (uv - data.image_points) / data.pixel_sigma
+    e = e * _robust_scale(e, config, data.pixel_sigma)[:, None]
+    e = jnp.where(data.mask[:, None], e, 0.0)
+    roll, pitch, _ = R_wc_to_attitude(R.T)
+    imu = data.imu_w * _wrap(jnp.stack([roll, pitch]) - data.imu_rp)
+    fp = (f - data.focal_prior[0]) * data.focal_prior[1]
+    return jnp.concatenate([e.ravel(), imu, fp[None]])
+
+
+# ---------------------------------------------------------------- init
+
+
+def initial_guess(data, config):
+    """Closed-form init: homography (>= 4 LEDs) or tilt-compensated similarity, lower cost wins.
+
+    Returns (R0 (3, 3), C0 (3,), f0 ()).
+    """
+    d = jax.tree_util.tree_map(jax.lax.stop_gradient, data)
+    roll = jnp.where(d.imu_w > 0, d.imu_rp[0], 0.0)
+    pitch = jnp.where(d.imu_w > 0, d.imu_rp[1], 0.0)
+    Rh, Ch, fh, okh = homography_init(
+        d.image_points, d.led_world, d.mask, d.focal_px, d.cx, d.cy, config.estimate_focal
+    )
+    fh = jnp.where(d.use_h_focal, fh, d.focal_px)
+    Rs, Cs, fs, oks = similarity_init(d.image_points, d.led_world, d.mask, d.focal_px, d.cx, d.cy, roll, pitch)
+
+    def cost(R, C, f):
+        uv, z = _project(R, C, f, d.cx, d.cy, d.led_world, d.mask)
+        e = jnp.where(d.mask[:, None], uv - d.image_points, 0.0)
+        c = jnp.sum(e * e) + 1e12 * jnp.sum(d.mask & (z <= 0))
+        return jnp.where(jnp.isfinite(c), c, jnp.inf)
+
+    ch = jnp.where(okh, cost(Rh, Ch, fh), jnp.inf)
+    cs = jnp.where(oks, cost(Rs, Cs, fs), jnp.inf)
+    use_h = ch < cs
+    R0 = jnp.where(use_h, Rh, Rs)
+    C0 = jnp.where(use_h, Ch, Cs)
+    f0 = jnp.where(use_h, fh, fs)
+    R0 = jnp.where(jnp.all(jnp.isfinite(R0)), R0, jnp.eye(3))
+    C0 = jnp.where(jnp.all(jnp.isfinite(C0)), C0, 0.0)
+    return R0, C0, f0
+
+
+# ---------------------------------------------------------------- solve
+
+
+def _solve_one(data, config, R0=None, C0=None, f0=None):
+    if R0 is None:
+        R0, C0, f0 = initial_guess(data, config)
+    f_ref = f0 if config.estimate_focal else data.focal_px
+    args = (data, R0, f_ref)
+    p0 = jnp.concatenate([jnp.zeros(3), C0, jnp.zeros(config.n_params - 6)])
+    fn = lambda p, a: residuals(p, a, config)
+    solver = optx.LevenbergMarquardt(rtol=config.rtol, atol=config.atol)
+    sol = optx.least_squares(fn, solver, p0, args=args, max_steps=config.max_steps, throw=False)
+    p = sol.value
+    R, C, f, cx, cy = _unpack(p, args, config)
+    # Laplace covariance in p, then physical units
+    J = jax.jacfwd(fn)(p, args)
+    JTJ = J.T @ J
+    dsc = jnp.sqrt(jnp.clip(jnp.diag(JTJ), 1e-300))
+    Jn = JTJ / dsc[:, None] / dsc[None, :]
+    ev = jnp.linalg.eigvalsh(Jn)
+    cond = ev[-1] / jnp.maximum(ev[0], ev[-1] * 1e-300)
+    cov_p = jnp.linalg.pinv(Jn, hermitian=True, rtol=1e-15) / dsc[:, None] / dsc[None, :]
+    scale = jnp.ones(config.n_params)
+    if config.estimate_focal:
+        scale = scale.at[6].set(f)
+    if config.estimate_pp:
+        k = 6 + int(config.estimate_focal)
+        scale = scale.at[k : k + 2].set(f_ref)
+    cov = cov_p * scale[:, None] * scale[None, :]
+    sig = jnp.sqrt(jnp.clip(jnp.diag(cov), 0.0))
+    uv, z = _project(R, C, f, cx, cy, data.led_world, data.mask)
+    err = jnp.where(data.mask[:, None], uv - data.image_points, 0.0)
+    n_valid = jnp.sum(data.mask)
+    rms = jnp.sqrt(jnp.sum(err**2) / jnp.maximum(n_valid, 1))
+    n_obs = 2 * n_valid + 2 * (data.imu_w > 0) + (data.focal_prior[1] > 0)
+    finite = jnp.all(jnp.isfinite(p)) & jnp.isfinite(rms)
+    status = jnp.where(
+        (n_valid < 3) | (n_obs < config.n_params),
+        2,
+        jnp.where(
+            ~finite,
+            3,
+            jnp.where(
+                sol.result != optx.RESULTS.successful,
+                1,
+                jnp.where(jnp.any(data.mask & (z <= 0)), 5, jnp.where(~(cond < MAX_COND), 4, 0)),
+            ),
+        ),
+    ).astype(jnp.int32)
+    tvec = -R @ C
+    return FrameSolution(
+        position_m=C,
+        rvec=so3_log(R),
+        tvec=tvec,
+        focal_px=f,
+        cx=cx,
+        cy=cy,
+        cov=cov,
+        sigma_position_m=sig[3:6],
+        sigma_focal_px=sig[6] if config.estimate_focal else jnp.zeros(()),
+        status=status,
+        n_iter=jnp.asarray(sol.stats["num_steps"], jnp.int32),
+        rms_px=rms,
+        cond=cond,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _solve_frame_jit(data, config):
+    return _solve_one(data, config)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _solve_batch_jit(data, config):
+    return jax.vmap(lambda d: _solve_one(d, config))(data)
+
+
+def make_frame_data(
+    image_points,
+    led_world,
+    mask=None,
+    *,
+    focal_px=None,
+    focal_prior=None,
+    imu_rp=None,
+    imu_sigma_rad=np.deg2rad(1.0),
+    pixel_sigma=1.0,
+    cx=0.0,
+    cy=0.0,
+    focal_init_px=None,
+):
+    """Build :class:`FrameData` (any leading batch shape) and the static ``estimate_focal`` flag.
+
+    focal_px: known focal (fixes it) or None (estimated; init from ``focal_init_px``, the prior
+    mean, the homography, or :data:`DEFAULT_FOCAL_PX`).
+    """
+    ip = jnp.asarray(image_points, jnp.float64)
+    if ip.shape[-1] != 2:
+        raise ValueError(f"solve: image_points must be (..., N, 2) px, got shape {ip.shape}")
+    lw = jnp.asarray(led_world, jnp.float64)
+    if lw.shape[-1] != 3 or lw.shape[-2] != ip.shape[-2]:
+        raise ValueError(f"solve: led_world must be (..., N, 3) with N = {ip.shape[-2]}, got {lw.shape}")
+    batch = ip.shape[:-2]
+    lw = jnp.broadcast_to(lw, batch + lw.shape[-2:])
+    m = jnp.ones(ip.shape[:-1], bool) if mask is None else jnp.broadcast_to(jnp.asarray(mask, bool), ip.shape[:-1])
+    m = m & jnp.all(jnp.isfinite(ip), -1) & jnp.all(jnp.isfinite(lw), -1)
+    ip = jnp.where(m[..., None], ip, 0.0)
+    lw = jnp.where(m[..., None], lw, 0.0)
+    b = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float64), batch)
+    estimate = focal_px is None
+    if focal_prior is not None:
+        mean, sigma = focal_prior
+        prior = jnp.stack([b(mean), 1.0 / b(sigma)], -1)
+    else:
+        prior = jnp.zeros(batch + (2,))
+    if estimate:
+        guess = focal_init_px if focal_init_px is not None else (focal_prior[0] if focal_prior is not None else None)
+        f = b(DEFAULT_FOCAL_PX if guess is None else guess)
+        use_h = jnp.broadcast_to(guess is None, batch)
+    else:
+        f = b(focal_px)
+        use_h = jnp.zeros(batch, bool)
+    if imu_rp is not None:
+        rp = jnp.broadcast_to(jnp.asarray(imu_rp, jnp.float64), batch + (2,))
+        imu_w = 1.0 / b(imu_sigma_rad)
+    else:
+        rp, imu_w = jnp.zeros(batch + (2,)), b(0.0)
+    data = FrameData(ip, lw, m, f, prior, rp, imu_w, b(pixel_sigma), b(cx), b(cy), use_h)
+    return data, estimate
+
+
+def solve_frame(
+    image_points,
+    led_world,
+    mask=None,
+    *,
+    focal_px=None,
+    focal_prior=None,
+    imu_rp=None,
+    imu_sigma_rad=np.deg2rad(1.0),
+    pixel_sigma=1.0,
+    cx=0.0,
+    cy=0.0,
+    robust=None,
+    robust_scale_px=2.0,
+    estimate_pp=False,
+    focal_init_px=None,
+    max_steps=100,
+) -> FrameSolution:
+    """Solve one frame. image_points (N, 2) px, led_world (N, 3) m, mask (N,) bool.
+
+    focal_px: known focal (px) or None to estimate it; focal_prior: (mean, sigma) px or None;
+    imu_rp: gyroscope (roll, pitch) rad or None, with ``imu_sigma_rad``; pixel_sigma: px noise of
+    the LED centres (scales the covariance); robust: None | "huber" | "cauchy".
+    Differentiable (implicit adjoint) w.r.t. image_points, led_world, imu_rp, focal_px.
+    """
+    data, est = make_frame_data(
+        image_points,
+        led_world,
+        mask,
+        focal_px=focal_px,
+        focal_prior=focal_prior,
+        imu_rp=imu_rp,
+        imu_sigma_rad=imu_sigma_rad,
+        pixel_sigma=pixel_sigma,
+        cx=cx,
+        cy=cy,
+        focal_init_px=focal_init_px,
+    )
+    if data.image_points.ndim != 2:
+        raise ValueError("solve_frame: image_points must be (N, 2); use solve_batch for (B, N, 2)")
+    config = SolveConfig(est, estimate_pp, robust, float(robust_scale_px), int(max_steps))
+    return _solve_frame_jit(data, config)
+
+
+def solve_batch(
+    image_points,
+    led_world,
+    mask=None,
+    *,
+    focal_px=None,
+    focal_prior=None,
+    imu_rp=None,
+    imu_sigma_rad=np.deg2rad(1.0),
+    pixel_sigma=1.0,
+    cx=0.0,
+    cy=0.0,
+    robust=None,
+    robust_scale_px=2.0,
+    estimate_pp=False,
+    focal_init_px=None,
+    max_steps=100,
+) -> FrameSolution:
+    """``jit(vmap)`` of :func:`solve_frame` over frames: image_points (B, N, 2), led_world
+    (B, N, 3) or (N, 3), mask (B, N); scalars or (B,) arrays for focal_px, cx, cy, pixel_sigma;
+    imu_rp (B, 2). Pad missing LEDs with mask False. Returns a FrameSolution with leading B."""
+    data, est = make_frame_data(
+        image_points,
+        led_world,
+        mask,
+        focal_px=focal_px,
+        focal_prior=focal_prior,
+        imu_rp=imu_rp,
+        imu_sigma_rad=imu_sigma_rad,
+        pixel_sigma=pixel_sigma,
+        cx=cx,
+        cy=cy,
+        focal_init_px=focal_init_px,
+    )
+    if data.image_points.ndim != 3:
+        raise ValueError(f"solve_batch: image_points must be (B, N, 2), got {data.image_points.shape}")
+    config = SolveConfig(est, estimate_pp, robust, float(robust_scale_px), int(max_steps))
+    return _solve_batch_jit(data, config)
+
+
+def solve_from(data: FrameData, config: SolveConfig, R0, C0, f0) -> FrameSolution:
+    """Solve one frame from a given start (R0 world->camera, C0 m, f0 px); for basin studies."""
+    return _solve_one(data, config, R0, C0, f0)
+
+
+def paper_pipeline(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights=None, **kw):
+    """The paper's pipeline; see :func:`occjax.paper_pipeline.paper_pipeline`."""
+    from occjax.paper_pipeline import paper_pipeline as _pp
+
+    return _pp(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights=weights, **kw)
