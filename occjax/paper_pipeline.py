@@ -52,7 +52,7 @@ def _pair_quantities(pa, pb, A, B, f, cx, cy, roll, pitch, variant, yaw):
     return jnp.stack([r.EF, r.E[0], r.E[1], r.h])
 
 
-def paper_pipeline_details(
+def _details_impl(
     image_points,
     led_world,
     mask,
@@ -123,6 +123,63 @@ def paper_pipeline_details(
     return out, PaperDetails(h, rho, w, pm, res.cond)
 
 
+@functools.lru_cache(maxsize=64)
+def _jitted(weights_key, variant, refine, yaw_given):
+    def f(ip, lw, m, foc, roll, pitch, cx, cy, warr, ps, yaw):
+        w = warr if weights_key == "array" else weights_key
+        return _details_impl(ip, lw, m, foc, roll, pitch, cx, cy, w, ps, variant, refine, yaw if yaw_given else None)
+
+    return jax.jit(f)
+
+
+def paper_pipeline_details(
+    image_points,
+    led_world,
+    mask,
+    focal_px,
+    roll,
+    pitch,
+    cx,
+    cy,
+    weights=None,
+    pixel_sigma=1.0,
+    variant="paper",
+    refine=False,
+    yaw=None,
+):
+    """Full pipeline for one frame (jitted); returns (PaperResult, PaperDetails).
+
+    yaw: heading (rad) for the sensor normal of eq. (7)-(11); None estimates it in closed form from
+    the tilt-rectified image (:func:`occjax.pose_init.similarity_init`)."""
+    if weights is None or isinstance(weights, str):
+        if weights not in (None, "propagated"):
+            raise ValueError(f"paper_pipeline: weights must be None, 'propagated' or an array, got {weights!r}")
+        key, warr = weights, jnp.zeros(())
+    else:
+        key, warr = "array", jnp.asarray(weights, jnp.float64)
+    if variant not in ("paper", "derived", "rectified"):
+        raise ValueError(f"paper_pipeline: variant must be 'paper', 'derived' or 'rectified', got {variant!r}")
+    ip = jnp.asarray(image_points, jnp.float64)
+    if ip.ndim != 2 or ip.shape[1] != 2:
+        raise ValueError(f"paper_pipeline: image_points must be (N, 2) px, got shape {ip.shape}")
+    m = jnp.ones(ip.shape[0], bool) if mask is None else jnp.asarray(mask, bool)
+    a = lambda x: jnp.asarray(x, jnp.float64)
+    fn = _jitted(key, variant, bool(refine), yaw is not None)
+    return fn(
+        ip,
+        a(led_world),
+        m,
+        a(focal_px),
+        a(roll),
+        a(pitch),
+        a(cx),
+        a(cy),
+        warr,
+        a(pixel_sigma),
+        a(0.0 if yaw is None else yaw),
+    )
+
+
 def paper_pipeline(
     image_points,
     led_world,
@@ -152,7 +209,7 @@ def paper_pipeline(
 
 @functools.lru_cache(maxsize=32)
 def _batched(weights, variant, refine):
-    f = lambda a, b, c, d, e, g, h, k, s: paper_pipeline(a, b, c, d, e, g, h, k, weights, s, variant, refine)
+    f = lambda a, b, c, d, e, g, h, k, s: _details_impl(a, b, c, d, e, g, h, k, weights, s, variant, refine)[0]
     return jax.jit(jax.vmap(f))
 
 

@@ -65,7 +65,7 @@ def linear_system(anchors, ranges, mask=None, weights=None):
 def _lstsq(A, b):
     """(A^T A)^-1 A^T b (eq. 18) via SVD with rank guard; returns x, cond."""
     U, s, Vt = jnp.linalg.svd(A, full_matrices=False)
-    cond = s[0] / jnp.where(s[-1] > 0, s[-1], jnp.finfo(A.dtype).tiny)
+    cond = jnp.where(s[-1] > 0, s[0] / jnp.where(s[-1] > 0, s[-1], 1.0), jnp.inf)
     sinv = jnp.where(s > s[0] * 1e-14, 1.0 / jnp.where(s > 0, s, 1.0), 0.0)
     return Vt.T @ (sinv * (U.T @ b)), cond
 
