@@ -1,0 +1,311 @@
+"""OCC receiver: rolling-shutter frames -> LED regions -> symbols -> tracks -> LED IDs.
+
+Pipeline per frame (:func:`decode_frame`): detect band-stacks on a downscaled copy
+(:mod:`.regions`), fit the LED outline to the rows' left/right edges for a band-proof sub-pixel
+centre (:mod:`.centre`), measure the band frequency by a least-squares spectrum along the readout
+axis (:mod:`.frequency`), decide f0/f1/unknown and detect symbol boundaries (:mod:`.symbols`).
+Across frames (:func:`decode_recording`): track regions (:mod:`.tracking`), assemble symbol
+streams robust to the transmitter's clock offset and decode IDs (:mod:`.stream`, via
+:func:`occjax.protocol.decode_stream`), or match tones (:mod:`.tone`). :mod:`.rowtime` estimates
+the camera's line time from an LED of known frequency.
+
+The decoder reads only pixels and recording metadata (row_time_s, readout_axis, exposure,
+frequencies, LED map ids), never simulator truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import warnings
+
+import numpy as np
+
+from .frame import FrameParams, decode_frame, decode_frame_p
+from .rowtime import RowTimeEstimate, estimate_row_time, row_time_from_lines
+from .stream import decode_track
+from .tone import nearest_tone, tone_track
+from .tracking import Tracker
+
+__all__ = [
+    "DecodeResult",
+    "DecodeWarning",
+    "FrameParams",
+    "RowTimeEstimate",
+    "decode_frame",
+    "decode_recording",
+    "estimate_row_time",
+]
+
+
+class DecodeWarning(UserWarning):
+    """Something in the recording does not match what the decoder sees (row time, frequencies...)."""
+
+
+@dataclasses.dataclass
+class DecodeResult:
+    """frames: [{index, leds: [{track, id, center_px, radius_px, freq_hz, symbol, confidence, boundary, ...}]}];
+    tracks: [{track, id, freq_hz, frames, status, confidence, ...}]; warnings: [str];
+    skipped: [{index, name, reason}]; info: what the decoder used (row time and its source...)."""
+
+    frames: list
+    tracks: list
+    warnings: list
+    skipped: list
+    info: dict
+
+    def to_dict(self) -> dict:
+        return {
+            "frames": self.frames,
+            "tracks": self.tracks,
+            "warnings": self.warnings,
+            "skipped": self.skipped,
+            "info": self.info,
+        }
+
+    def to_json(self, **kw) -> str:
+        return json.dumps(_jsonable(self.to_dict()), **kw)
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.generic):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+def _warn(msgs, text):
+    msgs.append(text)
+    warnings.warn(text, DecodeWarning, stacklevel=3)
+
+
+def decode_recording(
+    rec,
+    *,
+    row_time_s: float | None = None,
+    max_frames: int | None = None,
+    min_led_px: float = 20.0,
+    tone_tolerance: float = 0.05,
+    eps_max: float = 0.015,
+    **frame_kw,
+) -> DecodeResult:
+    """Decode a recording (``occjax.io.Recording``, or anything with the same attributes).
+
+    row_time_s overrides the recording's; if neither is known it is estimated from the bands
+    (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
+    """
+    msgs: list[str] = []
+    scheme = rec.scheme
+    ids = [int(led["id"]) for led in rec.leds]
+    if scheme == "2fsook":
+        code = rec.line_code
+        freqs = (code.f0_hz, code.f1_hz)
+        rate = code.symbol_rate_hz
+    else:
+        code = None
+        tones = {int(led["id"]): float(led["tone_hz"]) for led in rec.leds}
+        freqs = tuple(sorted(set(tones.values())))
+        rate = None
+    fps = rec.fps
+    info = {"scheme": scheme, "readout_axis": rec.readout_axis}
+    tr = row_time_s if row_time_s is not None else rec.row_time_s
+    info["row_time_source"] = "argument" if row_time_s is not None else ("recording" if tr is not None else "estimated")
+    frames_iter = rec.iter_frames()
+    buffered = []
+    if tr is None:
+        tr, buffered = _estimate_row_time(rec, frames_iter, freqs, min_led_px, msgs)
+    info["row_time_s"] = tr
+    if fps is None:
+        fps = rate if rate else 1.0
+        info["fps_source"] = "assumed equal to the symbol rate" if rate else "unknown (1 fps assumed)"
+    info["fps"] = fps
+    if rec.exposure_s:
+        for f in freqs:
+            g = abs(np.sinc(f * rec.exposure_s))
+            if g < 0.15:
+                _warn(
+                    msgs,
+                    f"exposure_s={rec.exposure_s:g} s integrates over {f * rec.exposure_s:.2f} periods of {f:g} Hz: "
+                    f"its bands keep only {g:.0%} contrast and may not be decodable",
+                )
+        if 1.0 / (2 * max(freqs)) < tr:
+            _warn(
+                msgs,
+                f"{max(freqs):g} Hz is above the line Nyquist limit 1/(2 row_time_s) = "
+                f"{1 / (2 * tr):.0f} Hz: bands alias",
+            )
+    params = FrameParams(
+        row_time_s=tr,
+        freqs_hz=freqs,
+        scheme=scheme,
+        readout_axis=rec.readout_axis,
+        exposure_s=rec.exposure_s,
+        min_led_px=min_led_px,
+        **frame_kw,
+    )
+
+    tracker = Tracker()
+    frames, skipped = [], []
+    n_bright_rejected = 0
+    n_done = 0
+
+    def frame_source():
+        yield from buffered
+        yield from frames_iter
+
+    for i, img in frame_source():
+        if max_frames is not None and n_done >= max_frames:
+            break
+        n_done += 1
+        if isinstance(img, Exception):
+            name = getattr(img, "name", rec.frame_names()[i] if i < rec.n_frames else str(i))
+            skipped.append({"index": i, "name": name, "reason": str(img)})
+            _warn(msgs, f"frame {i} ({name}) skipped: {img}")
+            continue
+        leds, rej = decode_frame_p(img, params, return_rejected=True)
+        n_bright_rejected += sum(
+            1
+            for r in rej
+            if r["reason"].startswith("no band") or r["reason"] == "too small" or r["reason"].startswith("too small")
+        )
+        tids = tracker.update(i, [d["center_px"] for d in leds], [d["radius_px"] for d in leds])
+        for d, t in zip(leds, tids, strict=True):
+            d["track"] = int(t)
+            d["id"] = None
+            if scheme == "tone":
+                d["symbol"] = None
+                d["tone_id"] = nearest_tone(d["freq_hz"], tones, tone_tolerance)[0]
+                d["confidence"] = None
+        frames.append({"index": i, "leds": leds})
+
+    tracks = _decode_tracks(
+        frames, scheme, code, ids, tr, fps, eps_max, tones if scheme == "tone" else None, tone_tolerance
+    )
+    by_track = {t["track"]: t for t in tracks}
+    for fr in frames:
+        for d in fr["leds"]:
+            t = by_track[d["track"]]
+            d["id"] = t["id"]
+            if scheme == "tone":
+                d["confidence"] = t["confidence"]
+    _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_done - len(skipped))
+    info["frames_decoded"] = len(frames)
+    info["frames_skipped"] = len(skipped)
+    return DecodeResult(frames, tracks, msgs, skipped, info)
+
+
+def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tolerance):
+    obs: dict[int, dict] = {}
+    for fr in frames:
+        i = fr["index"]
+        for d in fr["leds"]:
+            o = obs.setdefault(d["track"], {"t": [], "s": [], "f": [], "n": 0, "f_sym": {0: [], 1: []}})
+            o["n"] += 1
+            o["f"].append(d["freq_hz"])
+            if scheme != "2fsook":
+                continue
+            t_frame = i / fps
+            if d.get("boundary"):
+                sp = d["split"]
+                o["t"] += [
+                    t_frame + 0.5 * (sp["first_line"] + sp["line"]) * tr,
+                    t_frame + 0.5 * (sp["line"] + sp["last_line"]) * tr,
+                ]
+                o["s"] += [sp["before"], sp["after"]]
+            elif d.get("symbol") is not None:
+                o["t"].append(t_frame + d["sample_line"] * tr)
+                o["s"].append(d["symbol"])
+                o["f_sym"][d["symbol"]].append(d["freq_hz"])
+    tracks = []
+    for k in sorted(obs):
+        o = obs[k]
+        entry = {"track": k, "frames": o["n"], "freq_hz": float(np.median(o["f"]))}
+        if scheme == "2fsook":
+            r = decode_track(o["t"], o["s"], code, candidate_ids=ids, eps_max=eps_max, rate_hz=code.symbol_rate_hz)
+            entry.update(
+                id=r.led_id,
+                status=r.status,
+                confidence=r.confidence,
+                best_id=r.best_id,
+                symbols_known=r.known,
+                mismatches=r.mismatches,
+                clock_offset=r.clock_offset,
+                alternatives=[list(a) for a in r.alternatives],
+                stream="".join("?" if v < 0 else str(int(v)) for v in r.stream),
+                freq0_hz=float(np.median(o["f_sym"][0])) if o["f_sym"][0] else None,
+                freq1_hz=float(np.median(o["f_sym"][1])) if o["f_sym"][1] else None,
+            )
+        else:
+            r = tone_track(o["f"], tones, tolerance=tone_tolerance)
+            entry.update(
+                id=r.led_id,
+                status=r.status,
+                confidence=r.confidence,
+                best_id=r.best_id,
+                freq_hz=r.freq_hz,
+                sigma_hz=r.sigma_hz,
+                alternatives=[list(a) for a in r.alternatives],
+            )
+        tracks.append(entry)
+    return tracks
+
+
+def _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_frames):
+    f = np.array([d["freq_hz"] for fr in frames for d in fr["leds"]])
+    fs = np.asarray(freqs)
+    if f.size == 0:
+        if n_bright_rejected >= max(1, n_frames // 2):
+            _warn(
+                msgs,
+                f"bright regions were found but none showed bands at the expected frequencies {list(freqs)} Hz "
+                f"with row_time_s={tr:g} s: check row_time_s, readout_axis and the frequencies",
+            )
+        return
+    rel = np.abs(f[:, None] / fs[None, :] - 1).min(axis=1)
+    off = rel > 0.15
+    if off.mean() > 0.3:
+        nus = f * tr
+        t_fit, frac = row_time_from_lines(nus, fs)
+        _warn(
+            msgs,
+            f"{off.mean():.0%} of LED regions show band frequencies (median {np.median(f[off]):.0f} Hz) "
+            f"more than 15% from the expected {list(freqs)} Hz with row_time_s={tr:g} s: row_time_s or the "
+            f"frequencies are probably wrong (the bands fit row_time_s ~ {t_fit:.4g} s)",
+        )
+
+
+def _estimate_row_time(rec, frames_iter, freqs, min_led_px, msgs):
+    """Row time from the bands of the first frames when the recording does not give it."""
+    from .frame import measure_regions
+    from .frequency import frequency_grid, pad_batch, peak_frequency
+    from .regions import orient, to_gray_float
+
+    buffered, nus = [], []
+    t_min, t_max = 2e-6, 2e-4
+    for i, img in frames_iter:
+        buffered.append((i, img))
+        if isinstance(img, Exception):
+            continue
+        gray = orient(to_gray_float(img), rec.readout_axis)
+        items, _, _ = measure_regions(gray, min(1 / (2 * min(freqs) * t_min), gray.shape[0] / 8), min_led_px)
+        if items:
+            T, Y, W = pad_batch(items)
+            nu, rss, rss0, amp, _ = peak_frequency(T, Y, W, frequency_grid(min(freqs) * t_min, 0.5, T.shape[1], 2.0))
+            nus += list(nu[amp > 0.05])
+        if len(buffered) >= 10:
+            break
+    if not nus:
+        raise ValueError(f"{rec.path}: row_time_s unknown and no banded LED found in the first frames to estimate it")
+    t, frac = row_time_from_lines(nus, freqs, (t_min, t_max))
+    _warn(
+        msgs,
+        f"row_time_s not given: estimated {t:.4g} s from the bands of {len(nus)} regions "
+        f"({frac:.0%} consistent with {list(freqs)} Hz)",
+    )
+    return t, buffered

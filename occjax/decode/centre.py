@@ -1,0 +1,172 @@
+"""Sub-pixel LED centre that the rolling-shutter bands cannot move.
+
+Why the paper's centre is off by 1-6 px: it takes the centre of the thresholded contour, whose
+top and bottom ends fall wherever the first and last bright band happen to be. Here only the
+*left and right* edges of each bright row are used: every pixel of a row is exposed at the same
+time, so within one row the disc is uniformly bright and its two edges sit on the disc outline
+whatever the band phase. Each row's edges are found at half of that row's own level (sub-pixel,
+linear interpolation), rows too dark to measure are skipped, and a circle (or, where it fits
+clearly better, an ellipse) is fitted to the edge points, trimming points pulled inside by an
+occluder. The fit's curvature fixes the centre along the readout axis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class Outline:
+    """Fitted outline in crop pixels. conic: (6,) A, B, C, D, E, F of A x^2 + B xy + C y^2 + D x + E y + F = 0."""
+
+    cx: float
+    cy: float
+    a: float  # semi-major (px)
+    b: float  # semi-minor (px)
+    angle_rad: float
+    rms_px: float
+    n_points: int
+    kind: str  # "circle" | "ellipse"
+    conic: np.ndarray
+
+    @property
+    def radius(self) -> float:
+        return math.sqrt(self.a * self.b)
+
+
+def row_edges(v: np.ndarray, bg: float, lit_fraction: float = 0.35):
+    """Sub-pixel left/right half-level crossings of every measurable row of a crop.
+
+    v: (h, w) float crop (pixels outside the region already set to ``bg``).
+    Returns x (2M,), y (2M,), weight (2M,), plateau (float: level of the brightest rows over bg).
+    """
+    h, w = v.shape
+    sm = cv2.blur(v, (3, 1)) if w >= 3 else v
+    rowmax = sm.max(axis=1)
+    amp = float(np.percentile(rowmax, 90)) - bg
+    if not amp > 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), 0.0
+    level = rowmax - bg
+    lit = level > lit_fraction * amp
+    thr = bg + 0.5 * level
+    above = (v > thr[:, None]) & lit[:, None]
+    has = above.any(axis=1)
+    left = np.argmax(above, axis=1)
+    right = w - 1 - np.argmax(above[:, ::-1], axis=1)
+    ok = has & (left > 0) & (right < w - 1) & (right - left >= 1)
+    rows = np.nonzero(ok)[0]
+    if rows.size == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0), amp
+    L, R, t = left[rows], right[rows], thr[rows]
+    a0, a1 = v[rows, L - 1], v[rows, L]
+    b0, b1 = v[rows, R], v[rows, R + 1]
+    xl = (L - 1) + np.clip((t - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
+    xr = R + np.clip((b0 - t) / np.maximum(b0 - b1, 1e-12), 0.0, 1.0)
+    y = rows.astype(np.float64)
+    wt = np.clip(level[rows] / amp, 0.0, 1.0)
+    return np.concatenate([xl, xr]), np.concatenate([y, y]), np.concatenate([wt, wt]), amp
+
+
+def _circle_lsq(x, y, w):
+    """Weighted algebraic (Kasa) circle then 3 Gauss-Newton steps on geometric distance."""
+    A = np.stack([x, y, np.ones_like(x)], axis=1) * w[:, None]
+    b = (x * x + y * y) * w
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    cx, cy = sol[0] / 2, sol[1] / 2
+    r = math.sqrt(max(sol[2] + cx * cx + cy * cy, 1e-12))
+    p = np.array([cx, cy, r])
+    for _ in range(3):
+        dx, dy = x - p[0], y - p[1]
+        d = np.maximum(np.hypot(dx, dy), 1e-9)
+        res = d - p[2]
+        J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], axis=1)
+        step, *_ = np.linalg.lstsq(J * w[:, None], -res * w, rcond=None)
+        p = p + step
+        if np.abs(step).max() < 1e-4:
+            break
+    return p
+
+
+def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | None:
+    """Robust circle (or ellipse) through edge points (crop px). None if too few points."""
+    if x.size < min_points:
+        return None
+    keep = np.ones(x.size, bool)
+    p = None
+    for _ in range(n_trim + 1):
+        if keep.sum() < min_points:
+            break
+        p = _circle_lsq(x[keep], y[keep], w[keep])
+        res = np.hypot(x - p[0], y - p[1]) - p[2]
+        s = max(1.4826 * float(np.median(np.abs(res[keep]))), 0.15)
+        new = (res > -3.0 * s) & (res < 4.0 * s)  # occluders pull points inside: trim harder there
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    if p is None or not np.all(np.isfinite(p)) or p[2] <= 0:
+        return None
+    cx, cy, r = (float(v) for v in p)
+    res = np.hypot(x[keep] - cx, y[keep] - cy) - r
+    rms_c = float(np.sqrt(np.mean(res**2)))
+    conic = np.array([1.0, 0.0, 1.0, -2 * cx, -2 * cy, cx * cx + cy * cy - r * r])
+    out = Outline(cx, cy, r, r, 0.0, rms_c, int(keep.sum()), "circle", conic)
+    if keep.sum() >= 24:
+        pts = np.stack([x[keep], y[keep]], axis=1).astype(np.float32)
+        try:
+            (ex, ey), (d1, d2), ang = cv2.fitEllipseDirect(pts)
+        except cv2.error:
+            return out
+        a, b = max(d1, d2) / 2, min(d1, d2) / 2
+        if not (np.isfinite([ex, ey, a, b]).all() and b > 0):
+            return out
+        th = math.radians(ang) + (0.0 if d1 >= d2 else math.pi / 2)
+        c, s_ = math.cos(th), math.sin(th)
+        dx, dy = x[keep] - ex, y[keep] - ey
+        u, v_ = c * dx + s_ * dy, -s_ * dx + c * dy
+        rho = np.sqrt((u / a) ** 2 + (v_ / b) ** 2)
+        rms_e = float(np.sqrt(np.mean((np.hypot(dx, dy) * (1 - 1 / np.maximum(rho, 1e-9))) ** 2)))
+        near = math.hypot(ex - cx, ey - cy) < 0.3 * r and 0.7 * r < math.sqrt(a * b) < 1.3 * r
+        if b / a < 0.97 and rms_e < 0.8 * rms_c and near:
+            # conic of the rotated ellipse
+            A = (c / a) ** 2 + (s_ / b) ** 2
+            B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
+            C = (s_ / a) ** 2 + (c / b) ** 2
+            D = -2 * A * ex - B * ey
+            E = -B * ex - 2 * C * ey
+            F = A * ex * ex + B * ex * ey + C * ey * ey - 1
+            out = Outline(
+                float(ex),
+                float(ey),
+                float(a),
+                float(b),
+                th,
+                rms_e,
+                int(keep.sum()),
+                "ellipse",
+                np.array([A, B, C, D, E, F]),
+            )
+    return out
+
+
+def chord(outline: Outline, rows: np.ndarray, shrink_px: float = 0.0):
+    """Per-row interior [x_left, x_right] of the outline, shrunk by ``shrink_px``; NaN outside.
+
+    rows: (L,) crop row coordinates. Returns two (L,) arrays.
+    """
+    A, B, C, D, E, F = outline.conic
+    y = rows.astype(np.float64)
+    # A x^2 + (B y + D) x + (C y^2 + E y + F) = 0
+    bq = B * y + D
+    cq = C * y * y + E * y + F
+    disc = bq * bq - 4 * A * cq
+    sq = np.sqrt(np.where(disc > 0, disc, np.nan))
+    xl = (-bq - sq) / (2 * A) + shrink_px
+    xr = (-bq + sq) / (2 * A) - shrink_px
+    bad = ~(xr > xl)
+    xl[bad] = np.nan
+    xr[bad] = np.nan
+    return xl, xr

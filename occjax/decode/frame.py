@@ -1,0 +1,238 @@
+"""One frame: regions -> outline/centre -> band profile -> frequency, symbol, boundary.
+
+Per-region work is a handful of vectorised NumPy/OpenCV calls on the region's crop; the spectral
+stage (the heavy one) runs batched over all regions of the frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+
+from . import frequency, symbols
+from .centre import fit_outline, row_edges
+from .regions import detect_regions, orient, region_mask, to_gray_float
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameParams:
+    """What the decoder needs to know about the camera and the transmitters.
+
+    freqs_hz: (f0, f1) for ``scheme="2fsook"``; the tone set for ``scheme="tone"``.
+    """
+
+    row_time_s: float
+    freqs_hz: tuple[float, ...] = (2000.0, 4000.0)
+    scheme: str = "2fsook"
+    readout_axis: str = "rows"
+    exposure_s: float | None = None
+    min_led_px: float = 20.0
+    min_depth: float = 0.05  # band amplitude / disc level below which a region is "unmodulated"
+    min_f: float = 25.0  # F statistic of the band fit below which a region is "unmodulated"
+    tolerance: float = 0.15  # relative distance of the measured frequency to a subcarrier
+    min_confidence: float = 0.9
+    detect_boundaries: bool = True
+
+    def __post_init__(self):
+        if not (self.row_time_s and self.row_time_s > 0 and math.isfinite(self.row_time_s)):
+            raise ValueError(f"row_time_s must be a positive number, got {self.row_time_s!r}")
+        if not self.freqs_hz or min(self.freqs_hz) <= 0:
+            raise ValueError(f"freqs_hz must be positive frequencies, got {self.freqs_hz!r}")
+        if self.scheme not in ("2fsook", "tone"):
+            raise ValueError(f"scheme must be '2fsook' or 'tone', got {self.scheme!r}")
+        if self.scheme == "2fsook" and len(self.freqs_hz) != 2:
+            raise ValueError(f"2fsook needs (f0, f1), got {self.freqs_hz!r}")
+
+    @property
+    def dark_band_rows(self) -> float:
+        """Widest dark band (rows): half a period of the lowest frequency, + exposure smear."""
+        return 1.0 / (2.0 * min(self.freqs_hz) * self.row_time_s)
+
+
+def _nu_range(p: FrameParams):
+    """Search band: from 0.3 x the lowest expected frequency (a row time 3x too long still shows)
+    up to the Nyquist limit of the rows (0.5 cycle/row)."""
+    nus = np.asarray(p.freqs_hz) * p.row_time_s
+    return 0.3 * nus.min(), 0.5
+
+
+def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float):
+    """Detection + outline + band profile of every candidate (oriented float frame).
+
+    Returns items [(rows, profile, weight)], records [dict] (same order), rejected [dict].
+    """
+    h, w = gray.shape
+    regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px)
+    kh = int(math.ceil(dark_band_rows)) + 2
+    items, recs, rejected = [], [], []
+    for k in range(len(regs.boxes)):
+        x0, y0, x1, y1 = (int(v) for v in regs.boxes[k])
+        rec = {"box": (x0, y0, x1, y1)}
+        if regs.cut[k]:
+            rejected.append({**rec, "reason": "cut by the image border"})
+            continue
+        crop = gray[y0:y1, x0:x1]
+        mask = region_mask(regs, k, gray.shape)
+        bg = regs.background
+        v = np.where(mask, crop, np.float32(bg))
+        x, y, wt, amp = row_edges(v, bg)
+        out = fit_outline(x, y, wt)
+        if out is None or amp <= 0:
+            rejected.append({**rec, "reason": "no measurable outline"})
+            continue
+        cx, cy, r = out.cx + x0, out.cy + y0, out.radius
+        if 2 * r < 0.5 * min_led_px:
+            rejected.append({**rec, "reason": f"too small ({2 * r:.1f} px across)"})
+            continue
+        if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
+            rejected.append({**rec, "reason": "cut by the image border"})
+            continue
+        bright = ((v - bg) > 0.25 * amp).astype(np.uint8)
+        closed = (cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((kh, 1), np.uint8)) > 0) & mask
+        shrink = min(1.0 + 0.1 * r, 0.3 * r)
+        rows, prof, n = frequency.band_profile(v, closed, out, bg, amp, shrink)
+        if (n > 0).sum() < 6:
+            rejected.append({**rec, "reason": "too few rows"})
+            continue
+        items.append((rows + y0, prof, n))
+        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": amp, "background": bg})
+    return items, recs, rejected
+
+
+def analyse(gray: np.ndarray, p: FrameParams):
+    """Oriented float frame -> (accepted region records, rejected region records). Internal units:
+    oriented pixels (readout along rows)."""
+    items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px)
+    if not items:
+        return [], rejected
+    T, Y, W = frequency.pad_batch(items)
+    lo, hi = _nu_range(p)
+    grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=2.0)
+    nu_pk, rss_pk, rss0, amp_pk, n_rows = frequency.peak_frequency(T, Y, W, grid)
+    dof = np.maximum(n_rows - 4, 1)
+    fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
+    modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
+    if p.scheme == "2fsook":
+        nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)
+        dec = symbols.decide(
+            T,
+            Y,
+            W,
+            nu0,
+            nu1,
+            nu_pk,
+            rss_pk,
+            tolerance=p.tolerance,
+            min_confidence=p.min_confidence,
+            detect_boundaries=p.detect_boundaries,
+        )
+    accepted = []
+    for k, rec in enumerate(recs):
+        rec = dict(rec)
+        rec.update(
+            nu=float(nu_pk[k]),
+            freq_hz=float(nu_pk[k] / p.row_time_s),
+            depth=float(amp_pk[k]),
+            fstat=float(fstat[k]),
+            rows=int(n_rows[k]),
+        )
+        if not modulated[k]:
+            rejected.append({**rec, "reason": f"no band modulation (depth {amp_pk[k]:.3f}, F {fstat[k]:.1f})"})
+            continue
+        if p.scheme == "2fsook":
+            rec.update(
+                symbol=int(dec.symbol[k]),
+                confidence=float(dec.confidence[k]),
+                boundary=bool(dec.boundary[k]),
+                split_row=float(dec.split_row[k]),
+                sym_top=int(dec.sym_top[k]),
+                sym_bottom=int(dec.sym_bottom[k]),
+                llr=float(dec.llr[k]),
+                row_first=float(T[k, 0]),
+                row_last=float(T[k, int(n_rows[k]) - 1]),
+            )
+        accepted.append(rec)
+    return accepted, rejected
+
+
+def _public(rec: dict, readout_axis: str) -> dict:
+    """Oriented internal record -> public dict in image coordinates."""
+    out = rec["outline"]
+    cx, cy = rec["cx"], rec["cy"]
+    if readout_axis == "cols":
+        cx, cy = cy, cx
+    d = {
+        "center_px": [float(cx), float(cy)],
+        "radius_px": float(out.radius),
+        "axes_px": [float(out.a), float(out.b)],
+        "outline": out.kind,
+        "outline_rms_px": float(out.rms_px),
+        "freq_hz": rec["freq_hz"],
+        "depth": rec["depth"],
+        "snr_f": rec["fstat"],
+        "rows": rec["rows"],
+        "sample_line": float(rec["cy"]),  # readout coordinate of the centre (time = line * row_time_s)
+    }
+    if "symbol" in rec:
+        d.update(
+            symbol=None if rec["symbol"] < 0 else int(rec["symbol"]),
+            confidence=rec["confidence"],
+            boundary=rec["boundary"],
+        )
+        if rec["boundary"]:
+            d["split"] = {
+                "line": rec["split_row"],
+                "before": rec["sym_top"],
+                "after": rec["sym_bottom"],
+                "first_line": rec["row_first"],
+                "last_line": rec["row_last"],
+            }
+    return d
+
+
+def decode_frame(
+    image: np.ndarray,
+    row_time_s: float,
+    freqs_hz=(2000.0, 4000.0),
+    *,
+    scheme: str = "2fsook",
+    readout_axis: str = "rows",
+    exposure_s: float | None = None,
+    min_led_px: float = 20.0,
+    return_rejected: bool = False,
+    **kw,
+):
+    """Decode one image: list of LED region dicts (image pixel coordinates).
+
+    Each dict: center_px [x, y], radius_px, freq_hz (measured band frequency), symbol (0/1/None),
+    confidence, boundary (bool; then ``split`` = {line, before, after}), depth, snr_f, rows.
+    With ``return_rejected`` also the rejected candidates (with a ``reason``).
+    """
+    p = FrameParams(
+        row_time_s=row_time_s,
+        freqs_hz=tuple(float(f) for f in freqs_hz),
+        scheme=scheme,
+        readout_axis=readout_axis,
+        exposure_s=exposure_s,
+        min_led_px=min_led_px,
+        **kw,
+    )
+    return decode_frame_p(image, p, return_rejected=return_rejected)
+
+
+def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = False):
+    gray = orient(to_gray_float(image), p.readout_axis)
+    acc, rej = analyse(gray, p)
+    leds = [_public(r, p.readout_axis) for r in acc]
+    if not return_rejected:
+        return leds
+    rejected = []
+    for r in rej:
+        x0, y0, x1, y1 = r["box"]
+        if p.readout_axis == "cols":
+            x0, y0, x1, y1 = y0, x0, y1, x1
+        rejected.append({"box_px": [x0, y0, x1, y1], "reason": r["reason"]})
+    return leds, rejected

@@ -1,0 +1,152 @@
+"""Band profile of a region and its least-squares spectrum along the readout axis.
+
+Profile: the mean of each row over the disc interior (the fitted outline shrunk by the blur width,
+minus pixels the closed bright mask excludes, e.g. an occluder), minus the background and divided
+by the disc's level (the envelope), so 1 means fully on for the whole exposure. Rows are time
+samples ``t = y * row_time_s``.
+
+Spectrum: for each trial frequency ``nu`` (cycles per row, ``nu = f * row_time_s``) the weighted
+least-squares fit of ``a + b u + c cos(2 pi nu y) + d sin(2 pi nu y)`` (``u`` the centred row, the
+linear term absorbs vignetting and blur at the ends). The drop in residual against the
+``a + b u`` fit is the band power. Unlike an FFT this handles a short record (an LED image holds
+2-20 periods) without leakage from the record's ends, needs no window, works on any frequency
+grid and with per-row weights (rows carry different pixel counts), and the residual gives the
+noise level for the symbol likelihoods. The peak is refined by parabolic interpolation.
+See ``docs/decoder.md`` for the measurement against stripe-width counting.
+
+All functions are batched over K regions padded to a common length L (weight 0 on padding).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .centre import Outline, chord
+
+
+def band_profile(v: np.ndarray, closed: np.ndarray, outline: Outline, bg: float, amp: float, shrink_px: float):
+    """Normalised band profile of one crop.
+
+    v: (h, w) float crop; closed: (h, w) bool closed bright mask; outline in crop pixels.
+    Returns rows (L,) crop row index, profile (L,), weight (L,) (pixels averaged per row).
+    """
+    h, w = v.shape
+    rows = np.arange(h)
+    xl, xr = chord(outline, rows, shrink_px)
+    good = np.isfinite(xl)
+    rows, xl, xr = rows[good], xl[good], xr[good]
+    if rows.size == 0:
+        return rows, np.zeros(0), np.zeros(0)
+    x = np.arange(w)[None, :]
+    m = (x >= np.ceil(xl)[:, None]) & (x <= np.floor(xr)[:, None]) & closed[rows]
+    n = m.sum(axis=1).astype(np.float64)
+    s = np.where(m, v[rows], 0.0).sum(axis=1)
+    prof = np.where(n > 0, (s / np.maximum(n, 1) - bg) / amp, 0.0)
+    return rows.astype(np.float64), prof, n
+
+
+def pad_batch(items):
+    """[(rows, profile, weight)] -> T, Y, W arrays (K, L) zero-padded."""
+    K = len(items)
+    L = max([len(r) for r, _, _ in items] + [1])
+    T = np.zeros((K, L))
+    Y = np.zeros((K, L))
+    W = np.zeros((K, L))
+    for k, (r, p, w) in enumerate(items):
+        T[k, : len(r)] = r
+        Y[k, : len(r)] = p
+        W[k, : len(r)] = w
+    return T, Y, W
+
+
+def _centre_rows(T, W):
+    wsum = np.maximum(W.sum(axis=1, keepdims=True), 1e-12)
+    mu = (T * W).sum(axis=1, keepdims=True) / wsum
+    half = np.maximum(np.abs(np.where(W > 0, T - mu, 0.0)).max(axis=1, keepdims=True), 1.0)
+    return (T - mu) / half
+
+
+def ls_spectrum(T, Y, W, nu):
+    """Weighted LS sinusoid fit at each frequency.
+
+    T, Y, W: (K, L); nu: (G,) or (K, G) cycles/row.
+    Returns rss (K, G), rss0 (K,), amplitude (K, G) (in profile units), n_rows (K,).
+    """
+    K, L = T.shape
+    nu = np.broadcast_to(np.asarray(nu, np.float64), (K, np.shape(nu)[-1]))
+    u = _centre_rows(T, W)
+    ph = 2 * np.pi * nu[:, :, None] * T[:, None, :]  # (K, G, L)
+    G = nu.shape[1]
+    B = np.empty((K, G, L, 4))
+    B[..., 0] = 1.0
+    B[..., 1] = u[:, None, :]
+    B[..., 2] = np.cos(ph)
+    B[..., 3] = np.sin(ph)
+    BW = B * W[:, None, :, None]
+    N = np.matmul(BW.transpose(0, 1, 3, 2), B)  # (K, G, 4, 4)
+    r = np.matmul(BW.transpose(0, 1, 3, 2), Y[:, None, :, None])[..., 0]  # (K, G, 4)
+    N = N + 1e-9 * np.eye(4) * np.maximum(W.sum(axis=1), 1.0)[:, None, None, None]
+    beta = np.linalg.solve(N, r[..., None])[..., 0]
+    yy = (W * Y * Y).sum(axis=1)
+    rss = np.maximum(yy[:, None] - (beta * r).sum(-1), 0.0)
+    # trend-only fit
+    N0 = N[:, 0, :2, :2]
+    r0 = r[:, 0, :2]
+    b0 = np.linalg.solve(N0, r0[..., None])[..., 0]
+    rss0 = np.maximum(yy - (b0 * r0).sum(-1), 0.0)
+    amp = np.hypot(beta[..., 2], beta[..., 3])
+    n_rows = (W > 0).sum(axis=1)
+    return rss, rss0, amp, n_rows
+
+
+def frequency_grid(nu_lo: float, nu_hi: float, n_rows_max: int, oversample: float = 4.0) -> np.ndarray:
+    """Grid over [nu_lo, nu_hi] cycles/row with spacing 1/(oversample * n_rows_max)."""
+    nu_hi = min(nu_hi, 0.5)
+    step = 1.0 / (oversample * max(n_rows_max, 8))
+    n = max(3, int(np.ceil((nu_hi - nu_lo) / step)) + 1)
+    return np.linspace(nu_lo, nu_hi, n)
+
+
+def peak_frequency(T, Y, W, nu_grid):
+    """Band-power peak per region, refined by a parabola through the three grid points around it.
+
+    Returns nu_peak (K,), rss_peak (K,), rss0 (K,), amp_peak (K,), n_rows (K,).
+    """
+    rss, rss0, amp, n_rows = ls_spectrum(T, Y, W, nu_grid)
+    power = rss0[:, None] - rss
+    k = np.arange(rss.shape[0])
+    i = np.clip(np.argmax(power, axis=1), 1, len(nu_grid) - 2)
+    p0, p1, p2 = power[k, i - 1], power[k, i], power[k, i + 1]
+    den = p0 - 2 * p1 + p2
+    off = np.where(den < 0, 0.5 * (p0 - p2) / np.where(den < 0, den, -1.0), 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    step = nu_grid[1] - nu_grid[0]
+    nu_peak = nu_grid[i] + off * step
+    # second, local pass: 5 points +-half a step around the first estimate, parabola again
+    fine = nu_peak[:, None] + np.linspace(-0.5, 0.5, 5)[None, :] * step
+    rss_f, _, amp_f, _ = ls_spectrum(T, Y, W, fine)
+    pf = rss0[:, None] - rss_f
+    j = np.clip(np.argmax(pf, axis=1), 1, 3)
+    q0, q1, q2 = pf[k, j - 1], pf[k, j], pf[k, j + 1]
+    den = q0 - 2 * q1 + q2
+    off = np.where(den < 0, 0.5 * (q0 - q2) / np.where(den < 0, den, -1.0), 0.0)
+    nu_peak = fine[k, j] + np.clip(off, -1, 1) * (0.25 * step)
+    rss_p, _, amp_p, _ = ls_spectrum(T, Y, W, nu_peak[:, None])
+    return nu_peak, rss_p[:, 0], rss0, amp_p[:, 0], n_rows
+
+
+def stripe_count_frequency(y_profile: np.ndarray) -> float:
+    """Baseline estimator (the paper's stripe-width idea): mean spacing of rising mid-level crossings.
+
+    Returns cycles/row (NaN if fewer than two crossings). Used by the benchmark comparison only.
+    """
+    p = np.asarray(y_profile, np.float64)
+    if p.size < 4:
+        return float("nan")
+    mid = 0.5 * (p.max() + p.min())
+    s = p - mid
+    idx = np.nonzero((s[:-1] < 0) & (s[1:] >= 0))[0]
+    if idx.size < 2:
+        return float("nan")
+    xs = idx + (-s[idx]) / (s[idx + 1] - s[idx])
+    return float((len(xs) - 1) / (xs[-1] - xs[0]))

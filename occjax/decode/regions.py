@@ -1,0 +1,154 @@
+"""LED region detection on a downscaled copy of the frame.
+
+Frames are first brought to one orientation: the readout axis is along rows (``readout_axis="cols"``
+frames are transposed), so every later stage reads time down the rows. A bright LED crossed by
+rolling-shutter bands thresholds into a stack of stripes; a morphological closing along the readout
+axis whose length exceeds the widest dark band (half a period of the lowest subcarrier,
+``1 / (2 f_min row_time_s)`` rows) merges them into one region. Regions touching the image border
+are flagged ``cut`` (their centre is biased) and not measured.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+
+
+def to_gray_float(image: np.ndarray) -> np.ndarray:
+    """(H, W) or (H, W, 3|4) uint8/uint16/float -> (H, W) float32 in [0, 1] (channel mean)."""
+    img = np.asarray(image)
+    if img.ndim == 3:
+        if img.shape[2] == 4:
+            img = img[..., :3]
+        if img.shape[2] != 3:
+            raise ValueError(f"image must be gray or 3-channel colour, got shape {img.shape}")
+        scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
+        img = cv2.transform(img.astype(np.float32), np.full((1, 3), scale / 3.0, np.float32))[..., 0]
+        return img
+    if img.ndim != 2:
+        raise ValueError(f"image must be 2-D (gray) or 3-D (colour), got shape {img.shape}")
+    if img.dtype == np.uint8:
+        return img.astype(np.float32) * np.float32(1 / 255.0)
+    if img.dtype == np.uint16:
+        return img.astype(np.float32) * np.float32(1 / 65535.0)
+    return img.astype(np.float32)
+
+
+def orient(gray: np.ndarray, readout_axis: str) -> np.ndarray:
+    """View with the readout axis along rows."""
+    if readout_axis == "rows":
+        return gray
+    if readout_axis == "cols":
+        return gray.T
+    raise ValueError(f"readout_axis must be 'rows' or 'cols', got {readout_axis!r}")
+
+
+def detection_scale(shape: tuple[int, int], min_led_px: float = 20.0) -> int:
+    """Integer downscale for detection: about 500 px on the long side, smallest LED >= ~5 px."""
+    by_size = math.ceil(max(shape) / 500.0)
+    by_led = max(1, int(min_led_px // 5))
+    return max(1, min(by_size, by_led))
+
+
+@dataclasses.dataclass(frozen=True)
+class Regions:
+    """Candidate regions in full-resolution (oriented) pixels.
+
+    boxes: (N, 4) int x0, y0, x1, y1 (exclusive ends), already padded by ``margin``;
+    cut: (N,) bool, touching the image border; area_px: (N,) float full-res area estimate;
+    contours: the downscaled outer contour of each box, ``scale`` the downscale factor;
+    background, noise: frame background level and its noise (gray units).
+    """
+
+    boxes: np.ndarray
+    cut: np.ndarray
+    area_px: np.ndarray
+    contours: list
+    ids: np.ndarray
+    scale: int
+    background: float
+    noise: float
+
+
+def detect_regions(
+    gray: np.ndarray,
+    dark_band_rows: float,
+    *,
+    min_led_px: float = 20.0,
+    rel_threshold: float = 0.04,
+    abs_threshold: float = 0.02,
+) -> Regions:
+    """Find bright band-stacks in an oriented float frame (readout along rows).
+
+    dark_band_rows: widest expected dark band in full-res rows (``1 / (2 f_min row_time_s)``).
+    A pixel is "bright" above ``background + max(8 noise, abs_threshold, rel_threshold (peak - background))``.
+    """
+    h, w = gray.shape
+    s = detection_scale(gray.shape, min_led_px)
+    small = gray if s == 1 else cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
+    sh, sw = small.shape
+    sub = small[:: max(1, sh // 64), :: max(1, sw // 64)].ravel()
+    bg = float(np.median(sub))
+    noise = float(1.4826 * np.median(np.abs(sub - bg)))
+    peak = float(small.max())
+    thr = bg + max(8.0 * noise, abs_threshold, rel_threshold * (peak - bg))
+    if peak <= thr:
+        return Regions(
+            np.zeros((0, 4), np.int64), np.zeros(0, bool), np.zeros(0), [], np.zeros(0, np.int64), s, bg, noise
+        )
+    mask = (small > thr).astype(np.uint8)
+    kh = int(math.ceil(dark_band_rows / s)) + 2
+    kh = min(kh, max(3, sh // 4))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kh, 3), np.uint8))
+    # external contours are several times faster than connectedComponentsWithStats here
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    min_side = max(2.0, 0.6 * min_led_px / s)
+    kept, rects = [], []
+    for c in contours:
+        if len(c) < 4:
+            continue
+        rx, ry, rw, rh = cv2.boundingRect(c)
+        if rw >= min_side and rh >= min_side:
+            kept.append(c)
+            rects.append((rx, ry, rw, rh))
+    st = np.asarray(rects, np.int64).reshape(-1, 4)
+    x0, y0 = st[:, 0], st[:, 1]
+    x1, y1 = x0 + st[:, 2], y0 + st[:, 3]
+    cut = (x0 == 0) | (y0 == 0) | (x1 == sw) | (y1 == sh)
+    pad = s + 3 + (0.1 * np.maximum(st[:, 2], st[:, 3]) * s).astype(np.int64)
+    boxes = (
+        np.stack(
+            [
+                np.maximum(0, x0 * s - pad),
+                np.maximum(0, y0 * s - pad),
+                np.minimum(w, x1 * s + pad),
+                np.minimum(h, y1 * s + pad),
+            ],
+            axis=1,
+        )
+        .astype(np.int64)
+        .reshape(-1, 4)
+    )
+    area = np.array([cv2.contourArea(c) for c in kept], np.float64) * s * s
+    return Regions(boxes, cut, area, kept, np.arange(len(kept)), s, bg, noise)
+
+
+def region_mask(regions: Regions, k: int, shape: tuple[int, int]) -> np.ndarray:
+    """Full-res bool mask (of box k's size): the filled downscaled contour k, dilated by >= 3 px."""
+    x0, y0, x1, y1 = (int(v) for v in regions.boxes[k])
+    s = regions.scale
+    sx0, sy0 = x0 // s, y0 // s
+    small = np.zeros((-(-y1 // s) - sy0, -(-x1 // s) - sx0), np.uint8)
+    cv2.drawContours(small, regions.contours, k, 1, thickness=cv2.FILLED, offset=(-sx0, -sy0))
+    d = 2 * int(math.ceil(3.0 / s)) + 1
+    small = cv2.dilate(small, np.ones((d, d), np.uint8))
+    if s > 1:
+        small = np.repeat(np.repeat(small, s, axis=0), s, axis=1)
+    oy, ox = y0 - sy0 * s, x0 - sx0 * s
+    out = np.zeros((y1 - y0, x1 - x0), bool)
+    lab = small[oy : oy + (y1 - y0), ox : ox + (x1 - x0)]
+    out[: lab.shape[0], : lab.shape[1]] = lab > 0
+    return out

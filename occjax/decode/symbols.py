@@ -1,0 +1,145 @@
+"""Symbol decision (f0 / f1 / unknown) with a confidence, and symbol-boundary detection.
+
+Decision: the two hypotheses are sinusoids at ``nu_h = f_h * row_time_s`` (each allowed +-3 % for
+row-time and oscillator error). With Gaussian row noise the log-likelihood ratio is
+``(RSS_other - RSS_best) / (2 sigma^2)``, ``sigma^2`` the residual variance of the best fit; the
+confidence is the posterior ``1 / (1 + exp(-LLR))``. The symbol is unknown when the measured band
+frequency is far from both subcarriers (a wrong ``row_time_s`` or not an OCC LED) or the confidence
+is below ``min_confidence``.
+
+Boundary: the symbol clock is not aligned with the frames, so a symbol change can fall inside an
+LED image: rows above the change carry one subcarrier, rows below the other. For every split row
+(both parts at least 3/4 of an f0 period long) the two-segment model (f_a above, f_b below, a != b)
+is fitted with prefix sums of the normal equations (all splits at once); the region holds a
+boundary when the split model beats the single one by more than a BIC penalty and each part on its
+own prefers its subcarrier.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .frequency import _centre_rows, ls_spectrum
+
+DETUNE = np.array([-0.03, -0.015, 0.0, 0.015, 0.03])
+
+
+@dataclasses.dataclass(frozen=True)
+class SymbolDecisions:
+    """Per region (K,): symbol in {0, 1, -1}, confidence, boundary flag, split row (crop row,
+    NaN if none), symbols above/below the split (-1 if none), rss of the hypotheses (K, 2)."""
+
+    symbol: np.ndarray
+    confidence: np.ndarray
+    boundary: np.ndarray
+    split_row: np.ndarray
+    sym_top: np.ndarray
+    sym_bottom: np.ndarray
+    rss_h: np.ndarray
+    llr: np.ndarray
+
+
+def _sigmoid(x):
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def hypothesis_rss(T, Y, W, nus):
+    """Min RSS over the detuned grid around each hypothesis: (K, H)."""
+    nus = np.asarray(nus, np.float64)
+    grid = (nus[:, None] * (1 + DETUNE)[None, :]).ravel()
+    rss, _, _, _ = ls_spectrum(T, Y, W, grid)
+    return rss.reshape(rss.shape[0], len(nus), len(DETUNE)).min(axis=2)
+
+
+def _segment_rss(T, Y, W, nu):
+    """RSS of top part [0, j) and bottom part [j, L) for every split j, one frequency.
+
+    Returns top (K, L+1), bottom (K, L+1) (index j = number of rows in the top part).
+    """
+    K, L = T.shape
+    u = _centre_rows(T, W)
+    ph = 2 * np.pi * nu * T
+    B = np.stack([np.ones_like(T), u, np.cos(ph), np.sin(ph)], axis=-1)  # (K, L, 4)
+    BW = B * W[..., None]
+    outer = BW[..., :, None] * B[..., None, :]  # (K, L, 4, 4)
+    rhs = BW * Y[..., None]
+    yy = W * Y * Y
+    z4 = np.zeros((K, 1, 4, 4))
+    cN = np.concatenate([z4, np.cumsum(outer, axis=1)], axis=1)  # (K, L+1, 4, 4)
+    cr = np.concatenate([np.zeros((K, 1, 4)), np.cumsum(rhs, axis=1)], axis=1)
+    cy = np.concatenate([np.zeros((K, 1)), np.cumsum(yy, axis=1)], axis=1)
+    ridge = 1e-9 * np.eye(4) * np.maximum(W.sum(axis=1), 1.0)[:, None, None, None] + 1e-12 * np.eye(4)
+
+    def rss(N, r, y2):
+        beta = np.linalg.solve(N + ridge, r[..., None])[..., 0]
+        return np.maximum(y2 - (beta * r).sum(-1), 0.0)
+
+    top = rss(cN, cr, cy)
+    bot = rss(cN[:, -1:] - cN, cr[:, -1:] - cr, cy[:, -1:] - cy)
+    return top, bot
+
+
+def decide(
+    T,
+    Y,
+    W,
+    nu0: float,
+    nu1: float,
+    nu_peak,
+    rss_peak,
+    *,
+    tolerance: float = 0.15,
+    min_confidence: float = 0.9,
+    detect_boundaries: bool = True,
+) -> SymbolDecisions:
+    """Batched decisions for K regions (see module docstring). nu0/nu1: subcarriers in cycles/row."""
+    K, L = T.shape
+    n = (W > 0).sum(axis=1).astype(np.float64)
+    rss_h = hypothesis_rss(T, Y, W, [nu0, nu1])
+    sigma2 = np.maximum(np.minimum(rss_peak, rss_h.min(axis=1)) / np.maximum(n - 4, 1), 1e-12)
+    best = np.argmin(rss_h, axis=1)
+    kk = np.arange(K)
+    llr = (rss_h[kk, 1 - best] - rss_h[kk, best]) / (2 * sigma2)
+    conf = _sigmoid(llr)
+    nu_best = np.where(best == 1, nu1, nu0)
+    near = np.abs(nu_peak / nu_best - 1) < tolerance
+    symbol = np.where(near & (conf >= min_confidence), best, -1)
+
+    boundary = np.zeros(K, bool)
+    split = np.full(K, np.nan)
+    s_top = np.full(K, -1)
+    s_bot = np.full(K, -1)
+    if detect_boundaries and K:
+        m = int(np.ceil(0.75 / min(nu0, nu1)))
+        t0, b0 = _segment_rss(T, Y, W, nu0)
+        t1, b1 = _segment_rss(T, Y, W, nu1)
+        cnt = np.concatenate([np.zeros((K, 1)), np.cumsum(W > 0, axis=1)], axis=1)  # rows in top part
+        valid = (cnt >= m) & (n[:, None] - cnt >= m)
+        s01 = np.where(valid, t0 + b1, np.inf)  # f0 above, f1 below
+        s10 = np.where(valid, t1 + b0, np.inf)
+        both = np.stack([s01, s10], axis=1)  # (K, 2, L+1)
+        flat = both.reshape(K, -1).argmin(axis=1)
+        order, j = np.divmod(flat, L + 1)
+        rss_split = both.reshape(K, -1)[kk, flat]
+        finite = np.isfinite(rss_split)
+        rss_single = rss_h.min(axis=1)
+        s2s = np.maximum(rss_split / np.maximum(n - 9, 1), 1e-12)
+        gain = (rss_single - np.where(finite, rss_split, rss_single)) / (2 * s2s)
+        penalty = 2.5 * np.log(np.maximum(n, 2)) + 3.0
+        jj = np.where(finite, j, 0)
+        # each part alone must prefer its own subcarrier
+        llr_top = np.where(order == 0, t1[kk, jj] - t0[kk, jj], t0[kk, jj] - t1[kk, jj]) / (2 * s2s)
+        llr_bot = np.where(order == 0, b0[kk, jj] - b1[kk, jj], b1[kk, jj] - b0[kk, jj]) / (2 * s2s)
+        boundary = finite & (gain > penalty) & (llr_top > 3.0) & (llr_bot > 3.0)
+        # split row in crop coordinates: between the last top row and the first bottom row
+        idx = np.clip(jj, 1, L - 1)
+        rows_sorted = T
+        split = np.where(boundary, 0.5 * (rows_sorted[kk, idx - 1] + rows_sorted[kk, idx]), np.nan)
+        s_top = np.where(boundary, np.where(order == 0, 0, 1), -1)
+        s_bot = np.where(boundary, np.where(order == 0, 1, 0), -1)
+        symbol = np.where(boundary, -1, symbol)
+    return SymbolDecisions(
+        symbol.astype(np.int64), conf, boundary, split, s_top.astype(np.int64), s_bot.astype(np.int64), rss_h, llr
+    )
