@@ -91,11 +91,38 @@ def _circle_lsq(x, y, w):
     return p
 
 
+def _lmeds_inliers(x, y, r_max: float, n_samples: int = 96):
+    """Least-median-of-squares circle from random point triples (vectorised): the inliers of the
+    best one. Tolerates up to ~50 % outliers, e.g. an occluder's straight edge (circles larger
+    than ``r_max``, which a straight edge would give, are not candidates)."""
+    n = x.size
+    rng = np.random.default_rng(n)
+    idx = rng.integers(0, n, size=(n_samples, 3))
+    ax, ay, bx, by, cx, cy = x[idx[:, 0]], y[idx[:, 0]], x[idx[:, 1]], y[idx[:, 1]], x[idx[:, 2]], y[idx[:, 2]]
+    d = 2 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    ok = np.abs(d) > 1e-6
+    d = np.where(ok, d, 1.0)
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    r = np.hypot(ax - ux, ay - uy)
+    res = np.abs(np.hypot(x[None, :] - ux[:, None], y[None, :] - uy[:, None]) - r[:, None])  # (S, n)
+    q = np.where(ok & (r < r_max), np.median(res, axis=1), np.inf)
+    b = int(np.argmin(q))
+    if not np.isfinite(q[b]):
+        return np.ones(n, bool)
+    scale = max(1.4826 * float(q[b]), 0.2)
+    return res[b] < 3.0 * scale
+
+
 def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | None:
     """Robust circle (or ellipse) through edge points (crop px). None if too few points."""
     if x.size < min_points:
         return None
-    keep = np.ones(x.size, bool)
+    r_max = 0.75 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
+    keep = _lmeds_inliers(x, y, r_max) if x.size >= 12 else np.ones(x.size, bool)
+    if keep.sum() < min_points:
+        keep = np.ones(x.size, bool)
     p = None
     for _ in range(n_trim + 1):
         if keep.sum() < min_points:
@@ -112,9 +139,9 @@ def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | N
     cx, cy, r = (float(v) for v in p)
     res = np.hypot(x[keep] - cx, y[keep] - cy) - r
     rms_c = float(np.sqrt(np.mean(res**2)))
-    conic = np.array([1.0, 0.0, 1.0, -2 * cx, -2 * cy, cx * cx + cy * cy - r * r])
+    conic = conic_of(cx, cy, r, r, 0.0)
     out = Outline(cx, cy, r, r, 0.0, rms_c, int(keep.sum()), "circle", conic)
-    if keep.sum() >= 24:
+    if keep.sum() >= 30:
         pts = np.stack([x[keep], y[keep]], axis=1).astype(np.float32)
         try:
             (ex, ey), (d1, d2), ang = cv2.fitEllipseDirect(pts)
@@ -130,7 +157,10 @@ def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | N
         rho = np.sqrt((u / a) ** 2 + (v_ / b) ** 2)
         rms_e = float(np.sqrt(np.mean((np.hypot(dx, dy) * (1 - 1 / np.maximum(rho, 1e-9))) ** 2)))
         near = math.hypot(ex - cx, ey - cy) < 0.3 * r and 0.7 * r < math.sqrt(a * b) < 1.3 * r
-        if b / a < 0.97 and rms_e < 0.8 * rms_c and near:
+        n_in = int(keep.sum())
+        # F test of the 5-parameter ellipse against the 3-parameter circle
+        f_test = ((rms_c**2 - rms_e**2) * n_in / 2) / max(rms_e**2 * n_in / max(n_in - 5, 1), 1e-12)
+        if b / a < 0.97 and f_test > 20.0 and near:
             # conic of the rotated ellipse
             A = (c / a) ** 2 + (s_ / b) ** 2
             B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
@@ -152,20 +182,34 @@ def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | N
     return out
 
 
+def conic_of(cx: float, cy: float, a: float, b: float, th: float) -> np.ndarray:
+    """Conic coefficients (A, B, C, D, E, F) of the ellipse with centre, semi-axes and angle."""
+    c, s_ = math.cos(th), math.sin(th)
+    A = (c / a) ** 2 + (s_ / b) ** 2
+    B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
+    C = (s_ / a) ** 2 + (c / b) ** 2
+    return np.array([A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1])
+
+
 def chord(outline: Outline, rows: np.ndarray, shrink_px: float = 0.0):
-    """Per-row interior [x_left, x_right] of the outline, shrunk by ``shrink_px``; NaN outside.
+    """Per-row interior [x_left, x_right] of the outline shrunk by ``shrink_px`` all round
+    (semi-axes reduced), so blurred rim rows, also at the top and bottom, are left out; NaN outside.
 
     rows: (L,) crop row coordinates. Returns two (L,) arrays.
     """
-    A, B, C, D, E, F = outline.conic
+    a, b = outline.a - shrink_px, outline.b - shrink_px
+    if b <= 0.5:
+        nan = np.full(rows.shape, np.nan)
+        return nan, nan.copy()
+    A, B, C, D, E, F = conic_of(outline.cx, outline.cy, a, b, outline.angle_rad)
     y = rows.astype(np.float64)
     # A x^2 + (B y + D) x + (C y^2 + E y + F) = 0
     bq = B * y + D
     cq = C * y * y + E * y + F
     disc = bq * bq - 4 * A * cq
     sq = np.sqrt(np.where(disc > 0, disc, np.nan))
-    xl = (-bq - sq) / (2 * A) + shrink_px
-    xr = (-bq + sq) / (2 * A) - shrink_px
+    xl = (-bq - sq) / (2 * A)
+    xr = (-bq + sq) / (2 * A)
     bad = ~(xr > xl)
     xl[bad] = np.nan
     xr[bad] = np.nan

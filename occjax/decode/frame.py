@@ -129,6 +129,7 @@ def analyse(gray: np.ndarray, p: FrameParams):
             min_confidence=p.min_confidence,
             detect_boundaries=p.detect_boundaries,
         )
+        modulated |= dec.boundary  # two subcarriers in one region: no single sinusoid fits, the split model does
     accepted = []
     for k, rec in enumerate(recs):
         rec = dict(rec)

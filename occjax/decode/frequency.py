@@ -122,15 +122,18 @@ def peak_frequency(T, Y, W, nu_grid):
     off = np.clip(off, -0.5, 0.5)
     step = nu_grid[1] - nu_grid[0]
     nu_peak = nu_grid[i] + off * step
-    # second, local pass: 5 points +-half a step around the first estimate, parabola again
-    fine = nu_peak[:, None] + np.linspace(-0.5, 0.5, 5)[None, :] * step
-    rss_f, _, amp_f, _ = ls_spectrum(T, Y, W, fine)
-    pf = rss0[:, None] - rss_f
-    j = np.clip(np.argmax(pf, axis=1), 1, 3)
-    q0, q1, q2 = pf[k, j - 1], pf[k, j], pf[k, j + 1]
-    den = q0 - 2 * q1 + q2
-    off = np.where(den < 0, 0.5 * (q0 - q2) / np.where(den < 0, den, -1.0), 0.0)
-    nu_peak = fine[k, j] + np.clip(off, -1, 1) * (0.25 * step)
+    # local passes: 5 points around the estimate, parabola again, with the span shrinking 4x each time
+    span = 0.5 * step
+    for _ in range(2):
+        fine = nu_peak[:, None] + np.linspace(-1.0, 1.0, 5)[None, :] * span
+        rss_f, _, _, _ = ls_spectrum(T, Y, W, fine)
+        pf = rss0[:, None] - rss_f
+        j = np.clip(np.argmax(pf, axis=1), 1, 3)
+        q0, q1, q2 = pf[k, j - 1], pf[k, j], pf[k, j + 1]
+        den = q0 - 2 * q1 + q2
+        off = np.where(den < 0, 0.5 * (q0 - q2) / np.where(den < 0, den, -1.0), 0.0)
+        nu_peak = fine[k, j] + np.clip(off, -1, 1) * (0.5 * span)
+        span *= 0.25
     rss_p, _, amp_p, _ = ls_spectrum(T, Y, W, nu_peak[:, None])
     return nu_peak, rss_p[:, 0], rss0, amp_p[:, 0], n_rows
 

@@ -26,8 +26,8 @@ def to_gray_float(image: np.ndarray) -> np.ndarray:
         if img.shape[2] != 3:
             raise ValueError(f"image must be gray or 3-channel colour, got shape {img.shape}")
         scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
-        img = cv2.transform(img.astype(np.float32), np.full((1, 3), scale / 3.0, np.float32))[..., 0]
-        return img
+        out = cv2.transform(img.astype(np.float32), np.full((1, 3), scale / 3.0, np.float32))
+        return out if out.ndim == 2 else out[..., 0]
     if img.ndim != 2:
         raise ValueError(f"image must be 2-D (gray) or 3-D (colour), got shape {img.shape}")
     if img.dtype == np.uint8:

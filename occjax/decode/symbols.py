@@ -56,7 +56,8 @@ def hypothesis_rss(T, Y, W, nus):
 def _segment_rss(T, Y, W, nu):
     """RSS of top part [0, j) and bottom part [j, L) for every split j, one frequency.
 
-    Returns top (K, L+1), bottom (K, L+1) (index j = number of rows in the top part).
+    Returns top, bottom, top_trend, bottom_trend: (K, L+1) each (index j = rows in the top part);
+    the ``_trend`` ones are the fits without the sinusoid.
     """
     K, L = T.shape
     u = _centre_rows(T, W)
@@ -78,7 +79,16 @@ def _segment_rss(T, Y, W, nu):
 
     top = rss(cN, cr, cy)
     bot = rss(cN[:, -1:] - cN, cr[:, -1:] - cr, cy[:, -1:] - cy)
-    return top, bot
+    r2 = ridge[..., :2, :2]
+    top0 = np.maximum(
+        cy - (np.linalg.solve(cN[..., :2, :2] + r2, cr[..., :2, None])[..., 0] * cr[..., :2]).sum(-1), 0.0
+    )
+    bN, br = cN[:, -1:] - cN, cr[:, -1:] - cr
+    bot0 = np.maximum(
+        (cy[:, -1:] - cy) - (np.linalg.solve(bN[..., :2, :2] + r2, br[..., :2, None])[..., 0] * br[..., :2]).sum(-1),
+        0.0,
+    )
+    return top, bot, top0, bot0
 
 
 def decide(
@@ -93,6 +103,7 @@ def decide(
     tolerance: float = 0.15,
     min_confidence: float = 0.9,
     detect_boundaries: bool = True,
+    min_part_f: float = 10.0,
 ) -> SymbolDecisions:
     """Batched decisions for K regions (see module docstring). nu0/nu1: subcarriers in cycles/row."""
     K, L = T.shape
@@ -113,8 +124,8 @@ def decide(
     s_bot = np.full(K, -1)
     if detect_boundaries and K:
         m = int(np.ceil(0.75 / min(nu0, nu1)))
-        t0, b0 = _segment_rss(T, Y, W, nu0)
-        t1, b1 = _segment_rss(T, Y, W, nu1)
+        t0, b0, tt, bt = _segment_rss(T, Y, W, nu0)
+        t1, b1, _, _ = _segment_rss(T, Y, W, nu1)
         cnt = np.concatenate([np.zeros((K, 1)), np.cumsum(W > 0, axis=1)], axis=1)  # rows in top part
         valid = (cnt >= m) & (n[:, None] - cnt >= m)
         s01 = np.where(valid, t0 + b1, np.inf)  # f0 above, f1 below
@@ -132,7 +143,12 @@ def decide(
         # each part alone must prefer its own subcarrier
         llr_top = np.where(order == 0, t1[kk, jj] - t0[kk, jj], t0[kk, jj] - t1[kk, jj]) / (2 * s2s)
         llr_bot = np.where(order == 0, b0[kk, jj] - b1[kk, jj], b1[kk, jj] - b0[kk, jj]) / (2 * s2s)
-        boundary = finite & (gain > penalty) & (llr_top > 3.0) & (llr_bot > 3.0)
+        # ... and hold real bands at it (F test against the trend-only fit of that part)
+        f_top = (tt[kk, jj] - np.where(order == 0, t0[kk, jj], t1[kk, jj])) / (2 * s2s)
+        f_bot = (bt[kk, jj] - np.where(order == 0, b1[kk, jj], b0[kk, jj])) / (2 * s2s)
+        boundary = (
+            finite & (gain > penalty) & (llr_top > 3.0) & (llr_bot > 3.0) & (f_top > min_part_f) & (f_bot > min_part_f)
+        )
         # split row in crop coordinates: between the last top row and the first bottom row
         idx = np.clip(jj, 1, L - 1)
         rows_sorted = T

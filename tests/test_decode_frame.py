@@ -1,0 +1,131 @@
+"""Single-frame decoding against the independent stripe renderer (tests/_stripes.py)."""
+
+import numpy as np
+import pytest
+from _stripes import PAPER, Led, render
+
+from occjax.decode import decode_frame
+from occjax.decode.frequency import frequency_grid, ls_spectrum, pad_batch, peak_frequency
+
+TR = PAPER["row_time_s"]
+
+
+def _match(leds, truth_xy, tol=3.0):
+    """Decoded LED nearest each truth centre (None if farther than tol px)."""
+    out = []
+    for x, y in truth_xy:
+        d = [np.hypot(o["center_px"][0] - x, o["center_px"][1] - y) for o in leds]
+        out.append(leds[int(np.argmin(d))] if d and min(d) < tol else None)
+    return out
+
+
+CASES = [
+    # (name, render kwargs, led radius)
+    ("clean", {}, 25),
+    ("small", {}, 10),
+    ("large", {}, 60),
+    ("jpeg70", {"jpeg_quality": 70}, 25),
+    ("motion3px", {"motion_px": 3.0, "motion_angle_rad": 0.4}, 25),
+    ("blur2", {"blur_sigma": 2.0}, 25),
+    ("colour16", {"colour": True, "bits": 16}, 25),
+    ("cols", {"readout": "cols"}, 25),
+    ("noisy", {"full_well": 300.0, "read_noise": 0.02}, 25),
+]
+
+
+@pytest.mark.parametrize("name,kw,r", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("symbol", [0, 1])
+def test_symbol_frequency_centre(name, kw, r, symbol):
+    rng = np.random.default_rng(hash((name, symbol)) % 2**32)
+    f = (2000.0, 4000.0)[symbol]
+    truth = [(180 + rng.uniform(0, 1), 160 + rng.uniform(0, 1)), (560 + rng.uniform(0, 1), 380 + rng.uniform(0, 1))]
+    leds = [Led(c, r, freq_hz=f, phase=rng.uniform()) for c in truth]
+    leds.append(Led((400, 480), 20))  # unmodulated illumination LED
+    img = render(leds=leds, row_time_s=TR, blobs=[(700, 100, 25, 0.3)], seed=int(rng.integers(1 << 30)), **kw)
+    out = decode_frame(img, TR, readout_axis=kw.get("readout", "rows"))
+    assert len(out) == 2, out  # the steady LED and the ambient blob are rejected
+    for o, (x, y) in zip(_match(out, truth), truth, strict=True):
+        assert o is not None
+        assert o["symbol"] == symbol and o["confidence"] > 0.99 and not o["boundary"]
+        assert abs(o["freq_hz"] / f - 1) < 0.05
+        err = np.hypot(o["center_px"][0] - x, o["center_px"][1] - y)
+        assert err < (0.6 if "motion" not in name else 1.0), err
+        assert abs(o["radius_px"] - r) < 1.0 + 0.5 * kw.get("motion_px", 0)
+
+
+def test_empty_frame_and_flat_frame():
+    assert decode_frame(np.zeros((600, 800), np.uint8), TR) == []
+    img = render(leds=[Led((400, 300), 40)], row_time_s=TR, blobs=[(100, 100, 30, 0.5)])
+    assert decode_frame(img, TR) == []
+
+
+def test_border_cut_rejected():
+    img = render(leds=[Led((10, 300), 30, freq_hz=2000.0), Led((400, 300), 25, freq_hz=2000.0)], row_time_s=TR)
+    leds, rej = decode_frame(img, TR, return_rejected=True)
+    assert len(leds) == 1 and abs(leds[0]["center_px"][0] - 400) < 1
+    assert any("border" in r["reason"] for r in rej)
+
+
+@pytest.mark.parametrize("side", ["left", "right", "bottom"])
+def test_partial_occlusion_centre(side):
+    cx, cy, r = 400.3, 300.6, 30
+    box = {
+        "left": (0, 0, cx - 0.6 * r, 600),
+        "right": (cx + 0.6 * r, 0, 800, 600),
+        "bottom": (0, cy + 0.6 * r, 800, 600),
+    }[side]
+    img = render(leds=[Led((cx, cy), r, freq_hz=4000.0)], row_time_s=TR, occluders=[box], seed=3)
+    out = decode_frame(img, TR)
+    assert len(out) == 1
+    o = out[0]
+    assert o["symbol"] == 1
+    assert np.hypot(o["center_px"][0] - cx, o["center_px"][1] - cy) < 1.0
+    assert abs(o["radius_px"] - r) < 1.0
+
+
+@pytest.mark.parametrize("before,after", [(0, 1), (1, 0)])
+@pytest.mark.parametrize("frac", [0.35, 0.5, 0.65])
+def test_symbol_boundary_detected(before, after, frac):
+    cx, cy, r = 400, 300, 35
+    t_change = (cy - r + frac * 2 * r) * TR  # the symbol changes while these rows are read
+    led = Led((cx, cy), r, symbols=np.array([before, after]), symbol_rate_hz=1.0, tau_s=t_change - 1.0, phase=0.2)
+    out = decode_frame(render(leds=[led], row_time_s=TR, seed=7), TR)
+    assert len(out) == 1
+    o = out[0]
+    assert o["boundary"] and o["symbol"] is None
+    assert (o["split"]["before"], o["split"]["after"]) == (before, after)
+    assert abs(o["split"]["line"] - (cy - r + frac * 2 * r)) < 4
+
+
+def test_no_false_boundaries():
+    rng = np.random.default_rng(5)
+    n_false = 0
+    for k in range(20):
+        f = (2000.0, 4000.0)[k % 2]
+        img = render(
+            leds=[Led((400, 300), rng.uniform(10, 40), freq_hz=f, phase=rng.uniform())],
+            row_time_s=TR,
+            jpeg_quality=70,
+            seed=k,
+        )
+        out = decode_frame(img, TR)
+        assert len(out) == 1 and out[0]["symbol"] == k % 2
+        n_false += out[0]["boundary"]
+    assert n_false == 0
+
+
+@pytest.mark.parametrize("f_hz", [1000.0, 2700.0, 5000.0, 9000.0])
+@pytest.mark.parametrize("n_rows", [20, 60])
+def test_ls_spectrum_frequency_on_pure_sinusoid(f_hz, n_rows):
+    """Noise-free sinusoid with trend: the peak is exact to 1e-3, on any grid offset."""
+    tr = 1 / 24000
+    nu = f_hz * tr
+    y = np.arange(n_rows, dtype=float) + 123
+    prof = 0.5 + 0.001 * y + 0.3 * np.cos(2 * np.pi * nu * y + 0.7)
+    T, Y, W = pad_batch([(y, prof, np.ones(n_rows))])
+    grid = frequency_grid(0.3 * nu, 0.5, n_rows, oversample=2.0)
+    nu_hat, rss, rss0, amp, _ = peak_frequency(T, Y, W, grid)
+    assert abs(nu_hat[0] / nu - 1) < 2e-3
+    assert abs(amp[0] - 0.3) < 0.01
+    rss_grid, *_ = ls_spectrum(T, Y, W, grid)
+    assert rss[0] <= rss_grid.min() + 1e-6 * rss0[0]
