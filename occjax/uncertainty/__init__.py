@@ -4,7 +4,7 @@ Cramer-Rao bound, the paper's eq. (19) weights and coverage checks.
 Public API::
 
     make_frame, FrameData, log_prob, log_prob_batch, residuals     (model)
-    map_estimate, MapResult                                         (MAP start)
+    map_estimate, map_from_solve, MapResult                         (MAP start)
     laplace, crlb, gaussian_at, Gaussian                            (linearised)
     sample_posterior, PosteriorResult, ChainWarning                 (emcee)
     all_pairs, foot_points, derived, eq19_weights                   (anchors, eq. 12-19)
@@ -14,7 +14,7 @@ Public API::
 from occjax.uncertainty.anchors import all_pairs, derived, derived_batch, eq19_weights, foot_points
 from occjax.uncertainty.diagnostics import marginal_diagnostics
 from occjax.uncertainty.laplace import Gaussian, crlb, gaussian_at, laplace
-from occjax.uncertainty.map import MapResult, map_estimate
+from occjax.uncertainty.map import MapResult, map_estimate, map_from_solve
 from occjax.uncertainty.mcmc import ChainWarning, PosteriorResult, sample_posterior
 from occjax.uncertainty.model import FrameData, log_prob, log_prob_batch, make_frame, residuals
 
@@ -36,6 +36,7 @@ __all__ = [
     "log_prob_batch",
     "make_frame",
     "map_estimate",
+    "map_from_solve",
     "marginal_diagnostics",
     "residuals",
     "sample_posterior",

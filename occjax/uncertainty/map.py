@@ -6,7 +6,8 @@ so it can be ``vmap``-ed over Monte Carlo trials and differentiated.
 Initialisation: with roll/pitch from the gyroscope and the prior focal length, the ray
 directions ``d_i`` of the LED centres are known up to yaw; for each yaw in a grid the camera
 centre minimising the distance to the lines ``P_i + t d_i`` is linear
-(``sum_i (I - d_i d_i^T) (C - P_i) = 0``); the yaw with the smallest whitened cost starts LM.
+(``sum_i (I - d_i d_i^T) (C - P_i) = 0``); the yaw with the smallest whitened cost (LEDs behind
+the camera penalised) starts LM.
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ def initial_guess(data: FrameData, n_yaw: int = 36):
         C = _init_centre(data, R, f0)
         th = jnp.concatenate([C, jnp.zeros(3), f0[None]])
         r = residuals(th, eqx.tree_at(lambda d: d.R0_wc, data, R))
-        cost = jnp.sum(r * r)
+        z = ((data.leds_m - C) @ R)[:, 2]
+        cost = jnp.sum(r * r) + 1e12 * jnp.sum((z <= 0) & (data.mask > 0))
         return th, R, jnp.where(jnp.isfinite(cost), cost, jnp.inf)
 
     ths, Rs, costs = jax.vmap(cand)(yaws)
@@ -85,3 +87,30 @@ def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200)
     in_front = jnp.all((z[:, 2] > 0) | (data.mask == 0))
     ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(theta)) & in_front & (theta[6] > 0)
     return MapResult(theta=theta, R_wc=R, cost=0.5 * jnp.sum(r * r), ok=ok, steps=sol.stats["num_steps"])
+
+
+def map_from_solve(data: FrameData) -> MapResult:
+    """MAP started from the project's joint solver :func:`occjax.solve.solve_frame` (same model;
+    it takes one scalar pixel sigma, so its solution is polished here with the per-LED sigmas).
+    Falls back to :func:`initial_guess` when the solver reports a non-ok status."""
+    from occjax import solve
+
+    finite = lambda s: bool(jnp.isfinite(s))
+    sol = solve.solve_frame(
+        data.uv_px,
+        data.leds_m,
+        data.mask > 0,
+        focal_prior=(float(data.f_prior_px), float(data.sigma_f_px)) if finite(data.sigma_f_px) else None,
+        focal_init_px=float(data.f_prior_px),
+        imu_rp=data.gyro_rad if finite(data.sigma_gyro_rad) else None,
+        imu_sigma_rad=float(data.sigma_gyro_rad) if finite(data.sigma_gyro_rad) else 1.0,
+        pixel_sigma=float(jnp.mean(data.sigma_px)),
+        cx=float(data.principal_px[0]),
+        cy=float(data.principal_px[1]),
+    )
+    if int(sol.status) != 0:
+        return map_estimate(data)
+    R_wc = camera.so3_exp(sol.rvec).T
+    theta0 = jnp.concatenate([sol.position_m, jnp.zeros(3), jnp.asarray(sol.focal_px)[None]])
+    polished = map_estimate(data, theta0, R_wc)
+    return polished if bool(polished.ok) else map_estimate(data)

@@ -32,7 +32,7 @@ import numpy as np
 
 from occjax.uncertainty.anchors import all_pairs, derived_batch, eq19_weights
 from occjax.uncertainty.laplace import Gaussian, laplace
-from occjax.uncertainty.map import MapResult, map_estimate
+from occjax.uncertainty.map import MapResult, map_estimate, map_from_solve
 from occjax.uncertainty.model import NDIM, FrameData, log_prob_batch
 
 
@@ -133,17 +133,22 @@ def sample_posterior(
     seed: int = 0,
     map_result: MapResult | None = None,
     moves=None,
+    start: str = "solve",
 ) -> PosteriorResult:
     """Run emcee on one frame and summarise (see module doc).
 
     ``n_steps`` fixes the chain length (no adaptive extension; the convergence check still runs).
     ``pairs`` defaults to all LED pairs. ``map_result`` may come from another solver (its
-    ``theta``/``R_wc`` start the walkers).
+    ``theta``/``R_wc`` start the walkers); otherwise ``start="solve"`` finds the MAP with
+    :func:`occjax.solve.solve_frame` (polished with the per-LED sigmas) and ``start="scan"``
+    with the built-in yaw scan (:func:`occjax.uncertainty.map.map_estimate`).
     """
     n = data.leds_m.shape[0]
     pairs = all_pairs(n) if pairs is None else np.asarray(pairs, dtype=np.int32)
     if map_result is None:
-        map_result = map_estimate(data)
+        if start not in ("solve", "scan"):
+            raise ValueError(f"sample_posterior: start must be 'solve' or 'scan', got {start!r}")
+        map_result = map_from_solve(data) if start == "solve" else map_estimate(data)
     if not bool(map_result.ok):
         warnings.warn("MAP did not converge cleanly; posterior may be off-mode", ChainWarning, stacklevel=2)
     dc = eqx.tree_at(lambda d: d.R0_wc, data, map_result.R_wc)

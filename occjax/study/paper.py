@@ -1,0 +1,163 @@
+"""The paper's evaluation re-made on synthetic frames with known truth (Figs. 29, 32, 33).
+
+Set-up (from the paper and the simulator's ``paper-table3`` scenario): 800 x 600 image,
+f = 650 px, principal point (399.5, 299.5), LEDs on a 3 m ceiling, camera 2 m below at a random
+horizontal offset (uniform +-0.3 m) with a random small tilt (N(0, 3 deg) roll/pitch, uniform
+yaw), LED centre noise sigma = 2 px (paper: 1-6 px), gyroscope sigma = 2 deg (paper's ref. [45]),
+focal known to a 5 px prior (paper: "calibrated by manual configuration").
+
+- Fig. 29: distance (camera height below the LED plane) from one LED pair 0.17 m apart
+  (the paper's two LEDs "17 cm apart"), paper ranging eq. (6) vs the joint MAP.
+- Fig. 32: localisation with three reference LEDs (paper pipeline eq. 6-18).
+- Fig. 33: with more reference LEDs (4 and 9) and Gaussian weighting: paper pipeline unweighted
+  (eq. 18) vs weighted with the posterior eq. (19) weights (Laplace for every trial, emcee for a
+  subset) vs the joint solver (:func:`occjax.solve.solve_batch`).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from occjax import solve
+from occjax.paper_pipeline import paper_pipeline
+from occjax.ranging import pair_ranging
+from occjax.uncertainty.anchors import all_pairs
+from occjax.uncertainty.laplace import laplace
+from occjax.uncertainty.map import map_estimate
+from occjax.uncertainty.mcmc import ChainWarning, sample_posterior
+from occjax.uncertainty.synthetic import make_truth, noisy_frame
+
+F_PX = 650.0
+PP = (399.5, 299.5)
+CEILING = 3.0
+CAM_Z = 1.0
+SIGMA_PX = 2.0
+SIGMA_GYRO = np.deg2rad(2.0)
+SIGMA_F = 5.0
+
+PAPER_LEDS = np.array([[-0.5, -0.35, CEILING], [0.5, -0.35, CEILING], [-0.5, 0.35, CEILING], [0.5, 0.35, CEILING]])
+
+
+N_MAX = 9
+
+
+def layouts():
+    g = np.array([[x, y, CEILING] for y in (-0.5, 0.0, 0.5) for x in (-0.5, 0.0, 0.5)])
+    return {"3 LEDs": PAPER_LEDS[:3], "4 LEDs": PAPER_LEDS, "9 LEDs": g}
+
+
+def pad(leds):
+    """(n, 3) -> ((N_MAX, 3) padded with copies of LED 0, mask (N_MAX,)); one compilation for all."""
+    n = len(leds)
+    out = np.concatenate([leds, np.repeat(leds[:1], N_MAX - n, 0)])
+    return out, np.r_[np.ones(n), np.zeros(N_MAX - n)]
+
+
+def _truths(rng, n, half_xy=0.3):
+    xy = rng.uniform(-half_xy, half_xy, (n, 2))
+    rp = np.deg2rad(3.0) * rng.standard_normal((n, 2))
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    return [make_truth([xy[t, 0], xy[t, 1], CAM_Z], rp[t, 0], rp[t, 1], yaw[t], F_PX) for t in range(n)]
+
+
+@eqx.filter_jit
+def _frames(keys, truths, leds, mask):
+    f = lambda k, tr: noisy_frame(
+        k, tr, leds, sigma_px=SIGMA_PX, sigma_gyro_rad=SIGMA_GYRO, sigma_f_px=SIGMA_F, principal_px=PP, mask=mask
+    )
+    return jax.vmap(f)(keys, truths)
+
+
+def _stack(trs):
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trs)
+
+
+@eqx.filter_jit
+def _map_and_weights(frames, pairs):
+    def one(d):
+        m = map_estimate(d)
+        g = laplace(d, m, pairs)
+        sd = g.std("pair_range")
+        sa = g.std("anchor").reshape(-1, 3)
+        return m.theta, m.ok, 1.0 / jnp.sqrt(sd**2 + sa[:, 0] ** 2 + sa[:, 1] ** 2)
+
+    return jax.vmap(one)(frames)
+
+
+def _paper_batch(frames, leds, mask, weights=None):
+    def one(uv, g, w):
+        return paper_pipeline(uv, leds, mask > 0, F_PX, g[0], g[1], PP[0], PP[1], weights=w)
+
+    if weights is None:
+        r = jax.vmap(lambda uv, g: one(uv, g, None))(frames.uv_px, frames.gyro_rad)
+    else:
+        r = jax.vmap(one)(frames.uv_px, frames.gyro_rad, weights)
+    return np.asarray(r.position_m), np.asarray(r.status)
+
+
+def distance_errors(n_trials: int, seed: int = 0) -> dict:
+    """Fig. 29: |h_est - h_true| (m) for the paper's eq. (6) ranging and the joint MAP, two LEDs
+    0.17 m apart, ``n_trials`` frames (camera within +-0.1 m of the pair)."""
+    rng = np.random.default_rng(seed)
+    leds2 = np.array([[-0.085, 0.0, CEILING], [0.085, 0.0, CEILING]])
+    leds, mask = pad(leds2)
+    trs = _stack(_truths(rng, n_trials, 0.1))
+    keys = jax.random.split(jax.random.PRNGKey(seed), n_trials)
+    fr = _frames(keys, trs, jnp.asarray(leds), jnp.asarray(mask))
+    h_true = CEILING - CAM_Z
+    r = jax.vmap(lambda uv, g: pair_ranging(leds2[0], leds2[1], uv[0], uv[1], F_PX, PP[0], PP[1], g[0], g[1]))(
+        fr.uv_px, fr.gyro_rad
+    )
+    theta, ok, _ = _map_and_weights(fr, jnp.asarray(all_pairs(N_MAX)))
+    e_joint = np.where(np.asarray(ok), np.abs(CEILING - np.asarray(theta[:, 2]) - h_true), np.nan)
+    return {"paper_eq6": np.abs(np.asarray(r.h) - h_true), "joint_map": e_joint}
+
+
+def localization_errors(n_trials: int, n_emcee: int, seed: int = 0) -> dict:
+    """Figs. 32-33: 3-D position errors (m) per layout and method; the first ``n_emcee`` trials
+    per layout also get emcee weights (``emcee_weighted``, NaN elsewhere)."""
+    rng = np.random.default_rng(seed)
+    pairs = jnp.asarray(all_pairs(N_MAX))
+    out = {}
+    for li, (name, leds0) in enumerate(layouts().items()):
+        leds, mask = pad(leds0)
+        trl = _truths(rng, n_trials)
+        trs = _stack(trl)
+        keys = jax.random.split(jax.random.PRNGKey(1000 * seed + li), n_trials)
+        fr = _frames(keys, trs, jnp.asarray(leds), jnp.asarray(mask))
+        C = np.asarray(trs.C)
+        err = lambda pos, st: np.where(st == 0, np.linalg.norm(pos - C[: len(pos)], axis=1), np.nan)
+        res = {"paper": err(*_paper_batch(fr, leds, mask))}
+        _, _, w = _map_and_weights(fr, pairs)
+        res["laplace_weighted"] = err(*_paper_batch(fr, leds, mask, w))
+        e_em = np.full(n_trials, np.nan)
+        for t in range(min(n_emcee, n_trials)):
+            d = jax.tree_util.tree_map(lambda a, t=t: a[t], fr)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ChainWarning)
+                post = sample_posterior(d, seed=t, start="scan")
+            wt = np.nan_to_num(post.weights, nan=0.0)
+            p = paper_pipeline(d.uv_px, leds, mask > 0, F_PX, d.gyro_rad[0], d.gyro_rad[1], PP[0], PP[1], weights=wt)
+            if int(p.status) == 0:
+                e_em[t] = float(np.linalg.norm(np.asarray(p.position_m) - C[t]))
+        res["emcee_weighted"] = e_em
+        sol = solve.solve_batch(
+            np.asarray(fr.uv_px),
+            leds,
+            np.broadcast_to(mask > 0, (n_trials, N_MAX)),
+            focal_prior=(F_PX, SIGMA_F),
+            focal_init_px=F_PX,
+            imu_rp=np.asarray(fr.gyro_rad),
+            imu_sigma_rad=SIGMA_GYRO,
+            pixel_sigma=SIGMA_PX,
+            cx=PP[0],
+            cy=PP[1],
+        )
+        res["joint"] = err(np.asarray(sol.position_m), np.asarray(sol.status))
+        out[name] = res
+    return out
