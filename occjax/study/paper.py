@@ -27,8 +27,7 @@ from occjax import solve
 from occjax.paper_pipeline import paper_pipeline
 from occjax.ranging import pair_ranging
 from occjax.uncertainty.anchors import all_pairs
-from occjax.uncertainty.laplace import laplace
-from occjax.uncertainty.map import map_estimate
+from occjax.uncertainty.coverage import map_laplace_batch
 from occjax.uncertainty.mcmc import ChainWarning, sample_posterior
 from occjax.uncertainty.synthetic import make_truth, noisy_frame
 
@@ -77,16 +76,9 @@ def _stack(trs):
     return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trs)
 
 
-@eqx.filter_jit
 def _map_and_weights(frames, pairs):
-    def one(d):
-        m = map_estimate(d)
-        g = laplace(d, m, pairs)
-        sd = g.std("pair_range")
-        sa = g.std("anchor").reshape(-1, 3)
-        return m.theta, m.ok, 1.0 / jnp.sqrt(sd**2 + sa[:, 0] ** 2 + sa[:, 1] ** 2)
-
-    return jax.vmap(one)(frames)
+    theta, ok, _, _, w = map_laplace_batch(frames, pairs)
+    return theta, ok, w
 
 
 def _paper_batch(frames, leds, mask, weights=None):
@@ -131,7 +123,7 @@ def localization_errors(n_trials: int, n_emcee: int, seed: int = 0) -> dict:
         keys = jax.random.split(jax.random.PRNGKey(1000 * seed + li), n_trials)
         fr = _frames(keys, trs, jnp.asarray(leds), jnp.asarray(mask))
         C = np.asarray(trs.C)
-        err = lambda pos, st: np.where(st == 0, np.linalg.norm(pos - C[: len(pos)], axis=1), np.nan)
+        err = lambda pos, st, C=C: np.where(st == 0, np.linalg.norm(pos - C[: len(pos)], axis=1), np.nan)
         res = {"paper": err(*_paper_batch(fr, leds, mask))}
         _, _, w = _map_and_weights(fr, pairs)
         res["laplace_weighted"] = err(*_paper_batch(fr, leds, mask, w))

@@ -38,7 +38,12 @@ def _frames(key, truth, leds, n_trials, **noise):
 
 
 @eqx.filter_jit
-def _laplace_batch(frames, pairs):
+def map_laplace_batch(frames, pairs):
+    """vmapped MAP + Laplace over stacked frames: returns ``theta (T, 7)``, ``ok (T,)``,
+    ``mean (T, 4)`` and ``std (T, 4)`` of (x, y, z, f), and eq. (19) weights ``(T, K)`` of the
+    ``pairs`` (Laplace sigmas of |E - C| and E_x, E_y). Shared by coverage and the studies so
+    one compilation serves both."""
+
     def one(d):
         m = map_estimate(d)
         g = laplace(d, m, pairs)
@@ -46,7 +51,10 @@ def _laplace_batch(frames, pairs):
         fm, fc = g.block("focal")
         mean = jnp.concatenate([pm, fm])
         std = jnp.sqrt(jnp.concatenate([jnp.diag(pc), jnp.diag(fc)]))
-        return mean, std, m.ok
+        sd = g.std("pair_range")
+        sa = g.std("anchor").reshape(-1, 3)
+        w = 1.0 / jnp.sqrt(sd**2 + sa[:, 0] ** 2 + sa[:, 1] ** 2)
+        return m.theta, m.ok, mean, std, w
 
     return jax.vmap(one)(frames)
 
@@ -56,7 +64,7 @@ def laplace_coverage(key, truth: Truth, leds_m, n_trials: int, **noise) -> dict:
     (z = (estimate - truth) / sigma)."""
     frames = _frames(key, truth, jnp.asarray(leds_m), n_trials, **noise)
     pairs = jnp.asarray(all_pairs(np.shape(leds_m)[0]))
-    mean, std, ok = _laplace_batch(frames, pairs)
+    _, ok, mean, std, _ = map_laplace_batch(frames, pairs)
     tvec = jnp.concatenate([truth.C, truth.f[None]])
     z = np.asarray((mean - tvec) / std)
     kz = np.array([stats.norm.ppf(0.5 + p / 2) for p in LEVELS])
@@ -76,7 +84,7 @@ def emcee_coverage(key, truth: Truth, leds_m, n_trials: int, *, mcmc_kwargs=None
         d = jax.tree_util.tree_map(lambda a, t=t: a[t], frames)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ChainWarning)
-            res = sample_posterior(d, seed=t, **(mcmc_kwargs or {}))
+            res = sample_posterior(d, seed=t, **{"start": "scan", **(mcmc_kwargs or {})})
         x = np.column_stack([res.draws["position"], res.draws["focal"]])
         conv[t] = res.converged
         for j, p in enumerate(LEVELS):
