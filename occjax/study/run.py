@@ -54,9 +54,11 @@ def study_propagation(out: Path, n: dict, key) -> dict:
     from occjax.study.propagation import BASE, SWEEPS, run_sweeps
 
     res = run_sweeps(key, n["mc"])
-    fig, axes = plt.subplots(2, 4, figsize=(16, 7.5))
+    ncol = min(4, len(res))
+    nrow = -(-len(res) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3.75 * nrow), squeeze=False)
     rows = []
-    for ax, (name, r) in zip(axes.ravel(), res.items(), strict=True):
+    for ax, (name, r) in zip(axes.ravel(), res.items(), strict=False):
         x = r["values"]
         ax.plot(x, 100 * r["mc_rms"], "o-", label=f"Monte Carlo ({n['mc']} trials, vmap)")
         ax.plot(x, 100 * r["first_order_rms"], "s--", label="first order (jacfwd)")
@@ -76,7 +78,7 @@ def study_propagation(out: Path, n: dict, key) -> dict:
                     mc_ok_fraction=float(r["ok_fraction"][i]),
                 )
             )
-    axes[0, 0].legend(fontsize=8)
+    axes[0, 0].legend(fontsize=7)
     fig.suptitle(
         "Error propagation through the joint MAP (baseline: " + ", ".join(f"{k}={v}" for k, v in BASE.items()) + ")",
         fontsize=8,
@@ -335,12 +337,13 @@ def study_channel(out: Path) -> dict:
 STUDIES = ("propagation", "paper", "degeneracy", "shape", "coverage", "channel")
 
 
-def run_study(out_dir, quick: bool = False, seed: int = 0, only=None) -> dict:
+def run_study(out_dir, quick: bool = False, seed: int = 0, only=None, counts=None) -> dict:
     """Run the studies (all, or the names in ``only``) into ``out_dir``; returns the summary dict
-    (also written as ``summary.json`` and ``summary.md``)."""
+    (also written as ``summary.json`` and ``summary.md``). ``counts`` overrides entries of
+    :data:`COUNTS`."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    n = COUNTS["quick" if quick else "full"]
+    n = {**COUNTS["quick" if quick else "full"], **(counts or {})}
     key = jax.random.PRNGKey(seed)
     summary = {"mode": "quick" if quick else "full", "seed": seed, "counts": n, "timings_s": {}}
     todo = STUDIES if only is None else tuple(only)

@@ -85,7 +85,13 @@ def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200)
     r = residuals(theta, d1)
     z = (data.leds_m - theta[:3]) @ R
     in_front = jnp.all((z[:, 2] > 0) | (data.mask == 0))
-    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(theta)) & in_front & (theta[6] > 0)
+    # converged: LM says so, or (vmapped LM can run on at a converged point until max_steps) the
+    # gradient J^T r is negligible in the whitened, step-scaled sense
+    J = jax.jacfwd(residuals)(theta, d1)
+    step = jnp.linalg.lstsq(J, r)[0]
+    stationary = jnp.max(jnp.abs(step) / (jnp.sqrt(jnp.diag(jnp.linalg.pinv(J.T @ J))) + 1e-300)) < 1e-3
+    converged = (sol.result == optx.RESULTS.successful) | stationary
+    ok = converged & jnp.all(jnp.isfinite(theta)) & in_front & (theta[6] > 0)
     return MapResult(theta=theta, R_wc=R, cost=0.5 * jnp.sum(r * r), ok=ok, steps=sol.stats["num_steps"])
 
 

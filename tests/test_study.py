@@ -1,0 +1,62 @@
+"""occjax study: tiny smoke run (files exist, numbers sane) and the channel model's closed forms."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from occjax.study.channel import channel_snr, data_rate_bps, on_time_range
+
+
+@pytest.mark.parametrize("T_over_h", [0.3, 1.0, 1.7, 2.0, 3.0, 4.6])
+def test_on_time_range_matches_brute_force(T_over_h):
+    f = 2000.0
+    h = 0.5 / f
+    T = T_over_h * h
+    t = np.linspace(0, T, 20001)
+    dt = t[1] - t[0]
+    on = []
+    for phase in np.linspace(0, 2 * h, 401, endpoint=False):
+        sq = ((t + phase) % (2 * h)) < h
+        on.append(np.sum(sq[:-1]) * dt)
+    lo, hi = on_time_range(T, f)
+    np.testing.assert_allclose([lo, hi], [min(on), max(on)], atol=3 * dt + 2 * h / 400)
+
+
+def test_channel_monotone_and_rates():
+    D = np.array([1.0, 2.0, 4.0])
+    r = channel_snr(D, 1 / 8000, 2000.0, radiance_e_per_s=1e6)
+    assert np.all(np.diff(r["snr"]) < 0)  # fewer pixels per stripe farther away
+    assert np.all(r["sinr"] <= r["snr"])
+    # exposure of one full period: no contrast
+    assert channel_snr(2.0, 1 / 2000, 2000.0, radiance_e_per_s=1e6)["snr"] == pytest.approx(0.0, abs=1e-9)
+    raw, manch, payload = data_rate_bps(20)
+    assert (float(raw), float(manch), float(payload)) == pytest.approx((20.0, 10.0, 20 * 5 / 12))
+
+
+def test_study_smoke(tmp_path):
+    from occjax.study import propagation
+    from occjax.study.run import run_study
+
+    old = propagation.SWEEPS
+    try:
+        propagation.SWEEPS = {k: (v[0], v[1][::2], v[2]) for k, v in old.items() if k in ("pixel_noise", "distance")}
+        run_study(tmp_path, quick=True, only=("propagation", "channel", "degeneracy"), counts={"mc": 24})
+    finally:
+        propagation.SWEEPS = old
+    for f in ("propagation.png", "propagation.csv", "fig17_18_channel.png", "fig20_datarate.png", "degeneracy.png"):
+        assert (tmp_path / f).stat().st_size > 1000, f
+    assert "Error propagation" in (tmp_path / "summary.md").read_text()
+    json.loads((tmp_path / "summary.json").read_text())
+    rows = list(csv.DictReader(open(tmp_path / "propagation.csv")))
+    assert len(rows) == 6
+    for r in rows:
+        mc, fo, cr = float(r["mc_rms_m"]), float(r["first_order_rms_m"]), float(r["crlb_rms_m"])
+        assert 0 < cr <= fo * (1 + 1e-6)  # the bound holds for the first-order estimator
+        assert 0.4 < mc / fo < 2.0  # 24 trials: loose, but catches unit/sign errors
+    dist = [float(r["crlb_rms_m"]) for r in rows if r["sweep"] == "distance"]
+    assert dist == sorted(dist)  # farther is worse
+    deg = list(csv.DictReader(open(tmp_path / "degeneracy.csv")))
+    c = {(r["layout"], float(r["tilt_deg"])): float(r["corr_f_depth"]) for r in deg}
+    assert c[("3x3, 0.6 m", 40.0)] < c[("3x3, 0.6 m", 5.0)] < 1.0
