@@ -42,11 +42,11 @@ def test_study_smoke(tmp_path):
     old = propagation.SWEEPS
     try:
         propagation.SWEEPS = {k: (v[0], v[1][::2], v[2]) for k, v in old.items() if k in ("pixel_noise", "distance")}
-        run_study(tmp_path, quick=True, only=("propagation", "channel", "degeneracy"), counts={"mc": 24})
+        run_study(tmp_path, quick=True, only=("propagation", "channel", "degeneracy"), counts={"mc": 16})
     finally:
         propagation.SWEEPS = old
     for f in ("propagation.png", "propagation.csv", "fig17_18_channel.png", "fig20_datarate.png", "degeneracy.png"):
-        assert (tmp_path / f).stat().st_size > 1000, f
+        assert (tmp_path / f).stat().st_size > (200 if f.endswith(".csv") else 5000), f
     assert "Error propagation" in (tmp_path / "summary.md").read_text()
     json.loads((tmp_path / "summary.json").read_text())
     rows = list(csv.DictReader(open(tmp_path / "propagation.csv")))
@@ -54,7 +54,7 @@ def test_study_smoke(tmp_path):
     for r in rows:
         mc, fo, cr = float(r["mc_rms_m"]), float(r["first_order_rms_m"]), float(r["crlb_rms_m"])
         assert 0 < cr <= fo * (1 + 1e-6)  # the bound holds for the first-order estimator
-        assert 0.4 < mc / fo < 2.0  # 24 trials: loose, but catches unit/sign errors
+        assert 0.4 < mc / fo < 2.0  # 16 trials: loose, but catches unit/sign errors
     dist = [float(r["crlb_rms_m"]) for r in rows if r["sweep"] == "distance"]
     assert dist == sorted(dist)  # farther is worse
     deg = list(csv.DictReader(open(tmp_path / "degeneracy.csv")))

@@ -32,7 +32,7 @@ def test_laplace_coverage_is_nominal():
 
 def test_laplace_coverage_detects_overconfidence():
     """The test can fail: a model that claims 3x smaller pixel noise than the truth under-covers."""
-    n = 200
+    n = 300  # same shapes as above: shares the compilation
     leds = grid_leds(4, 0.6, 2.5)
     # frames made with 3x the pixel noise the model is told about
     import equinox as eqx

@@ -87,7 +87,8 @@ def study_propagation(out: Path, n: dict, key) -> dict:
     fig.savefig(out / "propagation.png", dpi=110)
     plt.close(fig)
     _write_csv(out / "propagation.csv", rows)
-    base = [r for r in rows if r["sweep"] == "pixel_noise" and r["value"] == BASE["sigma_px"]][0]
+    px = [r for r in rows if r["sweep"] == rows[0]["sweep"]]
+    base = min(px, key=lambda r: abs(r["value"] - BASE["sigma_px"]))
     return {"baseline_mc_rms_m": base["mc_rms_m"], "baseline_crlb_rms_m": base["crlb_rms_m"], "sweeps": list(SWEEPS)}
 
 
@@ -149,6 +150,7 @@ def study_paper(out: Path, n: dict, seed: int) -> dict:
                 )
             )
         ax.set_title(f"Fig. 33 re-made: {name}")
+        ax.set_xscale("log")
         ax.set_xlabel("3-D localisation error (cm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -383,7 +385,8 @@ def summary_markdown(s: dict) -> str:
         p = s["propagation"]
         L += [
             "## Error propagation (propagation.png, propagation.csv)",
-            f"Baseline 3-D RMS: Monte Carlo {100 * p['baseline_mc_rms_m']:.1f} cm, "
+            f"Baseline ({p['sweeps'][0]} sweep point nearest the baseline) 3-D RMS: Monte Carlo "
+            f"{100 * p['baseline_mc_rms_m']:.1f} cm, "
             f"CRLB {100 * p['baseline_crlb_rms_m']:.1f} cm.",
             "",
         ]
@@ -418,12 +421,14 @@ def summary_markdown(s: dict) -> str:
         L += [
             "## emcee vs Laplace vs CRLB (posterior_shape.png, posterior_shape.csv)",
             "",
-            "| LEDs | distance (m) | depth sd emcee/Laplace/CRLB (m) | depth skew | depth KS | focal skew | focal KS |",
-            "|---|---|---|---|---|---|---|",
+            "| LEDs | distance (m) | chain converged (tau max) | depth sd emcee/Laplace/CRLB (m) | depth skew | "
+            "depth KS | focal skew | focal KS |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in s["shape"]["rows"]:
             L.append(
-                f"| {r['n_leds']} | {r['distance_m']:g} | {r['depth_sd_emcee']:.3f} / {r['depth_sd_laplace']:.3f} / "
+                f"| {r['n_leds']} | {r['distance_m']:g} | {r['converged']} ({r['tau_max']:.0f}) | "
+                f"{r['depth_sd_emcee']:.3f} / {r['depth_sd_laplace']:.3f} / "
                 f"{r['depth_sd_crlb']:.3f} | {r['depth_skew']:.2f} | {r['depth_ks']:.3f} | {r['focal_skew']:.2f} | "
                 f"{r['focal_ks']:.3f} |"
             )
