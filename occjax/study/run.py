@@ -281,14 +281,13 @@ def study_channel(out: Path) -> dict:
         full_well_e=sen.full_well_e,
     )
     D = np.linspace(0.5, 6.0, 60)
-    shutters = [1000, 2000, 4000, 8000, 16000]
+    shutters = [16000, 8000, 5000, 4000, 3000, 2500]
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.3))
     rows = []
     for sh in shutters:
         r = channel_snr(D, 1.0 / sh, 2000.0, **kw)
         axes[0].plot(D, _db(r["snr"]), label=f"1/{sh} s")
         axes[1].plot(D, _db(r["sinr"]), label=f"1/{sh} s")
-        axes[2].semilogy(D, np.maximum(r["ber"], 1e-300), label=f"1/{sh} s")
         for i in range(0, len(D), 6):
             rows.append(
                 dict(
@@ -299,14 +298,21 @@ def study_channel(out: Path) -> dict:
                     ber=float(r["ber"][i]),
                 )
             )
-    for ax, t in zip(
-        axes, ("SNR (dB), eq. 35-36 (Fig. 17)", "SINR (dB) (Fig. 18)", "BER = Q(sqrt(SNR)), eq. 37"), strict=True
-    ):
+    for ax, t in zip(axes[:2], ("SNR (dB), eq. 35-36 (Fig. 17)", "SINR (dB) (Fig. 18)"), strict=True):
         ax.set_xlabel("distance (m)")
         ax.set_title(t + ", 2 kHz")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, title="exposure")
-    axes[2].set_ylim(1e-12, 1)
+    T = np.linspace(1 / 20000, 1 / 1500, 300)
+    for fs, ls in ((2000.0, "-"), (4000.0, "--")):
+        r = channel_snr(2.0, T, fs, **kw)
+        axes[2].plot(1e3 * T, _db(r["snr"]), "C0" + ls, label=f"SNR, {fs / 1e3:g} kHz")
+        axes[2].plot(1e3 * T, _db(r["sinr"]), "C3" + ls, label=f"SINR, {fs / 1e3:g} kHz")
+    axes[2].set_xlabel("exposure (ms)")
+    axes[2].set_ylabel("dB")
+    axes[2].set_title("SNR / SINR vs exposure at 2 m")
+    axes[2].grid(alpha=0.3)
+    axes[2].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "fig17_18_channel.png", dpi=110)
     plt.close(fig)
