@@ -29,7 +29,7 @@ CASES = [
     # n_leds, camera centre, roll, pitch, yaw
     (3, [0.2, -0.1, 0.5], 0.05, -0.03, 0.4),
     (4, [-0.3, 0.4, 0.0], -0.1, 0.08, -2.0),
-    (6, [0.3, 0.0, 1.0], 0.15, 0.0, 2.9),
+    (4, [0.3, 0.0, 1.0], 0.15, 0.0, 2.9),  # same N as case 1: shares compilations (test time)
 ]
 
 
