@@ -154,6 +154,19 @@ def study_paper(out: Path, n: dict, seed: int) -> dict:
         ax.set_xlabel("3-D localisation error (cm)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
+        # like-for-like: the unweighted pipeline on the same (first n_emcee) frames as emcee
+        e = r["paper"][: n["loc_emcee"]]
+        if np.isfinite(e).any():
+            rows.append(
+                dict(
+                    layout=name,
+                    method="paper_on_emcee_frames",
+                    n=int(np.isfinite(e).sum()),
+                    mean_m=float(np.nanmean(e)),
+                    median_m=float(np.nanmedian(e)),
+                    p90_m=float(np.nanpercentile(e, 90)),
+                )
+            )
     axes[0].set_ylabel("CDF")
     fig.tight_layout()
     fig.savefig(out / "fig33_cdf.png", dpi=110)
