@@ -29,6 +29,7 @@ COUNTS = {
         shape_n=(3, 4),
         cov_lap=2000,
         cov_mc=100,
+        ser_frames=25,
     ),
 }
 
@@ -277,7 +278,7 @@ def _db(x):
     return 10 * np.log10(np.maximum(np.asarray(x, dtype=float), 1e-3))
 
 
-def study_channel(out: Path) -> dict:
+def study_channel(out: Path, n: dict | None = None, seed: int = 0) -> dict:
     from occjax.sim import get_scenario
     from occjax.study.channel import channel_snr, data_rate_bps
 
@@ -346,8 +347,24 @@ def study_channel(out: Path) -> dict:
     fig.tight_layout()
     fig.savefig(out / "fig20_datarate.png", dpi=110)
     plt.close(fig)
+    # decoder's measured symbol error rate vs the model BER at the same operating points
+    from occjax.study.channel_measured import measured_ser
+
+    ser_rows = []
+    if n is not None and n.get("ser_frames", 0) > 0:
+        ser_rows = measured_ser(
+            [1.0, 2.0, 4.0, 6.0, 8.0], [1 / 8000, 1 / 4000, 1 / 3000, 1 / 2500], n["ser_frames"], seed
+        )
+        for r in ser_rows:
+            m = channel_snr(r["distance_m"], r["exposure_s"], 2000.0, **kw)
+            m4 = channel_snr(r["distance_m"], r["exposure_s"], 4000.0, **kw)
+            r["model_ber_2khz"] = float(m["ber"])
+            r["model_ber_sinr_2khz"] = float(m["ber_sinr"])
+            r["model_ber_sinr_4khz"] = float(m4["ber_sinr"])
+        _write_csv(out / "ser_measured.csv", ser_rows)
     r2 = channel_snr(2.0, 1 / 8000, 2000.0, **kw)
     return {
+        "ser": ser_rows,
         "snr_db_2m_8khz": float(10 * np.log10(r2["snr"])),
         "sinr_db_2m_8khz": float(10 * np.log10(r2["sinr"])),
         "ber_2m_8khz": float(r2["ber"]),
@@ -383,7 +400,7 @@ def run_study(out_dir, quick: bool = False, seed: int = 0, only=None, counts=Non
         elif name == "coverage":
             summary[name] = study_coverage(out, n, seed)
         elif name == "channel":
-            summary[name] = study_channel(out)
+            summary[name] = study_channel(out, n, seed)
         summary["timings_s"][name] = time.perf_counter() - t0
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_json_default))
     (out / "summary.md").write_text(summary_markdown(summary))
@@ -474,9 +491,22 @@ def summary_markdown(s: dict) -> str:
             f"{c['data_rate_20fps'][0]:g} symbols/s, {c['data_rate_20fps'][1]:g} Manchester bit/s, "
             f"{c['data_rate_20fps'][2]:.2f} ID bit/s.",
             "",
-            "TODO: BER = Q(sqrt(SNR)) against the decoder's measured symbol error rate on simulated "
-            "recordings is not computed yet (no numbers are reported for it).",
-            "",
         ]
+        if c.get("ser"):
+            L += [
+                "Decoder symbol error rate on simulated frames (ser_measured.csv) vs the model's "
+                "Q(sqrt(SNR)) and Q(sqrt(SINR)):",
+                "",
+                "| exposure (s) | distance (m) | trials | errors (erasures) | SER | model Q(sqrt(SNR)) 2 kHz | "
+                "Q(sqrt(SINR)) 2 / 4 kHz |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            for r in c["ser"]:
+                L.append(
+                    f"| 1/{1 / r['exposure_s']:.0f} | {r['distance_m']:g} | {r['trials']} | {r['errors']} "
+                    f"({r['erasures']}) | {r['ser']:.3f} | {r['model_ber_2khz']:.1e} | "
+                    f"{r['model_ber_sinr_2khz']:.1e} / {r['model_ber_sinr_4khz']:.1e} |"
+                )
+            L.append("")
     L += ["## Timings (s)", ""] + [f"- {k}: {v:.1f}" for k, v in s["timings_s"].items()]
     return "\n".join(L) + "\n"
