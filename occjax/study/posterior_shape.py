@@ -20,7 +20,7 @@ from occjax.uncertainty.mcmc import ChainWarning, sample_posterior
 from occjax.uncertainty.synthetic import noisy_frame
 
 
-def compare(distances, n_leds_list=(3, 4), sigma_px=2.0, sigma_f_px=60.0, seed=0) -> list[dict]:
+def compare(distances, n_leds_list=(3, 4), sigma_px=2.0, sigma_f_px=60.0, seed=0, max_steps=20000) -> list[dict]:
     """Rows (one per scene) of emcee/Laplace/CRLB sigmas and shape diagnostics for ``focal`` and
     ``depth``."""
     rows = []
@@ -42,7 +42,7 @@ def compare(distances, n_leds_list=(3, 4), sigma_px=2.0, sigma_f_px=60.0, seed=0
             pairs = jnp.asarray(all_pairs(s.leds.shape[0]))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ChainWarning)
-                post = sample_posterior(d, seed=seed, start="scan")
+                post = sample_posterior(d, seed=seed, start="scan", max_steps=max_steps)
             bound = crlb(d, tr.C, tr.R_wc, tr.f, pairs)
             row = dict(n_leds=n, distance_m=float(D), converged=post.converged, tau_max=float(np.max(post.tau)))
             for q in ("focal", "depth"):

@@ -30,6 +30,7 @@ COUNTS = {
         cov_lap=2000,
         cov_mc=100,
         ser_frames=25,
+        shape_steps=20000,
     ),
 }
 
@@ -211,7 +212,9 @@ def study_degeneracy(out: Path) -> dict:
 def study_shape(out: Path, n: dict, seed: int) -> dict:
     from occjax.study.posterior_shape import compare
 
-    rows = compare(n["shape_d"], n["shape_n"], sigma_px=3.0, sigma_f_px=200.0, seed=seed)
+    rows = compare(
+        n["shape_d"], n["shape_n"], sigma_px=3.0, sigma_f_px=200.0, seed=seed, max_steps=n.get("shape_steps", 20000)
+    )
     _write_csv(out / "posterior_shape.csv", rows)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for nl in sorted({r["n_leds"] for r in rows}):
