@@ -1,0 +1,194 @@
+/* AVR layer of the rig: ATmega328P at 16 MHz (Arduino Uno/Nano). Timers, UART, pins, EEPROM.
+ *
+ * LED channels 0..5 are Arduino D2..D7 (PD2..PD7); PD0/PD1 are the UART (115200 8N1, U2X).
+ * Timer1 runs free at F_CPU/8 = 2 MHz (the scheduler tick). The compare-A interrupt is set
+ * PRE_TICKS before each edge; the ISR spins on TCNT1 to the exact tick and toggles every pin of
+ * that edge with one write to PIND, so edges land within a few cycles of their tick no matter
+ * what the ISR entry latency was (UART RX and Timer1 overflow ISRs are shorter than PRE_TICKS).
+ * Edges closer than PRE_TICKS + MARGIN are handled in the same ISR invocation. */
+#include <avr/eeprom.h>
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/sleep.h>
+#include <avr/wdt.h>
+#include <stdint.h>
+
+#include "rig_cmd.h"
+#include "rig_sched.h"
+
+#define LED_SHIFT 2
+#define LED_MASK (0x3Fu << LED_SHIFT)
+#define PRE_TICKS 40   /* compare fires 20 us before the edge */
+#define MARGIN_TICKS 8 /* an edge nearer than PRE+MARGIN is served in the same ISR */
+#define START_DELAY_TICKS 2000u /* 1 ms from START to the first edge */
+#define RX_SIZE 128
+
+static volatile rig_sched_t g_sched;
+static volatile uint32_t g_ovf; /* Timer1 overflows: upper bits of the tick clock */
+static volatile uint8_t rx_buf[RX_SIZE];
+static volatile uint8_t rx_head, rx_tail, rx_overrun;
+static rig_t g_rig;
+
+ISR(TIMER1_COMPA_vect)
+{
+    rig_sched_t *s = (rig_sched_t *)&g_sched;
+    for (;;) {
+        uint16_t target = (uint16_t)s->next_t;
+        while ((int16_t)(TCNT1 - target) < 0) {
+        }
+        PIND = (uint8_t)(s->next_mask << LED_SHIFT); /* writing 1 to PINx toggles PORTx */
+        rig_sched_advance(s);
+        uint16_t next = (uint16_t)s->next_t;
+        if ((int16_t)(next - TCNT1) > PRE_TICKS + MARGIN_TICKS) {
+            OCR1A = (uint16_t)(next - PRE_TICKS);
+            break;
+        }
+    }
+}
+
+ISR(TIMER1_OVF_vect) { g_ovf++; }
+
+ISR(USART_RX_vect)
+{
+    uint8_t st = UCSR0A;
+    uint8_t c = UDR0;
+    uint8_t h = (uint8_t)((rx_head + 1) % RX_SIZE);
+    if ((st & (_BV(DOR0) | _BV(FE0))) || h == rx_tail) {
+        rx_overrun = 1;
+        return;
+    }
+    rx_buf[rx_head] = c;
+    rx_head = h;
+}
+
+/* 48-bit tick clock (2 MHz). */
+static uint64_t ticks_now(void)
+{
+    uint8_t sreg = SREG;
+    cli();
+    uint32_t hi = g_ovf;
+    uint16_t lo = TCNT1;
+    if ((TIFR1 & _BV(TOV1)) && lo < 0x8000u) hi++;
+    SREG = sreg;
+    return ((uint64_t)hi << 16) | lo;
+}
+
+static void hal_apply(void *ctx, const rig_config_t *cfg, uint8_t running)
+{
+    (void)ctx;
+    TIMSK1 &= (uint8_t)~_BV(OCIE1A); /* no edges while the schedule is rebuilt */
+    PORTD &= (uint8_t)~LED_MASK;
+    if (!running) return;
+    rig_sched_t *s = (rig_sched_t *)&g_sched;
+    rig_sched_init(s, cfg, 0); /* 64-bit divisions: done with the compare interrupt off */
+    uint32_t t0 = (uint32_t)ticks_now() + START_DELAY_TICKS;
+    rig_sched_shift(s, t0);
+    PORTD = (uint8_t)((PORTD & ~LED_MASK) | (s->static_high << LED_SHIFT));
+    if (s->timed) {
+        OCR1A = (uint16_t)(s->next_t - PRE_TICKS);
+        TIFR1 = _BV(OCF1A);
+        TIMSK1 |= _BV(OCIE1A);
+    }
+}
+
+static int hal_ee_read(void *ctx, uint8_t *buf, uint16_t n)
+{
+    (void)ctx;
+    eeprom_read_block(buf, (const void *)0, n);
+    return 0;
+}
+
+static int hal_ee_write(void *ctx, const uint8_t *buf, uint16_t n)
+{
+    (void)ctx;
+    eeprom_update_block(buf, (void *)0, n);
+    return 0;
+}
+
+static uint32_t hal_uptime_ms(void *ctx)
+{
+    (void)ctx;
+    return (uint32_t)(ticks_now() / (RIG_TICK_HZ / 1000));
+}
+
+static void hal_write(void *ctx, const char *s, uint16_t n)
+{
+    (void)ctx;
+    while (n--) {
+        while (!(UCSR0A & _BV(UDRE0))) {
+        }
+        UDR0 = (uint8_t)*s++;
+    }
+}
+
+/* Stack painting: RAM between the heap start and the stack is filled with 0xAA before main();
+ * STATUS? reports how much of it was never touched (the low-water mark of free stack). */
+extern uint8_t _end, __stack;
+void paint_stack(void) __attribute__((naked, used, section(".init1")));
+void paint_stack(void)
+{
+    __asm__ volatile("ldi r30, lo8(_end)\n\t"
+                     "ldi r31, hi8(_end)\n\t"
+                     "ldi r24, 0xAA\n\t"
+                     "ldi r25, hi8(__stack)\n\t"
+                     "1: st Z+, r24\n\t"
+                     "cpi r30, lo8(__stack)\n\t"
+                     "cpc r31, r25\n\t"
+                     "brlo 1b\n\t" ::: "r24", "r25", "r30", "r31", "memory");
+}
+
+static uint16_t hal_stack_free(void *ctx)
+{
+    (void)ctx;
+    const uint8_t *p = &_end;
+    uint16_t n = 0;
+    while (p < &__stack && *p == 0xAA) p++, n++;
+    return n;
+}
+
+static const char *const PINS[RIG_NCH] = {"D2", "D3", "D4", "D5", "D6", "D7"};
+
+int main(void)
+{
+    MCUSR = 0;
+    wdt_disable();
+    DDRD |= LED_MASK;
+    PORTD &= (uint8_t)~LED_MASK;
+    /* UART0: 115200 baud with U2X (UBRR 16 -> 117647 baud, -2.1%, the Arduino setting) */
+    UCSR0A = _BV(U2X0);
+    UBRR0 = 16;
+    UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
+    UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
+    /* Timer1: normal mode written first, then compare value, then interrupts. */
+    TCCR1A = 0;
+    TCCR1B = _BV(CS11); /* clk/8 */
+    OCR1A = 0;
+    TIFR1 = _BV(TOV1) | _BV(OCF1A);
+    TIMSK1 = _BV(TOIE1);
+    sei();
+
+    rig_hal_t hal = {0, hal_apply, hal_ee_read, hal_ee_write, hal_uptime_ms, hal_write, "atmega328p", F_CPU, PINS,
+                     hal_stack_free};
+    rig_init(&g_rig, &hal);
+    set_sleep_mode(SLEEP_MODE_IDLE);
+    for (;;) {
+        cli();
+        if (rx_overrun) {
+            rx_overrun = 0;
+            sei();
+            rig_overrun(&g_rig);
+            continue;
+        }
+        if (rx_head == rx_tail) {
+            sleep_enable();
+            sei();
+            sleep_cpu();
+            sleep_disable();
+            continue;
+        }
+        uint8_t c = rx_buf[rx_tail];
+        rx_tail = (uint8_t)((rx_tail + 1) % RX_SIZE);
+        sei();
+        rig_feed(&g_rig, c);
+    }
+}

@@ -1,0 +1,136 @@
+#include "rig_sched.h"
+
+static rig_dur_t q16_to_dur(uint64_t q)
+{
+    rig_dur_t d;
+    d.ticks = (uint32_t)(q >> 16);
+    d.frac = (uint16_t)(q & 0xFFFFu);
+    return d;
+}
+
+rig_dur_t rig_half_period(uint32_t f_mhz)
+{
+    /* ticks * 2**16 = RIG_TICK_HZ * 1000 * 2**16 / (2 f_mHz), rounded */
+    uint64_t num = (uint64_t)RIG_TICK_HZ * 1000ULL * 65536ULL;
+    uint64_t den = 2ULL * f_mhz;
+    return q16_to_dur((num + den / 2) / den);
+}
+
+rig_dur_t rig_symbol_period(uint32_t rate_mhz)
+{
+    uint64_t num = (uint64_t)RIG_TICK_HZ * 1000ULL * 65536ULL;
+    return q16_to_dur((num + rate_mhz / 2) / rate_mhz);
+}
+
+static inline void add(rig_dur_t *t, const rig_dur_t *d)
+{
+    uint32_t f = (uint32_t)t->frac + d->frac;
+    t->frac = (uint16_t)f;
+    t->ticks += d->ticks + (f >> 16);
+}
+
+static inline int32_t diff(uint32_t a, uint32_t b) { return (int32_t)(a - b); }
+
+/* Next event tick of a timed channel. */
+static inline uint32_t chan_next(const rig_chan_sched_t *c)
+{
+    if (c->mode == RIG_MODE_FSK && diff(c->boundary.ticks, c->edge.ticks) <= 0) return c->boundary.ticks;
+    return c->edge.ticks;
+}
+
+/* Would the pending event of channel c at tick t toggle its pin? */
+static inline uint8_t chan_toggles(const rig_chan_sched_t *c, uint32_t t)
+{
+    if (c->mode == RIG_MODE_FSK && c->boundary.ticks == t) return (uint8_t)!c->level;
+    return 1;
+}
+
+static void compute_next(rig_sched_t *s)
+{
+    uint8_t first = 1, mask = 0, due = 0;
+    uint32_t best = 0;
+    for (uint8_t i = 0; i < RIG_NCH; i++) {
+        if (!(s->timed & (1u << i))) continue;
+        uint32_t t = chan_next(&s->ch[i]);
+        if (first || diff(t, best) < 0) {
+            best = t;
+            first = 0;
+            due = 0;
+            mask = 0;
+        }
+        if (t == best) {
+            due |= (uint8_t)(1u << i);
+            if (chan_toggles(&s->ch[i], t)) mask |= (uint8_t)(1u << i);
+        }
+    }
+    s->next_t = best;
+    s->next_mask = mask;
+    s->due_mask = due;
+}
+
+void rig_sched_init(rig_sched_t *s, const rig_config_t *cfg, uint32_t t0)
+{
+    s->timed = 0;
+    s->static_high = 0;
+    for (uint8_t i = 0; i < RIG_NCH; i++) {
+        const rig_chan_cfg_t *cc = &cfg->ch[i];
+        rig_chan_sched_t *c = &s->ch[i];
+        c->mode = cc->mode;
+        c->level = (cc->mode == RIG_MODE_ON);
+        c->sym = 0;
+        c->pkt_len = 0;
+        c->half[0] = rig_half_period(cc->f0_mhz);
+        c->half[1] = rig_half_period(cc->f1_mhz);
+        c->sym_period = rig_symbol_period(cc->rate_mhz);
+        c->edge.ticks = t0;
+        c->edge.frac = 0;
+        c->boundary = c->edge;
+        if (cc->mode == RIG_MODE_FSK) {
+            c->pkt_len = rig_packet_build(cc->id, cc->id_bits, cc->framing, c->pkt);
+            c->sym_index = (uint8_t)(c->pkt_len - 1); /* the boundary at t0 starts symbol 0 */
+            add(&c->edge, &c->half[0]);               /* boundary first */
+        }
+        if (cc->mode == RIG_MODE_ON) s->static_high |= (uint8_t)(1u << i);
+        if (cc->mode == RIG_MODE_TONE || (cc->mode == RIG_MODE_FSK && c->pkt_len))
+            s->timed |= (uint8_t)(1u << i);
+    }
+    compute_next(s);
+}
+
+void rig_sched_shift(rig_sched_t *s, uint32_t dt)
+{
+    for (uint8_t i = 0; i < RIG_NCH; i++) {
+        s->ch[i].edge.ticks += dt;
+        s->ch[i].boundary.ticks += dt;
+    }
+    s->next_t += dt;
+}
+
+void rig_sched_advance(rig_sched_t *s)
+{
+    const uint32_t t = s->next_t;
+    for (uint8_t i = 0; i < RIG_NCH; i++) {
+        if (!(s->due_mask & (1u << i))) continue;
+        rig_chan_sched_t *c = &s->ch[i];
+        if (c->mode == RIG_MODE_FSK && c->boundary.ticks == t) {
+            c->sym_index = (uint8_t)(c->sym_index + 1 == c->pkt_len ? 0 : c->sym_index + 1);
+            c->sym = rig_packet_symbol(c->pkt, c->sym_index);
+            c->level = 1;
+            c->edge = c->boundary;
+            add(&c->edge, &c->half[c->sym]);
+            add(&c->boundary, &c->sym_period);
+        } else {
+            c->level ^= 1u;
+            add(&c->edge, &c->half[c->sym]);
+        }
+    }
+    compute_next(s);
+}
+
+uint8_t rig_sched_levels(const rig_sched_t *s)
+{
+    uint8_t m = 0;
+    for (uint8_t i = 0; i < RIG_NCH; i++)
+        if (s->ch[i].level) m |= (uint8_t)(1u << i);
+    return m;
+}
