@@ -18,7 +18,7 @@
 
 #define LED_SHIFT 2
 #define LED_MASK (0x3Fu << LED_SHIFT)
-#define PRE_TICKS 40   /* compare fires 20 us before the edge */
+#define PRE_TICKS 24   /* compare fires 12 us before the edge */
 #define MARGIN_TICKS 8 /* an edge nearer than PRE+MARGIN is served in the same ISR */
 #define START_DELAY_TICKS 2000u /* 1 ms from START to the first edge */
 #define RX_SIZE 128
@@ -28,12 +28,15 @@ static volatile uint32_t g_ovf; /* Timer1 overflows: upper bits of the tick cloc
 static volatile uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t rx_head, rx_tail, rx_overrun;
 static rig_t g_rig;
+static inline void rx_take(void);
 
 ISR(TIMER1_COMPA_vect)
 {
     rig_sched_t *s = (rig_sched_t *)&g_sched;
+    PORTB |= _BV(PB5); /* D13 high while the scheduler ISR runs: CPU load probe */
     for (;;) {
         uint16_t target = (uint16_t)s->next_t;
+        if (UCSR0A & _BV(RXC0)) rx_take(); /* never let a long burst of edges starve the UART */
         while ((int16_t)(TCNT1 - target) < 0) {
         }
         PIND = (uint8_t)(s->next_mask << LED_SHIFT); /* writing 1 to PINx toggles PORTx */
@@ -44,11 +47,12 @@ ISR(TIMER1_COMPA_vect)
             break;
         }
     }
+    PORTB &= (uint8_t)~_BV(PB5);
 }
 
 ISR(TIMER1_OVF_vect) { g_ovf++; }
 
-ISR(USART_RX_vect)
+static inline void rx_take(void)
 {
     uint8_t st = UCSR0A;
     uint8_t c = UDR0;
@@ -60,6 +64,8 @@ ISR(USART_RX_vect)
     rx_buf[rx_head] = c;
     rx_head = h;
 }
+
+ISR(USART_RX_vect) { rx_take(); }
 
 /* 48-bit tick clock (2 MHz). */
 static uint64_t ticks_now(void)
@@ -153,6 +159,7 @@ int main(void)
     MCUSR = 0;
     wdt_disable();
     DDRD |= LED_MASK;
+    DDRB |= _BV(PB5);
     PORTD &= (uint8_t)~LED_MASK;
     /* UART0: 115200 baud with U2X (UBRR 16 -> 117647 baud, -2.1%, the Arduino setting) */
     UCSR0A = _BV(U2X0);

@@ -34,13 +34,33 @@ const char *rig_chan_validate(const rig_chan_cfg_t *c)
     return 0;
 }
 
+/* Distinct edge times per second of one channel (mHz units of edges/s). Channels with identical
+ * timing parameters start together and restart at the same boundaries, so they share edge times:
+ * a group costs once, 2 max(f0, f1) when one subcarrier is a multiple of the other (the slower
+ * grid is a subset of the faster), else 2 (f0 + f1). */
+static uint32_t chan_events(const rig_chan_cfg_t *c)
+{
+    if (c->mode == RIG_MODE_TONE) return 2 * c->f0_mhz;
+    if (c->mode != RIG_MODE_FSK) return 0;
+    uint32_t hi = c->f0_mhz > c->f1_mhz ? c->f0_mhz : c->f1_mhz;
+    uint32_t lo = c->f0_mhz > c->f1_mhz ? c->f1_mhz : c->f0_mhz;
+    return (hi % lo == 0) ? 2 * hi : 2 * (hi + lo);
+}
+
+static uint8_t same_timing(const rig_chan_cfg_t *a, const rig_chan_cfg_t *b)
+{
+    if (a->mode != b->mode) return 0;
+    if (a->mode == RIG_MODE_TONE) return a->f0_mhz == b->f0_mhz;
+    return a->mode == RIG_MODE_FSK && a->f0_mhz == b->f0_mhz && a->f1_mhz == b->f1_mhz && a->rate_mhz == b->rate_mhz;
+}
+
 uint32_t rig_config_edge_rate(const rig_config_t *cfg)
 {
     uint32_t total_mhz = 0;
     for (uint8_t i = 0; i < RIG_NCH; i++) {
-        const rig_chan_cfg_t *c = &cfg->ch[i];
-        if (c->mode == RIG_MODE_TONE) total_mhz += 2 * c->f0_mhz;
-        else if (c->mode == RIG_MODE_FSK) total_mhz += 2 * (c->f0_mhz > c->f1_mhz ? c->f0_mhz : c->f1_mhz);
+        uint8_t dup = 0;
+        for (uint8_t j = 0; j < i && !dup; j++) dup = same_timing(&cfg->ch[i], &cfg->ch[j]);
+        if (!dup) total_mhz += chan_events(&cfg->ch[i]);
     }
     return (total_mhz + 999) / 1000;
 }

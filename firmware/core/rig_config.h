@@ -11,9 +11,10 @@
 #define RIG_RATE_MIN_MHZ 1000UL   /* 1 symbol/s */
 #define RIG_RATE_MAX_MHZ 60000UL  /* 60 symbols/s */
 #define RIG_MAX_ID_BITS 16
-/* Worst-case edge rate the AVR scheduler is allowed to carry (sum over toggling channels of
- * 2 * max subcarrier), chosen from the ISR cost measured under simavr (docs/firmware.md). */
-#define RIG_MAX_EDGE_RATE 60000UL
+/* Most distinct edge times per second the AVR scheduler is allowed to carry (see
+ * rig_config_edge_rate), from the ISR cost measured under simavr (~650 cycles per distinct edge
+ * time including the pre-edge spin, docs/firmware.md): 20000/s keeps the ISR below ~80% of the CPU. */
+#define RIG_MAX_EDGE_RATE 20000UL
 
 enum { RIG_MODE_OFF = 0, RIG_MODE_ON = 1, RIG_MODE_TONE = 2, RIG_MODE_FSK = 3 };
 enum { RIG_FRAMING_PAPER = 0, RIG_FRAMING_ROBUST = 1 };
@@ -37,7 +38,7 @@ void rig_config_defaults(rig_config_t *cfg);
 /* NULL when valid, else a short reason token ("range-f0", "id-bits", "load", ...). */
 const char *rig_chan_validate(const rig_chan_cfg_t *c);
 const char *rig_config_validate(const rig_config_t *cfg);
-/* Worst-case edges per second of the configuration (what RIG_MAX_EDGE_RATE bounds). */
+/* Upper bound on distinct edge times per second of the configuration (what RIG_MAX_EDGE_RATE bounds). */
 uint32_t rig_config_edge_rate(const rig_config_t *cfg);
 
 /* EEPROM image: "OJ", version, length, channels, autostart, CRC-16/CCITT. */

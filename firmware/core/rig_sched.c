@@ -31,36 +31,36 @@ static inline void add(rig_dur_t *t, const rig_dur_t *d)
 
 static inline int32_t diff(uint32_t a, uint32_t b) { return (int32_t)(a - b); }
 
-/* Next event tick of a timed channel. */
-static inline uint32_t chan_next(const rig_chan_sched_t *c)
+static inline void chan_update(rig_chan_sched_t *c)
 {
-    if (c->mode == RIG_MODE_FSK && diff(c->boundary.ticks, c->edge.ticks) <= 0) return c->boundary.ticks;
-    return c->edge.ticks;
+    if (c->mode == RIG_MODE_FSK && diff(c->boundary.ticks, c->edge.ticks) <= 0) {
+        c->nt = c->boundary.ticks;
+        c->nt_boundary = 1;
+        c->nt_toggle = (uint8_t)!c->level; /* the boundary drives the pin high */
+    } else {
+        c->nt = c->edge.ticks;
+        c->nt_boundary = 0;
+        c->nt_toggle = 1;
+    }
 }
 
-/* Would the pending event of channel c at tick t toggle its pin? */
-static inline uint8_t chan_toggles(const rig_chan_sched_t *c, uint32_t t)
-{
-    if (c->mode == RIG_MODE_FSK && c->boundary.ticks == t) return (uint8_t)!c->level;
-    return 1;
-}
+static inline int16_t diff16(uint32_t a, uint32_t b) { return (int16_t)((uint16_t)a - (uint16_t)b); }
 
 static void compute_next(rig_sched_t *s)
 {
-    uint8_t first = 1, mask = 0, due = 0;
+    uint8_t mask = 0, due = 0, bit = 1, timed = s->timed;
     uint32_t best = 0;
-    for (uint8_t i = 0; i < RIG_NCH; i++) {
-        if (!(s->timed & (1u << i))) continue;
-        uint32_t t = chan_next(&s->ch[i]);
-        if (first || diff(t, best) < 0) {
-            best = t;
-            first = 0;
-            due = 0;
-            mask = 0;
-        }
-        if (t == best) {
-            due |= (uint8_t)(1u << i);
-            if (chan_toggles(&s->ch[i], t)) mask |= (uint8_t)(1u << i);
+    const rig_chan_sched_t *c = s->ch;
+    for (uint8_t i = 0; i < RIG_NCH; i++, c++, bit = (uint8_t)(bit << 1)) {
+        if (!(timed & bit)) continue;
+        int16_t d = due ? diff16(c->nt, best) : -1;
+        if (d < 0) {
+            best = c->nt;
+            due = bit;
+            mask = c->nt_toggle ? bit : 0;
+        } else if (d == 0) {
+            due |= bit;
+            if (c->nt_toggle) mask |= bit;
         }
     }
     s->next_t = best;
@@ -90,6 +90,7 @@ void rig_sched_init(rig_sched_t *s, const rig_config_t *cfg, uint32_t t0)
             c->sym_index = (uint8_t)(c->pkt_len - 1); /* the boundary at t0 starts symbol 0 */
             add(&c->edge, &c->half[0]);               /* boundary first */
         }
+        chan_update(c);
         if (cc->mode == RIG_MODE_ON) s->static_high |= (uint8_t)(1u << i);
         if (cc->mode == RIG_MODE_TONE || (cc->mode == RIG_MODE_FSK && c->pkt_len))
             s->timed |= (uint8_t)(1u << i);
@@ -102,17 +103,18 @@ void rig_sched_shift(rig_sched_t *s, uint32_t dt)
     for (uint8_t i = 0; i < RIG_NCH; i++) {
         s->ch[i].edge.ticks += dt;
         s->ch[i].boundary.ticks += dt;
+        s->ch[i].nt += dt;
     }
     s->next_t += dt;
 }
 
 void rig_sched_advance(rig_sched_t *s)
 {
-    const uint32_t t = s->next_t;
-    for (uint8_t i = 0; i < RIG_NCH; i++) {
-        if (!(s->due_mask & (1u << i))) continue;
-        rig_chan_sched_t *c = &s->ch[i];
-        if (c->mode == RIG_MODE_FSK && c->boundary.ticks == t) {
+    uint8_t due = s->due_mask;
+    rig_chan_sched_t *c = s->ch;
+    for (; due; due >>= 1, c++) {
+        if (!(due & 1u)) continue;
+        if (c->nt_boundary) {
             c->sym_index = (uint8_t)(c->sym_index + 1 == c->pkt_len ? 0 : c->sym_index + 1);
             c->sym = rig_packet_symbol(c->pkt, c->sym_index);
             c->level = 1;
@@ -123,6 +125,7 @@ void rig_sched_advance(rig_sched_t *s)
             c->level ^= 1u;
             add(&c->edge, &c->half[c->sym]);
         }
+        chan_update(c);
     }
     compute_next(s);
 }

@@ -8,7 +8,9 @@
  *         boundaries fall at t0 + k / rate exactly, packet symbol 0 at t0.
  *   tone: toggles every half-period of f0 from t0 (rising at t0).
  *   on/off: constant high / low, no events.
- * Usage (ISR): output next_mask at next_t, then rig_sched_advance(). All pure computation. */
+ * Usage (ISR): output next_mask at next_t, then rig_sched_advance(). All pure computation.
+ * Hot path: every pending event lies within one half-period (<= 10000 ticks) of now, so events
+ * are ordered by 16-bit wrapping differences (cheap on AVR). */
 #ifndef RIG_SCHED_H
 #define RIG_SCHED_H
 #include <stdint.h>
@@ -32,6 +34,9 @@ typedef struct {
     rig_dur_t sym_period; /* 1 / rate */
     rig_dur_t edge;       /* next toggle */
     rig_dur_t boundary;   /* next symbol boundary (fsk) */
+    uint32_t nt;          /* tick of this channel's next event: min(edge, boundary) */
+    uint8_t nt_boundary;  /* that event is a symbol boundary */
+    uint8_t nt_toggle;    /* that event toggles the pin */
 } rig_chan_sched_t;
 
 typedef struct {

@@ -165,7 +165,12 @@ static void test_sched(void)
     cfg.ch[3].rate_mhz = 1000;
     cfg.ch[4].mode = RIG_MODE_OFF;
     cfg.ch[5].f0_mhz = 777777;
-    CHECK(rig_config_validate(&cfg) == 0, "odd config valid: %s", rig_config_validate(&cfg));
+    cfg.ch[1].f0_mhz = 1000000;
+    cfg.ch[1].f1_mhz = 1500000;
+    cfg.ch[3].f0_mhz = 500000;
+    cfg.ch[3].f1_mhz = 700000;
+    for (int i = 0; i < RIG_NCH; i++) /* beyond the AVR load budget: a host-only stress of the arithmetic */
+        CHECK(rig_chan_validate(&cfg.ch[i]) == 0, "odd config channel %d valid", i);
     test_sched_case("odd", &cfg, 5, 3.0);
 }
 
@@ -189,7 +194,9 @@ static void test_config_image(void)
     CHECK(rig_config_validate(&a) == 0, "defaults valid");
     a.ch[2].id = 17;
     a.ch[2].framing = RIG_FRAMING_ROBUST;
-    a.ch[3].f1_mhz = 5123456;
+    a.ch[3].f1_mhz = 3000000;
+    a.ch[3].f0_mhz = 1500000;
+    a.ch[3].rate_mhz = 25000;
     a.autostart = 1;
     rig_config_serialize(&a, img);
     memset(&b, 0, sizeof b);
@@ -214,10 +221,12 @@ static void test_config_image(void)
     img[RIG_EE_SIZE - 2] = (uint8_t)crc;
     img[RIG_EE_SIZE - 1] = (uint8_t)(crc >> 8);
     CHECK(rig_config_deserialize(img, &b) == -4, "invalid field rejected");
-    a.ch[0].f1_mhz = 10000000;
-    a.ch[1].f1_mhz = 10000000;
-    a.ch[2].f1_mhz = 10000000;
-    a.ch[3].f1_mhz = 10000000;
+    rig_config_defaults(&a);
+    CHECK(rig_config_edge_rate(&a) == 8000 + 2000, "synchronised identical channels share edges: %u",
+          (unsigned)rig_config_edge_rate(&a));
+    a.ch[1].f1_mhz = 3000000; /* 2 kHz / 3 kHz: grids do not nest */
+    CHECK(rig_config_edge_rate(&a) == 8000 + 10000 + 2000, "non-nested pair: %u", (unsigned)rig_config_edge_rate(&a));
+    a.ch[2].f1_mhz = 5000000;
     CHECK(rig_config_validate(&a) != 0 && strcmp(rig_config_validate(&a), "load") == 0, "overload rejected");
 }
 
@@ -260,11 +269,11 @@ static void test_commands(void)
         {"version?", "OK VERSION occjax-rig fw=" RIG_FW_VERSION " proto=1 mcu=host f_cpu=16000000 tick_hz=2000000 channels=6\n"},
         {"GET 0", "OK CH 0 pin=D2 mode=fsk id=1 bits=5 framing=paper f0=2000 f1=4000 rate=20\n"},
         {"get 5", "OK CH 5 pin=D7 mode=tone id=6 bits=5 framing=paper f0=1000 f1=4000 rate=20\n"},
-        {"SET 1 id=9 framing=robust f0=2500.5 f1=3999.999 rate=29.97",
-         "OK CH 1 pin=D3 mode=fsk id=9 bits=5 framing=robust f0=2500.5 f1=3999.999 rate=29.97\n"},
-        {"SET 1 bits=16 id=65535", "OK CH 1 pin=D3 mode=fsk id=65535 bits=16 framing=robust f0=2500.5 f1=3999.999 rate=29.97\n"},
+        {"SET 1 id=9 framing=robust f0=1000.5 f1=2001 rate=29.97",
+         "OK CH 1 pin=D3 mode=fsk id=9 bits=5 framing=robust f0=1000.5 f1=2001 rate=29.97\n"},
+        {"SET 1 bits=16 id=65535", "OK CH 1 pin=D3 mode=fsk id=65535 bits=16 framing=robust f0=1000.5 f1=2001 rate=29.97\n"},
         {"SET 1 bits=5", "ERR range-id\n"},
-        {"SET 1 id=3 bits=5", "OK CH 1 pin=D3 mode=fsk id=3 bits=5 framing=robust f0=2500.5 f1=3999.999 rate=29.97\n"},
+        {"SET 1 id=3 bits=5", "OK CH 1 pin=D3 mode=fsk id=3 bits=5 framing=robust f0=1000.5 f1=2001 rate=29.97\n"},
         {"SET 6 id=1", "ERR bad-channel\n"},
         {"SET -1 id=1", "ERR bad-channel\n"},
         {"SET 0 id=32", "ERR range-id\n"},
@@ -281,7 +290,7 @@ static void test_commands(void)
         {"SET 0 id", "ERR usage\n"},
         {"SET 0 =3", "ERR usage\n"},
         {"SET 0", "ERR usage\n"},
-        {"SET ALL f1=10000", "ERR load\n"},
+        {"SET 0 f1=9000", "ERR load\n"},
         {"SET ALL rate=30", "OK CH 0 pin=D2 mode=fsk id=1 bits=5 framing=paper f0=2000 f1=4000 rate=30\n"},
         {"SET 4 mode=off", "OK CH 4 pin=D6 mode=off id=5 bits=5 framing=paper f0=2000 f1=4000 rate=30\n"},
         {"FROB", "ERR unknown-command\n"},
