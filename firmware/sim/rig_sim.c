@@ -21,6 +21,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <poll.h>
+#include <signal.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -51,6 +52,9 @@ static size_t line_len;
 static int stdio_mode;
 static uint8_t outbuf[1 << 16];
 static size_t out_len;
+static volatile sig_atomic_t stop_flag;
+
+static void on_signal(int sig) { (void)sig, stop_flag = 1; }
 
 static void fast_sleep(avr_t *a, avr_cycle_count_t how_long) { (void)a, (void)how_long; }
 
@@ -220,7 +224,7 @@ static int run_stdio(double speed, double max_time)
     avr_cycle_count_t c0 = avr->cycle, limit = (avr_cycle_count_t)(max_time * (double)F_CPU);
     const avr_cycle_count_t chunk = F_CPU / 2000; /* 0.5 ms */
     int eof = 0;
-    while (!eof && avr->cycle < limit) {
+    while (!eof && !stop_flag && avr->cycle < limit) {
         if (run_until(avr->cycle + chunk, ~0ULL)) return 3;
         if (out_len) {
             size_t off = 0;
@@ -330,6 +334,8 @@ int main(int argc, char **argv)
     /* PB5 (Arduino D13) is the firmware's ISR-busy probe: recorded as pin 13 */
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 5), pin_cb, (void *)(intptr_t)13);
 
+    signal(SIGTERM, on_signal);
+    signal(SIGINT, on_signal);
     double w0 = wall_now();
     int rc = script ? run_script(script, max_time) : run_stdio(speed, max_time);
     double wall = wall_now() - w0;
