@@ -1,11 +1,19 @@
 /* AVR layer of the rig: ATmega328P at 16 MHz (Arduino Uno/Nano). Timers, UART, pins, EEPROM.
  *
  * LED channels 0..5 are Arduino D2..D7 (PD2..PD7); PD0/PD1 are the UART (115200 8N1, U2X).
- * Timer1 runs free at F_CPU/8 = 2 MHz (the scheduler tick). The compare-A interrupt is set
- * PRE_TICKS before each edge; the ISR spins on TCNT1 to the exact tick and toggles every pin of
- * that edge with one write to PIND, so edges land within a few cycles of their tick no matter
- * what the ISR entry latency was (UART RX and Timer1 overflow ISRs are shorter than PRE_TICKS).
- * Edges closer than PRE_TICKS + MARGIN are handled in the same ISR invocation. */
+ * Timer1 runs free at F_CPU/8 = 2 MHz (the scheduler tick).
+ *
+ * Edges go through a queue of upcoming (tick, toggle mask) events:
+ *  - consumer: the compare-A interrupt fires PRE_TICKS before the head event, spins on TCNT1 to
+ *    the exact tick and toggles every pin of that event with one write to PIND, so edges land
+ *    within a few cycles of their tick whatever the interrupt latency was (UART RX and Timer1
+ *    overflow ISRs are shorter than PRE_TICKS). Events nearer than PRE + MARGIN are served in the
+ *    same invocation.
+ *  - producer: the same ISR then refills the queue with the portable scheduler (rig_sched_advance,
+ *    ~450 cycles an event) with interrupts enabled, so the next compare (and the UART) preempt it.
+ *    Only the outermost invocation produces. The scheduler cost therefore never delays an edge;
+ *    only the average load matters (bounded by RIG_MAX_EDGE_RATE). PB5 (D13) is high while the
+ *    ISR works: a CPU-load probe. */
 #include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -20,37 +28,22 @@
 #define LED_MASK (0x3Fu << LED_SHIFT)
 #define PRE_TICKS 24   /* compare fires 12 us before the edge */
 #define MARGIN_TICKS 8 /* an edge nearer than PRE+MARGIN is served in the same ISR */
-#define START_DELAY_TICKS 2000u /* 1 ms from START to the first edge */
-#define RX_SIZE 128
+#define START_DELAY_TICKS 4000u /* 2 ms from START to the first edge */
+#define RX_SIZE 64
+#define LATE_TICKS 4 /* an edge output more than 2 us after its tick counts as late */
+#define QN 16 /* event queue (power of two) */
 
 static volatile rig_sched_t g_sched;
 static volatile uint32_t g_ovf; /* Timer1 overflows: upper bits of the tick clock */
 static volatile uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t rx_head, rx_tail, rx_overrun;
+static volatile uint16_t q_t[QN];
+static volatile uint8_t q_m[QN];
+static volatile uint8_t q_head, q_tail; /* free-running counters: count = head - tail */
+static volatile uint8_t producing, armed;
+static volatile uint16_t underruns;
+static volatile uint32_t late_edges; /* edges whose spin began after their tick */
 static rig_t g_rig;
-static inline void rx_take(void);
-
-ISR(TIMER1_COMPA_vect)
-{
-    rig_sched_t *s = (rig_sched_t *)&g_sched;
-    PORTB |= _BV(PB5); /* D13 high while the scheduler ISR runs: CPU load probe */
-    for (;;) {
-        uint16_t target = (uint16_t)s->next_t;
-        if (UCSR0A & _BV(RXC0)) rx_take(); /* never let a long burst of edges starve the UART */
-        while ((int16_t)(TCNT1 - target) < 0) {
-        }
-        PIND = (uint8_t)(s->next_mask << LED_SHIFT); /* writing 1 to PINx toggles PORTx */
-        rig_sched_advance(s);
-        uint16_t next = (uint16_t)s->next_t;
-        if ((int16_t)(next - TCNT1) > PRE_TICKS + MARGIN_TICKS) {
-            OCR1A = (uint16_t)(next - PRE_TICKS);
-            break;
-        }
-    }
-    PORTB &= (uint8_t)~_BV(PB5);
-}
-
-ISR(TIMER1_OVF_vect) { g_ovf++; }
 
 static inline void rx_take(void)
 {
@@ -66,6 +59,86 @@ static inline void rx_take(void)
 }
 
 ISR(USART_RX_vect) { rx_take(); }
+
+/* Push the scheduler's next event and advance it (producer side). An event less than
+ * MERGE_TICKS after the last queued one joins it (one PIND write): the consumer needs ~3.3 us
+ * between two writes, so merging bounds the timing error of near-coincident edges of different
+ * channels to ~MERGE_TICKS/2..MERGE_TICKS instead of the loop time. The last queued event may be
+ * the one the consumer is armed for: only its mask changes, under cli. */
+#define MERGE_TICKS 4
+static inline void q_push(rig_sched_t *s)
+{
+    uint16_t t = (uint16_t)s->next_t;
+    uint8_t m = (uint8_t)(s->next_mask << LED_SHIFT);
+    uint8_t sreg = SREG;
+    cli();
+    uint8_t h = q_head;
+    uint8_t last = (uint8_t)((h - 1) & (QN - 1));
+    if (h != q_tail && (uint16_t)(t - q_t[last]) < MERGE_TICKS) {
+        q_m[last] ^= m;
+    } else {
+        q_t[h & (QN - 1)] = t;
+        q_m[h & (QN - 1)] = m;
+        q_head = (uint8_t)(h + 1);
+    }
+    SREG = sreg;
+    rig_sched_advance(s);
+}
+
+/* Arm the compare for the queue head (interrupts disabled). */
+static inline void q_arm(void)
+{
+    uint16_t tt = (uint16_t)(q_t[q_tail & (QN - 1)] - PRE_TICKS);
+    if ((int16_t)(tt - TCNT1) < 4) tt = (uint16_t)(TCNT1 + 4); /* late: fire at once */
+    OCR1A = tt;
+    TIFR1 = _BV(OCF1A);
+    armed = 1;
+}
+
+ISR(TIMER1_COMPA_vect)
+{
+    uint8_t outer = !producing;
+    if (outer) PORTB |= _BV(PB5);
+    for (;;) {
+        uint8_t t = q_tail;
+        uint16_t target = q_t[t & (QN - 1)];
+        uint8_t m = q_m[t & (QN - 1)];
+        if (UCSR0A & _BV(RXC0)) rx_take(); /* a burst of close edges never starves the UART */
+        if ((int16_t)(TCNT1 - target) > LATE_TICKS) late_edges++;
+        while ((int16_t)(TCNT1 - target) < 0) {
+        }
+        PIND = m; /* writing 1 to PINx toggles PORTx */
+        q_tail = ++t;
+        if (q_head == t) { /* underrun: the producer re-arms */
+            armed = 0;
+            underruns++;
+            break;
+        }
+        uint16_t next = q_t[t & (QN - 1)];
+        if ((int16_t)(next - TCNT1) > PRE_TICKS + MARGIN_TICKS) {
+            OCR1A = (uint16_t)(next - PRE_TICKS);
+            break;
+        }
+    }
+    if (outer) {
+        producing = 1;
+        sei();
+        rig_sched_t *s = (rig_sched_t *)&g_sched;
+        while ((uint8_t)(q_head - q_tail) < QN) {
+            q_push(s);
+            if (!armed) {
+                cli();
+                q_arm();
+                sei();
+            }
+        }
+        cli();
+        producing = 0;
+        PORTB &= (uint8_t)~_BV(PB5);
+    }
+}
+
+ISR(TIMER1_OVF_vect) { g_ovf++; }
 
 /* 48-bit tick clock (2 MHz). */
 static uint64_t ticks_now(void)
@@ -91,8 +164,12 @@ static void hal_apply(void *ctx, const rig_config_t *cfg, uint8_t running)
     rig_sched_shift(s, t0);
     PORTD = (uint8_t)((PORTD & ~LED_MASK) | (s->static_high << LED_SHIFT));
     if (s->timed) {
-        OCR1A = (uint16_t)(s->next_t - PRE_TICKS);
-        TIFR1 = _BV(OCF1A);
+        q_head = q_tail = 0;
+        while ((uint8_t)(q_head - q_tail) < QN) q_push(s);
+        uint8_t sreg = SREG;
+        cli();
+        q_arm();
+        SREG = sreg;
         TIMSK1 |= _BV(OCIE1A);
     }
 }
@@ -152,6 +229,16 @@ static uint16_t hal_stack_free(void *ctx)
     return n;
 }
 
+static uint32_t hal_late_edges(void *ctx)
+{
+    (void)ctx;
+    uint8_t sreg = SREG;
+    cli();
+    uint32_t n = late_edges + underruns;
+    SREG = sreg;
+    return n;
+}
+
 static const char *const PINS[RIG_NCH] = {"D2", "D3", "D4", "D5", "D6", "D7"};
 
 int main(void)
@@ -175,7 +262,7 @@ int main(void)
     sei();
 
     rig_hal_t hal = {0, hal_apply, hal_ee_read, hal_ee_write, hal_uptime_ms, hal_write, "atmega328p", F_CPU, PINS,
-                     hal_stack_free};
+                     hal_stack_free, hal_late_edges};
     rig_init(&g_rig, &hal);
     set_sleep_mode(SLEEP_MODE_IDLE);
     for (;;) {

@@ -1,15 +1,30 @@
 #include "rig_cmd.h"
 
 /* ---- small string helpers (no printf: same code on AVR and host) ---- */
+/* Responses stream out through hal.write in small chunks (no response-sized buffer: RAM is
+ * scarce on the AVR); a response is capped at RIG_RESP_MAX - 1 characters plus the newline. */
 typedef struct {
-    char *p;
-    uint16_t n, cap;
+    rig_t *r;
 } buf_t;
+
+static void flush(rig_t *r)
+{
+    if (r->out_n) r->hal.write(r->hal.ctx, r->out, r->out_n);
+    r->out_n = 0;
+}
+
+static void put_c(buf_t *b, char c)
+{
+    rig_t *r = b->r;
+    if (r->resp_len >= RIG_RESP_MAX - 1) return;
+    r->resp_len++;
+    r->out[r->out_n++] = c;
+    if (r->out_n == sizeof r->out) flush(r);
+}
 
 static void put_s(buf_t *b, const char *s)
 {
-    while (*s && b->n + 1 < b->cap) b->p[b->n++] = *s++;
-    b->p[b->n] = 0;
+    while (*s) put_c(b, *s++);
 }
 
 static void put_u(buf_t *b, uint32_t v)
@@ -104,7 +119,7 @@ static int8_t lookup(const char *s, const char *const *names, uint8_t n)
 /* ---- responses ---- */
 static uint8_t err(rig_t *r, const char *reason)
 {
-    buf_t b = {r->out, 0, RIG_RESP_MAX};
+    buf_t b = {r};
     put_s(&b, "ERR ");
     put_s(&b, reason);
     r->errs++;
@@ -138,7 +153,7 @@ static void chan_line(rig_t *r, buf_t *b, uint8_t i)
 
 static uint8_t ok(rig_t *r, const char *what)
 {
-    buf_t b = {r->out, 0, RIG_RESP_MAX};
+    buf_t b = {r};
     put_s(&b, "OK ");
     put_s(&b, what);
     return 1;
@@ -226,7 +241,7 @@ uint8_t rig_execute(rig_t *r, char *line)
     if (!nt) return err(r, "usage");
     r->cmds++;
     const char *c = tok[0];
-    buf_t b = {r->out, 0, RIG_RESP_MAX};
+    buf_t b = {r};
 
     if (streq(c, "PING") && nt == 1) return ok(r, "PONG");
     if (streq(c, "VERSION?") && nt == 1) {
@@ -259,6 +274,10 @@ uint8_t rig_execute(rig_t *r, char *line)
         put_u(&b, RIG_MAX_EDGE_RATE);
         put_s(&b, " autostart=");
         put_u(&b, r->cfg.autostart);
+        if (r->hal.late_edges) {
+            put_s(&b, " late_edges=");
+            put_u(&b, r->hal.late_edges(r->hal.ctx));
+        }
         if (r->hal.stack_free) {
             put_s(&b, " stack_free=");
             put_u(&b, r->hal.stack_free(r->hal.ctx));
@@ -359,6 +378,7 @@ void rig_init(rig_t *r, const rig_hal_t *hal)
     r->epoch = 0;
     r->cmds = r->errs = 0;
     r->len = r->overlong = r->binary = r->overrun = 0;
+    r->out_n = r->resp_len = 0;
     rig_config_defaults(&r->cfg);
     uint8_t img[RIG_EE_SIZE];
     r->boot_ee = -5;
@@ -371,11 +391,9 @@ void rig_init(rig_t *r, const rig_hal_t *hal)
 
 static void respond(rig_t *r)
 {
-    uint16_t n = 0;
-    while (r->out[n]) n++;
-    r->out[n] = '\n';
-    r->hal.write(r->hal.ctx, r->out, (uint16_t)(n + 1));
-    r->out[n] = 0;
+    r->out[r->out_n++] = '\n';
+    flush(r);
+    r->resp_len = 0;
 }
 
 void rig_feed(rig_t *r, uint8_t c)

@@ -10,7 +10,7 @@
 #define RIG_FW_VERSION "1.0.0"
 #define RIG_PROTO_VERSION 1
 #define RIG_LINE_MAX 96 /* longest accepted command line, excluding the terminator */
-#define RIG_RESP_MAX 160
+#define RIG_RESP_MAX 200 /* longest response line, newline included */
 
 typedef struct {
     void *ctx;
@@ -24,6 +24,7 @@ typedef struct {
     uint32_t f_cpu;
     const char *const *pin_names; /* RIG_NCH names, e.g. "D2" */
     uint16_t (*stack_free)(void *ctx); /* optional: bytes of stack never used since boot */
+    uint32_t (*late_edges)(void *ctx); /* optional: edges output after their tick (interrupt too late) */
 } rig_hal_t;
 
 typedef struct {
@@ -34,7 +35,8 @@ typedef struct {
     int8_t boot_ee; /* rig_config_deserialize() result at boot */
     char line[RIG_LINE_MAX + 1];
     uint8_t len, overlong, binary, overrun;
-    char out[RIG_RESP_MAX];
+    char out[24]; /* output chunk */
+    uint8_t out_n, resp_len;
     rig_hal_t hal;
 } rig_t;
 
@@ -44,8 +46,8 @@ void rig_init(rig_t *r, const rig_hal_t *hal);
 void rig_feed(rig_t *r, uint8_t byte);
 /* Report that received bytes were lost (UART overrun): the current line is answered "ERR overrun". */
 void rig_overrun(rig_t *r);
-/* Execute one command line (NUL-terminated, modified in place); response without newline in r->out.
- * Returns 1 for OK, 0 for ERR. */
+/* Execute one command line (NUL-terminated, modified in place); the response goes out through
+ * hal.write, without its newline (rig_feed adds it). Returns 1 for OK, 0 for ERR. */
 uint8_t rig_execute(rig_t *r, char *line);
 
 #endif

@@ -59,5 +59,6 @@ static void host_hal(host_ctx_t *h, rig_hal_t *hal)
     hal->f_cpu = 16000000UL;
     hal->pin_names = HOST_PINS;
     hal->stack_free = 0;
+    hal->late_edges = 0;
 }
 #endif

@@ -49,7 +49,7 @@ class FskAnalysis:
 def _fit_grid(ts: np.ndarray, origin: float) -> tuple[float, float, float]:
     """Fit ts = a + b j with j the grid index from origin; returns (a, b, max rel dev of diffs)."""
     d = np.diff(ts)
-    h = float(np.median(d))
+    h = float((ts[-1] - ts[0]) / d.size)  # a channel's edges within a symbol are consecutive grid points
     j = np.round((ts - origin) / h)
     if np.unique(j).size < 2:
         return np.nan, np.nan, np.nan
@@ -73,7 +73,9 @@ def analyse_fsk(
         raise ValueError("need at least two edges")
     t0 = float(times[0]) if t0 is None else float(t0)
     ts_sym = 1.0 / code.symbol_rate_hz
-    tol = 0.25 / (2.0 * max(code.f0_hz, code.f1_hz))
+    # edges of a boundary sit within a few us of it; the last edge of the previous symbol may be
+    # just before it (a truncated half-period), so the window opens only 5 us early
+    tol = min(5e-6, 0.25 / (2.0 * max(code.f0_hz, code.f1_hz)))
     freq = np.full(n_symbols, np.nan)
     berr = np.full(n_symbols, np.nan)
     devs = []
