@@ -50,7 +50,9 @@ def test_host_tier_fails_when_vectors_disagree(host_tier, tmp_path):
     build = tmp_path / "build"
     proc = subprocess.run(
         ["make", "-C", str(sim.FIRMWARE_DIR), f"BUILD={build}", f"VECTORS={bad}", f"{build}/host/test_core"],
-        capture_output=True, text=True, timeout=300,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     out = subprocess.run([str(build / "host" / "test_core")], capture_output=True, text=True, timeout=120)
@@ -218,8 +220,19 @@ def _junk_lines(rng: random.Random, n: int) -> list[bytes]:
         elif kind == 2:
             b = b"X" + bytes(rng.choice(alphabet) for _ in range(rng.randrange(0, 60)))
         else:
-            b = rng.choice([b"SET 0 id=99999", b"SET 7 id=1", b"SET 0 f0=1e3", b"START now", b"SET 0 rate=61",
-                            b"GET", b"SET 0 mode=fsk id=3 id", b"LOAD", b"SET 0 bits=0"])
+            b = rng.choice(
+                [
+                    b"SET 0 id=99999",
+                    b"SET 7 id=1",
+                    b"SET 0 f0=1e3",
+                    b"START now",
+                    b"SET 0 rate=61",
+                    b"GET",
+                    b"SET 0 mode=fsk id=3 id",
+                    b"LOAD",
+                    b"SET 0 bits=0",
+                ]
+            )
         out.append(b + rng.choice([b"\n", b"\r", b"\r\n"]))
     return out
 
@@ -230,9 +243,9 @@ def test_firmware_survives_uart_fuzz_while_emitting(firmware):
     rng = random.Random(5)
     junk = _junk_lines(rng, 240)
     steps = ["wait 0.005"] + [f"send GET {k}" for k in range(6)] + ["send START", "wait 0.02"]
-    for line in junk:
+    for line in junk:  # back to back at about the line rate (11.7 bytes/ms): no backlog at the end
         steps.append("raw " + line.hex())
-        steps.append("wait 0.004")
+        steps.append(f"wait {len(line) / 11000 + 0.001:.4f}")
     steps += ["wait 0.2"] + [f"send GET {k}" for k in range(6)] + ["send STATUS?"]
     res = sim.run_script(steps)
     answers = res.answers()

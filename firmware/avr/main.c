@@ -29,7 +29,7 @@
 #define PRE_TICKS 24   /* compare fires 12 us before the edge */
 #define MARGIN_TICKS 8 /* an edge nearer than PRE+MARGIN is served in the same ISR */
 #define START_DELAY_TICKS 4000u /* 2 ms from START to the first edge */
-#define RX_SIZE 64
+#define RX_SIZE 128
 #define LATE_TICKS 4 /* an edge output more than 2 us after its tick counts as late */
 #define QN 16 /* event queue (power of two) */
 
