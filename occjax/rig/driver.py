@@ -229,6 +229,8 @@ class Rig:
         if self._ser is not None:
             try:
                 self._ser.close()
+            except (serial.SerialException, OSError, TypeError):
+                pass
             finally:
                 self._ser = None
 
@@ -290,6 +292,8 @@ class Rig:
         data = (line + "\n").encode("ascii")
         last: Exception | None = None
         for attempt in range(self.retries + 1):
+            if self._ser is not None and not getattr(self._ser, "is_open", True):
+                self._ser = None  # closed under us: treat as a lost port
             if self._ser is None:
                 try:
                     self.reconnect()
@@ -316,9 +320,12 @@ class Rig:
                             self._record(t_send, line, answer, attempt)
                             return payload
                     # anything else: echo, stale answer, noise -> keep reading
-            except (serial.SerialException, OSError) as exc:
+            except (serial.SerialException, OSError, TypeError) as exc:
                 last = RigError(f"{self.port}: connection lost during {line!r}: {exc}")
-                self.close()
+                try:
+                    self.close()
+                except (serial.SerialException, OSError, TypeError):
+                    self._ser = None
                 continue
             if attempt < self.retries:
                 try:
