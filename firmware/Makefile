@@ -61,7 +61,7 @@ $(BUILD)/host/rig_host: host/rig_host.c $(CORE_SRC) $(CORE_HDR)
 
 $(BUILD)/avr/rig.elf: avr/main.c $(CORE_SRC) $(CORE_HDR)
 	@mkdir -p $(@D)
-	$(AVR_CC) $(AVR_CFLAGS) -Wl,--gc-sections -o $@ avr/main.c $(CORE_SRC)
+	$(AVR_CC) $(AVR_CFLAGS) -Wl,--gc-sections -o $@ avr/main.c $(filter-out core/rig_sched.c,$(CORE_SRC))
 	$(AVR_SIZE) $@
 
 $(BUILD)/avr/rig.hex: $(BUILD)/avr/rig.elf

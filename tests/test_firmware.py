@@ -152,7 +152,7 @@ CASES = {
         "SET 2 id=13",
         "SET 3 framing=robust id=22 f0=1500 f1=3000",
         "SET 4 mode=off",
-        "SET 5 mode=tone f0=2500",
+        "SET 5 mode=tone f0=1000",
     ],
     "odd-frequencies": [
         "SET 2 mode=off",
@@ -171,7 +171,8 @@ CASES = {
         "SET 0 id=27 f0=100 f1=10000 rate=60",
     ],
 }
-SECONDS = {"paper-defaults": 1.3, "robust-mixed": 1.7, "odd-frequencies": 1.75, "extremes": 0.5}
+CASES["six-tones"] = [f"SET {k} mode=tone f0={f}" for k, f in enumerate([800, 1000, 1300, 1700, 1900, 2300])]
+SECONDS = {"six-tones": 0.5, "paper-defaults": 1.3, "robust-mixed": 1.7, "odd-frequencies": 1.75, "extremes": 0.5}
 
 
 @pytest.mark.parametrize("case", list(CASES))

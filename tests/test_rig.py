@@ -33,8 +33,8 @@ def test_driver_typed_commands_against_host_core(host):
         ch = rig.get(0)
         assert ch == ChannelConfig(0, "fsk", 1, 5, "paper", 2000.0, 4000.0, 20.0, "D2")
         assert ch.line_code() == LineCode()
-        new = rig.set(2, id=21, framing="robust", f0_hz=1500, f1_hz=3000.5, rate_hz=29.97)
-        assert (new.id, new.framing, new.f0_hz, new.f1_hz, new.rate_hz) == (21, "robust", 1500.0, 3000.5, 29.97)
+        new = rig.set(2, id=21, framing="robust", f0_hz=1500, f1_hz=3000, rate_hz=29.97)
+        assert (new.id, new.framing, new.f0_hz, new.f1_hz, new.rate_hz) == (21, "robust", 1500.0, 3000.0, 29.97)
         assert rig.get(2) == new
         out = rig.set_ids([7, 8, 9], framing="robust")
         assert [c.id for c in out] == [7, 8, 9] and all(c.framing == "robust" for c in out)
@@ -46,6 +46,8 @@ def test_driver_typed_commands_against_host_core(host):
             rig.set(0, colour="red")
         with pytest.raises(ValueError):
             rig.set(0, f0_hz=1000.0001)
+        with pytest.raises(RigCommandError, match="load"):
+            rig.set(1, f0_hz=4000, f1_hz=9000)
         assert rig.start() == 1
         st = rig.status()
         assert st.running and st.epoch == 1 and st.boot_eeprom == "eeprom-blank"

@@ -128,11 +128,10 @@ def test_cli_end_to_end(host, tmp_path, capsys):
     assert cli_main(port + ["status"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert json.loads(out[-1])["running"] == "1"
-    assert cli_main(port + ["set", "0", "f0=2500", "f1=5000"]) == 0
-    assert json.loads(capsys.readouterr().out)["f1_hz"] == 5000.0
-    assert cli_main(port + ["set", "1", "f0=2500", "f1=5000"]) == 0
-    assert cli_main(port + ["set", "2", "f0=2500", "f1=5000"]) == 0
+    assert cli_main(port + ["set", "5", "mode=off"]) == 0  # (SET ALL would also move the tone's f0)
     capsys.readouterr()
+    assert cli_main(port + ["set", "all", "f0=2500", "f1=5000"]) == 0
+    assert json.loads(capsys.readouterr().out)["f1_hz"] == 5000.0
     rc = cli_main(
         port
         + [

@@ -9,11 +9,11 @@
  *    within a few cycles of their tick whatever the interrupt latency was (UART RX and Timer1
  *    overflow ISRs are shorter than PRE_TICKS). Events nearer than PRE + MARGIN are served in the
  *    same invocation.
- *  - producer: the same ISR then refills the queue with the portable scheduler (rig_sched_advance,
- *    ~450 cycles an event) with interrupts enabled, so the next compare (and the UART) preempt it.
- *    Only the outermost invocation produces. The scheduler cost therefore never delays an edge;
- *    only the average load matters (bounded by RIG_MAX_EDGE_RATE). PB5 (D13) is high while the
- *    ISR works: a CPU-load probe. */
+ *  - producer: the consumer then wakes the compare-B interrupt, which refills the queue with the
+ *    portable scheduler (rig_sched_advance) with interrupts enabled, so the next compare (and the
+ *    UART) preempt it. The scheduler cost therefore never delays an edge; only the average load
+ *    matters (bounded by the configuration check, rig_config_load_pct). PB5 (D13) is high while
+ *    either works: a CPU-load probe. */
 #include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -22,7 +22,9 @@
 #include <stdint.h>
 
 #include "rig_cmd.h"
-#include "rig_sched.h"
+/* the scheduler is compiled into this file so the producer ISR inlines it (no per-event call) */
+#define RIG_SCHED_INLINE static inline __attribute__((always_inline))
+#include "rig_sched.c"
 
 #define LED_SHIFT 2
 #define LED_MASK (0x3Fu << LED_SHIFT)
@@ -90,20 +92,28 @@ static inline void q_arm(void)
 {
     uint16_t tt = (uint16_t)(q_t[q_tail & (QN - 1)] - PRE_TICKS);
     if ((int16_t)(tt - TCNT1) < 4) tt = (uint16_t)(TCNT1 + 4); /* late: fire at once */
-    OCR1A = tt;
-    TIFR1 = _BV(OCF1A);
+    OCR1A = tt; /* no TIFR1 write: the consumer re-arms itself if a stale flag fires it early */
     armed = 1;
 }
 
+/* Consumer: lean (no calls, few registers saved) so that it starts within PRE_TICKS even when
+ * it had to wait for the UART RX ISR. */
 ISR(TIMER1_COMPA_vect)
 {
-    uint8_t outer = !producing;
-    if (outer) PORTB |= _BV(PB5);
+    PORTB |= _BV(PB5);
+    {
+        /* early (a stale compare flag): re-arm instead of spinning with interrupts off */
+        uint16_t first = q_t[q_tail & (QN - 1)];
+        if ((int16_t)(first - TCNT1) > PRE_TICKS + MARGIN_TICKS) {
+            OCR1A = (uint16_t)(first - PRE_TICKS);
+            if (!producing) PORTB &= (uint8_t)~_BV(PB5);
+            return;
+        }
+    }
     for (;;) {
         uint8_t t = q_tail;
         uint16_t target = q_t[t & (QN - 1)];
         uint8_t m = q_m[t & (QN - 1)];
-        if (UCSR0A & _BV(RXC0)) rx_take(); /* a burst of close edges never starves the UART */
         if ((int16_t)(TCNT1 - target) > LATE_TICKS) late_edges++;
         while ((int16_t)(TCNT1 - target) < 0) {
         }
@@ -119,23 +129,36 @@ ISR(TIMER1_COMPA_vect)
             OCR1A = (uint16_t)(next - PRE_TICKS);
             break;
         }
+        if (UCSR0A & _BV(RXC0)) rx_take(); /* a burst of close edges never starves the UART */
     }
-    if (outer) {
-        producing = 1;
-        sei();
-        rig_sched_t *s = (rig_sched_t *)&g_sched;
-        while ((uint8_t)(q_head - q_tail) < QN) {
-            q_push(s);
-            if (!armed) {
-                cli();
-                q_arm();
-                sei();
-            }
+    if (!producing && (uint8_t)(q_head - q_tail) <= QN / 2) { /* wake the producer (compare B) */
+        /* no TIFR1 write: a stale OCF1B only wakes the producer at once, which is what we want
+         * (and a TIFR1 write is the one access that could disturb the overflow flag) */
+        OCR1B = (uint16_t)(TCNT1 + 2);
+        TIMSK1 |= _BV(OCIE1B);
+    }
+    if (!producing) PORTB &= (uint8_t)~_BV(PB5); /* nested in the producer: it keeps PB5 high */
+}
+
+/* Producer: refills the queue with interrupts enabled (the consumer and the UART preempt it). */
+ISR(TIMER1_COMPB_vect)
+{
+    TIMSK1 &= (uint8_t)~_BV(OCIE1B);
+    producing = 1;
+    PORTB |= _BV(PB5);
+    sei();
+    rig_sched_t *s = (rig_sched_t *)&g_sched;
+    while ((uint8_t)(q_head - q_tail) < QN) {
+        q_push(s);
+        if (!armed) {
+            cli();
+            q_arm();
+            sei();
         }
-        cli();
-        producing = 0;
-        PORTB &= (uint8_t)~_BV(PB5);
     }
+    cli();
+    producing = 0;
+    PORTB &= (uint8_t)~_BV(PB5);
 }
 
 ISR(TIMER1_OVF_vect) { g_ovf++; }
@@ -155,7 +178,7 @@ static uint64_t ticks_now(void)
 static void hal_apply(void *ctx, const rig_config_t *cfg, uint8_t running)
 {
     (void)ctx;
-    TIMSK1 &= (uint8_t)~_BV(OCIE1A); /* no edges while the schedule is rebuilt */
+    TIMSK1 &= (uint8_t)~(_BV(OCIE1A) | _BV(OCIE1B)); /* no edges while the schedule is rebuilt */
     PORTD &= (uint8_t)~LED_MASK;
     if (!running) return;
     rig_sched_t *s = (rig_sched_t *)&g_sched;

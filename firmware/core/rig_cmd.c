@@ -270,8 +270,10 @@ uint8_t rig_execute(rig_t *r, char *line)
         put_u(&b, r->errs);
         put_s(&b, " edge_rate=");
         put_u(&b, rig_config_edge_rate(&r->cfg));
-        put_s(&b, " max_edge_rate=");
-        put_u(&b, RIG_MAX_EDGE_RATE);
+        put_s(&b, " load_pct=");
+        put_u(&b, rig_config_load_pct(&r->cfg));
+        put_s(&b, " max_load_pct=");
+        put_u(&b, RIG_MAX_LOAD_PCT);
         put_s(&b, " autostart=");
         put_u(&b, r->cfg.autostart);
         if (r->hal.late_edges) {

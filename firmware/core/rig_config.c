@@ -65,6 +65,26 @@ uint32_t rig_config_edge_rate(const rig_config_t *cfg)
     return (total_mhz + 999) / 1000;
 }
 
+uint32_t rig_config_channel_edge_rate(const rig_config_t *cfg)
+{
+    uint32_t total_mhz = 0;
+    for (uint8_t i = 0; i < RIG_NCH; i++) {
+        const rig_chan_cfg_t *c = &cfg->ch[i];
+        if (c->mode == RIG_MODE_TONE) total_mhz += 2 * c->f0_mhz;
+        else if (c->mode == RIG_MODE_FSK) total_mhz += 2 * (c->f0_mhz > c->f1_mhz ? c->f0_mhz : c->f1_mhz);
+    }
+    return (total_mhz + 999) / 1000;
+}
+
+uint32_t rig_config_load_pct(const rig_config_t *cfg)
+{
+    uint32_t timed = 0;
+    for (uint8_t i = 0; i < RIG_NCH; i++) timed += cfg->ch[i].mode == RIG_MODE_TONE || cfg->ch[i].mode == RIG_MODE_FSK;
+    uint64_t cycles = (uint64_t)rig_config_edge_rate(cfg) * (RIG_COST_EVENT_CYCLES + timed * RIG_COST_SCAN_CYCLES) +
+                      (uint64_t)rig_config_channel_edge_rate(cfg) * RIG_COST_CHANNEL_CYCLES;
+    return (uint32_t)((cycles * 100 + RIG_CPU_HZ - 1) / RIG_CPU_HZ);
+}
+
 const char *rig_config_validate(const rig_config_t *cfg)
 {
     for (uint8_t i = 0; i < RIG_NCH; i++) {
@@ -72,7 +92,7 @@ const char *rig_config_validate(const rig_config_t *cfg)
         if (e) return e;
     }
     if (cfg->autostart > 1) return "autostart";
-    if (rig_config_edge_rate(cfg) > RIG_MAX_EDGE_RATE) return "load";
+    if (rig_config_load_pct(cfg) > RIG_MAX_LOAD_PCT) return "load";
     return 0;
 }
 

@@ -11,10 +11,16 @@
 #define RIG_RATE_MIN_MHZ 1000UL   /* 1 symbol/s */
 #define RIG_RATE_MAX_MHZ 60000UL  /* 60 symbols/s */
 #define RIG_MAX_ID_BITS 16
-/* Most distinct edge times per second the AVR scheduler is allowed to carry (see
- * rig_config_edge_rate), from the ISR cost measured under simavr (~650 cycles per distinct edge
- * time including the pre-edge spin, docs/firmware.md): 20000/s keeps the ISR below ~80% of the CPU. */
-#define RIG_MAX_EDGE_RATE 20000UL
+/* CPU cost model of the AVR scheduler, measured under simavr (docs/firmware.md): a distinct edge
+ * time costs ~395 cycles (interrupts, the 12 us pre-edge spin, queueing) plus ~30 per timed channel
+ * (the next-event search), and each channel toggling at it ~100 more. The constants carry a margin;
+ * a configuration is accepted when the estimated worst-case load (every channel on its faster
+ * subcarrier) stays within RIG_MAX_LOAD_PCT of the 16 MHz CPU. */
+#define RIG_COST_EVENT_CYCLES 420UL
+#define RIG_COST_SCAN_CYCLES 35UL
+#define RIG_COST_CHANNEL_CYCLES 115UL
+#define RIG_CPU_HZ 16000000UL
+#define RIG_MAX_LOAD_PCT 88UL
 
 enum { RIG_MODE_OFF = 0, RIG_MODE_ON = 1, RIG_MODE_TONE = 2, RIG_MODE_FSK = 3 };
 enum { RIG_FRAMING_PAPER = 0, RIG_FRAMING_ROBUST = 1 };
@@ -38,8 +44,12 @@ void rig_config_defaults(rig_config_t *cfg);
 /* NULL when valid, else a short reason token ("range-f0", "id-bits", "load", ...). */
 const char *rig_chan_validate(const rig_chan_cfg_t *c);
 const char *rig_config_validate(const rig_config_t *cfg);
-/* Upper bound on distinct edge times per second of the configuration (what RIG_MAX_EDGE_RATE bounds). */
+/* Upper bound on distinct edge times per second of the configuration. */
 uint32_t rig_config_edge_rate(const rig_config_t *cfg);
+/* Upper bound on channel edges per second (sum over toggling channels). */
+uint32_t rig_config_channel_edge_rate(const rig_config_t *cfg);
+/* Estimated scheduler CPU load in percent (the cost model above). */
+uint32_t rig_config_load_pct(const rig_config_t *cfg);
 
 /* EEPROM image: "OJ", version, length, channels, autostart, CRC-16/CCITT. */
 #define RIG_EE_VERSION 1

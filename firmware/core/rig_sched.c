@@ -46,7 +46,7 @@ static inline void chan_update(rig_chan_sched_t *c)
 
 static inline int16_t diff16(uint32_t a, uint32_t b) { return (int16_t)((uint16_t)a - (uint16_t)b); }
 
-static void compute_next(rig_sched_t *s)
+static inline void compute_next(rig_sched_t *s)
 {
     uint8_t mask = 0, due = 0, bit = 1, timed = s->timed;
     uint32_t best = 0;
@@ -108,7 +108,7 @@ void rig_sched_shift(rig_sched_t *s, uint32_t dt)
     s->next_t += dt;
 }
 
-void rig_sched_advance(rig_sched_t *s)
+RIG_SCHED_INLINE void rig_sched_advance(rig_sched_t *s)
 {
     uint8_t due = s->due_mask;
     rig_chan_sched_t *c = s->ch;

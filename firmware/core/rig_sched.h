@@ -58,8 +58,13 @@ rig_dur_t rig_symbol_period(uint32_t rate_mhz);
 void rig_sched_init(rig_sched_t *s, const rig_config_t *cfg, uint32_t t0);
 /* Shift all deadlines by dt ticks (to rebase a schedule built ahead of time). */
 void rig_sched_shift(rig_sched_t *s, uint32_t dt);
-/* Commit the events at next_t (levels, deadlines, symbols) and compute the next event. */
-void rig_sched_advance(rig_sched_t *s);
+/* Commit the events at next_t (levels, deadlines, symbols) and compute the next event.
+ * RIG_SCHED_INLINE lets a platform build rig_sched.c into its interrupt code (the AVR layer
+ * includes it so the producer loop has no call overhead); empty by default. */
+#ifndef RIG_SCHED_INLINE
+#define RIG_SCHED_INLINE
+#endif
+RIG_SCHED_INLINE void rig_sched_advance(rig_sched_t *s);
 /* Levels bit mask of all channels (bit i = channel i). */
 uint8_t rig_sched_levels(const rig_sched_t *s);
 

@@ -111,7 +111,8 @@ class Status:
     cmds: int
     errs: int
     edge_rate: int
-    max_edge_rate: int
+    load_pct: int
+    max_load_pct: int
     autostart: bool
     boot_eeprom: str
     stack_free: int | None
@@ -128,7 +129,8 @@ class Status:
                 cmds=int(f["cmds"]),
                 errs=int(f["errs"]),
                 edge_rate=int(f["edge_rate"]),
-                max_edge_rate=int(f["max_edge_rate"]),
+                load_pct=int(f["load_pct"]),
+                max_load_pct=int(f["max_load_pct"]),
                 autostart=f["autostart"] == "1",
                 boot_eeprom=f["boot_eeprom"],
                 stack_free=int(f["stack_free"]) if "stack_free" in f else None,
