@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from occjax.protocol import LineCode  # noqa: E402
 from occjax.rig import sim, waveform  # noqa: E402
 
-PAIRS = [(1000, 2000), (1500, 3000), (2000, 3000), (2000, 4000), (3000, 6000), (4000, 8000)]
+PAIRS = [(1000, 2000), (1500, 3000), (2000, 3000), (2000, 4000), (2500, 5000), (3000, 6000), (4000, 8000)]
 IDS = [1, 2, 21, 30]
 OUT = Path(__file__).resolve().parents[1] / "docs" / "figures"
 
@@ -44,7 +44,7 @@ def run_pair(f0: float, f1: float, seconds: float) -> dict:
     for c in cmds:
         ans = res.answer_to(c)[1]
         if not ans.startswith("OK"):
-            raise RuntimeError(f"{c!r} -> {ans!r}")
+            return {"f0_hz": f0, "f1_hz": f1, "rejected": f"{c!r} -> {ans!r}"}
     ch = waveform.split_edges(res.edges, sim.F_CPU)
     t_start = res.answer_to("START")[0] / sim.F_CPU
     t0 = ch[sim.LED_PINS[0]][0][0]
@@ -94,18 +94,20 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "rig_flicker.json").write_text(json.dumps({"pairs": runs}, indent=1) + "\n")
 
-    labels = [f"{f0 / 1000:g}/{f1 / 1000:g}" for f0, f1 in PAIRS]
-    x = np.arange(len(PAIRS))
+    done = [r for r in runs if "rejected" not in r]
+    rejected = [r for r in runs if "rejected" in r]
+    labels = [f"{r['f0_hz'] / 1000:g}/{r['f1_hz'] / 1000:g}" for r in done]
+    x = np.arange(len(done))
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     w = 0.13
     names = [f"fsk ID {i}" for i in IDS] + ["illumination", "tone 1 kHz"]
     for k in range(6):
-        pf = [r["channels"][k]["percent_flicker_10ms"] for r in runs]
-        fi = [r["channels"][k]["flicker_index_10ms"] for r in runs]
+        pf = [r["channels"][k]["percent_flicker_10ms"] for r in done]
+        fi = [r["channels"][k]["flicker_index_10ms"] for r in done]
         ax[0].bar(x + (k - 2.5) * w, pf, w, label=names[k])
         ax[1].bar(x + (k - 2.5) * w, fi, w, label=names[k])
-    raw_pf = runs[0]["channels"][0]["percent_flicker_raw"]
-    raw_fi = runs[0]["channels"][0]["flicker_index_raw"]
+    raw_pf = done[0]["channels"][0]["percent_flicker_raw"]
+    raw_fi = done[0]["channels"][0]["flicker_index_raw"]
     ax[0].axhline(10, color="k", ls="--", lw=1)
     ax[0].text(-0.45, 10.4, 'paper: "flickering point minimized to 10%" (2/4 kHz)', fontsize=8)
     ax[0].set_ylabel("percent flicker of 10 ms-averaged light [%]")
@@ -123,10 +125,21 @@ def main() -> None:
         a.set_xticks(x, labels)
         a.set_xlabel("subcarriers f0/f1 [kHz], 20 symbols/s")
     ax[0].legend(fontsize=7, ncol=2)
+    if rejected:
+        note = ", ".join(f"{r['f0_hz'] / 1000:g}/{r['f1_hz'] / 1000:g}" for r in rejected)
+        fig.text(
+            0.5,
+            0.01,
+            f"not run: {note} kHz (with 4 fsk + 1 kHz tone channels the firmware refuses: ERR load)",
+            ha="center",
+            fontsize=8,
+        )
     fig.suptitle("Rig LED flicker from simulated firmware edges (ATmega328P under simavr)", fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     fig.savefig(args.out / "rig_flicker.png", dpi=120)
-    for r in runs:
+    for r in rejected:
+        print(f"{r['f0_hz']:g}/{r['f1_hz']:g} Hz: {r['rejected']}")
+    for r in done:
         print(
             f"{r['f0_hz']:g}/{r['f1_hz']:g} Hz: PF10ms "
             + " ".join(f"{r['channels'][k]['percent_flicker_10ms']:.2f}" for k in range(6))

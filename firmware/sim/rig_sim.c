@@ -13,7 +13,8 @@
  *   --edges FILE    binary edge records, 10 bytes each: uint64 cycle (LE), uint8 pin, uint8 level;
  *                   pin 2..7 = PD2..PD7 (LED channels 0..5), pin 13 = PB5 (high while the scheduler ISR runs)
  *   --eeprom-in F / --eeprom-out F   EEPROM image (1 KiB) loaded at start / written at exit
- *   --max-time SEC  stop after SEC simulated seconds;  --summary FILE  JSON run summary
+ *   --max-time SEC  stop after SEC simulated seconds;  --summary FILE  JSON run summary (cycles,
+ *                   wall time, speed, edges, UART bytes, avr_run() steps and how many were asleep)
  * The sleep callback is replaced (no usleep), and UART polling-sleep and console echo are off, so
  * the simulation runs as fast as the host allows. Pins are recorded on level change only (simavr
  * may notify the same level more than once). */
@@ -42,7 +43,7 @@
 static avr_t *avr;
 static FILE *edges_f, *log_f;
 static int8_t last_level[16] = {-1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1};
-static unsigned long long n_edges, n_rx_bytes, n_tx_bytes, n_lines;
+static unsigned long long n_edges, n_rx_bytes, n_tx_bytes, n_lines, n_steps, n_sleeps;
 static avr_irq_t *uart_in;
 static int xoff;
 static uint8_t q[1 << 16];
@@ -135,6 +136,8 @@ static void enqueue(const uint8_t *p, size_t n)
 static int run_until(avr_cycle_count_t until, unsigned long long stop_lines)
 {
     while (avr->cycle < until && n_lines < stop_lines) {
+        n_steps++;
+        n_sleeps += avr->state == cpu_Sleeping;
         int st = avr_run(avr);
         if (st == cpu_Done || st == cpu_Crashed) {
             fprintf(stderr, "rig_sim: MCU %s at cycle %llu, pc=0x%04x\n", st == cpu_Crashed ? "crashed" : "stopped",
@@ -354,9 +357,10 @@ int main(int argc, char **argv)
         if (f) {
             fprintf(f,
                     "{\"cycles\": %llu, \"sim_s\": %.6f, \"wall_s\": %.6f, \"speed_x_realtime\": %.3f, "
-                    "\"edges\": %llu, \"uart_rx_bytes\": %llu, \"uart_tx_bytes\": %llu, \"rc\": %d}\n",
+                    "\"edges\": %llu, \"uart_rx_bytes\": %llu, \"uart_tx_bytes\": %llu, \"rc\": %d, "
+                    "\"run_steps\": %llu, \"sleep_steps\": %llu}\n",
                     (unsigned long long)avr->cycle, sim_s, wall, wall > 0 ? sim_s / wall : 0.0, n_edges,
-                    n_rx_bytes, n_tx_bytes, rc);
+                    n_rx_bytes, n_tx_bytes, rc, n_steps, n_sleeps);
             fclose(f);
         }
     }
