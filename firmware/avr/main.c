@@ -45,6 +45,7 @@ static volatile uint8_t q_head, q_tail; /* free-running counters: count = head -
 static volatile uint8_t producing, armed;
 static volatile uint16_t underruns;
 static volatile uint32_t late_edges; /* edges whose spin began after their tick */
+static volatile int16_t late_max;   /* worst lateness seen, ticks */
 static rig_t g_rig;
 
 static inline void rx_take(void)
@@ -114,7 +115,9 @@ ISR(TIMER1_COMPA_vect)
         uint8_t t = q_tail;
         uint16_t target = q_t[t & (QN - 1)];
         uint8_t m = q_m[t & (QN - 1)];
-        if ((int16_t)(TCNT1 - target) > LATE_TICKS) late_edges++;
+        int16_t late = (int16_t)(TCNT1 - target);
+        if (late > late_max) late_max = late;
+        if (late > LATE_TICKS) late_edges++;
         while ((int16_t)(TCNT1 - target) < 0) {
         }
         PIND = m; /* writing 1 to PINx toggles PORTx */
@@ -188,6 +191,7 @@ static void hal_apply(void *ctx, const rig_config_t *cfg, uint8_t running)
     PORTD = (uint8_t)((PORTD & ~LED_MASK) | (s->static_high << LED_SHIFT));
     if (s->timed) {
         q_head = q_tail = 0;
+        late_max = -32768;
         while ((uint8_t)(q_head - q_tail) < QN) q_push(s);
         uint8_t sreg = SREG;
         cli();
@@ -262,6 +266,16 @@ static uint32_t hal_late_edges(void *ctx)
     return n;
 }
 
+static int16_t hal_late_max(void *ctx)
+{
+    (void)ctx;
+    uint8_t sreg = SREG;
+    cli();
+    int16_t v = late_max;
+    SREG = sreg;
+    return v;
+}
+
 static const char *const PINS[RIG_NCH] = {"D2", "D3", "D4", "D5", "D6", "D7"};
 
 int main(void)
@@ -285,7 +299,7 @@ int main(void)
     sei();
 
     rig_hal_t hal = {0, hal_apply, hal_ee_read, hal_ee_write, hal_uptime_ms, hal_write, "atmega328p", F_CPU, PINS,
-                     hal_stack_free, hal_late_edges};
+                     hal_stack_free, hal_late_edges, hal_late_max};
     rig_init(&g_rig, &hal);
     set_sleep_mode(SLEEP_MODE_IDLE);
     for (;;) {

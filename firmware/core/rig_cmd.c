@@ -280,6 +280,15 @@ uint8_t rig_execute(rig_t *r, char *line)
             put_s(&b, " late_edges=");
             put_u(&b, r->hal.late_edges(r->hal.ctx));
         }
+        if (r->hal.late_max_ticks && r->running) {
+            int16_t v = r->hal.late_max_ticks(r->hal.ctx);
+            put_s(&b, " max_late_ticks=");
+            if (v < 0) {
+                put_c(&b, '-');
+                v = (int16_t)-v;
+            }
+            put_u(&b, (uint32_t)v);
+        }
         if (r->hal.stack_free) {
             put_s(&b, " stack_free=");
             put_u(&b, r->hal.stack_free(r->hal.ctx));

@@ -24,7 +24,8 @@ typedef struct {
     uint32_t f_cpu;
     const char *const *pin_names; /* RIG_NCH names, e.g. "D2" */
     uint16_t (*stack_free)(void *ctx); /* optional: bytes of stack never used since boot */
-    uint32_t (*late_edges)(void *ctx); /* optional: edges output after their tick (interrupt too late) */
+    uint32_t (*late_edges)(void *ctx); /* optional: edges output > 2 us after their tick */
+    int16_t (*late_max_ticks)(void *ctx); /* optional: worst (edge output - tick) since START, ticks */
 } rig_hal_t;
 
 typedef struct {

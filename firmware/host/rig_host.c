@@ -76,7 +76,7 @@ int main(int argc, char **argv)
     }
     clock_gettime(CLOCK_MONOTONIC, &t_boot);
     static rig_t r;
-    rig_hal_t hal = {0, apply, ee_read, ee_write, uptime_ms, out, "host", 16000000UL, PINS, 0, 0};
+    rig_hal_t hal = {0, apply, ee_read, ee_write, uptime_ms, out, "host", 16000000UL, PINS, 0, 0, 0};
     rig_init(&r, &hal);
     uint8_t buf[256];
     for (;;) {

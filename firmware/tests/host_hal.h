@@ -60,5 +60,6 @@ static void host_hal(host_ctx_t *h, rig_hal_t *hal)
     hal->pin_names = HOST_PINS;
     hal->stack_free = 0;
     hal->late_edges = 0;
+    hal->late_max_ticks = 0;
 }
 #endif
