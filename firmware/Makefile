@@ -78,7 +78,7 @@ test-host: host
 	$(BUILD)/host/fuzz_cmd $(FUZZ_ITERS)
 
 test-firmware: avr sim
-	cd .. && $(PYTHON) -m pytest -q -p no:cacheprovider tests/test_firmware.py
+	cd .. && $(PYTHON) -m pytest -q -p no:cacheprovider tests/test_firmware.py tests/test_rig.py tests/test_rig_capture.py
 
 clean:
 	rm -rf $(BUILD)

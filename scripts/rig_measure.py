@@ -116,20 +116,21 @@ def main() -> None:
     OUT.write_text(json.dumps(result, indent=1) + "\n")
 
     c = paper["channels"]
+    ps, idle = paper["sim"], result["idle_sim"]
+    f_err = max(x["max_abs_freq_rel_err"] for x in c)
+    f_rms = max(x["rms_freq_rel_err"] for x in c)
     print(f"host fuzz: {result['host_fuzz']}")
-    print(
-        f"paper config, {args.seconds:g} s: IDs decoded {[x['decoded'] for x in c]}, exact {[x['exact_packets'] for x in c]}"
-    )
-    print(
-        f"  max |freq err| {max(x['max_abs_freq_rel_err'] for x in c):.2e} (rms {max(x['rms_freq_rel_err'] for x in c):.1e})"
-    )
+    print(f"paper config, {args.seconds:g} s: IDs decoded {[x['decoded'] for x in c]}")
+    print(f"  exact packet streams {[x['exact_packets'] for x in c]}")
+    print(f"  max |freq err| {f_err:.2e} (rms {f_rms:.1e})")
     print(
         f"  max |symbol boundary err| {max(x['max_abs_boundary_err_s'] for x in c) * 1e6:.3f} us,"
         f" max half-period deviation {max(x['max_half_period_dev_s'] for x in c) * 1e6:.3f} us"
     )
     print(
-        f"  ISR load {paper['isr_load']:.3f}; sim speed {paper['sim']['speed_x_realtime']:.2f}x real time "
-        f"(idle MCU: {result['idle_sim']['speed_x_realtime']:.1f}x)"
+        f"  ISR load {paper['isr_load']:.3f}; sim speed {ps['speed_x_realtime']:.2f}x real time (wall clock),"
+        f" {ps['speed_x_realtime_cpu']:.2f}x per CPU second; idle MCU {idle['speed_x_realtime']:.2f}x /"
+        f" {idle['speed_x_realtime_cpu']:.2f}x"
     )
     uf = result["uart_fuzz"]
     late = re.search(r"late_edges=(\d+)", uf["status"]).group(1)

@@ -340,8 +340,10 @@ int main(int argc, char **argv)
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
     double w0 = wall_now();
+    clock_t c0 = clock();
     int rc = script ? run_script(script, max_time) : run_stdio(speed, max_time);
     double wall = wall_now() - w0;
+    double cpu = (double)(clock() - c0) / CLOCKS_PER_SEC;
     if (edges_f) fclose(edges_f);
     if (ee_out) {
         uint8_t ee[EE_SIZE];
@@ -357,9 +359,11 @@ int main(int argc, char **argv)
         if (f) {
             fprintf(f,
                     "{\"cycles\": %llu, \"sim_s\": %.6f, \"wall_s\": %.6f, \"speed_x_realtime\": %.3f, "
+                    "\"cpu_s\": %.6f, \"speed_x_realtime_cpu\": %.3f, "
                     "\"edges\": %llu, \"uart_rx_bytes\": %llu, \"uart_tx_bytes\": %llu, \"rc\": %d, "
                     "\"run_steps\": %llu, \"sleep_steps\": %llu}\n",
-                    (unsigned long long)avr->cycle, sim_s, wall, wall > 0 ? sim_s / wall : 0.0, n_edges,
+                    (unsigned long long)avr->cycle, sim_s, wall, wall > 0 ? sim_s / wall : 0.0, cpu,
+                    cpu > 0 ? sim_s / cpu : 0.0, n_edges,
                     n_rx_bytes, n_tx_bytes, rc, n_steps, n_sleeps);
             fclose(f);
         }
