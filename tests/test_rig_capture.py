@@ -159,3 +159,63 @@ def test_cli_end_to_end(host, tmp_path, capsys):
     assert cli_main(port + ["set", "0", "id=99"]) == 1
     assert "range-id" in capsys.readouterr().err
     assert cli_main(["rig", "status"]) == 2
+
+
+def test_session_and_capture_scripts(host, tmp_path):
+    import subprocess
+    import sys
+
+    log = tmp_path / "s.jsonl"
+    root = sim.FIRMWARE_DIR.parent
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(root / "scripts" / "rig_session.py"),
+            "--port",
+            host.port,
+            "--ids",
+            "5",
+            "9",
+            "--framing",
+            "robust",
+            "--pairs",
+            "2000:4000,1500:3000",
+            "--rates",
+            "10",
+            "--dwell",
+            "0",
+            "--log",
+            str(log),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    events = [json.loads(s)["event"] for s in log.read_text().splitlines()]
+    assert events.count("sweep_step") == 3 and events[-1] == "after" and "set_ids" in events
+    video = _video(tmp_path / "cam.avi", n=3)
+    out = subprocess.run(
+        [
+            sys.executable,
+            str(root / "scripts" / "rig_capture.py"),
+            "--port",
+            host.port,
+            "--camera",
+            str(video),
+            "--frames",
+            "3",
+            "--out",
+            str(tmp_path / "rec"),
+            "--led",
+            "0:0,0,2",
+            "--led",
+            "1:1,0,2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    rec = read_recording(tmp_path / "rec")
+    assert rec.n_frames == 3 and [d["id"] for d in rec.leds] == [5, 9] and rec.line_code.f0_hz == 1500.0
