@@ -320,3 +320,16 @@ def test_measured_frequency_matches_configuration_to_1e6(firmware):
     assert np.nanmax(np.abs(a.freq_rel_err)) < 1e-5, a.freq_rel_err
     assert math.isfinite(a.half_period_rel_dev)
     assert "late_edges=0" in res.answer_to("STATUS?")[1]
+
+
+@pytest.mark.parametrize("required", [False, True])
+def test_missing_toolchain_skips_or_fails_under_ci(monkeypatch, required):
+    """Without the AVR toolchain the firmware tests skip, naming what is missing; under CI
+    (OCCJAX_REQUIRE_FIRMWARE=1) they fail instead."""
+    import tests.firmware_support as fs
+
+    monkeypatch.setattr(fs.sim, "missing_tools", lambda: ["avr-gcc", "libsimavr"])
+    monkeypatch.setattr(fs, "REQUIRE", required)
+    expected = pytest.fail.Exception if required else pytest.skip.Exception
+    with pytest.raises(expected, match="avr-gcc, libsimavr"):
+        fs.require_firmware()

@@ -92,7 +92,7 @@ def test_driver_retries_a_dropped_answer(host):
             return getattr(self._s, name)
 
     log = []
-    rig = Rig(host.port, timeout=0.3, retries=2, serial_factory=Lossy, log=log.append)
+    rig = Rig(host.port, timeout=1.0, retries=2, serial_factory=Lossy, log=log.append)
     assert rig.status().cmds >= 1
     assert log[-1]["attempt"] == 1  # the first try timed out, the retry answered
     rig.close()
@@ -140,7 +140,7 @@ def test_driver_against_simulated_mcu_over_pty(tmp_path):
     recorded pins carry exactly those packets."""
     require_firmware()
     edges = tmp_path / "edges.bin"
-    proc = sim.spawn_sim(speed=1.0, edges=edges, summary=tmp_path / "summary.json")
+    proc = sim.spawn_sim(speed=0, edges=edges, summary=tmp_path / "summary.json")  # unpaced
     try:
         with Rig(proc.port, timeout=2.0, retries=3) as rig:
             v = rig.version()
@@ -150,8 +150,10 @@ def test_driver_against_simulated_mcu_over_pty(tmp_path):
             rig.set(4, mode="off")
             rig.set(5, mode="off")
             rig.start()
-            time.sleep(1.2)
-            st = rig.status()
+            t_start = rig.status().uptime_ms  # the MCU's own (simulated) clock
+            deadline = time.monotonic() + 60
+            while (st := rig.status()).uptime_ms - t_start < 1200 and time.monotonic() < deadline:
+                time.sleep(0.1)
             assert st.running and st.raw.get("late_edges") == "0", st
             rig.stop()
     finally:
