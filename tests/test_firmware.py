@@ -333,3 +333,28 @@ def test_missing_toolchain_skips_or_fails_under_ci(monkeypatch, required):
     expected = pytest.fail.Exception if required else pytest.skip.Exception
     with pytest.raises(expected, match="avr-gcc, libsimavr"):
         fs.require_firmware()
+
+
+def test_firmware_restarts_cleanly_on_change_stop_and_start(firmware):
+    steps = [
+        "wait 0.005",
+        "send START",
+        "wait 0.3",
+        "send SET 0 id=7 framing=robust",
+        "wait 0.2",
+        "send STOP",
+        "wait 0.05",
+        "send START",
+        "wait 0.9",
+        "send STATUS?",
+    ]
+    res = sim.run_script(steps)
+    st = res.answer_to("STATUS?")[1]
+    assert "running=1" in st and "epoch=3" in st and "late_edges=0" in st, st
+    t, lv = waveform.split_edges(res.edges, F_CPU)[sim.LED_PINS[0]]
+    t_stop = res.answer_to("STOP")[0] / F_CPU
+    t_last = res.sent_cycle("START", 1) / F_CPU
+    assert not np.any((t > t_stop) & (t < t_last)), "edges while stopped"
+    sel = t > t_last
+    a = waveform.analyse_fsk(t[sel], lv[sel], LineCode(framing="robust"), 17, led_id=7)
+    assert a.exact and a.decode.led_id == 7

@@ -10,8 +10,8 @@
  *    overflow ISRs are shorter than PRE_TICKS). Events nearer than PRE + MARGIN are served in the
  *    same invocation.
  *  - producer: the consumer then wakes the compare-B interrupt, which refills the queue with the
- *    portable scheduler (rig_sched_advance) with interrupts enabled, so the next compare (and the
- *    UART) preempt it. The scheduler cost therefore never delays an edge; only the average load
+ *    portable scheduler (rig_sched_advance) with interrupts enabled from its first instruction
+ *    (ISR_NOBLOCK) to its last, so the next compare (and the UART) preempt it. The scheduler cost therefore never delays an edge; only the average load
  *    matters (bounded by the configuration check, rig_config_load_pct). PB5 (D13) is high while
  *    either works: a CPU-load probe. */
 #include <avr/eeprom.h>
@@ -135,21 +135,21 @@ ISR(TIMER1_COMPA_vect)
         if (UCSR0A & _BV(RXC0)) rx_take(); /* a burst of close edges never starves the UART */
     }
     if (!producing && (uint8_t)(q_head - q_tail) <= QN / 2) { /* wake the producer (compare B) */
+        producing = 1; /* set here, so the producer is never woken twice */
         /* no TIFR1 write: a stale OCF1B only wakes the producer at once, which is what we want
          * (and a TIFR1 write is the one access that could disturb the overflow flag) */
         OCR1B = (uint16_t)(TCNT1 + 2);
         TIMSK1 |= _BV(OCIE1B);
     }
-    if (!producing) PORTB &= (uint8_t)~_BV(PB5); /* nested in the producer: it keeps PB5 high */
+    if (!producing) PORTB &= (uint8_t)~_BV(PB5); /* else the producer keeps PB5 high */
 }
 
-/* Producer: refills the queue with interrupts enabled (the consumer and the UART preempt it). */
-ISR(TIMER1_COMPB_vect)
+/* Producer: refills the queue with interrupts enabled from its first instruction (ISR_NOBLOCK:
+ * its register saving does not delay the consumer), and leaves with interrupts enabled too. */
+ISR(TIMER1_COMPB_vect, ISR_NOBLOCK)
 {
     TIMSK1 &= (uint8_t)~_BV(OCIE1B);
-    producing = 1;
     PORTB |= _BV(PB5);
-    sei();
     rig_sched_t *s = (rig_sched_t *)&g_sched;
     while ((uint8_t)(q_head - q_tail) < QN) {
         q_push(s);
@@ -159,9 +159,8 @@ ISR(TIMER1_COMPB_vect)
             sei();
         }
     }
-    cli();
-    producing = 0;
     PORTB &= (uint8_t)~_BV(PB5);
+    producing = 0;
 }
 
 ISR(TIMER1_OVF_vect) { g_ovf++; }
@@ -182,6 +181,9 @@ static void hal_apply(void *ctx, const rig_config_t *cfg, uint8_t running)
 {
     (void)ctx;
     TIMSK1 &= (uint8_t)~(_BV(OCIE1A) | _BV(OCIE1B)); /* no edges while the schedule is rebuilt */
+    producing = 0; /* (no ISR can be active while the main loop runs this) */
+    armed = 0;
+    PORTB &= (uint8_t)~_BV(PB5);
     PORTD &= (uint8_t)~LED_MASK;
     if (!running) return;
     rig_sched_t *s = (rig_sched_t *)&g_sched;
@@ -284,6 +286,10 @@ int main(void)
     wdt_disable();
     DDRD |= LED_MASK;
     DDRB |= _BV(PB5);
+    /* INT0/INT1 share PD2/PD3 with LED channels 0/1. They stay disabled; their sense is set to
+     * rising edge because with the reset default (low level) simavr polls the level every cycle,
+     * which kept a sleeping simulated core from skipping ahead (no effect on the real chip). */
+    EICRA = _BV(ISC01) | _BV(ISC00) | _BV(ISC11) | _BV(ISC10);
     PORTD &= (uint8_t)~LED_MASK;
     /* UART0: 115200 baud with U2X (UBRR 16 -> 117647 baud, -2.1%, the Arduino setting) */
     UCSR0A = _BV(U2X0);

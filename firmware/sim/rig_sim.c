@@ -31,6 +31,7 @@
 #include <unistd.h>
 
 #include "avr_eeprom.h"
+#include "avr_extint.h"
 #include "avr_ioport.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
@@ -302,6 +303,11 @@ int main(int argc, char **argv)
     avr_load_firmware(avr, &fw);
     avr->frequency = (uint32_t)F_CPU;
     avr->sleep = fast_sleep;
+    /* simavr polls level-triggered INT0/INT1 (PD2/PD3 = LED channels 0/1) every cycle in its
+     * "strict" mode, so a sleeping core advanced ~2 cycles per step: turn the polling off (the
+     * firmware does not use INT0/INT1 and also sets them to edge sense) */
+    avr_extint_set_strict_lvl_trig(avr, 0, 0);
+    avr_extint_set_strict_lvl_trig(avr, 1, 0);
     log_f = logp ? fopen(logp, "w") : stdout;
     if (!log_f) {
         perror(logp);
