@@ -12,11 +12,11 @@
 #define RIG_RATE_MAX_MHZ 60000UL  /* 60 symbols/s */
 #define RIG_MAX_ID_BITS 16
 /* CPU cost model of the AVR scheduler, measured under simavr (docs/firmware.md): a distinct edge
- * time costs ~395 cycles (interrupts, the 12 us pre-edge spin, queueing) plus ~30 per timed channel
- * (the next-event search), and each channel toggling at it ~100 more. The constants carry a margin;
+ * time costs ~410 cycles (interrupts, the 12 us pre-edge spin, queueing) plus ~25 per timed channel
+ * (the next-event search), and each channel toggling at it ~105 more. The constants carry a margin;
  * a configuration is accepted when the estimated worst-case load (every channel on its faster
  * subcarrier) stays within RIG_MAX_LOAD_PCT of the 16 MHz CPU. */
-#define RIG_COST_EVENT_CYCLES 420UL
+#define RIG_COST_EVENT_CYCLES 440UL
 #define RIG_COST_SCAN_CYCLES 35UL
 #define RIG_COST_CHANNEL_CYCLES 115UL
 #define RIG_CPU_HZ 16000000UL

@@ -222,8 +222,8 @@ static void test_config_image(void)
     img[RIG_EE_SIZE - 1] = (uint8_t)(crc >> 8);
     CHECK(rig_config_deserialize(img, &b) == -4, "invalid field rejected");
     rig_config_defaults(&a);
-    /* 10000 distinct edge times x (420 + 5 x 35) + 34000 channel edges x 115 cycles of 16e6 per s */
-    CHECK(rig_config_load_pct(&a) == 62, "defaults load %u%%", (unsigned)rig_config_load_pct(&a));
+    /* 10000 distinct edge times x (440 + 5 x 35) + 34000 channel edges x 115 cycles of 16e6 per s */
+    CHECK(rig_config_load_pct(&a) == 63, "defaults load %u%%", (unsigned)rig_config_load_pct(&a));
     CHECK(rig_config_edge_rate(&a) == 8000 + 2000, "synchronised identical channels share edges: %u",
           (unsigned)rig_config_edge_rate(&a));
     a.ch[1].f1_mhz = 3000000; /* 2 kHz / 3 kHz: grids do not nest */
