@@ -14,7 +14,7 @@ import pytest
 
 from occjax.protocol import LineCode
 from occjax.rig import sim, waveform
-from tests.firmware_support import require_firmware, require_host_tier
+from tests.test_firmware_support import require_firmware, require_host_tier
 
 F_CPU = sim.F_CPU
 
@@ -326,7 +326,7 @@ def test_measured_frequency_matches_configuration_to_1e6(firmware):
 def test_missing_toolchain_skips_or_fails_under_ci(monkeypatch, required):
     """Without the AVR toolchain the firmware tests skip, naming what is missing; under CI
     (OCCJAX_REQUIRE_FIRMWARE=1) they fail instead."""
-    import tests.firmware_support as fs
+    import tests.test_firmware_support as fs
 
     monkeypatch.setattr(fs.sim, "missing_tools", lambda: ["avr-gcc", "libsimavr"])
     monkeypatch.setattr(fs, "REQUIRE", required)

@@ -14,7 +14,7 @@ import serial
 
 from occjax.protocol import LineCode
 from occjax.rig import ChannelConfig, Rig, RigCommandError, RigError, RigTimeout, sim, waveform
-from tests.firmware_support import require_firmware, require_host_tier
+from tests.test_firmware_support import require_firmware, require_host_tier
 
 
 @pytest.fixture()

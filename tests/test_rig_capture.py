@@ -16,7 +16,7 @@ from occjax.protocol import LineCode
 from occjax.rig import ChannelConfig, Rig, sim
 from occjax.rig.capture import LedPlacement, capture_recording, recording_meta
 from occjax.rig.session import RigLog, parse_pairs, sweep
-from tests.firmware_support import require_host_tier
+from tests.test_firmware_support import require_host_tier
 
 W, H, N = 64, 48, 12
 

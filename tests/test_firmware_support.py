@@ -1,4 +1,5 @@
-"""Shared fixtures of the firmware and rig tests: build once, skip (or fail under CI) without tools."""
+"""Shared helpers of the firmware and rig tests (no tests here): build once, skip without the
+toolchain, fail instead under CI (OCCJAX_REQUIRE_FIRMWARE=1)."""
 
 from __future__ import annotations
 
