@@ -1,0 +1,262 @@
+"""Bundle adjustment of shared intrinsics from many frames of a known LED map.
+
+Model (OpenCV conventions, :mod:`occjax.camera`): frame ``i`` has its own pose ``(rvec_i, tvec_i)``
+(6 dof), all frames share ``theta = (f, cx, cy)`` (square pixels, fx = fy = f; cx, cy optionally
+free). Residuals are the LED centres' reprojection errors divided by their per-point sigma:
+``e_il = (project(X_il; pose_i, theta) - uv_il) / sigma_il`` (2-vector, pixels / pixels).
+
+Solver: Levenberg-Marquardt written with ``jax.lax.while_loop``. The normal equations have the
+arrow structure ``[[U_1 .. 0, W_1], .., [W_1^T .., V]]`` (U_i 6x6 per frame, V 3x3 shared); each
+step eliminates the poses (Schur complement ``S = V - sum_i W_i^T U_i^-1 W_i``, the 6x6 solves
+batched with ``vmap``), solves the 3x3 system for ``dtheta`` and back-substitutes the poses, so a
+step costs O(frames). Robust losses (Huber, Cauchy) are applied as iteratively reweighted least
+squares on the per-point normalised residual norm. The same blocks give the Fisher information
+and the marginal covariance of ``theta`` (``S^-1``), see :mod:`occjax.calibrate.identifiability`.
+
+Array shapes: ``world (F, L, 3)`` m (or ``(L, 3)``, broadcast), ``uv (F, L, 2)`` px,
+``mask (F, L)`` bool (LED l seen in frame i), ``sigma (F, L)`` px, ``rvecs, tvecs (F, 3)``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from occjax.camera import so3_exp, so3_log
+
+LOSSES = ("linear", "huber", "cauchy")
+N_THETA = 3  # f, cx, cy
+
+
+def _hat(w):
+    z = jnp.zeros_like(w[..., 0])
+    return jnp.stack(
+        [
+            jnp.stack([z, -w[..., 2], w[..., 1]], -1),
+            jnp.stack([w[..., 2], z, -w[..., 0]], -1),
+            jnp.stack([-w[..., 1], w[..., 0], z], -1),
+        ],
+        -2,
+    )
+
+
+def terms(R, t, theta, world, uv, sigma):
+    """Normalised residuals and analytic Jacobians for all points.
+
+    R (F, 3, 3), t (F, 3) world-to-camera; theta (3,); world (F, L, 3); uv (F, L, 2); sigma (F, L).
+    The pose perturbation is left-multiplicative, ``R <- exp(d) R``, ``t <- t + dt``, so
+    ``dXc/dd = -[R X]_x`` and ``dXc/dt = I``. Returns r (F, L, 2), Jp (F, L, 2, 6), Jt (F, L, 2, 3).
+    """
+    P = jnp.einsum("fij,flj->fli", R, world)
+    Xc = P + t[:, None]
+    z = Xc[..., 2]
+    z = jnp.where(jnp.abs(z) < 1e-9, 1e-9, z)
+    x, y = Xc[..., 0] / z, Xc[..., 1] / z
+    f = theta[0]
+    s = sigma[..., None]
+    r = (jnp.stack([f * x + theta[1], f * y + theta[2]], -1) - uv) / s
+    zero = jnp.zeros_like(z)
+    dproj = jnp.stack(  # (F, L, 2, 3) d(u, v)/dXc
+        [jnp.stack([f / z, zero, -f * x / z], -1), jnp.stack([zero, f / z, -f * y / z], -1)], -2
+    )
+    dXc_dd = -_hat(P)  # (F, L, 3, 3)
+    Jrot = jnp.einsum("flij,fljk->flik", dproj, dXc_dd)
+    Jp = jnp.concatenate([Jrot, dproj], -1) / s[..., None]
+    one = jnp.ones_like(z)
+    Jt = jnp.stack([jnp.stack([x, one, zero], -1), jnp.stack([y, zero, one], -1)], -2) / s[..., None]
+    return r, Jp, Jt
+
+
+def project_point(pose, theta, X):
+    """One LED centre: pose (6,) = (rvec, tvec), theta (3,) = (f, cx, cy), X (3,) m -> (2,) px."""
+    Xc = so3_exp(pose[:3]) @ X + pose[3:]
+    z = jnp.where(jnp.abs(Xc[2]) < 1e-9, 1e-9, Xc[2])
+    return theta[0] * Xc[:2] / z + theta[1:]
+
+
+def residuals_R(R, t, theta, world, uv, sigma, mask):
+    """Normalised residuals (F, L, 2) for rotation-matrix poses, zero where not observed."""
+    Xc = jnp.einsum("fij,flj->fli", R, world) + t[:, None]
+    z = jnp.where(jnp.abs(Xc[..., 2]) < 1e-9, 1e-9, Xc[..., 2])
+    r = (theta[0] * Xc[..., :2] / z[..., None] + theta[1:] - uv) / sigma[..., None]
+    return jnp.where(mask[..., None], r, 0.0)
+
+
+def residuals(poses, theta, world, uv, sigma, mask):
+    """Normalised residuals (F, L, 2) for poses (F, 6) = (rvec, tvec), zero where not observed."""
+    world = jnp.broadcast_to(world, uv.shape[:2] + (3,))
+    return residuals_R(so3_exp(poses[:, :3]), poses[:, 3:], theta, world, uv, sigma, mask)
+
+
+def robust_weight(e, loss: str, k: float):
+    """IRLS weight of a point with normalised residual norm ``e`` (>= 0)."""
+    if loss == "linear":
+        return jnp.ones_like(e)
+    if loss == "huber":
+        return jnp.where(e <= k, 1.0, k / jnp.maximum(e, 1e-300))
+    if loss == "cauchy":
+        return 1.0 / (1.0 + (e / k) ** 2)
+    raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+
+
+def robust_cost(e, loss: str, k: float):
+    """rho(e) summed over points; rho(e) = e^2 for the linear loss (so cost = chi^2)."""
+    if loss == "linear":
+        return e**2
+    if loss == "huber":
+        return jnp.where(e <= k, e**2, 2.0 * k * e - k**2)
+    if loss == "cauchy":
+        return k**2 * jnp.log1p((e / k) ** 2)
+    raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+
+
+def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free):
+    """Blocks of the (weighted) normal equations J^T W J, J^T W r.
+
+    Returns U (F, 6, 6), W (F, 6, 3), V (3, 3), g_pose (F, 6), g_theta (3,), r (F, L, 2).
+    ``weights`` (F, L) are the IRLS weights (0 where unobserved); ``free`` (3,) marks the free
+    intrinsics (fixed ones get zero Jacobian columns).
+    """
+    r, Jp, Jt = terms(R, t, theta, world, uv, sigma)
+    w = jnp.where(mask, weights, 0.0)
+    r = jnp.where(mask[..., None], r, 0.0)
+    Jt = Jt * free
+    U = jnp.einsum("fl,flki,flkj->fij", w, Jp, Jp)
+    W = jnp.einsum("fl,flki,flkj->fij", w, Jp, Jt)
+    V = jnp.einsum("fl,flki,flkj->ij", w, Jt, Jt)
+    gp = jnp.einsum("fl,flki,flk->fi", w, Jp, r)
+    gt = jnp.einsum("fl,flki,flk->i", w, Jt, r)
+    return U, W, V, gp, gt, r
+
+
+def schur_solve(U, W, V, gp, gt, free, lam):
+    """Damped solve of the arrow system for (dpose (F, 6), dtheta (3,)); step = -solution.
+
+    Damping is Marquardt's (lam * diag); fixed intrinsics get a unit diagonal so they stay put.
+    """
+    eye6 = jnp.eye(6)
+    Ud = U + lam * (U * eye6 + 1e-12 * eye6)
+    Vd = V + lam * (V * jnp.eye(N_THETA)) + jnp.diag(1.0 - free) + 1e-12 * jnp.eye(N_THETA)
+    Uinv_W = jnp.linalg.solve(Ud, W)  # (F, 6, 3)
+    Uinv_g = jnp.linalg.solve(Ud, gp[..., None])[..., 0]  # (F, 6)
+    S = Vd - jnp.einsum("fki,fkj->ij", W, Uinv_W)
+    rhs = gt - jnp.einsum("fki,fk->i", W, Uinv_g)
+    dtheta = jnp.linalg.solve(S, rhs) * free
+    dpose = Uinv_g - jnp.einsum("fij,j->fi", Uinv_W, dtheta)
+    return -dpose, -dtheta
+
+
+def marginal_cov_theta(U, W, V, free):
+    """Covariance of theta marginalised over all poses: (S)^-1 restricted to the free intrinsics
+    (fixed rows/columns are zero). Uses pseudo-inverses of near-singular pose blocks."""
+    Uinv = jnp.linalg.pinv(U, hermitian=True)
+    S = V - jnp.einsum("fki,fkl,flj->ij", W, Uinv, W)
+    S = S * jnp.outer(free, free) + jnp.diag(1.0 - free)
+    cov = jnp.linalg.inv(S)
+    return cov * jnp.outer(free, free), S
+
+
+def _loss_code(loss):
+    if loss not in LOSSES:
+        raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+    return LOSSES.index(loss)
+
+
+def _rho_w(e, code, k):
+    """(rho, weight) for a traced loss code (one compiled solver for all losses)."""
+    rho = jnp.stack([robust_cost(e, name, k) for name in LOSSES])
+    w = jnp.stack([robust_weight(e, name, k) for name in LOSSES])
+    return rho[code], w[code]
+
+
+def lm_solve(poses0, theta0, world, uv, sigma, mask, free, *, loss="linear", k=2.0, max_iter=100, tol=1e-10):
+    """Levenberg-Marquardt over (poses, theta). poses0 (F, 6) = (rvec, tvec).
+
+    Returns a dict with poses (F, 6), R (F, 3, 3), theta (3,), cost, n_iter, converged,
+    w (F, L) final IRLS weights, r (F, L, 2) normalised residuals.
+    """
+    world = jnp.broadcast_to(jnp.asarray(world), uv.shape[:2] + (3,))
+    return _lm(
+        poses0, theta0, world, uv, sigma, mask, jnp.asarray(free, jnp.float64), _loss_code(loss), k, max_iter, tol
+    )
+
+
+@jax.jit
+def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol):
+    def cost_and_w(R, t, theta):
+        r = residuals_R(R, t, theta, world, uv, sigma, mask)
+        e = jnp.sqrt(jnp.sum(r**2, -1))
+        rho, w = _rho_w(e, code, k)
+        return jnp.sum(jnp.where(mask, rho, 0.0)), jnp.where(mask, w, 0.0)
+
+    R0, t0 = so3_exp(poses0[:, :3]), poses0[:, 3:]
+    c0, w0 = cost_and_w(R0, t0, theta0)
+
+    def cond(s):
+        return (s["it"] < max_iter) & ~s["done"]
+
+    def body(s):
+        U, W, V, gp, gt, _ = normal_blocks(s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free)
+        dpose, dtheta = schur_solve(U, W, V, gp, gt, free, s["lam"])
+        R_n = so3_exp(dpose[:, :3]) @ s["R"]
+        t_n, theta_n = s["t"] + dpose[:, 3:], s["theta"] + dtheta
+        c_n, w_n = cost_and_w(R_n, t_n, theta_n)
+        ok = jnp.isfinite(c_n) & (c_n <= s["cost"])
+        rel = (s["cost"] - c_n) / jnp.maximum(s["cost"], 1e-300)
+        step = jnp.max(jnp.abs(dtheta / jnp.maximum(jnp.abs(s["theta"]), 1.0)))
+        small = ok & ((rel < tol) | (step < 1e-12))
+        return dict(
+            R=jnp.where(ok, R_n, s["R"]),
+            t=jnp.where(ok, t_n, s["t"]),
+            theta=jnp.where(ok, theta_n, s["theta"]),
+            cost=jnp.where(ok, c_n, s["cost"]),
+            w=jnp.where(ok, w_n, s["w"]),
+            lam=jnp.clip(jnp.where(ok, s["lam"] / 3.0, s["lam"] * 4.0), 1e-12, 1e12),
+            it=s["it"] + 1,
+            done=small | (s["lam"] >= 1e12),
+            conv=small,
+        )
+
+    s0 = dict(R=R0, t=t0, theta=theta0, cost=c0, w=w0, lam=jnp.asarray(1e-3), it=0, done=False, conv=False)
+    s = jax.lax.while_loop(cond, body, s0)
+    r = residuals_R(s["R"], s["t"], s["theta"], world, uv, sigma, mask)
+    poses = jnp.concatenate([so3_log(s["R"]), s["t"]], 1)
+    return dict(
+        poses=poses, R=s["R"], theta=s["theta"], cost=s["cost"], n_iter=s["it"], converged=s["conv"], w=s["w"], r=r
+    )
+
+
+def covariance(poses, theta, world, uv, sigma, mask, free, R=None):
+    """Fisher-information covariance at a solution (unit weights on the observed points).
+
+    poses (F, 6) = (rvec, tvec) (or give ``R`` (F, 3, 3) to avoid so3_exp/log round trips).
+    Returns dict: cov_theta (3, 3), S (3, 3) Schur complement, U (F, 6, 6), W (F, 6, 3),
+    depth (F,) mean camera-frame depth of the observed LEDs (m), corr_f_depth (F,),
+    sigma_depth (F,) m.
+    """
+    world = jnp.broadcast_to(jnp.asarray(world), uv.shape[:2] + (3,))
+    poses = jnp.asarray(poses)
+    R = so3_exp(poses[:, :3]) if R is None else R
+    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, jnp.asarray(free, jnp.float64))
+
+
+@jax.jit
+def _cov(R, t, theta, world, uv, sigma, mask, free):
+    w = mask.astype(jnp.float64)
+    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free)
+    cov_t, S = marginal_cov_theta(U, W, V, free)
+    P = jnp.einsum("fij,flj->fli", R, world)
+    m = w / jnp.maximum(jnp.sum(w, 1, keepdims=True), 1.0)
+    d = jnp.sum(m * (P[..., 2] + t[:, None, 2]), 1)
+    # gradient of the mean depth w.r.t. (d_rot, d_t): dz/dd = -(hat(P))[2, :] = (P_y, -P_x, 0)
+    g_rot = jnp.stack([jnp.sum(m * P[..., 1], 1), -jnp.sum(m * P[..., 0], 1), jnp.zeros_like(d)], -1)
+    g = jnp.concatenate([g_rot, jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0]), g_rot.shape)], -1)
+    Uinv = jnp.linalg.pinv(U, hermitian=True)
+    UW = jnp.einsum("fij,fjk->fik", Uinv, W)  # (F, 6, 3)
+    cov_pt = -jnp.einsum("fik,kl->fil", UW, cov_t)  # cov(pose_i, theta) (F, 6, 3)
+    var_p = Uinv + jnp.einsum("fik,kl,fjl->fij", UW, cov_t, UW)
+    var_d = jnp.einsum("fi,fij,fj->f", g, var_p, g)
+    cov_fd = jnp.einsum("fi,fi->f", g, cov_pt[:, :, 0])
+    sd = jnp.sqrt(jnp.maximum(var_d, 0.0))
+    corr = cov_fd / jnp.maximum(sd * jnp.sqrt(jnp.maximum(cov_t[0, 0], 0.0)), 1e-300)
+    return dict(cov_theta=cov_t, S=S, U=U, W=W, depth=d, corr_f_depth=corr, sigma_depth=sd)

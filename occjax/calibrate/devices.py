@@ -1,0 +1,136 @@
+"""Device database lookup: model string -> intrinsics (and row time) at a resolution.
+
+The database is ``calibration/devices.json`` (format ``occjax-devices/1``, built by
+``scripts/calibration_devices_build.py``); every number carries its source and derivation.
+Model strings match case-, spacing- and punctuation-insensitively against the model name and its
+aliases (``"nexus5"``, ``"LG-D821"``, ``"Google  PIXEL"``); a string that contains a known name
+(``"LGE Nexus 5 (hammerhead)"``) matches the longest such name; otherwise a
+:class:`DeviceNotFound` error lists the closest names ("did you mean ...").
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import re
+from functools import lru_cache
+from pathlib import Path
+
+DB_FORMAT = "occjax-devices/1"
+DEFAULT_DB = Path(__file__).resolve().parents[2] / "calibration" / "devices.json"
+
+
+class DeviceNotFound(KeyError, ValueError):
+    """The model string matches no device in the database; ``suggestions`` lists close names."""
+
+    def __init__(self, query, suggestions):
+        self.query, self.suggestions = query, suggestions
+        hint = f"; did you mean {' or '.join(repr(s) for s in suggestions)}?" if suggestions else ""
+        super().__init__(f"unknown device {query!r}{hint} (database: {DEFAULT_DB.name}; list with list_devices())")
+
+    def __str__(self):
+        return self.args[0]
+
+
+def _norm(s: str) -> str:
+    return re.sub(r"[^a-z0-9]", "", s.lower())
+
+
+@lru_cache(maxsize=4)
+def _load(path: str) -> dict:
+    p = Path(path)
+    try:
+        db = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{p}: cannot read device database: {exc}") from exc
+    if db.get("format") != DB_FORMAT:
+        raise ValueError(f"{p}: field 'format': expected {DB_FORMAT!r}, got {db.get('format')!r}")
+    return db
+
+
+def load_database(path=None) -> dict:
+    return _load(str(path or DEFAULT_DB))
+
+
+def list_devices(path=None) -> list[str]:
+    return [d["model"] for d in load_database(path)["devices"]]
+
+
+def find_device(model: str, path=None) -> dict:
+    """The database entry for a model string (see the module docstring)."""
+    devs = load_database(path)["devices"]
+    names = {}
+    for d in devs:
+        for n in [d["model"], *d.get("aliases", [])]:
+            names[_norm(n)] = d
+    q = _norm(model)
+    if not q:
+        raise DeviceNotFound(model, [])
+    if q in names:
+        return names[q]
+    contained = [n for n in names if len(n) >= 4 and n in q]
+    if contained:
+        return names[max(contained, key=len)]
+    close = difflib.get_close_matches(q, list(names), n=3, cutoff=0.6)
+    sugg = []
+    for n in close:
+        m = names[n]["model"]
+        if m not in sugg:
+            sugg.append(m)
+    raise DeviceNotFound(model, sugg)
+
+
+def device_intrinsics(model: str, resolution=None, path=None) -> dict:
+    """Intrinsics of ``model`` at ``resolution=(w, h)`` (default: native).
+
+    Returns dict: model, resolution, focal_px, cx, cy, row_time_s (None if unknown),
+    sigma_row_time_s, derived (True), source (one line per number). A resolution not listed is
+    derived by scaling the native focal length by the ratio of the long sides (so a portrait
+    600x800 frame of a 3264x2448 sensor scales by 800/3264), principal point at the centre.
+    """
+    d = find_device(model, path)
+    W0, H0 = d["native_resolution"]
+    w, h = (W0, H0) if resolution is None else (int(resolution[0]), int(resolution[1]))
+    if w <= 0 or h <= 0:
+        raise ValueError(f"resolution must be positive, got {resolution!r}")
+    row = next((r for r in d["resolutions"] if r["resolution"] == [w, h]), None)
+    if row is not None:
+        rt = row["row_time_s"]
+        return dict(
+            model=d["model"],
+            resolution=[w, h],
+            focal_px=row["focal_px"]["value"],
+            cx=row["cx"]["value"],
+            cy=row["cy"]["value"],
+            row_time_s=rt.get("value"),
+            sigma_row_time_s=rt.get("sigma"),
+            derived=True,
+            verified_here=d.get("verified_here", False),
+            source=dict(
+                focal_px=row["focal_px"]["how"] + " (" + row["focal_px"]["source"] + ")",
+                cx=row["cx"]["how"],
+                cy=row["cy"]["how"],
+                row_time_s=rt.get("how", "") + (f" ({rt['source']})" if "source" in rt else ""),
+            ),
+        )
+    native = next(r for r in d["resolutions"] if r["resolution"] == [W0, H0])
+    s = max(w, h) / max(W0, H0)
+    f = native["focal_px"]["value"] * s
+    return dict(
+        model=d["model"],
+        resolution=[w, h],
+        focal_px=f,
+        cx=(w - 1) / 2,
+        cy=(h - 1) / 2,
+        row_time_s=None,
+        sigma_row_time_s=None,
+        derived=True,
+        verified_here=d.get("verified_here", False),
+        source=dict(
+            focal_px=f"{native['focal_px']['how']}, scaled by long side {max(w, h)}/{max(W0, H0)} "
+            f"(assumes the full sensor is binned/scaled, not cropped)",
+            cx="image centre (assumed)",
+            cy="image centre (assumed)",
+            row_time_s="unknown for this mode: measure it with occjax calibrate --row-time",
+        ),
+    )

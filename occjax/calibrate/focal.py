@@ -1,0 +1,319 @@
+"""Focal length (and principal point) from LED captures: init, robust bundle, outlier report.
+
+:func:`calibrate_focal` takes plain arrays (frames x LEDs): the CLI glue only has to turn
+decoded LED centres + IDs into them (:func:`arrays_from_points`).
+
+Pipeline: (1) frames with fewer than 4 LEDs are dropped; (2) init f from plane homographies
+(Zhang's constraints, :mod:`occjax.calibrate.init`) or from ``f_init`` (device database), poses
+from the homographies (planar map) or PnP; (3) gross-error screen: poses fitted alone with f at
+its (robust) init; a frame whose median normalised residual exceeds ``gross_sigma`` (and 5x
+the typical frame's) is a wrong decode and is excluded; (4) robust bundle (Huber/Cauchy IRLS);
+(5) points whose normalised residual exceeds ``outlier_sigma`` are flagged; a frame with more than
+``max_outlier_fraction`` flagged points, or with fewer than 4 good points, is excluded whole (a
+wrong decode of the IDs typically corrupts several points of one frame); (6) a final plain
+least-squares bundle on the kept points gives the estimate and its Fisher covariance (scaled by
+sqrt(chi2/dof) when that exceeds 1); (7) the CRLB check refuses an undetermined capture set.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import jax.numpy as jnp
+import numpy as np
+
+from occjax.calibrate import bundle, init
+from occjax.calibrate.errors import CalibrationError
+from occjax.calibrate.identifiability import CRLB, DEFAULT_MAX_REL_SIGMA_F, check_identifiable, crlb
+
+
+@dataclass
+class FocalResult:
+    """Calibration of the intrinsics. Pixels throughout; frame indices refer to the input."""
+
+    focal_px: float
+    sigma_focal_px: float
+    cx: float
+    cy: float
+    sigma_cx: float
+    sigma_cy: float
+    fit_principal_point: bool
+    rvecs: np.ndarray  # (F, 3), NaN for excluded frames
+    tvecs: np.ndarray
+    frames_used: list[int]
+    outlier_frames: list[int]
+    outlier_points: list[tuple[int, int]]  # (frame, LED column)
+    dropped_frames: list[int]  # fewer than 4 LEDs in view
+    frame_rms: np.ndarray  # (F,) rms normalised residual per frame (final solution), NaN if unused
+    chi2: float
+    dof: int
+    chi2_scale: float  # sigma inflation applied (>= 1)
+    n_iter: int
+    converged: bool
+    f_init: float
+    init_method: str
+    bound: CRLB | None = None
+    extra: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        d = dict(
+            focal_px=self.focal_px,
+            sigma_focal_px=self.sigma_focal_px,
+            cx=self.cx,
+            cy=self.cy,
+            sigma_cx=self.sigma_cx,
+            sigma_cy=self.sigma_cy,
+            frames_used=len(self.frames_used),
+            outlier_frames=self.outlier_frames,
+            n_outlier_points=len(self.outlier_points),
+            dropped_frames=self.dropped_frames,
+            chi2=self.chi2,
+            dof=self.dof,
+            chi2_scale=self.chi2_scale,
+            converged=self.converged,
+            f_init=self.f_init,
+            init_method=self.init_method,
+        )
+        if self.bound is not None:
+            d["max_abs_corr_f_depth"] = self.bound.max_abs_corr_f_depth
+        return d
+
+
+def arrays_from_points(frame_points, led_positions):
+    """Ragged detections -> bundle arrays.
+
+    frame_points: list (one entry per frame) of iterables of (id, u_px, v_px[, sigma_px]);
+    led_positions: dict id -> (3,) m. Unknown IDs (not in the map, or negative) are skipped; if
+    an ID appears twice in a frame both are dropped (ambiguous). Returns world (L, 3), uv (F, L, 2),
+    mask (F, L), sigma (F, L) (NaN where not given), ids (L,).
+    """
+    ids = sorted(int(i) for i in led_positions)
+    col = {i: k for k, i in enumerate(ids)}
+    F, L = len(frame_points), len(ids)
+    uv = np.zeros((F, L, 2))
+    mask = np.zeros((F, L), bool)
+    sigma = np.full((F, L), np.nan)
+    for f, pts in enumerate(frame_points):
+        seen = {}
+        for p in pts:
+            i = int(p[0])
+            if i not in col:
+                continue
+            seen.setdefault(i, []).append(p)
+        for i, ps in seen.items():
+            if len(ps) != 1:
+                continue
+            p = ps[0]
+            k = col[i]
+            uv[f, k] = (float(p[1]), float(p[2]))
+            mask[f, k] = True
+            if len(p) > 3 and p[3] is not None and math.isfinite(float(p[3])):
+                sigma[f, k] = float(p[3])
+    world = np.array([np.asarray(led_positions[i], dtype=np.float64) for i in ids]).reshape(L, 3)
+    return world, uv, mask, sigma, np.array(ids)
+
+
+def _bucket(n: int) -> int:
+    """Frame-axis size used for the compiled solver: 16, 32, 64, ... then multiples of 256."""
+    b = 16
+    while b < n and b < 256:
+        b *= 2
+    return b if n <= b else 256 * math.ceil(n / 256)
+
+
+def _pad(a, n, value):
+    a = np.asarray(a)
+    if a.shape[0] == n:
+        return a
+    pad = np.full((n - a.shape[0],) + a.shape[1:], value, dtype=a.dtype)
+    return np.concatenate([a, pad], 0)
+
+
+def _init(world, uv, mask, cx, cy, f_init):
+    H, o, E, planarity, ok = init.homographies(world, uv, mask)
+    ok = np.asarray(ok)
+    planar = bool(np.all(np.asarray(planarity)[np.asarray(mask).sum(1) >= 4] < 1e-6))
+    method = "given"
+    if f_init is None:
+        if not planar:
+            raise CalibrationError(
+                "the LED map is not planar: give an initial focal length (f_init / --device MODEL / --f-init)"
+            )
+        f_h, _ = init.focal_from_homographies(H, cx, cy, jnp.asarray(ok))
+        f_h = float(f_h)
+        if not math.isfinite(f_h):
+            raise CalibrationError(
+                "cannot initialise f from the homographies (frames nearly fronto-parallel?): give an "
+                "initial focal length (--device MODEL or --f-init), and capture tilted poses"
+            )
+        f_init, method = f_h, "homography"
+    # poses: from the homographies (batched) and from PnP (per frame, init only); keep, per
+    # frame, the one with the smaller reprojection error (4-point homographies are fragile)
+    rv, tv, _ = init.poses_pnp(world, uv, mask, f_init, cx, cy)
+    if planar:
+        rh, th = init.poses_from_homographies(H, o, E, f_init, cx, cy)
+        theta = jnp.array([f_init, cx, cy])
+        sig = jnp.ones(mask.shape)
+
+        def err(r, t):
+            e = bundle.residuals(jnp.concatenate([r, t], 1), theta, world, uv, sig, mask)
+            return np.nan_to_num(np.asarray(jnp.sum(e**2, (1, 2))), nan=np.inf)
+
+        use_h = err(rh, th) < err(jnp.asarray(rv), jnp.asarray(tv))
+        rv = np.where(use_h[:, None], np.asarray(rh), rv)
+        tv = np.where(use_h[:, None], np.asarray(th), tv)
+    return float(f_init), rv, tv, method
+
+
+def calibrate_focal(
+    world,
+    uv,
+    mask,
+    sigma_px=0.3,
+    *,
+    image_size=None,
+    cx=None,
+    cy=None,
+    fit_principal_point=False,
+    f_init=None,
+    loss="huber",
+    loss_k=3.0,
+    outlier_sigma=5.0,
+    gross_sigma=20.0,
+    max_outlier_fraction=0.25,
+    max_rel_sigma_f=DEFAULT_MAX_REL_SIGMA_F,
+    check=True,
+    max_iter=100,
+) -> FocalResult:
+    """Shared intrinsics from frames of a known LED map (see the module docstring).
+
+    world (L, 3) or (F, L, 3) m; uv (F, L, 2) px; mask (F, L) bool; sigma_px scalar or (F, L) px
+    (NaN entries take the median of the others, or 0.3). ``image_size=(w, h)`` sets the default
+    principal point ((w-1)/2, (h-1)/2); ``cx, cy`` override it (and seed it when fitted).
+    Raises :class:`CalibrationError` for too few usable frames or an undetermined f
+    (``check=False`` skips the CRLB refusal and only reports).
+    """
+    uv = np.asarray(uv, np.float64)
+    mask = np.asarray(mask, bool).copy()
+    if uv.ndim != 3 or uv.shape[2] != 2 or mask.shape != uv.shape[:2]:
+        raise ValueError(f"uv must be (F, L, 2) and mask (F, L); got {uv.shape}, {mask.shape}")
+    F, L = mask.shape
+    world = np.broadcast_to(np.asarray(world, np.float64), (F, L, 3))
+    sig = np.broadcast_to(np.asarray(sigma_px, np.float64), (F, L)).copy()
+    if np.any(~np.isfinite(sig)):
+        good = sig[np.isfinite(sig) & mask]
+        sig[~np.isfinite(sig)] = float(np.median(good)) if good.size else 0.3
+    if np.any(sig[mask] <= 0):
+        raise ValueError("sigma_px must be positive")
+    mask &= np.all(np.isfinite(uv), -1)
+    uv = np.where(mask[..., None], uv, 0.0)
+    if cx is None or cy is None:
+        if image_size is None and not fit_principal_point:
+            raise ValueError("give image_size=(w, h) or cx, cy (the principal point)")
+        w, h = image_size if image_size is not None else (2 * np.nanmax(uv[..., 0]), 2 * np.nanmax(uv[..., 1]))
+        cx = (w - 1) / 2 if cx is None else cx
+        cy = (h - 1) / 2 if cy is None else cy
+    dropped = [int(i) for i in np.nonzero(mask.sum(1) < 4)[0]]
+    mask[dropped] = False
+    use = mask.sum(1) >= 4
+    if use.sum() < 2:
+        raise CalibrationError(
+            f"only {int(use.sum())} frame(s) with >= 4 identified LEDs (of {F}); a calibration needs "
+            "many tilted poses with 4+ LEDs in view"
+        )
+    f0, rv, tv, method = _init(world, uv, mask, float(cx), float(cy), f_init)
+    free = np.array([1.0, 1.0, 1.0]) if fit_principal_point else np.array([1.0, 0.0, 0.0])
+    theta0 = jnp.array([f0, cx, cy])
+    poses0 = jnp.asarray(np.concatenate([np.nan_to_num(rv), np.nan_to_num(tv)], 1))
+    # pad the frame axis to a bucket size so repeated calls reuse the compiled solver; padded
+    # frames have no observations (zero blocks, untouched by the solver)
+    Fp = _bucket(F)
+    W, UV, S, M = (jnp.asarray(_pad(a, Fp, v)) for a, v in ((world, 0.0), (uv, 0.0), (sig, 1.0), (mask, False)))
+    poses0 = jnp.asarray(_pad(np.asarray(poses0), Fp, 0.0))
+
+    outlier_pts: list[tuple[int, int]] = []
+    outlier_frames: list[int] = []
+    if loss != "linear":
+        # gross-error screen: poses alone (f fixed at its robust init, Cauchy loss); a frame whose
+        # median point residual is huge (wrong IDs) cannot be explained by any pose
+        sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, np.zeros(3), loss="cauchy", k=loss_k, max_iter=max_iter)
+        e = np.sqrt(np.sum(np.asarray(sol["r"])[:F] ** 2, -1))
+        med = np.array([np.median(e[i, mask[i]]) if mask[i].any() else 0.0 for i in range(F)])
+        typical = np.median(med[use]) if use.any() else 0.0
+        gross = use & (med > max(gross_sigma, 5.0 * typical))
+        outlier_frames = [int(i) for i in np.nonzero(gross)[0]]
+        mask[gross] = False
+        M = jnp.asarray(_pad(mask, Fp, False))
+        poses0 = sol["poses"]
+        sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss=loss, k=loss_k, max_iter=max_iter)
+        e = np.sqrt(np.sum(np.asarray(sol["r"])[:F] ** 2, -1))
+        bad = (e > outlier_sigma) & mask
+        n_bad, n_obs = bad.sum(1), mask.sum(1)
+        frame_bad = use & ~gross & ((n_bad > max_outlier_fraction * n_obs) | (n_obs - n_bad < 4))
+        outlier_frames = sorted(outlier_frames + [int(i) for i in np.nonzero(frame_bad)[0]])
+        outlier_pts = [(int(i), int(j)) for i, j in zip(*np.nonzero(bad), strict=True)]
+        mask = mask & ~bad
+        mask[frame_bad] = False
+        poses0, theta0 = sol["poses"], sol["theta"]
+        M = jnp.asarray(_pad(mask, Fp, False))
+        if mask.sum(1).astype(bool).sum() < 2:
+            raise CalibrationError("after removing outliers fewer than 2 frames remain")
+    sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss="linear", max_iter=max_iter)
+    poses, theta = sol["poses"], sol["theta"]
+    used = mask.sum(1) >= 4
+    r = np.asarray(sol["r"])[:F]
+    chi2 = float(np.sum(r**2))
+    n_par = 6 * int(used.sum()) + int(free.sum())
+    dof = max(int(2 * mask.sum()) - n_par, 1)
+    scale = max(1.0, math.sqrt(chi2 / dof))
+    cov = bundle.covariance(poses, theta, W, UV, S, M, free, R=sol["R"])
+    C = np.asarray(cov["cov_theta"]) * scale**2
+    theta = np.asarray(theta)
+    poses = np.asarray(poses)[:F]
+    rv_out = np.where(used[:, None], poses[:, :3], np.nan)
+    tv_out = np.where(used[:, None], poses[:, 3:], np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frame_rms = np.where(used, np.sqrt(np.sum(r**2, (1, 2)) / np.maximum(2 * mask.sum(1), 1)), np.nan)
+    bound = crlb(
+        world[used],
+        rv_out[used],
+        tv_out[used],
+        mask[used],
+        float(theta[0]),
+        float(theta[1]),
+        float(theta[2]),
+        sig[used],
+        fit_principal_point,
+    )
+    res = FocalResult(
+        focal_px=float(theta[0]),
+        sigma_focal_px=float(math.sqrt(max(C[0, 0], 0.0))) if np.isfinite(C[0, 0]) else math.inf,
+        cx=float(theta[1]),
+        cy=float(theta[2]),
+        sigma_cx=float(math.sqrt(max(C[1, 1], 0.0))),
+        sigma_cy=float(math.sqrt(max(C[2, 2], 0.0))),
+        fit_principal_point=bool(fit_principal_point),
+        rvecs=rv_out,
+        tvecs=tv_out,
+        frames_used=[int(i) for i in np.nonzero(used)[0]],
+        outlier_frames=outlier_frames,
+        outlier_points=outlier_pts,
+        dropped_frames=dropped,
+        frame_rms=frame_rms,
+        chi2=chi2,
+        dof=dof,
+        chi2_scale=scale,
+        n_iter=int(sol["n_iter"]),
+        converged=bool(sol["converged"]),
+        f_init=f0,
+        init_method=method,
+        bound=bound,
+    )
+    if check:
+        try:
+            check_identifiable(bound, max_rel_sigma_f)
+        except CalibrationError as exc:
+            exc.result = res
+            raise
+    return res
