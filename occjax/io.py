@@ -126,7 +126,9 @@ class Recording:
             _fail(p, "camera", "missing or not an object")
         self.width = _number(p, "camera.width", cam.get("width"), positive=True, integer=True, allow_none=False)
         self.height = _number(p, "camera.height", cam.get("height"), positive=True, integer=True, allow_none=False)
-        self.camera = {k: _number(p, f"camera.{k}", cam.get(k), positive=k in ("fx", "fy")) for k in ("fx", "fy", "cx", "cy")}
+        self.camera = {
+            k: _number(p, f"camera.{k}", cam.get(k), positive=k in ("fx", "fy")) for k in ("fx", "fy", "cx", "cy")
+        }
         for k in ("k1", "k2"):
             self.camera[k] = _number(p, f"camera.{k}", cam.get(k, 0.0)) or 0.0
         if self.camera["fx"] is not None and self.camera["fy"] is None:
@@ -155,7 +157,9 @@ class Recording:
                 if k in mod:
                     kw[k] = _number(p, f"modulation.{k}", mod[k], positive=True, allow_none=False)
             if "id_bits" in mod:
-                kw["id_bits"] = _number(p, "modulation.id_bits", mod["id_bits"], positive=True, integer=True, allow_none=False)
+                kw["id_bits"] = _number(
+                    p, "modulation.id_bits", mod["id_bits"], positive=True, integer=True, allow_none=False
+                )
             try:
                 self.line_code = LineCode(framing=framing, **kw)
             except ValueError as exc:
@@ -300,7 +304,9 @@ class Recording:
                 yield i, exc
 
     def __repr__(self):
-        return f"Recording({str(self.path)!r}, {self.width}x{self.height}, {self.n_frames} frames, {len(self.leds)} LEDs)"
+        return (
+            f"Recording({str(self.path)!r}, {self.width}x{self.height}, {self.n_frames} frames, {len(self.leds)} LEDs)"
+        )
 
 
 def read_recording(path: str | os.PathLike) -> Recording:

@@ -1,0 +1,60 @@
+"""``occjax fit REC... --out DIR``: decode and solve many recordings, resumably."""
+
+from __future__ import annotations
+
+import json
+
+
+def register(sub):
+    p = sub.add_parser("fit", help="batch-fit recordings (resumable; parallel; Dask)", description=__doc__)
+    p.add_argument("recordings", nargs="+", help="recording folders or globs (a folder of recordings is expanded)")
+    p.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
+    p.add_argument("--jobs", type=int, default=1, help="parallel worker processes (default 1)")
+    p.add_argument("--executor", choices=("process", "dask"), default="process")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p.add_argument("--focal-px", type=float, default=None, help="known focal length (px)")
+    p.add_argument("--calibration", default=None, help="occjax-calibration/1 JSON file")
+    p.add_argument("--shared-focal", action="store_true", help="one focal length per recording")
+    p.add_argument("--weights", choices=("none", "emcee"), default="none", help="trilateration weights (paper method)")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the run summary as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from occjax.fit import fit
+
+    summary = fit(
+        args.recordings,
+        args.out,
+        jobs=args.jobs,
+        executor=args.executor,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        method=args.method,
+        focal_px=args.focal_px,
+        calibration=args.calibration,
+        shared_focal=args.shared_focal,
+        weights=args.weights,
+    )
+    if args.json:
+        print(json.dumps(summary, indent=1))
+        return 0
+    print(
+        f"{summary['n_recordings']} recording(s), {summary['n_failed_recordings']} failed; "
+        f"{summary['n_frames_ok']}/{summary['n_frames']} frames located; results in {args.out}"
+    )
+    for r in summary["recordings"]:
+        if r["status"] == "failed":
+            print(f"  FAILED {r['recording']}: {r['reason']}")
+        else:
+            e = r.get("error_m") or {}
+            err = f", error median {e['median'] * 100:.1f} cm, p95 {e['p95'] * 100:.1f} cm" if e else ""
+            print(f"  {r['recording']}: {r.get('n_ok', '?')}/{r.get('n_frames', '?')} frames{err}")
+    e = summary["error_m"]
+    if e:
+        print(
+            f"position error: median {e['median'] * 100:.2f} cm, mean {e['mean'] * 100:.2f} cm, 95th {e['p95'] * 100:.2f} cm"
+        )
+    return 0 if summary["n_failed_recordings"] == 0 else 3

@@ -1,0 +1,297 @@
+"""``occjax fit``: decode and solve many recordings, resumably, in parallel, optionally on Dask.
+
+Each recording is one task (:func:`run_recording`): decode every frame (streamed), solve all frames
+batched, write the recording's result folder atomically, return its summary. The driver skips
+recordings whose folder is complete with the same settings and input, records a failed recording
+with its reason instead of stopping, and rebuilds the run summary from the per-recording folders,
+so an interrupted run restarted with the same command ends with the same result.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import glob
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import platform
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from occjax.fit.store import (
+    RecordingStore,
+    input_fingerprint,
+    read_frames_csv,
+    rows_to_csv,
+    write_json_atomic,
+    write_text_atomic,
+)
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """What determines a fit's result (hashed into ``settings_key``)."""
+
+    method: str = "joint"  # "joint" | "paper"
+    focal_px: float | None = None
+    calibration: str | None = None  # path of an occjax-calibration/1 file
+    shared_focal: bool = False  # one focal length per recording (joint over its frames)
+    weights: str = "none"  # "none" | "emcee" (paper pipeline weights, eq. 19)
+    calibration_sha1: str | None = field(default=None, compare=False)
+
+    def key(self) -> str:
+        d = asdict(self)
+        d.pop("calibration")  # the content counts, not where the file sits
+        return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    @classmethod
+    def create(cls, **kw) -> FitSettings:
+        cal = kw.get("calibration")
+        if cal is not None:
+            p = Path(cal)
+            if not p.is_file():
+                raise FileNotFoundError(f"calibration file {p} not found")
+            kw["calibration"] = str(p.resolve())
+            kw["calibration_sha1"] = hashlib.sha1(p.read_bytes()).hexdigest()
+        if kw.get("method", "joint") not in ("joint", "paper"):
+            raise ValueError(f"method must be 'joint' or 'paper', got {kw['method']!r}")
+        if kw.get("weights", "none") not in ("none", "emcee"):
+            raise ValueError(f"weights must be 'none' or 'emcee', got {kw['weights']!r}")
+        return cls(**kw)
+
+
+def expand_inputs(items: list[str]) -> list[Path]:
+    """Recording folders from paths and globs; a folder holding recordings is expanded one level."""
+    out: list[Path] = []
+    for item in items:
+        matches = sorted(glob.glob(item)) or [item]
+        for m in matches:
+            p = Path(m)
+            if (p / "meta.json").is_file():
+                out.append(p)
+            elif p.is_dir() and any((c / "meta.json").is_file() for c in p.iterdir() if c.is_dir()):
+                out.extend(sorted(c for c in p.iterdir() if (c / "meta.json").is_file()))
+            else:
+                out.append(p)  # reported as a failed recording with its reason
+    seen, unique = set(), []
+    for p in out:
+        r = p.resolve()
+        if r not in seen:
+            seen.add(r)
+            unique.append(p)
+    return unique
+
+
+def _versions() -> dict:
+    import cv2
+    import jax
+    import optimistix
+
+    from occjax import __version__
+
+    return {
+        "occjax": __version__,
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "optimistix": optimistix.__version__ if hasattr(optimistix, "__version__") else "?",
+    }
+
+
+def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None) -> dict:
+    """One task: fit one recording and store its folder atomically. Returns its summary.
+
+    Never raises for a bad recording: the failure is stored as a summary with ``status: failed``
+    and the reason. ``progress(n_frames_done_increment)`` is called as frames are processed.
+    """
+    from occjax.fit.figures import recording_figures
+    from occjax.io import RecordingError, read_recording
+    from occjax.locate import locate_recording
+
+    st = FitSettings(**settings)
+    store = RecordingStore(out_dir)
+    t0 = time.perf_counter()
+    base = {"recording": str(rec_path), "settings_key": st.key(), "input": input_fingerprint(rec_path)}
+    try:
+        rec = read_recording(rec_path)
+        result = locate_recording(
+            rec,
+            method=st.method,
+            focal_px=st.focal_px,
+            calibration=st.calibration,
+            shared_focal=st.shared_focal,
+            weights=st.weights,
+            progress=progress,
+        )
+        rows = result.table_rows()
+        for r in rows:
+            r["recording"] = rec.path.name
+        summary = {**base, **result.summary(), "status": "ok", "wall_s": time.perf_counter() - t0}
+        figures = recording_figures(rec, rows)
+        store.save(rec_path, summary, rows, figures)
+    except (RecordingError, OSError, ValueError) as exc:
+        summary = {**base, "status": "failed", "reason": f"{type(exc).__name__}: {exc}", "n_frames": 0}
+        store.save(rec_path, summary, [])
+    except Exception as exc:  # a bug must not stop the batch either; keep the traceback
+        summary = {
+            **base,
+            "status": "failed",
+            "reason": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+            "n_frames": 0,
+        }
+        store.save(rec_path, summary, [])
+    return summary
+
+
+def _count_frames(path: Path) -> int:
+    try:
+        from occjax.io import read_recording
+
+        return read_recording(path).n_frames
+    except Exception:
+        return 0
+
+
+def fit(
+    inputs: list[str],
+    out_dir: str,
+    *,
+    jobs: int = 1,
+    executor: str = "process",
+    scheduler: str | None = None,
+    progress: bool = True,
+    **settings,
+) -> dict:
+    """Fit recordings into ``out_dir``; returns the run summary (also written to summary.json).
+
+    executor: "process" (``jobs`` local processes; 1 = in this process) or "dask" (a
+    ``distributed`` cluster at ``scheduler``, or a LocalCluster of ``jobs`` workers when None).
+    """
+    from tqdm import tqdm
+
+    st = FitSettings.create(**settings)
+    paths = expand_inputs(list(inputs))
+    if not paths:
+        raise ValueError("no recordings given")
+    out = Path(out_dir)
+    store = RecordingStore(out)
+    store.clean_partial()
+    started = time.time()
+    todo, skipped = [], []
+    for p in paths:
+        (skipped if store.done(p, st.key()) else todo).append(p)
+    counts = {p: _count_frames(p) for p in todo}
+    manifest = {
+        "format": "occjax-fit-run/1",
+        "inputs": [input_fingerprint(p) for p in paths],
+        "settings": asdict(st),
+        "settings_key": st.key(),
+        "versions": _versions(),
+        "executor": executor,
+        "jobs": jobs,
+        "started_unix": started,
+        "skipped_already_done": [str(p) for p in skipped],
+    }
+    write_json_atomic(out / "manifest.json", manifest)
+    bar = tqdm(total=sum(counts.values()), unit="frame", disable=not progress, desc="fit", smoothing=0.1)
+    if skipped and progress:
+        bar.write(f"skipping {len(skipped)} recording(s) already done in {out}")
+    sdict = asdict(st)
+    try:
+        if executor == "dask":
+            _run_dask(todo, out, sdict, jobs, scheduler, bar, counts)
+        elif jobs <= 1:
+            for p in todo:
+                run_recording(str(p), str(out), sdict, progress=bar.update)
+        else:
+            ctx = mp.get_context("spawn")  # JAX is not fork-safe
+            with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                futs = {pool.submit(run_recording, str(p), str(out), sdict): p for p in todo}
+                for f in cf.as_completed(futs):
+                    f.result()
+                    bar.update(counts[futs[f]])
+    finally:
+        bar.close()
+    summary = rebuild_run_summary(out, paths, st.key())
+    manifest["finished_unix"] = time.time()
+    manifest["wall_s"] = manifest["finished_unix"] - started
+    write_json_atomic(out / "manifest.json", manifest)
+    return summary
+
+
+def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(
+            n_workers=max(1, jobs), threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+        )
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futs = {client.submit(run_recording, str(p), str(out), sdict, pure=False): p for p in todo}
+        for f in as_completed(list(futs)):
+            f.result()
+            bar.update(counts[futs[f]])
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict:
+    """Run summary and the run-wide frames.csv from the per-recording folders (deterministic)."""
+    from occjax.fit.figures import run_figures
+
+    store = RecordingStore(out)
+    recs, all_rows = [], []
+    for p in paths:
+        folder = store.folder(p)
+        s = json.loads((folder / "summary.json").read_text())
+        recs.append({k: v for k, v in s.items() if k not in ("traceback", "wall_s", "timing")})
+        if (folder / "frames.csv").is_file():
+            all_rows.extend(read_frames_csv(folder / "frames.csv"))
+    errors = np.array([float(r["error_m"]) for r in all_rows if r.get("error_m") not in ("", None)])
+    n_ok = sum(r["status"] == "ok" for r in all_rows)
+    summary = {
+        "format": "occjax-fit-summary/1",
+        "settings_key": settings_key,
+        "recordings": recs,
+        "n_recordings": len(paths),
+        "n_failed_recordings": sum(r["status"] == "failed" for r in recs),
+        "n_frames": len(all_rows),
+        "n_frames_ok": n_ok,
+        "error_m": _stats(errors),
+    }
+    write_json_atomic(out / "summary.json", summary)
+    write_text_atomic(out / "frames.csv", rows_to_csv(all_rows))
+    for name, data in run_figures(all_rows, out).items():
+        (out / "figures").mkdir(exist_ok=True)
+        (out / "figures" / name).write_bytes(data)
+    return summary
+
+
+def _stats(x: np.ndarray) -> dict | None:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return None
+    return {
+        "n": int(x.size),
+        "median": float(np.median(x)),
+        "mean": float(np.mean(x)),
+        "p95": float(np.percentile(x, 95)),
+        "max": float(np.max(x)),
+    }
+
+
+def default_jobs() -> int:
+    return max(1, (os.cpu_count() or 1) - 0)

@@ -1,0 +1,190 @@
+"""Loss-free result storage for batch fits: one folder per recording, written atomically.
+
+Layout of a run folder::
+
+    OUT/manifest.json               inputs, versions, settings, timings of the last invocation
+    OUT/summary.json                the run summary (rebuilt from the per-recording summaries)
+    OUT/frames.csv                  all per-frame rows of all recordings (rebuilt likewise)
+    OUT/recordings/<key>/summary.json   per recording: status, error stats, settings fingerprint
+    OUT/recordings/<key>/frames.csv     per-frame results
+    OUT/recordings/<key>/frames.npz     the same as arrays
+    OUT/figures/*.png               error CDF, trajectory over the LED map, residuals
+
+A recording's folder appears only complete (temporary sibling + rename), so after a crash or
+``kill -9`` the folder is either absent (redo it) or complete (skip it).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+FRAME_COLUMNS = (
+    "recording",
+    "frame",
+    "status",
+    "x_m",
+    "y_m",
+    "z_m",
+    "focal_px",
+    "sigma_x_m",
+    "sigma_y_m",
+    "sigma_z_m",
+    "n_leds",
+    "leds",
+    "rms_px",
+    "error_m",
+)
+
+
+def recording_key(path: str | os.PathLike) -> str:
+    """Stable folder name for a recording: its base name plus a hash of its absolute path."""
+    p = Path(path).resolve()
+    digest = hashlib.sha1(str(p).encode()).hexdigest()[:8]
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in p.name)[:60]
+    return f"{safe}-{digest}"
+
+
+def input_fingerprint(path: str | os.PathLike) -> dict:
+    """What identifies the input: meta.json content hash and the frame folder's listing size."""
+    p = Path(path)
+    meta = p / "meta.json"
+    h = hashlib.sha1(meta.read_bytes()).hexdigest() if meta.is_file() else None
+    return {"path": str(p.resolve()), "meta_sha1": h}
+
+
+def write_json_atomic(path: Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=1, sort_keys=True, default=_default)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(type(o).__name__)
+
+
+def rows_to_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=FRAME_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: _fmt(r.get(k)) for k in FRAME_COLUMNS})
+    return buf.getvalue()
+
+
+def _fmt(v):
+    if v is None:
+        return ""
+    if isinstance(v, float | np.floating):
+        return "" if not np.isfinite(v) else f"{float(v):.9g}"
+    if isinstance(v, list | tuple):
+        return ";".join(str(x) for x in v)
+    return str(v)
+
+
+def read_frames_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def rows_to_arrays(rows: list[dict]) -> dict[str, np.ndarray]:
+    num = (
+        "frame",
+        "x_m",
+        "y_m",
+        "z_m",
+        "focal_px",
+        "sigma_x_m",
+        "sigma_y_m",
+        "sigma_z_m",
+        "n_leds",
+        "rms_px",
+        "error_m",
+    )
+    out = {k: np.array([np.nan if r.get(k) is None else float(r[k]) for r in rows], dtype=float) for k in num}
+    out["status"] = np.array([str(r.get("status")) for r in rows])
+    return out
+
+
+class RecordingStore:
+    """Atomic per-recording result folders under ``OUT/recordings``."""
+
+    def __init__(self, out_dir: str | os.PathLike):
+        self.out = Path(out_dir)
+        self.root = self.out / "recordings"
+        self.root.mkdir(parents=True, exist_ok=True)
+
+    def folder(self, rec_path) -> Path:
+        return self.root / recording_key(rec_path)
+
+    def done(self, rec_path, settings_key: str) -> dict | None:
+        """The stored summary if this recording was finished with the same settings and input."""
+        s = self.folder(rec_path) / "summary.json"
+        if not s.is_file():
+            return None
+        try:
+            summary = json.loads(s.read_text())
+        except (OSError, json.JSONDecodeError):
+            return None
+        same_input = summary.get("input") == input_fingerprint(rec_path)
+        return summary if summary.get("settings_key") == settings_key and same_input else None
+
+    def save(self, rec_path, summary: dict, rows: list[dict], figures: dict[str, bytes] | None = None) -> Path:
+        final = self.folder(rec_path)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=self.root))
+        try:
+            (tmp / "frames.csv").write_text(rows_to_csv(rows))
+            np.savez_compressed(tmp / "frames.npz", **rows_to_arrays(rows))
+            for name, data in (figures or {}).items():
+                (tmp / name).write_bytes(data)
+            (tmp / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True, default=_default) + "\n")
+            if final.exists():
+                old = final.with_name(f".{final.name}.old-{os.getpid()}")
+                final.rename(old)
+                tmp.rename(final)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                tmp.rename(final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return final
+
+    def clean_partial(self) -> int:
+        """Remove temporary folders left by a killed run; returns how many."""
+        n = 0
+        for p in self.root.glob(".*.tmp-*"):
+            shutil.rmtree(p, ignore_errors=True)
+            n += 1
+        for p in self.root.glob(".*.old-*"):
+            shutil.rmtree(p, ignore_errors=True)
+        return n

@@ -1,0 +1,370 @@
+"""Decode + solve a recording frame by frame: the pipeline behind ``occjax locate`` and ``fit``.
+
+Per frame, the decoded LEDs with an ID in the LED map give image points (N, 2) and world points
+(N, 3); frames are solved together with ``jit(vmap)`` in fixed-size chunks whose LED axis is padded
+to a bucket size (4, 8, 16, ...), so recordings of any length and LED count reuse a handful of
+compiled shapes. Intrinsics come from ``--focal-px``, a calibration file, or the recording's
+``camera`` block, in that order; without a focal length the joint method estimates it per frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import warnings
+
+import numpy as np
+
+CHUNK_FRAMES = 64
+LED_BUCKETS = (4, 8, 16, 32, 64)
+DEFAULT_PIXEL_SIGMA = 0.3  # px, 1-sigma LED-centre noise assumed for the covariance (docs/decoder.md)
+DEFAULT_IMU_SIGMA_RAD = np.deg2rad(0.5)
+
+
+@dataclasses.dataclass
+class Intrinsics:
+    focal_px: float | None  # None: estimate
+    cx: float
+    cy: float
+    source: str
+    focal_prior: tuple[float, float] | None = None
+
+
+def resolve_intrinsics(rec, focal_px=None, calibration=None, estimate_focal=False) -> Intrinsics:
+    """Focal length and principal point for a recording, and where they came from."""
+    cx = rec.camera.get("cx")
+    cy = rec.camera.get("cy")
+    cx = (rec.width - 1) / 2.0 if cx is None else cx
+    cy = (rec.height - 1) / 2.0 if cy is None else cy
+    if calibration is not None:
+        from occjax.calibrate import load_calibration
+
+        cal = load_calibration(calibration, width=rec.width, height=rec.height)
+        cx = cal.get("cx", cx) if cal.get("cx") is not None else cx
+        cy = cal.get("cy", cy) if cal.get("cy") is not None else cy
+        if focal_px is None:
+            f = float(cal["focal_px"])
+            sigma = cal.get("sigma_focal_px")
+            if estimate_focal and sigma:
+                return Intrinsics(None, cx, cy, f"calibration {calibration} (prior)", (f, float(sigma)))
+            return Intrinsics(f, cx, cy, f"calibration {calibration}")
+    if focal_px is not None:
+        return Intrinsics(float(focal_px), cx, cy, "--focal-px")
+    f = rec.camera.get("fx")
+    if f is not None and not estimate_focal:
+        return Intrinsics(float(f), cx, cy, "recording camera.fx")
+    return Intrinsics(None, cx, cy, "estimated per frame" + (" (init from camera.fx)" if f else ""))
+
+
+class _CountingRecording:
+    """Wraps a Recording so that streaming its frames reports progress."""
+
+    def __init__(self, rec, progress):
+        self._rec, self._progress = rec, progress
+
+    def __getattr__(self, name):
+        return getattr(self._rec, name)
+
+    def iter_frames(self):
+        for item in self._rec.iter_frames():
+            yield item
+            self._progress(1)
+
+
+@dataclasses.dataclass
+class LocateResult:
+    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px"}
+    tracks: list[dict]
+    intrinsics: dict
+    method: str
+    timing: dict
+    warnings: list[str]
+
+    def summary(self) -> dict:
+        st: dict[str, int] = {}
+        for f in self.frames:
+            st[f["status"]] = st.get(f["status"], 0) + 1
+        err = np.array([f["error_m"] for f in self.frames if f.get("error_m") is not None], dtype=float)
+        n = len(self.frames)
+        total = self.timing.get("decode_s", 0.0) + self.timing.get("solve_s", 0.0)
+        return {
+            "method": self.method,
+            "n_frames": n,
+            "n_ok": st.get("ok", 0),
+            "status_counts": st,
+            "error_m": _stats(err),
+            "intrinsics": self.intrinsics,
+            "timing": {**self.timing, "frames_per_s": n / total if total > 0 else None},
+            "tracks": [
+                {k: t.get(k) for k in ("track", "id", "status", "frames", "freq_hz", "confidence")} for t in self.tracks
+            ],
+            "warnings": self.warnings,
+        }
+
+    def table_rows(self) -> list[dict]:
+        """Flat rows (one per frame) for CSV output."""
+        rows = []
+        for f in self.frames:
+            p = f["position_m"] or [None] * 3
+            s = f["sigma_m"] or [None] * 3
+            rows.append(
+                {
+                    "frame": f["index"],
+                    "status": f["status"],
+                    "x_m": p[0],
+                    "y_m": p[1],
+                    "z_m": p[2],
+                    "focal_px": f["focal_px"],
+                    "sigma_x_m": s[0],
+                    "sigma_y_m": s[1],
+                    "sigma_z_m": s[2],
+                    "n_leds": len(f["leds"]),
+                    "leds": f["leds"],
+                    "rms_px": f["rms_px"],
+                    "error_m": f["error_m"],
+                }
+            )
+        return rows
+
+    def to_json(self, **kw) -> str:
+        return json.dumps({"frames": self.frames, "summary": self.summary()}, default=_json_default, **kw)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def _stats(x):
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return None
+    return {
+        "n": int(x.size),
+        "median": float(np.median(x)),
+        "mean": float(np.mean(x)),
+        "p95": float(np.percentile(x, 95)),
+    }
+
+
+def _bucket(n: int) -> int:
+    for b in LED_BUCKETS:
+        if n <= b:
+            return b
+    return int(2 ** np.ceil(np.log2(n)))
+
+
+def frames_to_arrays(decoded_frames: list[dict], led_map: dict[int, np.ndarray]):
+    """Decoded frames -> (indices (F,), points (F, N, 2), world (F, N, 3), mask (F, N), ids list).
+
+    Only LEDs with an ID in the map are used; an ID seen twice in a frame is dropped (both).
+    """
+    per_frame = []
+    for fr in decoded_frames:
+        seen: dict[int, list] = {}
+        for led in fr["leds"]:
+            i = led.get("id")
+            if i is None or i not in led_map:
+                continue
+            seen.setdefault(int(i), []).append(led["center_px"])
+        per_frame.append({i: c[0] for i, c in seen.items() if len(c) == 1})
+    n = _bucket(max([len(p) for p in per_frame] + [1]))
+    F = len(per_frame)
+    pts = np.zeros((F, n, 2))
+    world = np.zeros((F, n, 3))
+    mask = np.zeros((F, n), bool)
+    ids = []
+    for k, p in enumerate(per_frame):
+        keys = sorted(p)
+        ids.append(keys)
+        for j, i in enumerate(keys):
+            pts[k, j] = p[i]
+            world[k, j] = led_map[i]
+            mask[k, j] = True
+    idx = np.array([fr["index"] for fr in decoded_frames], dtype=int)
+    return idx, pts, world, mask, ids
+
+
+def _imu_for(rec, idx):
+    """(F, 2) roll, pitch and (F,) sigma (inf where the frame has no IMU row)."""
+    rp = np.zeros((len(idx), 2))
+    sig = np.full(len(idx), np.inf)
+    if rec.imu is None:
+        return rp, sig
+    lookup = {int(f): k for k, f in enumerate(rec.imu["frame"])}
+    for j, i in enumerate(idx):
+        k = lookup.get(int(i))
+        if k is not None:
+            rp[j] = rec.imu["roll_rad"][k], rec.imu["pitch_rad"][k]
+            sig[j] = DEFAULT_IMU_SIGMA_RAD
+    return rp, sig
+
+
+def _chunks(F, size):
+    for s in range(0, F, size):
+        yield s, min(F, s + size)
+
+
+def _pad(a, size):
+    pad = size - a.shape[0]
+    if pad == 0:
+        return a
+    return np.concatenate([a, np.zeros((pad,) + a.shape[1:], a.dtype)], 0)
+
+
+def solve_frames(
+    points, world, mask, intr: Intrinsics, imu_rp, imu_sigma, method="joint", pixel_sigma=DEFAULT_PIXEL_SIGMA
+):
+    """Solve F frames in fixed chunks. Returns dict of arrays: position (F,3), sigma (F,3), focal (F,),
+    status (F,) str, rms_px (F,)."""
+    F = points.shape[0]
+    out = {
+        "position": np.full((F, 3), np.nan),
+        "sigma": np.full((F, 3), np.nan),
+        "focal": np.full(F, np.nan),
+        "status": np.empty(F, dtype=object),
+        "rms": np.full(F, np.nan),
+    }
+    for s, e in _chunks(F, CHUNK_FRAMES):
+        P, W, M = (_pad(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
+        RP, SG = _pad(imu_rp[s:e], CHUNK_FRAMES), _pad(imu_sigma[s:e], CHUNK_FRAMES)
+        SG[e - s :] = np.inf
+        if method == "joint":
+            from occjax.solve import STATUS, solve_batch
+
+            sol = solve_batch(
+                P,
+                W,
+                M,
+                focal_px=intr.focal_px,
+                focal_prior=intr.focal_prior,
+                imu_rp=RP,
+                imu_sigma_rad=SG,
+                pixel_sigma=pixel_sigma,
+                cx=intr.cx,
+                cy=intr.cy,
+            )
+            n = e - s
+            out["position"][s:e] = np.asarray(sol.position_m)[:n]
+            out["sigma"][s:e] = np.asarray(sol.sigma_position_m)[:n]
+            out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
+            out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
+            out["status"][s:e] = [STATUS.get(int(c), f"unknown_{int(c)}") for c in np.asarray(sol.status)[:n]]
+        else:
+            from occjax.paper_pipeline import paper_pipeline_batch
+            from occjax.trilateration import STATUS as TSTATUS
+
+            if intr.focal_px is None:
+                raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
+            res = paper_pipeline_batch(
+                P, W, M, intr.focal_px, RP[:, 0], RP[:, 1], intr.cx, intr.cy, pixel_sigma=pixel_sigma
+            )
+            n = e - s
+            out["position"][s:e] = np.asarray(res.position_m)[:n]
+            out["focal"][s:e] = intr.focal_px
+            out["status"][s:e] = [TSTATUS.get(int(c), f"unknown_{int(c)}") for c in np.asarray(res.status)[:n]]
+    return out
+
+
+def locate_recording(
+    rec,
+    *,
+    method: str = "joint",
+    focal_px: float | None = None,
+    calibration: str | None = None,
+    estimate_focal: bool = False,
+    shared_focal: bool = False,
+    weights: str = "none",
+    pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
+    max_frames: int | None = None,
+    progress=None,
+) -> LocateResult:
+    """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
+
+    method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration).
+    Returns per-frame results in the JSON shape of ``occjax locate``.
+    """
+    from occjax.decode import decode_recording
+
+    if method not in ("joint", "paper"):
+        raise ValueError(f"method must be 'joint' or 'paper', got {method!r}")
+    msgs: list[str] = []
+    intr = resolve_intrinsics(rec, focal_px, calibration, estimate_focal or shared_focal)
+    if method == "paper" and rec.imu is None:
+        msgs.append("no imu.csv: the paper method assumes a level camera (roll = pitch = 0)")
+    t0 = time.perf_counter()
+    source = _CountingRecording(rec, progress) if progress else rec
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        dec = decode_recording(source, max_frames=max_frames)
+    msgs.extend(dec.warnings)
+    msgs.extend(str(w.message) for w in caught if str(w.message) not in msgs)
+    t1 = time.perf_counter()
+    led_map = rec.led_positions()
+    idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
+    imu_rp, imu_sigma = _imu_for(rec, idx)
+    if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
+        intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)
+    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma)
+    t2 = time.perf_counter()
+    truth = {}
+    if rec.truth is not None:
+        truth = {
+            int(f): np.array([x, y, z])
+            for f, x, y, z in zip(rec.truth["frame"], rec.truth["x_m"], rec.truth["y_m"], rec.truth["z_m"], strict=True)
+        }
+    frames = []
+    for k, i in enumerate(idx):
+        status = sol["status"][k]
+        ok = status == "ok"
+        pos = sol["position"][k]
+        err = float(np.linalg.norm(pos - truth[int(i)])) if ok and int(i) in truth else None
+        frames.append(
+            {
+                "index": int(i),
+                "status": status,
+                "position_m": pos.tolist() if ok else None,
+                "focal_px": float(sol["focal"][k]) if ok else None,
+                "sigma_m": sol["sigma"][k].tolist() if ok and np.all(np.isfinite(sol["sigma"][k])) else None,
+                "leds": ids[k],
+                "error_m": err,
+                "rms_px": float(sol["rms"][k]) if ok and np.isfinite(sol["rms"][k]) else None,
+            }
+        )
+    for sk in dec.skipped:
+        frames.append(
+            {
+                "index": sk["index"],
+                "status": f"skipped: {sk['reason']}",
+                "position_m": None,
+                "focal_px": None,
+                "sigma_m": None,
+                "leds": [],
+                "error_m": None,
+                "rms_px": None,
+            }
+        )
+    frames.sort(key=lambda f: f["index"])
+    intr_d = {
+        "focal_px": intr.focal_px,
+        "cx": intr.cx,
+        "cy": intr.cy,
+        "source": intr.source,
+        "focal_prior": intr.focal_prior,
+    }
+    return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
+
+
+def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
+    """One focal length for the whole recording: the bundle over its frames (occjax.calibrate)."""
+    from occjax.calibrate import estimate_shared_focal
+
+    f, sigma = estimate_shared_focal(
+        pts, world, mask, cx=intr.cx, cy=intr.cy, imu_rp=imu_rp, imu_sigma=imu_sigma, pixel_sigma=pixel_sigma
+    )
+    msgs.append(f"shared focal length over the recording: {f:.1f} +- {sigma:.1f} px")
+    return Intrinsics(float(f), intr.cx, intr.cy, f"shared over recording ({f:.1f} +- {sigma:.1f} px)")

@@ -1,0 +1,33 @@
+"""Shared fixtures: the shipped default recording and cheap variants of it."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_REC = ROOT / "datasets" / "default"
+
+
+@pytest.fixture(scope="session")
+def default_rec():
+    return DEFAULT_REC
+
+
+def make_variant(src: Path, dst: Path, n_frames: int | None = None, **meta_over) -> Path:
+    """A recording sharing ``src``'s frame files (absolute paths), optionally truncated/edited."""
+    meta = json.loads((src / "meta.json").read_text())
+    fr = meta["frames"]
+    names = [fr["pattern"] % i for i in range(fr["count"])]
+    if n_frames is not None:
+        names = names[:n_frames]
+    meta["frames"] = [str((src / n).resolve()) for n in names]
+    meta.update(meta_over)
+    dst.mkdir(parents=True)
+    (dst / "meta.json").write_text(json.dumps(meta))
+    for extra in ("imu.csv", "truth.csv"):
+        if (src / extra).is_file():
+            lines = (src / extra).read_text().splitlines()
+            keep = lines if n_frames is None else lines[: n_frames + 1]
+            (dst / extra).write_text("\n".join(keep) + "\n")
+    return dst
