@@ -3,8 +3,9 @@
 The database is ``calibration/devices.json`` (format ``occjax-devices/1``, built by
 ``scripts/calibration_devices_build.py``); every number carries its source and derivation.
 Model strings match case-, spacing- and punctuation-insensitively against the model name and its
-aliases (``"nexus5"``, ``"LG-D821"``, ``"Google  PIXEL"``); a string that contains a known name
-(``"LGE Nexus 5 (hammerhead)"``) matches the longest such name; otherwise a
+aliases (``"nexus5"``, ``"LG-D821"``, ``"Google  PIXEL"``); vendor words and parenthesised
+codenames are tried too (``"LGE Nexus 5 (hammerhead)"``), never substrings (``"Pixel 3a"`` is
+not a ``"Pixel"``); otherwise a
 :class:`DeviceNotFound` error lists the closest names ("did you mean ...").
 """
 
@@ -30,6 +31,9 @@ class DeviceNotFound(KeyError, ValueError):
 
     def __str__(self):
         return self.args[0]
+
+
+_VENDORS = {"lg", "lge", "google", "samsung", "apple", "sony"}
 
 
 def _norm(s: str) -> str:
@@ -68,9 +72,14 @@ def find_device(model: str, path=None) -> dict:
         raise DeviceNotFound(model, [])
     if q in names:
         return names[q]
-    contained = [n for n in names if len(n) >= 4 and n in q]
-    if contained:
-        return names[max(contained, key=len)]
+    # "LGE Nexus 5 (hammerhead)": try the string without vendor words / parentheses, and each
+    # parenthesised part alone (a codename); never a substring ("Pixel 3a" is not a "Pixel")
+    inner = re.findall(r"\(([^)]*)\)", model)
+    outer = re.sub(r"\([^)]*\)", " ", model)
+    words = [w for w in re.split(r"[^A-Za-z0-9]+", outer) if w and w.lower() not in _VENDORS]
+    for cand in [_norm("".join(words)), *(_norm(x) for x in inner)]:
+        if cand in names:
+            return names[cand]
     close = difflib.get_close_matches(q, list(names), n=3, cutoff=0.6)
     sugg = []
     for n in close:

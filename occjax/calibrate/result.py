@@ -66,8 +66,14 @@ def validate_calibration(cal: dict, path="<calibration>") -> dict:
     return out
 
 
-def load_calibration(path) -> dict:
-    """Read and validate a calibration file; raises ValueError naming the file and field."""
+def load_calibration(path, width=None, height=None) -> dict:
+    """Read and validate a calibration file; raises ValueError naming the file and field.
+
+    With ``width, height`` (the recording's frame size) the calibration is returned at that
+    resolution: unchanged if equal, scaled (:func:`scale_calibration`) if the aspect ratio is the
+    same, transposed if the frame is the calibration rotated by 90 degrees (portrait vs landscape:
+    f kept, cx and cy swapped, ``rotated`` noted), otherwise refused.
+    """
     p = Path(path)
     try:
         cal = json.loads(p.read_text())
@@ -75,7 +81,33 @@ def load_calibration(path) -> dict:
         raise
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{p}: not a readable JSON calibration file: {exc}") from exc
-    return validate_calibration(cal, p)
+    cal = validate_calibration(cal, p)
+    if width is None and height is None:
+        return cal
+    w0, h0 = cal["resolution"]
+    w, h = int(width if width is not None else w0), int(height if height is not None else h0)
+    if [w, h] == [w0, h0]:
+        return cal
+    if abs(w / h - w0 / h0) < 1e-3:
+        return scale_calibration(cal, (w, h))
+    if abs(w / h - h0 / w0) < 1e-3:
+        rot = dict(
+            cal,
+            resolution=[h0, w0],
+            cx=cal["cy"],
+            cy=cal["cx"],
+            sigma_cx=cal["sigma_cy"],
+            sigma_cy=cal["sigma_cx"],
+            rotated=True,
+        )
+        if cal["row_time_s"] is not None:
+            rot["row_time_note"] = "calibration frames were rotated by 90 deg: check readout_axis"
+        rot = validate_calibration(rot, p)
+        return rot if [h0, w0] == [w, h] else scale_calibration(rot, (w, h))
+    raise ValueError(
+        f"{p}: field 'resolution': calibration is for {w0}x{h0}, the recording is {w}x{h} "
+        "(different aspect ratio: a crop, not a scaling; calibrate at this resolution)"
+    )
 
 
 def make_calibration(resolution, **fields) -> dict:

@@ -1,0 +1,193 @@
+"""``occjax calibrate``: focal length (LED bundle) or read-out time of a camera from recordings."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="calibrate focal length / principal point (LED captures) or row read-out time",
+        description="Focal length from recordings of a known LED map held still at several tilted poses "
+        "(decoded with occjax.decode, split into static segments, bundle-adjusted with shared intrinsics), "
+        "or, with --row-time, the rolling-shutter line time from an LED blinking at --known-hz. Prints the "
+        "estimate with 1-sigma and writes an occjax-calibration/1 file with --out (merged into it if it exists).",
+    )
+    p.add_argument("recordings", nargs="*", metavar="REC", help="recording directories")
+    p.add_argument("--out", default=None, help="write/merge the occjax-calibration/1 JSON file")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--row-time", action="store_true", help="calibrate the row read-out time instead")
+    p.add_argument("--known-hz", type=float, default=None, help="LED blink frequency for --row-time (Hz)")
+    p.add_argument("--points", default=None, help="CSV frame,id,u_px,v_px[,sigma_px] instead of decoding (one REC)")
+    p.add_argument("--fit-principal-point", action="store_true", help="also estimate cx, cy")
+    p.add_argument("--device", default=None, help="device model for the initial focal length (database lookup)")
+    p.add_argument("--f-init", type=float, default=None, help="initial focal length (px)")
+    p.add_argument("--loss", default="huber", choices=("linear", "huber", "cauchy"), help="robust loss")
+    p.add_argument("--no-segments", action="store_true", help="treat every frame as its own pose")
+    p.add_argument("--min-frames", type=int, default=3, help="shortest static segment (frames)")
+    p.add_argument("--max-sigma-rel", type=float, default=0.02, help="refuse if CRLB sigma_f/f exceeds this")
+    p.add_argument("--sigma-px", type=float, default=None, help="LED-centre sigma (px) if not estimated")
+    p.set_defaults(func=run)
+
+
+def _emit(args, d, text):
+    print(json.dumps(d) if args.json else text)
+
+
+def _write(args, cal):
+    from occjax.calibrate.result import load_calibration, merge_calibrations, write_calibration
+
+    if not args.out:
+        return
+    out = Path(args.out)
+    if out.exists():
+        old = load_calibration(out)
+        if old["resolution"] == cal["resolution"]:
+            cal = merge_calibrations(old, cal)
+    write_calibration(out, cal)
+    if not args.json:
+        print(f"wrote {out}")
+
+
+def run_row_time(args) -> int:
+    from occjax.calibrate.result import make_calibration
+    from occjax.calibrate.rowtime import calibrate_row_time
+    from occjax.io import read_recording
+
+    if args.known_hz is None:
+        raise ValueError("--row-time needs --known-hz F (the LED's blink frequency)")
+    if len(args.recordings) != 1:
+        raise ValueError("--row-time takes exactly one recording")
+    rec = read_recording(args.recordings[0])
+    r = calibrate_row_time(rec.iter_frames(), args.known_hz, readout_axis=rec.readout_axis)
+    d = dict(r.summary(), known_hz=args.known_hz, resolution=[rec.width, rec.height], readout_axis=rec.readout_axis)
+    rel = r.sigma_row_time_s / r.row_time_s
+    _emit(
+        args,
+        d,
+        f"row_time_s = {r.row_time_s * 1e6:.4f} +- {r.sigma_row_time_s * 1e6:.4f} us ({100 * rel:.2g}%, "
+        f"1 sigma) from {r.frames_used} frames at {args.known_hz:g} Hz; rejected {r.rejected_frames}, "
+        f"no LED in {len(r.skipped_frames)} frames; chi2/dof {r.chi2_per_dof:.3g}",
+    )
+    cal = make_calibration(
+        (rec.width, rec.height),
+        row_time_s=r.row_time_s,
+        sigma_row_time_s=r.sigma_row_time_s,
+        frames_used=r.frames_used,
+        readout_axis=rec.readout_axis,
+        source=f"occjax calibrate --row-time {rec.path} --known-hz {args.known_hz:g}",
+    )
+    _write(args, cal)
+    return 0
+
+
+def run(args) -> int:
+    if args.row_time:
+        return run_row_time(args)
+    from occjax.calibrate.capture import build_arrays, detections_from_decode, poses_from_detections, read_points_csv
+    from occjax.calibrate.devices import device_intrinsics
+    from occjax.calibrate.errors import CalibrationError
+    from occjax.calibrate.focal import calibrate_focal
+    from occjax.calibrate.result import make_calibration
+    from occjax.io import read_recording
+
+    if not args.recordings:
+        raise ValueError("give one or more recordings (REC...)")
+    if args.points and len(args.recordings) != 1:
+        raise ValueError("--points goes with exactly one recording")
+    per = []
+    for path in args.recordings:
+        rec = read_recording(path)
+        if args.points:
+            dets = read_points_csv(args.points, rec.n_frames)
+        else:
+            from occjax.decode import decode_recording
+
+            tones = {int(d["id"]): float(d["tone_hz"]) for d in rec.leds} if rec.scheme == "tone" else None
+            dets = detections_from_decode(decode_recording(rec), tones)
+        dets += [[] for _ in range(rec.n_frames - len(dets))]
+        pts, segs, sdet = poses_from_detections(dets, rec.imu, segment=not args.no_segments, min_frames=args.min_frames)
+        per.append(
+            dict(
+                points=pts,
+                segments=segs,
+                leds=rec.led_positions(),
+                resolution=(rec.width, rec.height),
+                name=str(rec.path),
+                n_frames=rec.n_frames,
+                sigma_det=sdet,
+            )
+        )
+    arr = build_arrays(per)
+    w, h = arr.resolution
+    f_init = args.f_init
+    if f_init is None and args.device:
+        f_init = device_intrinsics(args.device, (w, h))["focal_px"]
+    sigma = arr.sigma
+    if args.sigma_px is not None:
+        sigma = sigma * 0 + args.sigma_px
+    try:
+        r = calibrate_focal(
+            arr.world,
+            arr.uv,
+            arr.mask,
+            sigma,
+            image_size=(w, h),
+            fit_principal_point=args.fit_principal_point,
+            f_init=f_init,
+            loss=args.loss,
+            max_rel_sigma_f=args.max_sigma_rel,
+        )
+    except CalibrationError as exc:
+        if args.json:
+            print(json.dumps({"error": str(exc), "poses": len(arr.poses)}))
+        raise
+    b = r.bound
+    d = dict(
+        r.summary(),
+        poses=len(arr.poses),
+        frames_total=arr.n_frames_total,
+        resolution=[w, h],
+        rel_sigma_focal=r.sigma_focal_px / r.focal_px,
+        crlb_sigma_focal_px=b.sigma_focal_px,
+        sigma_detection_px=arr.sigma_detection_px,
+        outlier_poses=[arr.poses[i] for i in r.outlier_frames],
+    )
+    pp = (
+        f"cx = {r.cx:.2f} +- {r.sigma_cx:.2f}, cy = {r.cy:.2f} +- {r.sigma_cy:.2f} px"
+        if r.fit_principal_point
+        else f"cx, cy = {r.cx:.2f}, {r.cy:.2f} px (fixed)"
+    )
+    text = (
+        f"focal_px = {r.focal_px:.2f} +- {r.sigma_focal_px:.2f} px ({100 * r.sigma_focal_px / r.focal_px:.2g}%, "
+        f"1 sigma); {pp}\n  {len(r.frames_used)} of {len(arr.poses)} static poses used ({arr.n_frames_total} "
+        f"frames); outlier poses {r.outlier_frames}, outlier points {len(r.outlier_points)}; chi2/dof "
+        f"{r.chi2 / r.dof:.3g}; max |corr(f, depth)| {b.max_abs_corr_f_depth:.3f}"
+    )
+    if r.chi2_scale > 3:
+        print(f"warning: poor fit (chi2/dof {r.chi2 / r.dof:.3g}): wrong LED map or decodes?", file=sys.stderr)
+    _emit(args, d, text)
+    cal = make_calibration(
+        (w, h),
+        focal_px=r.focal_px,
+        sigma_focal_px=r.sigma_focal_px,
+        cx=r.cx,
+        cy=r.cy,
+        sigma_cx=r.sigma_cx,
+        sigma_cy=r.sigma_cy,
+        frames_used=len(r.frames_used),
+        source="occjax calibrate (LED bundle) " + " ".join(str(p) for p in args.recordings),
+        details=dict(
+            poses=arr.poses,
+            outlier_poses=r.outlier_frames,
+            chi2=r.chi2,
+            dof=r.dof,
+            fit_principal_point=r.fit_principal_point,
+            loss=args.loss,
+        ),
+    )
+    _write(args, cal)
+    return 0

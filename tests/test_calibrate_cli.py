@@ -1,0 +1,115 @@
+"""End to end: simulated captures -> occjax calibrate (decoder, static segments, bundle) ->
+calibration file; row time with --known-hz; the --points path; refusal of a degenerate set."""
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+import occjax  # noqa: F401
+from occjax.calibrate import load_calibration
+from occjax.cli import main
+from occjax.sim import scenarios as S
+from occjax.sim import trajectory as T
+from occjax.sim.simulation import Simulation
+
+F_TRUE = 650.0  # the paper camera of occjax.sim.scenarios
+
+
+def tone_calibration_scenario(tilt_deg=25.0, hold=5, n_side=3, spacing=0.5, tones=None):
+    """3x3 tone beacons (distinct frequencies decode per frame) and static tilted poses."""
+    g = (np.arange(n_side) - (n_side - 1) / 2) * spacing
+    xy = [(float(x), float(y)) for y in g for x in g]
+    tones = tones or [1000.0 + 250 * i for i in range(len(xy))]
+    leds = tuple(S.LedSpec("tone", (x, y, S.CEILING_Z), i + 1, tone_hz=tones[i]) for i, (x, y) in enumerate(xy))
+    traj = lambda n, fps, rng: T.calibration(n, hold, (0.0, 0.0, S.HAND_Z), (0.2, 0.2, 0.2), np.radians(tilt_deg), rng)
+    return dataclasses.replace(S.tone(), name="tone-calibration", leds=leds, trajectory=traj)
+
+
+@pytest.fixture(scope="module")
+def calib_rec(tmp_path_factory):
+    p = tmp_path_factory.mktemp("rec") / "cal"
+    Simulation(tone_calibration_scenario(), 60, 3, jpeg_in_render=False).write(p)
+    return p
+
+
+@pytest.fixture(scope="module")
+def rowtime_rec(tmp_path_factory):
+    p = tmp_path_factory.mktemp("rec") / "rt"
+    sc = dataclasses.replace(
+        S.tone(),
+        name="rowtime",
+        leds=(S.LedSpec("tone", (0.0, 0.0, S.CEILING_Z), 1, tone_hz=2000.0),),
+        trajectory=lambda n, fps, rng: T.calibration(n, 4, (0.0, 0.0, S.HAND_Z), (0.2, 0.2, 0.3), np.radians(10), rng),
+    )
+    sim = Simulation(sc, 12, 5, jpeg_in_render=False)
+    sim.write(p)
+    return p, sim.camera.row_time_s
+
+
+def test_focal_end_to_end(calib_rec, tmp_path, capsys):
+    out = tmp_path / "cal.json"
+    assert main(["calibrate", str(calib_rec), "--out", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert {"focal_px", "sigma_focal_px", "frames_used"} <= set(d)
+    assert d["frames_used"] >= 6 and d["poses"] >= 8
+    assert abs(d["focal_px"] - F_TRUE) < max(3 * d["sigma_focal_px"], 0.003 * F_TRUE)
+    assert d["sigma_focal_px"] / F_TRUE < 0.01
+    cal = load_calibration(out)
+    assert cal["focal_px"] == pytest.approx(d["focal_px"]) and cal["resolution"] == [800, 600]
+
+
+def test_row_time_end_to_end(rowtime_rec, tmp_path, capsys):
+    rec, truth = rowtime_rec
+    out = tmp_path / "rt.json"
+    from occjax.calibrate import make_calibration, write_calibration
+
+    write_calibration(out, make_calibration((800, 600), focal_px=651.0, sigma_focal_px=1.0, source="focal run"))
+    assert main(["calibrate", "--row-time", str(rec), "--known-hz", "2000", "--json", "--out", str(out)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert abs(d["row_time_s"] / truth - 1) < 0.005
+    assert abs(d["row_time_s"] - truth) < 4 * d["sigma_row_time_s"]
+    merged = load_calibration(out)  # merged into the existing focal calibration
+    assert merged["row_time_s"] == pytest.approx(d["row_time_s"]) and merged["focal_px"] == 651.0
+    capsys.readouterr()
+    assert main(["calibrate", "--row-time", str(rec), "--known-hz", "2000"]) == 0
+    assert "row_time_s =" in capsys.readouterr().out
+
+
+def test_points_csv_path_and_refusal(calib_rec, tmp_path, capsys):
+    """--points: precomputed centres (here: exact projections of a fronto-parallel set, all at one
+    distance) -> refused with the reason; then a tilted set is accepted."""
+    from occjax.calibrate.identifiability import random_capture_set
+    from occjax.io import read_recording
+
+    rec = read_recording(calib_rec)
+    ids = sorted(rec.led_positions())
+    leds = np.array([rec.led_positions()[i] for i in ids])
+    rng = np.random.default_rng(0)
+    for tilt, ok in ((0.0, False), (25.0, True)):
+        cs = random_capture_set(
+            rng, 12, tilt, leds=leds, dist_m=(2.0, 2.0), image_size=(800, 600), cx=399.5, cy=299.5, focal_px=F_TRUE
+        )
+        p = tmp_path / f"pts{tilt}.csv"
+        with p.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["frame", "id", "u_px", "v_px", "sigma_px"])
+            for f in range(12):
+                for k in np.nonzero(cs["mask"][f])[0]:
+                    u, v = cs["uv"][f, k] + rng.normal(0, 0.3, 2)
+                    w.writerow([f, ids[k], u, v, 0.3])
+        rc = main(["calibrate", str(calib_rec), "--points", str(p), "--no-segments", "--json", "--f-init", "600"])
+        out = capsys.readouterr()
+        if ok:
+            d = json.loads(out.out)
+            assert rc == 0 and abs(d["focal_px"] - F_TRUE) < 3 * d["sigma_focal_px"]
+        else:
+            assert rc == 1 and "not determined" in out.err and "tilt" in out.err
+
+
+def test_errors_are_clear(calib_rec, capsys):
+    assert main(["calibrate", "--row-time", str(calib_rec)]) == 1
+    assert "--known-hz" in capsys.readouterr().err
+    assert main(["calibrate"]) == 1
