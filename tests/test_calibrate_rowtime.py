@@ -68,3 +68,12 @@ def test_combination_rejects_gross_outliers_and_inflates_for_scatter():
     assert r.rejected_frames == [14]
     assert r.row_time_s == pytest.approx(3.004e-5, rel=1e-3)
     assert r.birge_ratio > 5 and r.sigma_row_time_s > 5e-9 * 5
+
+
+def test_led_frequency_tolerance_adds_in_quadrature():
+    rng = np.random.default_rng(3)
+    frames = [render_banded_led(rng, 30e-6, 2500.0) for _ in range(3)]
+    a = calibrate_row_time(frames, 2500.0)
+    b = calibrate_row_time(frames, 2500.0, known_hz_rel_sigma=1e-3)
+    assert b.row_time_s == a.row_time_s
+    assert b.sigma_row_time_s == pytest.approx(np.hypot(a.sigma_row_time_s, 1e-3 * a.row_time_s))

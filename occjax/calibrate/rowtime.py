@@ -98,6 +98,7 @@ def calibrate_row_time(
     readout_axis: str = "rows",
     estimator: Callable | None = None,
     reject_sigma: float = 5.0,
+    known_hz_rel_sigma: float = 0.0,
     **estimator_kw,
 ) -> RowTimeResult:
     """Row time from frames of an LED blinking at ``known_hz``.
@@ -106,6 +107,9 @@ def calibrate_row_time(
     yields; an Exception in place of an array counts as a skipped frame). ``estimator(img, hz)
     -> (row_time_s, sigma_s)`` defaults to :func:`occjax.decode.rowtime.estimate_row_time` per
     frame; a frame where it raises ValueError (no banded LED) is skipped and reported.
+    ``known_hz_rel_sigma``: relative 1-sigma of the LED's frequency (its clock), added in
+    quadrature (row_time = nu / f, so a 0.1 % frequency error is a 0.1 % row-time error that no
+    number of frames averages away).
     """
     if not (known_hz > 0 and math.isfinite(known_hz)):
         raise ValueError(f"known_hz must be a positive frequency, got {known_hz!r}")
@@ -135,4 +139,6 @@ def calibrate_row_time(
         )
     res = combine_row_times(vals, sigs, idx, reject_sigma)
     res.skipped_frames = sorted(res.skipped_frames + skipped)
+    if known_hz_rel_sigma:
+        res.sigma_row_time_s = math.hypot(res.sigma_row_time_s, known_hz_rel_sigma * res.row_time_s)
     return res

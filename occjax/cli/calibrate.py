@@ -21,6 +21,12 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--row-time", action="store_true", help="calibrate the row read-out time instead")
     p.add_argument("--known-hz", type=float, default=None, help="LED blink frequency for --row-time (Hz)")
+    p.add_argument(
+        "--known-hz-sigma-rel",
+        type=float,
+        default=0.0,
+        help="relative 1-sigma of the LED frequency (clock tolerance), added to the row-time sigma",
+    )
     p.add_argument("--points", default=None, help="CSV frame,id,u_px,v_px[,sigma_px] instead of decoding (one REC)")
     p.add_argument("--fit-principal-point", action="store_true", help="also estimate cx, cy")
     p.add_argument("--device", default=None, help="device model for the initial focal length (database lookup)")
@@ -62,7 +68,9 @@ def run_row_time(args) -> int:
     if len(args.recordings) != 1:
         raise ValueError("--row-time takes exactly one recording")
     rec = read_recording(args.recordings[0])
-    r = calibrate_row_time(rec.iter_frames(), args.known_hz, readout_axis=rec.readout_axis)
+    r = calibrate_row_time(
+        rec.iter_frames(), args.known_hz, readout_axis=rec.readout_axis, known_hz_rel_sigma=args.known_hz_sigma_rel
+    )
     d = dict(r.summary(), known_hz=args.known_hz, resolution=[rec.width, rec.height], readout_axis=rec.readout_axis)
     rel = r.sigma_row_time_s / r.row_time_s
     _emit(
