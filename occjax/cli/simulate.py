@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     p.add_argument("--scenario", default="paper-table3", choices=sorted(SCENARIOS), help="scenario name")
     p.add_argument("--frames", type=int, default=None, help="number of frames (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--out", required=True, help="output recording directory")
+    p.add_argument("--out", help="output recording directory (required unless --list)")
     p.add_argument("--jpeg", type=int, default=None, metavar="Q", help="store JPEG frames at quality Q (1..100)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
@@ -34,6 +34,8 @@ def run(args) -> int:
         for name, make in SCENARIOS.items():
             print(f"{name}: {make().description}")
         return 0
+    if not args.out:
+        raise ValueError("--out DIR is required")
     if args.jpeg is not None and not 1 <= args.jpeg <= 100:
         raise ValueError(f"--jpeg must be in 1..100, got {args.jpeg}")
     sim = Simulation(get_scenario(args.scenario), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False)

@@ -18,6 +18,7 @@ signal of an LED falls as 1/D^2 while the level of a resolved pixel does not dep
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import cv2
@@ -141,15 +142,49 @@ def distort(xn, k1: float, k2: float):
     return xn * (1.0 + k1 * r2 + k2 * r2 * r2)
 
 
-def undistort(xd, k1: float, k2: float, iters: int = 30):
-    """Inverse of :func:`distort` by fixed-point iteration (as cv2.undistortPoints)."""
+def undistort(xd, k1: float, k2: float, iters: int = 50, tol: float = 1e-13):
+    """Inverse of :func:`distort` by fixed-point iteration (as cv2.undistortPoints), until the
+    largest update is below ``tol`` (normalised units)."""
     if k1 == 0.0 and k2 == 0.0:
         return xd
-    xn = xd.copy()
+    xd0, yd0 = xd[..., 0], xd[..., 1]
+    x, y = xd0.copy(), yd0.copy()
     for _ in range(iters):
-        r2 = np.sum(xn * xn, -1, keepdims=True)
-        xn = xd / (1.0 + k1 * r2 + k2 * r2 * r2)
-    return xn
+        r2 = x * x + y * y
+        s = 1.0 / (1.0 + k1 * r2 + k2 * r2 * r2)
+        xn, yn = xd0 * s, yd0 * s
+        step = max(float(np.abs(xn - x).max(initial=0.0)), float(np.abs(yn - y).max(initial=0.0)))
+        x, y = xn, yn
+        if step < tol:
+            break
+    return np.stack([x, y], -1)
+
+
+@functools.lru_cache(maxsize=32)
+def view_bounds(camera: "CameraModel"):
+    """(xmin, xmax, ymin, ymax): normalised (undistorted) extent of the image border."""
+    n = 256
+    u = np.concatenate(
+        [np.linspace(-0.5, camera.width - 0.5, n)] * 2 + [np.full(n, -0.5), np.full(n, camera.width - 0.5)]
+    )
+    v = np.concatenate(
+        [np.full(n, -0.5), np.full(n, camera.height - 0.5)] + [np.linspace(-0.5, camera.height - 0.5, n)] * 2
+    )
+    xd = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy], -1)
+    xn = undistort(xd, camera.k1, camera.k2)
+    return float(xn[:, 0].min()), float(xn[:, 0].max()), float(xn[:, 1].min()), float(xn[:, 1].max())
+
+
+def may_be_in_view(led: "LED", camera: "CameraModel", pose: "Pose", margin: float = 3.0) -> bool:
+    """Cheap conservative test: False only when the LED is certainly outside the image."""
+    Xc = pose.R_cw @ led.position_m + pose.tvec
+    r = 0.5 * led.diameter_m
+    if Xc[2] <= r:
+        return True  # near or behind the camera plane: let the exact test decide
+    x, y = Xc[0] / Xc[2], Xc[1] / Xc[2]
+    ang = margin * r / (Xc[2] - r) + 0.02
+    x0, x1, y0, y1 = view_bounds(camera)
+    return x0 - ang <= x <= x1 + ang and y0 - ang <= y <= y1 + ang
 
 
 def project_points(points_w, camera: CameraModel, pose: Pose):
@@ -270,22 +305,25 @@ def led_geometry(led: LED, camera: CameraModel, pose: Pose, n_rim: int = 128) ->
 def _ray_weights(led: LED, camera: CameraModel, pose: Pose, u, v):
     """For pixel positions u, v (same shape): radiometric weight of the LED along each ray
     (cos^(m-1) phi cos^4 theta where the ray hits the disc, else 0)."""
-    xd = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy], -1)
-    xn = undistort(xd, camera.k1, camera.k2)
-    ray = np.concatenate([xn, np.ones(xn.shape[:-1] + (1,))], -1)  # camera frame, z = 1
-    n_c = pose.R_cw @ led.normal
-    P_c = pose.R_cw @ led.position_m + pose.tvec
-    denom = ray @ n_c
+    xd = (u - camera.cx) / camera.fx
+    yd = (v - camera.cy) / camera.fy
+    if camera.k1 != 0.0 or camera.k2 != 0.0:
+        xn = undistort(np.stack([xd, yd], -1), camera.k1, camera.k2)
+        x, y = xn[..., 0], xn[..., 1]
+    else:
+        x, y = xd, yd
+    # ray (x, y, 1) in the camera frame against the LED plane through P_c with normal n_c
+    n0, n1, n2 = pose.R_cw @ led.normal
+    px, py, pz = pose.R_cw @ led.position_m + pose.tvec
+    denom = n0 * x + n1 * y + n2
     with np.errstate(divide="ignore", invalid="ignore"):
-        lam = (P_c @ n_c) / denom
-    hit = lam[..., None] * ray
-    r2 = np.sum((hit - P_c) ** 2, -1)
+        lam = (px * n0 + py * n1 + pz * n2) / denom
+    r2 = (lam * x - px) ** 2 + (lam * y - py) ** 2 + (lam - pz) ** 2
     inside = (lam > 0) & (r2 <= (0.5 * led.diameter_m) ** 2)
-    norm = np.sqrt(np.sum(ray * ray, -1))
-    cos_theta = 1.0 / norm
-    cos_phi = np.clip(-(denom / norm), 0.0, 1.0)  # ray direction vs LED normal (facing: n . ray < 0)
-    w = cos_theta**4
+    norm2 = x * x + y * y + 1.0
+    w = 1.0 / (norm2 * norm2)  # cos^4 theta
     if led.lambertian_m != 1.0:
+        cos_phi = np.clip(-denom / np.sqrt(norm2), 0.0, 1.0)  # facing LEDs have n . ray < 0
         w = w * cos_phi ** (led.lambertian_m - 1.0)
     return np.where(inside, w, 0.0)
 

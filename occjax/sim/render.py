@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from occjax.sim.optics import LED, CameraModel, Pose, led_geometry, render_led_patch
+from occjax.sim.optics import LED, CameraModel, Pose, led_geometry, may_be_in_view, render_led_patch
 from occjax.sim.sensor import SensorModel
 
 
@@ -115,10 +115,14 @@ def led_truth(led: LED, camera: CameraModel, pose: Pose, t_frame: float, frame: 
 
 
 def render_electrons(scene: Scene, camera: CameraModel, pose: Pose, t_frame: float, supersample: int = 4):
-    """Noise-free mean electrons per pixel, (H, W) float64, and the per-LED geometries."""
+    """Noise-free mean electrons per pixel, (H, W) float64, and the per-LED geometries (None for an
+    LED that is certainly outside the image)."""
     img = np.full((camera.height, camera.width), scene.ambient_e_per_s * camera.exposure_s, dtype=np.float64)
     geoms = []
     for led in scene.leds:
+        if not may_be_in_view(led, camera, pose):
+            geoms.append(None)  # certainly off the image: no light reaches the sensor
+            continue
         g = led_geometry(led, camera, pose)
         geoms.append(g)
         out = render_led_patch(led, camera, pose, g, supersample)

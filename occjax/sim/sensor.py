@@ -55,20 +55,21 @@ class SensorModel:
         e = np.asarray(electrons, dtype=np.float64)
         if not noise:
             return self._finish(np.rint(self._tone(self.expected_dn(e, exposure_s))).astype(np.uint8))
-        img = np.empty(e.shape, np.uint8)
-        rest = np.ones(e.shape, bool)
         if background_e is not None:
-            bg = e == background_e
-            cdf = _cdf_cached(self, float(background_e), float(exposure_s))
-            img[bg] = np.searchsorted(cdf, rng.random(int(bg.sum())), side="right")
-            rest = ~bg
-        er = e[rest] + self.dark_current_e_per_s * exposure_s
+            # every pixel from the background law, then the others (LED light) drawn exactly
+            img = _sample_codes(_table_cached(self, float(background_e), float(exposure_s)), e.size, rng)
+            img = img.reshape(e.shape)
+            idx = np.flatnonzero(e != background_e)
+        else:
+            img = np.empty(e.shape, np.uint8)
+            idx = np.arange(e.size)
+        er = e.ravel()[idx] + self.dark_current_e_per_s * exposure_s
         if self.shot_noise:
             er = rng.poisson(np.maximum(er, 0.0)).astype(np.float64)
         er = np.minimum(er, self.full_well_e)
         if self.read_noise_e > 0:
             er = er + rng.normal(0.0, self.read_noise_e, size=er.shape)
-        img[rest] = np.rint(self._tone(er * self.gain_dn_per_e + self.black_level_dn)).astype(np.uint8)
+        img.ravel()[idx] = np.rint(self._tone(er * self.gain_dn_per_e + self.black_level_dn)).astype(np.uint8)
         return self._finish(img)
 
     def dn_distribution(self, electrons: float, exposure_s: float) -> np.ndarray:
@@ -120,9 +121,30 @@ def jpeg_roundtrip(img: np.ndarray, quality: int) -> np.ndarray:
     return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
 
 
+_CELLS = 1 << 16
+
+
 @functools.lru_cache(maxsize=64)
-def _cdf_cached(sensor: SensorModel, electrons: float, exposure_s: float) -> np.ndarray:
-    return np.cumsum(sensor.dn_distribution(electrons, exposure_s))[:-1]
+def _table_cached(sensor: SensorModel, electrons: float, exposure_s: float):
+    """Inverse-CDF lookup of the output code law: (cdf (255,), code at each cell start and end)."""
+    cdf = np.cumsum(sensor.dn_distribution(electrons, exposure_s))[:-1]
+    edges = np.arange(_CELLS + 1) / _CELLS
+    lo = np.searchsorted(cdf, edges[:-1], side="right").astype(np.uint8)
+    hi = np.searchsorted(cdf, np.nextafter(edges[1:], 0.0), side="right").astype(np.uint8)
+    return cdf, lo, hi
+
+
+def _sample_codes(table, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n exact draws from the code law: one lookup per draw, a search only where a cell of the
+    lookup straddles a CDF step (a fraction <= 256 / 65536 of them)."""
+    cdf, lo, hi = table
+    u = rng.random(n)
+    cell = (u * _CELLS).astype(np.int64)
+    out = lo[cell]
+    amb = np.flatnonzero(lo[cell] != hi[cell])
+    if amb.size:
+        out[amb] = np.searchsorted(cdf, u[amb], side="right").astype(np.uint8)
+    return out
 
 
 def _erf(x):
