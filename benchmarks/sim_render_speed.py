@@ -60,7 +60,8 @@ def main():
     res["paper_table3_full_frame_baseline_ms"] = base
     res["paper_table3_speedup_vs_full_frame"] = base / ours
     print(
-        f"paper-table3 full-frame baseline: {base:.0f} ms/frame (geometry only) -> bbox renderer {base / ours:.1f}x faster"
+        f"paper-table3 full-frame baseline: {base:.0f} ms/frame (geometry only); "
+        f"bbox renderer {base / ours:.1f}x faster"
     )
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1) + "\n")

@@ -161,7 +161,7 @@ def undistort(xd, k1: float, k2: float, iters: int = 50, tol: float = 1e-13):
 
 
 @functools.lru_cache(maxsize=32)
-def view_bounds(camera: "CameraModel"):
+def view_bounds(camera: CameraModel):
     """(xmin, xmax, ymin, ymax): normalised (undistorted) extent of the image border."""
     n = 256
     u = np.concatenate(
@@ -175,7 +175,7 @@ def view_bounds(camera: "CameraModel"):
     return float(xn[:, 0].min()), float(xn[:, 0].max()), float(xn[:, 1].min()), float(xn[:, 1].max())
 
 
-def may_be_in_view(led: "LED", camera: "CameraModel", pose: "Pose", margin: float = 3.0) -> bool:
+def may_be_in_view(led: LED, camera: CameraModel, pose: Pose, margin: float = 3.0) -> bool:
     """Cheap conservative test: False only when the LED is certainly outside the image."""
     Xc = pose.R_cw @ led.position_m + pose.tvec
     r = 0.5 * led.diameter_m
