@@ -123,3 +123,20 @@ def test_resolved_pixel_level_does_not_depend_on_distance():
     near, far = led_signal((0.0, 0.0, 1.0)), led_signal((0.0, 0.0, 3.0))
     np.testing.assert_allclose(near[300, 400], far[300, 400], rtol=1e-3)
     assert near.sum() > 8.5 * far.sum()
+
+
+@pytest.mark.parametrize("name", ["calibration", "paper-walk"])
+def test_off_view_culling_never_drops_a_visible_led(name):
+    from occjax.sim import Simulation
+    from occjax.sim.optics import may_be_in_view
+    from occjax.sim.render import led_truth
+
+    sim = Simulation(name, 120, seed=2)
+    culled = 0
+    for i in range(0, 120, 3):
+        pose = sim.trajectory.pose(i)
+        for led in sim.scene.leds:
+            if not may_be_in_view(led, sim.camera, pose):
+                culled += 1
+                assert led_truth(led, sim.camera, pose, 0.0)["visible"] == 0
+    assert culled > 0

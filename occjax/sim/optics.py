@@ -115,21 +115,28 @@ class Pose:
     pitch: float = 0.0
     yaw: float = 0.0
 
+    def __post_init__(self):
+        R_wc = attitude_R_wc(self.roll, self.pitch, self.yaw)
+        C = np.asarray(self.position_m, dtype=np.float64)
+        object.__setattr__(self, "_R_wc", R_wc)
+        object.__setattr__(self, "_C", C)
+        object.__setattr__(self, "_t", -R_wc.T @ C)
+
     @property
     def R_wc(self) -> np.ndarray:
-        return attitude_R_wc(self.roll, self.pitch, self.yaw)
+        return self._R_wc
 
     @property
     def R_cw(self) -> np.ndarray:
-        return self.R_wc.T
+        return self._R_wc.T
 
     @property
     def C(self) -> np.ndarray:
-        return np.asarray(self.position_m, dtype=np.float64)
+        return self._C
 
     @property
     def tvec(self) -> np.ndarray:
-        return -self.R_cw @ self.C
+        return self._t
 
     @property
     def rvec(self) -> np.ndarray:
@@ -235,10 +242,15 @@ class LED:
 
     def rim(self, n: int = 128) -> np.ndarray:
         """(n, 3) world points on the disc rim."""
-        e1, e2 = self.basis()
-        t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-        r = 0.5 * self.diameter_m
-        return self.position_m + r * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+        key = (n, self.diameter_m, *self.position_m, *self.normal)
+        cache = self.__dict__.setdefault("_rim_cache", {})
+        if key not in cache:
+            e1, e2 = self.basis()
+            t = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+            r = 0.5 * self.diameter_m
+            cache.clear()
+            cache[key] = self.position_m + r * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+        return cache[key]
 
 
 def ellipse_from_points(uv: np.ndarray):
