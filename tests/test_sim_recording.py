@@ -127,3 +127,45 @@ def test_cli_deterministic_and_jpeg(tmp_path):
     assert not np.array_equal(ra.read_frame(0), rc.read_frame(0))
     assert ra.extra_path("truth_leds.csv").read_bytes() == rb.extra_path("truth_leds.csv").read_bytes()
     assert all(led["tone_hz"] for led in ra.leds)
+
+
+def test_motion_during_readout_images_each_led_at_its_own_time():
+    """paper-walk: an LED read out late in the frame is imaged where the camera is by then."""
+    import cv2 as _cv2
+
+    from occjax.sim.optics import project_points
+
+    sim = Simulation("paper-walk", 60, seed=5)
+    assert sim.scenario.motion_during_readout
+    shifts, checked = [], 0
+    for i in range(10, 60, 7):
+        img, truth = sim.frame(i)
+        for t in truth:
+            if not t["visible"] or t["cut_by_border"]:
+                continue
+            led = sim.scene.leds[t["led_index"]]
+            # truth time = t_frame + centre line * t_r + exposure / 2, and the pose at that time
+            assert t["t_led_s"] == pytest.approx(
+                t["t_frame_s"] + t["v_px"] * sim.camera.row_time_s + sim.camera.exposure_s / 2, abs=2e-6
+            )
+            uv_t, _ = project_points(led.position_m[None], sim.camera, sim.trajectory.pose_at(t["t_led_s"], 20.0))
+            np.testing.assert_allclose([t["u_px"], t["v_px"]], uv_t[0], atol=0.05)
+            uv_0, _ = project_points(led.position_m[None], sim.camera, sim.trajectory.pose(i))
+            shifts.append(np.hypot(*(uv_t[0] - uv_0[0])))
+            if t["kind"] == "illumination" and checked < 4:  # the rendered blob sits at the truth
+                a = t["semi_major_px"]
+                u0, v0 = int(t["ellipse_u_px"] - a - 5), int(t["ellipse_v_px"] - a - 5)
+                win = img[v0 : v0 + int(2 * a + 11), u0 : u0 + int(2 * a + 11)]
+                m = _cv2.moments((win > 0.5 * win.max()).astype(np.uint8), binaryImage=True)
+                c = np.array([m["m10"] / m["m00"] + u0, m["m01"] / m["m00"] + v0])
+                assert np.hypot(*(c - [t["ellipse_u_px"], t["ellipse_v_px"]])) < 0.3
+                checked += 1
+    assert checked >= 2 and max(shifts) > 0.3  # the skew is real and resolvable
+
+
+def test_frame_jitter():
+    sim = Simulation("phone-1080p", 400, seed=1)
+    d = sim.t_frames - np.arange(400) / 30.0
+    assert 35e-6 < d.std() < 65e-6
+    np.testing.assert_array_equal(sim.imu["t_s"], sim.t_frames)
+    assert Simulation("paper-table3", 5, seed=1).t_frame(3) == 3 / 20.0

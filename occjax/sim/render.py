@@ -38,6 +38,7 @@ TRUTH_LED_COLUMNS = (
     "visible", "cut_by_border", "visible_fraction", "distance_m", "irradiance_angle_rad", "incidence_angle_rad",
     "on_level_e", "line_first", "line_last", "symbol_index_first", "symbol_index_last", "symbol", "symbol_first",
     "symbol_last", "packet_pos", "boundary_in_image", "boundary_line", "freq_hz", "freq_first_hz", "freq_last_hz",
+    "t_led_s",
 )  # fmt: skip
 
 
@@ -52,15 +53,45 @@ def _sunflower(n: int = 256) -> np.ndarray:
 _DISC = _sunflower()
 
 
-def led_truth(led: LED, camera: CameraModel, pose: Pose, t_frame: float, frame: int = 0, geom=None) -> dict:
-    """Truth of one LED in one frame (one row of truth_leds.csv); see docs/simulator.md."""
+def led_pose(led: LED, camera: CameraModel, pose, t_frame: float):
+    """(pose for this LED's image, t_led): t_led is the camera time of the LED's mid-readout (the
+    line through its projected centre, clamped to the sensor, plus half the exposure).
+
+    pose: a :class:`Pose` (camera still during the frame) or a callable ``t -> Pose`` (camera moving
+    during readout: the LED is imaged at the pose of its own mid-readout time)."""
     from occjax.sim.optics import project_points
 
+    moving = not isinstance(pose, Pose)
+    p = pose(t_frame) if moving else pose
+    t_led = float("nan")
+    for _ in range(20 if moving else 1):  # fixed point t = t(line(pose(t))); contracts fast
+        uv, z = project_points(led.position_m[None], camera, p)
+        if not z[0] > 0:
+            return p, t_frame
+        line = uv[0, 1] if camera.readout_axis == "rows" else uv[0, 0]
+        line = min(max(float(line), 0.0), camera.n_lines - 1.0)
+        t_new = t_frame + line * camera.row_time_s + 0.5 * camera.exposure_s
+        done = abs(t_new - t_led) < 1e-9
+        t_led = t_new
+        if moving:
+            p = pose(t_led)
+        if done:
+            break
+    return p, t_led
+
+
+def led_truth(led: LED, camera: CameraModel, pose, t_frame: float, frame: int = 0, geom=None) -> dict:
+    """Truth of one LED in one frame (one row of truth_leds.csv); see docs/simulator.md.
+
+    pose: a :class:`Pose` or a callable ``t -> Pose`` (see :func:`led_pose`)."""
+    from occjax.sim.optics import project_points
+
+    pose, t_led = led_pose(led, camera, pose, t_frame)
     g = led_geometry(led, camera, pose) if geom is None else geom
     W, H = camera.width, camera.height
     row = {c: float("nan") for c in TRUTH_LED_COLUMNS}
     row.update(frame=int(frame), t_frame_s=float(t_frame), led_index=led.index, led_id=led.led_id, kind=led.kind)
-    row.update(in_front=int(g.in_front), distance_m=g.distance_m)
+    row.update(in_front=int(g.in_front), distance_m=g.distance_m, t_led_s=t_led)
     row["irradiance_angle_rad"] = math.acos(max(-1.0, min(1.0, g.cos_phi)))
     row["incidence_angle_rad"] = math.acos(max(-1.0, min(1.0, g.cos_theta)))
     visible = False
@@ -114,12 +145,16 @@ def led_truth(led: LED, camera: CameraModel, pose: Pose, t_frame: float, frame: 
     return row
 
 
-def render_electrons(scene: Scene, camera: CameraModel, pose: Pose, t_frame: float, supersample: int = 4):
+def render_electrons(scene: Scene, camera: CameraModel, pose, t_frame: float, supersample: int = 4):
     """Noise-free mean electrons per pixel, (H, W) float64, and the per-LED geometries (None for an
-    LED that is certainly outside the image)."""
+    LED that is certainly outside the image). pose: a :class:`Pose` or ``t -> Pose`` (:func:`led_pose`)."""
     img = np.full((camera.height, camera.width), scene.ambient_e_per_s * camera.exposure_s, dtype=np.float64)
     geoms = []
+    moving = not isinstance(pose, Pose)
+    pose_fn = pose
     for led in scene.leds:
+        if moving:
+            pose = led_pose(led, camera, pose_fn, t_frame)[0]
         if not may_be_in_view(led, camera, pose):
             geoms.append(None)  # certainly off the image: no light reaches the sensor
             continue
@@ -143,7 +178,7 @@ def render_electrons(scene: Scene, camera: CameraModel, pose: Pose, t_frame: flo
 def render_frame(
     scene: Scene,
     camera: CameraModel,
-    pose: Pose,
+    pose,
     t_frame: float,
     rng: np.random.Generator | None = None,
     sensor: SensorModel = SensorModel(),
@@ -153,6 +188,7 @@ def render_frame(
 ):
     """Render one frame: (uint8 image (H, W), list of per-LED truth dicts (led_truth rows)).
 
+    pose: a :class:`Pose`, or a callable ``t -> Pose`` for a camera moving during readout.
     t_frame: camera time (s) at which line 0 starts exposing. rng: needed when noise is True.
     """
     if noise and rng is None:
@@ -162,4 +198,5 @@ def render_frame(
         e, camera.exposure_s, rng, noise=noise, background_e=scene.ambient_e_per_s * camera.exposure_s
     )
     truth = [led_truth(led, camera, pose, t_frame, frame, g) for led, g in zip(scene.leds, geoms, strict=True)]
+    # (led_truth re-derives each LED's pose exactly as render_electrons did)
     return img, truth

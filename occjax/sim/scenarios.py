@@ -41,7 +41,9 @@ class Scenario:
     led_on_dn: DN above black of a fully covered pixel on the optical axis, LED on for the whole
     exposure (sets each LED's radiance). ambient_dn: ambient light level in DN per exposure.
     clock_max_offset: LED clock offsets are uniform in +-this (fraction). trajectory:
-    ``f(n_frames, fps, rng) -> Trajectory``.
+    ``f(n_frames, fps, rng) -> Trajectory`` (poses at the nominal frame times i / fps).
+    motion_during_readout: image each LED at the pose interpolated at its mid-readout time (rolling
+    shutter skew between LEDs of a moving camera). frame_jitter_s: Gaussian jitter of frame starts.
     """
 
     name: str
@@ -59,6 +61,8 @@ class Scenario:
     imu: T.ImuModel = T.ImuModel()
     default_frames: int = 120
     jpeg_quality: int | None = None
+    motion_during_readout: bool = False  # image each LED at the pose of its own readout time
+    frame_jitter_s: float = 0.0  # std of the frame start times around i / fps
 
     @property
     def radiance_e_per_s(self) -> float:
@@ -189,10 +193,11 @@ def paper_walk() -> Scenario:
         s,
         name="paper-walk",
         description="paper camera under a 5x5 ceiling grid (0.6 m pitch, 9 OCC); random walk at 0.3 m/s "
-        "rms with 3 deg attitude wobble (pose constant within a frame).",
+        "rms with 3 deg attitude wobble; each LED imaged at the pose of its own readout time.",
         leds=_grid_leds(5, 5, 0.6, CEILING_Z, 9),
         trajectory=lambda n, fps, rng: T.walk(n, fps, ((-0.8, 0.8), (-0.8, 0.8)), HAND_Z, 0.3, 3 * DEG, rng),
         default_frames=400,
+        motion_during_readout=True,
     )
 
 
@@ -226,13 +231,14 @@ def phone_1080p() -> Scenario:
     return Scenario(
         "phone-1080p",
         "Portrait phone 1080x1920 (readout along columns, 20 us/line, stripes 6.25/12.5 px), 30 fps, "
-        "1/10000 s, mild barrel distortion, LEDs 2.5 m above, 30 symbols/s.",
+        "1/10000 s, mild barrel distortion, LEDs 2.5 m above, 30 symbols/s, 50 us frame-time jitter.",
         cam,
         SensorModel(read_noise_e=2.5),
         leds,
         lambda n, fps, rng: T.static(n, (0.0, 0.0, HAND_Z), 3 * DEG, -2 * DEG, 0.0, tremor_rad=0.3 * DEG, rng=rng),
         code=code,
         default_frames=90,
+        frame_jitter_s=50e-6,
     )
 
 

@@ -58,14 +58,27 @@ class Simulation:
         self.scene = self.scenario.scene(_rng(seed, 0))
         self.trajectory = self.scenario.trajectory(self.n_frames, self.camera.fps, _rng(seed, 1))
         self.imu, self.imu_bias = self.scenario.imu.readings(self.trajectory, self.camera.fps, _rng(seed, 2))
+        jitter = self.scenario.frame_jitter_s
+        self.t_frames = np.arange(self.n_frames) / self.camera.fps
+        if jitter > 0:
+            self.t_frames = self.t_frames + _rng(seed, 4).normal(0.0, jitter, self.n_frames)
+        self.imu["t_s"] = self.t_frames.copy()
 
     def t_frame(self, i: int) -> float:
-        """Camera time (s) at which line 0 of frame i starts exposing."""
-        return i / self.camera.fps
+        """Camera time (s) at which line 0 of frame i starts exposing (i / fps plus any jitter)."""
+        return float(self.t_frames[i])
+
+    def pose_arg(self, i: int):
+        """What the renderer gets for frame i: the frame's Pose, or t -> Pose when the camera moves
+        during readout."""
+        if self.scenario.motion_during_readout:
+            traj, fps = self.trajectory, self.camera.fps
+            return lambda t: traj.pose_at(t, fps)
+        return self.trajectory.pose(i)
 
     def frame(self, i: int, with_truth: bool = True):
         """(image uint8 (H, W), truth rows or None) of frame i."""
-        pose = self.trajectory.pose(i)
+        pose = self.pose_arg(i)
         rng = _rng(self.seed, 3, i)
         if with_truth:
             return render_frame(
@@ -83,7 +96,7 @@ class Simulation:
     def led_truth_rows(self) -> Iterator[dict]:
         """truth_leds.csv rows for every frame and LED (geometry and waveform only, no pixels)."""
         for i in range(self.n_frames):
-            pose = self.trajectory.pose(i)
+            pose = self.pose_arg(i)
             for led in self.scene.leds:
                 yield led_truth(led, self.camera, pose, self.t_frame(i), i)
 
@@ -105,6 +118,7 @@ class Simulation:
             "roll_rad": t.roll,
             "pitch_rad": t.pitch,
             "yaw_rad": t.yaw,
+            "t_s": np.arange(self.n_frames) / self.camera.fps,
         }
 
     def meta(self) -> dict:
@@ -138,7 +152,11 @@ class Simulation:
                 "description": sc.description,
                 "seed": self.seed,
                 "n_frames": self.n_frames,
-                "frame_time_s": "t_frame(i) = i / fps: camera time at which line 0 of frame i starts exposing",
+                "frame_time_s": "t_frame(i) = i / fps (+ jitter): camera time at which line 0 of frame i starts "
+                "exposing; truth_leds.csv t_frame_s and imu.csv t_s hold it",
+                "truth_pose_time": "truth.csv: pose at the nominal frame time i / fps (its t_s column)",
+                "frame_jitter_s": sc.frame_jitter_s,
+                "motion_during_readout": sc.motion_during_readout,
                 "psf_sigma_px": cam.psf_sigma_px,
                 "jpeg_quality": self.jpeg_quality,
                 "sensor": {

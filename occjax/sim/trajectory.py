@@ -34,6 +34,17 @@ class Trajectory:
     def pose(self, i: int) -> Pose:
         return Pose(tuple(self.position_m[i]), float(self.roll[i]), float(self.pitch[i]), float(self.yaw[i]))
 
+    def pose_at(self, t: float, fps: float) -> Pose:
+        """Pose at camera time t, linearly interpolated between the frame samples at i / fps
+        (clamped at the ends)."""
+        x = min(max(float(t) * fps, 0.0), len(self) - 1.0)
+        i = min(int(np.floor(x)), len(self) - 2) if len(self) > 1 else 0
+        a = x - i if len(self) > 1 else 0.0
+        j = min(i + 1, len(self) - 1)
+        lerp = lambda v: float((1 - a) * v[i] + a * v[j])
+        pos = tuple((1 - a) * self.position_m[i] + a * self.position_m[j])
+        return Pose(pos, lerp(self.roll), lerp(self.pitch), lerp(self.yaw))
+
 
 def _ar1(n: int, std: float, corr_frames: float, rng: np.random.Generator) -> np.ndarray:
     """Stationary AR(1) sequence (n,) with the given std and correlation length in frames."""
@@ -72,11 +83,12 @@ def grid(n, positions_m, attitudes=None, hold: int | None = None, tremor_rad=0.0
     return Trajectory(P[idx], A[idx, 0] + jr, A[idx, 1] + jp, A[idx, 2] + jy)
 
 
-def walk(n, fps, bounds_xy, z_m, speed_mps=0.5, tilt_std_rad=0.05, rng=None) -> Trajectory:
+def walk(n, fps, bounds_xy, z_m, speed_mps=0.5, tilt_std_rad=0.05, rng=None, max_turn_dps=60.0) -> Trajectory:
     """Random walk inside the box ``bounds_xy = ((x0, x1), (y0, y1))`` at height ``z_m``.
 
     The velocity is an Ornstein-Uhlenbeck process (rms ``speed_mps``, 2 s correlation) reflected at
-    the walls; heading follows the velocity (yaw), roll/pitch wobble with ``tilt_std_rad``."""
+    the walls; yaw turns towards the heading at up to ``max_turn_dps``; roll/pitch wobble with
+    ``tilt_std_rad``."""
     rng = rng if rng is not None else np.random.default_rng(0)
     (x0, x1), (y0, y1) = bounds_xy
     dt = 1.0 / fps
@@ -94,7 +106,13 @@ def walk(n, fps, bounds_xy, z_m, speed_mps=0.5, tilt_std_rad=0.05, rng=None) -> 
                 p[d] = np.clip(p[d], lo[d], hi[d])
     pos[:, 2] = z_m
     v = np.gradient(pos[:, :2], axis=0) if n > 1 else np.zeros((n, 2))
-    yaw = np.unwrap(np.arctan2(v[:, 1], v[:, 0] + 1e-12))
+    heading = np.arctan2(v[:, 1], v[:, 0] + 1e-12)
+    yaw = np.empty(n)  # turns towards the heading at most max_turn_dps (no spinning on the spot)
+    step = np.deg2rad(max_turn_dps) / fps
+    acc = heading[0] if n else 0.0
+    for i in range(n):
+        acc += float(np.clip((heading[i] - acc + np.pi) % (2 * np.pi) - np.pi, -step, step))
+        yaw[i] = acc
     return Trajectory(pos, _ar1(n, tilt_std_rad, fps, rng), _ar1(n, tilt_std_rad, fps, rng), yaw)
 
 
