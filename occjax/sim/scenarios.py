@@ -304,10 +304,11 @@ SWEEP_CEILING_Z = 8.5
 
 def distance_sweep() -> Scenario:
     leds = (
-        LedSpec("occ", (-0.25, 0.0, SWEEP_CEILING_Z), _PAPER_IDS[0]),
-        LedSpec("occ", (0.25, 0.0, SWEEP_CEILING_Z), _PAPER_IDS[1]),
-        LedSpec("occ", (0.0, 0.25, SWEEP_CEILING_Z), _PAPER_IDS[2]),
-        LedSpec("illumination", (0.0, -0.25, SWEEP_CEILING_Z)),
+        # spread so that all are in view at 1 m (<= 350 px from the centre) and separate at 8 m (>= 10 px gaps)
+        LedSpec("occ", (-0.45, 0.0, SWEEP_CEILING_Z), _PAPER_IDS[0]),
+        LedSpec("occ", (0.45, 0.0, SWEEP_CEILING_Z), _PAPER_IDS[1]),
+        LedSpec("occ", (0.0, 0.3, SWEEP_CEILING_Z), _PAPER_IDS[2]),
+        LedSpec("illumination", (0.0, -0.3, SWEEP_CEILING_Z)),
     )
 
     def traj(n, fps, rng):
