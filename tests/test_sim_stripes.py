@@ -140,3 +140,28 @@ def test_stripe_frequency_changes_at_the_truth_boundary_row():
         if checked == 3:
             break
     assert checked >= 2
+
+
+@pytest.mark.parametrize("axis", ["rows", "cols"])
+def test_each_line_integrates_its_own_exposure_window(axis):
+    """Rendered / always-on rendered = on-time fraction of line n's window [t + n t_r, + T_exp],
+    point-sampled here from the tone's definition (phase0 + f (t - t0)(1 + eps), on for frac < 1/2)."""
+    from occjax.sim import Constant, render_electrons
+
+    f, eps, t0, ph0, t_frame = 2700.0, 0.004, 0.0021, 0.31, 0.05
+    cam = CameraModel(640, 480, 600.0, 600.0, 319.5, 239.5, 33e-6, 2.2e-4, 20.0, readout_axis=axis)
+    pose = Pose((0.0, 0.0, 0.0), 0.05, -0.04, 0.3)
+    tone = LED(0, 1, "tone", (0.05, 0.02, 1.2), 0.4, Tone(f, Clock(eps, t0), ph0), 1e7)
+    const = LED(0, -1, "illumination", (0.05, 0.02, 1.2), 0.4, Constant(), 1e7)
+    e_tone, _ = render_electrons(Scene([tone], 0.0), cam, pose, t_frame)
+    e_const, _ = render_electrons(Scene([const], 0.0), cam, pose, t_frame)
+    core = e_const > 0.999 * e_const.max() * 0.9  # well inside the disc
+    ratio = np.where(core, e_tone / np.where(core, e_const, 1.0), np.nan)
+    lines = np.nonzero(core.any(1 if axis == "rows" else 0))[0]
+    s = (np.arange(4000) + 0.5) / 4000 * cam.exposure_s
+    for n in lines[::7]:
+        t = t_frame + n * cam.row_time_s + s
+        phi = ph0 + f * (t - t0) * (1 + eps)
+        want = np.mean((phi % 1.0) < 0.5)
+        got = np.nanmean(ratio[n] if axis == "rows" else ratio[:, n])
+        assert abs(got - want) < 2e-3, (n, got, want)
