@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import time
 
 
@@ -45,9 +46,14 @@ def run(args) -> int:
     cam = sim.camera
     occ = [led for led in sim.scene.leds if led.kind != "illumination"]
     n_illum = len(sim.scene.leds) - len(occ)
-    rows = list(sim.led_truth_rows())
-    vis = np.array([r["visible"] for r in rows if r["kind"] != "illumination"], bool)
-    bnd = np.array([r["boundary_in_image"] == 1 for r in rows if r["kind"] == "occ" and r["visible"]], bool)
+    vis, bnd = [], []
+    with open(path / "truth_leds.csv", newline="") as f:  # stream back what was written
+        for r in csv.DictReader(f):
+            if r["kind"] != "illumination":
+                vis.append(r["visible"] == "1")
+            if r["kind"] == "occ" and r["visible"] == "1":
+                bnd.append(r["boundary_in_image"] == "1")
+    vis, bnd = np.array(vis, bool), np.array(bnd, bool)
     offsets = [led.waveform.clock.offset for led in occ]
     print(
         f"wrote {path}: scenario {sim.scenario.name}, seed {sim.seed}, {sim.n_frames} frames "
