@@ -1,10 +1,11 @@
 """Speed of the block-structured bundle (Schur complement LM) vs a dense optimistix LM.
 
-Same problem, same start: 200 frames x 9 LEDs (+-25 deg tilt, 0.3 px noise), f free, poses
+Also times the whole ``calibrate_focal`` pipeline (init, screening, robust and final solves,
+CRLB) on the same data. Same problem, same start: 200 frames x 9 LEDs (+-25 deg tilt, 0.3 px noise), f free, poses
 initialised from the truth perturbed (1 deg, 2 cm) and f from 620 px. Times are steady state
 (compiled), median of repeats. Prints and saves JSON.
 
-    python benchmarks/calibrate_bundle.py [--frames 200] [--out results/calibrate_bundle.json]
+    python benchmarks/calibrate_bundle.py [--frames 200] [--out benchmarks/results/calibrate_bundle.json]
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--out", default="results/calibrate_bundle.json")
+    ap.add_argument("--out", default="benchmarks/results/calibrate_bundle.json")
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     F = a.frames
@@ -75,6 +76,14 @@ def main():
     def baseline():
         return jax.block_until_ready(dense(x0))
 
+    from occjax.calibrate.focal import calibrate_focal
+
+    uv_np, mask_np = np.asarray(uv), np.asarray(mask)
+
+    def pipeline():  # init (homographies + PnP) + gross screen + robust + final LS + CRLB
+        return calibrate_focal(cs["world"], uv_np, mask_np, 0.3, cx=0.0, cy=0.0)
+
+    t_pipe = timeit(pipeline, max(1, a.repeats // 2))
     f_ours = float(ours()[0])
     f_dense = float(baseline()[-1])
     t_ours = timeit(ours, a.repeats)
@@ -86,6 +95,7 @@ def main():
         focal_dense=f_dense,
         seconds_ours=t_ours,
         seconds_optimistix_dense_lm=t_dense,
+        seconds_full_calibrate_focal=t_pipe,
         speedup=t_dense / t_ours,
         device=str(jax.devices()[0]),
     )

@@ -7,7 +7,7 @@ projects the LED centres with ``occjax.camera.project``, adds Gaussian noise (0.
 (reported sigma), the fraction within 0.5 % of truth, and the reported sigma vs the CRLB at
 truth. Also reproduces the issue's CRLB table (+-6, +-14, +-26 deg).
 
-    python scripts/calibrate_focal_study.py [--trials 200] [--out results/calibrate_focal_study.json]
+    python scripts/calibrate_focal_study.py [--trials 200] [--out benchmarks/results/calibrate_focal_study.json]
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ def study(trials, tilt, n_poses, sigma=0.3, f=650.0, image_size=None, seed=0, fi
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=200)
-    ap.add_argument("--out", default="results/calibrate_focal_study.json")
+    ap.add_argument("--out", default="benchmarks/results/calibrate_focal_study.json")
     a = ap.parse_args()
     out = {"crlb_table": [], "studies": []}
     for mode in ("rp", "axis"):

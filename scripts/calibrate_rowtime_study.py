@@ -4,7 +4,7 @@ For several cameras (row time, LED frequency) and seeds, render a short static c
 LED blinking at a known frequency (tone scenario, crystal clock +-0.1 %), run
 ``calibrate_row_time`` on the frames (never on truth) and compare with the simulator's row time.
 
-    python scripts/calibrate_rowtime_study.py [--trials 10] [--out results/calibrate_rowtime_study.json]
+    python scripts/calibrate_rowtime_study.py [--trials 10] [--out benchmarks/results/calibrate_rowtime_study.json]
 """
 
 from __future__ import annotations
@@ -39,20 +39,23 @@ def scenario(row_time_s, hz):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--frames", type=int, default=12)
-    ap.add_argument("--out", default="results/calibrate_rowtime_study.json")
+    ap.add_argument("--out", default="benchmarks/results/calibrate_rowtime_study.json")
     a = ap.parse_args()
     rows = []
     for rt, hz in CASES:
-        rel, z = [], []
+        rel, z, zc = [], [], []
         for seed in range(a.trials):
             sim = Simulation(scenario(rt, hz), a.frames, seed, jpeg_in_render=False)
             r = calibrate_row_time(sim.frames(), hz)
             truth = sim.camera.row_time_s
             rel.append(r.row_time_s / truth - 1)
             z.append((r.row_time_s - truth) / r.sigma_row_time_s)
-        rel, z = np.array(rel), np.abs(np.array(z))
+            # the LED clock is off by U(+-0.1 %) (scenario clock_max_offset): its sigma, 0.1 %/sqrt(3)
+            s_tot = np.hypot(r.sigma_row_time_s, 1e-3 / np.sqrt(3) * r.row_time_s)
+            zc.append((r.row_time_s - truth) / s_tot)
+        rel, z, zc = np.array(rel), np.abs(np.array(z)), np.abs(np.array(zc))
         row = dict(
             row_time_s=rt,
             known_hz=hz,
@@ -62,6 +65,8 @@ def main():
             rms_rel_err=float(np.sqrt(np.mean(rel**2))),
             within_1sigma=float(np.mean(z <= 1)),
             within_3sigma=float(np.mean(z <= 3)),
+            within_1sigma_with_led_clock_sigma=float(np.mean(zc <= 1)),
+            within_3sigma_with_led_clock_sigma=float(np.mean(zc <= 3)),
         )
         rows.append(row)
         print(json.dumps(row))

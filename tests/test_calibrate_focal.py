@@ -182,3 +182,28 @@ def test_arrays_from_points():
     assert mask.tolist() == [[True, True, False], [False, False, False]]
     assert uv[0, 1].tolist() == [11, 21]
     assert world[2].tolist() == [0, 1, 3]
+
+
+def test_imu_prior_tightens_and_is_consistent():
+    """A gravity (roll/pitch) prior breaks part of the f-depth degeneracy; with the true attitude
+    and a tight sigma the estimate stays unbiased (checks the prior's convention)."""
+    from occjax.calibrate import estimate_shared_focal
+    from occjax.calibrate.identifiability import attitude_of
+
+    rng = np.random.default_rng(12)
+    cs = random_capture_set(rng, 20, 8, focal_px=F_TRUE)
+    uv = noisy(cs, rng)
+    roll, pitch, _ = attitude_of(cs["rvecs"])
+    s = np.radians(0.1)
+    rp = np.stack([roll, pitch], 1) + s * rng.normal(size=(20, 2))
+    plain = calibrate_focal(cs["world"], uv, cs["mask"], 0.3, cx=0.0, cy=0.0, check=False)
+    pri = calibrate_focal(cs["world"], uv, cs["mask"], 0.3, cx=0.0, cy=0.0, imu_rp=rp, imu_sigma_rad=s)
+    assert pri.sigma_focal_px < 0.5 * plain.sigma_focal_px
+    assert abs(pri.focal_px - F_TRUE) < 3 * pri.sigma_focal_px
+    b = crlb(cs["world"], cs["rvecs"], cs["tvecs"], cs["mask"], F_TRUE, 0, 0, 0.3, imu_sigma_rad=s)
+    assert pri.sigma_focal_px == pytest.approx(b.sigma_focal_px, rel=0.2)  # at the estimate vs truth
+    world = np.broadcast_to(cs["world"], (20, 9, 3))
+    f, sf = estimate_shared_focal(
+        uv, world, cs["mask"], cx=0.0, cy=0.0, imu_rp=rp, imu_sigma=np.full(20, s), pixel_sigma=0.3
+    )
+    assert f == pytest.approx(pri.focal_px, rel=1e-6) and sf == pytest.approx(pri.sigma_focal_px, rel=1e-6)

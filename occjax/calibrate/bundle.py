@@ -110,7 +110,17 @@ def robust_cost(e, loss: str, k: float):
     raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
 
 
-def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free):
+def gravity_prior_terms(R, g_imu, w_imu):
+    """IMU roll/pitch prior as residuals on the camera-frame 'up' vector ``g = R e_z`` (yaw-free).
+
+    g_imu (F, 3) from the IMU attitude, w_imu (F,) = 1 / sigma_rad^2 (0: no prior). Returns
+    r (F, 3) and the Jacobian w.r.t. the rotation perturbation (F, 3, 3) = -[g]_x sqrt(w)."""
+    g = R[:, :, 2]
+    sw = jnp.sqrt(w_imu)[:, None]
+    return (g - g_imu) * sw, -_hat(g) * sw[..., None]
+
+
+def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None, w_imu=None):
     """Blocks of the (weighted) normal equations J^T W J, J^T W r.
 
     Returns U (F, 6, 6), W (F, 6, 3), V (3, 3), g_pose (F, 6), g_theta (3,), r (F, L, 2).
@@ -126,6 +136,10 @@ def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free):
     V = jnp.einsum("fl,flki,flkj->ij", w, Jt, Jt)
     gp = jnp.einsum("fl,flki,flk->fi", w, Jp, r)
     gt = jnp.einsum("fl,flki,flk->i", w, Jt, r)
+    if g_imu is not None:
+        rg, Jg = gravity_prior_terms(R, g_imu, w_imu)
+        U = U.at[:, :3, :3].add(jnp.einsum("fki,fkj->fij", Jg, Jg))
+        gp = gp.at[:, :3].add(jnp.einsum("fki,fk->fi", Jg, rg))
     return U, W, V, gp, gt, r
 
 
@@ -169,25 +183,59 @@ def _rho_w(e, code, k):
     return rho[code], w[code]
 
 
-def lm_solve(poses0, theta0, world, uv, sigma, mask, free, *, loss="linear", k=2.0, max_iter=100, tol=1e-10):
+def lm_solve(
+    poses0,
+    theta0,
+    world,
+    uv,
+    sigma,
+    mask,
+    free,
+    *,
+    loss="linear",
+    k=2.0,
+    max_iter=100,
+    tol=1e-10,
+    g_imu=None,
+    w_imu=None,
+):
     """Levenberg-Marquardt over (poses, theta). poses0 (F, 6) = (rvec, tvec).
+
+    Optional IMU prior: g_imu (F, 3) camera-frame up vectors, w_imu (F,) = 1/sigma^2 (rad^-2),
+    see :func:`gravity_prior_terms` (kept quadratic whatever the loss).
 
     Returns a dict with poses (F, 6), R (F, 3, 3), theta (3,), cost, n_iter, converged,
     w (F, L) final IRLS weights, r (F, L, 2) normalised residuals.
     """
     world = jnp.broadcast_to(jnp.asarray(world), uv.shape[:2] + (3,))
+    F = uv.shape[0]
+    g_imu = jnp.zeros((F, 3)) if g_imu is None else jnp.asarray(g_imu, jnp.float64)
+    w_imu = jnp.zeros(F) if w_imu is None else jnp.asarray(w_imu, jnp.float64)
     return _lm(
-        poses0, theta0, world, uv, sigma, mask, jnp.asarray(free, jnp.float64), _loss_code(loss), k, max_iter, tol
+        poses0,
+        theta0,
+        world,
+        uv,
+        sigma,
+        mask,
+        jnp.asarray(free, jnp.float64),
+        _loss_code(loss),
+        k,
+        max_iter,
+        tol,
+        g_imu,
+        w_imu,
     )
 
 
 @jax.jit
-def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol):
+def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_imu, w_imu):
     def cost_and_w(R, t, theta):
         r = residuals_R(R, t, theta, world, uv, sigma, mask)
         e = jnp.sqrt(jnp.sum(r**2, -1))
         rho, w = _rho_w(e, code, k)
-        return jnp.sum(jnp.where(mask, rho, 0.0)), jnp.where(mask, w, 0.0)
+        prior = jnp.sum(gravity_prior_terms(R, g_imu, w_imu)[0] ** 2)
+        return jnp.sum(jnp.where(mask, rho, 0.0)) + prior, jnp.where(mask, w, 0.0)
 
     R0, t0 = so3_exp(poses0[:, :3]), poses0[:, 3:]
     c0, w0 = cost_and_w(R0, t0, theta0)
@@ -196,7 +244,9 @@ def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol):
         return (s["it"] < max_iter) & ~s["done"]
 
     def body(s):
-        U, W, V, gp, gt, _ = normal_blocks(s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free)
+        U, W, V, gp, gt, _ = normal_blocks(
+            s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free, g_imu, w_imu
+        )
         dpose, dtheta = schur_solve(U, W, V, gp, gt, free, s["lam"])
         R_n = so3_exp(dpose[:, :3]) @ s["R"]
         t_n, theta_n = s["t"] + dpose[:, 3:], s["theta"] + dtheta
@@ -226,7 +276,7 @@ def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol):
     )
 
 
-def covariance(poses, theta, world, uv, sigma, mask, free, R=None):
+def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w_imu=None):
     """Fisher-information covariance at a solution (unit weights on the observed points).
 
     poses (F, 6) = (rvec, tvec) (or give ``R`` (F, 3, 3) to avoid so3_exp/log round trips).
@@ -237,13 +287,16 @@ def covariance(poses, theta, world, uv, sigma, mask, free, R=None):
     world = jnp.broadcast_to(jnp.asarray(world), uv.shape[:2] + (3,))
     poses = jnp.asarray(poses)
     R = so3_exp(poses[:, :3]) if R is None else R
-    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, jnp.asarray(free, jnp.float64))
+    F = uv.shape[0]
+    g_imu = jnp.zeros((F, 3)) if g_imu is None else jnp.asarray(g_imu, jnp.float64)
+    w_imu = jnp.zeros(F) if w_imu is None else jnp.asarray(w_imu, jnp.float64)
+    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, jnp.asarray(free, jnp.float64), g_imu, w_imu)
 
 
 @jax.jit
-def _cov(R, t, theta, world, uv, sigma, mask, free):
+def _cov(R, t, theta, world, uv, sigma, mask, free, g_imu, w_imu):
     w = mask.astype(jnp.float64)
-    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free)
+    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free, g_imu, w_imu)
     cov_t, S = marginal_cov_theta(U, W, V, free)
     P = jnp.einsum("fij,flj->fli", R, world)
     m = w / jnp.maximum(jnp.sum(w, 1, keepdims=True), 1.0)

@@ -114,6 +114,44 @@ def arrays_from_points(frame_points, led_positions):
     return world, uv, mask, sigma, np.array(ids)
 
 
+def imu_prior(imu_rp, imu_sigma_rad, F):
+    """Gravity prior arrays (g_imu (F, 3), w_imu (F,)) from IMU roll/pitch; zeros if none."""
+    if imu_rp is None:
+        return np.zeros((F, 3)), np.zeros(F)
+    rp = np.asarray(imu_rp, np.float64).reshape(F, 2)
+    sg = np.broadcast_to(np.asarray(0.01 if imu_sigma_rad is None else imu_sigma_rad, np.float64), (F,))
+    ok = np.isfinite(sg) & (sg > 0) & np.all(np.isfinite(rp), 1)
+    r, p = np.where(ok, rp[:, 0], 0.0), np.where(ok, rp[:, 1], 0.0)
+    # camera-frame up vector = third row of R_wc = Ry(p) Rx(r) (yaw-free)
+    g = np.stack([-np.sin(p), np.cos(p) * np.sin(r), np.cos(p) * np.cos(r)], 1)
+    return np.where(ok[:, None], g, 0.0), np.where(ok, 1.0 / np.where(ok, sg, 1.0) ** 2, 0.0)
+
+
+def estimate_shared_focal(
+    pts, world, mask, *, cx, cy, imu_rp=None, imu_sigma=None, pixel_sigma=0.3, f_init=None, loss="huber"
+):
+    """One focal length for a recording's frames (used by ``occjax locate --shared-focal``).
+
+    pts (F, N, 2) px, world (F, N, 3) m, mask (F, N); imu_rp (F, 2) rad, imu_sigma (F,) rad (inf =
+    no IMU row). Returns (focal_px, sigma_focal_px); reports rather than refuses a weak set (the
+    sigma says how weak); raises :class:`CalibrationError` if fewer than 2 frames see 4+ LEDs.
+    """
+    r = calibrate_focal(
+        world,
+        pts,
+        mask,
+        pixel_sigma,
+        cx=cx,
+        cy=cy,
+        f_init=f_init,
+        loss=loss,
+        check=False,
+        imu_rp=imu_rp,
+        imu_sigma_rad=imu_sigma,
+    )
+    return r.focal_px, r.sigma_focal_px
+
+
 def _bucket(n: int) -> int:
     """Frame-axis size used for the compiled solver: 16, 32, 64, ... then multiples of 256."""
     b = 16
@@ -185,6 +223,8 @@ def calibrate_focal(
     max_rel_sigma_f=DEFAULT_MAX_REL_SIGMA_F,
     check=True,
     max_iter=100,
+    imu_rp=None,
+    imu_sigma_rad=None,
 ) -> FocalResult:
     """Shared intrinsics from frames of a known LED map (see the module docstring).
 
@@ -193,6 +233,9 @@ def calibrate_focal(
     principal point ((w-1)/2, (h-1)/2); ``cx, cy`` override it (and seed it when fitted).
     Raises :class:`CalibrationError` for too few usable frames or an undetermined f
     (``check=False`` skips the CRLB refusal and only reports).
+    ``imu_rp`` (F, 2) roll, pitch (rad, occjax.camera attitude convention) with ``imu_sigma_rad``
+    (scalar or (F,), inf/NaN = none) adds a gravity prior on each frame's attitude (it breaks
+    part of the f-depth degeneracy: a known tilt fixes the foreshortening).
     """
     uv = np.asarray(uv, np.float64)
     mask = np.asarray(mask, bool).copy()
@@ -230,6 +273,9 @@ def calibrate_focal(
     # frames have no observations (zero blocks, untouched by the solver)
     Fp = _bucket(F)
     W, UV, S, M = (jnp.asarray(_pad(a, Fp, v)) for a, v in ((world, 0.0), (uv, 0.0), (sig, 1.0), (mask, False)))
+    g_imu, w_imu = imu_prior(imu_rp, imu_sigma_rad, F)
+    G, WI = jnp.asarray(_pad(g_imu, Fp, 0.0)), jnp.asarray(_pad(w_imu, Fp, 0.0))
+    pri = dict(g_imu=G, w_imu=WI)
     poses0 = jnp.asarray(_pad(np.asarray(poses0), Fp, 0.0))
 
     outlier_pts: list[tuple[int, int]] = []
@@ -237,7 +283,9 @@ def calibrate_focal(
     if loss != "linear":
         # gross-error screen: poses alone (f fixed at its robust init, Cauchy loss); a frame whose
         # median point residual is huge (wrong IDs) cannot be explained by any pose
-        sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, np.zeros(3), loss="cauchy", k=loss_k, max_iter=max_iter)
+        sol = bundle.lm_solve(
+            poses0, theta0, W, UV, S, M, np.zeros(3), loss="cauchy", k=loss_k, max_iter=max_iter, **pri
+        )
         e = np.sqrt(np.sum(np.asarray(sol["r"])[:F] ** 2, -1))
         med = np.array([np.median(e[i, mask[i]]) if mask[i].any() else 0.0 for i in range(F)])
         typical = np.median(med[use]) if use.any() else 0.0
@@ -246,7 +294,7 @@ def calibrate_focal(
         mask[gross] = False
         M = jnp.asarray(_pad(mask, Fp, False))
         poses0 = sol["poses"]
-        sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss=loss, k=loss_k, max_iter=max_iter)
+        sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss=loss, k=loss_k, max_iter=max_iter, **pri)
         e = np.sqrt(np.sum(np.asarray(sol["r"])[:F] ** 2, -1))
         bad = (e > outlier_sigma) & mask
         n_bad, n_obs = bad.sum(1), mask.sum(1)
@@ -259,7 +307,7 @@ def calibrate_focal(
         M = jnp.asarray(_pad(mask, Fp, False))
         if mask.sum(1).astype(bool).sum() < 2:
             raise CalibrationError("after removing outliers fewer than 2 frames remain")
-    sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss="linear", max_iter=max_iter)
+    sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss="linear", max_iter=max_iter, **pri)
     poses, theta = sol["poses"], sol["theta"]
     used = mask.sum(1) >= 4
     r = np.asarray(sol["r"])[:F]
@@ -267,7 +315,7 @@ def calibrate_focal(
     n_par = 6 * int(used.sum()) + int(free.sum())
     dof = max(int(2 * mask.sum()) - n_par, 1)
     scale = max(1.0, math.sqrt(chi2 / dof))
-    cov = bundle.covariance(poses, theta, W, UV, S, M, free, R=sol["R"])
+    cov = bundle.covariance(poses, theta, W, UV, S, M, free, R=sol["R"], **pri)
     C = np.asarray(cov["cov_theta"]) * scale**2
     theta = np.asarray(theta)
     poses = np.asarray(poses)[:F]
@@ -285,6 +333,8 @@ def calibrate_focal(
         float(theta[2]),
         sig[used],
         fit_principal_point,
+        imu_g=g_imu[used],
+        imu_w=w_imu[used],
     )
     res = FocalResult(
         focal_px=float(theta[0]),

@@ -82,9 +82,24 @@ def _sanitize(x):
     return x if math.isfinite(x) else math.inf
 
 
-def crlb(world, rvecs, tvecs, mask, focal_px, cx=0.0, cy=0.0, sigma_px=0.3, fit_principal_point=False) -> CRLB:
+def crlb(
+    world,
+    rvecs,
+    tvecs,
+    mask,
+    focal_px,
+    cx=0.0,
+    cy=0.0,
+    sigma_px=0.3,
+    fit_principal_point=False,
+    imu_sigma_rad=None,
+    imu_g=None,
+    imu_w=None,
+) -> CRLB:
     """CRLB of (f, cx, cy) for a capture set. world (F, L, 3) or (L, 3) m; rvecs, tvecs (F, 3);
-    mask (F, L) bool; sigma_px scalar or (F, L). Evaluated at the given poses and intrinsics."""
+    mask (F, L) bool; sigma_px scalar or (F, L). Evaluated at the given poses and intrinsics.
+    ``imu_sigma_rad`` (scalar): an IMU roll/pitch prior of that sigma on every frame (its value
+    does not matter for the bound, only its sigma); or give the prior arrays ``imu_g, imu_w``."""
     from occjax.calibrate.focal import _bucket, _pad  # frame-axis buckets: reuse compiled code
 
     rvecs, tvecs, mask = np.asarray(rvecs, np.float64), np.asarray(tvecs, np.float64), np.asarray(mask, bool)
@@ -100,7 +115,21 @@ def crlb(world, rvecs, tvecs, mask, focal_px, cx=0.0, cy=0.0, sigma_px=0.3, fit_
         jnp.asarray(world_p), jnp.asarray(poses)
     )
     free = jnp.array([1.0, 1.0, 1.0]) if fit_principal_point else jnp.array([1.0, 0.0, 0.0])
-    c = covariance(jnp.asarray(poses), theta, jnp.asarray(world_p), uv, jnp.asarray(sigma_p), jnp.asarray(mask_p), free)
+    if imu_w is None:
+        imu_w = np.full(F, 0.0 if imu_sigma_rad is None else 1.0 / float(imu_sigma_rad) ** 2)
+    if imu_g is None:
+        imu_g = np.asarray(_so3_exp(jnp.asarray(rvecs)))[:, :, 2] if F else np.zeros((0, 3))
+    c = covariance(
+        jnp.asarray(poses),
+        theta,
+        jnp.asarray(world_p),
+        uv,
+        jnp.asarray(sigma_p),
+        jnp.asarray(mask_p),
+        free,
+        g_imu=jnp.asarray(_pad(np.asarray(imu_g, np.float64), Fp, 0.0)),
+        w_imu=jnp.asarray(_pad(np.asarray(imu_w, np.float64), Fp, 0.0)),
+    )
     c = {k: (v[:F] if k in ("corr_f_depth", "depth", "sigma_depth") else v) for k, v in c.items()}
     cov = np.asarray(c["cov_theta"])
     sf = math.sqrt(cov[0, 0]) if cov[0, 0] > 0 and np.isfinite(cov[0, 0]) else math.inf
@@ -129,7 +158,8 @@ def advice(bound: CRLB, target_rel: float) -> str:
     span = float((dr.max() - dr.min()) / max(dr.mean(), 1e-9)) if dr.size else 0.0
     need = required_tilt_deg(target_rel, n_poses=max(bound.n_frames, 20))
     need_s = f"~{need:.0f} deg" if math.isfinite(need) else "more than 40 deg"
-    return (
+    few = f"only {bound.n_frames} pose(s) with >= 4 identified LEDs; " if bound.n_frames < 10 else ""
+    return few + (
         f"the capture set has rms tilt {tilt:.1f} deg from the LED-plane normal and depths spanning "
         f"{100 * span:.0f}% (|corr(f, depth)| up to {bound.max_abs_corr_f_depth:.3f}): f trades off "
         f"against distance. Capture >= {max(bound.n_frames, 20)} poses tilted in roll and pitch by up "
