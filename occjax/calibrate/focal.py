@@ -128,13 +128,25 @@ def imu_prior(imu_rp, imu_sigma_rad, F):
 
 
 def estimate_shared_focal(
-    pts, world, mask, *, cx, cy, imu_rp=None, imu_sigma=None, pixel_sigma=0.3, f_init=None, loss="huber"
+    pts,
+    world,
+    mask,
+    *,
+    cx,
+    cy,
+    imu_rp=None,
+    imu_sigma=None,
+    pixel_sigma=0.3,
+    f_init=None,
+    loss="huber",
+    max_rel_sigma=0.05,
 ):
     """One focal length for a recording's frames (used by ``occjax locate --shared-focal``).
 
     pts (F, N, 2) px, world (F, N, 3) m, mask (F, N); imu_rp (F, 2) rad, imu_sigma (F,) rad (inf =
-    no IMU row). Returns (focal_px, sigma_focal_px); reports rather than refuses a weak set (the
-    sigma says how weak); raises :class:`CalibrationError` if fewer than 2 frames see 4+ LEDs.
+    no IMU row). Returns (focal_px, sigma_focal_px). Raises :class:`CalibrationError` (with the
+    reason and what to capture) if fewer than 2 frames see 4+ LEDs or the CRLB of f exceeds
+    ``max_rel_sigma`` (a level camera at one height cannot tell f from its distance).
     """
     r = calibrate_focal(
         world,
@@ -145,7 +157,7 @@ def estimate_shared_focal(
         cy=cy,
         f_init=f_init,
         loss=loss,
-        check=False,
+        max_rel_sigma_f=max_rel_sigma,
         imu_rp=imu_rp,
         imu_sigma_rad=imu_sigma,
     )

@@ -27,6 +27,13 @@ def register(subparsers) -> None:
         default=0.0,
         help="relative 1-sigma of the LED frequency (clock tolerance), added to the row-time sigma",
     )
+    p.add_argument(
+        "--plan",
+        type=float,
+        default=None,
+        metavar="REL",
+        help="print a capture plan for a target sigma_f/f (e.g. 0.005) and exit",
+    )
     p.add_argument("--points", default=None, help="CSV frame,id,u_px,v_px[,sigma_px] instead of decoding (one REC)")
     p.add_argument("--fit-principal-point", action="store_true", help="also estimate cx, cy")
     p.add_argument("--device", default=None, help="device model for the initial focal length (database lookup)")
@@ -92,7 +99,39 @@ def run_row_time(args) -> int:
     return 0
 
 
+def run_plan(args) -> int:
+    from occjax.calibrate.identifiability import plan
+
+    p = plan(args.plan)
+    if args.json:
+        print(json.dumps(p))
+        return 0
+    print(
+        f"capture plan for sigma_f/f <= {100 * args.plan:.2g}% (LED grid 0.5 m pitch, 2-2.5 m away, 0.3 px "
+        "centres, f 650 px; expected CRLB over random poses):"
+    )
+    print("  LEDs  tilt(deg)  " + "  ".join(f"{n:>4d} poses" for n in sorted({r["n_poses"] for r in p["table"]})))
+    keys = sorted({(r["n_leds"], r["tilt_deg"]) for r in p["table"]})
+    for nl, t in keys:
+        cells = [r for r in p["table"] if r["n_leds"] == nl and r["tilt_deg"] == t]
+        cells.sort(key=lambda r: r["n_poses"])
+        print(f"  {nl:4d}  {t:9.0f}  " + "  ".join(f"{100 * r['rel_sigma_f']:9.3g}%" for r in cells))
+    rec = p["recommendation"]
+    print(
+        "recommendation: "
+        + (
+            f"{rec['n_poses']} poses tilted up to {rec['tilt_deg']:.0f} deg with {rec['n_leds']} "
+            f"LEDs in view (expected {100 * rec['rel_sigma_f']:.2g}%)"
+            if rec
+            else "none in the table"
+        )
+    )
+    return 0
+
+
 def run(args) -> int:
+    if args.plan is not None:
+        return run_plan(args)
     if args.row_time:
         return run_row_time(args)
     from occjax.calibrate.capture import build_arrays, detections_from_decode, poses_from_detections, read_points_csv
