@@ -100,11 +100,13 @@ def test_points_csv_path_and_refusal(calib_rec, tmp_path, capsys):
                 for k in np.nonzero(cs["mask"][f])[0]:
                     u, v = cs["uv"][f, k] + rng.normal(0, 0.3, 2)
                     w.writerow([f, ids[k], u, v, 0.3])
-        rc = main(["calibrate", str(calib_rec), "--points", str(p), "--no-segments", "--json", "--f-init", "600"])
+        init = ["--device", "LG Nexus 5"] if ok else ["--f-init", "600"]  # device database: f_init 695 px
+        rc = main(["calibrate", str(calib_rec), "--points", str(p), "--no-segments", "--json", *init])
         out = capsys.readouterr()
         if ok:
             d = json.loads(out.out)
             assert rc == 0 and abs(d["focal_px"] - F_TRUE) < 3 * d["sigma_focal_px"]
+            assert d["init_method"] == "given" and d["f_init"] == pytest.approx(2835.7 * 800 / 3264, abs=0.1)
         else:
             assert rc == 1 and "not determined" in out.err and "tilt" in out.err
 

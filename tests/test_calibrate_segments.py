@@ -48,3 +48,36 @@ def test_pool_segment_majority_vote_and_median():
     out = sorted(pool_segment(dets), key=lambda p: p["u"])
     assert [p["id"] for p in out] == [5, -1, 4]  # 4 wins 4:3 ; unknown stays unknown
     assert out[0]["n"] == 7 and abs(out[0]["u"] - 100) < 0.1
+
+
+def test_build_arrays_concatenates_recordings_with_different_maps(tmp_path):
+    from occjax.calibrate.capture import build_arrays, read_points_csv
+
+    a = dict(
+        points=[[(1, 10.0, 20.0, 0.1), (2, 30.0, 40.0, 0.2)]],
+        segments=[(0, 5)],
+        leds={1: [0, 0, 3], 2: [1, 0, 3]},
+        resolution=(800, 600),
+        name="A",
+        n_frames=5,
+    )
+    b = dict(
+        points=[[(7, 1.0, 2.0, 0.3)], [(7, 3.0, 4.0, 0.3), (9, 5.0, 6.0, 0.3)]],
+        segments=[(0, 3), (3, 6)],
+        leds={7: [2, 2, 3], 8: [3, 2, 3], 9: [4, 2, 3]},
+        resolution=(800, 600),
+        name="B",
+        n_frames=6,
+    )
+    arr = build_arrays([a, b])
+    assert arr.uv.shape == (3, 3, 2) and arr.mask.sum() == 5 and arr.n_frames_total == 11
+    assert arr.world[1, 0].tolist() == [2, 2, 3] and arr.world[0, 1].tolist() == [1, 0, 3]
+    assert [p["recording"] for p in arr.poses] == ["A", "B", "B"]
+    with pytest.raises(ValueError, match="different resolutions"):
+        build_arrays([a, dict(b, resolution=(640, 480))])
+    p = tmp_path / "pts.csv"
+    p.write_text("frame,id,u_px,v_px\n0,3,1.5,2.5\n2,4,3,4\n")
+    assert read_points_csv(p) == [[(3, 1.5, 2.5)], [], [(4, 3.0, 4.0)]]
+    p.write_text("frame,u_px\n0,1\n")
+    with pytest.raises(ValueError, match="pts.csv: expected a header"):
+        read_points_csv(p)
