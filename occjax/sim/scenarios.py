@@ -330,13 +330,13 @@ def distance_sweep() -> Scenario:
 def calibration() -> Scenario:
     return Scenario(
         "calibration",
-        "Paper camera under a 5x5 ceiling grid (0.6 m pitch, 9 OCC LEDs), static poses held 10 frames each, "
+        "Paper camera under a 5x5 ceiling grid (0.6 m pitch, 9 OCC LEDs), static poses held 30 frames (1.5 s, 2.5 packets) each, "
         "roll/pitch uniform in +-25 deg, yaw random, position within +-0.3 m (x, y), +-0.2 m (z).",
         _paper_camera(),
         SensorModel(),
         _grid_leds(5, 5, 0.6, CEILING_Z, 9),
-        lambda n, fps, rng: T.calibration(n, 10, (0.0, 0.0, HAND_Z), (0.3, 0.3, 0.2), 25 * DEG, rng),
-        default_frames=200,
+        lambda n, fps, rng: T.calibration(n, 30, (0.0, 0.0, HAND_Z), (0.3, 0.3, 0.2), 25 * DEG, rng),
+        default_frames=600,
     )
 
 
