@@ -50,8 +50,8 @@ class SolveConfig(NamedTuple):
     robust: str | None = None  # None | "huber" | "cauchy"
     robust_scale_px: float = 2.0
     max_steps: int = 100
-    rtol: float = 1e-10
-    atol: float = 1e-10
+    rtol: float = 1e-8
+    atol: float = 1e-8
 
     @property
     def n_params(self):
@@ -210,6 +210,7 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     R, C, f, cx, cy = _unpack(p, args, config)
     # Laplace covariance in p, then physical units
     J = jax.jacfwd(fn)(p, args)
+    r = fn(p, args)
     JTJ = J.T @ J
     dsc = jnp.sqrt(jnp.clip(jnp.diag(JTJ), 1e-300))
     Jn = JTJ / dsc[:, None] / dsc[None, :]
@@ -230,6 +231,11 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     rms = jnp.sqrt(jnp.sum(err**2) / jnp.maximum(n_valid, 1))
     n_obs = 2 * n_valid + 2 * (data.imu_w > 0) + (data.focal_prior[1] > 0)
     finite = jnp.all(jnp.isfinite(p)) & jnp.isfinite(rms)
+    # first-order optimality: cosine between the residual and every Jacobian column. Under vmap LM can
+    # keep rejecting steps at the optimum until max_steps; such a frame is converged all the same.
+    cosines = jnp.abs(J.T @ r) / (dsc * jnp.maximum(jnp.linalg.norm(r), 1e-300))
+    ok_lm = sol.result == optx.RESULTS.successful
+    converged = ok_lm | (jnp.max(cosines) < 1e-6) | (jnp.linalg.norm(r) < 1e-9)
     status = jnp.where(
         (n_valid < 3) | (n_obs < config.n_params),
         2,
@@ -237,7 +243,7 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
             ~finite,
             3,
             jnp.where(
-                sol.result != optx.RESULTS.successful,
+                ~converged,
                 1,
                 jnp.where(jnp.any(data.mask & (z <= 0)), 5, jnp.where(~(cond < MAX_COND), 4, 0)),
             ),

@@ -9,8 +9,27 @@ from occjax import camera as cam
 from occjax import trilateration as tr
 from occjax.paper_pipeline import paper_pipeline
 
-lin = jax.jit(tr.trilaterate_linear)
-ref = jax.jit(tr.trilaterate_refine)
+_lin = jax.jit(tr.trilaterate_linear)
+_ref = jax.jit(tr.trilaterate_refine)
+M_PAD = 8  # anchors padded to one shape per dimension (masked): few compilations
+
+
+def _padded(fn):
+    def call(L, r, m=None, w=None):
+        n = len(L)
+        m = np.ones(n, bool) if m is None else np.asarray(m, bool)
+        Lp = np.zeros((M_PAD, L.shape[1]))
+        Lp[:n] = L
+        rp, mp, wp = np.zeros(M_PAD), np.zeros(M_PAD, bool), np.ones(M_PAD)
+        rp[:n], mp[:n] = r, m
+        if w is not None:
+            wp[:n] = w
+        return fn(Lp, rp, mp, wp)
+
+    return call
+
+
+lin, ref = _padded(_lin), _padded(_ref)
 
 
 def anchors_ranges(seed, n, D, noise=0.0):
@@ -56,7 +75,7 @@ def test_mask_equals_dropping_anchors():
     m = np.array([1, 0, 1, 1, 0, 1], bool)
     Lg = L.copy()
     Lg[~m] = 1e6  # garbage in masked slots
-    a = ref(Lg, np.where(m, r, np.nan), m)
+    a = _ref(Lg, np.where(m, r, np.nan), m)
     b = ref(L[m], r[m])
     np.testing.assert_allclose(a.position, b.position, atol=1e-9)
 
