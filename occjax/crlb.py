@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax.camera import project, so3_exp
-from occjax.solve import FrameData, SolveConfig, residuals
+from occjax.solve import FrameData, SolveConfig, physical, residuals, setup
 
 
 def _data(position_m, rvec, focal_px, led_world, mask, cx, cy, pixel_sigma, imu_sigma, focal_prior_sigma, rp):
@@ -81,16 +81,10 @@ def fisher_information(
     )
     config = SolveConfig(estimate_focal=estimate_focal, estimate_pp=estimate_pp)
     f = jnp.asarray(focal_px, jnp.float64)
-    args = (data, R, f)
-    p = jnp.concatenate([jnp.zeros(3), jnp.asarray(position_m, jnp.float64), jnp.zeros(config.n_params - 6)])
+    args, p = setup(data, config, R, jnp.asarray(position_m, jnp.float64), f)
     J = jax.jacfwd(lambda q: residuals(q, args, config))(p)
-    scale = jnp.ones(config.n_params)
-    if estimate_focal:
-        scale = scale.at[6].set(f)
-    if estimate_pp:
-        k = 6 + int(estimate_focal)
-        scale = scale.at[k : k + 2].set(f)
-    Jp = J / scale[None, :]  # d r / d physical
+    G = jax.jacfwd(physical)(p, args, config)
+    Jp = jnp.linalg.solve(G.T, J.T).T  # d r / d physical
     return Jp.T @ Jp
 
 

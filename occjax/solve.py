@@ -39,6 +39,7 @@ STATUS = {
     5: "behind_camera",
 }
 MAX_COND = 1e14
+_SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "gn": optx.GaussNewton}
 DEFAULT_FOCAL_PX = 1000.0
 
 
@@ -52,6 +53,7 @@ class SolveConfig(NamedTuple):
     max_steps: int = 100
     rtol: float = 1e-8
     atol: float = 1e-8
+    method: str = "lm"  # optimistix "lm" (LevenbergMarquardt), "dogleg", "gn"; or "fast" (see marquardt)
 
     @property
     def n_params(self):
@@ -103,19 +105,51 @@ class FrameSolution(eqx.Module):
 
 
 def _unpack(p, args, config):
-    data, R0, f_ref = args
+    """Parameters -> (R_cw, C, f, cx, cy).
+
+    p = [delta (3), m (2), zeta, (psi), (pu, pv)]: the LED centroid P0 sits at camera-frame
+    t = Z (a, b, 1) with Z = Z_ref e^zeta, f = f_ref e^(psi + zeta) (f / Z carries psi, so the
+    near-degenerate f-depth direction is the straight line along zeta), a = m_x f_ref / f.
+    """
+    data, R0, f_ref, P0, Z_ref = args
     R = so3_exp(p[:3]) @ R0
-    C = p[3:6]
+    Z = Z_ref * jnp.exp(p[5])
     k = 6
     if config.estimate_focal:
-        f = f_ref * jnp.exp(p[k])
+        f = f_ref * jnp.exp(p[k] + p[5])
         k += 1
     else:
         f = data.focal_px
+    ab = p[3:5] * f_ref / f
+    t = Z * jnp.concatenate([ab, jnp.ones(1)])
+    C = P0 - R.T @ t
     cx, cy = data.cx, data.cy
     if config.estimate_pp:
         cx, cy = cx + f_ref * p[k], cy + f_ref * p[k + 1]
     return R, C, f, cx, cy
+
+
+def physical(p, args, config):
+    """[delta (3) rad, position (3) m, (focal px), (cx, cy px)] of parameters p (same length)."""
+    R, C, f, cx, cy = _unpack(p, args, config)
+    out = [p[:3], C]
+    if config.estimate_focal:
+        out.append(f[None])
+    if config.estimate_pp:
+        out.append(jnp.stack([cx, cy]))
+    return jnp.concatenate(out)
+
+
+def setup(data, config, R0, C0, f0):
+    """Solver args and the start p0 for an initial pose (R0 world->camera, C0 m, f0 px)."""
+    f_ref = f0 if config.estimate_focal else data.focal_px
+    w = data.mask.astype(jnp.float64)
+    P0 = jnp.sum(data.led_world * w[:, None], 0) / jnp.maximum(jnp.sum(w), 1.0)
+    t0 = R0 @ (P0 - C0)
+    Z_ref = jnp.where(t0[2] > 1e-6, t0[2], jnp.maximum(jnp.abs(t0[2]), 1e-3))
+    ab0 = t0[:2] / Z_ref
+    p0 = jnp.concatenate([jnp.zeros(3), ab0, jnp.zeros(config.n_params - 5)])
+    return (data, R0, f_ref, P0, Z_ref), p0
 
 
 def _project(R, C, f, cx, cy, led_world, mask):
@@ -197,34 +231,72 @@ def initial_guess(data, config):
 # ---------------------------------------------------------------- solve
 
 
+def marquardt(fn, p0, args, max_steps, rtol):
+    """Levenberg-Marquardt with Marquardt's diagonal scaling on the normal equations (k x k).
+
+    For throughput (``method="fast"``): GN-like steps once the damping has dropped, a while loop that
+    stops when the relative step is below ``rtol`` (under vmap: when every frame has). Forward-mode
+    differentiable only (use the optimistix methods for the implicit adjoint).
+    Returns (p, n_steps, converged).
+    """
+
+    def lin(p):
+        r = fn(p, args)
+        J = jax.jacfwd(fn)(p, args)
+        return r, J
+
+    r0, J0 = lin(p0)
+    state = (p0, r0, J0, jnp.sum(r0 * r0), jnp.asarray(1e-6), jnp.asarray(0), jnp.asarray(False))
+
+    def cond(s):
+        return (s[5] < max_steps) & ~s[6]
+
+    def body(s):
+        p, r, J, cost, lam, k, _ = s
+        H = J.T @ J
+        g = J.T @ r
+        D = jnp.diag(H) + 1e-12 * jnp.max(jnp.diag(H))
+        step = jnp.linalg.solve(H + lam * jnp.diag(D), -g)
+        p_new = p + step
+        r_new, J_new = lin(p_new)
+        c_new = jnp.sum(r_new * r_new)
+        acc = jnp.isfinite(c_new) & (c_new <= cost)
+        small = jnp.sqrt(jnp.sum(step**2)) <= rtol * (jnp.sqrt(jnp.sum(p**2)) + rtol)
+        gcos = jnp.max(jnp.abs(g) / jnp.sqrt(D * jnp.maximum(cost, 1e-300)))
+        done = (small | (acc & (cost - c_new <= 1e-14 * cost)) | (gcos < 1e-9)) & jnp.isfinite(cost)
+        sel = lambda a, b: jnp.where(acc, a, b)
+        lam = jnp.clip(jnp.where(acc, lam * 0.1, lam * 10.0), 1e-12, 1e9)
+        return (sel(p_new, p), sel(r_new, r), sel(J_new, J), sel(c_new, cost), lam, k + 1, done)
+
+    p, _, _, _, _, k, done = jax.lax.while_loop(cond, body, state)
+    return p, k, done
+
+
 def _solve_one(data, config, R0=None, C0=None, f0=None):
     if R0 is None:
         R0, C0, f0 = initial_guess(data, config)
-    f_ref = f0 if config.estimate_focal else data.focal_px
-    args = (data, R0, f_ref)
-    p0 = jnp.concatenate([jnp.zeros(3), C0, jnp.zeros(config.n_params - 6)])
+    args, p0 = setup(data, config, R0, C0, f0)
     fn = lambda p, a: residuals(p, a, config)
-    solver = optx.LevenbergMarquardt(rtol=config.rtol, atol=config.atol)
-    sol = optx.least_squares(fn, solver, p0, args=args, max_steps=config.max_steps, throw=False)
-    p = sol.value
+    if config.method == "fast":
+        p, n_steps, ok_lm = marquardt(fn, p0, args, config.max_steps, config.rtol)
+    else:
+        solver = _SOLVERS[config.method](rtol=config.rtol, atol=config.atol)
+        sol = optx.least_squares(fn, solver, p0, args=args, max_steps=config.max_steps, throw=False)
+        p, n_steps, ok_lm = sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
     R, C, f, cx, cy = _unpack(p, args, config)
-    # Laplace covariance in p, then physical units
+    # Laplace covariance: (J^T J)^-1 in p, mapped to physical parameters by G = d phys / d p
     J = jax.jacfwd(fn)(p, args)
     r = fn(p, args)
-    JTJ = J.T @ J
-    dsc = jnp.sqrt(jnp.clip(jnp.diag(JTJ), 1e-300))
-    Jn = JTJ / dsc[:, None] / dsc[None, :]
-    ev = jnp.linalg.eigvalsh(Jn)
+    G = jax.jacfwd(physical)(p, args, config)
+    Jphys = jnp.linalg.solve(G.T, J.T).T  # d r / d phys
+    dsc = jnp.sqrt(jnp.clip(jnp.sum(Jphys**2, 0), 1e-300))
+    Jn = Jphys / dsc
+    H = Jn.T @ Jn
+    ev = jnp.linalg.eigvalsh(H)
     cond = ev[-1] / jnp.maximum(ev[0], ev[-1] * 1e-300)
-    cov_p = jnp.linalg.pinv(Jn, hermitian=True, rtol=1e-15) / dsc[:, None] / dsc[None, :]
-    scale = jnp.ones(config.n_params)
-    if config.estimate_focal:
-        scale = scale.at[6].set(f)
-    if config.estimate_pp:
-        k = 6 + int(config.estimate_focal)
-        scale = scale.at[k : k + 2].set(f_ref)
-    cov = cov_p * scale[:, None] * scale[None, :]
+    cov = jnp.linalg.pinv(H, hermitian=True, rtol=1e-15) / dsc[:, None] / dsc[None, :]
     sig = jnp.sqrt(jnp.clip(jnp.diag(cov), 0.0))
+    dsc = jnp.sqrt(jnp.clip(jnp.sum(J**2, 0), 1e-300))
     uv, z = _project(R, C, f, cx, cy, data.led_world, data.mask)
     err = jnp.where(data.mask[:, None], uv - data.image_points, 0.0)
     n_valid = jnp.sum(data.mask)
@@ -234,7 +306,6 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     # first-order optimality: cosine between the residual and every Jacobian column. Under vmap LM can
     # keep rejecting steps at the optimum until max_steps; such a frame is converged all the same.
     cosines = jnp.abs(J.T @ r) / (dsc * jnp.maximum(jnp.linalg.norm(r), 1e-300))
-    ok_lm = sol.result == optx.RESULTS.successful
     converged = ok_lm | (jnp.max(cosines) < 1e-6) | (jnp.linalg.norm(r) < 1e-9)
     status = jnp.where(
         (n_valid < 3) | (n_obs < config.n_params),
@@ -261,7 +332,7 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
         sigma_position_m=sig[3:6],
         sigma_focal_px=sig[6] if config.estimate_focal else jnp.zeros(()),
         status=status,
-        n_iter=jnp.asarray(sol.stats["num_steps"], jnp.int32),
+        n_iter=jnp.asarray(n_steps, jnp.int32),
         rms_px=rms,
         cond=cond,
     )
@@ -348,6 +419,7 @@ def solve_frame(
     estimate_pp=False,
     focal_init_px=None,
     max_steps=100,
+    method="lm",
 ) -> FrameSolution:
     """Solve one frame. image_points (N, 2) px, led_world (N, 3) m, mask (N,) bool.
 
@@ -371,7 +443,7 @@ def solve_frame(
     )
     if data.image_points.ndim != 2:
         raise ValueError("solve_frame: image_points must be (N, 2); use solve_batch for (B, N, 2)")
-    config = SolveConfig(est, estimate_pp, robust, float(robust_scale_px), int(max_steps))
+    config = SolveConfig(est, estimate_pp, robust, float(robust_scale_px), int(max_steps), method=method)
     return _solve_frame_jit(data, config)
 
 
@@ -392,10 +464,17 @@ def solve_batch(
     estimate_pp=False,
     focal_init_px=None,
     max_steps=100,
+    method="lm",
+    first_pass_steps=None,
 ) -> FrameSolution:
     """``jit(vmap)`` of :func:`solve_frame` over frames: image_points (B, N, 2), led_world
     (B, N, 3) or (N, 3), mask (B, N); scalars or (B,) arrays for focal_px, cx, cy, pixel_sigma;
-    imu_rp (B, 2). Pad missing LEDs with mask False. Returns a FrameSolution with leading B."""
+    imu_rp (B, 2). Pad missing LEDs with mask False. Returns a FrameSolution with leading B.
+
+    method: "lm" (optimistix LevenbergMarquardt), "dogleg", "gn" or "fast" (:func:`marquardt`).
+    first_pass_steps: if set, solve all frames with this step cap first, then re-solve only the
+    frames that did not converge with ``max_steps`` (under vmap every frame pays for the slowest
+    one, so a short first pass raises throughput)."""
     data, est = make_frame_data(
         image_points,
         led_world,
@@ -411,11 +490,20 @@ def solve_batch(
     )
     if data.image_points.ndim != 3:
         raise ValueError(f"solve_batch: image_points must be (B, N, 2), got {data.image_points.shape}")
-    config = SolveConfig(est, estimate_pp, robust, float(robust_scale_px), int(max_steps))
-    return _solve_batch_jit(data, config)
+    config = SolveConfig(est, estimate_pp, robust, float(robust_scale_px), int(max_steps), method=method)
+    if first_pass_steps is None:
+        return _solve_batch_jit(data, config)
+    sol = _solve_batch_jit(data, config._replace(max_steps=int(first_pass_steps)))
+    idx = np.flatnonzero(np.asarray(sol.status) == 1)
+    if idx.size == 0:
+        return sol
+    n = 1 << int(np.ceil(np.log2(idx.size)))  # bucketed size: few recompilations
+    take = np.resize(idx, n)
+    sub = _solve_batch_jit(jax.tree_util.tree_map(lambda x: x[take], data), config)
+    return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b[: idx.size]), sol, sub)
 
 
-def solve_from(data: FrameData, config: SolveConfig, R0, C0, f0) -> FrameSolution:
+def solve_from(data: FrameData, config: SolveConfig, R0, C0, f0) -> FrameSolution:  # noqa: D401
     """Solve one frame from a given start (R0 world->camera, C0 m, f0 px); for basin studies."""
     return _solve_one(data, config, R0, C0, f0)
 
