@@ -9,37 +9,40 @@ correlation.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.camera import project, so3_exp
+from occjax.camera import R_wc_to_attitude, project, so3_exp
 from occjax.solve import FrameData, SolveConfig, physical, residuals, setup
 
 
-def _data(position_m, rvec, focal_px, led_world, mask, cx, cy, pixel_sigma, imu_sigma, focal_prior_sigma, rp):
-    led_world = jnp.asarray(led_world, jnp.float64)
-    n = led_world.shape[0]
-    mask = jnp.ones(n, bool) if mask is None else jnp.asarray(mask, bool)
-    R = so3_exp(jnp.asarray(rvec, jnp.float64))
-    tvec = -R @ jnp.asarray(position_m, jnp.float64)
-    uv = project(led_world, rvec, tvec, focal_px, cx=cx, cy=cy)
-    f = jnp.asarray(focal_px, jnp.float64)
-    prior = jnp.array([0.0, 0.0]) if focal_prior_sigma is None else jnp.stack([f, 1.0 / focal_prior_sigma])
-    imu_w = 0.0 if imu_sigma is None else 1.0 / imu_sigma
-    return FrameData(
+@functools.partial(jax.jit, static_argnames=("estimate_focal", "estimate_pp"))
+def _fim(position_m, rvec, focal_px, led_world, mask, cx, cy, pixel_sigma, imu_w, prior_w, estimate_focal, estimate_pp):
+    R = so3_exp(rvec)
+    roll, pitch, _ = R_wc_to_attitude(R.T)
+    uv = project(led_world, rvec, -R @ position_m, focal_px, cx=cx, cy=cy)
+    data = FrameData(
         jnp.where(mask[:, None], uv, 0.0),
         jnp.where(mask[:, None], led_world, 0.0),
         mask,
-        f,
-        prior,
-        jnp.asarray(rp, jnp.float64),
-        jnp.asarray(imu_w, jnp.float64),
-        jnp.asarray(pixel_sigma, jnp.float64),
-        jnp.asarray(cx, jnp.float64),
-        jnp.asarray(cy, jnp.float64),
+        focal_px,
+        jnp.stack([focal_px, prior_w]),
+        jnp.stack([roll, pitch]),
+        imu_w,
+        pixel_sigma,
+        cx,
+        cy,
         jnp.asarray(False),
-    ), R
+    )
+    config = SolveConfig(estimate_focal=estimate_focal, estimate_pp=estimate_pp)
+    args, p = setup(data, config, R, position_m, focal_px)
+    J = jax.jacfwd(lambda q: residuals(q, args, config))(p)
+    G = jax.jacfwd(physical)(p, args, config)
+    Jp = jnp.linalg.solve(G.T, J.T).T  # d r / d physical
+    return Jp.T @ Jp
 
 
 def fisher_information(
@@ -57,35 +60,30 @@ def fisher_information(
     estimate_focal=True,
     estimate_pp=False,
 ):
-    """Fisher information (k, k) at the true pose, physical parameters (see module doc).
+    """Fisher information (k, k) at the true pose, physical parameters (see module doc). Jitted.
 
     position_m (3,), rvec (3,) world->camera, focal_px (), led_world (N, 3), mask (N,).
     imu_sigma: gyroscope roll/pitch sigma (rad) or None; focal_prior_sigma (px) or None.
     """
-    from occjax.camera import R_wc_to_attitude
-
-    R = so3_exp(jnp.asarray(rvec, jnp.float64))
-    roll, pitch, _ = R_wc_to_attitude(R.T)
-    data, R = _data(
-        position_m,
-        rvec,
-        focal_px,
+    a = lambda x: jnp.asarray(x, jnp.float64)
+    led_world = a(led_world)
+    mask = jnp.ones(led_world.shape[0], bool) if mask is None else jnp.asarray(mask, bool)
+    imu_w = 0.0 if imu_sigma is None else 1.0 / imu_sigma
+    prior_w = 0.0 if focal_prior_sigma is None else 1.0 / focal_prior_sigma
+    return _fim(
+        a(position_m),
+        a(rvec),
+        a(focal_px),
         led_world,
         mask,
-        cx,
-        cy,
-        pixel_sigma,
-        imu_sigma,
-        focal_prior_sigma,
-        jnp.stack([roll, pitch]),
+        a(cx),
+        a(cy),
+        a(pixel_sigma),
+        a(imu_w),
+        a(prior_w),
+        bool(estimate_focal),
+        bool(estimate_pp),
     )
-    config = SolveConfig(estimate_focal=estimate_focal, estimate_pp=estimate_pp)
-    f = jnp.asarray(focal_px, jnp.float64)
-    args, p = setup(data, config, R, jnp.asarray(position_m, jnp.float64), f)
-    J = jax.jacfwd(lambda q: residuals(q, args, config))(p)
-    G = jax.jacfwd(physical)(p, args, config)
-    Jp = jnp.linalg.solve(G.T, J.T).T  # d r / d physical
-    return Jp.T @ Jp
 
 
 def crlb(fim):

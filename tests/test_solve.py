@@ -142,9 +142,10 @@ def test_gradient_through_solve_matches_finite_difference():
         np.testing.assert_allclose(np.einsum("knj,nj->k", J, d), fd, rtol=1e-4, atol=1e-4 * np.abs(fd).max())
 
 
-@pytest.mark.parametrize("focal_known", [True, False])
-def test_monte_carlo_covariance_matches_crlb(focal_known):
-    """Small MC (256 trials): sample covariance of the position vs the CRLB; Laplace cov vs CRLB."""
+def test_monte_carlo_covariance_matches_crlb():
+    """Small MC (256 trials, focal estimated, IMU priors): position MSE vs the CRLB trace; Laplace
+    covariance vs the CRLB (the >= 1000-trial study per scenario: scripts/geometry_efficiency.py)."""
+    focal_known = False
     s = scene(21, 6, 0.35, height=1.5)
     sigma, imu_sigma = 0.5, np.deg2rad(0.5)
     rng = np.random.default_rng(3)
