@@ -99,10 +99,10 @@ def main():
     kw = dict(cx=CX, cy=CY, pixel_sigma=SIGMA, imu_rp=rp, imu_sigma_rad=IMU_SIGMA)
 
     variants = {
-        "joint_fast": dict(method="fast", first_pass_steps=12),
-        "joint_optimistix_lm": dict(method="lm", first_pass_steps=20),
-        "joint_fast_focal_known": dict(method="fast", first_pass_steps=12, focal_px=F),
-        "joint_optimistix_lm_focal_known": dict(method="lm", first_pass_steps=20, focal_px=F),
+        "joint_fast": dict(method="fast", first_pass_steps=8),
+        "joint_optimistix_lm": dict(method="lm", first_pass_steps=12),
+        "joint_fast_focal_known": dict(method="fast", first_pass_steps=8, focal_px=F),
+        "joint_optimistix_lm_focal_known": dict(method="lm", first_pass_steps=12, focal_px=F),
     }
     joint_res = {}
     sols = {}
@@ -124,7 +124,9 @@ def main():
         )
         print(name, joint_res[name], flush=True)
     sol = sols["joint_fast"]
-    agree_lm = float(np.max(np.abs(np.asarray(sols["joint_optimistix_lm"].position_m) - np.asarray(sol.position_m))))
+    both = (np.asarray(sol.status) == 0) & (np.asarray(sols["joint_optimistix_lm"].status) == 0)
+    dpos = np.abs(np.asarray(sols["joint_optimistix_lm"].position_m) - np.asarray(sol.position_m))[both]
+    agree_lm = dict(max_m=float(np.max(dpos)), median_m=float(np.median(dpos)), frames=int(both.sum()))
 
     # scipy: same residuals and init
     S = min(a.scipy_frames, B)
@@ -159,7 +161,7 @@ def main():
         "leds": N,
         "pixel_sigma": SIGMA,
         "joint": joint_res,
-        "max_abs_diff_fast_vs_optimistix_m": agree_lm,
+        "abs_diff_fast_vs_optimistix_ok_frames": agree_lm,
         "scipy_least_squares_loop": dict(
             frames=S,
             seconds=t_scipy,

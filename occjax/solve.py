@@ -292,9 +292,10 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     dsc = jnp.sqrt(jnp.clip(jnp.sum(Jphys**2, 0), 1e-300))
     Jn = Jphys / dsc
     H = Jn.T @ Jn
-    ev = jnp.linalg.eigvalsh(H)
+    ev, V = jnp.linalg.eigh(H)
     cond = ev[-1] / jnp.maximum(ev[0], ev[-1] * 1e-300)
-    cov = jnp.linalg.pinv(H, hermitian=True, rtol=1e-15) / dsc[:, None] / dsc[None, :]
+    inv_ev = jnp.where(ev > ev[-1] * 1e-15, 1.0 / jnp.where(ev > 0, ev, 1.0), 0.0)  # pseudo-inverse
+    cov = (V * inv_ev) @ V.T / dsc[:, None] / dsc[None, :]
     sig = jnp.sqrt(jnp.clip(jnp.diag(cov), 0.0))
     dsc = jnp.sqrt(jnp.clip(jnp.sum(J**2, 0), 1e-300))
     uv, z = _project(R, C, f, cx, cy, data.led_world, data.mask)

@@ -64,7 +64,13 @@ def stats(rng, n=4, tilt=0.1, imu=None, fprior=None, frames=1, distance=2.0):
             )
             poses.append((C, rv))
         J = crlb.multi_frame_fim(np.stack(fims), 1) if frames > 1 else fims[0]
-        cov = np.linalg.pinv(J, hermitian=True, rcond=1e-15)
+        d = np.sqrt(np.diag(J))
+        if np.linalg.cond(J / d[:, None] / d[None, :]) > 1e14:  # f-depth direction unobservable
+            corr.append(1.0)
+            sf.append(np.inf)
+            sd.append(np.inf)
+            continue
+        cov = np.linalg.inv(J / d[:, None] / d[None, :]) / d[:, None] / d[None, :]
         idx = np.r_[0:6, cov.shape[0] - 1]
         sub = cov[np.ix_(idx, idx)]
         C, rv = poses[0]
