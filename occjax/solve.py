@@ -514,3 +514,24 @@ def paper_pipeline(image_points, led_world, mask, focal_px, roll, pitch, cx, cy,
     from occjax.paper_pipeline import paper_pipeline as _pp
 
     return _pp(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights=weights, **kw)
+
+
+def pad_frames(image_points_list, led_world_list, n_max=None):
+    """Stack frames with different LED counts into padded arrays for :func:`solve_batch`.
+
+    image_points_list: sequence of (N_i, 2) px; led_world_list: sequence of (N_i, 3) m.
+    Returns (image_points (B, n, 2), led_world (B, n, 3), mask (B, n)) with n = n_max or the largest
+    N_i rounded up to a multiple of 4 (fewer distinct shapes -> fewer compilations).
+    """
+    if len(image_points_list) != len(led_world_list):
+        raise ValueError("pad_frames: image_points_list and led_world_list differ in length")
+    counts = [len(p) for p in image_points_list]
+    n = n_max if n_max is not None else max(4, -(-max(counts, default=0) // 4) * 4)
+    if max(counts, default=0) > n:
+        raise ValueError(f"pad_frames: a frame has {max(counts)} LEDs > n_max = {n}")
+    B = len(counts)
+    uv, lw, m = np.zeros((B, n, 2)), np.zeros((B, n, 3)), np.zeros((B, n), bool)
+    for b, (p, w) in enumerate(zip(image_points_list, led_world_list, strict=True)):
+        k = len(p)
+        uv[b, :k], lw[b, :k], m[b, :k] = np.asarray(p, float).reshape(k, 2), np.asarray(w, float).reshape(k, 3), True
+    return uv, lw, m

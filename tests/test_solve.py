@@ -172,3 +172,13 @@ def test_monte_carlo_covariance_matches_crlb():
     assert 0.75 < mse / tr_bound < 1.3, (mse, tr_bound)
     lap = np.mean(np.asarray(bat.cov)[:, 3:6, 3:6], 0)
     np.testing.assert_allclose(np.trace(lap), tr_bound, rtol=0.1)
+
+
+def test_pad_frames_shapes_and_mask():
+    from occjax.solve import pad_frames
+
+    uv, L, m = pad_frames([np.zeros((3, 2)), np.ones((5, 2))], [np.zeros((3, 3)), np.ones((5, 3))])
+    assert uv.shape == (2, 8, 2) and L.shape == (2, 8, 3)
+    assert m.sum(1).tolist() == [3, 5]
+    with pytest.raises(ValueError):
+        pad_frames([np.zeros((9, 2))], [np.zeros((9, 3))], n_max=8)
