@@ -237,7 +237,7 @@ def marquardt(fn, p0, args, max_steps, rtol):
     For throughput (``method="fast"``): GN-like steps once the damping has dropped, a while loop that
     stops when the relative step is below ``rtol`` (under vmap: when every frame has). Forward-mode
     differentiable only (use the optimistix methods for the implicit adjoint).
-    Returns (p, n_steps, converged).
+    Returns (p, n_steps, converged, residual at p, Jacobian at p).
     """
 
     def lin(p):
@@ -268,8 +268,8 @@ def marquardt(fn, p0, args, max_steps, rtol):
         lam = jnp.clip(jnp.where(acc, lam * 0.1, lam * 10.0), 1e-12, 1e9)
         return (sel(p_new, p), sel(r_new, r), sel(J_new, J), sel(c_new, cost), lam, k + 1, done)
 
-    p, _, _, _, _, k, done = jax.lax.while_loop(cond, body, state)
-    return p, k, done
+    p, r, J, _, _, k, done = jax.lax.while_loop(cond, body, state)
+    return p, k, done, r, J
 
 
 def _solve_one(data, config, R0=None, C0=None, f0=None):
@@ -278,15 +278,15 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     args, p0 = setup(data, config, R0, C0, f0)
     fn = lambda p, a: residuals(p, a, config)
     if config.method == "fast":
-        p, n_steps, ok_lm = marquardt(fn, p0, args, config.max_steps, config.rtol)
+        p, n_steps, ok_lm, r, J = marquardt(fn, p0, args, config.max_steps, config.rtol)
     else:
         solver = _SOLVERS[config.method](rtol=config.rtol, atol=config.atol)
         sol = optx.least_squares(fn, solver, p0, args=args, max_steps=config.max_steps, throw=False)
         p, n_steps, ok_lm = sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
+        J = jax.jacfwd(fn)(p, args)
+        r = fn(p, args)
     R, C, f, cx, cy = _unpack(p, args, config)
     # Laplace covariance: (J^T J)^-1 in p, mapped to physical parameters by G = d phys / d p
-    J = jax.jacfwd(fn)(p, args)
-    r = fn(p, args)
     G = jax.jacfwd(physical)(p, args, config)
     Jphys = jnp.linalg.solve(G.T, J.T).T  # d r / d phys
     dsc = jnp.sqrt(jnp.clip(jnp.sum(Jphys**2, 0), 1e-300))

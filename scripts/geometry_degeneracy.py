@@ -115,26 +115,38 @@ def main():
     )
     (ROOT / "docs/results/geometry_degeneracy.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=1))
-    fig, axs = plt.subplots(1, 3, figsize=(11, 3.4))
-    t = [float(k) for k in out["vs_tilt"]]
-    axs[0].plot(t, [v["median_abs_corr_f_tz"] for v in out["vs_tilt"].values()], "o-")
-    axs[0].set_xlabel("max tilt (rad), 4 LEDs")
-    axs[0].set_ylabel("median |corr(f, t_z)|")
-    n = [int(k) for k in out["vs_leds"]]
-    axs[1].plot(n, [v["median_abs_corr_f_tz"] for v in out["vs_leds"].values()], "o-")
-    axs[1].set_xlabel("LEDs (tilt <= 0.1 rad)")
-    k = [int(x) for x in out["frames"]]
-    axs[2].plot(k, [v["median_abs_corr_f_tz"] for v in out["frames"].values()], "o-", label="no IMU")
-    axs[2].plot(
-        k, [v["median_abs_corr_f_tz"] for v in out["frames_with_imu_0.5deg"].values()], "s-", label="IMU 0.5 deg"
-    )
-    axs[2].set_xlabel("frames sharing f (4 LEDs, tilt <= 0.1)")
-    axs[2].legend()
-    for a in axs:
-        a.grid(alpha=0.3)
+    plot(out)
+
+
+def plot(out):
+    fig, axs = plt.subplots(2, 3, figsize=(11, 6), sharex="col")
+    groups = [
+        ("vs_tilt", "max tilt (rad), 4 LEDs", float, None),
+        ("vs_leds", "LEDs (tilt <= 0.1 rad)", int, None),
+        ("frames", "frames sharing f (4 LEDs, tilt <= 0.1)", int, "frames_with_imu_0.5deg"),
+    ]
+    for j, (key, label, conv, extra) in enumerate(groups):
+        for name, lab, mk in ((key, "no priors", "o-"), (extra, "IMU 0.5 deg", "s-")):
+            if name is None:
+                continue
+            x = [conv(k) for k in out[name]]
+            axs[0, j].plot(x, [v["median_abs_corr_f_tz"] for v in out[name].values()], mk, label=lab)
+            axs[1, j].semilogy(x, [v["median_sigma_f_px"] for v in out[name].values()], mk, label=lab)
+        axs[1, j].set_xlabel(label)
+        for i in (0, 1):
+            axs[i, j].grid(alpha=0.3)
+    for v in out["focal_prior"].values():
+        axs[1, 0].axhline(v["median_sigma_f_px"], color="gray", lw=0.6, ls=":")
+    axs[0, 0].set_ylabel("median |corr(f, t_z)|")
+    axs[1, 0].set_ylabel("median CRLB sigma_f (px)")
+    axs[0, 2].legend()
+    fig.suptitle("f-depth degeneracy, f = 600 px, 2 m, 0.5 px (dotted: focal priors 5/2/1 %)")
     fig.tight_layout()
     fig.savefig(ROOT / "docs/figures/geometry_degeneracy.png", dpi=120)
 
 
 if __name__ == "__main__":
-    main()
+    if "--plot-only" in sys.argv:
+        plot(json.loads((ROOT / "docs/results/geometry_degeneracy.json").read_text()))
+    else:
+        main()
