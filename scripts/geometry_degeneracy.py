@@ -81,6 +81,7 @@ def stats(rng, n=4, tilt=0.1, imu=None, fprior=None, frames=1, distance=2.0):
         median_abs_corr_f_tz=float(np.median(corr)),
         median_sigma_f_px=float(np.median(sf)),
         median_sigma_depth_m=float(np.median(sd)),
+        unobservable_fraction=float(np.mean(np.isinf(sf))),
     )
 
 
