@@ -217,7 +217,15 @@ def _pad(a, size):
 
 
 def solve_frames(
-    points, world, mask, intr: Intrinsics, imu_rp, imu_sigma, method="joint", pixel_sigma=DEFAULT_PIXEL_SIGMA
+    points,
+    world,
+    mask,
+    intr: Intrinsics,
+    imu_rp,
+    imu_sigma,
+    method="joint",
+    pixel_sigma=DEFAULT_PIXEL_SIGMA,
+    paper_variant="paper",
 ):
     """Solve F frames in fixed chunks. Returns dict of arrays: position (F,3), sigma (F,3), focal (F,),
     status (F,) str, rms_px (F,)."""
@@ -261,7 +269,16 @@ def solve_frames(
             if intr.focal_px is None:
                 raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
             res = paper_pipeline_batch(
-                P, W, M, intr.focal_px, RP[:, 0], RP[:, 1], intr.cx, intr.cy, pixel_sigma=pixel_sigma
+                P,
+                W,
+                M,
+                intr.focal_px,
+                RP[:, 0],
+                RP[:, 1],
+                intr.cx,
+                intr.cy,
+                pixel_sigma=pixel_sigma,
+                variant=paper_variant,
             )
             n = e - s
             out["position"][s:e] = np.asarray(res.position_m)[:n]
@@ -279,13 +296,15 @@ def locate_recording(
     estimate_focal: bool = False,
     shared_focal: bool = False,
     weights: str = "none",
+    paper_variant: str = "paper",
     pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
     max_frames: int | None = None,
     progress=None,
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
-    method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration).
+    method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration;
+    ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.ranging).
     Returns per-frame results in the JSON shape of ``occjax locate``.
     """
     from occjax.decode import decode_recording
@@ -309,7 +328,7 @@ def locate_recording(
     imu_rp, imu_sigma = _imu_for(rec, idx)
     if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
         intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)
-    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma)
+    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:

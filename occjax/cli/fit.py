@@ -13,6 +13,12 @@ def register(sub):
     p.add_argument("--executor", choices=("process", "dask"), default="process")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
     p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p.add_argument(
+        "--paper-variant",
+        choices=("paper", "derived", "rectified"),
+        default="paper",
+        help="paper method: eq. 6-15 as printed, with sign/foreshortening fixes, or tilt-rectified (docs/ranging-derivation.md)",
+    )
     p.add_argument("--focal-px", type=float, default=None, help="known focal length (px)")
     p.add_argument("--calibration", default=None, help="occjax-calibration/1 JSON file")
     p.add_argument("--shared-focal", action="store_true", help="one focal length per recording")
@@ -37,6 +43,7 @@ def run(args) -> int:
         calibration=args.calibration,
         shared_focal=args.shared_focal,
         weights=args.weights,
+        paper_variant=args.paper_variant,
     )
     if args.json:
         print(json.dumps(summary, indent=1))

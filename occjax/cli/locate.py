@@ -10,6 +10,12 @@ def register(sub):
     p.add_argument("recording")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p.add_argument(
+        "--paper-variant",
+        choices=("paper", "derived", "rectified"),
+        default="paper",
+        help="paper method: eq. 6-15 as printed, with sign/foreshortening fixes, or tilt-rectified (docs/ranging-derivation.md)",
+    )
     p.add_argument("--focal-px", type=float, default=None, help="known focal length in pixels")
     p.add_argument("--calibration", default=None, help="occjax-calibration/1 file (from occjax calibrate)")
     p.add_argument("--estimate-focal", action="store_true", help="estimate focal per frame even if camera.fx is known")
@@ -64,6 +70,7 @@ def run(args) -> int:
         calibration=args.calibration,
         estimate_focal=args.estimate_focal,
         shared_focal=args.shared_focal,
+        paper_variant=args.paper_variant,
         pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
         max_frames=args.max_frames,
     )

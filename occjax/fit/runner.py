@@ -42,6 +42,7 @@ class FitSettings:
     calibration: str | None = None  # path of an occjax-calibration/1 file
     shared_focal: bool = False  # one focal length per recording (joint over its frames)
     weights: str = "none"  # "none" | "emcee" (paper pipeline weights, eq. 19)
+    paper_variant: str = "paper"  # "paper" | "derived" | "rectified"
     calibration_sha1: str | None = field(default=None, compare=False)
 
     def key(self) -> str:
@@ -127,6 +128,7 @@ def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None) ->
             calibration=st.calibration,
             shared_focal=st.shared_focal,
             weights=st.weights,
+            paper_variant=st.paper_variant,
             progress=progress,
         )
         rows = result.table_rows()
