@@ -226,6 +226,7 @@ def solve_frames(
     method="joint",
     pixel_sigma=DEFAULT_PIXEL_SIGMA,
     paper_variant="paper",
+    weights="none",
 ):
     """Solve F frames in fixed chunks. Returns dict of arrays: position (F,3), sigma (F,3), focal (F,),
     status (F,) str, rms_px (F,)."""
@@ -268,23 +269,83 @@ def solve_frames(
 
             if intr.focal_px is None:
                 raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
-            res = paper_pipeline_batch(
-                P,
-                W,
-                M,
-                intr.focal_px,
-                RP[:, 0],
-                RP[:, 1],
-                intr.cx,
-                intr.cy,
-                pixel_sigma=pixel_sigma,
-                variant=paper_variant,
-            )
             n = e - s
+            if weights == "emcee":
+                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], pixel_sigma, paper_variant)
+                out["sigma"][s:e] = res.sigma_position_m
+            else:
+                res = paper_pipeline_batch(
+                    P,
+                    W,
+                    M,
+                    intr.focal_px,
+                    RP[:, 0],
+                    RP[:, 1],
+                    intr.cx,
+                    intr.cy,
+                    pixel_sigma=pixel_sigma,
+                    variant=paper_variant,
+                )
             out["position"][s:e] = np.asarray(res.position_m)[:n]
             out["focal"][s:e] = intr.focal_px
             out["status"][s:e] = [TSTATUS.get(int(c), f"unknown_{int(c)}") for c in np.asarray(res.status)[:n]]
     return out
+
+
+class _Weighted:
+    def __init__(self, pos, status, sigma):
+        self.position_m, self.status, self.sigma_position_m = pos, status, sigma
+
+
+def _paper_emcee_weighted(P, W, M, intr, RP, SG, pixel_sigma, variant):
+    """Paper pipeline with eq. (19) weights from each frame's emcee posterior (one chain per frame).
+
+    The posterior is over (C, R, f) with the known focal as a tight prior; its per-pair spreads of
+    the anchor E and range EF give w_i (occjax.uncertainty.anchors); sigma is the posterior spread
+    of the camera centre."""
+    from occjax.paper_pipeline import paper_pipeline
+    from occjax.uncertainty import all_pairs, make_frame, sample_posterior
+
+    F, N = M.shape
+    pairs = all_pairs(N).tolist()
+    pos = np.full((F, 3), np.nan)
+    status = np.full(F, 1, dtype=int)  # trilateration's "too_few_anchors" unless solved below
+    sigma = np.full((F, 3), np.nan)
+    for k in range(F):
+        n = int(M[k].sum())  # frames_to_arrays puts the valid LEDs first
+        if n < 3:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a short chain still gives usable weights
+            data = make_frame(
+                P[k, :n],
+                W[k, :n],
+                sigma_px=pixel_sigma,
+                principal_px=(intr.cx, intr.cy),
+                gyro_rad=RP[k],
+                sigma_gyro_rad=float(SG[k]),
+                f_prior_px=intr.focal_px,
+                sigma_f_px=1e-3 * intr.focal_px,
+            )
+            post = sample_posterior(data, n_walkers=32, max_steps=4000, seed=k)
+        sub = {tuple(p): i for i, p in enumerate(all_pairs(n).tolist())}
+        w = np.array([float(post.weights[sub[tuple(p)]]) if tuple(p) in sub else 0.0 for p in pairs])
+        r = paper_pipeline(
+            P[k],
+            W[k],
+            M[k],
+            intr.focal_px,
+            RP[k, 0],
+            RP[k, 1],
+            intr.cx,
+            intr.cy,
+            weights=w,
+            pixel_sigma=pixel_sigma,
+            variant=variant,
+        )
+        pos[k], status[k] = np.asarray(r.position_m), int(r.status)
+        sigma[k] = np.sqrt(np.clip(np.diag(np.asarray(post.position_cov)), 0, None))
+    return _Weighted(pos, status, sigma)
 
 
 def locate_recording(
@@ -328,7 +389,11 @@ def locate_recording(
     imu_rp, imu_sigma = _imu_for(rec, idx)
     if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
         intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)
-    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant)
+    if weights not in ("none", "emcee"):
+        raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
+    if weights == "emcee" and method != "paper":
+        raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
+    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:

@@ -77,3 +77,17 @@ def test_locate_cli_json(default_rec, tmp_path):
     f0 = doc["frames"][0]
     assert set(f0) >= {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m"}
     assert set(doc["summary"]["error_m"]) >= {"median", "mean", "p95"}
+
+
+def test_paper_method_with_emcee_weights(default_rec, tmp_path):
+    from conftest import make_variant
+
+    rec = read_recording(make_variant(default_rec, tmp_path / "w", 14))
+    res = locate_recording(rec, method="paper", weights="emcee")
+    s = res.summary()
+    assert s["n_ok"] == 14 and s["error_m"]["median"] < 0.05
+    # the posterior spread of the camera centre is reported and of the size of the errors
+    ratio = np.median([f["error_m"] / np.linalg.norm(f["sigma_m"]) for f in res.frames])
+    assert 0.1 < ratio < 5.0
+    with pytest.raises(ValueError, match="method='paper'"):
+        locate_recording(rec, weights="emcee")

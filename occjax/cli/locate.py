@@ -16,6 +16,12 @@ def register(sub):
         default="paper",
         help="paper method: eq. 6-15 as printed, with sign/foreshortening fixes, or tilt-rectified (docs/ranging-derivation.md)",
     )
+    p.add_argument(
+        "--weights",
+        choices=("none", "emcee"),
+        default="none",
+        help="paper method: eq. 19 weights from an emcee posterior per frame",
+    )
     p.add_argument("--focal-px", type=float, default=None, help="known focal length in pixels")
     p.add_argument("--calibration", default=None, help="occjax-calibration/1 file (from occjax calibrate)")
     p.add_argument("--estimate-focal", action="store_true", help="estimate focal per frame even if camera.fx is known")
@@ -71,6 +77,7 @@ def run(args) -> int:
         estimate_focal=args.estimate_focal,
         shared_focal=args.shared_focal,
         paper_variant=args.paper_variant,
+        weights=args.weights,
         pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
         max_frames=args.max_frames,
     )
