@@ -284,7 +284,7 @@ def _estimate_row_time(rec, frames_iter, freqs, min_led_px, msgs):
     """Row time from the bands of the first frames when the recording does not give it."""
     from .frame import measure_regions
     from .frequency import frequency_grid, pad_batch, peak_frequency
-    from .regions import orient, to_gray_float
+    from .regions import prepare
 
     buffered, nus = [], []
     t_min, t_max = 2e-6, 2e-4
@@ -292,8 +292,8 @@ def _estimate_row_time(rec, frames_iter, freqs, min_led_px, msgs):
         buffered.append((i, img))
         if isinstance(img, Exception):
             continue
-        gray = orient(to_gray_float(img), rec.readout_axis)
-        items, _, _ = measure_regions(gray, min(1 / (2 * min(freqs) * t_min), gray.shape[0] / 8), min_led_px)
+        gray, scale = prepare(img, rec.readout_axis)
+        items, _, _ = measure_regions(gray, min(1 / (2 * min(freqs) * t_min), gray.shape[0] / 8), min_led_px, scale)
         if items:
             T, Y, W = pad_batch(items)
             nu, rss, rss0, amp, _ = peak_frequency(T, Y, W, frequency_grid(min(freqs) * t_min, 0.5, T.shape[1], 2.0))

@@ -72,22 +72,19 @@ def row_edges(v: np.ndarray, bg: float, lit_fraction: float = 0.35):
 
 
 def _circle_lsq(x, y, w):
-    """Weighted algebraic (Kasa) circle then 3 Gauss-Newton steps on geometric distance."""
-    A = np.stack([x, y, np.ones_like(x)], axis=1) * w[:, None]
-    b = (x * x + y * y) * w
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    """Weighted algebraic (Kasa) circle then 2 Gauss-Newton steps on geometric distance."""
+    A = np.stack([x, y, np.ones_like(x)], axis=1)
+    Aw = A * w[:, None]
+    sol = np.linalg.solve(Aw.T @ A + 1e-12 * np.eye(3), Aw.T @ (x * x + y * y))
     cx, cy = sol[0] / 2, sol[1] / 2
     r = math.sqrt(max(sol[2] + cx * cx + cy * cy, 1e-12))
     p = np.array([cx, cy, r])
-    for _ in range(3):
+    for _ in range(2):
         dx, dy = x - p[0], y - p[1]
         d = np.maximum(np.hypot(dx, dy), 1e-9)
-        res = d - p[2]
         J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], axis=1)
-        step, *_ = np.linalg.lstsq(J * w[:, None], -res * w, rcond=None)
-        p = p + step
-        if np.abs(step).max() < 1e-4:
-            break
+        Jw = J * w[:, None]
+        p = p - np.linalg.solve(Jw.T @ J + 1e-12 * np.eye(3), Jw.T @ (d - p[2]))
     return p
 
 
@@ -115,14 +112,20 @@ def _lmeds_inliers(x, y, r_max: float, n_samples: int = 96):
     return res[b] < 3.0 * scale
 
 
-def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | None:
+def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | None:
     """Robust circle (or ellipse) through edge points (crop px). None if too few points."""
     if x.size < min_points:
         return None
-    r_max = 0.75 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
-    keep = _lmeds_inliers(x, y, r_max) if x.size >= 12 else np.ones(x.size, bool)
-    if keep.sum() < min_points:
-        keep = np.ones(x.size, bool)
+    keep = np.ones(x.size, bool)
+    if x.size >= 12:
+        # a plain fit that explains (almost) every point needs no robust start; else (occluder) LMedS
+        p0 = _circle_lsq(x, y, w)
+        res0 = np.abs(np.hypot(x - p0[0], y - p0[1]) - p0[2])
+        if np.mean(res0 < 0.75) < 0.9:
+            r_max = 0.75 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
+            keep = _lmeds_inliers(x, y, r_max)
+            if keep.sum() < min_points:
+                keep = np.ones(x.size, bool)
     p = None
     for _ in range(n_trim + 1):
         if keep.sum() < min_points:

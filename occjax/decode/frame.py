@@ -14,7 +14,7 @@ import numpy as np
 
 from . import frequency, symbols
 from .centre import fit_outline, row_edges
-from .regions import detect_regions, orient, region_mask, to_gray_float
+from .regions import detect_regions, prepare, region_mask
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,13 +59,13 @@ def _nu_range(p: FrameParams):
     return 0.3 * nus.min(), 0.5
 
 
-def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float):
-    """Detection + outline + band profile of every candidate (oriented float frame).
+def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
+    """Detection + outline + band profile of every candidate (oriented frame, ``gray * scale`` in [0, 1]).
 
     Returns items [(rows, profile, weight)], records [dict] (same order), rejected [dict].
     """
     h, w = gray.shape
-    regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px)
+    regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px, scale=scale)
     kh = int(math.ceil(dark_band_rows)) + 2
     items, recs, rejected = [], [], []
     for k in range(len(regs.boxes)):
@@ -74,7 +74,7 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float):
         if regs.cut[k]:
             rejected.append({**rec, "reason": "cut by the image border"})
             continue
-        crop = gray[y0:y1, x0:x1]
+        crop = gray[y0:y1, x0:x1].astype(np.float32) * np.float32(scale)
         mask = region_mask(regs, k, gray.shape)
         bg = regs.background
         v = np.where(mask, crop, np.float32(bg))
@@ -102,16 +102,18 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float):
     return items, recs, rejected
 
 
-def analyse(gray: np.ndarray, p: FrameParams):
-    """Oriented float frame -> (accepted region records, rejected region records). Internal units:
+def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
+    """Oriented frame -> (accepted region records, rejected region records). Internal units:
     oriented pixels (readout along rows)."""
-    items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px)
+    items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px, scale)
     if not items:
         return [], rejected
     T, Y, W = frequency.pad_batch(items)
     lo, hi = _nu_range(p)
     grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=2.0)
-    nu_pk, rss_pk, rss0, amp_pk, n_rows = frequency.peak_frequency(T, Y, W, grid)
+    extra = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz]) if p.scheme == "2fsook" else None
+    res = frequency.peak_frequency(T, Y, W, grid, extra=extra, refine_passes=1 if p.scheme == "2fsook" else 2)
+    nu_pk, rss_pk, rss0, amp_pk, n_rows = res[:5]
     dof = np.maximum(n_rows - 4, 1)
     fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
     modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
@@ -128,6 +130,7 @@ def analyse(gray: np.ndarray, p: FrameParams):
             tolerance=p.tolerance,
             min_confidence=p.min_confidence,
             detect_boundaries=p.detect_boundaries,
+            rss_grid=res[5],
         )
         modulated |= dec.boundary  # two subcarriers in one region: no single sinusoid fits, the split model does
     accepted = []
@@ -225,8 +228,8 @@ def decode_frame(
 
 
 def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = False):
-    gray = orient(to_gray_float(image), p.readout_axis)
-    acc, rej = analyse(gray, p)
+    gray, scale = prepare(image, p.readout_axis)
+    acc, rej = analyse(gray, p, scale)
     leds = [_public(r, p.readout_axis) for r in acc]
     if not return_rejected:
         return leds

@@ -107,35 +107,43 @@ def frequency_grid(nu_lo: float, nu_hi: float, n_rows_max: int, oversample: floa
     return np.linspace(nu_lo, nu_hi, n)
 
 
-def peak_frequency(T, Y, W, nu_grid):
-    """Band-power peak per region, refined by a parabola through the three grid points around it.
+def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
+    """Band-power peak per region: grid maximum, parabola through its neighbours, then
+    ``refine_passes`` local passes (5 points spanning +-half the previous step, parabola again).
 
-    Returns nu_peak (K,), rss_peak (K,), rss0 (K,), amp_peak (K,), n_rows (K,).
+    extra: (E,) more frequencies evaluated in the same batched call (e.g. the symbol hypotheses).
+    Returns nu_peak (K,), rss_peak (K,), rss0 (K,), amp_peak (K,), n_rows (K,) [, rss_extra (K, E)].
     """
-    rss, rss0, amp, n_rows = ls_spectrum(T, Y, W, nu_grid)
+    G = len(nu_grid)
+    allnu = nu_grid if extra is None else np.concatenate([nu_grid, np.asarray(extra, np.float64)])
+    rss_all, rss0, amp_all, n_rows = ls_spectrum(T, Y, W, allnu)
+    rss, amp = rss_all[:, :G], amp_all[:, :G]
     power = rss0[:, None] - rss
     k = np.arange(rss.shape[0])
-    i = np.clip(np.argmax(power, axis=1), 1, len(nu_grid) - 2)
+    i = np.clip(np.argmax(power, axis=1), 1, G - 2)
     p0, p1, p2 = power[k, i - 1], power[k, i], power[k, i + 1]
     den = p0 - 2 * p1 + p2
     off = np.where(den < 0, 0.5 * (p0 - p2) / np.where(den < 0, den, -1.0), 0.0)
     off = np.clip(off, -0.5, 0.5)
     step = nu_grid[1] - nu_grid[0]
     nu_peak = nu_grid[i] + off * step
-    # local passes: 5 points around the estimate, parabola again, with the span shrinking 4x each time
+    rss_p, amp_p = rss[k, i], amp[k, i]
     span = 0.5 * step
-    for _ in range(2):
+    for _ in range(refine_passes):
         fine = nu_peak[:, None] + np.linspace(-1.0, 1.0, 5)[None, :] * span
-        rss_f, _, _, _ = ls_spectrum(T, Y, W, fine)
+        rss_f, _, amp_f, _ = ls_spectrum(T, Y, W, fine)
         pf = rss0[:, None] - rss_f
-        j = np.clip(np.argmax(pf, axis=1), 1, 3)
+        jb = np.argmax(pf, axis=1)
+        rss_p, amp_p = rss_f[k, jb], amp_f[k, jb]
+        j = np.clip(jb, 1, 3)
         q0, q1, q2 = pf[k, j - 1], pf[k, j], pf[k, j + 1]
         den = q0 - 2 * q1 + q2
         off = np.where(den < 0, 0.5 * (q0 - q2) / np.where(den < 0, den, -1.0), 0.0)
         nu_peak = fine[k, j] + np.clip(off, -1, 1) * (0.5 * span)
         span *= 0.25
-    rss_p, _, amp_p, _ = ls_spectrum(T, Y, W, nu_peak[:, None])
-    return nu_peak, rss_p[:, 0], rss0, amp_p[:, 0], n_rows
+    if extra is None:
+        return nu_peak, rss_p, rss0, amp_p, n_rows
+    return nu_peak, rss_p, rss0, amp_p, n_rows, rss_all[:, G:]
 
 
 def stripe_count_frequency(y_profile: np.ndarray) -> float:

@@ -37,6 +37,31 @@ def to_gray_float(image: np.ndarray) -> np.ndarray:
     return img.astype(np.float32)
 
 
+def prepare(image: np.ndarray, readout_axis: str = "rows"):
+    """Native-depth gray view with the readout axis along rows, and the factor to [0, 1].
+
+    (H, W) or (H, W, 3|4) uint8/uint16/float -> ((H', W') array, scale). Colour is converted to
+    luminance by OpenCV; nothing is converted to float here (crops are, later), which keeps the
+    per-frame cost low.
+    """
+    img = np.asarray(image)
+    if img.ndim == 3:
+        if img.shape[2] == 4:
+            img = img[..., :3]
+        if img.shape[2] != 3:
+            raise ValueError(f"image must be gray or 3-channel colour, got shape {img.shape}")
+        if img.dtype not in (np.uint8, np.uint16, np.float32):
+            img = img.astype(np.float32)
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY)
+    elif img.ndim != 2:
+        raise ValueError(f"image must be 2-D (gray) or 3-D (colour), got shape {img.shape}")
+    if img.dtype not in (np.uint8, np.uint16, np.float32):
+        img = img.astype(np.float32)
+    scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
+    img = orient(img, readout_axis)
+    return np.ascontiguousarray(img), scale
+
+
 def orient(gray: np.ndarray, readout_axis: str) -> np.ndarray:
     """View with the readout axis along rows."""
     if readout_axis == "rows":
@@ -77,11 +102,12 @@ def detect_regions(
     gray: np.ndarray,
     dark_band_rows: float,
     *,
+    scale: float = 1.0,
     min_led_px: float = 20.0,
     rel_threshold: float = 0.04,
     abs_threshold: float = 0.02,
 ) -> Regions:
-    """Find bright band-stacks in an oriented float frame (readout along rows).
+    """Find bright band-stacks in an oriented frame (readout along rows); ``gray * scale`` in [0, 1].
 
     dark_band_rows: widest expected dark band in full-res rows (``1 / (2 f_min row_time_s)``).
     A pixel is "bright" above ``background + max(8 noise, abs_threshold, rel_threshold (peak - background))``.
@@ -89,6 +115,7 @@ def detect_regions(
     h, w = gray.shape
     s = detection_scale(gray.shape, min_led_px)
     small = gray if s == 1 else cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
+    small = small.astype(np.float32) * np.float32(scale)
     sh, sw = small.shape
     sub = small[:: max(1, sh // 64), :: max(1, sw // 64)].ravel()
     bg = float(np.median(sub))

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import frequency
 from .frame import measure_regions
-from .regions import orient, to_gray_float
+from .regions import prepare
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,14 +33,14 @@ class RowTimeEstimate:
     per_region: list  # [{frame, nu, sigma_nu, row_time_s, depth}]
 
 
-def _regions_nu(gray, freq_hz, t_min, t_max, min_led_px):
+def _regions_nu(gray, scale, freq_hz, t_min, t_max, min_led_px):
     dark = min(1.0 / (2 * freq_hz * t_min), gray.shape[0] / 8)
-    items, recs, _ = measure_regions(gray, dark, min_led_px)
+    items, recs, _ = measure_regions(gray, dark, min_led_px, scale)
     if not items:
         return []
     T, Y, W = frequency.pad_batch(items)
     grid = frequency.frequency_grid(freq_hz * t_min, min(0.5, freq_hz * t_max), T.shape[1], oversample=2.0)
-    nu, rss, rss0, amp, n = frequency.peak_frequency(T, Y, W, grid)
+    nu, rss, rss0, amp, n = frequency.peak_frequency(T, Y, W, grid, refine_passes=2)
     out = []
     for k in range(len(recs)):
         N = float(n[k])
@@ -68,8 +68,8 @@ def estimate_row_time(
     t_min, t_max = row_time_range_s
     per = []
     for i, img in enumerate(images):
-        gray = orient(to_gray_float(img), readout_axis)
-        for r in _regions_nu(gray, freq_hz, t_min, t_max, min_led_px):
+        gray, scale = prepare(img, readout_axis)
+        for r in _regions_nu(gray, scale, freq_hz, t_min, t_max, min_led_px):
             per.append({"frame": i, **r, "row_time_s": r["nu"] / freq_hz})
     if not per:
         raise ValueError(

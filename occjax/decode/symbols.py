@@ -45,12 +45,18 @@ def _sigmoid(x):
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
-def hypothesis_rss(T, Y, W, nus):
-    """Min RSS over the detuned grid around each hypothesis: (K, H)."""
+def hypothesis_grid(nus) -> np.ndarray:
+    """The detuned frequencies evaluated for each hypothesis, flattened: (H * len(DETUNE),)."""
     nus = np.asarray(nus, np.float64)
-    grid = (nus[:, None] * (1 + DETUNE)[None, :]).ravel()
-    rss, _, _, _ = ls_spectrum(T, Y, W, grid)
-    return rss.reshape(rss.shape[0], len(nus), len(DETUNE)).min(axis=2)
+    return (nus[:, None] * (1 + DETUNE)[None, :]).ravel()
+
+
+def hypothesis_rss(T, Y, W, nus, rss_grid=None):
+    """Min RSS over the detuned grid around each hypothesis: (K, H). ``rss_grid``: the RSS at
+    :func:`hypothesis_grid` already computed (K, H * len(DETUNE))."""
+    if rss_grid is None:
+        rss_grid, _, _, _ = ls_spectrum(T, Y, W, hypothesis_grid(nus))
+    return rss_grid.reshape(rss_grid.shape[0], len(nus), len(DETUNE)).min(axis=2)
 
 
 def _segment_rss(T, Y, W, nu):
@@ -104,11 +110,12 @@ def decide(
     min_confidence: float = 0.9,
     detect_boundaries: bool = True,
     min_part_f: float = 10.0,
+    rss_grid=None,
 ) -> SymbolDecisions:
     """Batched decisions for K regions (see module docstring). nu0/nu1: subcarriers in cycles/row."""
     K, L = T.shape
     n = (W > 0).sum(axis=1).astype(np.float64)
-    rss_h = hypothesis_rss(T, Y, W, [nu0, nu1])
+    rss_h = hypothesis_rss(T, Y, W, [nu0, nu1], rss_grid)
     sigma2 = np.maximum(np.minimum(rss_peak, rss_h.min(axis=1)) / np.maximum(n - 4, 1), 1e-12)
     best = np.argmin(rss_h, axis=1)
     kk = np.arange(K)
