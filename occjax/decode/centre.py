@@ -72,14 +72,14 @@ def row_edges(v: np.ndarray, bg: float, lit_fraction: float = 0.35):
 
 
 def _circle_lsq(x, y, w):
-    """Weighted algebraic (Kasa) circle then 2 Gauss-Newton steps on geometric distance."""
+    """Weighted algebraic (Kasa) circle then one Gauss-Newton step on geometric distance."""
     A = np.stack([x, y, np.ones_like(x)], axis=1)
     Aw = A * w[:, None]
     sol = np.linalg.solve(Aw.T @ A + 1e-12 * np.eye(3), Aw.T @ (x * x + y * y))
     cx, cy = sol[0] / 2, sol[1] / 2
     r = math.sqrt(max(sol[2] + cx * cx + cy * cy, 1e-12))
     p = np.array([cx, cy, r])
-    for _ in range(2):
+    for _ in range(1):
         dx, dy = x - p[0], y - p[1]
         d = np.maximum(np.hypot(dx, dy), 1e-9)
         J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], axis=1)

@@ -1,0 +1,195 @@
+"""Decoder speed (one core) and the band-frequency estimator choice.
+
+1. Median time of ``decode_frame`` on a 600x800 paper-table3 frame (simulator: 4 OCC + 2
+   illumination LEDs) against the paper's real-time budget of 50 ms per frame (20 fps) and our
+   2 ms target. Wall-clock and thread-CPU time are both reported (this machine is shared: the
+   CPU time is the one-core cost, the wall time includes waiting for the core).
+2. A 7712x4352 JPEG frame: JPEG decoding (cv2.imdecode) and decoding proper, separately.
+3. Time versus resolution (the paper's Fig. 23): the same scene scaled from 480x640 to 4352x7712,
+   LED size and line count scaled with it (read-out time of the frame fixed at 25 ms).
+4. Estimator: least-squares band spectrum (ours) vs stripe-width counting (the paper's idea:
+   mean spacing of mid-level crossings) on the same band profiles, over LED sizes and JPEG:
+   relative frequency error and symbol decision errors.
+
+Run single-threaded: ``python benchmarks/bench_decode.py`` (sets the thread env vars itself).
+Writes benchmarks/results/bench_decode.json.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+cv2.setNumThreads(1)
+
+from _stripes import Led, render  # noqa: E402
+
+from occjax.decode.frame import FrameParams, decode_frame_p, measure_regions  # noqa: E402
+from occjax.decode.frequency import frequency_grid, pad_batch, peak_frequency, stripe_count_frequency  # noqa: E402
+from occjax.decode.regions import prepare  # noqa: E402
+
+
+def timeit(fn, n):
+    wall, cpu = [], []
+    fn()
+    for _ in range(n):
+        t0, c0 = time.perf_counter(), time.thread_time()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    return {"wall_median_ms": 1e3 * float(np.median(wall)), "wall_min_ms": 1e3 * float(np.min(wall)), "cpu_median_ms": 1e3 * float(np.median(cpu)), "n": n}
+
+
+def paper_frame():
+    from occjax.sim import Simulation
+
+    sim = Simulation("paper-table3", n_frames=1, seed=0)
+    img, _ = sim.frame(0)
+    return img, sim.camera.row_time_s
+
+
+def scaled_scene(h, w, seed=0):
+    """The paper-like scene scaled to (h, w): 4 OCC LEDs ~ h/11 px across, 2 steady; 25 ms read-out."""
+    s = h / 600.0
+    tr = 0.025 / h
+    rng = np.random.default_rng(seed)
+    cs = [(220, 190), (550, 190), (220, 415), (550, 415)]
+    leds = [Led((x * s * 800 / 800 * w / 800 / s * s if False else x * w / 800, y * h / 600), 27 * s, freq_hz=(2000.0, 4000.0)[k % 2], phase=rng.uniform()) for k, (x, y) in enumerate(cs)]
+    leds += [Led((385 * w / 800, 190 * h / 600), 27 * s), Led((385 * w / 800, 415 * h / 600), 27 * s)]
+    return leds, tr
+
+
+def bench_resolution(sizes, n_rep):
+    out = []
+    for h, w in sizes:
+        leds, tr = scaled_scene(h, w)
+        img = render((h, w), leds, row_time_s=tr, exposure_s=1 / 8000, blur_sigma=0.7 * h / 600, seed=1)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        dec = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        p = FrameParams(row_time_s=tr, min_led_px=max(20.0, 20.0 * h / 600 * 0.5))
+        found = decode_frame_p(dec, p)
+        n = max(3, n_rep // max(1, (h * w) // (600 * 800)))
+        t_dec = timeit(lambda dec=dec, p=p: decode_frame_p(dec, p), n)
+        t_jpg = timeit(lambda buf=buf: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), n)
+        row = {"height": h, "width": w, "megapixels": h * w / 1e6, "leds_found": len(found), "decode": t_dec, "jpeg_decode": t_jpg}
+        print(f"{h:5d}x{w:<5d} leds {len(found)}  decode cpu {t_dec['cpu_median_ms']:7.2f} ms (wall {t_dec['wall_median_ms']:7.2f})  jpeg decode cpu {t_jpg['cpu_median_ms']:7.2f} ms")
+        out.append(row)
+    return out
+
+
+def bench_estimator(n_per=40):
+    """LS spectrum vs stripe counting on identical profiles."""
+    tr = 1 / 24000
+    rows = []
+    for diam in (14, 20, 30, 50, 100):
+        for q in (None, 70):
+            err_ls, err_sc, dec_ls, dec_sc, t_ls, t_sc = [], [], [], [], 0.0, 0.0
+            rng = np.random.default_rng(diam)
+            for k in range(n_per):
+                f = (2000.0, 4000.0)[k % 2]
+                img = render(leds=[Led((400, 300), diam / 2, freq_hz=f, phase=rng.uniform())], row_time_s=tr, jpeg_quality=q, seed=k)
+                g, sc = prepare(img)
+                items, _, _ = measure_regions(g, 6.0, 10.0, sc)
+                if not items:
+                    continue
+                T, Y, W = pad_batch(items[:1])
+                t0 = time.thread_time()
+                nu, *_ = peak_frequency(T, Y, W, frequency_grid(0.3 * 2000 * tr, 0.5, T.shape[1], 2.0))
+                t_ls += time.thread_time() - t0
+                t0 = time.thread_time()
+                nu_sc = stripe_count_frequency(items[0][1])
+                t_sc += time.thread_time() - t0
+                f_ls, f_sc = nu[0] / tr, nu_sc / tr
+                err_ls.append(f_ls / f - 1)
+                err_sc.append(f_sc / f - 1 if np.isfinite(f_sc) else np.nan)
+                dec_ls.append(int(abs(np.log(f_ls / 2000)) > abs(np.log(f_ls / 4000))) != k % 2)
+                dec_sc.append((not np.isfinite(f_sc)) or int(abs(np.log(f_sc / 2000)) > abs(np.log(f_sc / 4000))) != k % 2)
+            e1, e2 = np.array(err_ls), np.array(err_sc)
+            row = {
+                "led_diameter_px": diam,
+                "jpeg": q,
+                "n": len(e1),
+                "ls_rms_rel_err": float(np.sqrt(np.mean(e1**2))),
+                "count_rms_rel_err": float(np.sqrt(np.nanmean(e2**2))) if np.isfinite(e2).any() else None,
+                "count_failed": int(np.isnan(e2).sum()),
+                "ls_decision_errors": int(np.sum(dec_ls)),
+                "count_decision_errors": int(np.sum(dec_sc)),
+                "ls_us": 1e6 * t_ls / max(len(e1), 1),
+                "count_us": 1e6 * t_sc / max(len(e1), 1),
+            }
+            print(
+                f"diam {diam:3d} jpeg {q!s:>4}: LS rms {row['ls_rms_rel_err']:.4f} dec.err {row['ls_decision_errors']:2d} | "
+                f"count rms {row['count_rms_rel_err'] if row['count_rms_rel_err'] is None else round(row['count_rms_rel_err'], 4)} "
+                f"failed {row['count_failed']} dec.err {row['count_decision_errors']:2d}"
+            )
+            rows.append(row)
+    return rows
+
+
+def main():
+    quick = "--quick" in sys.argv
+    res = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(), "cv2": cv2.__version__, "load_avg": os.getloadavg()}
+    img, tr = paper_frame()
+    p = FrameParams(row_time_s=tr)
+    found = decode_frame_p(img, p)
+    t = timeit(lambda: decode_frame_p(img, p), 50 if quick else 300)
+    budget = 50.0
+    res["paper_600x800"] = {"leds_found": len(found), **t, "paper_budget_ms": budget, "target_ms": 2.0, "speedup_vs_budget_cpu": budget / t["cpu_median_ms"]}
+    print(f"600x800 paper-table3: {len(found)} LEDs, decode cpu median {t['cpu_median_ms']:.2f} ms, wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}")
+    # 7712 x 4352 JPEG
+    h, w = 4352, 7712
+    leds, trh = scaled_scene(h, w)
+    big = render((h, w), leds, row_time_s=trh, exposure_s=1 / 8000, blur_sigma=2.0, seed=3)
+    ok, buf = cv2.imencode(".jpg", big, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    dec = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    pb = FrameParams(row_time_s=trh, min_led_px=60.0)
+    fb = decode_frame_p(dec, pb)
+    n = 3 if quick else 10
+    res["jpeg_7712x4352"] = {"leds_found": len(fb), "led_diameter_px": 2 * leds[0].radius, "decode": timeit(lambda: decode_frame_p(dec, pb), n), "jpeg_decode": timeit(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), n), "jpeg_bytes": int(buf.size)}
+    r = res["jpeg_7712x4352"]
+    print(f"7712x4352 JPEG: {len(fb)} LEDs, decode cpu {r['decode']['cpu_median_ms']:.1f} ms, JPEG decoding cpu {r['jpeg_decode']['cpu_median_ms']:.1f} ms (separate)")
+    sizes = [(480, 640), (600, 800), (720, 1280), (1080, 1920), (2160, 3840), (3000, 4000), (4352, 7712)]
+    res["resolution_curve"] = bench_resolution(sizes if not quick else sizes[:3], 30 if quick else 100)
+    res["estimator"] = bench_estimator(10 if quick else 40)
+    out = ROOT / "benchmarks" / "results" / "bench_decode.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1) + "\n")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        rc = res["resolution_curve"]
+        mp = [x["megapixels"] for x in rc]
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        ax.loglog(mp, [x["decode"]["cpu_median_ms"] for x in rc], "o-", label="occjax decode (1 core)")
+        ax.loglog(mp, [x["jpeg_decode"]["cpu_median_ms"] for x in rc], "s--", label="JPEG decoding (cv2)")
+        ax.axhline(50, color="r", lw=0.8, label="paper budget 50 ms (20 fps)")
+        ax.set_xlabel("megapixels")
+        ax.set_ylabel("ms per frame")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        (ROOT / "docs" / "figures").mkdir(parents=True, exist_ok=True)
+        fig.savefig(ROOT / "docs" / "figures" / "decode_time_vs_resolution.png", dpi=110)
+    except Exception as exc:  # plotting is optional
+        print("plot skipped:", exc)
+    print("wrote", out)
+
+
+if __name__ == "__main__":
+    main()
