@@ -51,7 +51,12 @@ def timeit(fn, n):
         fn()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
-    return {"wall_median_ms": 1e3 * float(np.median(wall)), "wall_min_ms": 1e3 * float(np.min(wall)), "cpu_median_ms": 1e3 * float(np.median(cpu)), "n": n}
+    return {
+        "wall_median_ms": 1e3 * float(np.median(wall)),
+        "wall_min_ms": 1e3 * float(np.min(wall)),
+        "cpu_median_ms": 1e3 * float(np.median(cpu)),
+        "n": n,
+    }
 
 
 def paper_frame():
@@ -68,7 +73,15 @@ def scaled_scene(h, w, seed=0):
     tr = 0.025 / h
     rng = np.random.default_rng(seed)
     cs = [(220, 190), (550, 190), (220, 415), (550, 415)]
-    leds = [Led((x * s * 800 / 800 * w / 800 / s * s if False else x * w / 800, y * h / 600), 27 * s, freq_hz=(2000.0, 4000.0)[k % 2], phase=rng.uniform()) for k, (x, y) in enumerate(cs)]
+    leds = [
+        Led(
+            (x * s * 800 / 800 * w / 800 / s * s if False else x * w / 800, y * h / 600),
+            27 * s,
+            freq_hz=(2000.0, 4000.0)[k % 2],
+            phase=rng.uniform(),
+        )
+        for k, (x, y) in enumerate(cs)
+    ]
     leds += [Led((385 * w / 800, 190 * h / 600), 27 * s), Led((385 * w / 800, 415 * h / 600), 27 * s)]
     return leds, tr
 
@@ -85,8 +98,17 @@ def bench_resolution(sizes, n_rep):
         n = max(3, n_rep // max(1, (h * w) // (600 * 800)))
         t_dec = timeit(lambda dec=dec, p=p: decode_frame_p(dec, p), n)
         t_jpg = timeit(lambda buf=buf: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), n)
-        row = {"height": h, "width": w, "megapixels": h * w / 1e6, "leds_found": len(found), "decode": t_dec, "jpeg_decode": t_jpg}
-        print(f"{h:5d}x{w:<5d} leds {len(found)}  decode cpu {t_dec['cpu_median_ms']:7.2f} ms (wall {t_dec['wall_median_ms']:7.2f})  jpeg decode cpu {t_jpg['cpu_median_ms']:7.2f} ms")
+        row = {
+            "height": h,
+            "width": w,
+            "megapixels": h * w / 1e6,
+            "leds_found": len(found),
+            "decode": t_dec,
+            "jpeg_decode": t_jpg,
+        }
+        print(
+            f"{h:5d}x{w:<5d} leds {len(found)}  decode cpu {t_dec['cpu_median_ms']:7.2f} ms (wall {t_dec['wall_median_ms']:7.2f})  jpeg decode cpu {t_jpg['cpu_median_ms']:7.2f} ms"
+        )
         out.append(row)
     return out
 
@@ -101,7 +123,12 @@ def bench_estimator(n_per=40):
             rng = np.random.default_rng(diam)
             for k in range(n_per):
                 f = (2000.0, 4000.0)[k % 2]
-                img = render(leds=[Led((400, 300), diam / 2, freq_hz=f, phase=rng.uniform())], row_time_s=tr, jpeg_quality=q, seed=k)
+                img = render(
+                    leds=[Led((400, 300), diam / 2, freq_hz=f, phase=rng.uniform())],
+                    row_time_s=tr,
+                    jpeg_quality=q,
+                    seed=k,
+                )
                 g, sc = prepare(img)
                 items, _, _ = measure_regions(g, 6.0, 10.0, sc)
                 if not items:
@@ -117,7 +144,9 @@ def bench_estimator(n_per=40):
                 err_ls.append(f_ls / f - 1)
                 err_sc.append(f_sc / f - 1 if np.isfinite(f_sc) else np.nan)
                 dec_ls.append(int(abs(np.log(f_ls / 2000)) > abs(np.log(f_ls / 4000))) != k % 2)
-                dec_sc.append((not np.isfinite(f_sc)) or int(abs(np.log(f_sc / 2000)) > abs(np.log(f_sc / 4000))) != k % 2)
+                dec_sc.append(
+                    (not np.isfinite(f_sc)) or int(abs(np.log(f_sc / 2000)) > abs(np.log(f_sc / 4000))) != k % 2
+                )
             e1, e2 = np.array(err_ls), np.array(err_sc)
             row = {
                 "led_diameter_px": diam,
@@ -142,14 +171,27 @@ def bench_estimator(n_per=40):
 
 def main():
     quick = "--quick" in sys.argv
-    res = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(), "cv2": cv2.__version__, "load_avg": os.getloadavg()}
+    res = {
+        "machine": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "cv2": cv2.__version__,
+        "load_avg": os.getloadavg(),
+    }
     img, tr = paper_frame()
     p = FrameParams(row_time_s=tr)
     found = decode_frame_p(img, p)
     t = timeit(lambda: decode_frame_p(img, p), 50 if quick else 300)
     budget = 50.0
-    res["paper_600x800"] = {"leds_found": len(found), **t, "paper_budget_ms": budget, "target_ms": 2.0, "speedup_vs_budget_cpu": budget / t["cpu_median_ms"]}
-    print(f"600x800 paper-table3: {len(found)} LEDs, decode cpu median {t['cpu_median_ms']:.2f} ms, wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}")
+    res["paper_600x800"] = {
+        "leds_found": len(found),
+        **t,
+        "paper_budget_ms": budget,
+        "target_ms": 2.0,
+        "speedup_vs_budget_cpu": budget / t["cpu_median_ms"],
+    }
+    print(
+        f"600x800 paper-table3: {len(found)} LEDs, decode cpu median {t['cpu_median_ms']:.2f} ms, wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}"
+    )
     # 7712 x 4352 JPEG
     h, w = 4352, 7712
     leds, trh = scaled_scene(h, w)
@@ -159,9 +201,17 @@ def main():
     pb = FrameParams(row_time_s=trh, min_led_px=60.0)
     fb = decode_frame_p(dec, pb)
     n = 3 if quick else 10
-    res["jpeg_7712x4352"] = {"leds_found": len(fb), "led_diameter_px": 2 * leds[0].radius, "decode": timeit(lambda: decode_frame_p(dec, pb), n), "jpeg_decode": timeit(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), n), "jpeg_bytes": int(buf.size)}
+    res["jpeg_7712x4352"] = {
+        "leds_found": len(fb),
+        "led_diameter_px": 2 * leds[0].radius,
+        "decode": timeit(lambda: decode_frame_p(dec, pb), n),
+        "jpeg_decode": timeit(lambda: cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), n),
+        "jpeg_bytes": int(buf.size),
+    }
     r = res["jpeg_7712x4352"]
-    print(f"7712x4352 JPEG: {len(fb)} LEDs, decode cpu {r['decode']['cpu_median_ms']:.1f} ms, JPEG decoding cpu {r['jpeg_decode']['cpu_median_ms']:.1f} ms (separate)")
+    print(
+        f"7712x4352 JPEG: {len(fb)} LEDs, decode cpu {r['decode']['cpu_median_ms']:.1f} ms, JPEG decoding cpu {r['jpeg_decode']['cpu_median_ms']:.1f} ms (separate)"
+    )
     sizes = [(480, 640), (600, 800), (720, 1280), (1080, 1920), (2160, 3840), (3000, 4000), (4352, 7712)]
     res["resolution_curve"] = bench_resolution(sizes if not quick else sizes[:3], 30 if quick else 100)
     res["estimator"] = bench_estimator(10 if quick else 40)

@@ -37,7 +37,7 @@ sys.path.insert(0, str(ROOT))
 
 from occjax.decode import decode_recording  # noqa: E402
 from occjax.io import read_recording  # noqa: E402
-from occjax.sim import LedSpec, Simulation, get_scenario  # noqa: E402
+from occjax.sim import Simulation, get_scenario  # noqa: E402
 from occjax.sim import trajectory as T  # noqa: E402
 
 
@@ -80,13 +80,17 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames-per-distance", type=int, default=48)
     ap.add_argument("--max-distance", type=int, default=12)
+    ap.add_argument("--distances", type=str, default=None, help="comma-separated distances (m) instead of 1..max")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jpeg", type=int, default=None)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "decode_ser_vs_distance.json"))
     ap.add_argument("--fig", default=str(ROOT / "docs" / "figures" / "decode_ser_vs_distance.png"))
     args = ap.parse_args(argv)
-    distances = [float(d) for d in range(1, args.max_distance + 1)]
-    scen = sweep_scenario(distances, args.max_distance + 0.5)
+    if args.distances:
+        distances = [float(d) for d in args.distances.split(",")]
+    else:
+        distances = [float(d) for d in range(1, args.max_distance + 1)]
+    scen = sweep_scenario(distances, max(distances) + 0.5)
     n = len(distances) * args.frames_per_distance
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -121,7 +125,11 @@ def main(argv=None):
                 s["cen"].append(float(np.hypot(o["center_px"][0] - u, o["center_px"][1] - v)))
                 s["ids"].add((int(r["led_id"]), tracks[o["track"]]["id"], tracks[o["track"]]["status"]))
                 if i not in imgs:
-                    imgs = {i: cv2.cvtColor(rec.read_frame(i), cv2.COLOR_BGR2GRAY) if rec.read_frame(i).ndim == 3 else rec.read_frame(i)}
+                    imgs = {
+                        i: cv2.cvtColor(rec.read_frame(i), cv2.COLOR_BGR2GRAY)
+                        if rec.read_frame(i).ndim == 3
+                        else rec.read_frame(i)
+                    }
                 box = (int(r["bbox_u0"]) - 3, int(r["bbox_v0"]) - 3, int(r["bbox_u1"]) + 4, int(r["bbox_v1"]) + 4)
                 pc = paper_contour_centre(imgs[i], box)
                 if pc is not None:
@@ -171,12 +179,17 @@ def main(argv=None):
         "centre_err_p95_px": float(np.percentile(allc, 95)),
         "paper_centre_err_median_px": float(np.median(allp)),
         "paper_centre_err_p95_px": float(np.percentile(allp, 95)),
-        "max_distance_ser_below_1e-3": max([r["distance_m"] for r in rows if r["ser"] < 1e-3 and r["erasure_rate"] < 0.05 and r["ids_all_correct"]] or [0]),
+        "max_distance_ser_below_1e-3": max(
+            [r["distance_m"] for r in rows if r["ser"] < 1e-3 and r["erasure_rate"] < 0.05 and r["ids_all_correct"]]
+            or [0]
+        ),
     }
     out = {"per_distance": rows, "summary": summary, "warnings": res.warnings}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=str) + "\n")
-    print(f"{'d_m':>4} {'diam':>6} {'per_f0':>6} {'n':>5} {'err':>4} {'eras':>5} {'SER':>8} {'eras%':>6} {'IDs':>4} {'cen_med':>7} {'cen95':>6} {'paper_med':>9} {'paper95':>7}")
+    print(
+        f"{'d_m':>4} {'diam':>6} {'per_f0':>6} {'n':>5} {'err':>4} {'eras':>5} {'SER':>8} {'eras%':>6} {'IDs':>4} {'cen_med':>7} {'cen95':>6} {'paper_med':>9} {'paper95':>7}"
+    )
     for r in rows:
         print(
             f"{r['distance_m']:4.0f} {r['led_diameter_px']:6.1f} {r['periods_f0']:6.2f} {r['led_frames']:5d} {r['symbol_errors']:4d} "

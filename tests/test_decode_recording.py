@@ -115,7 +115,10 @@ def test_tone_recording(tmp_path):
     tones = {7: 1000.0, 8: 1500.0, 9: 2250.0}
     centres = [(200.0, 200.0), (450.0, 250.0), (650.0, 400.0)]
     drift = [1.015, 0.985, 1.01]
-    leds = [Led(c, 24, freq_hz=f * d, phase=0.1 * k) for k, (c, f, d) in enumerate(zip(centres, tones.values(), drift, strict=True))]
+    leds = [
+        Led(c, 24, freq_hz=f * d, phase=0.1 * k)
+        for k, (c, f, d) in enumerate(zip(centres, tones.values(), drift, strict=True))
+    ]
     leds.append(Led((300.0, 450.0), 25))
     frames = [render(leds=leds, row_time_s=PAPER["row_time_s"], t0=n / 30, seed=n, jpeg_quality=80) for n in range(6)]
     meta = {
@@ -132,11 +135,18 @@ def test_tone_recording(tmp_path):
 
 
 def test_cli_json_and_table(small_rec):
-    out = subprocess.run([sys.executable, "-m", "occjax", "decode", str(small_rec), "--json"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "occjax", "decode", str(small_rec), "--json"], capture_output=True, text=True, check=True
+    )
     doc = json.loads(out.stdout)
     assert sorted(t["id"] for t in doc["tracks"]) == [5, 12]
     assert all(isinstance(f["index"], int) for f in doc["frames"])
-    out = subprocess.run([sys.executable, "-m", "occjax", "decode", str(small_rec), "--frames"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "occjax", "decode", str(small_rec), "--frames"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert "status" in out.stdout and " ok " in out.stdout
     bad = subprocess.run([sys.executable, "-m", "occjax", "decode", "/nonexistent/rec"], capture_output=True, text=True)
     assert bad.returncode != 0 and "nonexistent" in bad.stderr

@@ -21,7 +21,9 @@ def test_paper_table3_ids_and_centres(table3):
     res = decode_recording(table3)
     assert not res.warnings
     with open(table3.extra_path("truth_leds.csv")) as f:
-        truth = [r for r in csv.DictReader(f) if r["kind"] == "occ" and r["visible"] == "1" and r["cut_by_border"] == "0"]
+        truth = [
+            r for r in csv.DictReader(f) if r["kind"] == "occ" and r["visible"] == "1" and r["cut_by_border"] == "0"
+        ]
     tracks = {t["track"]: t for t in res.tracks}
     assert all(t["status"] == "ok" for t in tracks.values())
     frames = {fr["index"]: fr["leds"] for fr in res.frames}

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, render
+from _stripes import Led, render
 
 from occjax.decode.rowtime import estimate_row_time, row_time_from_lines
 from occjax.decode.stream import decode_track
@@ -98,7 +98,14 @@ def test_row_time_estimation(row_time_s, freq_hz):
         pytest.skip("bands alias or fewer than 1.5 periods across the LED")
     rng = np.random.default_rng(int(row_time_s * 1e9))
     frames = [
-        render(leds=[Led((400 + 5 * k, 300), 40, freq_hz=freq_hz, phase=rng.uniform())], row_time_s=row_time_s, exposure_s=1e-4 if freq_hz < 2000 else 5e-5, t0=0.05 * k, seed=k, jpeg_quality=80)
+        render(
+            leds=[Led((400 + 5 * k, 300), 40, freq_hz=freq_hz, phase=rng.uniform())],
+            row_time_s=row_time_s,
+            exposure_s=1e-4 if freq_hz < 2000 else 5e-5,
+            t0=0.05 * k,
+            seed=k,
+            jpeg_quality=80,
+        )
         for k in range(4)
     ]
     est = estimate_row_time(frames, freq_hz)

@@ -9,11 +9,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import cv2
 import numpy as np
 
 from . import frequency, symbols
-from .centre import fit_outline, row_edges
+from .measure import kernel_rows, measure_batch
 from .regions import detect_regions, prepare, region_mask
 
 
@@ -66,39 +65,36 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
     """
     h, w = gray.shape
     regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px, scale=scale)
-    kh = int(math.ceil(dark_band_rows)) + 2
-    items, recs, rejected = [], [], []
+    kh = kernel_rows(dark_band_rows)
+    rejected = []
+    idx = []
     for k in range(len(regs.boxes)):
-        x0, y0, x1, y1 = (int(v) for v in regs.boxes[k])
-        rec = {"box": (x0, y0, x1, y1)}
         if regs.cut[k]:
-            rejected.append({**rec, "reason": "cut by the image border"})
-            continue
-        crop = gray[y0:y1, x0:x1].astype(np.float32) * np.float32(scale)
-        mask = region_mask(regs, k, gray.shape)
-        bg = regs.background
-        v = np.where(mask, crop, np.float32(bg))
-        x, y, wt, amp = row_edges(v, bg)
-        out = fit_outline(x, y, wt)
-        if out is None or amp <= 0:
+            rejected.append({"box": tuple(int(v) for v in regs.boxes[k]), "reason": "cut by the image border"})
+        else:
+            idx.append(k)
+    boxes = regs.boxes[idx]
+    masks = [region_mask(regs, k, gray.shape) for k in idx]
+    meas = measure_batch(gray, scale, boxes, masks, regs.background, kh)
+    items, recs = [], []
+    for k, m in zip(idx, meas, strict=True):
+        rec = {"box": tuple(int(v) for v in regs.boxes[k])}
+        if m is None:
             rejected.append({**rec, "reason": "no measurable outline"})
             continue
-        cx, cy, r = out.cx + x0, out.cy + y0, out.radius
+        out = m["outline"]
+        cx, cy, r = out.cx + m["x0"], out.cy + m["y0"], out.radius
         if 2 * r < 0.5 * min_led_px:
             rejected.append({**rec, "reason": f"too small ({2 * r:.1f} px across)"})
             continue
         if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
             rejected.append({**rec, "reason": "cut by the image border"})
             continue
-        bright = ((v - bg) > 0.25 * amp).astype(np.uint8)
-        closed = (cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((kh, 1), np.uint8)) > 0) & mask
-        shrink = min(1.0 + 0.1 * r, 0.3 * r)
-        rows, prof, n = frequency.band_profile(v, closed, out, bg, amp, shrink)
-        if (n > 0).sum() < 6:
+        if (m["weight"] > 0).sum() < 6:
             rejected.append({**rec, "reason": "too few rows"})
             continue
-        items.append((rows + y0, prof, n))
-        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": amp, "background": bg})
+        items.append((m["rows"] + m["y0"], m["profile"], m["weight"]))
+        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": m["amp"], "background": regs.background})
     return items, recs, rejected
 
 

@@ -66,6 +66,36 @@ def _centre_rows(T, W):
     return (T - mu) / half
 
 
+def block_rss(N, r, yy, ridge: float = 1e-9):
+    """RSS of the weighted LS fit on basis [1, u, cos, sin] from its normal equations, by 2x2
+    block elimination (closed-form 2x2 inverses: no batched LAPACK calls, exact for 4x4).
+
+    N: (..., 4, 4) normal matrix, r: (..., 4) right-hand side, yy: (...) weighted sum of y^2.
+    Returns rss, rss_trend (fit with [1, u] only), beta_cos, beta_sin.
+    """
+    a, b, d = N[..., 0, 0], N[..., 0, 1], N[..., 1, 1]
+    t = ridge * (a + d) + 1e-30
+    a, d = a + t, d + t
+    det = a * d - b * b
+    ra0, ra1 = r[..., 0], r[..., 1]
+    xa0, xa1 = (d * ra0 - b * ra1) / det, (a * ra1 - b * ra0) / det
+    q = ra0 * xa0 + ra1 * xa1
+    B00, B01, B10, B11 = N[..., 0, 2], N[..., 0, 3], N[..., 1, 2], N[..., 1, 3]
+    Z00, Z10 = (d * B00 - b * B10) / det, (a * B10 - b * B00) / det
+    Z01, Z11 = (d * B01 - b * B11) / det, (a * B11 - b * B01) / det
+    S00 = N[..., 2, 2] - (B00 * Z00 + B10 * Z10)
+    S01 = N[..., 2, 3] - (B00 * Z01 + B10 * Z11)
+    S11 = N[..., 3, 3] - (B01 * Z01 + B11 * Z11)
+    t = ridge * (S00 + S11) + 1e-30
+    S00, S11 = S00 + t, S11 + t
+    g0 = r[..., 2] - (B00 * xa0 + B10 * xa1)
+    g1 = r[..., 3] - (B01 * xa0 + B11 * xa1)
+    dS = S00 * S11 - S01 * S01
+    bc, bs = (S11 * g0 - S01 * g1) / dS, (S00 * g1 - S01 * g0) / dS
+    rss_trend = np.maximum(yy - q, 0.0)
+    return np.maximum(rss_trend - (g0 * bc + g1 * bs), 0.0), rss_trend, bc, bs
+
+
 def ls_spectrum(T, Y, W, nu):
     """Weighted LS sinusoid fit at each frequency.
 
@@ -74,29 +104,35 @@ def ls_spectrum(T, Y, W, nu):
     """
     K, L = T.shape
     nu = np.broadcast_to(np.asarray(nu, np.float64), (K, np.shape(nu)[-1]))
-    u = _centre_rows(T, W)
-    ph = 2 * np.pi * nu[:, :, None] * T[:, None, :]  # (K, G, L)
     G = nu.shape[1]
-    B = np.empty((K, G, L, 4))
-    B[..., 0] = 1.0
-    B[..., 1] = u[:, None, :]
-    B[..., 2] = np.cos(ph)
-    B[..., 3] = np.sin(ph)
-    BW = B * W[:, None, :, None]
-    N = np.matmul(BW.transpose(0, 1, 3, 2), B)  # (K, G, 4, 4)
-    r = np.matmul(BW.transpose(0, 1, 3, 2), Y[:, None, :, None])[..., 0]  # (K, G, 4)
-    N = N + 1e-9 * np.eye(4) * np.maximum(W.sum(axis=1), 1.0)[:, None, None, None]
-    beta = np.linalg.solve(N, r[..., None])[..., 0]
+    u = _centre_rows(T, W)
+    ph = (2 * np.pi) * nu[:, :, None] * T[:, None, :]  # (K, G, L)
+    c, s = np.cos(ph), np.sin(ph)
+    wc, ws = c * W[:, None, :], s * W[:, None, :]
+    base = np.stack([np.ones_like(u), u, Y], axis=-1)  # (K, L, 3)
+    pc = np.matmul(wc, base)  # (K, G, 3): sum w c, sum w c u, sum w c y
+    ps = np.matmul(ws, base)
+    N = np.empty((K, G, 4, 4))
+    sw, su, suu = W.sum(1), (W * u).sum(1), (W * u * u).sum(1)
+    N[..., 0, 0] = sw[:, None]
+    N[..., 0, 1] = N[..., 1, 0] = su[:, None]
+    N[..., 1, 1] = suu[:, None]
+    N[..., 0, 2] = N[..., 2, 0] = pc[..., 0]
+    N[..., 1, 2] = N[..., 2, 1] = pc[..., 1]
+    N[..., 0, 3] = N[..., 3, 0] = ps[..., 0]
+    N[..., 1, 3] = N[..., 3, 1] = ps[..., 1]
+    N[..., 2, 2] = (wc * c).sum(-1)
+    N[..., 3, 3] = (ws * s).sum(-1)
+    N[..., 2, 3] = N[..., 3, 2] = (wc * s).sum(-1)
+    r = np.empty((K, G, 4))
+    r[..., 0] = (W * Y).sum(1)[:, None]
+    r[..., 1] = (W * u * Y).sum(1)[:, None]
+    r[..., 2] = pc[..., 2]
+    r[..., 3] = ps[..., 2]
     yy = (W * Y * Y).sum(axis=1)
-    rss = np.maximum(yy[:, None] - (beta * r).sum(-1), 0.0)
-    # trend-only fit
-    N0 = N[:, 0, :2, :2]
-    r0 = r[:, 0, :2]
-    b0 = np.linalg.solve(N0, r0[..., None])[..., 0]
-    rss0 = np.maximum(yy - (b0 * r0).sum(-1), 0.0)
-    amp = np.hypot(beta[..., 2], beta[..., 3])
+    rss, rss_t, bc, bs = block_rss(N, r, yy[:, None])
     n_rows = (W > 0).sum(axis=1)
-    return rss, rss0, amp, n_rows
+    return rss, rss_t[:, 0], np.hypot(bc, bs), n_rows
 
 
 def frequency_grid(nu_lo: float, nu_hi: float, n_rows_max: int, oversample: float = 4.0) -> np.ndarray:

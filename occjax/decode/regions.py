@@ -132,7 +132,7 @@ def detect_regions(
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kh, 3), np.uint8))
     # external contours are several times faster than connectedComponentsWithStats here
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    min_side = max(2.0, 0.6 * min_led_px / s)
+    min_side = max(2.0, 0.4 * min_led_px / s)  # a dark band may hide the top and bottom rows
     kept, rects = [], []
     for c in contours:
         if len(c) < 4:

@@ -21,7 +21,7 @@ import dataclasses
 
 import numpy as np
 
-from .frequency import _centre_rows, ls_spectrum
+from .frequency import _centre_rows, block_rss, ls_spectrum
 
 DETUNE = np.array([-0.03, -0.015, 0.0, 0.015, 0.03])
 
@@ -77,23 +77,8 @@ def _segment_rss(T, Y, W, nu):
     cN = np.concatenate([z4, np.cumsum(outer, axis=1)], axis=1)  # (K, L+1, 4, 4)
     cr = np.concatenate([np.zeros((K, 1, 4)), np.cumsum(rhs, axis=1)], axis=1)
     cy = np.concatenate([np.zeros((K, 1)), np.cumsum(yy, axis=1)], axis=1)
-    ridge = 1e-9 * np.eye(4) * np.maximum(W.sum(axis=1), 1.0)[:, None, None, None] + 1e-12 * np.eye(4)
-
-    def rss(N, r, y2):
-        beta = np.linalg.solve(N + ridge, r[..., None])[..., 0]
-        return np.maximum(y2 - (beta * r).sum(-1), 0.0)
-
-    top = rss(cN, cr, cy)
-    bot = rss(cN[:, -1:] - cN, cr[:, -1:] - cr, cy[:, -1:] - cy)
-    r2 = ridge[..., :2, :2]
-    top0 = np.maximum(
-        cy - (np.linalg.solve(cN[..., :2, :2] + r2, cr[..., :2, None])[..., 0] * cr[..., :2]).sum(-1), 0.0
-    )
-    bN, br = cN[:, -1:] - cN, cr[:, -1:] - cr
-    bot0 = np.maximum(
-        (cy[:, -1:] - cy) - (np.linalg.solve(bN[..., :2, :2] + r2, br[..., :2, None])[..., 0] * br[..., :2]).sum(-1),
-        0.0,
-    )
+    top, top0, _, _ = block_rss(cN, cr, cy)
+    bot, bot0, _, _ = block_rss(cN[:, -1:] - cN, cr[:, -1:] - cr, cy[:, -1:] - cy)
     return top, bot, top0, bot0
 
 
@@ -122,7 +107,9 @@ def decide(
     llr = (rss_h[kk, 1 - best] - rss_h[kk, best]) / (2 * sigma2)
     conf = _sigmoid(llr)
     nu_best = np.where(best == 1, nu1, nu0)
-    near = np.abs(nu_peak / nu_best - 1) < tolerance
+    # a record of N lines resolves frequency to ~1/N cycle/line: widen the tolerance for short ones
+    tol = np.maximum(tolerance, 0.4 / np.maximum(n * nu_best, 1e-9))
+    near = np.abs(nu_peak / nu_best - 1) < tol
     symbol = np.where(near & (conf >= min_confidence), best, -1)
 
     boundary = np.zeros(K, bool)
