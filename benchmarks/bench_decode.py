@@ -75,7 +75,7 @@ def scaled_scene(h, w, seed=0):
     cs = [(220, 190), (550, 190), (220, 415), (550, 415)]
     leds = [
         Led(
-            (x * s * 800 / 800 * w / 800 / s * s if False else x * w / 800, y * h / 600),
+            (x * w / 800, y * h / 600),
             27 * s,
             freq_hz=(2000.0, 4000.0)[k % 2],
             phase=rng.uniform(),
@@ -107,7 +107,8 @@ def bench_resolution(sizes, n_rep):
             "jpeg_decode": t_jpg,
         }
         print(
-            f"{h:5d}x{w:<5d} leds {len(found)}  decode cpu {t_dec['cpu_median_ms']:7.2f} ms (wall {t_dec['wall_median_ms']:7.2f})  jpeg decode cpu {t_jpg['cpu_median_ms']:7.2f} ms"
+            f"{h:5d}x{w:<5d} leds {len(found)}  decode cpu {t_dec['cpu_median_ms']:7.2f} ms "
+            f"(wall {t_dec['wall_median_ms']:7.2f})  jpeg decode cpu {t_jpg['cpu_median_ms']:7.2f} ms"
         )
         out.append(row)
     return out
@@ -161,8 +162,8 @@ def bench_estimator(n_per=40):
                 "count_us": 1e6 * t_sc / max(len(e1), 1),
             }
             print(
-                f"diam {diam:3d} jpeg {q!s:>4}: LS rms {row['ls_rms_rel_err']:.4f} dec.err {row['ls_decision_errors']:2d} | "
-                f"count rms {row['count_rms_rel_err'] if row['count_rms_rel_err'] is None else round(row['count_rms_rel_err'], 4)} "
+                f"diam {diam:3d} jpeg {q!s:>4}: LS rms {row['ls_rms_rel_err']:.4f} "
+                f"dec.err {row['ls_decision_errors']:2d} | count rms {row['count_rms_rel_err']} "
                 f"failed {row['count_failed']} dec.err {row['count_decision_errors']:2d}"
             )
             rows.append(row)
@@ -190,7 +191,9 @@ def main():
         "speedup_vs_budget_cpu": budget / t["cpu_median_ms"],
     }
     print(
-        f"600x800 paper-table3: {len(found)} LEDs, decode cpu median {t['cpu_median_ms']:.2f} ms, wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}"
+        f"600x800 paper-table3: {len(found)} LEDs, decode cpu median {t['cpu_median_ms']:.2f} ms, "
+        f"wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); "
+        f"budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}"
     )
     # 7712 x 4352 JPEG
     h, w = 4352, 7712
@@ -210,7 +213,8 @@ def main():
     }
     r = res["jpeg_7712x4352"]
     print(
-        f"7712x4352 JPEG: {len(fb)} LEDs, decode cpu {r['decode']['cpu_median_ms']:.1f} ms, JPEG decoding cpu {r['jpeg_decode']['cpu_median_ms']:.1f} ms (separate)"
+        f"7712x4352 JPEG: {len(fb)} LEDs, decode cpu {r['decode']['cpu_median_ms']:.1f} ms, "
+        f"JPEG decoding cpu {r['jpeg_decode']['cpu_median_ms']:.1f} ms (separate)"
     )
     sizes = [(480, 640), (600, 800), (720, 1280), (1080, 1920), (2160, 3840), (3000, 4000), (4352, 7712)]
     res["resolution_curve"] = bench_resolution(sizes if not quick else sizes[:3], 30 if quick else 100)

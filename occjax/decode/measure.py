@@ -3,7 +3,7 @@
 The K candidate crops of a frame are copied into one padded stack ``V`` (K, H, W) (outside each
 region: its background level; ``kh`` spare rows at the bottom so operations along the readout
 axis never reach the next crop when the stack is viewed as one (K*H, W) image for OpenCV). Row
-edges, the weighted algebraic circle fit with one Gauss-Newton step and two trimming rounds, and
+edges, the weighted algebraic circle fit with two trimming rounds, and
 the band profiles are then NumPy operations over the whole stack, so the per-frame cost does not
 grow with per-region Python overhead. Regions whose circle fit leaves many points unexplained
 (an occluder, or a tilted camera's ellipse) are refitted one by one with the robust
@@ -21,23 +21,21 @@ from .centre import Outline, conic_of, fit_outline
 
 
 def _weighted_circle(X, Y, Wt):
-    """Batched weighted Kasa fit + one Gauss-Newton step. X, Y, Wt: (K, M). Returns (K, 3)."""
+    """Batched weighted algebraic (Kasa) circle fit. X, Y, Wt: (K, M). Returns (K, 3) cx, cy, r.
+
+    With edge points on both sides of (nearly) every bright row the Kasa bias, O(sigma^2 / r), is
+    below 0.01 px for sigma ~ 0.3 px; partial arcs (occlusion) go to the geometric fit instead.
+    """
+    WX, WY = Wt * X, Wt * Y
     Z = X * X + Y * Y
-    sw, sx, sy = Wt.sum(1), (Wt * X).sum(1), (Wt * Y).sum(1)
-    sxx, sxy, syy = (Wt * X * X).sum(1), (Wt * X * Y).sum(1), (Wt * Y * Y).sum(1)
-    N = np.stack([np.stack([sxx, sxy, sx], -1), np.stack([sxy, syy, sy], -1), np.stack([sx, sy, sw], -1)], -2)
-    rhs = np.stack([(Wt * X * Z).sum(1), (Wt * Y * Z).sum(1), (Wt * Z).sum(1)], -1)
+    sw, sx, sy = Wt.sum(1), WX.sum(1), WY.sum(1)
+    sxx, sxy, syy = (WX * X).sum(1), (WX * Y).sum(1), (WY * Y).sum(1)
+    N = np.stack([sxx, sxy, sx, sxy, syy, sy, sx, sy, sw], -1).reshape(-1, 3, 3)
+    rhs = np.stack([(WX * Z).sum(1), (WY * Z).sum(1), (Wt * Z).sum(1)], -1)
     sol = np.linalg.solve(N + 1e-9 * np.eye(3), rhs[..., None])[..., 0]
     cx, cy = sol[:, 0] / 2, sol[:, 1] / 2
     r = np.sqrt(np.maximum(sol[:, 2] + cx * cx + cy * cy, 1e-12))
-    dx, dy = X - cx[:, None], Y - cy[:, None]
-    d = np.maximum(np.hypot(dx, dy), 1e-9)
-    J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], -1)  # (K, M, 3)
-    JW = J * Wt[..., None]
-    step = np.linalg.solve(
-        np.einsum("kmi,kmj->kij", JW, J) + 1e-9 * np.eye(3), np.einsum("kmi,km->ki", JW, d - r[:, None])[..., None]
-    )[..., 0]
-    return np.stack([cx, cy, r], -1) - step
+    return np.stack([cx, cy, r], -1)
 
 
 def _masked_median(A, valid):

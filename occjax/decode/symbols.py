@@ -23,7 +23,7 @@ import numpy as np
 
 from .frequency import _centre_rows, block_rss, ls_spectrum
 
-DETUNE = np.array([-0.03, -0.015, 0.0, 0.015, 0.03])
+DETUNE = np.array([-0.03, 0.0, 0.03])
 
 
 @dataclasses.dataclass(frozen=True)
