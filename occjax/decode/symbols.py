@@ -5,7 +5,8 @@ row-time and oscillator error). With Gaussian row noise the log-likelihood ratio
 ``(RSS_other - RSS_best) / (2 sigma^2)``, ``sigma^2`` the residual variance of the best fit; the
 confidence is the posterior ``1 / (1 + exp(-LLR))``. The symbol is unknown when the measured band
 frequency is far from both subcarriers (a wrong ``row_time_s`` or not an OCC LED) or the confidence
-is below ``min_confidence``.
+is below ``min_confidence``, or when the LED image holds less than ``min_periods`` periods of the
+lower subcarrier (measured: below one period, f0 is misread as f1 at any confidence).
 
 Boundary: the symbol clock is not aligned with the frames, so a symbol change can fall inside an
 LED image: rows above the change carry one subcarrier, rows below the other. For every split row
@@ -95,6 +96,7 @@ def decide(
     min_confidence: float = 0.9,
     detect_boundaries: bool = True,
     min_part_f: float = 10.0,
+    min_periods: float = 1.0,
     rss_grid=None,
 ) -> SymbolDecisions:
     """Batched decisions for K regions (see module docstring). nu0/nu1: subcarriers in cycles/row."""
@@ -110,7 +112,9 @@ def decide(
     # a record of N lines resolves frequency to ~1/N cycle/line: widen the tolerance for short ones
     tol = np.maximum(tolerance, 0.4 / np.maximum(n * nu_best, 1e-9))
     near = np.abs(nu_peak / nu_best - 1) < tol
-    symbol = np.where(near & (conf >= min_confidence), best, -1)
+    # below one period of the lower subcarrier a partial f0 cycle fits f1 as well: not resolvable
+    resolvable = n * min(nu0, nu1) >= min_periods
+    symbol = np.where(near & resolvable & (conf >= min_confidence), best, -1)
 
     boundary = np.zeros(K, bool)
     split = np.full(K, np.nan)
