@@ -106,7 +106,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
         return [], rejected
     T, Y, W = frequency.pad_batch(items)
     lo, hi = _nu_range(p)
-    grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=2.0)
+    grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=1.25)
     extra = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz]) if p.scheme == "2fsook" else None
     res = frequency.peak_frequency(T, Y, W, grid, extra=extra, refine_passes=1 if p.scheme == "2fsook" else 2)
     nu_pk, rss_pk, rss0, amp_pk, n_rows = res[:5]
