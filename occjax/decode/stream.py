@@ -76,8 +76,10 @@ def decode_track(
     eps_max: float = 0.015,
     symbol_error_rate: float = 0.02,
     min_confidence: float = 0.99,
+    max_streams: int = 64,
 ) -> TrackDecode:
-    """ID of one track from its observations (see module docstring)."""
+    """ID of one track from its observations (see module docstring). At most ``max_streams``
+    distinct slot streams (fewest conflicts first) are decoded."""
     rate = code.symbol_rate_hz if rate_hz is None else rate_hz
     t = np.asarray(t, np.float64)
     sym = np.asarray(sym, np.int64)
@@ -89,7 +91,7 @@ def decode_track(
     order = np.lexsort((np.abs(eps), conflicts))
     cmin = conflicts[order[0]]
     for h in order:
-        if conflicts[h] > cmin + 2:
+        if conflicts[h] > cmin + 2 or len(results) >= max_streams:
             break
         key = streams[h].tobytes()
         if key in results:
