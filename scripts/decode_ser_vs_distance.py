@@ -52,6 +52,23 @@ def sweep_scenario(distances, ceiling_z):
     return dataclasses.replace(base, leds=leds, trajectory=traj, default_frames=len(distances) * 48)
 
 
+class Segment:
+    """A recording restricted to frames [start, stop) (same attributes as occjax.io.Recording)."""
+
+    def __init__(self, rec, start, stop):
+        self._rec, self._start, self._stop = rec, start, stop
+
+    def __getattr__(self, name):
+        return getattr(self._rec, name)
+
+    def iter_frames(self):
+        for i in range(self._start, self._stop):
+            try:
+                yield i, self._rec.read_frame(i)
+            except Exception as exc:  # reported like the reader does
+                yield i, exc
+
+
 def read_truth(path):
     with open(path) as f:
         rows = list(csv.DictReader(f))
@@ -99,15 +116,25 @@ def main(argv=None):
         t_render = time.perf_counter() - t0
         rec = read_recording(path)
         t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = decode_recording(rec)
+        # each distance is decoded on its own (tracks would otherwise carry an ID decoded at a
+        # shorter distance into the next segment)
+        frames, tracks, all_warnings = {}, {}, []
+        fpd = args.frames_per_distance
+        for j in range(len(distances)):
+            seg = Segment(rec, j * fpd, min((j + 1) * fpd, n))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = decode_recording(seg)
+            all_warnings += res.warnings
+            for fr in res.frames:
+                for o in fr["leds"]:
+                    o["track"] = (j, o["track"])
+                frames[fr["index"]] = fr["leds"]
+            tracks.update({(j, t["track"]): t for t in res.tracks})
         t_dec = time.perf_counter() - t0
         truth = read_truth(rec.extra_path("truth_leds.csv"))
         imgs = {}
         per = {d: dict(n=0, err=0, erased=0, boundary=0, cen=[], cen_paper=[], diam=[], ids=set()) for d in distances}
-        frames = {fr["index"]: fr["leds"] for fr in res.frames}
-        tracks = {t["track"]: t for t in res.tracks}
         code = rec.line_code
         tr = rec.row_time_s
         for r in truth:
@@ -184,7 +211,7 @@ def main(argv=None):
             or [0]
         ),
     }
-    out = {"per_distance": rows, "summary": summary, "warnings": res.warnings}
+    out = {"per_distance": rows, "summary": summary, "warnings": all_warnings}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=str) + "\n")
     print(
