@@ -121,6 +121,12 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
             Outline(cx, cy, r, r, 0.0, float(rms[k]), int(keep[k].sum()), "circle", conic_of(cx, cy, r, r, 0.0))
         )
     # --- band profiles (all regions) ---
+    # a line is uniform across the disc: averaging every cs-th pixel of it (<= ~128 per line)
+    # loses nothing but sqrt(cs) of already negligible noise and saves the work on large LEDs
+    cs = max(1, Wd // 128)
+    if cs > 1:
+        V, M = V[:, :, ::cs], M[:, :, ::cs]
+        Wd = V.shape[2]
     bright = ((V - bg) > 0.25 * amp[:, None, None]).astype(np.uint8)
     dil = (cv2.dilate(bright.reshape(K * H, Wd), np.ones((kh, 1), np.uint8)).reshape(K, H, Wd) > 0) & M
     cxs = np.array([o.cx if o else 0.0 for o in outlines])
@@ -141,7 +147,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     sq = np.sqrt(np.maximum(disc, 0.0))
     xlo = np.ceil((-bq - sq) / (2 * A))
     xhi = np.floor((-bq + sq) / (2 * A))
-    xx = np.arange(Wd)[None, None, :]
+    xx = (np.arange(Wd) * cs)[None, None, :]
     inside = (disc[..., None] > 0) & (xx >= xlo[..., None]) & (xx <= xhi[..., None]) & dil
     n = inside.sum(2).astype(np.float64)
     ssum = np.where(inside, V, 0.0).sum(2)

@@ -114,7 +114,13 @@ def detect_regions(
     """
     h, w = gray.shape
     s = detection_scale(gray.shape, min_led_px)
-    small = gray if s == 1 else cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
+    if s == 1:
+        small = gray
+    else:
+        # bands vary along the readout axis only: average s lines (INTER_AREA) but take every s-th
+        # column (no averaging needed across a uniform line), 1/s of the work of a 2-D area resize
+        cols = np.ascontiguousarray(gray[:, : (w // s) * s : s])
+        small = cv2.resize(cols, (cols.shape[1], h // s), interpolation=cv2.INTER_AREA)
     small = small.astype(np.float32) * np.float32(scale)
     sh, sw = small.shape
     sub = small[:: max(1, sh // 64), :: max(1, sw // 64)].ravel()
