@@ -1,5 +1,7 @@
 """Single-frame decoding against the independent stripe renderer (tests/_stripes.py)."""
 
+import zlib
+
 import numpy as np
 import pytest
 from _stripes import PAPER, Led, render
@@ -36,7 +38,7 @@ CASES = [
 @pytest.mark.parametrize("name,kw,r", CASES, ids=[c[0] for c in CASES])
 @pytest.mark.parametrize("symbol", [0, 1])
 def test_symbol_frequency_centre(name, kw, r, symbol):
-    rng = np.random.default_rng(hash((name, symbol)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{name}-{symbol}".encode()))
     f = (2000.0, 4000.0)[symbol]
     truth = [(180 + rng.uniform(0, 1), 160 + rng.uniform(0, 1)), (560 + rng.uniform(0, 1), 380 + rng.uniform(0, 1))]
     leds = [Led(c, r, freq_hz=f, phase=rng.uniform()) for c in truth]

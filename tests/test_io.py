@@ -54,7 +54,7 @@ def test_jpeg_16bit_colour_and_list_frames(tmp_path):
     assert rec.read_frame(0).shape == (30, 40, 3)
     d = tmp_path / "l"
     d.mkdir()
-    img16 = (np.arange(1200, dtype=np.uint16).reshape(30, 40) * 50)
+    img16 = np.arange(1200, dtype=np.uint16).reshape(30, 40) * 50
     cv2.imwrite(str(d / "a.png"), img16)
     (d / "meta.json").write_text(json.dumps({**_meta(), "format": "occjax-recording/1", "frames": ["a.png"]}))
     out = read_recording(d).read_frame(0)

@@ -36,7 +36,7 @@ def test_paper_table2_mapping():
     code = P.LineCode()
     assert code.packet_length == 12
     # ID 0b10110: sync 00, then 1->10, 0->01, 1->10, 1->10, 0->01
-    assert "".join(map(str, P.encode_packet(0b10110, code))) == "00" + "10" "01" "10" "10" "01"
+    assert "".join(map(str, P.encode_packet(0b10110, code))) == "00" + "1001101001"
     assert code.frequency_of(0) == 2000.0 and code.frequency_of(1) == 4000.0
 
 

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from . import frequency, symbols
-from .measure import kernel_rows, measure_batch
+from .measure import VERT_SHRINK, kernel_rows, measure_batch
 from .regions import detect_regions, prepare, region_mask
 
 
@@ -98,10 +98,32 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
     return items, recs, rejected
 
 
+def _trend_rms(y, w) -> float:
+    """Weighted RMS of y about its weighted least-squares line (rows as abscissa index)."""
+    x = np.arange(len(y), dtype=np.float64)
+    sw = w.sum()
+    if sw <= 0 or len(y) < 3:
+        return 0.0
+    mx, my = (w * x).sum() / sw, (w * y).sum() / sw
+    dx, dy = x - mx, y - my
+    sxx = (w * dx * dx).sum()
+    slope = (w * dx * dy).sum() / sxx if sxx > 0 else 0.0
+    r = dy - slope * dx
+    return float(np.sqrt((w * r * r).sum() / sw))
+
+
 def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     """Oriented frame -> (accepted region records, rejected region records). Internal units:
     oriented pixels (readout along rows)."""
     items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px, scale)
+    # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
+    # (steady illumination LED): reject it before the spectral stage
+    flat = [_trend_rms(pr, wt) < 0.25 * p.min_depth for _, pr, wt in items]
+    for rec, f in zip(recs, flat, strict=True):
+        if f:
+            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
+    items = [it for it, f in zip(items, flat, strict=True) if not f]
+    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
     if not items:
         return [], rejected
     T, Y, W = frequency.pad_batch(items)
@@ -127,6 +149,10 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             min_confidence=p.min_confidence,
             detect_boundaries=p.detect_boundaries,
             rss_grid=res[5],
+            cap_rows=[
+                max(0.0, min(1.0 + 0.1 * r["outline"].radius, 0.3 * r["outline"].radius) - VERT_SHRINK) + 1.0
+                for r in recs
+            ],
         )
         modulated |= dec.boundary  # two subcarriers in one region: no single sinusoid fits, the split model does
     accepted = []

@@ -19,6 +19,8 @@ import numpy as np
 
 from .centre import Outline, conic_of, fit_outline
 
+VERT_SHRINK = 0.5  # px the interior loses at the first and last lines (see measure_batch)
+
 
 def _weighted_circle(X, Y, Wt):
     """Batched weighted algebraic (Kasa) circle fit. X, Y, Wt: (K, M). Returns (K, 3) cx, cy, r.
@@ -131,13 +133,17 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     dil = (cv2.dilate(bright.reshape(K * H, Wd), np.ones((kh, 1), np.uint8)).reshape(K, H, Wd) > 0) & M
     cxs = np.array([o.cx if o else 0.0 for o in outlines])
     cys = np.array([o.cy if o else 0.0 for o in outlines])
-    conics = []
-    for o in outlines:
+    # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
+    # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
+    conics, hsh = [], np.zeros(K)
+    for k, o in enumerate(outlines):
         if o is None:
             conics.append(np.array([1.0, 0, 1.0, 0, 0, 1.0]))  # empty
             continue
         shrink = min(1.0 + 0.1 * o.radius, 0.3 * o.radius)
-        a, b = o.a - shrink, o.b - shrink
+        sv = min(VERT_SHRINK, shrink)
+        hsh[k] = shrink - sv
+        a, b = o.a - sv, o.b - sv
         conics.append(conic_of(o.cx, o.cy, a, b, o.angle_rad) if b > 0.5 else np.array([1.0, 0, 1.0, 0, 0, 1.0]))
     A, B, C, D, E, F = np.stack(conics, 1)[:, :, None]
     yv = rows
@@ -145,8 +151,8 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     cq = C * yv * yv + E * yv + F
     disc = bq * bq - 4 * A * cq
     sq = np.sqrt(np.maximum(disc, 0.0))
-    xlo = np.ceil((-bq - sq) / (2 * A))
-    xhi = np.floor((-bq + sq) / (2 * A))
+    xlo = np.ceil((-bq - sq) / (2 * A) + hsh[:, None])
+    xhi = np.floor((-bq + sq) / (2 * A) - hsh[:, None])
     xx = (np.arange(Wd) * cs)[None, None, :]
     inside = (disc[..., None] > 0) & (xx >= xlo[..., None]) & (xx <= xhi[..., None]) & dil
     n = inside.sum(2).astype(np.float64)

@@ -6,7 +6,7 @@ row-time and oscillator error). With Gaussian row noise the log-likelihood ratio
 confidence is the posterior ``1 / (1 + exp(-LLR))``. The symbol is unknown when the measured band
 frequency is far from both subcarriers (a wrong ``row_time_s`` or not an OCC LED) or the confidence
 is below ``min_confidence``, or when the LED image holds less than ``min_periods`` periods of the
-lower subcarrier (measured: below one period, f0 is misread as f1 at any confidence).
+lower subcarrier (measured: below ~0.9 period, f0 is misread as f1 at any confidence).
 
 Boundary: the symbol clock is not aligned with the frames, so a symbol change can fall inside an
 LED image: rows above the change carry one subcarrier, rows below the other. For every split row
@@ -96,8 +96,9 @@ def decide(
     min_confidence: float = 0.9,
     detect_boundaries: bool = True,
     min_part_f: float = 10.0,
-    min_periods: float = 1.0,
+    min_periods: float = 0.9,
     rss_grid=None,
+    cap_rows=None,
 ) -> SymbolDecisions:
     """Batched decisions for K regions (see module docstring). nu0/nu1: subcarriers in cycles/row."""
     K, L = T.shape
@@ -122,9 +123,18 @@ def decide(
     s_bot = np.full(K, -1)
     if detect_boundaries and K:
         m = int(np.ceil(0.75 / min(nu0, nu1)))
-        t0, b0, tt, bt = _segment_rss(T, Y, W, nu0)
-        t1, b1, _, _ = _segment_rss(T, Y, W, nu1)
-        cnt = np.concatenate([np.zeros((K, 1)), np.cumsum(W > 0, axis=1)], axis=1)  # rows in top part
+        # the first and last cap_rows lines are dimmed by blur (the envelope's ends): a short
+        # segment there could mimic a partial cycle, so the boundary test leaves them out
+        Wb = W
+        if cap_rows is not None:
+            big = np.where(W > 0, T, np.nan)
+            first, last = np.nanmin(big, axis=1), np.nanmax(big, axis=1)
+            cr = np.asarray(cap_rows, np.float64)[:, None]
+            Wb = np.where((T >= first[:, None] + cr) & (T <= last[:, None] - cr), W, 0.0)
+        n = (Wb > 0).sum(axis=1).astype(np.float64)
+        t0, b0, tt, bt = _segment_rss(T, Y, Wb, nu0)
+        t1, b1, _, _ = _segment_rss(T, Y, Wb, nu1)
+        cnt = np.concatenate([np.zeros((K, 1)), np.cumsum(Wb > 0, axis=1)], axis=1)  # rows in top part
         valid = (cnt >= m) & (n[:, None] - cnt >= m)
         s01 = np.where(valid, t0 + b1, np.inf)  # f0 above, f1 below
         s10 = np.where(valid, t1 + b0, np.inf)
@@ -133,7 +143,7 @@ def decide(
         order, j = np.divmod(flat, L + 1)
         rss_split = both.reshape(K, -1)[kk, flat]
         finite = np.isfinite(rss_split)
-        rss_single = rss_h.min(axis=1)
+        rss_single = np.minimum(t0[:, -1], t1[:, -1])
         s2s = np.maximum(rss_split / np.maximum(n - 9, 1), 1e-12)
         gain = (rss_single - np.where(finite, rss_split, rss_single)) / (2 * s2s)
         penalty = 2.5 * np.log(np.maximum(n, 2)) + 3.0
