@@ -214,15 +214,18 @@ def main(argv=None):
     out = {"per_distance": rows, "summary": summary, "warnings": all_warnings}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=str) + "\n")
+    nan = float("nan")
     print(
-        f"{'d_m':>4} {'diam':>6} {'per_f0':>6} {'n':>5} {'err':>4} {'eras':>5} {'SER':>8} {'eras%':>6} {'IDs':>4} {'cen_med':>7} {'cen95':>6} {'paper_med':>9} {'paper95':>7}"
+        f"{'d_m':>4} {'diam':>6} {'per_f0':>6} {'n':>5} {'err':>4} {'eras':>5} {'SER':>8} {'eras%':>6} {'IDs':>4} "
+        f"{'cen_med':>7} {'cen95':>6} {'paper_med':>9} {'paper95':>7}"
     )
     for r in rows:
         print(
-            f"{r['distance_m']:4.0f} {r['led_diameter_px']:6.1f} {r['periods_f0']:6.2f} {r['led_frames']:5d} {r['symbol_errors']:4d} "
-            f"{r['erasures']:5d} {r['ser']:8.1e} {100 * r['erasure_rate']:6.1f} {'ok' if r['ids_all_correct'] else 'BAD':>4} "
-            f"{r['centre_err_median_px'] or float('nan'):7.3f} {r['centre_err_p95_px'] or float('nan'):6.3f} "
-            f"{r['paper_centre_err_median_px'] or float('nan'):9.2f} {r['paper_centre_err_p95_px'] or float('nan'):7.2f}"
+            f"{r['distance_m']:4.0f} {r['led_diameter_px']:6.1f} {r['periods_f0']:6.2f} {r['led_frames']:5d} "
+            f"{r['symbol_errors']:4d} {r['erasures']:5d} {r['ser']:8.1e} {100 * r['erasure_rate']:6.1f} "
+            f"{'ok' if r['ids_all_correct'] else 'BAD':>4} "
+            f"{r['centre_err_median_px'] or nan:7.3f} {r['centre_err_p95_px'] or nan:6.3f} "
+            f"{r['paper_centre_err_median_px'] or nan:9.2f} {r['paper_centre_err_p95_px'] or nan:7.2f}"
         )
     print(json.dumps(summary, indent=1))
     import matplotlib

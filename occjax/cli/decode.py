@@ -48,7 +48,8 @@ def run(args) -> int:
         )
     if args.frames:
         print(
-            f"{'frame':>5} {'track':>5} {'id':>4} {'x_px':>8} {'y_px':>8} {'r_px':>6} {'freq_hz':>8} {'sym':>4} {'conf':>6}",
+            f"{'frame':>5} {'track':>5} {'id':>4} {'x_px':>8} {'y_px':>8} {'r_px':>6} "
+            f"{'freq_hz':>8} {'sym':>4} {'conf':>6}",
             file=out,
         )
         for fr in res.frames:
