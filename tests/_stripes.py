@@ -92,6 +92,7 @@ def render(
     bits: int = 8,
     colour: bool = False,
     jpeg_quality: int | None = None,
+    gamma: float | None = None,  # sensor tone curve: value ** (1 / gamma) before quantisation
     seed: int = 0,
 ) -> np.ndarray:
     """Render one frame; returns uint8/uint16 (H, W) or (H, W, 3) BGR."""
@@ -126,6 +127,8 @@ def render(
         img = cv2.filter2D(img, -1, k / k.sum())
     img = np.clip(img, 0, None)
     img = rng.poisson(img * full_well) / full_well + rng.normal(0, read_noise, img.shape)
+    if gamma:
+        img = np.clip(img, 0, 1) ** (1.0 / gamma)
     if readout == "cols":
         img = img.T
     if colour:

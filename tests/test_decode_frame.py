@@ -99,6 +99,18 @@ def test_symbol_boundary_detected(before, after, frac):
     assert abs(o["split"]["line"] - (cy - r + frac * 2 * r)) < 4
 
 
+@pytest.mark.parametrize("f_hz", [2000.0, 4000.0])
+def test_no_false_boundaries_high_snr_tone_curve(f_hz):
+    """A gamma tone curve gives f0 bands a 2 f0 = f1 harmonic; 250-line LEDs at high SNR must not
+    turn that model mismatch into symbol boundaries."""
+    tr = 8e-6
+    for k in range(6):
+        led = Led((900, 700), 125, freq_hz=f_hz, phase=k / 6)
+        img = render((1500, 2000), [led], row_time_s=tr, exposure_s=1.25e-4, gamma=2.2, jpeg_quality=90, seed=k)
+        out = decode_frame(img, tr)
+        assert len(out) == 1 and not out[0]["boundary"] and out[0]["symbol"] == int(f_hz == 4000.0)
+
+
 def test_no_false_boundaries():
     rng = np.random.default_rng(5)
     n_false = 0

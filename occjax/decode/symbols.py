@@ -154,8 +154,23 @@ def decide(
         # ... and hold real bands at it (F test against the trend-only fit of that part)
         f_top = (tt[kk, jj] - np.where(order == 0, t0[kk, jj], t1[kk, jj])) / (2 * s2s)
         f_bot = (bt[kk, jj] - np.where(order == 0, b1[kk, jj], b0[kk, jj])) / (2 * s2s)
+        # ... and, scale-free (at high SNR the likelihood tests see any model mismatch, e.g. the
+        # 2 f0 = f1 harmonic a tone curve puts into f0 bands), its subcarrier explains most of the
+        # part's band variance and clearly more than the other one does
+        tc = np.where(order == 0, t0[kk, jj], t1[kk, jj])
+        to = np.where(order == 0, t1[kk, jj], t0[kk, jj])
+        bc = np.where(order == 0, b1[kk, jj], b0[kk, jj])
+        bo = np.where(order == 0, b0[kk, jj], b1[kk, jj])
+        ttj, btj = np.maximum(tt[kk, jj], 1e-15), np.maximum(bt[kk, jj], 1e-15)
+        r2_ok = (1 - tc / ttj > 0.5) & ((to - tc) / ttj > 0.25) & (1 - bc / btj > 0.5) & ((bo - bc) / btj > 0.25)
         boundary = (
-            finite & (gain > penalty) & (llr_top > 3.0) & (llr_bot > 3.0) & (f_top > min_part_f) & (f_bot > min_part_f)
+            finite
+            & (gain > penalty)
+            & (llr_top > 3.0)
+            & (llr_bot > 3.0)
+            & (f_top > min_part_f)
+            & (f_bot > min_part_f)
+            & r2_ok
         )
         # split row in crop coordinates: between the last top row and the first bottom row
         idx = np.clip(jj, 1, L - 1)
