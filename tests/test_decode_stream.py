@@ -36,6 +36,16 @@ def test_clock_offset_streams_decode(framing, offset):
         assert r.status == "ok" and r.led_id == led_id, (led_id, r)
 
 
+@pytest.mark.parametrize("offset", [-0.0093, 0.0041, 0.0099])
+def test_long_track_recovers_clock(offset):
+    """1000 frames: ~10 symbol slips; the clock offset is recovered and the ID decodes."""
+    code = LineCode(framing="robust")
+    t, s = _observe(21, code, 1000, offset, 0.031, p_err=0.02, p_miss=0.05, seed=3)
+    r = decode_track(t, s, code, candidate_ids=[2, 9, 21, 30])
+    assert r.status == "ok" and r.led_id == 21
+    assert abs(r.clock_offset - offset) < 5e-4
+
+
 def test_symbol_errors_tolerated_and_never_silently_wrong():
     code = LineCode(framing="robust")
     n_wrong = n_ok = 0

@@ -5,14 +5,17 @@ camera's: it has an unknown phase and runs up to about +-1 % fast or slow. Each 
 an *observation* ``(t, symbol)`` at the time its rows were read (``t = frame / fps + line *
 row_time_s``); a region holding a symbol boundary gives two observations (the rows above and
 below the change). For a hypothesised clock (rate offset ``eps``, phase ``phi``) observation
-``t`` falls in symbol slot ``floor(t * R (1 + eps) + phi)``. Slots nobody observed are UNKNOWN
-(a skipped symbol when the transmitter runs fast), slots observed twice merge (a repeated symbol
-when it runs slow; disagreeing observations make the slot UNKNOWN). The hypotheses are searched on
-a grid fine enough that the accumulated slot error over the track stays < 0.2 symbol; the
-slot streams they produce are decoded by :func:`occjax.protocol.decode_stream` (ML over IDs and
-packet phases with erasures), and the clock that explains the observations with the fewest
-conflicts plus mismatches wins. When two equally good clocks give different IDs the track is
-``ambiguous``: a wrong ID is never reported silently.
+``t`` falls in symbol slot ``floor(t * R (1 + eps) + phi)``: slots nobody observed are skipped
+symbols (transmitter fast), slots observed twice repeated ones (transmitter slow). The clock grid
+is fine enough that the accumulated slot error over the track stays < 0.2 symbol.
+
+Every (clock, ID, packet phase) is scored at once by its mismatches with the observations, with
+independent symbol errors of probability p: ``p^m (1-p)^(n-m)``; the ID posterior marginalises
+clocks and phases (uniform priors). The best clock's slot stream (UNKNOWN where unobserved or
+conflicting) is decoded by :func:`occjax.protocol.decode_stream` (ML over IDs and packet phases
+with erasures, candidate IDs from the LED map), which must agree. A track is ``ok`` only if the
+posterior is >= ``min_confidence`` and both agree; otherwise ``ambiguous`` (or ``inconsistent``
+when no packet explains it): a wrong ID is never reported silently.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import math
 
 import numpy as np
 
-from occjax.protocol import UNKNOWN, LineCode, decode_stream
+from occjax.protocol import UNKNOWN, LineCode, codebook, decode_stream
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,13 +42,13 @@ class TrackDecode:
     alternatives: tuple
 
 
-def slot_streams(t, sym, rate_hz: float, eps_max: float = 0.015, n_phase: int = 16):
-    """All clock hypotheses at once. t (M,) s, sym (M,) in {0, 1}.
+def clock_slots(t, rate_hz: float, eps_max: float = 0.015, n_phase: int = 16):
+    """Symbol slot of every observation under every clock hypothesis.
 
-    Returns eps (H,), conflicts (H,), streams: list of H int8 arrays.
+    t: (M,) s. Grid: offsets in +-eps_max fine enough that the accumulated slot error over the
+    track stays < 0.2 symbol, ``n_phase`` phases. Returns eps (H,), slots (H, M) int64 (>= 0).
     """
     t = np.asarray(t, np.float64)
-    sym = np.asarray(sym, np.int64)
     span = float(t.max() - t.min()) if t.size else 0.0
     n_eps = 2 * int(math.ceil(eps_max * rate_hz * span / 0.2)) + 1
     eps = np.linspace(-eps_max, eps_max, n_eps) if n_eps > 1 else np.zeros(1)
@@ -53,17 +56,19 @@ def slot_streams(t, sym, rate_hz: float, eps_max: float = 0.015, n_phase: int = 
     E, P = np.meshgrid(eps, phi, indexing="ij")
     E, P = E.ravel(), P.ravel()
     slot = np.floor((t - t.min())[None, :] * rate_hz * (1 + E[:, None]) + P[:, None]).astype(np.int64)
-    slot -= slot.min(axis=1, keepdims=True)
-    S = int(slot.max()) + 1
-    H = len(E)
-    flat = (np.arange(H)[:, None] * S + slot).ravel()
-    ones = np.bincount(flat, weights=np.broadcast_to(sym == 1, slot.shape).ravel(), minlength=H * S).reshape(H, S)
-    zeros = np.bincount(flat, weights=np.broadcast_to(sym == 0, slot.shape).ravel(), minlength=H * S).reshape(H, S)
+    return E, slot - slot.min(axis=1, keepdims=True)
+
+
+def slot_stream(slots, sym):
+    """One hypothesis' slot stream: (L,) int8 with UNKNOWN for unobserved or conflicting slots,
+    and the number of conflicting slots."""
+    sym = np.asarray(sym, np.int64)
+    L = int(slots.max()) + 1
+    ones = np.bincount(slots, weights=(sym == 1), minlength=L)
+    zeros = np.bincount(slots, weights=(sym == 0), minlength=L)
     conflict = (ones > 0) & (zeros > 0)
     st = np.where(conflict | ((ones == 0) & (zeros == 0)), UNKNOWN, np.where(ones > 0, 1, 0)).astype(np.int8)
-    length = slot.max(axis=1) + 1
-    streams = [st[h, : length[h]] for h in range(H)]
-    return E, conflict.sum(axis=1), streams
+    return st, int(conflict.sum())
 
 
 def decode_track(
@@ -76,51 +81,62 @@ def decode_track(
     eps_max: float = 0.015,
     symbol_error_rate: float = 0.02,
     min_confidence: float = 0.99,
-    max_streams: int = 64,
 ) -> TrackDecode:
-    """ID of one track from its observations (see module docstring). At most ``max_streams``
-    distinct slot streams (fewest conflicts first) are decoded."""
+    """ID of one track from its observations (see module docstring).
+
+    Every (clock hypothesis, ID, packet phase) is scored at once by its mismatches with the
+    observations (counts of 0s and 1s per slot residue modulo the packet length, so the cost is
+    independent of the track length); the ID posterior marginalises clocks and phases. The best
+    clock's slot stream is then decoded by :func:`occjax.protocol.decode_stream`, which must agree.
+    """
     rate = code.symbol_rate_hz if rate_hz is None else rate_hz
     t = np.asarray(t, np.float64)
     sym = np.asarray(sym, np.int64)
     if t.size < code.packet_length:
         return TrackDecode("insufficient", None, 0.0, None, sym.astype(np.int8), 0.0, 0, 0, int(t.size), ())
-    eps, conflicts, streams = slot_streams(t, sym, rate, eps_max)
-    best_key = None
-    results = {}
-    order = np.lexsort((np.abs(eps), conflicts))
-    cmin = conflicts[order[0]]
-    for h in order:
-        if conflicts[h] > cmin + 2 or len(results) >= max_streams:
-            break
-        key = streams[h].tobytes()
-        if key in results:
-            continue
-        d = decode_stream(
-            streams[h],
-            code,
-            candidate_ids=candidate_ids,
-            symbol_error_rate=symbol_error_rate,
-            min_confidence=min_confidence,
-        )
-        score = int(conflicts[h]) + d.mismatches if d.status != "insufficient" else 10**9
-        results[key] = (score, h, d)
-        if best_key is None or score < results[best_key][0]:
-            best_key = key
-    score, h, d = results[best_key]
-    status, led_id = d.status, d.led_id
-    rivals = {r[2].best_id for r in results.values() if r[0] <= score and r[2].status in ("ok", "ambiguous")}
-    if status == "ok" and len(rivals) > 1:
-        status, led_id = "ambiguous", None
+    ids = np.arange(code.n_ids) if candidate_ids is None else np.unique(np.asarray(candidate_ids, np.int64))
+    eps, slots = clock_slots(t, rate, eps_max)
+    H, M = slots.shape
+    P = code.packet_length
+    book = codebook(code)[ids].astype(np.float64)  # (I, P)
+    res = slots % P
+    flat = (np.arange(H)[:, None] * P + res).ravel()
+    c1 = np.bincount(flat, weights=np.broadcast_to(sym == 1, res.shape).ravel(), minlength=H * P).reshape(H, P)
+    c0 = np.bincount(flat, weights=np.broadcast_to(sym == 0, res.shape).ravel(), minlength=H * P).reshape(H, P)
+    shift = (np.arange(P)[None, :] + np.arange(P)[:, None]) % P  # [phase, residue] -> packet index
+    bs = book[:, shift]  # (I, phase, residue)
+    mism = np.einsum("hr,ipr->hip", c1, 1.0 - bs) + np.einsum("hr,ipr->hip", c0, bs)  # (H, I, phase)
+    p = float(np.clip(symbol_error_rate, 1e-9, 0.5))
+    ll = mism * math.log(p) + (M - mism) * math.log1p(-p)
+    per_id = np.logaddexp.reduce(ll.transpose(1, 0, 2).reshape(len(ids), -1), axis=1)
+    post = np.exp(per_id - np.logaddexp.reduce(per_id))
+    order = np.argsort(-post)
+    best = int(order[0])
+    m_h = mism[:, best, :].min(axis=1)
+    cand = np.nonzero(m_h == m_h.min())[0]
+    h = int(cand[np.argmin(np.abs(eps[cand]))])
+    stream, n_conf = slot_stream(slots[h], sym)
+    d = decode_stream(
+        stream, code, candidate_ids=ids, symbol_error_rate=symbol_error_rate, min_confidence=min_confidence
+    )
+    m_best = int(m_h.min())
+    conf = float(post[best])
+    alts = tuple((int(ids[k]), float(post[k])) for k in order[:3])
+    if m_best > 0.25 * M:
+        status = "inconsistent"
+    elif conf < min_confidence or d.status != "ok" or d.led_id != int(ids[best]):
+        status = "ambiguous" if d.status != "inconsistent" else "inconsistent"
+    else:
+        status = "ok"
     return TrackDecode(
         status,
-        led_id,
-        d.confidence,
-        d.best_id,
-        streams[h],
+        int(ids[best]) if status == "ok" else None,
+        conf,
+        int(ids[best]),
+        stream,
         float(eps[h]),
-        int(conflicts[h]),
-        d.mismatches,
-        d.known,
-        d.alternatives,
+        n_conf,
+        m_best,
+        int(M),
+        alts,
     )
