@@ -7,7 +7,9 @@ time, so within one row the disc is uniformly bright and its two edges sit on th
 whatever the band phase. Each row's edges are found at half of that row's own level (sub-pixel,
 linear interpolation), rows too dark to measure are skipped, and a circle (or, where it fits
 clearly better, an ellipse) is fitted to the edge points, trimming points pulled inside by an
-occluder. The fit's curvature fixes the centre along the readout axis.
+occluder. The fit's curvature fixes the centre along the readout axis. The edges and the plain
+circle fit run batched over all regions in :mod:`occjax.decode.measure`; this module holds the
+robust per-region fit (LMedS start, geometric refinement, ellipse test) and the conic helpers.
 """
 
 from __future__ import annotations
@@ -36,39 +38,6 @@ class Outline:
     @property
     def radius(self) -> float:
         return math.sqrt(self.a * self.b)
-
-
-def row_edges(v: np.ndarray, bg: float, lit_fraction: float = 0.35):
-    """Sub-pixel left/right half-level crossings of every measurable row of a crop.
-
-    v: (h, w) float crop (pixels outside the region already set to ``bg``).
-    Returns x (2M,), y (2M,), weight (2M,), plateau (float: level of the brightest rows over bg).
-    """
-    h, w = v.shape
-    sm = cv2.blur(v, (3, 1)) if w >= 3 else v
-    rowmax = sm.max(axis=1)
-    amp = float(np.percentile(rowmax, 90)) - bg
-    if not amp > 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), 0.0
-    level = rowmax - bg
-    lit = level > lit_fraction * amp
-    thr = bg + 0.5 * level
-    above = (v > thr[:, None]) & lit[:, None]
-    has = above.any(axis=1)
-    left = np.argmax(above, axis=1)
-    right = w - 1 - np.argmax(above[:, ::-1], axis=1)
-    ok = has & (left > 0) & (right < w - 1) & (right - left >= 1)
-    rows = np.nonzero(ok)[0]
-    if rows.size == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), amp
-    L, R, t = left[rows], right[rows], thr[rows]
-    a0, a1 = v[rows, L - 1], v[rows, L]
-    b0, b1 = v[rows, R], v[rows, R + 1]
-    xl = (L - 1) + np.clip((t - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
-    xr = R + np.clip((b0 - t) / np.maximum(b0 - b1, 1e-12), 0.0, 1.0)
-    y = rows.astype(np.float64)
-    wt = np.clip(level[rows] / amp, 0.0, 1.0)
-    return np.concatenate([xl, xr]), np.concatenate([y, y]), np.concatenate([wt, wt]), amp
 
 
 def _circle_lsq(x, y, w):
@@ -192,28 +161,3 @@ def conic_of(cx: float, cy: float, a: float, b: float, th: float) -> np.ndarray:
     B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
     C = (s_ / a) ** 2 + (c / b) ** 2
     return np.array([A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1])
-
-
-def chord(outline: Outline, rows: np.ndarray, shrink_px: float = 0.0):
-    """Per-row interior [x_left, x_right] of the outline shrunk by ``shrink_px`` all round
-    (semi-axes reduced), so blurred rim rows, also at the top and bottom, are left out; NaN outside.
-
-    rows: (L,) crop row coordinates. Returns two (L,) arrays.
-    """
-    a, b = outline.a - shrink_px, outline.b - shrink_px
-    if b <= 0.5:
-        nan = np.full(rows.shape, np.nan)
-        return nan, nan.copy()
-    A, B, C, D, E, F = conic_of(outline.cx, outline.cy, a, b, outline.angle_rad)
-    y = rows.astype(np.float64)
-    # A x^2 + (B y + D) x + (C y^2 + E y + F) = 0
-    bq = B * y + D
-    cq = C * y * y + E * y + F
-    disc = bq * bq - 4 * A * cq
-    sq = np.sqrt(np.where(disc > 0, disc, np.nan))
-    xl = (-bq - sq) / (2 * A)
-    xr = (-bq + sq) / (2 * A)
-    bad = ~(xr > xl)
-    xl[bad] = np.nan
-    xr[bad] = np.nan
-    return xl, xr

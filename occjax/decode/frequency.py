@@ -1,9 +1,8 @@
 """Band profile of a region and its least-squares spectrum along the readout axis.
 
-Profile: the mean of each row over the disc interior (the fitted outline shrunk by the blur width,
-minus pixels the closed bright mask excludes, e.g. an occluder), minus the background and divided
-by the disc's level (the envelope), so 1 means fully on for the whole exposure. Rows are time
-samples ``t = y * row_time_s``.
+Profile (built in :mod:`occjax.decode.measure`): the mean of each line over the disc interior,
+minus the background, divided by the disc's level (the envelope), so 1 means fully on for the
+whole exposure. Lines are time samples ``t = y * row_time_s``.
 
 Spectrum: for each trial frequency ``nu`` (cycles per row, ``nu = f * row_time_s``) the weighted
 least-squares fit of ``a + b u + c cos(2 pi nu y) + d sin(2 pi nu y)`` (``u`` the centred row, the
@@ -20,29 +19,6 @@ All functions are batched over K regions padded to a common length L (weight 0 o
 from __future__ import annotations
 
 import numpy as np
-
-from .centre import Outline, chord
-
-
-def band_profile(v: np.ndarray, closed: np.ndarray, outline: Outline, bg: float, amp: float, shrink_px: float):
-    """Normalised band profile of one crop.
-
-    v: (h, w) float crop; closed: (h, w) bool closed bright mask; outline in crop pixels.
-    Returns rows (L,) crop row index, profile (L,), weight (L,) (pixels averaged per row).
-    """
-    h, w = v.shape
-    rows = np.arange(h)
-    xl, xr = chord(outline, rows, shrink_px)
-    good = np.isfinite(xl)
-    rows, xl, xr = rows[good], xl[good], xr[good]
-    if rows.size == 0:
-        return rows, np.zeros(0), np.zeros(0)
-    x = np.arange(w)[None, :]
-    m = (x >= np.ceil(xl)[:, None]) & (x <= np.floor(xr)[:, None]) & closed[rows]
-    n = m.sum(axis=1).astype(np.float64)
-    s = np.where(m, v[rows], 0.0).sum(axis=1)
-    prof = np.where(n > 0, (s / np.maximum(n, 1) - bg) / amp, 0.0)
-    return rows.astype(np.float64), prof, n
 
 
 def pad_batch(items):

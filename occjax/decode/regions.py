@@ -17,26 +17,6 @@ import cv2
 import numpy as np
 
 
-def to_gray_float(image: np.ndarray) -> np.ndarray:
-    """(H, W) or (H, W, 3|4) uint8/uint16/float -> (H, W) float32 in [0, 1] (channel mean)."""
-    img = np.asarray(image)
-    if img.ndim == 3:
-        if img.shape[2] == 4:
-            img = img[..., :3]
-        if img.shape[2] != 3:
-            raise ValueError(f"image must be gray or 3-channel colour, got shape {img.shape}")
-        scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
-        out = cv2.transform(img.astype(np.float32), np.full((1, 3), scale / 3.0, np.float32))
-        return out if out.ndim == 2 else out[..., 0]
-    if img.ndim != 2:
-        raise ValueError(f"image must be 2-D (gray) or 3-D (colour), got shape {img.shape}")
-    if img.dtype == np.uint8:
-        return img.astype(np.float32) * np.float32(1 / 255.0)
-    if img.dtype == np.uint16:
-        return img.astype(np.float32) * np.float32(1 / 65535.0)
-    return img.astype(np.float32)
-
-
 def prepare(image: np.ndarray, readout_axis: str = "rows"):
     """Native-depth gray view with the readout axis along rows, and the factor to [0, 1].
 
