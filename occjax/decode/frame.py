@@ -149,6 +149,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             min_confidence=p.min_confidence,
             detect_boundaries=p.detect_boundaries,
             rss_grid=res[5],
+            rss0=rss0,
             cap_rows=[
                 max(0.0, min(1.0 + 0.1 * r["outline"].radius, 0.3 * r["outline"].radius) - VERT_SHRINK) + 1.0
                 for r in recs

@@ -3,7 +3,7 @@
 The K candidate crops of a frame are copied into one padded stack ``V`` (K, H, W) (outside each
 region: its background level; ``kh`` spare rows at the bottom so operations along the readout
 axis never reach the next crop when the stack is viewed as one (K*H, W) image for OpenCV). Row
-edges, the weighted algebraic circle fit with two trimming rounds, and
+edges, the weighted algebraic circle fit with one trimming round, and
 the band profiles are then NumPy operations over the whole stack, so the per-frame cost does not
 grow with per-region Python overhead. Regions whose circle fit leaves many points unexplained
 (an occluder, or a tilted camera's ellipse) are refitted one by one with the robust
@@ -97,12 +97,12 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     Wt = np.concatenate([wt, wt], 1)
     valid = Wt > 0
     npts = valid.sum(1)
-    # --- circle fit, two trimming rounds ---
+    # --- circle fit, one trimming round ---
     keep = valid
     p = _weighted_circle(X, Y, Wt)
     res0 = np.abs(np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:])
     explained = np.where(npts > 0, (valid & (res0 < 0.75)).sum(1) / np.maximum(npts, 1), 0.0)
-    for _ in range(2):
+    for _ in range(1):
         res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
         s = np.maximum(1.4826 * _masked_median(np.abs(res), keep), 0.15)[:, None]
         keep = valid & (res > -3 * s) & (res < 4 * s)

@@ -83,6 +83,69 @@ def _segment_rss(T, Y, W, nu):
     return top, bot, top0, bot0
 
 
+def _boundaries(T, Y, W, nu0, nu1, cap_rows, min_part_f):
+    """Boundary test (see module docstring) for K regions: boundary, split, s_top, s_bot (K,)."""
+    K, L = T.shape
+    kk = np.arange(K)
+    m = int(np.ceil(0.75 / min(nu0, nu1)))
+    # the first and last cap_rows lines are dimmed by blur (the envelope's ends): a short
+    # segment there could mimic a partial cycle, so the boundary test leaves them out
+    Wb = W
+    if cap_rows is not None:
+        big = np.where(W > 0, T, np.nan)
+        first, last = np.nanmin(big, axis=1), np.nanmax(big, axis=1)
+        cr = np.asarray(cap_rows, np.float64)[:, None]
+        Wb = np.where((T >= first[:, None] + cr) & (T <= last[:, None] - cr), W, 0.0)
+    n = (Wb > 0).sum(axis=1).astype(np.float64)
+    t0, b0, tt, bt = _segment_rss(T, Y, Wb, nu0)
+    t1, b1, _, _ = _segment_rss(T, Y, Wb, nu1)
+    cnt = np.concatenate([np.zeros((K, 1)), np.cumsum(Wb > 0, axis=1)], axis=1)  # rows in top part
+    valid = (cnt >= m) & (n[:, None] - cnt >= m)
+    s01 = np.where(valid, t0 + b1, np.inf)  # f0 above, f1 below
+    s10 = np.where(valid, t1 + b0, np.inf)
+    both = np.stack([s01, s10], axis=1)  # (K, 2, L+1)
+    flat = both.reshape(K, -1).argmin(axis=1)
+    order, j = np.divmod(flat, L + 1)
+    rss_split = both.reshape(K, -1)[kk, flat]
+    finite = np.isfinite(rss_split)
+    rss_single = np.minimum(t0[:, -1], t1[:, -1])
+    s2s = np.maximum(rss_split / np.maximum(n - 9, 1), 1e-12)
+    gain = (rss_single - np.where(finite, rss_split, rss_single)) / (2 * s2s)
+    penalty = 2.5 * np.log(np.maximum(n, 2)) + 3.0
+    jj = np.where(finite, j, 0)
+    # each part alone must prefer its own subcarrier
+    llr_top = np.where(order == 0, t1[kk, jj] - t0[kk, jj], t0[kk, jj] - t1[kk, jj]) / (2 * s2s)
+    llr_bot = np.where(order == 0, b0[kk, jj] - b1[kk, jj], b1[kk, jj] - b0[kk, jj]) / (2 * s2s)
+    # ... and hold real bands at it (F test against the trend-only fit of that part)
+    f_top = (tt[kk, jj] - np.where(order == 0, t0[kk, jj], t1[kk, jj])) / (2 * s2s)
+    f_bot = (bt[kk, jj] - np.where(order == 0, b1[kk, jj], b0[kk, jj])) / (2 * s2s)
+    # ... and, scale-free (at high SNR the likelihood tests see any model mismatch, e.g. the
+    # 2 f0 = f1 harmonic a tone curve puts into f0 bands), its subcarrier explains most of the
+    # part's band variance and clearly more than the other one does
+    tc = np.where(order == 0, t0[kk, jj], t1[kk, jj])
+    to = np.where(order == 0, t1[kk, jj], t0[kk, jj])
+    bc = np.where(order == 0, b1[kk, jj], b0[kk, jj])
+    bo = np.where(order == 0, b0[kk, jj], b1[kk, jj])
+    ttj, btj = np.maximum(tt[kk, jj], 1e-15), np.maximum(bt[kk, jj], 1e-15)
+    r2_ok = (1 - tc / ttj > 0.5) & ((to - tc) / ttj > 0.25) & (1 - bc / btj > 0.5) & ((bo - bc) / btj > 0.25)
+    boundary = (
+        finite
+        & (gain > penalty)
+        & (llr_top > 3.0)
+        & (llr_bot > 3.0)
+        & (f_top > min_part_f)
+        & (f_bot > min_part_f)
+        & r2_ok
+    )
+    # split row in crop coordinates: between the last top row and the first bottom row
+    idx = np.clip(jj, 1, L - 1)
+    rows_sorted = T
+    split = np.where(boundary, 0.5 * (rows_sorted[kk, idx - 1] + rows_sorted[kk, idx]), np.nan)
+    s_top = np.where(boundary, np.where(order == 0, 0, 1), -1)
+    s_bot = np.where(boundary, np.where(order == 0, 1, 0), -1)
+    return boundary, split, s_top, s_bot
+
+
 def decide(
     T,
     Y,
@@ -99,6 +162,8 @@ def decide(
     min_periods: float = 0.9,
     rss_grid=None,
     cap_rows=None,
+    rss0=None,
+    skip_r2: float = 0.9,
 ) -> SymbolDecisions:
     """Batched decisions for K regions (see module docstring). nu0/nu1: subcarriers in cycles/row."""
     K, L = T.shape
@@ -122,62 +187,17 @@ def decide(
     s_top = np.full(K, -1)
     s_bot = np.full(K, -1)
     if detect_boundaries and K:
-        m = int(np.ceil(0.75 / min(nu0, nu1)))
-        # the first and last cap_rows lines are dimmed by blur (the envelope's ends): a short
-        # segment there could mimic a partial cycle, so the boundary test leaves them out
-        Wb = W
-        if cap_rows is not None:
-            big = np.where(W > 0, T, np.nan)
-            first, last = np.nanmin(big, axis=1), np.nanmax(big, axis=1)
-            cr = np.asarray(cap_rows, np.float64)[:, None]
-            Wb = np.where((T >= first[:, None] + cr) & (T <= last[:, None] - cr), W, 0.0)
-        n = (Wb > 0).sum(axis=1).astype(np.float64)
-        t0, b0, tt, bt = _segment_rss(T, Y, Wb, nu0)
-        t1, b1, _, _ = _segment_rss(T, Y, Wb, nu1)
-        cnt = np.concatenate([np.zeros((K, 1)), np.cumsum(Wb > 0, axis=1)], axis=1)  # rows in top part
-        valid = (cnt >= m) & (n[:, None] - cnt >= m)
-        s01 = np.where(valid, t0 + b1, np.inf)  # f0 above, f1 below
-        s10 = np.where(valid, t1 + b0, np.inf)
-        both = np.stack([s01, s10], axis=1)  # (K, 2, L+1)
-        flat = both.reshape(K, -1).argmin(axis=1)
-        order, j = np.divmod(flat, L + 1)
-        rss_split = both.reshape(K, -1)[kk, flat]
-        finite = np.isfinite(rss_split)
-        rss_single = np.minimum(t0[:, -1], t1[:, -1])
-        s2s = np.maximum(rss_split / np.maximum(n - 9, 1), 1e-12)
-        gain = (rss_single - np.where(finite, rss_split, rss_single)) / (2 * s2s)
-        penalty = 2.5 * np.log(np.maximum(n, 2)) + 3.0
-        jj = np.where(finite, j, 0)
-        # each part alone must prefer its own subcarrier
-        llr_top = np.where(order == 0, t1[kk, jj] - t0[kk, jj], t0[kk, jj] - t1[kk, jj]) / (2 * s2s)
-        llr_bot = np.where(order == 0, b0[kk, jj] - b1[kk, jj], b1[kk, jj] - b0[kk, jj]) / (2 * s2s)
-        # ... and hold real bands at it (F test against the trend-only fit of that part)
-        f_top = (tt[kk, jj] - np.where(order == 0, t0[kk, jj], t1[kk, jj])) / (2 * s2s)
-        f_bot = (bt[kk, jj] - np.where(order == 0, b1[kk, jj], b0[kk, jj])) / (2 * s2s)
-        # ... and, scale-free (at high SNR the likelihood tests see any model mismatch, e.g. the
-        # 2 f0 = f1 harmonic a tone curve puts into f0 bands), its subcarrier explains most of the
-        # part's band variance and clearly more than the other one does
-        tc = np.where(order == 0, t0[kk, jj], t1[kk, jj])
-        to = np.where(order == 0, t1[kk, jj], t0[kk, jj])
-        bc = np.where(order == 0, b1[kk, jj], b0[kk, jj])
-        bo = np.where(order == 0, b0[kk, jj], b1[kk, jj])
-        ttj, btj = np.maximum(tt[kk, jj], 1e-15), np.maximum(bt[kk, jj], 1e-15)
-        r2_ok = (1 - tc / ttj > 0.5) & ((to - tc) / ttj > 0.25) & (1 - bc / btj > 0.5) & ((bo - bc) / btj > 0.25)
-        boundary = (
-            finite
-            & (gain > penalty)
-            & (llr_top > 3.0)
-            & (llr_bot > 3.0)
-            & (f_top > min_part_f)
-            & (f_bot > min_part_f)
-            & r2_ok
-        )
-        # split row in crop coordinates: between the last top row and the first bottom row
-        idx = np.clip(jj, 1, L - 1)
-        rows_sorted = T
-        split = np.where(boundary, 0.5 * (rows_sorted[kk, idx - 1] + rows_sorted[kk, idx]), np.nan)
-        s_top = np.where(boundary, np.where(order == 0, 0, 1), -1)
-        s_bot = np.where(boundary, np.where(order == 0, 1, 0), -1)
+        # a region that one subcarrier explains to > 90 % (R^2 against the trend) holds no boundary
+        # worth splitting: at most a short end part, whose rows do not change the region's symbol
+        if rss0 is not None:
+            r2 = 1.0 - rss_h.min(axis=1) / np.maximum(np.asarray(rss0, np.float64), 1e-15)
+            sel = np.nonzero(r2 < skip_r2)[0]
+        else:
+            sel = kk
+        if sel.size:
+            cap = None if cap_rows is None else np.asarray(cap_rows, np.float64)[sel]
+            b, sp, st, sb = _boundaries(T[sel], Y[sel], W[sel], nu0, nu1, cap, min_part_f)
+            boundary[sel], split[sel], s_top[sel], s_bot[sel] = b, sp, st, sb
         symbol = np.where(boundary, -1, symbol)
     return SymbolDecisions(
         symbol.astype(np.int64), conf, boundary, split, s_top.astype(np.int64), s_bot.astype(np.int64), rss_h, llr
