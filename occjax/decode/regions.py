@@ -96,6 +96,8 @@ def detect_regions(
     s = detection_scale(gray.shape, min_led_px)
     if s == 1:
         small = gray
+    elif s < 4:
+        small = cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
     else:
         # bands vary along the readout axis only: average s lines (INTER_AREA) but take every s-th
         # column (no averaging needed across a uniform line), 1/s of the work of a 2-D area resize
