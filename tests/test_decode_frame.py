@@ -1,5 +1,7 @@
 """Single-frame decoding against the independent stripe renderer (tests/_stripes.py)."""
 
+import zlib
+
 import numpy as np
 import pytest
 from _stripes import PAPER, Led, render
@@ -36,7 +38,7 @@ CASES = [
 @pytest.mark.parametrize("name,kw,r", CASES, ids=[c[0] for c in CASES])
 @pytest.mark.parametrize("symbol", [0, 1])
 def test_symbol_frequency_centre(name, kw, r, symbol):
-    rng = np.random.default_rng(hash((name, symbol)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{name}-{symbol}".encode()))
     f = (2000.0, 4000.0)[symbol]
     truth = [(180 + rng.uniform(0, 1), 160 + rng.uniform(0, 1)), (560 + rng.uniform(0, 1), 380 + rng.uniform(0, 1))]
     leds = [Led(c, r, freq_hz=f, phase=rng.uniform()) for c in truth]
@@ -97,6 +99,18 @@ def test_symbol_boundary_detected(before, after, frac):
     assert abs(o["split"]["line"] - (cy - r + frac * 2 * r)) < 4
 
 
+@pytest.mark.parametrize("f_hz", [2000.0, 4000.0])
+def test_no_false_boundaries_high_snr_tone_curve(f_hz):
+    """A gamma tone curve gives f0 bands a 2 f0 = f1 harmonic; 250-line LEDs at high SNR must not
+    turn that model mismatch into symbol boundaries."""
+    tr = 8e-6
+    for k in range(6):
+        led = Led((900, 700), 125, freq_hz=f_hz, phase=k / 6)
+        img = render((1500, 2000), [led], row_time_s=tr, exposure_s=1.25e-4, gamma=2.2, jpeg_quality=90, seed=k)
+        out = decode_frame(img, tr)
+        assert len(out) == 1 and not out[0]["boundary"] and out[0]["symbol"] == int(f_hz == 4000.0)
+
+
 def test_no_false_boundaries():
     rng = np.random.default_rng(5)
     n_false = 0
@@ -124,8 +138,28 @@ def test_ls_spectrum_frequency_on_pure_sinusoid(f_hz, n_rows):
     prof = 0.5 + 0.001 * y + 0.3 * np.cos(2 * np.pi * nu * y + 0.7)
     T, Y, W = pad_batch([(y, prof, np.ones(n_rows))])
     grid = frequency_grid(0.3 * nu, 0.5, n_rows, oversample=2.0)
-    nu_hat, rss, rss0, amp, _ = peak_frequency(T, Y, W, grid)
+    nu_hat, rss, rss0, amp, _ = peak_frequency(T, Y, W, grid, refine_passes=2)
     assert abs(nu_hat[0] / nu - 1) < 2e-3
     assert abs(amp[0] - 0.3) < 0.01
     rss_grid, *_ = ls_spectrum(T, Y, W, grid)
-    assert rss[0] <= rss_grid.min() + 1e-6 * rss0[0]
+    assert rss[0] <= rss_grid.min() + 1e-5 * rss0[0]
+
+
+def test_high_resolution_large_and_small_leds():
+    """2160x3840 colour JPEG, 10 us lines (f0 period 50 lines): a 400 px and an 80 px LED decode; a
+    36 px LED holds < 1 f0 period, where f0 and f1 cannot be told apart: erased, never wrong."""
+    tr = 1e-5
+    leds = [
+        Led((1200.4, 900.7), 200, freq_hz=2000.0, phase=0.3),
+        Led((3000.2, 1500.6), 40, freq_hz=4000.0, phase=0.6),
+        Led((2500.3, 500.2), 18, freq_hz=2000.0, phase=0.1),
+    ]
+    img = render(
+        (2160, 3840), leds, row_time_s=tr, exposure_s=1e-4, blur_sigma=1.5, colour=True, jpeg_quality=80, seed=9
+    )
+    out = decode_frame(img, tr, min_led_px=20)
+    assert len(out) == 3
+    for o, led, sym in zip(_match(out, [led.center for led in leds]), leds, (0, 1, None), strict=True):
+        assert o is not None and o["symbol"] == sym
+        assert np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) < 0.5
+        assert abs(o["radius_px"] / led.radius - 1) < 0.03

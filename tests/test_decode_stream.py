@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, render
+from _stripes import Led, render
 
 from occjax.decode.rowtime import estimate_row_time, row_time_from_lines
 from occjax.decode.stream import decode_track
@@ -34,6 +34,16 @@ def test_clock_offset_streams_decode(framing, offset):
         t, s = _observe(led_id, code, 100, offset, rng.uniform(0, 0.05), p_miss=0.05, seed=led_id)
         r = decode_track(t, s, code, candidate_ids=ids)
         assert r.status == "ok" and r.led_id == led_id, (led_id, r)
+
+
+@pytest.mark.parametrize("offset", [-0.0093, 0.0041, 0.0099])
+def test_long_track_recovers_clock(offset):
+    """1000 frames: ~10 symbol slips; the clock offset is recovered and the ID decodes."""
+    code = LineCode(framing="robust")
+    t, s = _observe(21, code, 1000, offset, 0.031, p_err=0.02, p_miss=0.05, seed=3)
+    r = decode_track(t, s, code, candidate_ids=[2, 9, 21, 30])
+    assert r.status == "ok" and r.led_id == 21
+    assert abs(r.clock_offset - offset) < 5e-4
 
 
 def test_symbol_errors_tolerated_and_never_silently_wrong():
@@ -98,7 +108,14 @@ def test_row_time_estimation(row_time_s, freq_hz):
         pytest.skip("bands alias or fewer than 1.5 periods across the LED")
     rng = np.random.default_rng(int(row_time_s * 1e9))
     frames = [
-        render(leds=[Led((400 + 5 * k, 300), 40, freq_hz=freq_hz, phase=rng.uniform())], row_time_s=row_time_s, exposure_s=1e-4 if freq_hz < 2000 else 5e-5, t0=0.05 * k, seed=k, jpeg_quality=80)
+        render(
+            leds=[Led((400 + 5 * k, 300), 40, freq_hz=freq_hz, phase=rng.uniform())],
+            row_time_s=row_time_s,
+            exposure_s=1e-4 if freq_hz < 2000 else 5e-5,
+            t0=0.05 * k,
+            seed=k,
+            jpeg_quality=80,
+        )
         for k in range(4)
     ]
     est = estimate_row_time(frames, freq_hz)

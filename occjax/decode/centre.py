@@ -7,7 +7,9 @@ time, so within one row the disc is uniformly bright and its two edges sit on th
 whatever the band phase. Each row's edges are found at half of that row's own level (sub-pixel,
 linear interpolation), rows too dark to measure are skipped, and a circle (or, where it fits
 clearly better, an ellipse) is fitted to the edge points, trimming points pulled inside by an
-occluder. The fit's curvature fixes the centre along the readout axis.
+occluder. The fit's curvature fixes the centre along the readout axis. The edges and the plain
+circle fit run batched over all regions in :mod:`occjax.decode.measure`; this module holds the
+robust per-region fit (LMedS start, geometric refinement, ellipse test) and the conic helpers.
 """
 
 from __future__ import annotations
@@ -38,56 +40,20 @@ class Outline:
         return math.sqrt(self.a * self.b)
 
 
-def row_edges(v: np.ndarray, bg: float, lit_fraction: float = 0.35):
-    """Sub-pixel left/right half-level crossings of every measurable row of a crop.
-
-    v: (h, w) float crop (pixels outside the region already set to ``bg``).
-    Returns x (2M,), y (2M,), weight (2M,), plateau (float: level of the brightest rows over bg).
-    """
-    h, w = v.shape
-    sm = cv2.blur(v, (3, 1)) if w >= 3 else v
-    rowmax = sm.max(axis=1)
-    amp = float(np.percentile(rowmax, 90)) - bg
-    if not amp > 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), 0.0
-    level = rowmax - bg
-    lit = level > lit_fraction * amp
-    thr = bg + 0.5 * level
-    above = (v > thr[:, None]) & lit[:, None]
-    has = above.any(axis=1)
-    left = np.argmax(above, axis=1)
-    right = w - 1 - np.argmax(above[:, ::-1], axis=1)
-    ok = has & (left > 0) & (right < w - 1) & (right - left >= 1)
-    rows = np.nonzero(ok)[0]
-    if rows.size == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0), amp
-    L, R, t = left[rows], right[rows], thr[rows]
-    a0, a1 = v[rows, L - 1], v[rows, L]
-    b0, b1 = v[rows, R], v[rows, R + 1]
-    xl = (L - 1) + np.clip((t - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
-    xr = R + np.clip((b0 - t) / np.maximum(b0 - b1, 1e-12), 0.0, 1.0)
-    y = rows.astype(np.float64)
-    wt = np.clip(level[rows] / amp, 0.0, 1.0)
-    return np.concatenate([xl, xr]), np.concatenate([y, y]), np.concatenate([wt, wt]), amp
-
-
 def _circle_lsq(x, y, w):
-    """Weighted algebraic (Kasa) circle then 3 Gauss-Newton steps on geometric distance."""
-    A = np.stack([x, y, np.ones_like(x)], axis=1) * w[:, None]
-    b = (x * x + y * y) * w
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    """Weighted algebraic (Kasa) circle then one Gauss-Newton step on geometric distance."""
+    A = np.stack([x, y, np.ones_like(x)], axis=1)
+    Aw = A * w[:, None]
+    sol = np.linalg.solve(Aw.T @ A + 1e-12 * np.eye(3), Aw.T @ (x * x + y * y))
     cx, cy = sol[0] / 2, sol[1] / 2
     r = math.sqrt(max(sol[2] + cx * cx + cy * cy, 1e-12))
     p = np.array([cx, cy, r])
-    for _ in range(3):
+    for _ in range(1):
         dx, dy = x - p[0], y - p[1]
         d = np.maximum(np.hypot(dx, dy), 1e-9)
-        res = d - p[2]
         J = np.stack([-dx / d, -dy / d, -np.ones_like(d)], axis=1)
-        step, *_ = np.linalg.lstsq(J * w[:, None], -res * w, rcond=None)
-        p = p + step
-        if np.abs(step).max() < 1e-4:
-            break
+        Jw = J * w[:, None]
+        p = p - np.linalg.solve(Jw.T @ J + 1e-12 * np.eye(3), Jw.T @ (d - p[2]))
     return p
 
 
@@ -115,14 +81,20 @@ def _lmeds_inliers(x, y, r_max: float, n_samples: int = 96):
     return res[b] < 3.0 * scale
 
 
-def fit_outline(x, y, w, *, n_trim: int = 3, min_points: int = 6) -> Outline | None:
+def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | None:
     """Robust circle (or ellipse) through edge points (crop px). None if too few points."""
     if x.size < min_points:
         return None
-    r_max = 0.75 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
-    keep = _lmeds_inliers(x, y, r_max) if x.size >= 12 else np.ones(x.size, bool)
-    if keep.sum() < min_points:
-        keep = np.ones(x.size, bool)
+    keep = np.ones(x.size, bool)
+    if x.size >= 12:
+        # a plain fit that explains (almost) every point needs no robust start; else (occluder) LMedS
+        p0 = _circle_lsq(x, y, w)
+        res0 = np.abs(np.hypot(x - p0[0], y - p0[1]) - p0[2])
+        if np.mean(res0 < 0.75) < 0.9:
+            r_max = 0.75 * max(float(np.ptp(x)), float(np.ptp(y)), 1.0)
+            keep = _lmeds_inliers(x, y, r_max)
+            if keep.sum() < min_points:
+                keep = np.ones(x.size, bool)
     p = None
     for _ in range(n_trim + 1):
         if keep.sum() < min_points:
@@ -189,28 +161,3 @@ def conic_of(cx: float, cy: float, a: float, b: float, th: float) -> np.ndarray:
     B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
     C = (s_ / a) ** 2 + (c / b) ** 2
     return np.array([A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1])
-
-
-def chord(outline: Outline, rows: np.ndarray, shrink_px: float = 0.0):
-    """Per-row interior [x_left, x_right] of the outline shrunk by ``shrink_px`` all round
-    (semi-axes reduced), so blurred rim rows, also at the top and bottom, are left out; NaN outside.
-
-    rows: (L,) crop row coordinates. Returns two (L,) arrays.
-    """
-    a, b = outline.a - shrink_px, outline.b - shrink_px
-    if b <= 0.5:
-        nan = np.full(rows.shape, np.nan)
-        return nan, nan.copy()
-    A, B, C, D, E, F = conic_of(outline.cx, outline.cy, a, b, outline.angle_rad)
-    y = rows.astype(np.float64)
-    # A x^2 + (B y + D) x + (C y^2 + E y + F) = 0
-    bq = B * y + D
-    cq = C * y * y + E * y + F
-    disc = bq * bq - 4 * A * cq
-    sq = np.sqrt(np.where(disc > 0, disc, np.nan))
-    xl = (-bq - sq) / (2 * A)
-    xr = (-bq + sq) / (2 * A)
-    bad = ~(xr > xl)
-    xl[bad] = np.nan
-    xr[bad] = np.nan
-    return xl, xr

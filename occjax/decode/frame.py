@@ -9,12 +9,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import cv2
 import numpy as np
 
 from . import frequency, symbols
-from .centre import fit_outline, row_edges
-from .regions import detect_regions, orient, region_mask, to_gray_float
+from .measure import VERT_SHRINK, kernel_rows, measure_batch
+from .regions import detect_regions, prepare, region_mask
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,59 +58,80 @@ def _nu_range(p: FrameParams):
     return 0.3 * nus.min(), 0.5
 
 
-def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float):
-    """Detection + outline + band profile of every candidate (oriented float frame).
+def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
+    """Detection + outline + band profile of every candidate (oriented frame, ``gray * scale`` in [0, 1]).
 
     Returns items [(rows, profile, weight)], records [dict] (same order), rejected [dict].
     """
     h, w = gray.shape
-    regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px)
-    kh = int(math.ceil(dark_band_rows)) + 2
-    items, recs, rejected = [], [], []
+    regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px, scale=scale)
+    kh = kernel_rows(dark_band_rows)
+    rejected = []
+    idx = []
     for k in range(len(regs.boxes)):
-        x0, y0, x1, y1 = (int(v) for v in regs.boxes[k])
-        rec = {"box": (x0, y0, x1, y1)}
         if regs.cut[k]:
-            rejected.append({**rec, "reason": "cut by the image border"})
-            continue
-        crop = gray[y0:y1, x0:x1]
-        mask = region_mask(regs, k, gray.shape)
-        bg = regs.background
-        v = np.where(mask, crop, np.float32(bg))
-        x, y, wt, amp = row_edges(v, bg)
-        out = fit_outline(x, y, wt)
-        if out is None or amp <= 0:
+            rejected.append({"box": tuple(int(v) for v in regs.boxes[k]), "reason": "cut by the image border"})
+        else:
+            idx.append(k)
+    boxes = regs.boxes[idx]
+    masks = [region_mask(regs, k, gray.shape) for k in idx]
+    meas = measure_batch(gray, scale, boxes, masks, regs.background, kh)
+    items, recs = [], []
+    for k, m in zip(idx, meas, strict=True):
+        rec = {"box": tuple(int(v) for v in regs.boxes[k])}
+        if m is None:
             rejected.append({**rec, "reason": "no measurable outline"})
             continue
-        cx, cy, r = out.cx + x0, out.cy + y0, out.radius
+        out = m["outline"]
+        cx, cy, r = out.cx + m["x0"], out.cy + m["y0"], out.radius
         if 2 * r < 0.5 * min_led_px:
             rejected.append({**rec, "reason": f"too small ({2 * r:.1f} px across)"})
             continue
         if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
             rejected.append({**rec, "reason": "cut by the image border"})
             continue
-        bright = ((v - bg) > 0.25 * amp).astype(np.uint8)
-        closed = (cv2.morphologyEx(bright, cv2.MORPH_CLOSE, np.ones((kh, 1), np.uint8)) > 0) & mask
-        shrink = min(1.0 + 0.1 * r, 0.3 * r)
-        rows, prof, n = frequency.band_profile(v, closed, out, bg, amp, shrink)
-        if (n > 0).sum() < 6:
+        if (m["weight"] > 0).sum() < 6:
             rejected.append({**rec, "reason": "too few rows"})
             continue
-        items.append((rows + y0, prof, n))
-        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": amp, "background": bg})
+        items.append((m["rows"] + m["y0"], m["profile"], m["weight"]))
+        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": m["amp"], "background": regs.background})
     return items, recs, rejected
 
 
-def analyse(gray: np.ndarray, p: FrameParams):
-    """Oriented float frame -> (accepted region records, rejected region records). Internal units:
+def _trend_rms(y, w) -> float:
+    """Weighted RMS of y about its weighted least-squares line (rows as abscissa index)."""
+    x = np.arange(len(y), dtype=np.float64)
+    sw = w.sum()
+    if sw <= 0 or len(y) < 3:
+        return 0.0
+    mx, my = (w * x).sum() / sw, (w * y).sum() / sw
+    dx, dy = x - mx, y - my
+    sxx = (w * dx * dx).sum()
+    slope = (w * dx * dy).sum() / sxx if sxx > 0 else 0.0
+    r = dy - slope * dx
+    return float(np.sqrt((w * r * r).sum() / sw))
+
+
+def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
+    """Oriented frame -> (accepted region records, rejected region records). Internal units:
     oriented pixels (readout along rows)."""
-    items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px)
+    items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px, scale)
+    # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
+    # (steady illumination LED): reject it before the spectral stage
+    flat = [_trend_rms(pr, wt) < 0.25 * p.min_depth for _, pr, wt in items]
+    for rec, f in zip(recs, flat, strict=True):
+        if f:
+            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
+    items = [it for it, f in zip(items, flat, strict=True) if not f]
+    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
     if not items:
         return [], rejected
     T, Y, W = frequency.pad_batch(items)
     lo, hi = _nu_range(p)
-    grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=2.0)
-    nu_pk, rss_pk, rss0, amp_pk, n_rows = frequency.peak_frequency(T, Y, W, grid)
+    grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=1.25)
+    extra = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz]) if p.scheme == "2fsook" else None
+    res = frequency.peak_frequency(T, Y, W, grid, extra=extra, refine_passes=1 if p.scheme == "2fsook" else 2)
+    nu_pk, rss_pk, rss0, amp_pk, n_rows = res[:5]
     dof = np.maximum(n_rows - 4, 1)
     fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
     modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
@@ -128,6 +148,12 @@ def analyse(gray: np.ndarray, p: FrameParams):
             tolerance=p.tolerance,
             min_confidence=p.min_confidence,
             detect_boundaries=p.detect_boundaries,
+            rss_grid=res[5],
+            rss0=rss0,
+            cap_rows=[
+                max(0.0, min(1.0 + 0.1 * r["outline"].radius, 0.3 * r["outline"].radius) - VERT_SHRINK) + 1.0
+                for r in recs
+            ],
         )
         modulated |= dec.boundary  # two subcarriers in one region: no single sinusoid fits, the split model does
     accepted = []
@@ -225,8 +251,8 @@ def decode_frame(
 
 
 def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = False):
-    gray = orient(to_gray_float(image), p.readout_axis)
-    acc, rej = analyse(gray, p)
+    gray, scale = prepare(image, p.readout_axis)
+    acc, rej = analyse(gray, p, scale)
     leds = [_public(r, p.readout_axis) for r in acc]
     if not return_rejected:
         return leds

@@ -17,24 +17,29 @@ import cv2
 import numpy as np
 
 
-def to_gray_float(image: np.ndarray) -> np.ndarray:
-    """(H, W) or (H, W, 3|4) uint8/uint16/float -> (H, W) float32 in [0, 1] (channel mean)."""
+def prepare(image: np.ndarray, readout_axis: str = "rows"):
+    """Native-depth gray view with the readout axis along rows, and the factor to [0, 1].
+
+    (H, W) or (H, W, 3|4) uint8/uint16/float -> ((H', W') array, scale). Colour is converted to
+    luminance by OpenCV; nothing is converted to float here (crops are, later), which keeps the
+    per-frame cost low.
+    """
     img = np.asarray(image)
     if img.ndim == 3:
         if img.shape[2] == 4:
             img = img[..., :3]
         if img.shape[2] != 3:
             raise ValueError(f"image must be gray or 3-channel colour, got shape {img.shape}")
-        scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
-        out = cv2.transform(img.astype(np.float32), np.full((1, 3), scale / 3.0, np.float32))
-        return out if out.ndim == 2 else out[..., 0]
-    if img.ndim != 2:
+        if img.dtype not in (np.uint8, np.uint16, np.float32):
+            img = img.astype(np.float32)
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY)
+    elif img.ndim != 2:
         raise ValueError(f"image must be 2-D (gray) or 3-D (colour), got shape {img.shape}")
-    if img.dtype == np.uint8:
-        return img.astype(np.float32) * np.float32(1 / 255.0)
-    if img.dtype == np.uint16:
-        return img.astype(np.float32) * np.float32(1 / 65535.0)
-    return img.astype(np.float32)
+    if img.dtype not in (np.uint8, np.uint16, np.float32):
+        img = img.astype(np.float32)
+    scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
+    img = orient(img, readout_axis)
+    return np.ascontiguousarray(img), scale
 
 
 def orient(gray: np.ndarray, readout_axis: str) -> np.ndarray:
@@ -77,18 +82,28 @@ def detect_regions(
     gray: np.ndarray,
     dark_band_rows: float,
     *,
+    scale: float = 1.0,
     min_led_px: float = 20.0,
     rel_threshold: float = 0.04,
     abs_threshold: float = 0.02,
 ) -> Regions:
-    """Find bright band-stacks in an oriented float frame (readout along rows).
+    """Find bright band-stacks in an oriented frame (readout along rows); ``gray * scale`` in [0, 1].
 
     dark_band_rows: widest expected dark band in full-res rows (``1 / (2 f_min row_time_s)``).
     A pixel is "bright" above ``background + max(8 noise, abs_threshold, rel_threshold (peak - background))``.
     """
     h, w = gray.shape
     s = detection_scale(gray.shape, min_led_px)
-    small = gray if s == 1 else cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
+    if s == 1:
+        small = gray
+    elif s < 4:
+        small = cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
+    else:
+        # bands vary along the readout axis only: average s lines (INTER_AREA) but take every s-th
+        # column (no averaging needed across a uniform line), 1/s of the work of a 2-D area resize
+        cols = np.ascontiguousarray(gray[:, : (w // s) * s : s])
+        small = cv2.resize(cols, (cols.shape[1], h // s), interpolation=cv2.INTER_AREA)
+    small = small.astype(np.float32) * np.float32(scale)
     sh, sw = small.shape
     sub = small[:: max(1, sh // 64), :: max(1, sw // 64)].ravel()
     bg = float(np.median(sub))
@@ -105,7 +120,7 @@ def detect_regions(
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kh, 3), np.uint8))
     # external contours are several times faster than connectedComponentsWithStats here
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    min_side = max(2.0, 0.6 * min_led_px / s)
+    min_side = max(2.0, 0.4 * min_led_px / s)  # a dark band may hide the top and bottom rows
     kept, rects = [], []
     for c in contours:
         if len(c) < 4:
