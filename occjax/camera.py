@@ -24,7 +24,8 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 
-def _skew(w):
+def skew(w):
+    """Cross-product matrix [w]x of (..., 3) vectors -> (..., 3, 3)."""
     z = jnp.zeros_like(w[..., 0])
     return jnp.stack(
         [
@@ -49,7 +50,7 @@ def so3_exp(rvec):
     theta = jnp.sqrt(safe2)
     a = jnp.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, jnp.sin(theta) / theta)
     b = jnp.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - jnp.cos(theta)) / safe2)
-    K = _skew(rvec)
+    K = skew(rvec)
     eye = jnp.broadcast_to(jnp.eye(3, dtype=rvec.dtype), K.shape)
     return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
 

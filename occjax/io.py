@@ -13,14 +13,13 @@ import io as _io
 import json
 import math
 import os
-import shutil
-import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from occjax.atomic import atomic_directory
 from occjax.protocol import FRAMINGS, LineCode
 
 FORMAT = "occjax-recording/1"
@@ -357,9 +356,7 @@ def write_recording(
         raise ValueError(f"frame_format must be 'png' or 'jpg', got {frame_format!r}")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
-    try:
+    with atomic_directory(path) as tmp:
         (tmp / "frames").mkdir()
         params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if frame_format == "jpg" else []
         count = 0
@@ -383,16 +380,6 @@ def write_recording(
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_bytes(content if isinstance(content, bytes) else content.encode())
         Recording(tmp)  # validate what we wrote before it becomes visible
-        if path.exists():
-            old = path.with_name(f".{path.name}.old-{os.getpid()}")
-            path.rename(old)
-            tmp.rename(path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return path
 
 

@@ -93,7 +93,7 @@ class LocateResult:
             "n_frames": n,
             "n_ok": st.get("ok", 0),
             "status_counts": st,
-            "error_m": _stats(err),
+            "error_m": error_stats(err),
             "intrinsics": self.intrinsics,
             "timing": {**self.timing, "frames_per_s": n / total if total > 0 else None},
             "tracks": [
@@ -139,7 +139,9 @@ def _json_default(o):
     raise TypeError(type(o).__name__)
 
 
-def _stats(x):
+def error_stats(x) -> dict | None:
+    """n, median, mean, 95th percentile and max of the finite values of ``x``; None if there are none."""
+    x = np.asarray(x, dtype=float)
     x = x[np.isfinite(x)]
     if x.size == 0:
         return None
@@ -148,6 +150,7 @@ def _stats(x):
         "median": float(np.median(x)),
         "mean": float(np.mean(x)),
         "p95": float(np.percentile(x, 95)),
+        "max": float(np.max(x)),
     }
 
 

@@ -22,22 +22,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from occjax.camera import skew as _hat
 from occjax.camera import so3_exp, so3_log
 
 LOSSES = ("linear", "huber", "cauchy")
 N_THETA = 3  # f, cx, cy
-
-
-def _hat(w):
-    z = jnp.zeros_like(w[..., 0])
-    return jnp.stack(
-        [
-            jnp.stack([z, -w[..., 2], w[..., 1]], -1),
-            jnp.stack([w[..., 2], z, -w[..., 0]], -1),
-            jnp.stack([-w[..., 1], w[..., 0], z], -1),
-        ],
-        -2,
-    )
 
 
 def terms(R, t, theta, world, uv, sigma):

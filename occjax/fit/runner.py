@@ -14,7 +14,6 @@ import glob
 import hashlib
 import json
 import multiprocessing as mp
-import os
 import platform
 import time
 import traceback
@@ -253,6 +252,7 @@ def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
 def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict:
     """Run summary and the run-wide frames.csv from the per-recording folders (deterministic)."""
     from occjax.fit.figures import run_figures
+    from occjax.locate import error_stats
 
     store = RecordingStore(out)
     recs, all_rows = [], []
@@ -272,7 +272,7 @@ def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict
         "n_failed_recordings": sum(r["status"] == "failed" for r in recs),
         "n_frames": len(all_rows),
         "n_frames_ok": n_ok,
-        "error_m": _stats(errors),
+        "error_m": error_stats(errors),
     }
     write_json_atomic(out / "summary.json", summary)
     write_text_atomic(out / "frames.csv", rows_to_csv(all_rows))
@@ -280,20 +280,3 @@ def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict
         (out / "figures").mkdir(exist_ok=True)
         (out / "figures" / name).write_bytes(data)
     return summary
-
-
-def _stats(x: np.ndarray) -> dict | None:
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return None
-    return {
-        "n": int(x.size),
-        "median": float(np.median(x)),
-        "mean": float(np.mean(x)),
-        "p95": float(np.percentile(x, 95)),
-        "max": float(np.max(x)),
-    }
-
-
-def default_jobs() -> int:
-    return max(1, (os.cpu_count() or 1) - 0)

@@ -21,11 +21,11 @@ import hashlib
 import io
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from occjax.atomic import atomic_directory, remove_partials, write_text_atomic
 
 FRAME_COLUMNS = (
     "recording",
@@ -62,24 +62,7 @@ def input_fingerprint(path: str | os.PathLike) -> dict:
 
 
 def write_json_atomic(path: Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=True, default=_default)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=True, default=_default) + "\n")
 
 
 def _default(o):
@@ -160,31 +143,14 @@ class RecordingStore:
 
     def save(self, rec_path, summary: dict, rows: list[dict], figures: dict[str, bytes] | None = None) -> Path:
         final = self.folder(rec_path)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=self.root))
-        try:
+        with atomic_directory(final) as tmp:
             (tmp / "frames.csv").write_text(rows_to_csv(rows))
             np.savez_compressed(tmp / "frames.npz", **rows_to_arrays(rows))
             for name, data in (figures or {}).items():
                 (tmp / name).write_bytes(data)
             (tmp / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True, default=_default) + "\n")
-            if final.exists():
-                old = final.with_name(f".{final.name}.old-{os.getpid()}")
-                final.rename(old)
-                tmp.rename(final)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                tmp.rename(final)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
         return final
 
     def clean_partial(self) -> int:
         """Remove temporary folders left by a killed run; returns how many."""
-        n = 0
-        for p in self.root.glob(".*.tmp-*"):
-            shutil.rmtree(p, ignore_errors=True)
-            n += 1
-        for p in self.root.glob(".*.old-*"):
-            shutil.rmtree(p, ignore_errors=True)
-        return n
+        return remove_partials(self.root)
