@@ -71,6 +71,34 @@ def slot_stream(slots, sym):
     return st, int(conflict.sum())
 
 
+MAX_WINDOW_S = 20.0  # clock hypotheses grow with the span: long tracks are scored in windows
+
+
+def _windows(t, max_span_s: float) -> list[np.ndarray]:
+    """Split observation indices (time order) into consecutive windows of span <= max_span_s."""
+    order = np.argsort(t, kind="stable")
+    ts = t[order]
+    k = np.floor((ts - ts[0]) / max_span_s).astype(np.int64)
+    return [order[k == j] for j in np.unique(k)]
+
+
+def _score_window(t, sym, book, rate, eps_max, p):
+    """Log-likelihood per ID (I,), min mismatches per (clock, ID) (H, I), eps (H,), slots (H, M)."""
+    eps, slots = clock_slots(t, rate, eps_max)
+    H, M = slots.shape
+    P = book.shape[1]
+    res = slots % P
+    flat = (np.arange(H)[:, None] * P + res).ravel()
+    c1 = np.bincount(flat, weights=np.broadcast_to(sym == 1, res.shape).ravel(), minlength=H * P).reshape(H, P)
+    c0 = np.bincount(flat, weights=np.broadcast_to(sym == 0, res.shape).ravel(), minlength=H * P).reshape(H, P)
+    shift = (np.arange(P)[None, :] + np.arange(P)[:, None]) % P  # [phase, residue] -> packet index
+    bs = book[:, shift]  # (I, phase, residue)
+    mism = np.einsum("hr,ipr->hip", c1, 1.0 - bs) + np.einsum("hr,ipr->hip", c0, bs)  # (H, I, phase)
+    ll = mism * math.log(p) + (M - mism) * math.log1p(-p)
+    per_id = np.logaddexp.reduce(ll.transpose(1, 0, 2).reshape(book.shape[0], -1), axis=1)
+    return per_id, mism.min(axis=2), eps, slots
+
+
 def decode_track(
     t,
     sym,
@@ -81,13 +109,16 @@ def decode_track(
     eps_max: float = 0.015,
     symbol_error_rate: float = 0.02,
     min_confidence: float = 0.99,
+    max_window_s: float = MAX_WINDOW_S,
 ) -> TrackDecode:
     """ID of one track from its observations (see module docstring).
 
     Every (clock hypothesis, ID, packet phase) is scored at once by its mismatches with the
-    observations (counts of 0s and 1s per slot residue modulo the packet length, so the cost is
-    independent of the track length); the ID posterior marginalises clocks and phases. The best
-    clock's slot stream is then decoded by :func:`occjax.protocol.decode_stream`, which must agree.
+    observations (counts of 0s and 1s per slot residue modulo the packet length). The number of
+    clock hypotheses grows with the track's span, so a long track is scored in windows of at most
+    ``max_window_s``, each marginalising its own clock and phase, and the windows' likelihoods
+    multiply: memory and time stay linear in the track length. The best window's slot stream is
+    then decoded by :func:`occjax.protocol.decode_stream`, which must agree.
     """
     rate = code.symbol_rate_hz if rate_hz is None else rate_hz
     t = np.asarray(t, np.float64)
@@ -95,31 +126,25 @@ def decode_track(
     if t.size < code.packet_length:
         return TrackDecode("insufficient", None, 0.0, None, sym.astype(np.int8), 0.0, 0, 0, int(t.size), ())
     ids = np.arange(code.n_ids) if candidate_ids is None else np.unique(np.asarray(candidate_ids, np.int64))
-    eps, slots = clock_slots(t, rate, eps_max)
-    H, M = slots.shape
-    P = code.packet_length
     book = codebook(code)[ids].astype(np.float64)  # (I, P)
-    res = slots % P
-    flat = (np.arange(H)[:, None] * P + res).ravel()
-    c1 = np.bincount(flat, weights=np.broadcast_to(sym == 1, res.shape).ravel(), minlength=H * P).reshape(H, P)
-    c0 = np.bincount(flat, weights=np.broadcast_to(sym == 0, res.shape).ravel(), minlength=H * P).reshape(H, P)
-    shift = (np.arange(P)[None, :] + np.arange(P)[:, None]) % P  # [phase, residue] -> packet index
-    bs = book[:, shift]  # (I, phase, residue)
-    mism = np.einsum("hr,ipr->hip", c1, 1.0 - bs) + np.einsum("hr,ipr->hip", c0, bs)  # (H, I, phase)
     p = float(np.clip(symbol_error_rate, 1e-9, 0.5))
-    ll = mism * math.log(p) + (M - mism) * math.log1p(-p)
-    per_id = np.logaddexp.reduce(ll.transpose(1, 0, 2).reshape(len(ids), -1), axis=1)
+    windows = _windows(t, max_window_s)
+    scored = [_score_window(t[w], sym[w], book, rate, eps_max, p) for w in windows]
+    per_id = np.sum([sc[0] for sc in scored], axis=0)
     post = np.exp(per_id - np.logaddexp.reduce(per_id))
     order = np.argsort(-post)
     best = int(order[0])
-    m_h = mism[:, best, :].min(axis=1)
+    m_best = int(sum(sc[1][:, best].min() for sc in scored))
+    main = int(np.argmax([len(w) for w in windows]))  # the stream check runs on the longest window
+    _, m_hw, eps, slots = scored[main]
+    m_h = m_hw[:, best]
     cand = np.nonzero(m_h == m_h.min())[0]
     h = int(cand[np.argmin(np.abs(eps[cand]))])
-    stream, n_conf = slot_stream(slots[h], sym)
+    stream, n_conf = slot_stream(slots[h], sym[windows[main]])
     d = decode_stream(
         stream, code, candidate_ids=ids, symbol_error_rate=symbol_error_rate, min_confidence=min_confidence
     )
-    m_best = int(m_h.min())
+    M = int(t.size)
     conf = float(post[best])
     alts = tuple((int(ids[k]), float(post[k])) for k in order[:3])
     if m_best > 0.25 * M:
@@ -137,6 +162,6 @@ def decode_track(
         float(eps[h]),
         n_conf,
         m_best,
-        int(M),
+        M,
         alts,
     )
