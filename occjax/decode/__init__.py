@@ -174,7 +174,10 @@ def decode_recording(
             for r in rej
             if r["reason"].startswith("no band") or r["reason"] == "too small" or r["reason"].startswith("too small")
         )
-        tids = tracker.update(i, [d["center_px"] for d in leds], [d["radius_px"] for d in leds])
+        shape = np.shape(img)
+        tids = tracker.update(
+            i, [d["center_px"] for d in leds], [d["radius_px"] for d in leds], image_size=(shape[1], shape[0])
+        )
         for d, t in zip(leds, tids, strict=True):
             d["track"] = int(t)
             d["id"] = None
