@@ -208,7 +208,15 @@ class Tracker:
             accepted = False
             if best is not None:
                 _, ha, hb, pairs, n_in, n_miss = best
-                accepted = (n_in >= 2 and n_in >= 2 * n_miss) or (n_in == 1 and n_miss == 0)
+                # a region deep inside the image that no track explains: an LED cannot enter there
+                unexplained = np.ones(N, bool)
+                unexplained[[n for _, n in pairs]] = False
+                deep = unexplained & self._inside(
+                    c, r + np.maximum(self.search_radii * r, self.search_min_px), image_size
+                )
+                t1, n1 = pairs[0]
+                near = np.linalg.norm(c[n1] - q[t1]) <= self.loose_radii * self.rad[t1]  # little motion needed
+                accepted = n_in >= 2 * n_miss or (n_in == 1 and n_miss == 1 and near and not deep.any())
                 info.update(inliers=n_in, misses=n_miss)
             if accepted:
                 a, b = ha, hb
@@ -225,7 +233,7 @@ class Tracker:
                 # a cut: the best motion leaves recent tracks unexplained inside the image, or no
                 # region is near any prediction while >= 2 recent tracks should be in view
                 inside0 = recent & self._inside(q, self.rad + gate, image_size)
-                info["cut"] = bool(best[5] > 0) if best is not None else bool(inside0.sum() >= 2)
+                info["cut"] = bool(best[5] >= 2 or best[5] >= best[4]) if best is not None else bool(inside0.sum() >= 2)
             # carry unmatched tracks along with the frame's motion
             un = frame != self.last
             if np.any(un):
