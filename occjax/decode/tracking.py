@@ -95,9 +95,9 @@ class Tracker:
         alpha: float = 0.5,
         max_gap: int = 40,
         max_missed: int = 3,
-        max_radius_ratio: float = 1.35,
-        max_scale_change: float = 0.25,
-        max_rotation_rad: float = math.radians(20.0),
+        max_radius_ratio: float = 1.2,
+        max_scale_change: float = 0.04,
+        max_rotation_rad: float = math.radians(10.0),
     ):
         self.gate_radii = gate_radii
         self.gate_min_px = gate_min_px
