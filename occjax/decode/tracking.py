@@ -180,8 +180,15 @@ class Tracker:
                 search = np.maximum(self.search_radii * self.rad, self.search_min_px) * math.sqrt(dt)
                 D0 = np.linalg.norm(q[:, None, :] - c[None, :, :], axis=-1)
                 ti, ni = np.nonzero((D0 <= search[:, None]) & radius_ok & recent[:, None])
-                shifts = [0j] + [complex(*(c[n] - q[t])) for t, n in zip(ti, ni, strict=True)]
-                for s in shifts:
+                cand = np.concatenate([[0j], (c[ni, 0] - q[ti, 0]) + 1j * (c[ni, 1] - q[ti, 1])])
+                cand = cand[np.argsort(np.abs(cand), kind="stable")]  # smallest motion first
+                tried: list[complex] = []
+                for s in cand:
+                    if any(abs(s - u) < 0.25 * self.gate_min_px for u in tried):
+                        continue  # the same motion as one already scored
+                    tried.append(s)
+                    if best is not None and best[4] >= N and best[5] == 0 and -best[0][2] < 0.25 * N:
+                        break  # every region explained closely, nothing missing
                     pairs, _, n_in, _, _ = self._score(
                         1.0 + 0j, s, q, c, r, gate, cap, recent, image_size, radius_ok, True
                     )
