@@ -93,7 +93,7 @@ class Tracker:
         search_radii: float = 2.5,
         search_min_px: float = 30.0,
         alpha: float = 0.5,
-        max_gap: int = 40,
+        max_gap: int = 80,
         max_missed: int = 3,
         max_radius_ratio: float = 1.2,
         max_scale_change: float = 0.04,
