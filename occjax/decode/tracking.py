@@ -14,10 +14,14 @@ therefore estimates the frame's common image motion first and associates afterwa
    inliers by least squares; 2 inliers determine it) and re-scored with the tight gate.
    Score = inliers - misses, a *miss* being a recently seen track the hypothesis puts wholly
    inside the image where no region is found.
-3. A hypothesis is accepted if it has >= 2 inliers and at least twice as many inliers as misses,
-   or 1 inlier and no miss (and a plausible scale change and rotation). Otherwise the frame is a
-   *cut* (pose jump, a capture of another scene): no region continues a track, so a track never
-   continues across a jump with another LED.
+3. A hypothesis (scale change <= ``max_scale_change``, rotation <= ``max_rotation_rad`` per
+   frame) is accepted if it has at least twice as many inliers as misses, or one inlier with one
+   miss when that match needs little motion (``<= loose_radii r``) and no unexplained region
+   lies deep inside the image (an LED cannot enter the view there). If the best one leaves >= 2
+   misses (or as many misses as inliers) the frame is a *cut* (pose jump, a capture of another
+   scene): no region continues a track and the old tracks end, so a track never continues
+   across a jump with another LED. Hypotheses are tried smallest motion first; the search stops
+   once every region is explained closely with no miss.
 4. Association under the accepted motion: cost = distance / gate, gate = ``max(gate_radii r,
    gate_min_px) sqrt(gap)`` (the prediction's uncertainty grows with the frames since the track
    was last seen), capped below half the distance to the nearest other region (an LED grid never
