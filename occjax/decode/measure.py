@@ -17,7 +17,7 @@ import math
 import cv2
 import numpy as np
 
-from .centre import Outline, conic_of, fit_outline
+from .centre import Outline, fit_outline
 
 VERT_SHRINK = 0.5  # px the interior loses at the first and last lines (see measure_batch)
 
@@ -32,11 +32,18 @@ def _weighted_circle(X, Y, Wt):
     Z = X * X + Y * Y
     sw, sx, sy = Wt.sum(1), WX.sum(1), WY.sum(1)
     sxx, sxy, syy = (WX * X).sum(1), (WX * Y).sum(1), (WY * Y).sum(1)
-    N = np.stack([sxx, sxy, sx, sxy, syy, sy, sx, sy, sw], -1).reshape(-1, 3, 3)
-    rhs = np.stack([(WX * Z).sum(1), (WY * Z).sum(1), (Wt * Z).sum(1)], -1)
-    sol = np.linalg.solve(N + 1e-9 * np.eye(3), rhs[..., None])[..., 0]
-    cx, cy = sol[:, 0] / 2, sol[:, 1] / 2
-    r = np.sqrt(np.maximum(sol[:, 2] + cx * cx + cy * cy, 1e-12))
+    # symmetric 3x3 normal equations (+1e-9 ridge) solved by the adjugate: no batched LAPACK call
+    a, b, c = sxx + 1e-9, sxy, sx
+    d, e, f = syy + 1e-9, sy, sw + 1e-9
+    r0, r1, r2 = (WX * Z).sum(1), (WY * Z).sum(1), (Wt * Z).sum(1)
+    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    det = np.where(det != 0, det, 1e-300)
+    cx = (c00 * r0 + c01 * r1 + c02 * r2) / (2 * det)
+    cy = (c01 * r0 + c11 * r1 + c12 * r2) / (2 * det)
+    s2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
+    r = np.sqrt(np.maximum(s2 + cx * cx + cy * cy, 1e-12))
     return np.stack([cx, cy, r], -1)
 
 
@@ -60,29 +67,27 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     hs = boxes[:, 3] - boxes[:, 1]
     ws = boxes[:, 2] - boxes[:, 0]
     H, Wd = int(hs.max()) + kh + 1, int(ws.max()) + 2
-    V = np.empty((K, H, Wd), np.float32)
-    V[:] = np.float32(bg)
+    raw = np.zeros((K, H, Wd), gray.dtype)
     M = np.zeros((K, H, Wd), bool)
-    sc = np.float32(scale)
     for k in range(K):
         x0, y0, x1, y1 = (int(v) for v in boxes[k])
-        crop = gray[y0:y1, x0:x1].astype(np.float32) * sc
-        m = masks[k]
-        V[k, : y1 - y0, : x1 - x0] = np.where(m, crop, np.float32(bg))
-        M[k, : y1 - y0, : x1 - x0] = m
+        raw[k, : y1 - y0, : x1 - x0] = gray[y0:y1, x0:x1]
+        M[k, : y1 - y0, : x1 - x0] = masks[k]
+    # outside each region: the background level (one multiply and one select for the stack)
+    V = np.where(M, raw.astype(np.float32) * np.float32(scale), np.float32(bg))
     # --- row edges (all regions) ---
-    sm = cv2.blur(V.reshape(K * H, Wd), (3, 1)).reshape(K, H, Wd)
-    rowmax = sm.max(axis=2)
+    # max over each line of the 3-pixel running mean (cv2.blur (3, 1), reflect-101 ends): the
+    # stack's first and last columns are background, so the interior means suffice
+    rowmax = ((V[..., :-2] + V[..., 1:-1] + V[..., 2:]) * np.float32(1 / 3)).max(axis=2)
     srt = -np.sort(-rowmax, axis=1)
     amp = srt[np.arange(K), np.clip((0.1 * hs).astype(int), 0, H - 1)] - bg  # 90th percentile of the region's rows
     level = rowmax - bg
     lit = level > lit_fraction * amp[:, None]
     thr = bg + 0.5 * level
     above = (V > thr[..., None]) & lit[..., None]
-    has = above.any(axis=2)
     left = np.argmax(above, axis=2)
     right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
-    ok = has & (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
+    ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
     Lm, Rm = np.clip(left - 1, 0, Wd - 1), np.clip(right + 1, 0, Wd - 1)
     a0 = np.take_along_axis(V, Lm[..., None], 2)[..., 0]
     a1 = np.take_along_axis(V, left[..., None], 2)[..., 0]
@@ -110,18 +115,22 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
     rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(keep.sum(1), 1))
     outlines = []
+    good = (npts >= 6) & np.isfinite(p).all(1) & (p[:, 2] > 0)
+    robust = (explained < 0.9) | ((rms > 0.3) & (npts >= 30))
+    pr = np.where(good[:, None], p, 1.0)
+    circ = conics_of(pr[:, 0], pr[:, 1], pr[:, 2], pr[:, 2], np.zeros(K))  # (K, 6)
+    nkeep = keep.sum(1)
+    pl, rmsl, nkl = p.tolist(), rms.tolist(), nkeep.tolist()
     for k in range(K):
-        if npts[k] < 6 or not np.all(np.isfinite(p[k])) or p[k, 2] <= 0:
+        if not good[k]:
             outlines.append(None)
             continue
-        if explained[k] < 0.9 or (rms[k] > 0.3 and npts[k] >= 30):
+        if robust[k]:
             v = valid[k]
             outlines.append(fit_outline(X[k, v], Y[k, v], Wt[k, v]))
             continue
-        cx, cy, r = (float(t) for t in p[k])
-        outlines.append(
-            Outline(cx, cy, r, r, 0.0, float(rms[k]), int(keep[k].sum()), "circle", conic_of(cx, cy, r, r, 0.0))
-        )
+        cx, cy, r = pl[k]
+        outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], int(nkl[k]), "circle", circ[k]))
     # --- band profiles (all regions) ---
     # a line is uniform across the disc: averaging every cs-th pixel of it (<= ~128 per line)
     # loses nothing but sqrt(cs) of already negligible noise and saves the work on large LEDs
@@ -131,21 +140,20 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         Wd = V.shape[2]
     bright = ((V - bg) > 0.25 * amp[:, None, None]).astype(np.uint8)
     dil = (cv2.dilate(bright.reshape(K * H, Wd), np.ones((kh, 1), np.uint8)).reshape(K, H, Wd) > 0) & M
-    cxs = np.array([o.cx if o else 0.0 for o in outlines])
-    cys = np.array([o.cy if o else 0.0 for o in outlines])
     # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
     # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
-    conics, hsh = [], np.zeros(K)
-    for k, o in enumerate(outlines):
-        if o is None:
-            conics.append(np.array([1.0, 0, 1.0, 0, 0, 1.0]))  # empty
-            continue
-        shrink = min(1.0 + 0.1 * o.radius, 0.3 * o.radius)
-        sv = min(VERT_SHRINK, shrink)
-        hsh[k] = shrink - sv
-        a, b = o.a - sv, o.b - sv
-        conics.append(conic_of(o.cx, o.cy, a, b, o.angle_rad) if b > 0.5 else np.array([1.0, 0, 1.0, 0, 0, 1.0]))
-    A, B, C, D, E, F = np.stack(conics, 1)[:, :, None]
+    has_o = np.array([o is not None for o in outlines])
+    prm = np.array([(o.cx, o.cy, o.a, o.b, o.angle_rad) if o else (0.0, 0.0, 2.0, 2.0, 0.0) for o in outlines])
+    ocx, ocy, oa, ob, oth = prm.T
+    rad = np.sqrt(oa * ob)
+    shrink = np.minimum(1.0 + 0.1 * rad, 0.3 * rad)
+    sv = np.minimum(VERT_SHRINK, shrink)
+    hsh = np.where(has_o, shrink - sv, 0.0)
+    a_s, b_s = oa - sv, ob - sv
+    use = has_o & (b_s > 0.5)
+    cn = conics_of(ocx, ocy, np.where(use, a_s, 1.0), np.where(use, b_s, 1.0), oth)
+    cn = np.where(use[:, None], cn, np.array([1.0, 0, 1.0, 0, 0, 1.0]))  # empty conic
+    A, B, C, D, E, F = cn.T[:, :, None]
     yv = rows
     bq = B * yv + D
     cq = C * yv * yv + E * yv + F
@@ -154,9 +162,9 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     xlo = np.ceil((-bq - sq) / (2 * A) + hsh[:, None])
     xhi = np.floor((-bq + sq) / (2 * A) - hsh[:, None])
     xx = (np.arange(Wd) * cs)[None, None, :]
-    inside = (disc[..., None] > 0) & (xx >= xlo[..., None]) & (xx <= xhi[..., None]) & dil
-    n = inside.sum(2).astype(np.float64)
-    ssum = np.where(inside, V, 0.0).sum(2)
+    inside = (xx >= np.where(disc > 0, xlo, np.inf)[..., None]) & (xx <= xhi[..., None]) & dil
+    n = np.count_nonzero(inside, axis=2).astype(np.float64)
+    ssum = np.einsum("khw,khw->kh", V, inside, dtype=np.float64)
     prof = np.where(n > 0, (ssum / np.maximum(n, 1) - bg) / np.maximum(amp[:, None], 1e-12), 0.0)
     out = []
     for k in range(K):
@@ -175,8 +183,16 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
                 "weight": n[k, sel],
             }
         )
-    del cxs, cys
     return out
+
+
+def conics_of(cx, cy, a, b, th):
+    """Batched :func:`occjax.decode.centre.conic_of`: (K,) arrays -> (K, 6) A, B, C, D, E, F."""
+    c, s_ = np.cos(th), np.sin(th)
+    A = (c / a) ** 2 + (s_ / b) ** 2
+    B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
+    C = (s_ / a) ** 2 + (c / b) ** 2
+    return np.stack([A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1], 1)
 
 
 def kernel_rows(dark_band_rows: float) -> int:
