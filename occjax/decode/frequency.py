@@ -49,65 +49,89 @@ def block_rss(N, r, yy, ridge: float = 1e-9):
     N: (..., 4, 4) normal matrix, r: (..., 4) right-hand side, yy: (...) weighted sum of y^2.
     Returns rss, rss_trend (fit with [1, u] only), beta_cos, beta_sin.
     """
-    a, b, d = N[..., 0, 0], N[..., 0, 1], N[..., 1, 1]
+    return _block_rss_parts(
+        N[..., 0, 0],
+        N[..., 0, 1],
+        N[..., 1, 1],
+        N[..., 0, 2],
+        N[..., 0, 3],
+        N[..., 1, 2],
+        N[..., 1, 3],
+        N[..., 2, 2],
+        N[..., 2, 3],
+        N[..., 3, 3],
+        r[..., 0],
+        r[..., 1],
+        r[..., 2],
+        r[..., 3],
+        yy,
+        ridge,
+    )
+
+
+def _block_rss_parts(a, b, d, B00, B01, B10, B11, N22, N23, N33, ra0, ra1, r2, r3, yy, ridge=1e-9):
+    """:func:`block_rss` on the normal-matrix entries (broadcasting arrays): the trend block
+    [[a, b], [b, d]], the cross block B (trend x [cos, sin]), the sinusoid block N22, N23, N33."""
     t = ridge * (a + d) + 1e-30
     a, d = a + t, d + t
     det = a * d - b * b
-    ra0, ra1 = r[..., 0], r[..., 1]
     xa0, xa1 = (d * ra0 - b * ra1) / det, (a * ra1 - b * ra0) / det
     q = ra0 * xa0 + ra1 * xa1
-    B00, B01, B10, B11 = N[..., 0, 2], N[..., 0, 3], N[..., 1, 2], N[..., 1, 3]
     Z00, Z10 = (d * B00 - b * B10) / det, (a * B10 - b * B00) / det
     Z01, Z11 = (d * B01 - b * B11) / det, (a * B11 - b * B01) / det
-    S00 = N[..., 2, 2] - (B00 * Z00 + B10 * Z10)
-    S01 = N[..., 2, 3] - (B00 * Z01 + B10 * Z11)
-    S11 = N[..., 3, 3] - (B01 * Z01 + B11 * Z11)
+    S00 = N22 - (B00 * Z00 + B10 * Z10)
+    S01 = N23 - (B00 * Z01 + B10 * Z11)
+    S11 = N33 - (B01 * Z01 + B11 * Z11)
     t = ridge * (S00 + S11) + 1e-30
     S00, S11 = S00 + t, S11 + t
-    g0 = r[..., 2] - (B00 * xa0 + B10 * xa1)
-    g1 = r[..., 3] - (B01 * xa0 + B11 * xa1)
+    g0 = r2 - (B00 * xa0 + B10 * xa1)
+    g1 = r3 - (B01 * xa0 + B11 * xa1)
     dS = S00 * S11 - S01 * S01
     bc, bs = (S11 * g0 - S01 * g1) / dS, (S00 * g1 - S01 * g0) / dS
     rss_trend = np.maximum(yy - q, 0.0)
     return np.maximum(rss_trend - (g0 * bc + g1 * bs), 0.0), rss_trend, bc, bs
 
 
-def ls_spectrum(T, Y, W, nu):
+def _cos_sin(cycles):
+    """cos, sin of 2 pi cycles (float64 out). The phase is reduced to [-1/2, 1/2] cycle in float64,
+    the functions are evaluated in float32 (abs error <= 1e-7, about 20x faster than float64 here,
+    and far below the profile noise, ~1e-3): the basis of the fit, which itself runs in float64."""
+    r = ((2 * np.pi) * (cycles - np.rint(cycles))).astype(np.float32)
+    return np.cos(r).astype(np.float64), np.sin(r).astype(np.float64)
+
+
+def spectrum_setup(T, W, Y):
+    """Per-batch constants of :func:`ls_spectrum` (independent of the trial frequencies)."""
+    u = _centre_rows(T, W)
+    base = np.stack([np.ones_like(u), u, Y], axis=-1)  # (K, L, 3)
+    wu = W * u
+    sw, su, suu = W.sum(1), wu.sum(1), (wu * u).sum(1)
+    ry0, ry1, yy = (W * Y).sum(1), (wu * Y).sum(1), (W * Y * Y).sum(axis=1)
+    trend = tuple(v[:, None] for v in (sw, su, suu, ry0, ry1, yy))
+    return base, trend, (W > 0).sum(axis=1)
+
+
+def ls_spectrum(T, Y, W, nu, setup=None):
     """Weighted LS sinusoid fit at each frequency.
 
-    T, Y, W: (K, L); nu: (G,) or (K, G) cycles/row.
+    T, Y, W: (K, L); nu: (G,) or (K, G) cycles/row; setup: :func:`spectrum_setup` (T, W, Y) if
+    already computed for this batch.
     Returns rss (K, G), rss0 (K,), amplitude (K, G) (in profile units), n_rows (K,).
     """
     K, L = T.shape
-    nu = np.broadcast_to(np.asarray(nu, np.float64), (K, np.shape(nu)[-1]))
-    G = nu.shape[1]
-    u = _centre_rows(T, W)
-    ph = (2 * np.pi) * nu[:, :, None] * T[:, None, :]  # (K, G, L)
-    c, s = np.cos(ph), np.sin(ph)
+    nu = np.asarray(nu, np.float64)
+    base, (sw, su, suu, ry0, ry1, yy), n_rows = spectrum_setup(T, W, Y) if setup is None else setup
+    cyc = (nu[None, :, None] if nu.ndim == 1 else nu[:, :, None]) * T[:, None, :]  # (K, G, L) cycles
+    c, s = _cos_sin(cyc)
     wc, ws = c * W[:, None, :], s * W[:, None, :]
-    base = np.stack([np.ones_like(u), u, Y], axis=-1)  # (K, L, 3)
     pc = np.matmul(wc, base)  # (K, G, 3): sum w c, sum w c u, sum w c y
     ps = np.matmul(ws, base)
-    N = np.empty((K, G, 4, 4))
-    sw, su, suu = W.sum(1), (W * u).sum(1), (W * u * u).sum(1)
-    N[..., 0, 0] = sw[:, None]
-    N[..., 0, 1] = N[..., 1, 0] = su[:, None]
-    N[..., 1, 1] = suu[:, None]
-    N[..., 0, 2] = N[..., 2, 0] = pc[..., 0]
-    N[..., 1, 2] = N[..., 2, 1] = pc[..., 1]
-    N[..., 0, 3] = N[..., 3, 0] = ps[..., 0]
-    N[..., 1, 3] = N[..., 3, 1] = ps[..., 1]
-    N[..., 2, 2] = (wc * c).sum(-1)
-    N[..., 3, 3] = (ws * s).sum(-1)
-    N[..., 2, 3] = N[..., 3, 2] = (wc * s).sum(-1)
-    r = np.empty((K, G, 4))
-    r[..., 0] = (W * Y).sum(1)[:, None]
-    r[..., 1] = (W * u * Y).sum(1)[:, None]
-    r[..., 2] = pc[..., 2]
-    r[..., 3] = ps[..., 2]
-    yy = (W * Y * Y).sum(axis=1)
-    rss, rss_t, bc, bs = block_rss(N, r, yy[:, None])
-    n_rows = (W > 0).sum(axis=1)
+    n22 = np.einsum("kgl,kgl->kg", wc, c)
+    n33 = np.einsum("kgl,kgl->kg", ws, s)
+    n23 = np.einsum("kgl,kgl->kg", wc, s)
+    rss, rss_t, bc, bs = _block_rss_parts(
+        sw, su, suu, pc[..., 0], ps[..., 0], pc[..., 1], ps[..., 1], n22, n23, n33, ry0, ry1, pc[..., 2], ps[..., 2], yy
+    )
     return rss, rss_t[:, 0], np.hypot(bc, bs), n_rows
 
 
@@ -128,7 +152,8 @@ def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
     """
     G = len(nu_grid)
     allnu = nu_grid if extra is None else np.concatenate([nu_grid, np.asarray(extra, np.float64)])
-    rss_all, rss0, amp_all, n_rows = ls_spectrum(T, Y, W, allnu)
+    setup = spectrum_setup(T, W, Y)
+    rss_all, rss0, amp_all, n_rows = ls_spectrum(T, Y, W, allnu, setup)
     rss, amp = rss_all[:, :G], amp_all[:, :G]
     power = rss0[:, None] - rss
     k = np.arange(rss.shape[0])
@@ -143,7 +168,7 @@ def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
     span = 0.5 * step
     for _ in range(refine_passes):
         fine = nu_peak[:, None] + np.linspace(-1.0, 1.0, 5)[None, :] * span
-        rss_f, _, amp_f, _ = ls_spectrum(T, Y, W, fine)
+        rss_f, _, amp_f, _ = ls_spectrum(T, Y, W, fine, setup)
         pf = rss0[:, None] - rss_f
         jb = np.argmax(pf, axis=1)
         rss_p, amp_p = rss_f[k, jb], amp_f[k, jb]

@@ -192,7 +192,9 @@ def conics_of(cx, cy, a, b, th):
     A = (c / a) ** 2 + (s_ / b) ** 2
     B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
     C = (s_ / a) ** 2 + (c / b) ** 2
-    return np.stack([A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1], 1)
+    return np.stack(
+        [A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1], 1
+    )
 
 
 def kernel_rows(dark_band_rows: float) -> int:
