@@ -112,21 +112,40 @@ def _trend_rms(y, w) -> float:
     return float(np.sqrt((w * r * r).sum() / sw))
 
 
+def _trend_rms_batch(Y, W, n) -> np.ndarray:
+    """:func:`_trend_rms` of K zero-padded profiles at once. Y, W: (K, L); n: (K,) lengths."""
+    x = np.arange(Y.shape[1], dtype=np.float64)[None, :]
+    sw = W.sum(1, keepdims=True)
+    ok = (sw[:, 0] > 0) & (n >= 3)
+    sw = np.where(sw > 0, sw, 1.0)
+    mx, my = (W * x).sum(1, keepdims=True) / sw, (W * Y).sum(1, keepdims=True) / sw
+    dx, dy = x - mx, Y - my
+    sxx = (W * dx * dx).sum(1, keepdims=True)
+    slope = np.where(sxx > 0, (W * dx * dy).sum(1, keepdims=True) / np.where(sxx > 0, sxx, 1.0), 0.0)
+    r = dy - slope * dx
+    return np.where(ok, np.sqrt((W * r * r).sum(1, keepdims=True) / sw)[:, 0], 0.0)
+
+
 def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     """Oriented frame -> (accepted region records, rejected region records). Internal units:
     oriented pixels (readout along rows)."""
     items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px, scale)
     # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
     # (steady illumination LED): reject it before the spectral stage
-    flat = [_trend_rms(pr, wt) < 0.25 * p.min_depth for _, pr, wt in items]
-    for rec, f in zip(recs, flat, strict=True):
-        if f:
-            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
-    items = [it for it, f in zip(items, flat, strict=True) if not f]
-    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
     if not items:
         return [], rejected
     T, Y, W = frequency.pad_batch(items)
+    lens = np.array([len(it[0]) for it in items])
+    flat = _trend_rms_batch(Y, W, lens) < 0.25 * p.min_depth
+    for rec, f in zip(recs, flat, strict=True):
+        if f:
+            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
+    if flat.all():
+        return [], rejected
+    keep = ~flat
+    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
+    L = int(lens[keep].max())
+    T, Y, W = T[keep, :L], Y[keep, :L], W[keep, :L]
     lo, hi = _nu_range(p)
     grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=1.25)
     extra = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz]) if p.scheme == "2fsook" else None

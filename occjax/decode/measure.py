@@ -84,7 +84,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     level = rowmax - bg
     lit = level > lit_fraction * amp[:, None]
     thr = bg + 0.5 * level
-    above = (V > thr[..., None]) & lit[..., None]
+    above = V > np.where(lit, thr, np.inf)[..., None]  # unlit rows: nothing above
     left = np.argmax(above, axis=2)
     right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
     ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
@@ -138,8 +138,10 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     if cs > 1:
         V, M = V[:, :, ::cs], M[:, :, ::cs]
         Wd = V.shape[2]
-    bright = ((V - bg) > 0.25 * amp[:, None, None]).astype(np.uint8)
-    dil = (cv2.dilate(bright.reshape(K * H, Wd), np.ones((kh, 1), np.uint8)).reshape(K, H, Wd) > 0) & M
+    bright = (V - bg) > 0.25 * amp[:, None, None]
+    # bool is one byte 0/1: OpenCV dilates it as uint8 without a conversion either way
+    dil = cv2.dilate(bright.view(np.uint8).reshape(K * H, Wd), np.ones((kh, 1), np.uint8))
+    dil = dil.view(bool).reshape(K, H, Wd) & M
     # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
     # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
     has_o = np.array([o is not None for o in outlines])
