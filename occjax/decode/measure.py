@@ -74,11 +74,12 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         raw[k, : y1 - y0, : x1 - x0] = gray[y0:y1, x0:x1]
         M[k, : y1 - y0, : x1 - x0] = masks[k]
     # outside each region: the background level (one multiply and one select for the stack)
-    V = np.where(M, raw.astype(np.float32) * np.float32(scale), np.float32(bg))
+    V = np.where(M, np.multiply(raw, np.float32(scale), dtype=np.float32), np.float32(bg))
     # --- row edges (all regions) ---
     # max over each line of the 3-pixel running mean (cv2.blur (3, 1), reflect-101 ends): the
     # stack's first and last columns are background, so the interior means suffice
-    rowmax = ((V[..., :-2] + V[..., 1:-1] + V[..., 2:]) * np.float32(1 / 3)).max(axis=2)
+    # (scaling by 1/3 after the max: rounding is monotonic, the same numbers)
+    rowmax = (V[..., :-2] + V[..., 1:-1] + V[..., 2:]).max(axis=2) * np.float32(1 / 3)
     srt = -np.sort(-rowmax, axis=1)
     amp = srt[np.arange(K), np.clip((0.1 * hs).astype(int), 0, H - 1)] - bg  # 90th percentile of the region's rows
     level = rowmax - bg
@@ -163,8 +164,10 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     sq = np.sqrt(np.maximum(disc, 0.0))
     xlo = np.ceil((-bq - sq) / (2 * A) + hsh[:, None])
     xhi = np.floor((-bq + sq) / (2 * A) - hsh[:, None])
-    xx = (np.arange(Wd) * cs)[None, None, :]
-    inside = (xx >= np.where(disc > 0, xlo, np.inf)[..., None]) & (xx <= xhi[..., None]) & dil
+    # integer-valued bounds and columns: float32 compares are exact and half the memory traffic
+    xx = (np.arange(Wd, dtype=np.float32) * np.float32(cs))[None, None, :]
+    lo32 = np.where(disc > 0, xlo, np.inf).astype(np.float32)[..., None]
+    inside = (xx >= lo32) & (xx <= xhi.astype(np.float32)[..., None]) & dil
     n = np.count_nonzero(inside, axis=2).astype(np.float64)
     ssum = np.einsum("khw,khw->kh", V, inside, dtype=np.float64)
     prof = np.where(n > 0, (ssum / np.maximum(n, 1) - bg) / np.maximum(amp[:, None], 1e-12), 0.0)
