@@ -24,7 +24,9 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import json  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -57,6 +59,49 @@ def timeit(fn, n):
         "cpu_median_ms": 1e3 * float(np.median(cpu)),
         "n": n,
     }
+
+
+BASELINE_REF = "a42a31b"  # the decoder before the call-overhead work (2.7 ms per 600x800 frame)
+
+_TIMER = """
+import os, sys, json, time
+sys.path.insert(0, sys.argv[1])
+import cv2, numpy as np
+cv2.setNumThreads(1)
+import occjax
+from occjax.decode.frame import FrameParams, decode_frame_p
+img = np.load(sys.argv[2]); p = FrameParams(row_time_s=float(sys.argv[3]))
+for _ in range(20): decode_frame_p(img, p)
+ts = []
+for _ in range(int(sys.argv[4])):
+    c0 = time.thread_time(); decode_frame_p(img, p); ts.append(time.thread_time() - c0)
+print(json.dumps({"cpu_median_ms": 1e3 * float(np.median(ts)), "cpu_min_ms": 1e3 * float(np.min(ts))}))
+"""
+
+
+def bench_vs_baseline(img, row_time_s, ref=BASELINE_REF, rounds=4, n=150):
+    """One-core CPU median of decode_frame_p, this tree vs the decoder at git ``ref``, in
+    alternating subprocesses (same load for both). None if the ref cannot be checked out."""
+    with tempfile.TemporaryDirectory() as tmp:
+        arch = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "occjax"], capture_output=True)
+        if arch.returncode != 0:
+            print("baseline skipped:", arch.stderr.decode().strip())
+            return None
+        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
+        frame = Path(tmp) / "frame.npy"
+        np.save(frame, img)
+        runs = {"baseline": [], "current": []}
+        for _ in range(rounds):
+            for name, tree in (("baseline", tmp), ("current", str(ROOT))):
+                out = subprocess.run(
+                    [sys.executable, "-c", _TIMER, tree, str(frame), repr(row_time_s), str(n)],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                runs[name].append(json.loads(out.stdout.strip().splitlines()[-1])["cpu_median_ms"])
+    b, c = float(np.median(runs["baseline"])), float(np.median(runs["current"]))
+    return {"ref": ref, "baseline_cpu_median_ms": b, "current_cpu_median_ms": c, "speedup": b / c, "runs": runs}
 
 
 def paper_frame():
@@ -195,6 +240,14 @@ def main():
         f"wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); "
         f"budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}"
     )
+    if "--no-baseline" not in sys.argv:
+        cmp = bench_vs_baseline(img, tr, rounds=2 if quick else 4, n=50 if quick else 150)
+        res["paper_600x800"]["vs_baseline"] = cmp
+        if cmp:
+            print(
+                f"same run, alternating processes: baseline ({cmp['ref']}) {cmp['baseline_cpu_median_ms']:.2f} ms, "
+                f"current {cmp['current_cpu_median_ms']:.2f} ms -> x{cmp['speedup']:.2f}"
+            )
     # 7712 x 4352 JPEG
     h, w = 4352, 7712
     leds, trh = scaled_scene(h, w)
