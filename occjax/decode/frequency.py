@@ -18,6 +18,8 @@ All functions are batched over K regions padded to a common length L (weight 0 o
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
@@ -136,11 +138,23 @@ def ls_spectrum(T, Y, W, nu, setup=None):
 
 
 def frequency_grid(nu_lo: float, nu_hi: float, n_rows_max: int, oversample: float = 4.0) -> np.ndarray:
-    """Grid over [nu_lo, nu_hi] cycles/row with spacing 1/(oversample * n_rows_max)."""
+    """Grid over [nu_lo, nu_hi] cycles/row with spacing 1/(oversample * n_rows_max).
+
+    Cached (a recording asks for the same few grids every frame); the array is read-only."""
+    return _grid(float(nu_lo), float(nu_hi), int(n_rows_max), float(oversample))
+
+
+@functools.lru_cache(maxsize=256)
+def _grid(nu_lo: float, nu_hi: float, n_rows_max: int, oversample: float) -> np.ndarray:
     nu_hi = min(nu_hi, 0.5)
     step = 1.0 / (oversample * max(n_rows_max, 8))
     n = max(3, int(np.ceil((nu_hi - nu_lo) / step)) + 1)
-    return np.linspace(nu_lo, nu_hi, n)
+    g = np.linspace(nu_lo, nu_hi, n)
+    g.flags.writeable = False
+    return g
+
+
+_FINE = np.linspace(-1.0, 1.0, 5)[None, :]  # refinement offsets (in half-steps)
 
 
 def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
@@ -167,7 +181,7 @@ def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
     rss_p, amp_p = rss[k, i], amp[k, i]
     span = 0.5 * step
     for _ in range(refine_passes):
-        fine = nu_peak[:, None] + np.linspace(-1.0, 1.0, 5)[None, :] * span
+        fine = nu_peak[:, None] + _FINE * span
         rss_f, _, amp_f, _ = ls_spectrum(T, Y, W, fine, setup)
         pf = rss0[:, None] - rss_f
         jb = np.argmax(pf, axis=1)

@@ -106,8 +106,8 @@ def detect_regions(
     small = small.astype(np.float32) * np.float32(scale)
     sh, sw = small.shape
     sub = small[:: max(1, sh // 64), :: max(1, sw // 64)].ravel()
-    bg = float(np.median(sub))
-    noise = float(1.4826 * np.median(np.abs(sub - bg)))
+    bg = _median(sub)
+    noise = float(1.4826 * _median(np.abs(sub - np.float32(bg))))
     peak = float(small.max())
     thr = bg + max(8.0 * noise, abs_threshold, rel_threshold * (peak - bg))
     if peak <= thr:
@@ -151,6 +151,17 @@ def detect_regions(
     return Regions(boxes, cut, area, kept, np.arange(len(kept)), s, bg, noise)
 
 
+def _median(a: np.ndarray) -> float:
+    """np.median of a 1-D array (same value: partition, mean of the two middle ones if even),
+    without np.median's generic-axis overhead."""
+    n = a.size
+    h = n // 2
+    if n % 2:
+        return float(np.partition(a, h)[h])
+    part = np.partition(a, (h - 1, h))
+    return float(np.mean(part[h - 1 : h + 1]))
+
+
 def region_mask(regions: Regions, k: int, shape: tuple[int, int]) -> np.ndarray:
     """Full-res bool mask (of box k's size): the filled downscaled contour k, dilated by >= 3 px."""
     x0, y0, x1, y1 = (int(v) for v in regions.boxes[k])
@@ -160,8 +171,8 @@ def region_mask(regions: Regions, k: int, shape: tuple[int, int]) -> np.ndarray:
     cv2.drawContours(small, regions.contours, k, 1, thickness=cv2.FILLED, offset=(-sx0, -sy0))
     d = 2 * int(math.ceil(3.0 / s)) + 1
     small = cv2.dilate(small, np.ones((d, d), np.uint8))
-    if s > 1:
-        small = np.repeat(np.repeat(small, s, axis=0), s, axis=1)
+    if s > 1:  # nearest-neighbour upscale by the integer factor (each pixel -> an s x s block)
+        small = cv2.resize(small, (small.shape[1] * s, small.shape[0] * s), interpolation=cv2.INTER_NEAREST)
     oy, ox = y0 - sy0 * s, x0 - sx0 * s
     out = np.zeros((y1 - y0, x1 - x0), bool)
     lab = small[oy : oy + (y1 - y0), ox : ox + (x1 - x0)]
