@@ -106,13 +106,13 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     # --- circle fit, one trimming round ---
     keep = valid
     p = _weighted_circle(X, Y, Wt)
-    res0 = np.abs(np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:])
+    res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
+    res0 = np.abs(res)
     explained = np.where(npts > 0, (valid & (res0 < 0.75)).sum(1) / np.maximum(npts, 1), 0.0)
-    for _ in range(1):
-        res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
-        s = np.maximum(1.4826 * _masked_median(np.abs(res), keep), 0.15)[:, None]
-        keep = valid & (res > -3 * s) & (res < 4 * s)
-        p = _weighted_circle(X, Y, Wt * keep)
+    # one trimming round (residuals of the first fit reused)
+    s = np.maximum(1.4826 * _masked_median(res0, keep), 0.15)[:, None]
+    keep = valid & (res > -3 * s) & (res < 4 * s)
+    p = _weighted_circle(X, Y, Wt * keep)
     res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
     rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(keep.sum(1), 1))
     outlines = []

@@ -103,18 +103,29 @@ def detect_regions(
         # column (no averaging needed across a uniform line), 1/s of the work of a 2-D area resize
         cols = np.ascontiguousarray(gray[:, : (w // s) * s : s])
         small = cv2.resize(cols, (cols.shape[1], h // s), interpolation=cv2.INTER_AREA)
-    small = small.astype(np.float32) * np.float32(scale)
     sh, sw = small.shape
+    sc32 = np.float32(scale)
     sub = small[:: max(1, sh // 64), :: max(1, sw // 64)].ravel()
-    bg = _median(sub)
-    noise = float(1.4826 * _median(np.abs(sub - np.float32(bg))))
-    peak = float(small.max())
+    lut = small.dtype == np.uint8
+    if lut:
+        bg, noise = _bg_noise_u8(sub, sc32)
+    else:
+        sub = sub.astype(np.float32) * sc32
+        bg = _median(sub)
+        noise = float(1.4826 * _median(np.abs(sub - np.float32(bg))))
+    # 8-bit frames stay 8-bit: x -> float32(x) * scale is monotonic, so the peak is the scaled
+    # maximum and the threshold a 256-entry table (the same mask as on the float image)
+    peak = float(np.float32(small.max()) * sc32) if lut else float((small.astype(np.float32) * sc32).max())
     thr = bg + max(8.0 * noise, abs_threshold, rel_threshold * (peak - bg))
     if peak <= thr:
         return Regions(
             np.zeros((0, 4), np.int64), np.zeros(0, bool), np.zeros(0), [], np.zeros(0, np.int64), s, bg, noise
         )
-    mask = (small > thr).astype(np.uint8)
+    if lut:
+        table = (np.arange(256, dtype=np.float32) * sc32 > thr).astype(np.uint8)
+        mask = cv2.LUT(small, table)
+    else:
+        mask = (small.astype(np.float32) * sc32 > thr).astype(np.uint8)
     kh = int(math.ceil(dark_band_rows / s)) + 2
     kh = min(kh, max(3, sh // 4))
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((kh, 3), np.uint8))
@@ -160,6 +171,28 @@ def _median(a: np.ndarray) -> float:
         return float(np.partition(a, h)[h])
     part = np.partition(a, (h - 1, h))
     return float(np.mean(part[h - 1 : h + 1]))
+
+
+def _kth_pair(v: np.ndarray, c: np.ndarray) -> float:
+    """Median of the multiset {v[i] x c[i]} with v ascending, as :func:`_median` computes it."""
+    n = int(c.sum())
+    cum = np.cumsum(c)
+    h = n // 2
+    if n % 2:
+        return float(v[np.searchsorted(cum, h, side="right")])
+    i0, i1 = np.searchsorted(cum, [h - 1, h], side="right")
+    return float(np.mean(np.array([v[i0], v[i1]], v.dtype)))
+
+
+def _bg_noise_u8(sub: np.ndarray, sc32: np.float32):
+    """Median and 1.4826 x MAD of ``float32(sub) * sc32`` for uint8 ``sub`` from its 256-bin
+    histogram: the same order statistics as sorting the scaled values, without the sort."""
+    cnt = np.bincount(sub, minlength=256)
+    vals = np.arange(256, dtype=np.float32) * sc32
+    bg = _kth_pair(vals, cnt)
+    d = np.abs(vals - np.float32(bg))
+    o = np.argsort(d, kind="stable")
+    return bg, float(1.4826 * _kth_pair(d[o], cnt[o]))
 
 
 def region_mask(regions: Regions, k: int, shape: tuple[int, int]) -> np.ndarray:
