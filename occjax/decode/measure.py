@@ -80,8 +80,10 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     # stack's first and last columns are background, so the interior means suffice
     # (scaling by 1/3 after the max: rounding is monotonic, the same numbers)
     rowmax = (V[..., :-2] + V[..., 1:-1] + V[..., 2:]).max(axis=2) * np.float32(1 / 3)
-    srt = -np.sort(-rowmax, axis=1)
-    amp = srt[np.arange(K), np.clip((0.1 * hs).astype(int), 0, H - 1)] - bg  # 90th percentile of the region's rows
+    srt = np.sort(rowmax, axis=1)  # ascending: the i-th largest is at H - 1 - i
+    amp = (
+        srt[np.arange(K), H - 1 - np.clip((0.1 * hs).astype(int), 0, H - 1)] - bg
+    )  # 90th percentile of the region's rows
     level = rowmax - bg
     lit = level > lit_fraction * amp[:, None]
     thr = bg + 0.5 * level

@@ -207,7 +207,9 @@ def region_mask(regions: Regions, k: int, shape: tuple[int, int]) -> np.ndarray:
     if s > 1:  # nearest-neighbour upscale by the integer factor (each pixel -> an s x s block)
         small = cv2.resize(small, (small.shape[1] * s, small.shape[0] * s), interpolation=cv2.INTER_NEAREST)
     oy, ox = y0 - sy0 * s, x0 - sx0 * s
-    out = np.zeros((y1 - y0, x1 - x0), bool)
     lab = small[oy : oy + (y1 - y0), ox : ox + (x1 - x0)]
+    if lab.shape == (y1 - y0, x1 - x0):  # the upscaled canvas always covers the box
+        return lab > 0
+    out = np.zeros((y1 - y0, x1 - x0), bool)
     out[: lab.shape[0], : lab.shape[1]] = lab > 0
     return out
