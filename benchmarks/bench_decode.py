@@ -101,7 +101,18 @@ def bench_vs_baseline(img, row_time_s, ref=BASELINE_REF, rounds=4, n=150):
                 )
                 runs[name].append(json.loads(out.stdout.strip().splitlines()[-1])["cpu_median_ms"])
     b, c = float(np.median(runs["baseline"])), float(np.median(runs["current"]))
-    return {"ref": ref, "baseline_cpu_median_ms": b, "current_cpu_median_ms": c, "speedup": b / c, "runs": runs}
+    # the machine is shared: the least-disturbed process of each (min over rounds) is the cleaner ratio
+    bb, cb = float(np.min(runs["baseline"])), float(np.min(runs["current"]))
+    return {
+        "ref": ref,
+        "baseline_cpu_median_ms": b,
+        "current_cpu_median_ms": c,
+        "speedup": b / c,
+        "baseline_cpu_best_ms": bb,
+        "current_cpu_best_ms": cb,
+        "speedup_best": bb / cb,
+        "runs": runs,
+    }
 
 
 def paper_frame():
@@ -241,12 +252,14 @@ def main():
         f"budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}"
     )
     if "--no-baseline" not in sys.argv:
-        cmp = bench_vs_baseline(img, tr, rounds=2 if quick else 4, n=50 if quick else 150)
+        cmp = bench_vs_baseline(img, tr, rounds=2 if quick else 6, n=50 if quick else 200)
         res["paper_600x800"]["vs_baseline"] = cmp
         if cmp:
             print(
                 f"same run, alternating processes: baseline ({cmp['ref']}) {cmp['baseline_cpu_median_ms']:.2f} ms, "
-                f"current {cmp['current_cpu_median_ms']:.2f} ms -> x{cmp['speedup']:.2f}"
+                f"current {cmp['current_cpu_median_ms']:.2f} ms -> x{cmp['speedup']:.2f} "
+                f"(best process: {cmp['baseline_cpu_best_ms']:.2f} vs {cmp['current_cpu_best_ms']:.2f} ms, "
+                f"x{cmp['speedup_best']:.2f})"
             )
     # 7712 x 4352 JPEG
     h, w = 4352, 7712
