@@ -44,6 +44,8 @@ FRAME_COLUMNS = (
     "error_m",
 )
 
+TEXT_COLUMNS = ("recording", "status", "leds")
+
 
 def recording_key(path: str | os.PathLike) -> str:
     """Stable folder name for a recording: its base name plus a hash of its absolute path."""
@@ -100,19 +102,7 @@ def read_frames_csv(path: Path) -> list[dict]:
 
 
 def rows_to_arrays(rows: list[dict]) -> dict[str, np.ndarray]:
-    num = (
-        "frame",
-        "x_m",
-        "y_m",
-        "z_m",
-        "focal_px",
-        "sigma_x_m",
-        "sigma_y_m",
-        "sigma_z_m",
-        "n_leds",
-        "rms_px",
-        "error_m",
-    )
+    num = [c for c in FRAME_COLUMNS if c not in TEXT_COLUMNS]
     out = {k: np.array([np.nan if r.get(k) is None else float(r[k]) for r in rows], dtype=float) for k in num}
     out["status"] = np.array([str(r.get("status")) for r in rows])
     return out
