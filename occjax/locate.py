@@ -192,6 +192,25 @@ def frames_to_arrays(decoded_frames: list[dict], led_map: dict[int, np.ndarray])
     return idx, pts, world, mask, ids
 
 
+def _undistort(pts, mask, rec, intr: Intrinsics, msgs):
+    """Remove the recording's radial distortion (k1, k2) from the image points (the solvers are
+    pinhole). Needs the focal length: with an estimated focal the points stay as measured (warned)."""
+    k1, k2 = rec.camera.get("k1", 0.0), rec.camera.get("k2", 0.0)
+    if not (k1 or k2) or not mask.any():
+        return pts
+    if intr.focal_px is None:
+        msgs.append("camera.k1/k2 given but the focal length is estimated: image points are not undistorted")
+        return pts
+    import cv2
+
+    K = np.array([[intr.focal_px, 0, intr.cx], [0, intr.focal_px, intr.cy], [0, 0, 1.0]])
+    flat = pts[mask].reshape(-1, 1, 2).astype(np.float64)
+    und = cv2.undistortPoints(flat, K, np.array([k1, k2, 0.0, 0.0]), P=K).reshape(-1, 2)
+    out = pts.copy()
+    out[mask] = und
+    return out
+
+
 def _imu_for(rec, idx):
     """(F, 2) roll, pitch and (F,) sigma (inf where the frame has no IMU row)."""
     rp = np.zeros((len(idx), 2))
@@ -389,6 +408,7 @@ def locate_recording(
     t1 = time.perf_counter()
     led_map = rec.led_positions()
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
+    pts = _undistort(pts, mask, rec, intr, msgs)
     imu_rp, imu_sigma = _imu_for(rec, idx)
     if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
         intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)

@@ -91,3 +91,28 @@ def test_paper_method_with_emcee_weights(default_rec, tmp_path):
     assert 0.1 < ratio < 5.0
     with pytest.raises(ValueError, match="method='paper'"):
         locate_recording(rec, weights="emcee")
+
+
+def test_undistort_inverts_opencv_radial_distortion():
+    import cv2
+
+    from occjax.locate import Intrinsics, _undistort
+
+    class Rec:
+        camera = {"k1": -0.08, "k2": 0.01}
+
+    rng = np.random.default_rng(2)
+    world = rng.uniform([-1, -1, 2], [1, 1, 3], (2, 4, 3))
+    K = np.array([[900.0, 0, 540.0], [0, 900.0, 960.0], [0, 0, 1]])
+    dist, ideal = [], []
+    for w in world:
+        dist.append(cv2.projectPoints(w, np.zeros(3), np.zeros(3), K, np.array([-0.08, 0.01, 0, 0]))[0][:, 0])
+        ideal.append(cv2.projectPoints(w, np.zeros(3), np.zeros(3), K, None)[0][:, 0])
+    mask = np.array([[True, True, True, False], [True, True, True, True]])
+    msgs = []
+    out = _undistort(np.array(dist), mask, Rec(), Intrinsics(900.0, 540.0, 960.0, "test"), msgs)
+    np.testing.assert_allclose(out[mask], np.array(ideal)[mask], atol=1e-3)
+    assert np.array_equal(out[~mask], np.array(dist)[~mask]) and not msgs
+    # with an estimated focal the points cannot be undistorted: left as they are, and said so
+    same = _undistort(np.array(dist), mask, Rec(), Intrinsics(None, 540.0, 960.0, "est"), msgs)
+    assert np.array_equal(same, np.array(dist)) and "not undistorted" in msgs[0]
