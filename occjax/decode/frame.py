@@ -13,7 +13,7 @@ import numpy as np
 
 from . import frequency, symbols
 from .measure import VERT_SHRINK, kernel_rows, measure_batch
-from .regions import detect_regions, prepare, region_mask
+from .regions import detect_regions, prepare, region_masks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +74,7 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
         else:
             idx.append(k)
     boxes = regs.boxes[idx]
-    masks = [region_mask(regs, k, gray.shape) for k in idx]
+    masks = region_masks(regs, idx)
     meas = measure_batch(gray, scale, boxes, masks, regs.background, kh)
     items, recs = [], []
     for k, m in zip(idx, meas, strict=True):

@@ -105,7 +105,8 @@ def _cos_sin(cycles):
 def spectrum_setup(T, W, Y):
     """Per-batch constants of :func:`ls_spectrum` (independent of the trial frequencies)."""
     u = _centre_rows(T, W)
-    base = np.stack([np.ones_like(u), u, Y], axis=-1)  # (K, L, 3)
+    base = np.empty(u.shape + (3,))  # (K, L, 3): 1, u, y
+    base[..., 0], base[..., 1], base[..., 2] = 1.0, u, Y
     wu = W * u
     sw, su, suu = W.sum(1), wu.sum(1), (wu * u).sum(1)
     ry0, ry1, yy = (W * Y).sum(1), (wu * Y).sum(1), (W * Y * Y).sum(axis=1)
@@ -171,11 +172,11 @@ def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
     rss, amp = rss_all[:, :G], amp_all[:, :G]
     power = rss0[:, None] - rss
     k = np.arange(rss.shape[0])
-    i = np.clip(np.argmax(power, axis=1), 1, G - 2)
+    i = np.minimum(np.maximum(np.argmax(power, axis=1), 1), G - 2)  # (np.clip costs 4x more here)
     p0, p1, p2 = power[k, i - 1], power[k, i], power[k, i + 1]
     den = p0 - 2 * p1 + p2
     off = np.where(den < 0, 0.5 * (p0 - p2) / np.where(den < 0, den, -1.0), 0.0)
-    off = np.clip(off, -0.5, 0.5)
+    off = np.minimum(np.maximum(off, -0.5), 0.5)
     step = nu_grid[1] - nu_grid[0]
     nu_peak = nu_grid[i] + off * step
     rss_p, amp_p = rss[k, i], amp[k, i]
@@ -186,11 +187,11 @@ def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
         pf = rss0[:, None] - rss_f
         jb = np.argmax(pf, axis=1)
         rss_p, amp_p = rss_f[k, jb], amp_f[k, jb]
-        j = np.clip(jb, 1, 3)
+        j = np.minimum(np.maximum(jb, 1), 3)
         q0, q1, q2 = pf[k, j - 1], pf[k, j], pf[k, j + 1]
         den = q0 - 2 * q1 + q2
         off = np.where(den < 0, 0.5 * (q0 - q2) / np.where(den < 0, den, -1.0), 0.0)
-        nu_peak = fine[k, j] + np.clip(off, -1, 1) * (0.5 * span)
+        nu_peak = fine[k, j] + np.minimum(np.maximum(off, -1), 1) * (0.5 * span)
         span *= 0.25
     if extra is None:
         return nu_peak, rss_p, rss0, amp_p, n_rows

@@ -22,20 +22,19 @@ from .centre import Outline, fit_outline
 VERT_SHRINK = 0.5  # px the interior loses at the first and last lines (see measure_batch)
 
 
-def _weighted_circle(X, Y, Wt):
-    """Batched weighted algebraic (Kasa) circle fit. X, Y, Wt: (K, M). Returns (K, 3) cx, cy, r.
+def _weighted_circle(F, Wt):
+    """Batched weighted algebraic (Kasa) circle fit. F: (K, M, 4) point features [x, y, 1, x^2 + y^2],
+    Wt: (K, M) weights. Returns cx, cy, r, each (K, 1).
 
+    Minimises sum w (x^2 + y^2 - P x - Q y - R)^2: one batched (K, 4, M) x (K, M, 4) product gives
+    all the sums; the symmetric 3x3 normal equations (+1e-9 ridge) are solved by the adjugate (no
+    batched LAPACK call, which costs more than the fit at these sizes).
     With edge points on both sides of (nearly) every bright row the Kasa bias, O(sigma^2 / r), is
     below 0.01 px for sigma ~ 0.3 px; partial arcs (occlusion) go to the geometric fit instead.
     """
-    WX, WY = Wt * X, Wt * Y
-    Z = X * X + Y * Y
-    sw, sx, sy = Wt.sum(1), WX.sum(1), WY.sum(1)
-    sxx, sxy, syy = (WX * X).sum(1), (WX * Y).sum(1), (WY * Y).sum(1)
-    # symmetric 3x3 normal equations (+1e-9 ridge) solved by the adjugate: no batched LAPACK call
-    a, b, c = sxx + 1e-9, sxy, sx
-    d, e, f = syy + 1e-9, sy, sw + 1e-9
-    r0, r1, r2 = (WX * Z).sum(1), (WY * Z).sum(1), (Wt * Z).sum(1)
+    N = np.matmul(F.transpose(0, 2, 1) * Wt[:, None, :], F)[:, :3]  # (K, 3, 4)
+    (a, b, c, r0), (_, d, e, r1), (_, _, f, r2) = N.transpose(1, 2, 0)[..., None]
+    a, d, f = a + 1e-9, d + 1e-9, f + 1e-9
     c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
     c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
     det = a * c00 + b * c01 + c * c02
@@ -43,16 +42,32 @@ def _weighted_circle(X, Y, Wt):
     cx = (c00 * r0 + c01 * r1 + c02 * r2) / (2 * det)
     cy = (c01 * r0 + c11 * r1 + c12 * r2) / (2 * det)
     s2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
-    r = np.sqrt(np.maximum(s2 + cx * cx + cy * cy, 1e-12))
-    return np.stack([cx, cy, r], -1)
+    return cx, cy, np.sqrt(np.maximum(s2 + cx * cx + cy * cy, 1e-12))
 
 
 def _masked_median(A, valid):
     """Median of A over valid entries per row: (K, M) -> (K,) (inf-padded sort)."""
     S = np.sort(np.where(valid, A, np.inf), axis=1)
     n = valid.sum(1)
-    idx = np.clip((n - 1) // 2, 0, A.shape[1] - 1)
+    idx = np.minimum(np.maximum((n - 1) // 2, 0), A.shape[1] - 1)
     return np.where(n > 0, S[np.arange(len(A)), idx], np.inf)
+
+
+def _circle_conic(cx: float, cy: float, r: float) -> np.ndarray:
+    """(6,) conic of a circle: :func:`conics_of` with a = b = r, angle 0 (the same numbers)."""
+    A = (1.0 / r) ** 2
+    return np.array([A, 0.0, A, -2 * A * cx, -2 * A * cy, A * cx * cx + A * cy * cy - 1])
+
+
+def _scaled_stack(raw, M, scale, bg):
+    """float32 ``raw * scale`` where M, else ``bg``: (K, H, W). 8-bit frames through a 256-entry table."""
+    if raw.dtype == np.uint8:
+        K, H, W = raw.shape
+        lut = (np.arange(256, dtype=np.float32) * np.float32(scale)).reshape(1, 256)
+        V = cv2.LUT(raw.reshape(K * H, W), lut).reshape(K, H, W)
+        np.copyto(V, np.float32(bg), where=~M)
+        return V
+    return np.where(M, np.multiply(raw, np.float32(scale), dtype=np.float32), np.float32(bg))
 
 
 def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
@@ -64,26 +79,26 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     K = len(boxes)
     if K == 0:
         return []
-    hs = boxes[:, 3] - boxes[:, 1]
-    ws = boxes[:, 2] - boxes[:, 0]
-    H, Wd = int(hs.max()) + kh + 1, int(ws.max()) + 2
+    bl = boxes.tolist()
+    hs = [y1 - y0 for _, y0, _, y1 in bl]
+    H, Wd = max(hs) + kh + 1, max(x1 - x0 for x0, _, x1, _ in bl) + 2
     raw = np.zeros((K, H, Wd), gray.dtype)
     M = np.zeros((K, H, Wd), bool)
-    for k in range(K):
-        x0, y0, x1, y1 = (int(v) for v in boxes[k])
+    for k, (x0, y0, x1, y1) in enumerate(bl):
         raw[k, : y1 - y0, : x1 - x0] = gray[y0:y1, x0:x1]
         M[k, : y1 - y0, : x1 - x0] = masks[k]
-    # outside each region: the background level (one multiply and one select for the stack)
-    V = np.where(M, np.multiply(raw, np.float32(scale), dtype=np.float32), np.float32(bg))
+    # outside each region: the background level
+    V = _scaled_stack(raw, M, scale, bg)
     # --- row edges (all regions) ---
     # max over each line of the 3-pixel running mean (cv2.blur (3, 1), reflect-101 ends): the
     # stack's first and last columns are background, so the interior means suffice
     # (scaling by 1/3 after the max: rounding is monotonic, the same numbers)
-    rowmax = (V[..., :-2] + V[..., 1:-1] + V[..., 2:]).max(axis=2) * np.float32(1 / 3)
+    acc = V[..., :-2] + V[..., 1:-1]
+    acc += V[..., 2:]
+    rowmax = acc.max(axis=2) * np.float32(1 / 3)
     srt = np.sort(rowmax, axis=1)  # ascending: the i-th largest is at H - 1 - i
-    amp = (
-        srt[np.arange(K), H - 1 - np.clip((0.1 * hs).astype(int), 0, H - 1)] - bg
-    )  # 90th percentile of the region's rows
+    kk = np.arange(K)
+    amp = srt[kk, [H - 1 - min(int(0.1 * h), H - 1) for h in hs]] - bg  # 90th percentile of the region's rows
     level = rowmax - bg
     lit = level > lit_fraction * amp[:, None]
     thr = bg + 0.5 * level
@@ -91,49 +106,52 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     left = np.argmax(above, axis=2)
     right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
     ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
-    Lm, Rm = np.clip(left - 1, 0, Wd - 1), np.clip(right + 1, 0, Wd - 1)
-    a0 = np.take_along_axis(V, Lm[..., None], 2)[..., 0]
-    a1 = np.take_along_axis(V, left[..., None], 2)[..., 0]
-    b0 = np.take_along_axis(V, right[..., None], 2)[..., 0]
-    b1 = np.take_along_axis(V, Rm[..., None], 2)[..., 0]
-    xl = (left - 1) + np.clip((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
-    xr = right + np.clip((b0 - thr) / np.maximum(b0 - b1, 1e-12), 0.0, 1.0)
-    rows = np.broadcast_to(np.arange(H, dtype=np.float64), (K, H))
-    wt = np.where(ok, np.clip(level / np.maximum(amp[:, None], 1e-12), 0.0, 1.0), 0.0)
-    X = np.concatenate([xl, xr], 1).astype(np.float64)
-    Y = np.concatenate([rows, rows], 1)
+    # the four samples around both edges of every line: one gather from the flat stack (on lines
+    # that are not ok the indices may reach the neighbouring line: finite values, weight 0)
+    line0 = np.arange(0, K * H * Wd, Wd).reshape(K, H)
+    lf, rf = left + line0, right + line0
+    a0, a1, b0, b1 = np.take(V, np.concatenate([lf - 1, lf, rf, rf + 1]), mode="clip").reshape(4, K, H)
+    xl = (left - 1) + np.minimum(np.maximum((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0), 1.0)
+    xr = right + np.minimum(np.maximum((b0 - thr) / np.maximum(b0 - b1, 1e-12), 0.0), 1.0)
+    wt = np.where(ok, np.minimum(np.maximum(level / np.maximum(amp[:, None], 1e-12), 0.0), 1.0), 0.0)
+    # edge points of all lines as features [x, y, 1, x^2 + y^2] (K, 2H, 4), left edges then right
+    rows = np.arange(H, dtype=np.float64)
+    Fe = np.empty((K, 2 * H, 4))
+    Fe[:, :H, 0], Fe[:, H:, 0] = xl, xr
+    Fe[:, :H, 1], Fe[:, H:, 1] = rows, rows
+    Fe[..., 2] = 1.0
+    X, Y = Fe[..., 0], Fe[..., 1]
+    Fe[..., 3] = X * X + Y * Y
     Wt = np.concatenate([wt, wt], 1)
     valid = Wt > 0
     npts = valid.sum(1)
     # --- circle fit, one trimming round ---
-    keep = valid
-    p = _weighted_circle(X, Y, Wt)
-    res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
+    pcx, pcy, pr = _weighted_circle(Fe, Wt)
+    res = np.hypot(X - pcx, Y - pcy) - pr
     res0 = np.abs(res)
     explained = np.where(npts > 0, (valid & (res0 < 0.75)).sum(1) / np.maximum(npts, 1), 0.0)
     # one trimming round (residuals of the first fit reused)
-    s = np.maximum(1.4826 * _masked_median(res0, keep), 0.15)[:, None]
+    s = np.maximum(1.4826 * _masked_median(res0, valid), 0.15)[:, None]
     keep = valid & (res > -3 * s) & (res < 4 * s)
-    p = _weighted_circle(X, Y, Wt * keep)
-    res = np.hypot(X - p[:, :1], Y - p[:, 1:2]) - p[:, 2:]
-    rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(keep.sum(1), 1))
+    pcx, pcy, pr = _weighted_circle(Fe, Wt * keep)
+    res = np.hypot(X - pcx, Y - pcy) - pr
+    nkeep = keep.sum(1)
+    rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(nkeep, 1))
     outlines = []
+    p = np.concatenate([pcx, pcy, pr], 1)
     good = (npts >= 6) & np.isfinite(p).all(1) & (p[:, 2] > 0)
     robust = (explained < 0.9) | ((rms > 0.3) & (npts >= 30))
-    pr = np.where(good[:, None], p, 1.0)
-    circ = conics_of(pr[:, 0], pr[:, 1], pr[:, 2], pr[:, 2], np.zeros(K))  # (K, 6)
-    nkeep = keep.sum(1)
-    pl, rmsl, nkl = p.tolist(), rms.tolist(), nkeep.tolist()
+    pl, rmsl, nkl, gl, rl = p.tolist(), rms.tolist(), nkeep.tolist(), good.tolist(), robust.tolist()
     for k in range(K):
-        if not good[k]:
+        if not gl[k]:
             outlines.append(None)
             continue
-        if robust[k]:
+        if rl[k]:
             v = valid[k]
             outlines.append(fit_outline(X[k, v], Y[k, v], Wt[k, v]))
             continue
         cx, cy, r = pl[k]
-        outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], int(nkl[k]), "circle", circ[k]))
+        outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle", _circle_conic(cx, cy, r)))
     # --- band profiles (all regions) ---
     # a line is uniform across the disc: averaging every cs-th pixel of it (<= ~128 per line)
     # loses nothing but sqrt(cs) of already negligible noise and saves the work on large LEDs
@@ -157,40 +175,45 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     a_s, b_s = oa - sv, ob - sv
     use = has_o & (b_s > 0.5)
     cn = conics_of(ocx, ocy, np.where(use, a_s, 1.0), np.where(use, b_s, 1.0), oth)
-    cn = np.where(use[:, None], cn, np.array([1.0, 0, 1.0, 0, 0, 1.0]))  # empty conic
+    cn = np.where(use[:, None], cn, _EMPTY_CONIC)
     A, B, C, D, E, F = cn.T[:, :, None]
-    yv = rows
-    bq = B * yv + D
-    cq = C * yv * yv + E * yv + F
+    bq = B * rows + D
+    cq = C * rows * rows + E * rows + F
     disc = bq * bq - 4 * A * cq
     sq = np.sqrt(np.maximum(disc, 0.0))
     xlo = np.ceil((-bq - sq) / (2 * A) + hsh[:, None])
     xhi = np.floor((-bq + sq) / (2 * A) - hsh[:, None])
     # integer-valued bounds and columns: float32 compares are exact and half the memory traffic
-    xx = (np.arange(Wd, dtype=np.float32) * np.float32(cs))[None, None, :]
+    xx = np.arange(0, Wd * cs, cs, dtype=np.float32)
     lo32 = np.where(disc > 0, xlo, np.inf).astype(np.float32)[..., None]
     inside = (xx >= lo32) & (xx <= xhi.astype(np.float32)[..., None]) & dil
-    n = np.count_nonzero(inside, axis=2).astype(np.float64)
-    ssum = np.einsum("khw,khw->kh", V, inside, dtype=np.float64)
+    # per-line pixel count and sum (the products V * inside are exact; sums in float64)
+    n = cv2.reduce(inside.view(np.uint8).reshape(K * H, Wd), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+    n = n.reshape(K, H).astype(np.float64)
+    ssum = cv2.reduce((V * inside).reshape(K * H, Wd), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).reshape(K, H)
     prof = np.where(n > 0, (ssum / np.maximum(n, 1) - bg) / np.maximum(amp[:, None], 1e-12), 0.0)
     out = []
+    amp_l = amp.tolist()
     for k in range(K):
         if outlines[k] is None:
             out.append(None)
             continue
-        sel = n[k] > 0
+        sel = np.flatnonzero(n[k])
         out.append(
             {
                 "outline": outlines[k],
-                "x0": int(boxes[k, 0]),
-                "y0": int(boxes[k, 1]),
-                "amp": float(amp[k]),
-                "rows": np.nonzero(sel)[0].astype(np.float64),
+                "x0": bl[k][0],
+                "y0": bl[k][1],
+                "amp": amp_l[k],
+                "rows": sel.astype(np.float64),
                 "profile": prof[k, sel],
                 "weight": n[k, sel],
             }
         )
     return out
+
+
+_EMPTY_CONIC = np.array([1.0, 0, 1.0, 0, 0, 1.0])
 
 
 def conics_of(cx, cy, a, b, th):

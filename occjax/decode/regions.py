@@ -114,7 +114,7 @@ def detect_regions(
         bg = _median(sub)
         noise = float(1.4826 * _median(np.abs(sub - np.float32(bg))))
     # 8-bit frames stay 8-bit: x -> float32(x) * scale is monotonic, so the peak is the scaled
-    # maximum and the threshold a 256-entry table (the same mask as on the float image)
+    # maximum and the threshold one 8-bit level (the same mask as on the float image)
     peak = float(np.float32(small.max()) * sc32) if lut else float((small.astype(np.float32) * sc32).max())
     thr = bg + max(8.0 * noise, abs_threshold, rel_threshold * (peak - bg))
     if peak <= thr:
@@ -122,8 +122,9 @@ def detect_regions(
             np.zeros((0, 4), np.int64), np.zeros(0, bool), np.zeros(0), [], np.zeros(0, np.int64), s, bg, noise
         )
     if lut:
-        table = (np.arange(256, dtype=np.float32) * sc32 > thr).astype(np.uint8)
-        mask = cv2.LUT(small, table)
+        # x -> float32(x) * scale is increasing: "above thr" is "above the last 8-bit level at or below it"
+        level = int(np.count_nonzero(np.arange(256, dtype=np.float32) * sc32 <= thr)) - 1
+        mask = cv2.threshold(small, level, 1, cv2.THRESH_BINARY)[1]
     else:
         mask = (small.astype(np.float32) * sc32 > thr).astype(np.uint8)
     kh = int(math.ceil(dark_band_rows / s)) + 2
@@ -180,8 +181,8 @@ def _kth_pair(v: np.ndarray, c: np.ndarray) -> float:
     h = n // 2
     if n % 2:
         return float(v[np.searchsorted(cum, h, side="right")])
-    i0, i1 = np.searchsorted(cum, [h - 1, h], side="right")
-    return float(np.mean(np.array([v[i0], v[i1]], v.dtype)))
+    i0, i1 = np.searchsorted(cum, (h - 1, h), side="right")
+    return float((v[i0] + v[i1]) / v.dtype.type(2))  # = np.mean of the two (same dtype, same rounding)
 
 
 def _bg_noise_u8(sub: np.ndarray, sc32: np.float32):
@@ -195,21 +196,32 @@ def _bg_noise_u8(sub: np.ndarray, sc32: np.float32):
     return bg, float(1.4826 * _kth_pair(d[o], cnt[o]))
 
 
-def region_mask(regions: Regions, k: int, shape: tuple[int, int]) -> np.ndarray:
-    """Full-res bool mask (of box k's size): the filled downscaled contour k, dilated by >= 3 px."""
-    x0, y0, x1, y1 = (int(v) for v in regions.boxes[k])
+def region_masks(regions: Regions, ks) -> list[np.ndarray]:
+    """Full-res bool masks (each of box k's size) for the regions ks: the filled downscaled
+    contour k, dilated by >= 3 px (its own contour only: a neighbour inside the box stays out)."""
     s = regions.scale
-    sx0, sy0 = x0 // s, y0 // s
-    small = np.zeros((-(-y1 // s) - sy0, -(-x1 // s) - sx0), np.uint8)
-    cv2.drawContours(small, regions.contours, k, 1, thickness=cv2.FILLED, offset=(-sx0, -sy0))
     d = 2 * int(math.ceil(3.0 / s)) + 1
-    small = cv2.dilate(small, np.ones((d, d), np.uint8))
-    if s > 1:  # nearest-neighbour upscale by the integer factor (each pixel -> an s x s block)
-        small = cv2.resize(small, (small.shape[1] * s, small.shape[0] * s), interpolation=cv2.INTER_NEAREST)
-    oy, ox = y0 - sy0 * s, x0 - sx0 * s
-    lab = small[oy : oy + (y1 - y0), ox : ox + (x1 - x0)]
-    if lab.shape == (y1 - y0, x1 - x0):  # the upscaled canvas always covers the box
-        return lab > 0
-    out = np.zeros((y1 - y0, x1 - x0), bool)
-    out[: lab.shape[0], : lab.shape[1]] = lab > 0
+    kernel = np.ones((d, d), np.uint8)
+    boxes = regions.boxes.tolist()
+    out = []
+    for k in ks:
+        x0, y0, x1, y1 = boxes[k]
+        sx0, sy0 = x0 // s, y0 // s
+        small = np.zeros((-(-y1 // s) - sy0, -(-x1 // s) - sx0), np.uint8)
+        cv2.drawContours(small, regions.contours, k, 1, thickness=cv2.FILLED, offset=(-sx0, -sy0))
+        small = cv2.dilate(small, kernel)
+        if s > 1:  # nearest-neighbour upscale by the integer factor (each pixel -> an s x s block)
+            small = cv2.resize(small, (small.shape[1] * s, small.shape[0] * s), interpolation=cv2.INTER_NEAREST)
+        oy, ox = y0 - sy0 * s, x0 - sx0 * s
+        lab = small[oy : oy + (y1 - y0), ox : ox + (x1 - x0)]
+        if lab.shape != (y1 - y0, x1 - x0):  # (the upscaled canvas always covers the box)
+            full = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            full[: lab.shape[0], : lab.shape[1]] = lab
+            lab = full
+        out.append(lab.view(bool))  # 0/1 bytes
     return out
+
+
+def region_mask(regions: Regions, k: int, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """:func:`region_masks` of one region."""
+    return region_masks(regions, [k])[0]

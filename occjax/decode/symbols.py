@@ -138,7 +138,7 @@ def _boundaries(T, Y, W, nu0, nu1, cap_rows, min_part_f):
         & r2_ok
     )
     # split row in crop coordinates: between the last top row and the first bottom row
-    idx = np.clip(jj, 1, L - 1)
+    idx = np.minimum(np.maximum(jj, 1), L - 1)
     rows_sorted = T
     split = np.where(boundary, 0.5 * (rows_sorted[kk, idx - 1] + rows_sorted[kk, idx]), np.nan)
     s_top = np.where(boundary, np.where(order == 0, 0, 1), -1)
