@@ -23,7 +23,8 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class Outline:
-    """Fitted outline in crop pixels. conic: (6,) A, B, C, D, E, F of A x^2 + B xy + C y^2 + D x + E y + F = 0."""
+    """Fitted outline in crop pixels; ``conic`` gives its (6,) A, B, C, D, E, F of
+    A x^2 + B xy + C y^2 + D x + E y + F = 0."""
 
     cx: float
     cy: float
@@ -33,11 +34,14 @@ class Outline:
     rms_px: float
     n_points: int
     kind: str  # "circle" | "ellipse"
-    conic: np.ndarray
 
     @property
     def radius(self) -> float:
         return math.sqrt(self.a * self.b)
+
+    @property
+    def conic(self) -> np.ndarray:
+        return conic_of(self.cx, self.cy, self.a, self.b, self.angle_rad)
 
 
 def _circle_lsq(x, y, w):
@@ -111,8 +115,7 @@ def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | N
     cx, cy, r = (float(v) for v in p)
     res = np.hypot(x[keep] - cx, y[keep] - cy) - r
     rms_c = float(np.sqrt(np.mean(res**2)))
-    conic = conic_of(cx, cy, r, r, 0.0)
-    out = Outline(cx, cy, r, r, 0.0, rms_c, int(keep.sum()), "circle", conic)
+    out = Outline(cx, cy, r, r, 0.0, rms_c, int(keep.sum()), "circle")
     if keep.sum() >= 30:
         pts = np.stack([x[keep], y[keep]], axis=1).astype(np.float32)
         try:
@@ -133,24 +136,7 @@ def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | N
         # F test of the 5-parameter ellipse against the 3-parameter circle
         f_test = ((rms_c**2 - rms_e**2) * n_in / 2) / max(rms_e**2 * n_in / max(n_in - 5, 1), 1e-12)
         if b / a < 0.97 and f_test > 20.0 and near:
-            # conic of the rotated ellipse
-            A = (c / a) ** 2 + (s_ / b) ** 2
-            B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
-            C = (s_ / a) ** 2 + (c / b) ** 2
-            D = -2 * A * ex - B * ey
-            E = -B * ex - 2 * C * ey
-            F = A * ex * ex + B * ex * ey + C * ey * ey - 1
-            out = Outline(
-                float(ex),
-                float(ey),
-                float(a),
-                float(b),
-                th,
-                rms_e,
-                int(keep.sum()),
-                "ellipse",
-                np.array([A, B, C, D, E, F]),
-            )
+            out = Outline(float(ex), float(ey), float(a), float(b), th, rms_e, int(keep.sum()), "ellipse")
     return out
 
 

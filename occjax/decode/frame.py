@@ -63,39 +63,47 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
 
     Returns items [(rows, profile, weight)], records [dict] (same order), rejected [dict].
     """
+    (T, Y, W, lens), recs, rejected = measure_regions_batch(gray, dark_band_rows, min_led_px, scale)
+    items = [(T[k, :n], Y[k, :n], W[k, :n]) for k, n in enumerate(lens.tolist())]
+    return items, recs, rejected
+
+
+def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
+    """:func:`measure_regions` with the profiles as one batch: ((T, Y, W) (K, L) zero-padded as
+    :func:`frequency.pad_batch` makes them, lens (K,)), records, rejected."""
     h, w = gray.shape
     regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px, scale=scale)
     kh = kernel_rows(dark_band_rows)
     rejected = []
     idx = []
-    for k in range(len(regs.boxes)):
-        if regs.cut[k]:
-            rejected.append({"box": tuple(int(v) for v in regs.boxes[k]), "reason": "cut by the image border"})
+    boxes = regs.boxes.tolist()
+    for k, cut in enumerate(regs.cut.tolist()):
+        if cut:
+            rejected.append({"box": tuple(boxes[k]), "reason": "cut by the image border"})
         else:
             idx.append(k)
-    boxes = regs.boxes[idx]
-    masks = region_masks(regs, idx)
-    meas = measure_batch(gray, scale, boxes, masks, regs.background, kh)
-    items, recs = [], []
-    for k, m in zip(idx, meas, strict=True):
-        rec = {"box": tuple(int(v) for v in regs.boxes[k])}
-        if m is None:
+    meas = measure_batch(gray, scale, regs.boxes[idx], region_masks(regs, idx), regs.background, kh)
+    keep, recs = [], []
+    for j, (k, out, n) in enumerate(zip(idx, meas.outlines, meas.n_rows.tolist(), strict=True)):
+        rec = {"box": tuple(boxes[k])}
+        if out is None:
             rejected.append({**rec, "reason": "no measurable outline"})
             continue
-        out = m["outline"]
-        cx, cy, r = out.cx + m["x0"], out.cy + m["y0"], out.radius
+        cx, cy, r = out.cx + boxes[k][0], out.cy + boxes[k][1], out.radius
         if 2 * r < 0.5 * min_led_px:
             rejected.append({**rec, "reason": f"too small ({2 * r:.1f} px across)"})
             continue
         if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
             rejected.append({**rec, "reason": "cut by the image border"})
             continue
-        if (m["weight"] > 0).sum() < 6:
+        if n < 6:
             rejected.append({**rec, "reason": "too few rows"})
             continue
-        items.append((m["rows"] + m["y0"], m["profile"], m["weight"]))
-        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": m["amp"], "background": regs.background})
-    return items, recs, rejected
+        keep.append(j)
+        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": meas.amp[j], "background": regs.background})
+    lens = meas.n_rows[keep]
+    L = max(int(lens.max()) if len(keep) else 0, 1)
+    return (meas.rows[keep, :L], meas.profile[keep, :L], meas.weight[keep, :L], lens), recs, rejected
 
 
 def _trend_rms(y, w) -> float:
@@ -129,13 +137,11 @@ def _trend_rms_batch(Y, W, n) -> np.ndarray:
 def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     """Oriented frame -> (accepted region records, rejected region records). Internal units:
     oriented pixels (readout along rows)."""
-    items, recs, rejected = measure_regions(gray, p.dark_band_rows, p.min_led_px, scale)
+    (T, Y, W, lens), recs, rejected = measure_regions_batch(gray, p.dark_band_rows, p.min_led_px, scale)
     # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
     # (steady illumination LED): reject it before the spectral stage
-    if not items:
+    if not recs:
         return [], rejected
-    T, Y, W = frequency.pad_batch(items)
-    lens = np.array([len(it[0]) for it in items])
     flat = _trend_rms_batch(Y, W, lens) < 0.25 * p.min_depth
     for rec, f in zip(recs, flat, strict=True):
         if f:

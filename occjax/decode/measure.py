@@ -13,11 +13,12 @@ grow with per-region Python overhead. Regions whose circle fit leaves many point
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 
-from .centre import Outline, fit_outline
+from .centre import Outline, conic_of, fit_outline
 
 VERT_SHRINK = 0.5  # px the interior loses at the first and last lines (see measure_batch)
 
@@ -27,22 +28,25 @@ def _weighted_circle(F, Wt):
     Wt: (K, M) weights. Returns cx, cy, r, each (K, 1).
 
     Minimises sum w (x^2 + y^2 - P x - Q y - R)^2: one batched (K, 4, M) x (K, M, 4) product gives
-    all the sums; the symmetric 3x3 normal equations (+1e-9 ridge) are solved by the adjugate (no
-    batched LAPACK call, which costs more than the fit at these sizes).
+    all the sums; the symmetric 3x3 normal equations (+1e-9 ridge) are solved by the adjugate, in
+    plain floats per region (a dozen NumPy calls on (K,) arrays cost 4x more at these sizes).
     With edge points on both sides of (nearly) every bright row the Kasa bias, O(sigma^2 / r), is
     below 0.01 px for sigma ~ 0.3 px; partial arcs (occlusion) go to the geometric fit instead.
     """
     N = np.matmul(F.transpose(0, 2, 1) * Wt[:, None, :], F)[:, :3]  # (K, 3, 4)
-    (a, b, c, r0), (_, d, e, r1), (_, _, f, r2) = N.transpose(1, 2, 0)[..., None]
-    a, d, f = a + 1e-9, d + 1e-9, f + 1e-9
-    c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
-    c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    det = np.where(det != 0, det, 1e-300)
-    cx = (c00 * r0 + c01 * r1 + c02 * r2) / (2 * det)
-    cy = (c01 * r0 + c11 * r1 + c12 * r2) / (2 * det)
-    s2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
-    return cx, cy, np.sqrt(np.maximum(s2 + cx * cx + cy * cy, 1e-12))
+    out = []
+    for (a, b, c, r0), (_, d, e, r1), (_, _, f, r2) in N.tolist():
+        a, d, f = a + 1e-9, d + 1e-9, f + 1e-9
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        det = a * c00 + b * c01 + c * c02
+        det = det if det != 0 else 1e-300
+        cx = (c00 * r0 + c01 * r1 + c02 * r2) / (2 * det)
+        cy = (c01 * r0 + c11 * r1 + c12 * r2) / (2 * det)
+        s2 = (c02 * r0 + c12 * r1 + c22 * r2) / det
+        out.append((cx, cy, math.sqrt(max(s2 + cx * cx + cy * cy, 1e-12)) if math.isfinite(s2) else math.nan))
+    p = np.array(out).reshape(-1, 3, 1)
+    return p[:, 0], p[:, 1], p[:, 2]
 
 
 def _masked_median(A, valid):
@@ -51,12 +55,6 @@ def _masked_median(A, valid):
     n = valid.sum(1)
     idx = np.minimum(np.maximum((n - 1) // 2, 0), A.shape[1] - 1)
     return np.where(n > 0, S[np.arange(len(A)), idx], np.inf)
-
-
-def _circle_conic(cx: float, cy: float, r: float) -> np.ndarray:
-    """(6,) conic of a circle: :func:`conics_of` with a = b = r, angle 0 (the same numbers)."""
-    A = (1.0 / r) ** 2
-    return np.array([A, 0.0, A, -2 * A * cx, -2 * A * cy, A * cx * cx + A * cy * cy - 1])
 
 
 def _scaled_stack(raw, M, scale, bg):
@@ -73,12 +71,12 @@ def _scaled_stack(raw, M, scale, bg):
 def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     """Measure K regions. gray: oriented native frame; boxes (K, 4); masks: list of (h, w) bool.
 
-    Returns a list of K entries: None (no outline) or dict(outline (crop px), x0, y0, amp,
-    rows (L,) crop rows, profile (L,), weight (L,)).
+    Returns :class:`Measurements`.
     """
     K = len(boxes)
     if K == 0:
-        return []
+        z = np.zeros((0, 1))
+        return Measurements([], [], z, z, z, np.zeros(0, np.int64))
     bl = boxes.tolist()
     hs = [y1 - y0 for _, y0, _, y1 in bl]
     H, Wd = max(hs) + kh + 1, max(x1 - x0 for x0, _, x1, _ in bl) + 2
@@ -133,8 +131,9 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     # one trimming round (residuals of the first fit reused)
     s = np.maximum(1.4826 * _masked_median(res0, valid), 0.15)[:, None]
     keep = valid & (res > -3 * s) & (res < 4 * s)
-    pcx, pcy, pr = _weighted_circle(Fe, Wt * keep)
-    res = np.hypot(X - pcx, Y - pcy) - pr
+    if not np.array_equal(keep, valid):  # (often nothing is trimmed: then the refit is the fit)
+        pcx, pcy, pr = _weighted_circle(Fe, Wt * keep)
+        res = np.hypot(X - pcx, Y - pcy) - pr
     nkeep = keep.sum(1)
     rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(nkeep, 1))
     outlines = []
@@ -151,80 +150,94 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
             outlines.append(fit_outline(X[k, v], Y[k, v], Wt[k, v]))
             continue
         cx, cy, r = pl[k]
-        outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle", _circle_conic(cx, cy, r)))
+        outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle"))
     # --- band profiles (all regions) ---
+    # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
+    # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
+    A, B, C, D, E, F, hsh, use = np.array([_interior_conic(o) for o in outlines]).T[:, :, None]
+    use = use > 0
+    bq = B * rows + D
+    cq = C * rows * rows + E * rows + F
+    disc = np.where(use, bq * bq - 4 * A * cq, -1.0)  # no interior where there is no usable outline
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    xlo = np.ceil((-bq - sq) / (2 * A) + hsh)
+    xhi = np.floor((-bq + sq) / (2 * A) - hsh)
+    live = (disc > 0) & (xhi >= xlo)  # (K, H) lines with a non-empty interior
+    n = np.zeros((K, H))
+    ssum = np.zeros((K, H))
     # a line is uniform across the disc: averaging every cs-th pixel of it (<= ~128 per line)
     # loses nothing but sqrt(cs) of already negligible noise and saves the work on large LEDs
     cs = max(1, Wd // 128)
-    if cs > 1:
-        V, M = V[:, :, ::cs], M[:, :, ::cs]
-        Wd = V.shape[2]
-    bright = (V - bg) > 0.25 * amp[:, None, None]
-    # bool is one byte 0/1: OpenCV dilates it as uint8 without a conversion either way
-    dil = cv2.dilate(bright.view(np.uint8).reshape(K * H, Wd), np.ones((kh, 1), np.uint8))
-    dil = dil.view(bool).reshape(K, H, Wd) & M
-    # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
-    # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
-    has_o = np.array([o is not None for o in outlines])
-    prm = np.array([(o.cx, o.cy, o.a, o.b, o.angle_rad) if o else (0.0, 0.0, 2.0, 2.0, 0.0) for o in outlines])
-    ocx, ocy, oa, ob, oth = prm.T
-    rad = np.sqrt(oa * ob)
-    shrink = np.minimum(1.0 + 0.1 * rad, 0.3 * rad)
-    sv = np.minimum(VERT_SHRINK, shrink)
-    hsh = np.where(has_o, shrink - sv, 0.0)
-    a_s, b_s = oa - sv, ob - sv
-    use = has_o & (b_s > 0.5)
-    cn = conics_of(ocx, ocy, np.where(use, a_s, 1.0), np.where(use, b_s, 1.0), oth)
-    cn = np.where(use[:, None], cn, _EMPTY_CONIC)
-    A, B, C, D, E, F = cn.T[:, :, None]
-    bq = B * rows + D
-    cq = C * rows * rows + E * rows + F
-    disc = bq * bq - 4 * A * cq
-    sq = np.sqrt(np.maximum(disc, 0.0))
-    xlo = np.ceil((-bq - sq) / (2 * A) + hsh[:, None])
-    xhi = np.floor((-bq + sq) / (2 * A) - hsh[:, None])
-    # integer-valued bounds and columns: float32 compares are exact and half the memory traffic
-    xx = np.arange(0, Wd * cs, cs, dtype=np.float32)
-    lo32 = np.where(disc > 0, xlo, np.inf).astype(np.float32)[..., None]
-    inside = (xx >= lo32) & (xx <= xhi.astype(np.float32)[..., None]) & dil
-    # per-line pixel count and sum (the products V * inside are exact; sums in float64)
-    n = cv2.reduce(inside.view(np.uint8).reshape(K * H, Wd), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
-    n = n.reshape(K, H).astype(np.float64)
-    ssum = cv2.reduce((V * inside).reshape(K * H, Wd), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F).reshape(K, H)
+    any_line = live.any(axis=0)
+    if any_line.any():
+        # the pixel work covers only the lines and columns some interior reaches (+ kh lines for the
+        # band dilation); each region's slab gets kh dark lines below it, so that the dilation of
+        # the stacked (K * lines, columns) image never reaches the next region's first lines
+        lines = np.flatnonzero(any_line)
+        r0, r1 = max(0, int(lines[0]) - kh), min(H, int(lines[-1]) + 1 + kh)
+        j0 = max(0, int(math.ceil(xlo[live].min() / cs)))
+        j1 = min(-(-Wd // cs), int(xhi[live].max()) // cs + 1)
+        hc, wc = r1 - r0, max(j1 - j0, 0)
+        Vc = V[:, r0:r1, j0 * cs : j1 * cs : cs]
+        bright = np.zeros((K, hc + kh, wc), bool)
+        np.greater(Vc - bg, 0.25 * amp[:, None, None], out=bright[:, :hc])
+        # bool is one byte 0/1: OpenCV dilates it as uint8 without a conversion either way
+        dil = cv2.dilate(bright.view(np.uint8).reshape(K * (hc + kh), wc), np.ones((kh, 1), np.uint8))
+        dil = dil.view(bool).reshape(K, hc + kh, wc)[:, :hc] & M[:, r0:r1, j0 * cs : j1 * cs : cs]
+        # integer-valued bounds and columns: float32 compares are exact and half the memory traffic
+        xx = np.arange(j0 * cs, j1 * cs, cs, dtype=np.float32)
+        lo32 = np.where(live, xlo, np.inf)[:, r0:r1, None].astype(np.float32)
+        inside = (xx >= lo32) & (xx <= xhi[:, r0:r1, None].astype(np.float32)) & dil
+        # per-line pixel count and sum (the products V * inside are exact; sums in float64)
+        cnt_c = cv2.reduce(inside.view(np.uint8).reshape(K * hc, wc), 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)
+        n[:, r0:r1] = cnt_c.reshape(K, hc)
+        sum_c = cv2.reduce((Vc * inside).reshape(K * hc, wc), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
+        ssum[:, r0:r1] = sum_c.reshape(K, hc)
     prof = np.where(n > 0, (ssum / np.maximum(n, 1) - bg) / np.maximum(amp[:, None], 1e-12), 0.0)
-    out = []
-    amp_l = amp.tolist()
-    for k in range(K):
-        if outlines[k] is None:
-            out.append(None)
-            continue
-        sel = np.flatnonzero(n[k])
-        out.append(
-            {
-                "outline": outlines[k],
-                "x0": bl[k][0],
-                "y0": bl[k][1],
-                "amp": amp_l[k],
-                "rows": sel.astype(np.float64),
-                "profile": prof[k, sel],
-                "weight": n[k, sel],
-            }
-        )
-    return out
-
-
-_EMPTY_CONIC = np.array([1.0, 0, 1.0, 0, 0, 1.0])
-
-
-def conics_of(cx, cy, a, b, th):
-    """Batched :func:`occjax.decode.centre.conic_of`: (K,) arrays -> (K, 6) A, B, C, D, E, F."""
-    c, s_ = np.cos(th), np.sin(th)
-    A = (c / a) ** 2 + (s_ / b) ** 2
-    B = 2 * c * s_ * (1 / a**2 - 1 / b**2)
-    C = (s_ / a) ** 2 + (c / b) ** 2
-    return np.stack(
-        [A, B, C, -2 * A * cx - B * cy, -B * cx - 2 * C * cy, A * cx * cx + B * cx * cy + C * cy * cy - 1], 1
+    # compact each region's measured lines to the front (in row order), zero padding after them
+    sel = n > 0
+    cnt = np.count_nonzero(sel, axis=1)
+    L = max(int(cnt.max()), 1)
+    order = np.argsort(~sel, axis=1, kind="stable")[:, :L]  # (K, L) crop rows
+    pad = np.arange(L) >= cnt[:, None]
+    flat = order + np.arange(0, K * H, H)[:, None]
+    y0 = boxes[:, 1:2].astype(np.float64)
+    return Measurements(
+        outlines,
+        amp.tolist(),
+        np.where(pad, 0.0, order + y0),
+        np.where(pad, 0.0, prof.reshape(-1)[flat]),
+        np.where(pad, 0.0, n.reshape(-1)[flat]),
+        cnt,
     )
+
+
+class Measurements(NamedTuple):
+    """:func:`measure_batch` of K regions. outlines: K entries, None where no outline was found
+    (crop pixels); amp: K disc levels (gray units above the background); rows, profile, weight:
+    (K, L) band profiles (frame rows, profile in units of amp, pixels per line), each region's
+    n_rows[k] lines first, zero after them."""
+
+    outlines: list
+    amp: list
+    rows: np.ndarray
+    profile: np.ndarray
+    weight: np.ndarray
+    n_rows: np.ndarray
+
+
+def _interior_conic(o: Outline | None) -> tuple:
+    """Conic (A..F) of the outline shrunk by VERT_SHRINK px, the further shrink along a line
+    (h_shrink, px) and whether there is an interior (1.0 / 0.0); plain floats (one region)."""
+    if o is None:
+        return (1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    rad = math.sqrt(o.a * o.b)
+    shrink = min(1.0 + 0.1 * rad, 0.3 * rad)
+    sv = min(VERT_SHRINK, shrink)
+    a, b = o.a - sv, o.b - sv
+    if not b > 0.5:
+        return (1.0, 0.0, 1.0, 0.0, 0.0, 1.0, shrink - sv, 0.0)
+    return (*conic_of(o.cx, o.cy, a, b, o.angle_rad).tolist(), shrink - sv, 1.0)
 
 
 def kernel_rows(dark_band_rows: float) -> int:
