@@ -7,6 +7,7 @@ stage (the heavy one) runs batched over all regions of the frame.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -54,8 +55,17 @@ class FrameParams:
 def _nu_range(p: FrameParams):
     """Search band: from 0.3 x the lowest expected frequency (a row time 3x too long still shows)
     up to the Nyquist limit of the rows (0.5 cycle/row)."""
-    nus = np.asarray(p.freqs_hz) * p.row_time_s
-    return 0.3 * nus.min(), 0.5
+    return 0.3 * min(f * p.row_time_s for f in p.freqs_hz), 0.5
+
+
+@functools.lru_cache(maxsize=64)
+def _hypotheses(p: FrameParams):
+    """The symbol hypotheses' frequencies (cycles/row) evaluated with the spectrum, or None (tones)."""
+    if p.scheme != "2fsook":
+        return None
+    g = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz])
+    g.flags.writeable = False
+    return g
 
 
 def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
@@ -154,7 +164,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     T, Y, W = T[keep, :L], Y[keep, :L], W[keep, :L]
     lo, hi = _nu_range(p)
     grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=1.25)
-    extra = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz]) if p.scheme == "2fsook" else None
+    extra = _hypotheses(p)
     res = frequency.peak_frequency(T, Y, W, grid, extra=extra, refine_passes=1 if p.scheme == "2fsook" else 2)
     nu_pk, rss_pk, rss0, amp_pk, n_rows = res[:5]
     dof = np.maximum(n_rows - 4, 1)
