@@ -1,9 +1,11 @@
 """Decoder speed (one core) and the band-frequency estimator choice.
 
 1. Median time of ``decode_frame`` on a 600x800 paper-table3 frame (simulator: 4 OCC + 2
-   illumination LEDs) against the paper's real-time budget of 50 ms per frame (20 fps) and our
-   2 ms target. Wall-clock and thread-CPU time are both reported (this machine is shared: the
-   CPU time is the one-core cost, the wall time includes waiting for the core).
+   illumination LEDs) and over all 36 frames of the shipped ``datasets/default``, against the
+   paper's real-time budget of 50 ms per frame (20 fps) and our 2 ms target, with same-run
+   ratios against earlier decoders (``BASELINES``, alternating subprocesses). Wall-clock and
+   thread-CPU time are both reported (this machine is shared: the CPU time is the one-core cost,
+   the wall time includes waiting for the core).
 2. A 7712x4352 JPEG frame: JPEG decoding (cv2.imdecode) and decoding proper, separately.
 3. Time versus resolution (the paper's Fig. 23): the same scene scaled from 480x640 to 4352x7712,
    LED size and line count scaled with it (read-out time of the frame fixed at 25 ms).
@@ -61,7 +63,11 @@ def timeit(fn, n):
     }
 
 
-BASELINE_REF = "a42a31b"  # the decoder before the call-overhead work (2.7 ms per 600x800 frame)
+# same-run baselines: earlier decoders, timed in alternating subprocesses on the same frames
+BASELINES = {
+    "a42a31b": "before the call-overhead work (2.7-2.8 ms per 600x800 frame)",
+    "b43079f": "end of the previous session (2.12 ms per frame)",
+}
 
 _TIMER = """
 import os, sys, json, time
@@ -70,49 +76,69 @@ import cv2, numpy as np
 cv2.setNumThreads(1)
 import occjax
 from occjax.decode.frame import FrameParams, decode_frame_p
-img = np.load(sys.argv[2]); p = FrameParams(row_time_s=float(sys.argv[3]))
-for _ in range(20): decode_frame_p(img, p)
+frames = np.load(sys.argv[2]); p = FrameParams(row_time_s=float(sys.argv[3]), min_led_px=float(sys.argv[5]))
+for img in frames:
+    for _ in range(3): decode_frame_p(img, p)
 ts = []
 for _ in range(int(sys.argv[4])):
-    c0 = time.thread_time(); decode_frame_p(img, p); ts.append(time.thread_time() - c0)
+    for img in frames:
+        c0 = time.thread_time(); decode_frame_p(img, p); ts.append(time.thread_time() - c0)
 print(json.dumps({"cpu_median_ms": 1e3 * float(np.median(ts)), "cpu_min_ms": 1e3 * float(np.min(ts))}))
 """
 
 
-def bench_vs_baseline(img, row_time_s, ref=BASELINE_REF, rounds=4, n=150):
-    """One-core CPU median of decode_frame_p, this tree vs the decoder at git ``ref``, in
-    alternating subprocesses (same load for both). None if the ref cannot be checked out."""
+def bench_vs_baselines(frames, row_time_s, refs=tuple(BASELINES), rounds=4, passes=5, min_led_px=20.0):
+    """One-core CPU median of decode_frame_p over ``frames`` (N, H, W), this tree vs the decoder at
+    each git ref, in alternating subprocesses (the same load for all). Refs that cannot be checked
+    out are skipped."""
     with tempfile.TemporaryDirectory() as tmp:
-        arch = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "occjax"], capture_output=True)
-        if arch.returncode != 0:
-            print("baseline skipped:", arch.stderr.decode().strip())
-            return None
-        subprocess.run(["tar", "-x", "-C", tmp], input=arch.stdout, check=True)
-        frame = Path(tmp) / "frame.npy"
-        np.save(frame, img)
-        runs = {"baseline": [], "current": []}
+        trees = {}
+        for ref in refs:
+            arch = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "occjax"], capture_output=True)
+            if arch.returncode != 0:
+                print(f"baseline {ref} skipped:", arch.stderr.decode().strip())
+                continue
+            d = Path(tmp) / ref
+            d.mkdir()
+            subprocess.run(["tar", "-x", "-C", str(d)], input=arch.stdout, check=True)
+            trees[ref] = str(d)
+        trees["current"] = str(ROOT)
+        stack = Path(tmp) / "frames.npy"
+        np.save(stack, np.asarray(frames))
+        runs = {name: [] for name in trees}
         for _ in range(rounds):
-            for name, tree in (("baseline", tmp), ("current", str(ROOT))):
+            for name, tree in trees.items():
                 out = subprocess.run(
-                    [sys.executable, "-c", _TIMER, tree, str(frame), repr(row_time_s), str(n)],
+                    [sys.executable, "-c", _TIMER, tree, str(stack), repr(row_time_s), str(passes), repr(min_led_px)],
                     capture_output=True,
                     text=True,
                     check=True,
                 )
                 runs[name].append(json.loads(out.stdout.strip().splitlines()[-1])["cpu_median_ms"])
-    b, c = float(np.median(runs["baseline"])), float(np.median(runs["current"]))
-    # the machine is shared: the least-disturbed process of each (min over rounds) is the cleaner ratio
-    bb, cb = float(np.min(runs["baseline"])), float(np.min(runs["current"]))
-    return {
-        "ref": ref,
-        "baseline_cpu_median_ms": b,
-        "current_cpu_median_ms": c,
-        "speedup": b / c,
-        "baseline_cpu_best_ms": bb,
-        "current_cpu_best_ms": cb,
-        "speedup_best": bb / cb,
-        "runs": runs,
-    }
+    cur, cur_best = float(np.median(runs["current"])), float(np.min(runs["current"]))
+    res = {"frames": len(frames), "current_cpu_median_ms": cur, "current_cpu_best_ms": cur_best, "baselines": {}}
+    for ref in trees:
+        if ref == "current":
+            continue
+        b, bb = float(np.median(runs[ref])), float(np.min(runs[ref]))
+        # the machine is shared: the least-disturbed process of each (min over rounds) is the cleaner ratio
+        res["baselines"][ref] = {
+            "what": BASELINES[ref],
+            "cpu_median_ms": b,
+            "cpu_best_ms": bb,
+            "speedup": b / cur,
+            "speedup_best": bb / cur_best,
+        }
+    res["runs"] = runs
+    return res
+
+
+def default_frames():
+    """The shipped recording (datasets/default: 36 frames, paper-table3, 600x800)."""
+    from occjax.io import read_recording
+
+    rec = read_recording(ROOT / "datasets" / "default")
+    return np.stack([img for _, img in rec.iter_frames()]), rec.row_time_s
 
 
 def paper_frame():
@@ -251,15 +277,42 @@ def main():
         f"wall median {t['wall_median_ms']:.2f} ms (min {t['wall_min_ms']:.2f}); "
         f"budget 50 ms -> x{budget / t['cpu_median_ms']:.0f}"
     )
+    # every frame of the shipped recording, each decoded `passes` times: the median over all
+    frames, trd = default_frames()
+    pd = FrameParams(row_time_s=trd)
+    ts_all, per_frame = [], []
+    for img in frames:
+        decode_frame_p(img, pd)
+    for img in frames:
+        tf = timeit(lambda img=img: decode_frame_p(img, pd), 5 if quick else 20)
+        per_frame.append(tf["cpu_median_ms"])
+    for _ in range(3 if quick else 10):
+        for img in frames:
+            c0 = time.thread_time()
+            decode_frame_p(img, pd)
+            ts_all.append(time.thread_time() - c0)
+    res["default_recording"] = {
+        "frames": len(frames),
+        "cpu_median_ms": 1e3 * float(np.median(ts_all)),
+        "cpu_p90_ms": 1e3 * float(np.percentile(ts_all, 90)),
+        "per_frame_median_ms_max": float(np.max(per_frame)),
+        "per_frame_median_ms_min": float(np.min(per_frame)),
+        "target_ms": 2.0,
+    }
+    r = res["default_recording"]
+    print(
+        f"datasets/default, {len(frames)} frames: decode cpu median {r['cpu_median_ms']:.2f} ms "
+        f"(90th pct {r['cpu_p90_ms']:.2f}; per-frame medians {r['per_frame_median_ms_min']:.2f}-"
+        f"{r['per_frame_median_ms_max']:.2f} ms), target 2 ms"
+    )
     if "--no-baseline" not in sys.argv:
-        cmp = bench_vs_baseline(img, tr, rounds=2 if quick else 6, n=50 if quick else 200)
-        res["paper_600x800"]["vs_baseline"] = cmp
-        if cmp:
+        cmp = bench_vs_baselines(frames, trd, rounds=2 if quick else 5, passes=2 if quick else 5)
+        res["default_recording"]["vs_baselines"] = cmp
+        for ref, b in cmp["baselines"].items():
             print(
-                f"same run, alternating processes: baseline ({cmp['ref']}) {cmp['baseline_cpu_median_ms']:.2f} ms, "
-                f"current {cmp['current_cpu_median_ms']:.2f} ms -> x{cmp['speedup']:.2f} "
-                f"(best process: {cmp['baseline_cpu_best_ms']:.2f} vs {cmp['current_cpu_best_ms']:.2f} ms, "
-                f"x{cmp['speedup_best']:.2f})"
+                f"same run, alternating processes, {cmp['frames']} frames: {ref} ({b['what']}) "
+                f"{b['cpu_median_ms']:.2f} ms vs current {cmp['current_cpu_median_ms']:.2f} ms -> x{b['speedup']:.2f} "
+                f"(best process: {b['cpu_best_ms']:.2f} vs {cmp['current_cpu_best_ms']:.2f} ms, x{b['speedup_best']:.2f})"
             )
     # 7712 x 4352 JPEG
     h, w = 4352, 7712
@@ -282,6 +335,14 @@ def main():
         f"7712x4352 JPEG: {len(fb)} LEDs, decode cpu {r['decode']['cpu_median_ms']:.1f} ms, "
         f"JPEG decoding cpu {r['jpeg_decode']['cpu_median_ms']:.1f} ms (separate)"
     )
+    if "--no-baseline" not in sys.argv:
+        cmp = bench_vs_baselines(dec[None], trh, rounds=2 if quick else 4, passes=2 if quick else 5, min_led_px=60.0)
+        r["vs_baselines"] = cmp
+        for ref, b in cmp["baselines"].items():
+            print(
+                f"  same run: {ref} {b['cpu_median_ms']:.1f} ms vs current {cmp['current_cpu_median_ms']:.1f} ms "
+                f"-> x{b['speedup']:.2f} (best process x{b['speedup_best']:.2f})"
+            )
     sizes = [(480, 640), (600, 800), (720, 1280), (1080, 1920), (2160, 3840), (3000, 4000), (4352, 7712)]
     res["resolution_curve"] = bench_resolution(sizes if not quick else sizes[:3], 30 if quick else 100)
     res["estimator"] = bench_estimator(10 if quick else 40)
