@@ -1,11 +1,10 @@
 """Batched per-region measurement: edges -> circle fit -> band profile for all regions at once.
 
 The K candidate crops of a frame are copied into one padded stack ``V`` (K, H, W) (outside each
-region: its background level; ``kh`` spare rows at the bottom so operations along the readout
-axis never reach the next crop when the stack is viewed as one (K*H, W) image for OpenCV). Row
-edges, the weighted algebraic circle fit with one trimming round, and
-the band profiles are then NumPy operations over the whole stack, so the per-frame cost does not
-grow with per-region Python overhead. Regions whose circle fit leaves many points unexplained
+region: its background level). Row edges (on the lines some region lights), the weighted
+algebraic circle fit with one trimming round, and the band profiles (on the lines and columns
+some interior reaches) are then NumPy/OpenCV operations over the whole stack, so the per-frame
+cost does not grow with per-region Python overhead. Regions whose circle fit leaves many points unexplained
 (an occluder, or a tilted camera's ellipse) are refitted one by one with the robust
 :func:`occjax.decode.centre.fit_outline` (LMedS start, ellipse test).
 """
@@ -79,7 +78,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         return Measurements([], [], z, z, z, np.zeros(0, np.int64))
     bl = boxes.tolist()
     hs = [y1 - y0 for _, y0, _, y1 in bl]
-    H, Wd = max(hs) + kh + 1, max(x1 - x0 for x0, _, x1, _ in bl) + 2
+    H, Wd = max(hs), max(x1 - x0 for x0, _, x1, _ in bl) + 2
     raw = np.zeros((K, H, Wd), gray.dtype)
     M = np.zeros((K, H, Wd), bool)
     for k, (x0, y0, x1, y1) in enumerate(bl):
@@ -100,23 +99,28 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     level = rowmax - bg
     lit = level > lit_fraction * amp[:, None]
     thr = bg + 0.5 * level
-    above = V > np.where(lit, thr, np.inf)[..., None]  # unlit rows: nothing above
+    # edges only on the lines some region lights (the others have no edge points)
+    lit_lines = np.flatnonzero(lit.any(axis=0))
+    e0, e1 = (int(lit_lines[0]), int(lit_lines[-1]) + 1) if lit_lines.size else (0, H)
+    He = e1 - e0
+    thr, level = thr[:, e0:e1], level[:, e0:e1]
+    above = V[:, e0:e1] > np.where(lit[:, e0:e1], thr, np.inf)[..., None]  # unlit lines: nothing above
     left = np.argmax(above, axis=2)
     right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
     ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
     # the four samples around both edges of every line: one gather from the flat stack (on lines
     # that are not ok the indices may reach the neighbouring line: finite values, weight 0)
-    line0 = np.arange(0, K * H * Wd, Wd).reshape(K, H)
+    line0 = (np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd
     lf, rf = left + line0, right + line0
-    a0, a1, b0, b1 = np.take(V, np.concatenate([lf - 1, lf, rf, rf + 1]), mode="clip").reshape(4, K, H)
+    a0, a1, b0, b1 = np.take(V, np.concatenate([lf - 1, lf, rf, rf + 1]), mode="clip").reshape(4, K, He)
     xl = (left - 1) + np.minimum(np.maximum((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0), 1.0)
     xr = right + np.minimum(np.maximum((b0 - thr) / np.maximum(b0 - b1, 1e-12), 0.0), 1.0)
     wt = np.where(ok, np.minimum(np.maximum(level / np.maximum(amp[:, None], 1e-12), 0.0), 1.0), 0.0)
-    # edge points of all lines as features [x, y, 1, x^2 + y^2] (K, 2H, 4), left edges then right
-    rows = np.arange(H, dtype=np.float64)
-    Fe = np.empty((K, 2 * H, 4))
-    Fe[:, :H, 0], Fe[:, H:, 0] = xl, xr
-    Fe[:, :H, 1], Fe[:, H:, 1] = rows, rows
+    # edge points of those lines as features [x, y, 1, x^2 + y^2] (K, 2 He, 4), left edges then right
+    lines_e = np.arange(e0, e1, dtype=np.float64)
+    Fe = np.empty((K, 2 * He, 4))
+    Fe[:, :He, 0], Fe[:, He:, 0] = xl, xr
+    Fe[:, :He, 1], Fe[:, He:, 1] = lines_e, lines_e
     Fe[..., 2] = 1.0
     X, Y = Fe[..., 0], Fe[..., 1]
     Fe[..., 3] = X * X + Y * Y
@@ -156,6 +160,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
     A, B, C, D, E, F, hsh, use = np.array([_interior_conic(o) for o in outlines]).T[:, :, None]
     use = use > 0
+    rows = np.arange(H, dtype=np.float64)
     bq = B * rows + D
     cq = C * rows * rows + E * rows + F
     disc = np.where(use, bq * bq - 4 * A * cq, -1.0)  # no interior where there is no usable outline
