@@ -103,15 +103,23 @@ def _cos_sin(cycles):
 
 
 def spectrum_setup(T, W, Y):
-    """Per-batch constants of :func:`ls_spectrum` (independent of the trial frequencies)."""
+    """Per-batch constants of :func:`ls_spectrum` (independent of the trial frequencies): the trend
+    basis [1, u] made orthonormal in the weighted inner product (q0 constant, q1 along the centred
+    row), the profile's residual y' about its trend fit, that residual's weighted sum of squares
+    (K, 1), and the measured lines per region (K,)."""
     u = _centre_rows(T, W)
-    base = np.empty(u.shape + (3,))  # (K, L, 3): 1, u, y
-    base[..., 0], base[..., 1], base[..., 2] = 1.0, u, Y
+    sw = np.maximum(W.sum(1, keepdims=True), 1e-300)
+    q0 = 1.0 / np.sqrt(sw)
     wu = W * u
-    sw, su, suu = W.sum(1), wu.sum(1), (wu * u).sum(1)
-    ry0, ry1, yy = (W * Y).sum(1), (wu * Y).sum(1), (W * Y * Y).sum(axis=1)
-    trend = tuple(v[:, None] for v in (sw, su, suu, ry0, ry1, yy))
-    return base, trend, (W > 0).sum(axis=1)
+    ub = wu.sum(1, keepdims=True) / sw
+    uc = u - ub
+    nu2 = (W * uc * uc).sum(1, keepdims=True)
+    q1 = np.where(nu2 > 0, uc / np.sqrt(np.where(nu2 > 0, nu2, 1.0)), 0.0)
+    wy = W * Y
+    yr = Y - q0 * (q0 * wy.sum(1, keepdims=True)) - q1 * (q1 * wy).sum(1, keepdims=True)
+    base = np.empty(u.shape + (3,))  # (K, L, 3): q0, q1, y'
+    base[..., 0], base[..., 1], base[..., 2] = q0, q1, yr
+    return base, (W * yr * yr).sum(1, keepdims=True), (W > 0).sum(axis=1)
 
 
 def ls_spectrum(T, Y, W, nu, setup=None):
@@ -120,22 +128,29 @@ def ls_spectrum(T, Y, W, nu, setup=None):
     T, Y, W: (K, L); nu: (G,) or (K, G) cycles/row; setup: :func:`spectrum_setup` (T, W, Y) if
     already computed for this batch.
     Returns rss (K, G), rss0 (K,), amplitude (K, G) (in profile units), n_rows (K,).
+
+    With the trend basis orthonormal (q0, q1) and y' the profile's trend residual, the sinusoid
+    block after eliminating the trend is S = N_cs - P^T P (P: the cos/sin projections on q0, q1),
+    its right-hand side the projections of cos/sin on y', and rss = rss_trend - g^T S^-1 g.
     """
-    K, L = T.shape
     nu = np.asarray(nu, np.float64)
-    base, (sw, su, suu, ry0, ry1, yy), n_rows = spectrum_setup(T, W, Y) if setup is None else setup
+    base, rss0, n_rows = spectrum_setup(T, W, Y) if setup is None else setup
     cyc = (nu[None, :, None] if nu.ndim == 1 else nu[:, :, None]) * T[:, None, :]  # (K, G, L) cycles
     c, s = _cos_sin(cyc)
     wc, ws = c * W[:, None, :], s * W[:, None, :]
-    pc = np.matmul(wc, base)  # (K, G, 3): sum w c, sum w c u, sum w c y
+    pc = np.matmul(wc, base)  # (K, G, 3): sum w c q0, sum w c q1, sum w c y'
     ps = np.matmul(ws, base)
-    n22 = np.einsum("kgl,kgl->kg", wc, c)
-    n33 = np.einsum("kgl,kgl->kg", ws, s)
-    n23 = np.einsum("kgl,kgl->kg", wc, s)
-    rss, rss_t, bc, bs = _block_rss_parts(
-        sw, su, suu, pc[..., 0], ps[..., 0], pc[..., 1], ps[..., 1], n22, n23, n33, ry0, ry1, pc[..., 2], ps[..., 2], yy
-    )
-    return rss, rss_t[:, 0], np.hypot(bc, bs), n_rows
+    c0, c1, g0 = pc[..., 0], pc[..., 1], pc[..., 2]
+    s0, s1, g1 = ps[..., 0], ps[..., 1], ps[..., 2]
+    S00 = np.einsum("kgl,kgl->kg", wc, c) - c0 * c0 - c1 * c1
+    S11 = np.einsum("kgl,kgl->kg", ws, s) - s0 * s0 - s1 * s1
+    S01 = np.einsum("kgl,kgl->kg", wc, s) - c0 * s0 - c1 * s1
+    t = 1e-9 * (S00 + S11) + 1e-30
+    S00 += t
+    S11 += t
+    dS = S00 * S11 - S01 * S01
+    bc, bs = (S11 * g0 - S01 * g1) / dS, (S00 * g1 - S01 * g0) / dS
+    return np.maximum(rss0 - (g0 * bc + g1 * bs), 0.0), rss0[:, 0], np.hypot(bc, bs), n_rows
 
 
 def frequency_grid(nu_lo: float, nu_hi: float, n_rows_max: int, oversample: float = 4.0) -> np.ndarray:
