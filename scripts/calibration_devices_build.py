@@ -1,4 +1,4 @@
-"""Build ``calibration/devices.json`` from the per-device base figures below.
+"""Build ``occjax/calibrate/data/devices.json`` from the per-device base figures below.
 
 Every per-resolution number is derived here from the base figures (focal length in mm and pixel
 pitch, both as published) so the arithmetic is reproducible; re-run after editing BASE:
@@ -193,7 +193,7 @@ def main():
         ),
         devices=[entry(d) for d in BASE],
     )
-    p = Path(__file__).resolve().parents[1] / "calibration" / "devices.json"
+    p = Path(__file__).resolve().parents[1] / "occjax" / "calibrate" / "data" / "devices.json"
     p.write_text(json.dumps(db, indent=1) + "\n")
     print(f"wrote {p} ({len(db['devices'])} devices)")
 

@@ -1,6 +1,6 @@
 """Device database lookup: model string -> intrinsics (and row time) at a resolution.
 
-The database is ``calibration/devices.json`` (format ``occjax-devices/1``, built by
+The database is ``occjax/calibrate/data/devices.json`` (format ``occjax-devices/1``, built by
 ``scripts/calibration_devices_build.py``); every number carries its source and derivation.
 Model strings match case-, spacing- and punctuation-insensitively against the model name and its
 aliases (``"nexus5"``, ``"LG-D821"``, ``"Google  PIXEL"``); vendor words and parenthesised
@@ -18,7 +18,7 @@ from functools import lru_cache
 from pathlib import Path
 
 DB_FORMAT = "occjax-devices/1"
-DEFAULT_DB = Path(__file__).resolve().parents[2] / "calibration" / "devices.json"
+DEFAULT_DB = Path(__file__).resolve().parent / "data" / "devices.json"  # package data: wheels carry it
 
 
 class DeviceNotFound(KeyError, ValueError):
