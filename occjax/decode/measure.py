@@ -174,6 +174,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     # loses nothing but sqrt(cs) of already negligible noise and saves the work on large LEDs
     cs = max(1, Wd // 128)
     any_line = live.any(axis=0)
+    wc = 0
     if any_line.any():
         # the pixel work covers only the lines and columns some interior reaches (+ kh lines for the
         # band dilation); each region's slab gets kh dark lines below it, so that the dilation of
@@ -182,7 +183,8 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         r0, r1 = max(0, int(lines[0]) - kh), min(H, int(lines[-1]) + 1 + kh)
         j0 = max(0, int(math.ceil(xlo[live].min() / cs)))
         j1 = min(-(-Wd // cs), int(xhi[live].max()) // cs + 1)
-        hc, wc = r1 - r0, max(j1 - j0, 0)
+        hc, wc = r1 - r0, j1 - j0
+    if wc > 0:
         Vc = V[:, r0:r1, j0 * cs : j1 * cs : cs]
         bright = np.zeros((K, hc + kh, wc), bool)
         np.greater(Vc - bg, 0.25 * amp[:, None, None], out=bright[:, :hc])
