@@ -6,6 +6,7 @@ import pytest
 from scipy import stats
 
 from occjax.uncertainty.coverage import LEVELS, binomial_ok, emcee_coverage, laplace_coverage, summarise
+from occjax.uncertainty.mcmc import sample_posterior
 from occjax.uncertainty.synthetic import grid_leds, make_truth
 
 TRUTH = make_truth([0.15, 0.1, 0.5], 0.05, -0.03, 0.4, 600.0)
@@ -57,3 +58,60 @@ def test_emcee_coverage_is_nominal(seed):
     for j, p in enumerate(LEVELS):
         k = int(r["hits"][:, :, j].sum())
         assert binomial_ok(k, 4 * n, p), (p, k)
+
+
+def _study_frames(n, key=1):
+    """Frames of the docs/results.md calibration study (LEDs padded to 9, 2 px, 2 deg, 30 px)."""
+    from occjax.study.paper import pad
+    from occjax.uncertainty.coverage import _frames
+
+    leds, mask = pad(grid_leds(4, 0.6, 2.5))
+    noise = dict(sigma_px=2.0, sigma_gyro_rad=np.deg2rad(2.0), sigma_f_px=30.0, mask=mask)
+    return _frames(jax.random.PRNGKey(key), TRUTH, jax.numpy.asarray(leds), n, **noise)
+
+
+def test_emcee_matches_importance_reference():
+    """The sampler against the chain-free reference posterior (importance sampling from the
+    Laplace Gaussian) on the calibration-study frames whose emcee z/f 95 % intervals missed the
+    truth (frames 6, 23, 42 of the study key) and one that did not (0): a sampler defect
+    (under-dispersed chains, short burn-in, a wrong proposal ratio) shows here as a width ratio
+    off 1 or shifted quantiles, far more sharply than a 10-frame coverage count can."""
+    import warnings
+
+    from occjax.uncertainty import ChainWarning, importance_posterior
+
+    fr = _study_frames(43)
+    P = [0.02275, 0.15865, 0.84135, 0.97725]
+    ratios, shifts = [], []
+    for t in (0, 6, 23, 42):
+        d = jax.tree_util.tree_map(lambda a, t=t: a[t], fr)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ChainWarning)
+            res = sample_posterior(d, seed=t, start="scan")
+        ref = importance_posterior(d, res.map, res.laplace, seed=t)
+        assert ref.ess > 2000, ref.ess
+        x = np.column_stack([res.draws["position"], res.draws["focal"]])
+        q_mc, q_is, sd = np.quantile(x, P, axis=0), ref.quantile(P), ref.std()
+        shifts.append((q_mc - q_is) / sd)
+        ratios.append((q_mc[3] - q_mc[0]) / (q_is[3] - q_is[0]))
+    shifts, ratios = np.array(shifts), np.array(ratios)
+    # per-frame noise of an endpoint is ~0.1 sd at 2.3 % / 97.7 % (1000-frame study): 4.5 sigma
+    assert np.abs(shifts).max() < 0.45, shifts.round(3)
+    # mean 95 % width ratio over 4 frames x 4 quantities (noise ~1 %)
+    assert abs(ratios.mean() - 1) < 0.04, ratios.round(3)
+
+
+@pytest.mark.slow
+def test_emcee_coverage_400_frames():
+    """Coverage of emcee intervals on 400 frames of the calibration study (~3 min on one core);
+    the 100-frame z/f 95 % shortfall of 0.89 was sampling noise of those frames."""
+    from occjax.study.paper import pad
+
+    leds, mask = pad(grid_leds(4, 0.6, 2.5))
+    noise = dict(sigma_px=2.0, sigma_gyro_rad=np.deg2rad(2.0), sigma_f_px=30.0, mask=mask)
+    n = 400
+    r = emcee_coverage(jax.random.PRNGKey(1), TRUTH, leds, n, **noise)
+    assert r["converged"].mean() >= 0.95
+    for q, (c68, c95) in summarise(r["hits"]).items():
+        assert binomial_ok(round(c68 * n), n, LEVELS[0]), (q, c68)
+        assert binomial_ok(round(c95 * n), n, LEVELS[1]), (q, c95)

@@ -9,10 +9,12 @@ Public API::
     sample_posterior, PosteriorResult, ChainWarning                 (emcee)
     all_pairs, foot_points, derived, eq19_weights                   (anchors, eq. 12-19)
     marginal_diagnostics                                            (non-Gaussianity)
+    importance_posterior, ImportanceResult                          (reference posterior)
 """
 
 from occjax.uncertainty.anchors import all_pairs, derived, derived_batch, eq19_weights, foot_points
 from occjax.uncertainty.diagnostics import marginal_diagnostics
+from occjax.uncertainty.importance import ImportanceResult, importance_posterior
 from occjax.uncertainty.laplace import Gaussian, crlb, gaussian_at, laplace
 from occjax.uncertainty.map import MapResult, map_estimate, map_from_solve
 from occjax.uncertainty.mcmc import ChainWarning, PosteriorResult, sample_posterior
@@ -22,6 +24,7 @@ __all__ = [
     "ChainWarning",
     "FrameData",
     "Gaussian",
+    "ImportanceResult",
     "MapResult",
     "PosteriorResult",
     "all_pairs",
@@ -31,6 +34,7 @@ __all__ = [
     "eq19_weights",
     "foot_points",
     "gaussian_at",
+    "importance_posterior",
     "laplace",
     "log_prob",
     "log_prob_batch",

@@ -1,12 +1,23 @@
 """emcee posterior of one frame, with automatic burn-in/thinning and convergence checks.
 
 The log posterior (:func:`occjax.uncertainty.model.log_prob`) is jitted and vmapped over walkers
-(emcee ``vectorize=True``). Walkers start from the Laplace Gaussian around the MAP; the chain
-runs in chunks until it is at least ``min_tau_multiple`` (default 50) integrated autocorrelation
-times long (``get_autocorr_time(tol=0)``) or ``max_steps`` is reached. Burn-in = ``2 max(tau)``,
-thinning = ``max(1, min(tau) / 2)``. A chain shorter than ``min_tau_multiple * tau`` or with an
-acceptance fraction outside [0.05, 0.9] raises :class:`ChainWarning` and sets
-``PosteriorResult.converged = False`` with the reason in ``PosteriorResult.warning``.
+(emcee ``vectorize=True``). Walkers start from the Laplace Gaussian around the MAP. A pilot
+of ``first_chunk`` (default 200) steps is the burn-in and estimates the integrated
+autocorrelation time ``tau`` (``get_autocorr_time(tol=0)``); it is then discarded and a fresh
+chain of ``1.2 * min_tau_multiple * max(tau_pilot)`` steps (``min_tau_multiple`` default 50) is
+run from its end, extended only if its own ``tau`` says it is still too short (or until
+``max_steps``, pilot included). Thinning = ``max(1, min(tau) / 2)``. A kept chain shorter than
+``min_tau_multiple * tau`` or with an acceptance fraction outside [0.05, 0.9] raises
+:class:`ChainWarning` and sets ``PosteriorResult.converged = False`` with the reason in
+``PosteriorResult.warning``.
+
+Why the pilot: stopping a chain the first time its *own* ``tau`` estimate says it is long enough
+couples the chain length to the realised spread (a chain that has happened to explore less has a
+smaller ``tau`` estimate and stops earlier). On the 1000 calibration-study frames
+(``benchmarks/emcee_coverage.py``) that rule gave posterior sds of z and f 0.7 % below the
+exact (importance-sampled) ones on average, 3.9 % below on the chains that stopped at the first
+check and 1-2.5 % above on the longest; with the length fixed by the pilot the kept samples do
+not select their own length.
 
 The default proposal is a mixture of two valid Metropolis-Hastings kernels: 70 % an
 independence move drawing from a multivariate Student-t (nu = 10) centred on the MAP with the
@@ -53,7 +64,8 @@ class PosteriorResult:
     the derived quantities per sample (see :func:`occjax.uncertainty.anchors.derived`).
     ``sigma_distance/sigma_x/sigma_y/weights (K,)`` are per LED pair ``pairs (K, 2)`` as defined
     in :mod:`occjax.uncertainty.anchors` (eq. 19); ``led_distance_sigma (N,)`` is the spread of
-    the camera->LED distance.
+    the camera->LED distance. ``n_steps`` counts every step per walker (pilot included) and
+    ``burn`` the leading steps not kept (the pilot, or ``2 max(tau)`` for a fixed ``n_steps``).
     """
 
     samples: np.ndarray
@@ -128,7 +140,7 @@ def sample_posterior(
     n_walkers: int = 32,
     min_tau_multiple: float = 50.0,
     max_steps: int = 20000,
-    first_chunk: int = 400,
+    first_chunk: int = 200,
     n_steps: int | None = None,
     seed: int = 0,
     map_result: MapResult | None = None,
@@ -165,20 +177,27 @@ def sample_posterior(
         n_walkers, NDIM, logp, vectorize=True, moves=moves if moves is not None else _default_moves(lap)
     )
     state = emcee.State(p0, random_state=np.random.RandomState(seed).get_state())
+    pilot = 0
     if n_steps is not None:
         sampler.run_mcmc(state, n_steps, progress=False)
     else:
-        chunk = first_chunk
+        # pilot: burn-in + tau estimate, then discarded (see module doc)
+        pilot = int(min(first_chunk, max_steps // 2))
+        state = sampler.run_mcmc(state, pilot, progress=False)
+        tau0 = np.asarray(sampler.get_autocorr_time(tol=0))
+        tau0 = np.max(tau0) if np.all(np.isfinite(tau0)) else pilot / 10
+        sampler.reset()
+        chunk = int(min(max(np.ceil(1.2 * min_tau_multiple * tau0), 100), max_steps - pilot))
         while True:
             state = sampler.run_mcmc(state, chunk, progress=False)
             tau = sampler.get_autocorr_time(tol=0)
             done = sampler.iteration >= min_tau_multiple * np.max(tau)
-            if done or sampler.iteration >= max_steps:
+            if done or pilot + sampler.iteration >= max_steps:
                 break
             need = int(np.ceil(min_tau_multiple * np.max(tau) * 1.1)) - sampler.iteration
-            chunk = int(min(max(need, 100), max_steps - sampler.iteration))
+            chunk = int(min(max(need, 100), max_steps - pilot - sampler.iteration))
     tau = np.asarray(sampler.get_autocorr_time(tol=0))
-    steps = sampler.iteration
+    steps = sampler.iteration  # kept chain (after the pilot, if any)
     af = float(np.mean(sampler.acceptance_fraction))
     problems = []
     if not np.all(np.isfinite(tau)):
@@ -194,7 +213,7 @@ def sample_posterior(
         warnings.warn(f"emcee: {msg}", ChainWarning, stacklevel=2)
     tmax = np.max(tau) if np.all(np.isfinite(tau)) else steps / 10
     tmin = np.min(tau) if np.all(np.isfinite(tau)) else 1.0
-    burn = int(min(np.ceil(2 * tmax), steps // 2))
+    burn = 0 if pilot else int(min(np.ceil(2 * tmax), steps // 2))
     thin = max(1, int(0.5 * tmin))
     flat = sampler.get_chain(discard=burn, thin=thin, flat=True)
     draws = {k: np.asarray(v) for k, v in derived_batch(jnp.asarray(flat), dc, jnp.asarray(pairs)).items()}
@@ -217,9 +236,9 @@ def sample_posterior(
         weights=np.asarray(eq19_weights(sd, sx, sy)),
         acceptance_fraction=af,
         tau=tau,
-        n_steps=int(steps),
+        n_steps=int(pilot + steps),
         n_walkers=n_walkers,
-        burn=burn,
+        burn=int(pilot + burn),
         thin=thin,
         converged=msg is None,
         warning=msg,
