@@ -2,6 +2,7 @@
 
 import zlib
 
+import cv2
 import numpy as np
 import pytest
 from _stripes import PAPER, Led, render
@@ -163,3 +164,27 @@ def test_high_resolution_large_and_small_leds():
         assert o is not None and o["symbol"] == sym
         assert np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) < 0.5
         assert abs(o["radius_px"] / led.radius - 1) < 0.03
+
+
+@pytest.mark.parametrize("shape", ["dome", "hotspot"])
+def test_steady_lamp_with_non_uniform_disc_is_not_an_led(shape):
+    """A steady lamp whose disc is brighter in the middle (dome, rim at 40 %) or off-centre (hot
+    spot) has a smooth line profile; where the LED spans a few f0 periods a low-frequency sinusoid
+    follows it well enough to pass the band test, so it used to be reported as an LED (unknown
+    symbol, "wrong" band frequency). It must be rejected, while an OCC LED with the same disc still
+    decodes (the smooth-profile test only runs far from the subcarriers)."""
+    r = 16.0  # 32 lines = 1.3 ms = 2.7 periods of f0
+    steady, occ = Led((250.3, 300.6), r), Led((560.2, 310.4), r, freq_hz=2000.0, phase=0.2)
+    img = render(leds=[steady, occ], row_time_s=TR, blur_sigma=1.0, seed=4).astype(np.float64)
+    yy, xx = np.mgrid[0:600, 0:800]
+    for led in (steady, occ):
+        (cx, cy), (hx, hy) = led.center, (0.3 * r, -0.25 * r) if shape == "hotspot" else (0.0, 0.0)
+        rho2 = ((xx - cx - hx) ** 2 + (yy - cy - hy) ** 2) / r**2
+        near = (xx - cx) ** 2 + (yy - cy) ** 2 < (r + 4) ** 2
+        img = np.where(near, img * np.clip(1 - 0.6 * rho2, 0.28, 1), img)
+    ok, buf = cv2.imencode(".jpg", np.clip(img, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 85])
+    out, rej = decode_frame(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), TR, return_rejected=True)
+    assert len(out) == 1
+    assert np.hypot(out[0]["center_px"][0] - occ.center[0], out[0]["center_px"][1] - occ.center[1]) < 2.0
+    assert out[0]["symbol"] == 0
+    assert any("smooth brightness profile" in x["reason"] for x in rej)

@@ -144,6 +144,39 @@ def _trend_rms_batch(Y, W, n) -> np.ndarray:
     return np.where(ok, np.sqrt((W * r * r).sum(1, keepdims=True) / sw)[:, 0], 0.0)
 
 
+def _smooth_envelope(T, Y, W, nu_pk, rss_pk, p: FrameParams) -> np.ndarray:
+    """(K,) bool: the region's best band frequency is far from every expected one, the region spans
+    at least 1.5 periods of the lowest expected frequency, and a quartic in the line explains its
+    profile at least as well as that sinusoid does (both models have five parameters: 1, u, u^2,
+    u^3, u^4 against 1, u, cos, sin and the frequency).
+
+    That is a steady lamp whose disc is not uniform (a diffuser's hot spot, a dome, vignetting):
+    its line profile is one smooth bump, which the spectrum reads as a low "frequency". Bands
+    hold a sinusoid at the subcarrier, which no low-order polynomial follows over a period: a
+    region near an expected frequency is never tested, nor one shorter than 1.5 periods of the
+    lowest (there a partial band and a bump cannot be told apart; it stays an LED, erased).
+    """
+    nus = np.asarray(p.freqs_hz) * p.row_time_s
+    n = (W > 0).sum(axis=1)
+    span = T[np.arange(len(T)), np.maximum(n - 1, 0)] - T[:, 0] + 1.0
+    off = np.min(np.abs(nu_pk[:, None] / nus[None, :] - 1.0), axis=1) > p.tolerance
+    off &= span * nus.min() >= 1.5
+    out = np.zeros(len(nu_pk), bool)
+    if not off.any():
+        return out
+    i = np.flatnonzero(off)
+    t, y, w = T[i], Y[i], W[i]
+    u = frequency._centre_rows(t, w)  # in [-1, 1]
+    B = np.stack([np.ones_like(u), u, u * u, u**3, u**4], axis=-1)  # (k, L, 5)
+    Bw = B * w[..., None]
+    G = np.matmul(Bw.transpose(0, 2, 1), B) + 1e-12 * np.eye(5)
+    r = np.matmul(Bw.transpose(0, 2, 1), y[..., None])
+    beta = np.linalg.solve(G, r)
+    rss_poly = np.maximum((w * y * y).sum(1) - (r[..., 0] * beta[..., 0]).sum(1), 0.0)
+    out[i] = rss_poly <= rss_pk[i]
+    return out
+
+
 def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     """Oriented frame -> (accepted region records, rejected region records). Internal units:
     oriented pixels (readout along rows)."""
@@ -170,6 +203,8 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     dof = np.maximum(n_rows - 4, 1)
     fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
     modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
+    smooth = _smooth_envelope(T, Y, W, nu_pk, rss_pk, p) & modulated
+    modulated &= ~smooth
     if p.scheme == "2fsook":
         nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)
         dec = symbols.decide(
@@ -202,7 +237,8 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             rows=int(n_rows[k]),
         )
         if not modulated[k]:
-            rejected.append({**rec, "reason": f"no band modulation (depth {amp_pk[k]:.3f}, F {fstat[k]:.1f})"})
+            why = "a smooth brightness profile, " if smooth[k] else ""
+            rejected.append({**rec, "reason": f"no band modulation ({why}depth {amp_pk[k]:.3f}, F {fstat[k]:.1f})"})
             continue
         if p.scheme == "2fsook":
             rec.update(
