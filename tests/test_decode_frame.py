@@ -185,6 +185,9 @@ def test_steady_lamp_with_non_uniform_disc_is_not_an_led(shape):
     ok, buf = cv2.imencode(".jpg", np.clip(img, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 85])
     out, rej = decode_frame(cv2.imdecode(buf, cv2.IMREAD_UNCHANGED), TR, return_rejected=True)
     assert len(out) == 1
-    assert np.hypot(out[0]["center_px"][0] - occ.center[0], out[0]["center_px"][1] - occ.center[1]) < 2.0
+    # edges at a low fraction of the line level sit on the rim (half-level contours of such discs
+    # are not circles); an off-centre hot spot still tilts the rim's blurred edge steps left/right
+    tol = 0.5 if shape == "dome" else 1.0
+    assert np.hypot(out[0]["center_px"][0] - occ.center[0], out[0]["center_px"][1] - occ.center[1]) < tol
     assert out[0]["symbol"] == 0
     assert any("smooth brightness profile" in x["reason"] for x in rej)

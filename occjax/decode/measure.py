@@ -67,6 +67,81 @@ def _scaled_stack(raw, M, scale, bg):
     return np.where(M, np.multiply(raw, np.float32(scale), dtype=np.float32), np.float32(bg))
 
 
+EDGE_FRACTION = 0.5  # a line's edges: where it crosses this fraction of its own level
+RIM_EDGE_FRACTION = 0.2  # ... for discs whose half-level contour is not their rim (see measure_batch)
+
+
+def _edge_points(V, e0, e1, level, lit, amp, bg, frac):
+    """Left and right edge of every line e0..e1 of every region at ``bg + frac * level``, sub-pixel
+    (linear interpolation), as circle-fit features [x, y, 1, x^2 + y^2] (K, 2 He, 4), left edges
+    then right, and weights (K, 2 He): the line's level / amp, 0 where the line is unlit or its
+    edges are not both inside the crop."""
+    K, H, Wd = V.shape
+    He = e1 - e0
+    thr = bg + frac * level
+    above = V[:, e0:e1] > np.where(lit, thr, np.inf)[..., None]  # unlit lines: nothing above
+    left = np.argmax(above, axis=2)
+    right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
+    ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
+    # the four samples around both edges of every line: one gather from the flat stack (on lines
+    # that are not ok the indices may reach the neighbouring line: finite values, weight 0)
+    line0 = (np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd
+    lf, rf = left + line0, right + line0
+    a0, a1, b0, b1 = np.take(V, np.concatenate([lf - 1, lf, rf, rf + 1]), mode="clip").reshape(4, K, He)
+    xl = (left - 1) + np.minimum(np.maximum((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0), 1.0)
+    xr = right + np.minimum(np.maximum((b0 - thr) / np.maximum(b0 - b1, 1e-12), 0.0), 1.0)
+    wt = np.where(ok, np.minimum(np.maximum(level / np.maximum(amp[:, None], 1e-12), 0.0), 1.0), 0.0)
+    lines = np.arange(e0, e1, dtype=np.float64)
+    Fe = np.empty((K, 2 * He, 4))
+    Fe[:, :He, 0], Fe[:, He:, 0] = xl, xr
+    Fe[:, :He, 1], Fe[:, He:, 1] = lines, lines
+    Fe[..., 2] = 1.0
+    X, Y = Fe[..., 0], Fe[..., 1]
+    Fe[..., 3] = X * X + Y * Y
+    return Fe, np.concatenate([wt, wt], 1)
+
+
+class _CircleFits(NamedTuple):
+    """:func:`_trimmed_circle` of K regions: p (K, 3) cx, cy, r; rms, explained (K,); npts, nkeep (K,)."""
+
+    p: np.ndarray
+    rms: np.ndarray
+    explained: np.ndarray
+    npts: np.ndarray
+    nkeep: np.ndarray
+    good: np.ndarray
+
+    def replace(self, idx, other: _CircleFits, sel) -> _CircleFits:
+        """These fits with regions idx taken from other[sel]."""
+        out = [a.copy() for a in self]
+        for a, b in zip(out, other, strict=True):
+            a[idx] = b[sel]
+        return _CircleFits(*out)
+
+
+def _trimmed_circle(Fe, Wt) -> _CircleFits:
+    """Weighted circle fit of the edge points, one trimming round (points pulled inside by an
+    occluder are trimmed harder than those outside)."""
+    X, Y = Fe[..., 0], Fe[..., 1]
+    valid = Wt > 0
+    npts = valid.sum(1)
+    pcx, pcy, pr = _weighted_circle(Fe, Wt)
+    res = np.hypot(X - pcx, Y - pcy) - pr
+    res0 = np.abs(res)
+    explained = np.where(npts > 0, (valid & (res0 < 0.75)).sum(1) / np.maximum(npts, 1), 0.0)
+    # one trimming round (residuals of the first fit reused)
+    s = np.maximum(1.4826 * _masked_median(res0, valid), 0.15)[:, None]
+    keep = valid & (res > -3 * s) & (res < 4 * s)
+    if not np.array_equal(keep, valid):  # (often nothing is trimmed: then the refit is the fit)
+        pcx, pcy, pr = _weighted_circle(Fe, Wt * keep)
+        res = np.hypot(X - pcx, Y - pcy) - pr
+    nkeep = keep.sum(1)
+    rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(nkeep, 1))
+    p = np.concatenate([pcx, pcy, pr], 1)
+    good = (npts >= 6) & np.isfinite(p).all(1) & (p[:, 2] > 0)
+    return _CircleFits(p, rms, explained, npts, nkeep, good)
+
+
 def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     """Measure K regions. gray: oriented native frame; boxes (K, 4); masks: list of (h, w) bool.
 
@@ -98,53 +173,29 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     amp = srt[kk, [H - 1 - min(int(0.1 * h), H - 1) for h in hs]] - bg  # 90th percentile of the region's rows
     level = rowmax - bg
     lit = level > lit_fraction * amp[:, None]
-    thr = bg + 0.5 * level
     # edges only on the lines some region lights (the others have no edge points)
     lit_lines = np.flatnonzero(lit.any(axis=0))
     e0, e1 = (int(lit_lines[0]), int(lit_lines[-1]) + 1) if lit_lines.size else (0, H)
-    He = e1 - e0
-    thr, level = thr[:, e0:e1], level[:, e0:e1]
-    above = V[:, e0:e1] > np.where(lit[:, e0:e1], thr, np.inf)[..., None]  # unlit lines: nothing above
-    left = np.argmax(above, axis=2)
-    right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
-    ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
-    # the four samples around both edges of every line: one gather from the flat stack (on lines
-    # that are not ok the indices may reach the neighbouring line: finite values, weight 0)
-    line0 = (np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd
-    lf, rf = left + line0, right + line0
-    a0, a1, b0, b1 = np.take(V, np.concatenate([lf - 1, lf, rf, rf + 1]), mode="clip").reshape(4, K, He)
-    xl = (left - 1) + np.minimum(np.maximum((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0), 1.0)
-    xr = right + np.minimum(np.maximum((b0 - thr) / np.maximum(b0 - b1, 1e-12), 0.0), 1.0)
-    wt = np.where(ok, np.minimum(np.maximum(level / np.maximum(amp[:, None], 1e-12), 0.0), 1.0), 0.0)
-    # edge points of those lines as features [x, y, 1, x^2 + y^2] (K, 2 He, 4), left edges then right
-    lines_e = np.arange(e0, e1, dtype=np.float64)
-    Fe = np.empty((K, 2 * He, 4))
-    Fe[:, :He, 0], Fe[:, He:, 0] = xl, xr
-    Fe[:, :He, 1], Fe[:, He:, 1] = lines_e, lines_e
-    Fe[..., 2] = 1.0
+    level, lit = level[:, e0:e1], lit[:, e0:e1]
+    Fe, Wt = _edge_points(V, e0, e1, level, lit, amp, bg, EDGE_FRACTION)
+    fit = _trimmed_circle(Fe, Wt)
+    # a disc brighter in the middle than at its rim (diffuser hot spot, dome) has half-level
+    # contours that are not circles, and the bands decide which lines are measured: the circle
+    # centre is then biased (up to ~3 px). Such regions fit badly; edges at a low fraction of each
+    # line's level sit on the physical rim instead, and are kept where they fit clearly better.
+    cand = np.flatnonzero(fit.good & (fit.rms > 0.15) & (fit.npts >= 30))
+    if cand.size:
+        Fe2, Wt2 = _edge_points(V[cand], e0, e1, level[cand], lit[cand], amp[cand], bg, RIM_EDGE_FRACTION)
+        fit2 = _trimmed_circle(Fe2, Wt2)
+        better = fit2.good & (fit2.rms < 0.6 * fit.rms[cand])
+        if better.any():
+            Fe[cand[better]], Wt[cand[better]] = Fe2[better], Wt2[better]
+            fit = fit.replace(cand[better], fit2, better)
     X, Y = Fe[..., 0], Fe[..., 1]
-    Fe[..., 3] = X * X + Y * Y
-    Wt = np.concatenate([wt, wt], 1)
     valid = Wt > 0
-    npts = valid.sum(1)
-    # --- circle fit, one trimming round ---
-    pcx, pcy, pr = _weighted_circle(Fe, Wt)
-    res = np.hypot(X - pcx, Y - pcy) - pr
-    res0 = np.abs(res)
-    explained = np.where(npts > 0, (valid & (res0 < 0.75)).sum(1) / np.maximum(npts, 1), 0.0)
-    # one trimming round (residuals of the first fit reused)
-    s = np.maximum(1.4826 * _masked_median(res0, valid), 0.15)[:, None]
-    keep = valid & (res > -3 * s) & (res < 4 * s)
-    if not np.array_equal(keep, valid):  # (often nothing is trimmed: then the refit is the fit)
-        pcx, pcy, pr = _weighted_circle(Fe, Wt * keep)
-        res = np.hypot(X - pcx, Y - pcy) - pr
-    nkeep = keep.sum(1)
-    rms = np.sqrt((res**2 * keep).sum(1) / np.maximum(nkeep, 1))
     outlines = []
-    p = np.concatenate([pcx, pcy, pr], 1)
-    good = (npts >= 6) & np.isfinite(p).all(1) & (p[:, 2] > 0)
-    robust = (explained < 0.9) | ((rms > 0.3) & (npts >= 30))
-    pl, rmsl, nkl, gl, rl = p.tolist(), rms.tolist(), nkeep.tolist(), good.tolist(), robust.tolist()
+    robust = (fit.explained < 0.9) | ((fit.rms > 0.3) & (fit.npts >= 30))
+    pl, rmsl, nkl, gl, rl = fit.p.tolist(), fit.rms.tolist(), fit.nkeep.tolist(), fit.good.tolist(), robust.tolist()
     for k in range(K):
         if not gl[k]:
             outlines.append(None)
