@@ -85,29 +85,30 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
     regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px, scale=scale)
     kh = kernel_rows(dark_band_rows)
     rejected = []
-    idx = []
     boxes = regs.boxes.tolist()
-    for k, cut in enumerate(regs.cut.tolist()):
-        if cut:
-            rejected.append({"box": tuple(boxes[k]), "reason": "cut by the image border"})
-        else:
-            idx.append(k)
-    meas = measure_batch(gray, scale, regs.boxes[idx], region_masks(regs, idx), regs.background, kh)
+    # regions whose detection touches the border are measured too: an LED a few pixels from the
+    # border (its blur reaches it) is whole; the fitted outline decides (lines that reach the
+    # border give no edge points, and an outline leaving the image is rejected)
+    idx = list(range(len(boxes)))
+    touches = regs.cut.tolist()
+    meas = measure_batch(gray, scale, regs.boxes, region_masks(regs, idx), regs.background, kh)
     keep, recs = [], []
     for j, (k, out, n) in enumerate(zip(idx, meas.outlines, meas.n_rows.tolist(), strict=True)):
         rec = {"box": tuple(boxes[k])}
         if out is None:
-            rejected.append({**rec, "reason": "no measurable outline"})
+            rejected.append({**rec, "reason": "cut by the image border" if touches[k] else "no measurable outline"})
             continue
         cx, cy, r = out.cx + boxes[k][0], out.cy + boxes[k][1], out.radius
-        if 2 * r < 0.5 * min_led_px:
-            rejected.append({**rec, "reason": f"too small ({2 * r:.1f} px across)"})
-            continue
         if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
             rejected.append({**rec, "reason": "cut by the image border"})
             continue
+        if 2 * r < 0.5 * min_led_px:
+            rejected.append(
+                {**rec, "reason": "cut by the image border" if touches[k] else f"too small ({2 * r:.1f} px across)"}
+            )
+            continue
         if n < 6:
-            rejected.append({**rec, "reason": "too few rows"})
+            rejected.append({**rec, "reason": "cut by the image border" if touches[k] else "too few rows"})
             continue
         keep.append(j)
         recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": meas.amp[j], "background": regs.background})
