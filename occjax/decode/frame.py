@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from . import frequency, symbols
-from .measure import VERT_SHRINK, kernel_rows, measure_batch
+from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_batch
 from .regions import detect_regions, prepare, region_masks
 
 
@@ -78,6 +78,44 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
     return items, recs, rejected
 
 
+def _measure_by_size(gray, scale, regs, idx, kh, max_ratio: float = 2.0):
+    """:func:`measure_batch` of regions idx, in groups of similar box size: one stack is padded to
+    its largest box, so a window or an ambient blob in the frame would otherwise make every LED's
+    measurement as costly as its own (robustness sweep, 8 LEDs + window + blob at 1920x1080:
+    37 -> 22 ms per frame)."""
+    boxes = regs.boxes[idx]
+    size = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]).astype(np.float64)
+    order = np.argsort(size, kind="stable")
+    groups, start = [], 0
+    for j in range(1, len(order) + 1):
+        if j == len(order) or size[order[j]] > max_ratio * size[order[start]]:
+            groups.append(order[start:j])
+            start = j
+    masks = region_masks(regs, idx)
+    if len(groups) <= 1:
+        return measure_batch(gray, scale, boxes, masks, regs.background, kh)
+    parts = [measure_batch(gray, scale, boxes[g], [masks[i] for i in g], regs.background, kh) for g in groups]
+    L = max(m.rows.shape[1] for m in parts)
+    where = np.concatenate(groups)
+    back = np.empty_like(where)
+    back[where] = np.arange(len(where))  # position of region i in the concatenated parts
+
+    def cat(name):
+        a = np.concatenate([np.pad(getattr(m, name), ((0, 0), (0, L - getattr(m, name).shape[1]))) for m in parts])
+        return a[back]
+
+    outlines = [o for m in parts for o in m.outlines]
+    amp = [a for m in parts for a in m.amp]
+    return Measurements(
+        [outlines[i] for i in back],
+        [amp[i] for i in back],
+        cat("rows"),
+        cat("profile"),
+        cat("weight"),
+        np.concatenate([m.n_rows for m in parts])[back],
+    )
+
+
 def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
     """:func:`measure_regions` with the profiles as one batch: ((T, Y, W) (K, L) zero-padded as
     :func:`frequency.pad_batch` makes them, lens (K,)), records, rejected."""
@@ -91,7 +129,7 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
     # border give no edge points, and an outline leaving the image is rejected)
     idx = list(range(len(boxes)))
     touches = regs.cut.tolist()
-    meas = measure_batch(gray, scale, regs.boxes, region_masks(regs, idx), regs.background, kh)
+    meas = _measure_by_size(gray, scale, regs, idx, kh)
     keep, recs = [], []
     for j, (k, out, n) in enumerate(zip(idx, meas.outlines, meas.n_rows.tolist(), strict=True)):
         rec = {"box": tuple(boxes[k])}
