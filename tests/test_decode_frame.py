@@ -191,3 +191,23 @@ def test_steady_lamp_with_non_uniform_disc_is_not_an_led(shape):
     assert np.hypot(out[0]["center_px"][0] - occ.center[0], out[0]["center_px"][1] - occ.center[1]) < tol
     assert out[0]["symbol"] == 0
     assert any("smooth brightness profile" in x["reason"] for x in rej)
+
+
+@pytest.mark.parametrize("seed", [24010, 24014])
+def test_led_near_dim_blobs_is_not_moved_onto_the_blob(seed):
+    """Robustness sweep regression (scripts/decode_robustness.py, 6 LEDs + 3 dim ambient blobs,
+    1920x1080): the low-threshold rim refit must not put a region's outline on a blob's tail
+    around an LED (it reported the LED's symbol at the blob's centre, 90 px off)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    import decode_robustness as rob
+
+    img, truth, kw, _ = rob.scene(dict(rob.BASE, n_leds=6, blobs=3, blob_peak=0.1), seed)
+    kw = dict(kw)
+    out = decode_frame(img, kw.pop("row_time_s"), **kw)
+    true_xy = [t["center"] for t in truth["leds"]]
+    for o in out:
+        assert min(np.hypot(o["center_px"][0] - x, o["center_px"][1] - y) for x, y in true_xy) < 1.0
+    assert len(out) == len(true_xy)

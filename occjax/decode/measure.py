@@ -187,7 +187,9 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     if cand.size:
         Fe2, Wt2 = _edge_points(V[cand], e0, e1, level[cand], lit[cand], amp[cand], bg, RIM_EDGE_FRACTION)
         fit2 = _trimmed_circle(Fe2, Wt2)
-        better = fit2.good & (fit2.rms < 0.6 * fit.rms[cand])
+        # ... and where the rim is not far outside the half-level contour (<= 1.3x: measured
+        # 1.03-1.22 on dome/gaussian discs); a larger jump is a dim blob's tail around an LED
+        better = fit2.good & (fit2.rms < 0.6 * fit.rms[cand]) & (fit2.p[:, 2] <= 1.3 * fit.p[cand, 2])
         if better.any():
             Fe[cand[better]], Wt[cand[better]] = Fe2[better], Wt2[better]
             fit = fit.replace(cand[better], fit2, better)
