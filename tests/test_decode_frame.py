@@ -211,3 +211,20 @@ def test_led_near_dim_blobs_is_not_moved_onto_the_blob(seed):
     for o in out:
         assert min(np.hypot(o["center_px"][0] - x, o["center_px"][1] - y) for x, y in true_xy) < 1.0
     assert len(out) == len(true_xy)
+
+
+def test_short_record_with_two_subcarriers_is_erased_not_misread():
+    """Robustness sweep reproducer: a 36-line LED with f1 over its top 21 lines and f0 below is too
+    short for the boundary test (each part needs 3/4 of an f0 period); one sinusoid fitted it at
+    2466 Hz and called it f0 at confidence 1.0. It must be erased (truth at the centre line: f1)."""
+    tr, shape = 20e-3 / 1080, (1080, 1920)
+    led = Led(
+        (934.569, 203.116),
+        18.047,
+        symbols=np.r_[np.ones(83, int), 0],
+        symbol_rate_hz=30,
+        tau_s=-0.029446,
+        phase=0.108375,
+    )
+    out = decode_frame(render(shape, [led], t0=82 / 30, row_time_s=tr, full_well=1e9, read_noise=0), tr)
+    assert len(out) == 1 and out[0]["symbol"] in (None, 1)

@@ -19,6 +19,7 @@ own prefers its subcarrier.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -181,6 +182,16 @@ def decide(
     # below one period of the lower subcarrier a partial f0 cycle fits f1 as well: not resolvable
     resolvable = n * min(nu0, nu1) >= min_periods
     symbol = np.where(near & resolvable & (conf >= min_confidence), best, -1)
+    r2 = None
+    if rss0 is not None:
+        r2 = 1.0 - rss_h.min(axis=1) / np.maximum(np.asarray(rss0, np.float64), 1e-15)
+        # a record too short for the boundary test (both parts need 3/4 of an f0 period) may hold
+        # both subcarriers, which one sinusoid then fits wrongly and confidently (its residual is
+        # its own sigma): decide there only if the chosen subcarrier explains >= skip_r2 of the
+        # band variance (robustness sweep, 40 px LEDs with a boundary: wrong ones R^2 0.58-0.89,
+        # clean ones >= 0.94)
+        short = n < 2 * math.ceil(0.75 / min(nu0, nu1))
+        symbol = np.where(short & (r2 < skip_r2), -1, symbol)
 
     boundary = np.zeros(K, bool)
     split = np.full(K, np.nan)
@@ -189,8 +200,7 @@ def decide(
     if detect_boundaries and K:
         # a region that one subcarrier explains to > 90 % (R^2 against the trend) holds no boundary
         # worth splitting: at most a short end part, whose rows do not change the region's symbol
-        if rss0 is not None:
-            r2 = 1.0 - rss_h.min(axis=1) / np.maximum(np.asarray(rss0, np.float64), 1e-15)
+        if r2 is not None:
             sel = np.nonzero(r2 < skip_r2)[0]
         else:
             sel = kk
