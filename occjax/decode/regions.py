@@ -102,7 +102,10 @@ def detect_regions(
         small = cv2.resize(gray, (w // s, h // s), interpolation=cv2.INTER_AREA)
     else:
         # bands vary along the readout axis only: average s lines (INTER_AREA) but take every s-th
-        # column (no averaging needed across a uniform line), 1/s of the work of a 2-D area resize
+        # column. (Not for speed: OpenCV's integer 2-D area resize costs the same. A full s x s
+        # average lowers the noise to sigma / s and finds dim LEDs at high ISO, but its lower 8-sigma
+        # threshold lets dim ambient blobs' tails merge with LEDs - tests/test_decode_frame.py
+        # test_led_near_dim_blobs_* lose 1-3 of 6 LEDs; both wait for a local background.)
         cols = np.ascontiguousarray(gray[:, : (w // s) * s : s])
         small = cv2.resize(cols, (cols.shape[1], h // s), interpolation=cv2.INTER_AREA)
     sh, sw = small.shape
