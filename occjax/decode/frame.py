@@ -78,12 +78,12 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
     return items, recs, rejected
 
 
-def _measure_by_size(gray, scale, regs, idx, kh, max_ratio: float = 2.0):
-    """:func:`measure_batch` of regions idx, in groups of similar box size: one stack is padded to
+def _measure_by_size(gray, scale, regs, kh, max_ratio: float = 2.0):
+    """:func:`measure_batch` of all regions, in groups of similar box size: one stack is padded to
     its largest box, so a window or an ambient blob in the frame would otherwise make every LED's
     measurement as costly as its own (robustness sweep, 8 LEDs + window + blob at 1920x1080:
     37 -> 22 ms per frame)."""
-    boxes = regs.boxes[idx]
+    boxes = regs.boxes
     size = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]).astype(np.float64)
     order = np.argsort(size, kind="stable")
     groups, start = [], 0
@@ -91,7 +91,7 @@ def _measure_by_size(gray, scale, regs, idx, kh, max_ratio: float = 2.0):
         if j == len(order) or size[order[j]] > max_ratio * size[order[start]]:
             groups.append(order[start:j])
             start = j
-    masks = region_masks(regs, idx)
+    masks = region_masks(regs, range(len(boxes)))
     if len(groups) <= 1:
         return measure_batch(gray, scale, boxes, masks, regs.background, kh)
     parts = [measure_batch(gray, scale, boxes[g], [masks[i] for i in g], regs.background, kh) for g in groups]
@@ -127,29 +127,27 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
     # regions whose detection touches the border are measured too: an LED a few pixels from the
     # border (its blur reaches it) is whole; the fitted outline decides (lines that reach the
     # border give no edge points, and an outline leaving the image is rejected)
-    idx = list(range(len(boxes)))
-    touches = regs.cut.tolist()
-    meas = _measure_by_size(gray, scale, regs, idx, kh)
+    meas = _measure_by_size(gray, scale, regs, kh)
     keep, recs = [], []
-    for j, (k, out, n) in enumerate(zip(idx, meas.outlines, meas.n_rows.tolist(), strict=True)):
+    for k, (out, n, touches) in enumerate(zip(meas.outlines, meas.n_rows.tolist(), regs.cut.tolist(), strict=True)):
         rec = {"box": tuple(boxes[k])}
+        reason = None
         if out is None:
-            rejected.append({**rec, "reason": "cut by the image border" if touches[k] else "no measurable outline"})
+            reason = "no measurable outline"
+        else:
+            cx, cy, r = out.cx + boxes[k][0], out.cy + boxes[k][1], out.radius
+            if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
+                reason = "cut by the image border"
+            elif 2 * r < 0.5 * min_led_px:
+                reason = f"too small ({2 * r:.1f} px across)"
+            elif n < 6:
+                reason = "too few rows"
+        if reason is not None:
+            # a region that touches the border and fails is the part of an LED inside the image
+            rejected.append({**rec, "reason": "cut by the image border" if touches else reason})
             continue
-        cx, cy, r = out.cx + boxes[k][0], out.cy + boxes[k][1], out.radius
-        if cx - out.a < 0.5 or cy - out.a < 0.5 or cx + out.a > w - 1.5 or cy + out.a > h - 1.5:
-            rejected.append({**rec, "reason": "cut by the image border"})
-            continue
-        if 2 * r < 0.5 * min_led_px:
-            rejected.append(
-                {**rec, "reason": "cut by the image border" if touches[k] else f"too small ({2 * r:.1f} px across)"}
-            )
-            continue
-        if n < 6:
-            rejected.append({**rec, "reason": "cut by the image border" if touches[k] else "too few rows"})
-            continue
-        keep.append(j)
-        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": meas.amp[j], "background": regs.background})
+        keep.append(k)
+        recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": meas.amp[k], "background": regs.background})
     lens = meas.n_rows[keep]
     L = max(int(lens.max()) if len(keep) else 0, 1)
     return (meas.rows[keep, :L], meas.profile[keep, :L], meas.weight[keep, :L], lens), recs, rejected
@@ -183,7 +181,7 @@ def _trend_rms_batch(Y, W, n) -> np.ndarray:
     return np.where(ok, np.sqrt((W * r * r).sum(1, keepdims=True) / sw)[:, 0], 0.0)
 
 
-def _smooth_envelope(T, Y, W, nu_pk, rss_pk, p: FrameParams) -> np.ndarray:
+def _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p: FrameParams) -> np.ndarray:
     """(K,) bool: the region's best band frequency is far from every expected one, the region spans
     at least 1.5 periods of the lowest expected frequency, and a quartic in the line explains its
     profile at least as well as that sinusoid does (both models have five parameters: 1, u, u^2,
@@ -196,8 +194,7 @@ def _smooth_envelope(T, Y, W, nu_pk, rss_pk, p: FrameParams) -> np.ndarray:
     lowest (there a partial band and a bump cannot be told apart; it stays an LED, erased).
     """
     nus = np.asarray(p.freqs_hz) * p.row_time_s
-    n = (W > 0).sum(axis=1)
-    span = T[np.arange(len(T)), np.maximum(n - 1, 0)] - T[:, 0] + 1.0
+    span = T[np.arange(len(T)), np.maximum(n_rows - 1, 0)] - T[:, 0] + 1.0
     off = np.min(np.abs(nu_pk[:, None] / nus[None, :] - 1.0), axis=1) > p.tolerance
     off &= span * nus.min() >= 1.5
     out = np.zeros(len(nu_pk), bool)
@@ -242,7 +239,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     dof = np.maximum(n_rows - 4, 1)
     fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
     modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
-    smooth = _smooth_envelope(T, Y, W, nu_pk, rss_pk, p) & modulated
+    smooth = _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p) & modulated
     modulated &= ~smooth
     if p.scheme == "2fsook":
         nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)

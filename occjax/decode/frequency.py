@@ -51,29 +51,11 @@ def block_rss(N, r, yy, ridge: float = 1e-9):
     N: (..., 4, 4) normal matrix, r: (..., 4) right-hand side, yy: (...) weighted sum of y^2.
     Returns rss, rss_trend (fit with [1, u] only), beta_cos, beta_sin.
     """
-    return _block_rss_parts(
-        N[..., 0, 0],
-        N[..., 0, 1],
-        N[..., 1, 1],
-        N[..., 0, 2],
-        N[..., 0, 3],
-        N[..., 1, 2],
-        N[..., 1, 3],
-        N[..., 2, 2],
-        N[..., 2, 3],
-        N[..., 3, 3],
-        r[..., 0],
-        r[..., 1],
-        r[..., 2],
-        r[..., 3],
-        yy,
-        ridge,
-    )
-
-
-def _block_rss_parts(a, b, d, B00, B01, B10, B11, N22, N23, N33, ra0, ra1, r2, r3, yy, ridge=1e-9):
-    """:func:`block_rss` on the normal-matrix entries (broadcasting arrays): the trend block
-    [[a, b], [b, d]], the cross block B (trend x [cos, sin]), the sinusoid block N22, N23, N33."""
+    # trend block [[a, b], [b, d]], cross block B (trend x [cos, sin]), sinusoid block N22, N23, N33
+    a, b, d = N[..., 0, 0], N[..., 0, 1], N[..., 1, 1]
+    B00, B01, B10, B11 = N[..., 0, 2], N[..., 0, 3], N[..., 1, 2], N[..., 1, 3]
+    N22, N23, N33 = N[..., 2, 2], N[..., 2, 3], N[..., 3, 3]
+    ra0, ra1, r2, r3 = r[..., 0], r[..., 1], r[..., 2], r[..., 3]
     t = ridge * (a + d) + 1e-30
     a, d = a + t, d + t
     det = a * d - b * b

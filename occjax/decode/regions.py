@@ -225,8 +225,3 @@ def region_masks(regions: Regions, ks) -> list[np.ndarray]:
             lab = full
         out.append(lab.view(bool))  # 0/1 bytes
     return out
-
-
-def region_mask(regions: Regions, k: int, shape: tuple[int, int] | None = None) -> np.ndarray:
-    """:func:`region_masks` of one region."""
-    return region_masks(regions, [k])[0]
