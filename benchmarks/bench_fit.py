@@ -62,7 +62,7 @@ import numpy as np
 from occjax.io import read_recording
 from occjax.locate import locate_recording, frames_to_arrays, resolve_intrinsics, _imu_for, DEFAULT_PIXEL_SIGMA
 from occjax.decode import decode_recording
-from occjax.solve import solve_frame
+from occjax.geometry.solve import solve_frame
 rec = read_recording(sys.argv[1])
 locate_recording(rec, max_frames=70)                      # warm-up: compile the batched shapes
 t0 = time.perf_counter(); res = locate_recording(rec); t1 = time.perf_counter()

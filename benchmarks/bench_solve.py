@@ -38,8 +38,8 @@ import numpy as np  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
 import occjax  # noqa: E402, F401
-from occjax import camera as cam  # noqa: E402
-from occjax.solve import SolveConfig, initial_guess, make_frame_data, solve_batch  # noqa: E402
+from occjax import geometry as cam  # noqa: E402
+from occjax.geometry.solve import SolveConfig, initial_guess, make_frame_data, solve_batch  # noqa: E402
 
 F, CX, CY = 600.0, 400.0, 300.0
 K = np.array([[F, 0, CX], [0, F, CY], [0, 0, 1.0]])

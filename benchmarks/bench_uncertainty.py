@@ -1,7 +1,7 @@
 """Speed of the per-frame uncertainty: eq. (19) weights for one frame with 3-6 LEDs.
 
 Measures, after warm-up (compilation excluded, reported separately), the wall time of
-``sample_posterior`` (MAP from occjax.solve + Laplace + adaptive emcee to >= 50 tau + weights)
+``sample_posterior`` (MAP from occjax.geometry.solve + Laplace + adaptive emcee to >= 50 tau + weights)
 and of the Laplace-only weights, per LED count. Baseline in the same run: emcee's default
 stretch move (``emcee.moves.StretchMove``) run to the same 50-tau criterion, to show what the
 Laplace-informed proposal buys. Pin to one core with ``taskset -c 0`` (the script also sets
@@ -35,7 +35,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import occjax  # noqa: E402,F401
-from occjax.uncertainty import ChainWarning, all_pairs, laplace, map_from_solve, sample_posterior  # noqa: E402
+from occjax.geometry.ranging import all_pairs  # noqa: E402
+from occjax.uncertainty import ChainWarning, laplace, map_from_solve, sample_posterior  # noqa: E402
 from occjax.uncertainty.synthetic import grid_leds, make_truth, noisy_frame  # noqa: E402
 
 

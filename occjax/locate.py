@@ -16,8 +16,10 @@ import warnings
 
 import numpy as np
 
+from occjax.geometry.padding import bucket, pad_axis0
+from occjax.geometry.status import Status, status_name
+
 CHUNK_FRAMES = 64
-LED_BUCKETS = (4, 8, 16, 32, 64)
 DEFAULT_PIXEL_SIGMA = 0.3  # px, 1-sigma LED-centre noise assumed for the covariance (docs/decoder.md)
 DEFAULT_IMU_SIGMA_RAD = np.deg2rad(0.5)
 
@@ -154,13 +156,6 @@ def error_stats(x) -> dict | None:
     }
 
 
-def _bucket(n: int) -> int:
-    for b in LED_BUCKETS:
-        if n <= b:
-            return b
-    return int(2 ** np.ceil(np.log2(n)))
-
-
 def frames_to_arrays(decoded_frames: list[dict], led_map: dict[int, np.ndarray]):
     """Decoded frames -> (indices (F,), points (F, N, 2), world (F, N, 3), mask (F, N), ids list).
 
@@ -175,7 +170,7 @@ def frames_to_arrays(decoded_frames: list[dict], led_map: dict[int, np.ndarray])
                 continue
             seen.setdefault(int(i), []).append(led["center_px"])
         per_frame.append({i: c[0] for i, c in seen.items() if len(c) == 1})
-    n = _bucket(max([len(p) for p in per_frame] + [1]))
+    n = bucket(max([len(p) for p in per_frame] + [1]))
     F = len(per_frame)
     pts = np.zeros((F, n, 2))
     world = np.zeros((F, n, 3))
@@ -231,13 +226,6 @@ def _chunks(F, size):
         yield s, min(F, s + size)
 
 
-def _pad(a, size):
-    pad = size - a.shape[0]
-    if pad == 0:
-        return a
-    return np.concatenate([a, np.zeros((pad,) + a.shape[1:], a.dtype)], 0)
-
-
 def solve_frames(
     points,
     world,
@@ -261,11 +249,11 @@ def solve_frames(
         "rms": np.full(F, np.nan),
     }
     for s, e in _chunks(F, CHUNK_FRAMES):
-        P, W, M = (_pad(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
-        RP, SG = _pad(imu_rp[s:e], CHUNK_FRAMES), _pad(imu_sigma[s:e], CHUNK_FRAMES)
+        P, W, M = (pad_axis0(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
+        RP, SG = pad_axis0(imu_rp[s:e], CHUNK_FRAMES), pad_axis0(imu_sigma[s:e], CHUNK_FRAMES)
         SG[e - s :] = np.inf
         if method == "joint":
-            from occjax.solve import STATUS, solve_batch
+            from occjax.geometry.solve import solve_batch
 
             sol = solve_batch(
                 P,
@@ -284,10 +272,9 @@ def solve_frames(
             out["sigma"][s:e] = np.asarray(sol.sigma_position_m)[:n]
             out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
             out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
-            out["status"][s:e] = [STATUS.get(int(c), f"unknown_{int(c)}") for c in np.asarray(sol.status)[:n]]
+            out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
         else:
-            from occjax.paper_pipeline import paper_pipeline_batch
-            from occjax.trilateration import STATUS as TSTATUS
+            from occjax.geometry.paper_pipeline import paper_pipeline_batch
 
             if intr.focal_px is None:
                 raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
@@ -310,7 +297,7 @@ def solve_frames(
                 )
             out["position"][s:e] = np.asarray(res.position_m)[:n]
             out["focal"][s:e] = intr.focal_px
-            out["status"][s:e] = [TSTATUS.get(int(c), f"unknown_{int(c)}") for c in np.asarray(res.status)[:n]]
+            out["status"][s:e] = status_name(np.asarray(res.status)[:n])
     return out
 
 
@@ -325,13 +312,14 @@ def _paper_emcee_weighted(P, W, M, intr, RP, SG, pixel_sigma, variant):
     The posterior is over (C, R, f) with the known focal as a tight prior; its per-pair spreads of
     the anchor E and range EF give w_i (occjax.uncertainty.anchors); sigma is the posterior spread
     of the camera centre."""
-    from occjax.paper_pipeline import paper_pipeline
-    from occjax.uncertainty import all_pairs, make_frame, sample_posterior
+    from occjax.geometry.paper_pipeline import paper_pipeline
+    from occjax.geometry.ranging import all_pairs
+    from occjax.uncertainty import make_frame, sample_posterior
 
     F, N = M.shape
     pairs = all_pairs(N).tolist()
     pos = np.full((F, 3), np.nan)
-    status = np.full(F, 1, dtype=int)  # trilateration's "too_few_anchors" unless solved below
+    status = np.full(F, int(Status.too_few_anchors))  # unless solved below
     sigma = np.full((F, 3), np.nan)
     for k in range(F):
         n = int(M[k].sum())  # frames_to_arrays puts the valid LEDs first
@@ -387,7 +375,7 @@ def locate_recording(
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
     method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration;
-    ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.ranging).
+    ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.geometry.ranging).
     Returns per-frame results in the JSON shape of ``occjax locate``.
     """
     from occjax.decode import decode_recording

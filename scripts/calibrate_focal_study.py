@@ -2,7 +2,7 @@
 
 Each trial draws a random capture set (``occjax.calibrate.identifiability.random_capture_set``:
 3x3 LEDs 0.5 m apart, 2-2.5 m above the camera, roll and pitch uniform in +-tilt, yaw uniform),
-projects the LED centres with ``occjax.camera.project``, adds Gaussian noise (0.3 px) and runs
+projects the LED centres with ``occjax.geometry.project``, adds Gaussian noise (0.3 px) and runs
 ``calibrate_focal``. Reports the fraction of trials with |f - f_true| <= 3 sigma and <= 1 sigma
 (reported sigma), the fraction within 0.5 % of truth, and the reported sigma vs the CRLB at
 truth. Also reproduces the issue's CRLB table (+-6, +-14, +-26 deg).

@@ -3,7 +3,7 @@
 Scenes: 6 ceiling LEDs (or 4), camera 1.5-2.5 m below, tilt <= 0.3 rad, any yaw, 0.5 px noise,
 focal estimated, with and without gyroscope priors (0.5 deg). Reference solution: LM started at the
 truth. Success: status ok and position within 1 mm of the reference. Starts: the closed-form init
-(occjax.pose_init: homography / tilt-compensated similarity, no truth used) and the truth perturbed
+(occjax.geometry.pose_init: homography / tilt-compensated similarity, no truth used) and the truth perturbed
 by a rotation of angle theta (random axis), a position offset of frac x distance (random direction)
 and a focal factor exp(N(0, s)).
 Writes docs/results/geometry_basin.json and docs/figures/geometry_basin.png.
@@ -23,8 +23,8 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from occjax import camera as cam  # noqa: E402
-from occjax.solve import SolveConfig, make_frame_data, solve_batch, solve_from  # noqa: E402
+from occjax import geometry as cam  # noqa: E402
+from occjax.geometry.solve import SolveConfig, make_frame_data, solve_batch, solve_from  # noqa: E402
 
 F, CX, CY, SIGMA, IMU = 600.0, 400.0, 300.0, 0.5, np.deg2rad(0.5)
 LEVELS = [(5, 0.05, 0.05), (15, 0.15, 0.1), (30, 0.3, 0.2), (45, 0.5, 0.3), (60, 0.75, 0.4), (90, 1.0, 0.5)]

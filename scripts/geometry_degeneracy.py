@@ -1,6 +1,6 @@
 """Focal length vs depth (t_z) degeneracy with coplanar ceiling LEDs, and what breaks it.
 
-From the Fisher information of the joint model (occjax.crlb): correlation corr(f, t_z) of the CRLB
+From the Fisher information of the joint model (occjax.geometry.crlb): correlation corr(f, t_z) of the CRLB
 covariance, sigma_f and sigma_depth, over random poses (median over poses), for: tilt, LED count,
 gyroscope priors, a focal prior, several frames sharing f. A Monte Carlo check of the correlation
 (joint solver, 1000 trials) for one case. 0.5 px noise on LED centres.
@@ -20,9 +20,9 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from occjax import camera as cam  # noqa: E402
-from occjax import crlb  # noqa: E402
-from occjax.solve import solve_batch  # noqa: E402
+from occjax import geometry as cam  # noqa: E402
+from occjax.geometry import crlb  # noqa: E402
+from occjax.geometry.solve import solve_batch  # noqa: E402
 
 F, CX, CY, SIGMA = 600.0, 400.0, 300.0, 0.5
 POSES = 100

@@ -3,7 +3,7 @@ with the paper pipeline beside it.
 
 Scenario = (distance to LED plane, LED count, tilt); one fixed true pose per scenario, ``--trials``
 noise draws (0.5 px on LED centres, 0.5 deg on gyroscope roll/pitch). Joint solver: focal estimated
-with IMU priors, and focal known. CRLB: occjax.crlb (Fisher information of the same model).
+with IMU priors, and focal known. CRLB: occjax.geometry.crlb (Fisher information of the same model).
 Paper pipeline: focal known, noisy roll/pitch; variants "paper" (as printed) and "rectified".
 Writes docs/results/geometry_efficiency.json and docs/figures/geometry_efficiency.png.
 """
@@ -24,10 +24,10 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from occjax import camera as cam  # noqa: E402
-from occjax import crlb  # noqa: E402
-from occjax.paper_pipeline import paper_pipeline_batch  # noqa: E402
-from occjax.solve import solve_batch  # noqa: E402
+from occjax import geometry as cam  # noqa: E402
+from occjax.geometry import crlb  # noqa: E402
+from occjax.geometry.paper_pipeline import paper_pipeline_batch  # noqa: E402
+from occjax.geometry.solve import solve_batch  # noqa: E402
 
 F, CX, CY = 600.0, 400.0, 300.0
 SIGMA, IMU_SIGMA = 0.5, np.deg2rad(0.5)

@@ -1,7 +1,7 @@
 """Paper eq. (22)-(25): distance error for a 1 px error of the LED-pair image length, over distance.
 
 Analytic curve (eq. 25: d' = AB f / (a - 1)) and a projection check (project the pair with
-occjax.camera.project, shorten the image by 1 px, range with eq. 4), f = 600 px, AB = 0.17 m (the
+occjax.geometry.project, shorten the image by 1 px, range with eq. 4), f = 600 px, AB = 0.17 m (the
 paper's LED spacing). Also the 1-sigma distance error for 1 px isotropic noise on both centres.
 Writes docs/figures/geometry_sensitivity.png and docs/results/geometry_sensitivity.json.
 """
@@ -19,8 +19,8 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from occjax import camera as cam  # noqa: E402
-from occjax import ranging as rg  # noqa: E402
+from occjax import geometry as cam  # noqa: E402
+from occjax.geometry import ranging as rg  # noqa: E402
 
 F, AB = 600.0, 0.17
 

@@ -10,7 +10,7 @@ import occjax  # noqa: F401
 from occjax.calibrate.errors import CalibrationError
 from occjax.calibrate.focal import arrays_from_points, calibrate_focal
 from occjax.calibrate.identifiability import crlb, expected_rel_sigma_f, plan, random_capture_set
-from occjax.camera import so3_exp, so3_log
+from occjax.geometry import so3_exp, so3_log
 
 F_TRUE = 650.0
 

@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from occjax import camera as cam
-from occjax import ranging as rg
+from occjax import geometry as cam
+from occjax.geometry import ranging as rg
 
 F, CX, CY = 600.0, 400.0, 300.0
 K = np.array([[F, 0, CX], [0, F, CY], [0, 0, 1.0]])

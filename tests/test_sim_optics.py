@@ -1,11 +1,11 @@
 """LED disc projection against OpenCV, radiometry against the Lambertian line-of-sight model
-(paper eq. 27), and the attitude/projection conventions against occjax.camera."""
+(paper eq. 27), and the attitude/projection conventions against occjax.geometry."""
 
 import cv2
 import numpy as np
 import pytest
 
-from occjax import camera as C
+from occjax import geometry as C
 from occjax.sim import LED, CameraModel, Constant, Pose, Scene, render_electrons
 from occjax.sim.optics import attitude_R_wc, led_geometry
 

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from occjax import camera as cam
-from occjax import crlb
-from occjax.solve import STATUS, solve_batch, solve_frame
+from occjax import geometry as cam
+from occjax.geometry import STATUS, crlb
+from occjax.geometry.solve import solve_batch, solve_frame
 
 F, CX, CY = 600.0, 400.0, 300.0
 K = np.array([[F, 0, CX], [0, F, CY], [0, 0, 1.0]])
@@ -175,7 +175,7 @@ def test_monte_carlo_covariance_matches_crlb():
 
 
 def test_pad_frames_shapes_and_mask():
-    from occjax.solve import pad_frames
+    from occjax.geometry.padding import pad_frames
 
     uv, L, m = pad_frames([np.zeros((3, 2)), np.ones((5, 2))], [np.zeros((3, 3)), np.ones((5, 3))])
     assert uv.shape == (2, 8, 2) and L.shape == (2, 8, 3)

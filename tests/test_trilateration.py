@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from occjax import camera as cam
-from occjax import trilateration as tr
-from occjax.paper_pipeline import paper_pipeline
+from occjax import geometry as cam
+from occjax.geometry import trilateration as tr
+from occjax.geometry.paper_pipeline import paper_pipeline
+from occjax.geometry.status import status_name
 
 _lin = jax.jit(tr.trilaterate_linear)
 _ref = jax.jit(tr.trilaterate_refine)
@@ -82,7 +83,13 @@ def test_mask_equals_dropping_anchors():
 
 @pytest.mark.parametrize(
     "case,D,expected",
-    [("collinear", 2, 2), ("coincident", 2, 2), ("too_few", 2, 1), ("coplanar", 3, 2), ("too_few", 3, 1)],
+    [
+        ("collinear", 2, "degenerate_geometry"),
+        ("coincident", 2, "degenerate_geometry"),
+        ("too_few", 2, "too_few_anchors"),
+        ("coplanar", 3, "degenerate_geometry"),
+        ("too_few", 3, "too_few_anchors"),
+    ],
 )
 def test_degenerate_geometry_status(case, D, expected):
     rng = np.random.default_rng(0)
@@ -98,7 +105,7 @@ def test_degenerate_geometry_status(case, D, expected):
     r = np.linalg.norm(L - x, axis=1)
     for fn in (lin, ref):
         res = fn(L, r)
-        assert int(res.status) == expected, tr.status_string(res.status)
+        assert status_name(res.status) == expected
     if case != "too_few":
         assert float(lin(L, r).cond) > tr.MAX_COND
 
@@ -136,4 +143,4 @@ def test_paper_pipeline_two_leds_too_few():
     rv, tv = cam.pose_from_attitude(np.array([0.1, 0.0, 1.0]), 0.0, 0.0)
     L, P, m = padded(leds, np.asarray(cam.project(leds, rv, tv, 600.0, cx=400.0, cy=300.0)))
     res = paper_pipeline(P, L, m, 600.0, 0.0, 0.0, 400.0, 300.0)
-    assert tr.status_string(res.status) == "too_few_anchors"
+    assert status_name(res.status) == "too_few_anchors"

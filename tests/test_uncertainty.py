@@ -10,12 +10,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from occjax import camera
+from occjax import geometry as camera
+from occjax.geometry.ranging import all_pairs
+from occjax.geometry.trilateration import eq19_weights
 from occjax.uncertainty import (
     ChainWarning,
-    all_pairs,
     crlb,
-    eq19_weights,
     foot_points,
     laplace,
     make_frame,
@@ -194,7 +194,7 @@ def test_eq19_weights_and_posterior_sigmas():
     np.testing.assert_allclose(res.sigma_x, res.draws["anchor"][..., 0].std(0))
     w = 1 / np.sqrt(res.sigma_distance**2 + res.sigma_x**2 + res.sigma_y**2)
     np.testing.assert_allclose(res.weights, w)
-    np.testing.assert_allclose(eq19_weights(3.0, 4.0, 0.0), 0.2)
+    np.testing.assert_allclose(eq19_weights(3.0, np.array([4.0, 0.0])), 0.2)
     # samples agree with Laplace to ~10 % at this noise level (nearly Gaussian)
     np.testing.assert_allclose(res.sigma_distance, res.laplace.std("pair_range"), rtol=0.15)
 

@@ -38,7 +38,7 @@ def test_laplace_coverage_detects_overconfidence():
     # frames made with 3x the pixel noise the model is told about
     import equinox as eqx
 
-    from occjax.uncertainty.anchors import all_pairs
+    from occjax.geometry.ranging import all_pairs
     from occjax.uncertainty.coverage import _frames, map_laplace_batch
 
     fr = _frames(jax.random.PRNGKey(5), TRUTH, leds, n, **{**NOISE, "sigma_px": 4.5})

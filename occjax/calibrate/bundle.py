@@ -1,6 +1,6 @@
 """Bundle adjustment of shared intrinsics from many frames of a known LED map.
 
-Model (OpenCV conventions, :mod:`occjax.camera`): frame ``i`` has its own pose ``(rvec_i, tvec_i)``
+Model (OpenCV conventions, :mod:`occjax.geometry`): frame ``i`` has its own pose ``(rvec_i, tvec_i)``
 (6 dof), all frames share ``theta = (f, cx, cy)`` (square pixels, fx = fy = f; cx, cy optionally
 free). Residuals are the LED centres' reprojection errors divided by their per-point sigma:
 ``e_il = (project(X_il; pose_i, theta) - uv_il) / sigma_il`` (2-vector, pixels / pixels).
@@ -22,8 +22,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from occjax.camera import skew as _hat
-from occjax.camera import so3_exp, so3_log
+from occjax.geometry import skew as _hat
+from occjax.geometry import so3_exp, so3_log
 
 LOSSES = ("linear", "huber", "cauchy")
 N_THETA = 3  # f, cx, cy

@@ -1,7 +1,7 @@
 """Checkerboard calibration with OpenCV, the reference users trust, plus a small renderer.
 
 :func:`render_checkerboard` draws a planar board seen by the pinhole camera of
-:mod:`occjax.camera` (board frame: x along the columns, y along the rows, z = 0; pose ``rvec,
+:mod:`occjax.geometry` (board frame: x along the columns, y along the rows, z = 0; pose ``rvec,
 tvec`` board-to-camera): every pixel is supersampled ``ss x ss`` times, each sample mapped to the
 board plane by the inverse homography ``(K [r1 r2 t])^-1`` and coloured by the square it lands
 in, so edges are anti-aliased by area. :func:`calibrate_checkerboard` runs

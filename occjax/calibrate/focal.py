@@ -26,6 +26,7 @@ import numpy as np
 from occjax.calibrate import bundle, init
 from occjax.calibrate.errors import CalibrationError
 from occjax.calibrate.identifiability import CRLB, DEFAULT_MAX_REL_SIGMA_F, check_identifiable, crlb
+from occjax.geometry.padding import frame_bucket, pad_axis0
 
 
 @dataclass
@@ -164,22 +165,6 @@ def estimate_shared_focal(
     return r.focal_px, r.sigma_focal_px
 
 
-def _bucket(n: int) -> int:
-    """Frame-axis size used for the compiled solver: 16, 32, 64, ... then multiples of 256."""
-    b = 16
-    while b < n and b < 256:
-        b *= 2
-    return b if n <= b else 256 * math.ceil(n / 256)
-
-
-def _pad(a, n, value):
-    a = np.asarray(a)
-    if a.shape[0] == n:
-        return a
-    pad = np.full((n - a.shape[0],) + a.shape[1:], value, dtype=a.dtype)
-    return np.concatenate([a, pad], 0)
-
-
 def _init(world, uv, mask, cx, cy, f_init):
     H, o, E, planarity, ok = init.homographies(world, uv, mask)
     ok = np.asarray(ok)
@@ -245,7 +230,7 @@ def calibrate_focal(
     principal point ((w-1)/2, (h-1)/2); ``cx, cy`` override it (and seed it when fitted).
     Raises :class:`CalibrationError` for too few usable frames or an undetermined f
     (``check=False`` skips the CRLB refusal and only reports).
-    ``imu_rp`` (F, 2) roll, pitch (rad, occjax.camera attitude convention) with ``imu_sigma_rad``
+    ``imu_rp`` (F, 2) roll, pitch (rad, occjax.geometry attitude convention) with ``imu_sigma_rad``
     (scalar or (F,), inf/NaN = none) adds a gravity prior on each frame's attitude (it breaks
     part of the f-depth degeneracy: a known tilt fixes the foreshortening).
     """
@@ -283,12 +268,12 @@ def calibrate_focal(
     poses0 = jnp.asarray(np.concatenate([np.nan_to_num(rv), np.nan_to_num(tv)], 1))
     # pad the frame axis to a bucket size so repeated calls reuse the compiled solver; padded
     # frames have no observations (zero blocks, untouched by the solver)
-    Fp = _bucket(F)
-    W, UV, S, M = (jnp.asarray(_pad(a, Fp, v)) for a, v in ((world, 0.0), (uv, 0.0), (sig, 1.0), (mask, False)))
+    Fp = frame_bucket(F)
+    W, UV, S, M = (jnp.asarray(pad_axis0(a, Fp, v)) for a, v in ((world, 0.0), (uv, 0.0), (sig, 1.0), (mask, False)))
     g_imu, w_imu = imu_prior(imu_rp, imu_sigma_rad, F)
-    G, WI = jnp.asarray(_pad(g_imu, Fp, 0.0)), jnp.asarray(_pad(w_imu, Fp, 0.0))
+    G, WI = jnp.asarray(pad_axis0(g_imu, Fp, 0.0)), jnp.asarray(pad_axis0(w_imu, Fp, 0.0))
     pri = dict(g_imu=G, w_imu=WI)
-    poses0 = jnp.asarray(_pad(np.asarray(poses0), Fp, 0.0))
+    poses0 = jnp.asarray(pad_axis0(np.asarray(poses0), Fp, 0.0))
 
     outlier_pts: list[tuple[int, int]] = []
     outlier_frames: list[int] = []
@@ -304,7 +289,7 @@ def calibrate_focal(
         gross = use & (med > max(gross_sigma, 5.0 * typical))
         outlier_frames = [int(i) for i in np.nonzero(gross)[0]]
         mask[gross] = False
-        M = jnp.asarray(_pad(mask, Fp, False))
+        M = jnp.asarray(pad_axis0(mask, Fp, False))
         poses0 = sol["poses"]
         sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss=loss, k=loss_k, max_iter=max_iter, **pri)
         e = np.sqrt(np.sum(np.asarray(sol["r"])[:F] ** 2, -1))
@@ -316,7 +301,7 @@ def calibrate_focal(
         mask = mask & ~bad
         mask[frame_bad] = False
         poses0, theta0 = sol["poses"], sol["theta"]
-        M = jnp.asarray(_pad(mask, Fp, False))
+        M = jnp.asarray(pad_axis0(mask, Fp, False))
         if mask.sum(1).astype(bool).sum() < 2:
             raise CalibrationError("after removing outliers fewer than 2 frames remain")
     sol = bundle.lm_solve(poses0, theta0, W, UV, S, M, free, loss="linear", max_iter=max_iter, **pri)

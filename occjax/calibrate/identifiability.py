@@ -25,7 +25,8 @@ import numpy as np
 
 from occjax.calibrate.bundle import covariance
 from occjax.calibrate.errors import CalibrationError
-from occjax.camera import R_wc_to_attitude, pose_from_attitude, project, so3_exp
+from occjax.geometry import R_wc_to_attitude, pose_from_attitude, project, so3_exp
+from occjax.geometry.padding import frame_bucket, pad_axis0
 
 _so3_exp = jax.jit(so3_exp)
 
@@ -34,7 +35,7 @@ DEFAULT_MAX_REL_SIGMA_F = 0.02  # refuse a capture set whose CRLB on f exceeds 2
 
 @jax.jit
 def _project_frames(world, rvecs, tvecs, f, cx, cy):
-    """(F, L, 3) or (L, 3) world, (F, 3) poses -> (F, L, 2) px (occjax.camera.project per frame)."""
+    """(F, L, 3) or (L, 3) world, (F, 3) poses -> (F, L, 2) px (occjax.geometry.project per frame)."""
     world = jnp.broadcast_to(world, rvecs.shape[:1] + world.shape[-2:])
     return jax.vmap(lambda X, r, t: project(X, r, t, f, cx=cx, cy=cy))(world, rvecs, tvecs)
 
@@ -100,15 +101,14 @@ def crlb(
     mask (F, L) bool; sigma_px scalar or (F, L). Evaluated at the given poses and intrinsics.
     ``imu_sigma_rad`` (scalar): an IMU roll/pitch prior of that sigma on every frame (its value
     does not matter for the bound, only its sigma); or give the prior arrays ``imu_g, imu_w``."""
-    from occjax.calibrate.focal import _bucket, _pad  # frame-axis buckets: reuse compiled code
 
     rvecs, tvecs, mask = np.asarray(rvecs, np.float64), np.asarray(tvecs, np.float64), np.asarray(mask, bool)
     F, L = mask.shape
     world = np.broadcast_to(np.asarray(world, np.float64), (F, L, 3))
     sigma = np.broadcast_to(np.asarray(sigma_px, np.float64), (F, L))
-    Fp = _bucket(F)
-    world_p, sigma_p, mask_p = _pad(world, Fp, 0.0), _pad(sigma, Fp, 1.0), _pad(mask, Fp, False)
-    poses = _pad(np.concatenate([rvecs, tvecs], 1), Fp, 0.0)
+    Fp = frame_bucket(F)
+    world_p, sigma_p, mask_p = pad_axis0(world, Fp, 0.0), pad_axis0(sigma, Fp, 1.0), pad_axis0(mask, Fp, False)
+    poses = pad_axis0(np.concatenate([rvecs, tvecs], 1), Fp, 0.0)
     poses[F:, 5] = 1.0  # padded frames: unused, kept finite
     theta = jnp.array([focal_px, cx, cy], jnp.float64)
     uv = jax.vmap(lambda X, p: project(X, p[:3], p[3:], focal_px, cx=cx, cy=cy))(
@@ -127,8 +127,8 @@ def crlb(
         jnp.asarray(sigma_p),
         jnp.asarray(mask_p),
         free,
-        g_imu=jnp.asarray(_pad(np.asarray(imu_g, np.float64), Fp, 0.0)),
-        w_imu=jnp.asarray(_pad(np.asarray(imu_w, np.float64), Fp, 0.0)),
+        g_imu=jnp.asarray(pad_axis0(np.asarray(imu_g, np.float64), Fp, 0.0)),
+        w_imu=jnp.asarray(pad_axis0(np.asarray(imu_w, np.float64), Fp, 0.0)),
     )
     c = {k: (v[:F] if k in ("corr_f_depth", "depth", "sigma_depth") else v) for k, v in c.items()}
     cov = np.asarray(c["cov_theta"])

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.camera import so3_log
+from occjax.geometry import so3_log
 
 
 def plane_frame(world, mask):

@@ -21,7 +21,7 @@ def attitude_motion_deg(roll, pitch, yaw=None) -> np.ndarray:
     """(N,) angle (deg) between the camera attitude at frame i and i-1 (0 for frame 0).
 
     Uses the rotation angle of ``R_wc(i-1)^T R_wc(i)`` (yaw ignored where NaN/None)."""
-    from occjax.camera import attitude_to_R_wc
+    from occjax.geometry import attitude_to_R_wc
 
     roll, pitch = np.asarray(roll, np.float64), np.asarray(pitch, np.float64)
     y = np.zeros_like(roll) if yaw is None else np.nan_to_num(np.asarray(yaw, np.float64), nan=0.0)

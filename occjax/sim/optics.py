@@ -1,6 +1,6 @@
 """Camera geometry and the exact rendering of an LED disc's image (numpy, float64).
 
-Conventions are those of :mod:`occjax.camera` (OpenCV): ``X_c = R_cw X_w + t``; pixel centres at
+Conventions are those of :mod:`occjax.geometry` (OpenCV): ``X_c = R_cw X_w + t``; pixel centres at
 integer coordinates; attitude ``R_wc = Rz(yaw) Ry(pitch) Rx(roll)`` (camera looks up at zero).
 
 The disc is rendered by back-projection: every (sub)pixel ray is undistorted, cast from the camera
@@ -41,7 +41,7 @@ def _rz(a):
 
 
 def attitude_R_wc(roll: float, pitch: float, yaw: float = 0.0) -> np.ndarray:
-    """Camera-to-world rotation Rz(yaw) Ry(pitch) Rx(roll), as :func:`occjax.camera.attitude_to_R_wc`."""
+    """Camera-to-world rotation Rz(yaw) Ry(pitch) Rx(roll), as :func:`occjax.geometry.attitude_to_R_wc`."""
     return _rz(yaw) @ _ry(pitch) @ _rx(roll)
 
 

@@ -1,7 +1,7 @@
 """Camera trajectories (one pose per frame) and IMU readings.
 
 A :class:`Trajectory` holds per-frame arrays: camera centre (world, m) and attitude roll, pitch,
-yaw (rad) in the convention of :mod:`occjax.camera` (``R_wc = Rz(yaw) Ry(pitch) Rx(roll)``, zero
+yaw (rad) in the convention of :mod:`occjax.geometry` (``R_wc = Rz(yaw) Ry(pitch) Rx(roll)``, zero
 = looking straight up). The pose is constant within a frame (no motion during readout).
 """
 

@@ -11,7 +11,7 @@ focal known to a 5 px prior (paper: "calibrated by manual configuration").
 - Fig. 32: localisation with three reference LEDs (paper pipeline eq. 6-18).
 - Fig. 33: with more reference LEDs (4 and 9) and Gaussian weighting: paper pipeline unweighted
   (eq. 18) vs weighted with the posterior eq. (19) weights (Laplace for every trial, emcee for a
-  subset) vs the joint solver (:func:`occjax.solve.solve_batch`).
+  subset) vs the joint solver (:func:`occjax.geometry.solve.solve_batch`).
 """
 
 from __future__ import annotations
@@ -23,10 +23,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax import solve
-from occjax.paper_pipeline import paper_pipeline
-from occjax.ranging import pair_ranging
-from occjax.uncertainty.anchors import all_pairs
+from occjax.geometry import solve
+from occjax.geometry.paper_pipeline import paper_pipeline
+from occjax.geometry.ranging import all_pairs, pair_ranging
 from occjax.uncertainty.coverage import map_laplace_batch
 from occjax.uncertainty.mcmc import ChainWarning, sample_posterior
 from occjax.uncertainty.synthetic import make_truth, noisy_frame

@@ -12,8 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax.geometry.ranging import all_pairs
 from occjax.study.propagation import PRINCIPAL, make_scene, truth_of
-from occjax.uncertainty.anchors import all_pairs
 from occjax.uncertainty.diagnostics import marginal_diagnostics
 from occjax.uncertainty.laplace import crlb
 from occjax.uncertainty.mcmc import ChainWarning, sample_posterior

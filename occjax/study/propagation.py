@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax import camera
+from occjax import geometry as camera
 from occjax.uncertainty.map import map_estimate
 from occjax.uncertainty.model import FrameData, residuals
 from occjax.uncertainty.synthetic import Truth, grid_leds, noisy_frame

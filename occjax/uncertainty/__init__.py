@@ -7,12 +7,12 @@ Public API::
     map_estimate, map_from_solve, MapResult                         (MAP start)
     laplace, crlb, gaussian_at, Gaussian                            (linearised)
     sample_posterior, PosteriorResult, ChainWarning                 (emcee)
-    all_pairs, foot_points, derived, eq19_weights                   (anchors, eq. 12-19)
+    foot_points, derived, derived_batch                             (anchors, eq. 12-15)
     marginal_diagnostics                                            (non-Gaussianity)
     importance_posterior, ImportanceResult                          (reference posterior)
 """
 
-from occjax.uncertainty.anchors import all_pairs, derived, derived_batch, eq19_weights, foot_points
+from occjax.uncertainty.anchors import derived, derived_batch, foot_points
 from occjax.uncertainty.diagnostics import marginal_diagnostics
 from occjax.uncertainty.importance import ImportanceResult, importance_posterior
 from occjax.uncertainty.laplace import Gaussian, crlb, gaussian_at, laplace
@@ -27,11 +27,9 @@ __all__ = [
     "ImportanceResult",
     "MapResult",
     "PosteriorResult",
-    "all_pairs",
     "crlb",
     "derived",
     "derived_batch",
-    "eq19_weights",
     "foot_points",
     "gaussian_at",
     "importance_posterior",

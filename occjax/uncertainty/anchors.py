@@ -24,18 +24,10 @@ Per-LED camera->LED distances ``|P_i - C|`` are reported as well.
 
 from __future__ import annotations
 
-import itertools
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from occjax.uncertainty.model import camera_points, depth_m, project
-
-
-def all_pairs(n: int) -> np.ndarray:
-    """(K, 2) int index pairs i < j, K = n (n - 1) / 2, in lexicographic order."""
-    return np.asarray(list(itertools.combinations(range(n), 2)), dtype=np.int32).reshape(-1, 2)
 
 
 def foot_points(theta, data, pairs):
@@ -83,8 +75,3 @@ def derived_batch(thetas, data, pairs, chunk: int = 4096):
     pad = jnp.concatenate([thetas, jnp.broadcast_to(thetas[:1], (n_chunks * chunk - m, thetas.shape[1]))])
     outs = [_derived_vmap(pad[i * chunk : (i + 1) * chunk], data, jnp.asarray(pairs)) for i in range(n_chunks)]
     return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:m], *outs)
-
-
-def eq19_weights(sigma_distance, sigma_x, sigma_y):
-    """Eq. (19): ``w = 1 / sqrt(sigma_d^2 + sigma_x^2 + sigma_y^2)`` (1/m), elementwise."""
-    return 1.0 / jnp.sqrt(sigma_distance**2 + sigma_x**2 + sigma_y**2)

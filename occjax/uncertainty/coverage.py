@@ -22,7 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from occjax.uncertainty.anchors import all_pairs
+from occjax.geometry.ranging import all_pairs
+from occjax.geometry.trilateration import eq19_weights
 from occjax.uncertainty.laplace import laplace
 from occjax.uncertainty.map import map_estimate
 from occjax.uncertainty.mcmc import ChainWarning, sample_posterior
@@ -53,7 +54,7 @@ def map_laplace_batch(frames, pairs):
         std = jnp.sqrt(jnp.concatenate([jnp.diag(pc), jnp.diag(fc)]))
         sd = g.std("pair_range")
         sa = g.std("anchor").reshape(-1, 3)
-        w = 1.0 / jnp.sqrt(sd**2 + sa[:, 0] ** 2 + sa[:, 1] ** 2)
+        w = eq19_weights(sd, sa[:, :2])
         return m.theta, m.ok, mean, std, w
 
     return jax.vmap(one)(frames)

@@ -1,6 +1,6 @@
 """MAP start for the posterior: yaw scan + linear camera centre, then Levenberg-Marquardt.
 
-Small on purpose (the project's joint solver lives in :mod:`occjax.solve`); this one is pure JAX
+Small on purpose (the project's joint solver lives in :mod:`occjax.geometry.solve`); this one is pure JAX
 so it can be ``vmap``-ed over Monte Carlo trials and differentiated.
 
 Initialisation: with roll/pitch from the gyroscope and the prior focal length, the ray
@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from occjax import camera
+from occjax import geometry as camera
 from occjax.uncertainty.model import FrameData, recentre, residuals
 
 
@@ -96,10 +96,10 @@ def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200)
 
 
 def map_from_solve(data: FrameData) -> MapResult:
-    """MAP started from the project's joint solver :func:`occjax.solve.solve_frame` (same model;
+    """MAP started from the project's joint solver :func:`occjax.geometry.solve.solve_frame` (same model;
     it takes one scalar pixel sigma, so its solution is polished here with the per-LED sigmas).
     Falls back to :func:`initial_guess` when the solver reports a non-ok status."""
-    from occjax import solve
+    from occjax.geometry import solve
 
     finite = lambda s: bool(jnp.isfinite(s))
     sol = solve.solve_frame(

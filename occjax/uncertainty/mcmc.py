@@ -41,7 +41,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.uncertainty.anchors import all_pairs, derived_batch, eq19_weights
+from occjax.geometry.ranging import all_pairs
+from occjax.geometry.trilateration import eq19_weights
+from occjax.uncertainty.anchors import derived_batch
 from occjax.uncertainty.laplace import Gaussian, laplace
 from occjax.uncertainty.map import MapResult, map_estimate, map_from_solve
 from occjax.uncertainty.model import NDIM, FrameData, log_prob_batch
@@ -152,7 +154,7 @@ def sample_posterior(
     ``n_steps`` fixes the chain length (no adaptive extension; the convergence check still runs).
     ``pairs`` defaults to all LED pairs. ``map_result`` may come from another solver (its
     ``theta``/``R_wc`` start the walkers); otherwise ``start="solve"`` finds the MAP with
-    :func:`occjax.solve.solve_frame` (polished with the per-LED sigmas) and ``start="scan"``
+    :func:`occjax.geometry.solve.solve_frame` (polished with the per-LED sigmas) and ``start="scan"``
     with the built-in yaw scan (:func:`occjax.uncertainty.map.map_estimate`).
     """
     n = data.leds_m.shape[0]
@@ -233,7 +235,7 @@ def sample_posterior(
         sigma_distance=sd,
         sigma_x=sx,
         sigma_y=sy,
-        weights=np.asarray(eq19_weights(sd, sx, sy)),
+        weights=np.asarray(eq19_weights(sd, np.stack([sx, sy], -1))),
         acceptance_fraction=af,
         tau=tau,
         n_steps=int(pilot + steps),

@@ -4,7 +4,7 @@ Parameters ``theta`` (7,) = ``(C (3) m, omega (3) rad, f (1) px)``:
 
 - ``C``: camera centre in world coordinates (m).
 - ``omega``: local rotation vector about a reference attitude ``R0_wc`` (camera-to-world, the
-  IMU convention of :mod:`occjax.camera`): ``R_wc(theta) = R0_wc @ so3_exp(omega)``, i.e. a
+  IMU convention of :mod:`occjax.geometry`): ``R_wc(theta) = R0_wc @ so3_exp(omega)``, i.e. a
   perturbation in the camera frame. Estimation code re-centres ``R0_wc`` on the current estimate
   so ``omega`` stays near zero and the chart is well conditioned.
 - ``f``: focal length in pixels (``fx = fy = f``); principal point ``(cx, cy)`` known.
@@ -13,7 +13,7 @@ Observations (all Gaussian, independent):
 
 - pixel centres ``u_i (N, 2)`` with per-LED, per-axis sigma ``sigma_px (N, 2)`` (from the
   decoder's centre uncertainty); ``u_i = f * (X_c[:2] / X_c[2]) + c`` with
-  ``X_c = R_wc^T (P_i - C)`` (identical to :func:`occjax.camera.project`);
+  ``X_c = R_wc^T (P_i - C)`` (identical to :func:`occjax.geometry.project`);
 - gyroscope/IMU roll and pitch (rad) with sigma ``sigma_gyro_rad`` (``inf`` = no gyroscope);
 - focal prior ``f ~ N(f_prior_px, sigma_f_px^2)`` (``inf`` = flat).
 
@@ -29,7 +29,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from occjax import camera
+from occjax import geometry as camera
 
 NDIM = 7
 

@@ -1,5 +1,5 @@
 """Synthetic frames with known truth (no simulator): project LEDs with
-:func:`occjax.camera.project`, add Gaussian pixel / gyroscope / focal-prior noise.
+:func:`occjax.geometry.project`, add Gaussian pixel / gyroscope / focal-prior noise.
 
 Used by tests, coverage and the studies. JAX and vmappable over the key.
 """
@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax import camera
+from occjax import geometry as camera
 from occjax.uncertainty.model import FrameData
 
 

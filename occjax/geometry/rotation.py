@@ -1,7 +1,7 @@
-"""Camera conventions shared by every stage (OpenCV calib3d conventions).
+"""Rotations and attitude: the conventions every stage shares (OpenCV calib3d conventions).
 
 - Camera frame: x right, y down, z forward (optical axis). Pixels: u right, v down, origin at the
-  centre of the top-left pixel, K = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]].
+  centre of the top-left pixel.
 - World frame: z up; ceiling LEDs have z > camera z.
 - ``rvec, tvec`` map world to camera, ``X_c = R(rvec) @ X_w + tvec``, as ``cv2.solvePnP`` returns.
   The camera centre is ``C = -R.T @ tvec``.
@@ -10,10 +10,8 @@
   (optical axis = world +z) with camera x = world x and camera y = world y. Roll turns about the
   camera x axis, pitch about the camera y axis (the paper's beta and alpha); gravity fixes roll and
   pitch, not yaw.
-- Radial distortion (optional) is OpenCV's k1, k2 on normalised coordinates.
 
-All functions are JAX, batch-first where they take arrays of points, differentiable and NaN-safe
-at zero rotation.
+All functions are JAX, batch-first, differentiable and NaN-safe at zero rotation.
 """
 
 from __future__ import annotations
@@ -109,28 +107,3 @@ def camera_center(rvec, tvec):
     """World position of the camera centre, C = -R^T t. (..., 3), (..., 3) -> (..., 3) m."""
     R = so3_exp(rvec)
     return -(jnp.swapaxes(R, -1, -2) @ jnp.asarray(tvec)[..., None])[..., 0]
-
-
-def intrinsics(fx, fy=None, cx=0.0, cy=0.0):
-    """K (3, 3) in pixels."""
-    fy = fx if fy is None else fy
-    z = jnp.zeros_like(jnp.asarray(fx, dtype=jnp.float64))
-    return jnp.array([[fx, z, cx], [z, fy, cy], [z, z, z + 1.0]], dtype=jnp.float64)
-
-
-def world_to_camera(points_w, rvec, tvec):
-    """(N, 3) world points -> (N, 3) camera-frame points (m)."""
-    return jnp.asarray(points_w) @ so3_exp(rvec).T + tvec
-
-
-def project(points_w, rvec, tvec, fx, fy=None, cx=0.0, cy=0.0, k1=0.0, k2=0.0):
-    """Pinhole projection with optional radial distortion. (N, 3) world m -> (N, 2) pixels.
-
-    Matches ``cv2.projectPoints(points, rvec, tvec, K, (k1, k2, 0, 0))``.
-    """
-    fy = fx if fy is None else fy
-    Xc = world_to_camera(points_w, rvec, tvec)
-    xn = Xc[..., :2] / Xc[..., 2:3]
-    r2 = jnp.sum(xn * xn, -1, keepdims=True)
-    xd = xn * (1.0 + k1 * r2 + k2 * r2 * r2)
-    return jnp.stack([fx * xd[..., 0] + cx, fy * xd[..., 1] + cy], -1)

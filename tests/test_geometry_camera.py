@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from occjax import camera as C
+from occjax import geometry as C
 
 
 @pytest.mark.parametrize("seed", range(5))

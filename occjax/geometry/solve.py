@@ -1,6 +1,6 @@
 """Joint pose + focal-length solver: reprojection of LED centres, gyroscope priors, focal prior.
 
-Model (conventions of :mod:`occjax.camera`): ``R_cw = exp([delta]) R0`` (local increment on the
+Model (conventions of :mod:`occjax.geometry`): ``R_cw = exp([delta]) R0`` (local increment on the
 init rotation R0, NaN-safe at 0), camera centre ``C`` (world m), ``f = f_ref exp(phi)`` (fx = fy),
 optional principal-point offsets ``(cx, cy) = (cx0, cy0) + f_ref (pu, pv)``. Whitened residuals:
 
@@ -27,17 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from occjax.camera import R_wc_to_attitude, so3_exp, so3_log
-from occjax.pose_init import homography_init, similarity_init
+from occjax.geometry.padding import bucket
+from occjax.geometry.pose_init import homography_init, similarity_init
+from occjax.geometry.rotation import R_wc_to_attitude, so3_exp, so3_log
+from occjax.geometry.status import Status, status_name
 
-STATUS = {
-    0: "ok",
-    1: "not_converged",
-    2: "too_few_leds",
-    3: "nonfinite",
-    4: "ill_conditioned",
-    5: "behind_camera",
-}
 MAX_COND = 1e14
 _SOLVERS = {"lm": optx.LevenbergMarquardt, "dogleg": optx.Dogleg, "gn": optx.GaussNewton}
 DEFAULT_FOCAL_PX = 1000.0
@@ -88,17 +82,14 @@ class FrameSolution(eqx.Module):
     cov: jnp.ndarray  # (k, k) [delta rad (3), position m (3), focal px, (cx, cy) px]
     sigma_position_m: jnp.ndarray  # (3,)
     sigma_focal_px: jnp.ndarray  # () (0 when focal is known)
-    status: jnp.ndarray  # int32, key of STATUS
+    status: jnp.ndarray  # int32 Status code
     n_iter: jnp.ndarray  # int32 LM steps
     rms_px: jnp.ndarray  # () RMS reprojection error over valid LEDs
     cond: jnp.ndarray  # () condition number of J^T J (column-scaled)
 
     @property
     def status_str(self):
-        codes = np.asarray(self.status)
-        if codes.ndim == 0:
-            return STATUS.get(int(codes), f"unknown_{int(codes)}")
-        return [STATUS.get(int(c), f"unknown_{int(c)}") for c in codes.ravel()]
+        return status_name(self.status)
 
 
 # ---------------------------------------------------------------- model
@@ -308,18 +299,10 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     # keep rejecting steps at the optimum until max_steps; such a frame is converged all the same.
     cosines = jnp.abs(J.T @ r) / (dsc * jnp.maximum(jnp.linalg.norm(r), 1e-300))
     converged = ok_lm | (jnp.max(cosines) < 1e-6) | (jnp.linalg.norm(r) < 1e-9)
-    status = jnp.where(
-        (n_valid < 3) | (n_obs < config.n_params),
-        2,
-        jnp.where(
-            ~finite,
-            3,
-            jnp.where(
-                ~converged,
-                1,
-                jnp.where(jnp.any(data.mask & (z <= 0)), 5, jnp.where(~(cond < MAX_COND), 4, 0)),
-            ),
-        ),
+    status = jnp.select(
+        [(n_valid < 3) | (n_obs < config.n_params), ~finite, ~converged, jnp.any(data.mask & (z <= 0)), ~(cond < MAX_COND)],
+        [Status.too_few_leds, Status.nonfinite, Status.not_converged, Status.behind_camera, Status.ill_conditioned],
+        Status.ok,
     ).astype(jnp.int32)
     tvec = -R @ C
     return FrameSolution(
@@ -495,10 +478,10 @@ def solve_batch(
     if first_pass_steps is None:
         return _solve_batch_jit(data, config)
     sol = _solve_batch_jit(data, config._replace(max_steps=int(first_pass_steps)))
-    idx = np.flatnonzero(np.asarray(sol.status) == 1)
+    idx = np.flatnonzero(np.asarray(sol.status) == Status.not_converged)
     if idx.size == 0:
         return sol
-    n = 1 << int(np.ceil(np.log2(idx.size)))  # bucketed size: few recompilations
+    n = bucket(idx.size, 1)  # bucketed size: few recompilations
     take = np.resize(idx, n)
     sub = _solve_batch_jit(jax.tree_util.tree_map(lambda x: x[take], data), config)
     return jax.tree_util.tree_map(lambda a, b: a.at[idx].set(b[: idx.size]), sol, sub)
@@ -507,31 +490,3 @@ def solve_batch(
 def solve_from(data: FrameData, config: SolveConfig, R0, C0, f0) -> FrameSolution:  # noqa: D401
     """Solve one frame from a given start (R0 world->camera, C0 m, f0 px); for basin studies."""
     return _solve_one(data, config, R0, C0, f0)
-
-
-def paper_pipeline(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights=None, **kw):
-    """The paper's pipeline; see :func:`occjax.paper_pipeline.paper_pipeline`."""
-    from occjax.paper_pipeline import paper_pipeline as _pp
-
-    return _pp(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights=weights, **kw)
-
-
-def pad_frames(image_points_list, led_world_list, n_max=None):
-    """Stack frames with different LED counts into padded arrays for :func:`solve_batch`.
-
-    image_points_list: sequence of (N_i, 2) px; led_world_list: sequence of (N_i, 3) m.
-    Returns (image_points (B, n, 2), led_world (B, n, 3), mask (B, n)) with n = n_max or the largest
-    N_i rounded up to a multiple of 4 (fewer distinct shapes -> fewer compilations).
-    """
-    if len(image_points_list) != len(led_world_list):
-        raise ValueError("pad_frames: image_points_list and led_world_list differ in length")
-    counts = [len(p) for p in image_points_list]
-    n = n_max if n_max is not None else max(4, -(-max(counts, default=0) // 4) * 4)
-    if max(counts, default=0) > n:
-        raise ValueError(f"pad_frames: a frame has {max(counts)} LEDs > n_max = {n}")
-    B = len(counts)
-    uv, lw, m = np.zeros((B, n, 2)), np.zeros((B, n, 3)), np.zeros((B, n), bool)
-    for b, (p, w) in enumerate(zip(image_points_list, led_world_list, strict=True)):
-        k = len(p)
-        uv[b, :k], lw[b, :k], m[b, :k] = np.asarray(p, float).reshape(k, 2), np.asarray(w, float).reshape(k, 3), True
-    return uv, lw, m

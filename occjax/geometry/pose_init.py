@@ -11,14 +11,14 @@ Two inits, both vmappable and masked (``mask`` (N,) bool for padded LEDs):
   2D similarity (Umeyama) between LED xy and rectified normalised image points gives yaw, height
   and xy. Needs >= 2 LEDs at one height; any tilt error is left to the solver.
 
-Conventions: :mod:`occjax.camera`. Returns ``(R_cw (3,3), C (3,), focal_px ())``.
+Conventions: :mod:`occjax.geometry`. Returns ``(R_cw (3,3), C (3,), focal_px ())``.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from occjax.camera import attitude_to_R_wc, rot_z
+from occjax.geometry.rotation import attitude_to_R_wc, rot_z
 
 
 def _masked_mean(x, w):

@@ -7,7 +7,8 @@ least squares and eq. (19) multiplies row i by ``w_i``. Reading of the garbled e
 i.e. inverse-variance weights in the squared cost; sigma_z is added in 3D).
 
 Every function takes one problem; ``jax.vmap`` for batches. Anchors that are masked out get zero
-rows. The reference anchor is the last valid one. Status codes (int32): see :data:`STATUS`.
+rows. The reference anchor is the last valid one. Status codes (int32): :class:`occjax.geometry.status.Status`
+(``too_few_anchors``, ``degenerate_geometry``, ``not_converged``, ``nonfinite``).
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-STATUS = {0: "ok", 1: "too_few_anchors", 2: "degenerate_geometry", 3: "not_converged", 4: "nonfinite"}
+from occjax.geometry.status import Status
+
 MAX_COND = 1e8
 
 
 class TrilaterationResult(NamedTuple):
     position: jnp.ndarray  # (D,) m
-    status: jnp.ndarray  # int32, key of STATUS
+    status: jnp.ndarray  # int32 Status code
     cond: jnp.ndarray  # condition number of the weighted design matrix A (eq. 17/19)
     rms_range_m: jnp.ndarray  # RMS of |x - L_i| - r_i over valid anchors
 
@@ -84,8 +86,10 @@ def trilaterate_linear(anchors, ranges, mask=None, weights=None):
     A, b, mask_ = linear_system(anchors, ranges, mask, weights)
     x, cond = _lstsq(A, b)
     n_valid = jnp.sum(mask_)
-    status = jnp.where(n_valid < D + 1, 1, jnp.where(cond > MAX_COND, 2, 0))
-    status = jnp.where((status == 0) & ~jnp.all(jnp.isfinite(x)), 4, status).astype(jnp.int32)
+    status = jnp.where(
+        n_valid < D + 1, Status.too_few_anchors, jnp.where(cond > MAX_COND, Status.degenerate_geometry, Status.ok)
+    )
+    status = jnp.where((status == Status.ok) & ~jnp.all(jnp.isfinite(x)), Status.nonfinite, status).astype(jnp.int32)
     return TrilaterationResult(x, status, cond, _rms(x, anchors_, ranges_, mask_))
 
 
@@ -104,7 +108,7 @@ def trilaterate_refine(anchors, ranges, mask=None, weights=None, x0=None, max_st
     """Nonlinear least squares sum_i w_i^2 (|x - L_i| - r_i)^2 with optimistix LM.
 
     Starts from ``x0`` or the linear solution (eq. 18/19). Same inputs/outputs as
-    :func:`trilaterate_linear`; status 3 if LM did not converge.
+    :func:`trilaterate_linear`; status ``not_converged`` if LM did not converge.
     """
     lin = trilaterate_linear(anchors, ranges, mask, weights)
     anchors_, ranges_, mask_, w, n, D = _prepare(anchors, ranges, mask, weights)
@@ -113,16 +117,6 @@ def trilaterate_refine(anchors, ranges, mask=None, weights=None, x0=None, max_st
     sol = optx.least_squares(_range_residuals, _LM, y0, args=(anchors_, ranges_, w), max_steps=max_steps, throw=False)
     x = sol.value
     ok = sol.result == optx.RESULTS.successful
-    status = jnp.where(lin.status != 0, lin.status, jnp.where(ok, 0, 3))
-    status = jnp.where((status == 0) & ~jnp.all(jnp.isfinite(x)), 4, status).astype(jnp.int32)
+    status = jnp.where(lin.status != Status.ok, lin.status, jnp.where(ok, Status.ok, Status.not_converged))
+    status = jnp.where((status == Status.ok) & ~jnp.all(jnp.isfinite(x)), Status.nonfinite, status).astype(jnp.int32)
     return TrilaterationResult(x, status, lin.cond, _rms(x, anchors_, ranges_, mask_))
-
-
-def status_string(code):
-    """Human-readable status for an int code (or array of codes -> list)."""
-    import numpy as np
-
-    codes = np.asarray(code)
-    if codes.ndim == 0:
-        return STATUS.get(int(codes), f"unknown_{int(codes)}")
-    return [STATUS.get(int(c), f"unknown_{int(c)}") for c in codes.ravel()]

@@ -1,4 +1,4 @@
-"""Fisher information and Cramer-Rao bounds of the joint model (:mod:`occjax.solve`), in JAX.
+"""Fisher information and Cramer-Rao bounds of the joint model (:mod:`occjax.geometry.solve`), in JAX.
 
 With Gaussian LED-centre noise (``pixel_sigma``) and Gaussian gyroscope / focal priors, the Fisher
 information of the parameters is ``J^T J`` of the whitened residuals at the truth. Parameters
@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.camera import R_wc_to_attitude, project, so3_exp
-from occjax.solve import FrameData, SolveConfig, physical, residuals, setup
+from occjax.geometry import R_wc_to_attitude, project, so3_exp
+from occjax.geometry.solve import FrameData, SolveConfig, physical, residuals, setup
 
 
 @functools.partial(jax.jit, static_argnames=("estimate_focal", "estimate_pp"))

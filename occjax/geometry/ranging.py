@@ -1,7 +1,7 @@
 """The paper's photographic ranging from LED pairs (Le & Jang 2019, eq. 2, 4, 6-15, 22-25).
 
 Derivation and the reading of the garbled equations: ``docs/ranging-derivation.md``.
-Conventions as :mod:`occjax.camera` (pixels u right, v down; world z up; level camera looks up;
+Conventions as :mod:`occjax.geometry` (pixels u right, v down; world z up; level camera looks up;
 ``R_wc = Rz(yaw) Ry(pitch) Rx(roll)``). All functions are JAX, differentiable, float64 and
 broadcast over leading (batch) dimensions: points are ``(..., 2)`` pixels or ``(..., 3)`` metres,
 scalars are ``(...)``.
@@ -22,8 +22,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
-from occjax.camera import attitude_to_R_wc, rot_z
+from occjax.geometry.rotation import attitude_to_R_wc, rot_z
 
 VARIANTS = ("paper", "derived", "rectified")
 
@@ -67,7 +68,7 @@ def sensor_normal(roll, pitch, exact=True, yaw=0.0):
 
     ``exact=True``: ``R_wc e_z`` = (sin p cos r, -sin r, cos p cos r) (unit).
     ``exact=False``: the paper's n = u x v with u = (cos p, 0, -sin p), v = (0, cos r, sin r)
-    (signs restored for the convention of :mod:`occjax.camera`); equal to first order, not unit.
+    (signs restored for the convention of :mod:`occjax.geometry`); equal to first order, not unit.
     """
     roll, pitch = jnp.asarray(roll, jnp.float64), jnp.asarray(pitch, jnp.float64)
     if exact:
@@ -177,7 +178,8 @@ def pair_ranging(A, B, pA, pB, focal_px, cx, cy, roll=0.0, pitch=0.0, variant="p
     return PairRanging(mu=mu, d=d, AF=AF, phi=phi, h=h, E=E, EF=EF, t=t)
 
 
-def pair_indices(n):
-    """All k = n (n - 1) / 2 LED pairs (i < j) as two int arrays (k,)."""
-    i, j = jnp.triu_indices(n, 1)
-    return i, j
+def all_pairs(n: int) -> np.ndarray:
+    """All K = n (n - 1) / 2 LED index pairs i < j, (K, 2) int32, in lexicographic order
+    (= ``numpy.triu_indices(n, 1)``): the pair order of every per-pair array in the package."""
+    i, j = np.triu_indices(int(n), 1)
+    return np.stack([i, j], -1).astype(np.int32)

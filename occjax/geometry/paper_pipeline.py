@@ -18,18 +18,16 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from occjax.camera import R_wc_to_attitude
-from occjax.pose_init import similarity_init
-from occjax.ranging import pair_ranging
-from occjax.trilateration import STATUS as TRI_STATUS
-from occjax.trilateration import eq19_weights, trilaterate_linear, trilaterate_refine
-
-STATUS = TRI_STATUS
+from occjax.geometry.pose_init import similarity_init
+from occjax.geometry.ranging import all_pairs, pair_ranging
+from occjax.geometry.rotation import R_wc_to_attitude
+from occjax.geometry.status import Status
+from occjax.geometry.trilateration import eq19_weights, trilaterate_linear, trilaterate_refine
 
 
 class PaperResult(NamedTuple):
     position_m: jnp.ndarray  # (3,)
-    status: jnp.ndarray  # int32, key of occjax.trilateration.STATUS
+    status: jnp.ndarray  # int32 occjax.geometry.status.Status code
     ranges_m: jnp.ndarray  # (P,) EF per pair, NaN for invalid pairs
     anchors_m: jnp.ndarray  # (P, 3) E per pair, NaN for invalid pairs
 
@@ -40,11 +38,6 @@ class PaperDetails(NamedTuple):
     weights: jnp.ndarray  # (P,)
     pair_mask: jnp.ndarray  # (P,) bool
     cond: jnp.ndarray  # () condition number of the trilateration system
-
-
-def _pairs(n):
-    i, j = jnp.triu_indices(n, 1)
-    return i, j
 
 
 def _pair_quantities(pa, pb, A, B, f, cx, cy, roll, pitch, variant, yaw):
@@ -70,12 +63,12 @@ def _details_impl(
     """Full pipeline for one frame; returns (PaperResult, PaperDetails). Use jax.vmap for batches.
 
     yaw: heading (rad) for the sensor normal of eq. (7)-(11); None estimates it in closed form from
-    the tilt-rectified image (:func:`occjax.pose_init.similarity_init`)."""
+    the tilt-rectified image (:func:`occjax.geometry.pose_init.similarity_init`)."""
     ip = jnp.asarray(image_points, jnp.float64)
     lw = jnp.asarray(led_world, jnp.float64)
     n = ip.shape[0]
     m = jnp.ones(n, bool) if mask is None else jnp.asarray(mask, bool)
-    i, j = _pairs(n)
+    i, j = all_pairs(n).T
     pm = m[i] & m[j]
     # keep masked pairs finite: substitute a harmless pair geometry
     safe_p = lambda p, q: jnp.where(pm[:, None], p, q)
@@ -112,7 +105,8 @@ def _details_impl(
     tri = trilaterate_refine if refine else trilaterate_linear
     res = tri(anchors, rho, pm, w)
     pos = jnp.concatenate([res.position, z[None]])
-    status = jnp.where((res.status == 0) & ~jnp.all(jnp.isfinite(pos)), 4, res.status).astype(jnp.int32)
+    status = jnp.where((res.status == Status.ok) & ~jnp.all(jnp.isfinite(pos)), Status.nonfinite, res.status)
+    status = status.astype(jnp.int32)
     nan = jnp.nan
     out = PaperResult(
         position_m=pos,
@@ -150,7 +144,7 @@ def paper_pipeline_details(
     """Full pipeline for one frame (jitted); returns (PaperResult, PaperDetails).
 
     yaw: heading (rad) for the sensor normal of eq. (7)-(11); None estimates it in closed form from
-    the tilt-rectified image (:func:`occjax.pose_init.similarity_init`)."""
+    the tilt-rectified image (:func:`occjax.geometry.pose_init.similarity_init`)."""
     if weights is None or isinstance(weights, str):
         if weights not in (None, "propagated"):
             raise ValueError(f"paper_pipeline: weights must be None, 'propagated' or an array, got {weights!r}")
@@ -198,9 +192,9 @@ def paper_pipeline(
     """The paper's pipeline for one frame -> (position_m (3,), status, ranges_m (P,), anchors_m (P, 3)).
 
     image_points (N, 2) px, led_world (N, 3) m, mask (N,) bool, focal_px (known), gyroscope roll
-    and pitch (rad, convention of occjax.camera), principal point cx, cy (px). ``variant``:
-    "paper" (eq. 6-15 as printed), "derived" or "rectified" (see :mod:`occjax.ranging`).
-    Needs >= 3 LEDs (>= 3 non-collinear anchors); status from occjax.trilateration.STATUS.
+    and pitch (rad, convention of occjax.geometry), principal point cx, cy (px). ``variant``:
+    "paper" (eq. 6-15 as printed), "derived" or "rectified" (see :mod:`occjax.geometry.ranging`).
+    Needs >= 3 LEDs (>= 3 non-collinear anchors); status: occjax.geometry.status.Status codes.
     """
     return paper_pipeline_details(
         image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights, pixel_sigma, variant, refine, yaw
