@@ -39,7 +39,7 @@ from scipy.optimize import least_squares  # noqa: E402
 
 import occjax  # noqa: E402, F401
 from occjax import geometry as cam  # noqa: E402
-from occjax.geometry.solve import SolveConfig, initial_guess, make_frame_data, solve_batch  # noqa: E402
+from occjax.geometry.solve import Marquardt, initial_guess, problem, solve_batch  # noqa: E402
 
 F, CX, CY = 600.0, 400.0, 300.0
 K = np.array([[F, 0, CX], [0, F, CY], [0, 0, 1.0]])
@@ -99,10 +99,10 @@ def main():
     kw = dict(cx=CX, cy=CY, pixel_sigma=SIGMA, imu_rp=rp, imu_sigma_rad=IMU_SIGMA)
 
     variants = {
-        "joint_fast": dict(method="fast", first_pass_steps=8),
-        "joint_optimistix_lm": dict(method="lm", first_pass_steps=12),
-        "joint_fast_focal_known": dict(method="fast", first_pass_steps=8, focal_px=F),
-        "joint_optimistix_lm_focal_known": dict(method="lm", first_pass_steps=12, focal_px=F),
+        "joint_fast": dict(solver=Marquardt(), first_pass_steps=8),
+        "joint_optimistix_lm": dict(first_pass_steps=12),
+        "joint_fast_focal_known": dict(solver=Marquardt(), first_pass_steps=8, focal_px=F),
+        "joint_optimistix_lm_focal_known": dict(first_pass_steps=12, focal_px=F),
     }
     joint_res = {}
     sols = {}
@@ -114,7 +114,7 @@ def main():
         t, sol = timeit(fn, a.repeats)
         sols[name] = sol
         joint_res[name] = dict(
-            options={k: val for k, val in v.items()},
+            options={k: (type(val).__name__ if k == "solver" else val) for k, val in v.items()},
             seconds=t,
             solves_per_s=B / t,
             first_call_s=compile_s,
@@ -130,8 +130,8 @@ def main():
 
     # scipy: same residuals and init
     S = min(a.scipy_frames, B)
-    data, _ = make_frame_data(uv[:S], leds[:S], **{**kw, "imu_rp": rp[:S]})
-    R0, C0, f0 = jax.jit(jax.vmap(lambda d: initial_guess(d, SolveConfig())))(data)
+    obs, camera, js = problem(uv[:S], leds[:S], **{**kw, "imu_rp": rp[:S]})
+    R0, C0, f0 = jax.jit(jax.vmap(lambda o, c: initial_guess(o, c, js)))(obs, camera)
     R0, C0, f0 = np.asarray(R0), np.asarray(C0), np.asarray(f0)
     x0 = [np.r_[cv2.Rodrigues(R0[b])[0].ravel(), C0[b], f0[b]] for b in range(S)]
 

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from occjax import geometry as cam  # noqa: E402
-from occjax.geometry.solve import SolveConfig, make_frame_data, solve_batch, solve_from  # noqa: E402
+from occjax.geometry.solve import problem, solve_batch  # noqa: E402
 
 F, CX, CY, SIGMA, IMU = 600.0, 400.0, 300.0, 0.5, np.deg2rad(0.5)
 LEVELS = [(5, 0.05, 0.05), (15, 0.15, 0.1), (30, 0.3, 0.2), (45, 0.5, 0.3), (60, 0.75, 0.4), (90, 1.0, 0.5)]
@@ -38,7 +38,7 @@ def scenes(n, rng):
     rp = rng.uniform(-0.3, 0.3, (B, 2))
     rv, tv = cam.pose_from_attitude(C, rp[:, 0], rp[:, 1], rng.uniform(-np.pi, np.pi, B))
     rv, tv = np.asarray(rv), np.asarray(tv)
-    uv = np.stack([np.asarray(cam.project(leds[b], rv[b], tv[b], F, cx=CX, cy=CY)) for b in range(B)])
+    uv = np.stack([np.asarray(cam.project(leds[b], rv[b], tv[b], cam.pinhole(F, CX, CY))) for b in range(B)])
     uv = uv + rng.normal(0, SIGMA, uv.shape)
     rpn = rp + rng.normal(0, IMU, rp.shape)
     return leds, uv, C, rv, rpn, dist
@@ -53,15 +53,14 @@ def rand_rot(rng, deg):
 def main():
     rng = np.random.default_rng(0)
     out = {"trials_per_point": B, "levels": LEVELS, "cases": {}}
-    cfg = SolveConfig(estimate_focal=True, max_steps=100)
-    from_start = jax.jit(jax.vmap(lambda d, R0, C0, f0: solve_from(d, cfg, R0, C0, f0)))
     for n in (6, 4):
         for use_imu in (True, False):
             leds, uv, C, rv, rpn, dist = scenes(n, rng)
             kw = dict(cx=CX, cy=CY, pixel_sigma=SIGMA, imu_rp=rpn if use_imu else None, imu_sigma_rad=IMU)
-            data, _ = make_frame_data(uv, leds, **kw)
+            obs, camera, js = problem(uv, leds, **kw)
+            from_start = jax.jit(jax.vmap(js.solve_from))
             Rt = np.asarray(cam.so3_exp(rv))
-            ref = from_start(data, Rt, C, np.full(B, F))
+            ref = from_start(obs, camera, Rt, C, np.full(B, F))
             ref_ok = np.asarray(ref.status) == 0
             refp = np.asarray(ref.position_m)
 
@@ -79,7 +78,7 @@ def main():
                 d /= np.linalg.norm(d, axis=1, keepdims=True)
                 C0 = C + d * (frac * dist)[:, None]
                 f0 = F * np.exp(rng.normal(0, fs, B))
-                sol = from_start(data, R0, C0, f0)
+                sol = from_start(obs, camera, R0, C0, f0)
                 rates.append(float(success(sol)[ref_ok].mean()))
             case["random_start_success"] = rates
             name = f"{n}_leds_{'imu' if use_imu else 'no_imu'}"

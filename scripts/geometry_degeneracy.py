@@ -100,7 +100,7 @@ def main():
     leds = leds_for(r2, 4)
     C = np.array([0.1, -0.1, 1.0])
     rv, tv = (np.asarray(v) for v in cam.pose_from_attitude(C, 0.25, -0.2, 0.3))
-    uv = np.asarray(cam.project(leds, rv, tv, F, cx=CX, cy=CY))
+    uv = np.asarray(cam.project(leds, rv, tv, cam.pinhole(F, CX, CY)))
     T = 1000
     U = uv[None] + r2.normal(0, SIGMA, (T,) + uv.shape)
     sol = solve_batch(U, leds, cx=CX, cy=CY, pixel_sigma=SIGMA, focal_init_px=F, first_pass_steps=30)

@@ -45,7 +45,7 @@ def scene(distance, n, tilt, seed):
     roll, pitch = tilt * np.cos(ang), tilt * np.sin(ang)
     yaw = rng.uniform(-np.pi, np.pi)
     rv, tv = (np.asarray(v) for v in cam.pose_from_attitude(C, roll, pitch, yaw))
-    uv = np.asarray(cam.project(leds, rv, tv, F, cx=CX, cy=CY))
+    uv = np.asarray(cam.project(leds, rv, tv, cam.pinhole(F, CX, CY)))
     return leds, uv, C, rv, (roll, pitch)
 
 

@@ -32,7 +32,7 @@ def main():
     for dist in d:
         P = np.array([[-AB / 2, 0, 3.0], [AB / 2, 0, 3.0]])
         rv, tv = cam.pose_from_attitude(np.array([0.0, 0.0, 3.0 - dist]), 0.0, 0.0)
-        uv = np.asarray(cam.project(P, rv, tv, F))
+        uv = np.asarray(cam.project(P, rv, tv, cam.pinhole(F)))
         a = np.linalg.norm(uv[1] - uv[0])
         check.append(float(rg.distance_parallel(AB, a - 1.0, F)) - dist)
     check = np.array(check)

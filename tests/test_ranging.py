@@ -136,9 +136,9 @@ def test_rectify_points_matches_level_projection():
     C = np.array([0.1, 0.2, 1.0])
     P = np.c_[rng.uniform(-1, 1, (5, 2)), np.full(5, 3.0)]
     rv, tv = cam.pose_from_attitude(C, roll, pitch, yaw)
-    uv = cam.project(P, rv, tv, F, cx=CX, cy=CY)
+    uv = cam.project(P, rv, tv, cam.pinhole(F, CX, CY))
     rv0, tv0 = cam.pose_from_attitude(C, 0.0, 0.0, yaw)
-    level = cam.project(P, rv0, tv0, F, cx=CX, cy=CY)
+    level = cam.project(P, rv0, tv0, cam.pinhole(F, CX, CY))
     np.testing.assert_allclose(rg.rectify_points(uv, F, CX, CY, roll, pitch), level, atol=1e-9)
 
 

@@ -74,7 +74,7 @@ def test_conventions_match_occjax_camera():
         led = LED(0, 1, "occ", (0.4, 0.1, 3.0), 0.17, Constant(), 1.0)
         cam = CameraModel(800, 600, 650.0, 650.0, 399.5, 299.5, 4e-5, 1e-4, 20.0, k1=-0.05, k2=0.01)
         g = led_geometry(led, cam, pose)
-        uv = C.project(led.position_m[None], rvec, tvec, 650.0, 650.0, 399.5, 299.5, k1=-0.05, k2=0.01)
+        uv = C.project(led.position_m[None], rvec, tvec, C.pinhole(650.0, 399.5, 299.5, distortion=C.RadialTangential(-0.05, 0.01)))
         np.testing.assert_allclose([g.u_px, g.v_px], np.asarray(uv)[0], atol=1e-8)
 
 

@@ -129,7 +129,7 @@ def test_paper_pipeline_level_camera_exact(n_leds):
     leds = np.c_[rng.uniform(-1, 1, (n_leds, 2)), np.full(n_leds, 2.8)]
     C = np.array([0.3, -0.2, 1.1])
     rv, tv = cam.pose_from_attitude(C, 0.0, 0.0, 0.6)
-    L, P, m = padded(leds, np.asarray(cam.project(leds, rv, tv, 600.0, cx=400.0, cy=300.0)))
+    L, P, m = padded(leds, np.asarray(cam.project(leds, rv, tv, cam.pinhole(600.0, 400.0, 300.0))))
     for weights in (None, "propagated"):
         res = paper_pipeline(P, L, m, 600.0, 0.0, 0.0, 400.0, 300.0, weights=weights)
         assert int(res.status) == 0
@@ -141,6 +141,6 @@ def test_paper_pipeline_level_camera_exact(n_leds):
 def test_paper_pipeline_two_leds_too_few():
     leds = np.array([[0.0, 0.0, 2.8], [0.17, 0.0, 2.8]])
     rv, tv = cam.pose_from_attitude(np.array([0.1, 0.0, 1.0]), 0.0, 0.0)
-    L, P, m = padded(leds, np.asarray(cam.project(leds, rv, tv, 600.0, cx=400.0, cy=300.0)))
+    L, P, m = padded(leds, np.asarray(cam.project(leds, rv, tv, cam.pinhole(600.0, 400.0, 300.0))))
     res = paper_pipeline(P, L, m, 600.0, 0.0, 0.0, 400.0, 300.0)
     assert status_name(res.status) == "too_few_anchors"

@@ -57,7 +57,8 @@ def test_projection_matches_cv2(seed):
     R_cw = R_wc.T
     K = np.array([[theta[6], 0, 400.0], [0, theta[6], 300.0], [0, 0, 1]])
     ref, _ = cv2.projectPoints(leds, cv2.Rodrigues(R_cw)[0], -R_cw @ theta[:3], K, None)
-    ours = project(jnp.asarray(theta), jnp.asarray(leds), jnp.asarray(R0), jnp.array([400.0, 300.0]))
+    d = make_frame(np.zeros((len(leds), 2)), leds, principal_px=(400.0, 300.0), f_prior_px=600.0, R0_wc=R0)
+    ours = project(jnp.asarray(theta), d)
     np.testing.assert_allclose(ours, ref[:, 0], atol=1e-9)
 
 
@@ -65,10 +66,10 @@ def test_projection_matches_cv2(seed):
 def test_map_recovers_noise_free_pose(case):
     tr, leds, d = _frame(case, sigma_px=1e-6, sigma_gyro_rad=1e-3, sigma_f_px=1e5)
     # noise-free image and gyroscope, a 20 px off focal guess with a nearly flat prior
-    d = eqx.tree_at(lambda x: (x.gyro_rad, x.f_prior_px), d, (tr.rpy[:2], tr.f + 20.0))
+    d = eqx.tree_at(lambda x: (x.obs.imu_rp_rad, x.obs.focal_prior_px), d, (tr.rpy[:2], tr.f + 20.0))
     R_cw = tr.R_wc.T
-    uv = camera.project(jnp.asarray(leds), camera.so3_log(R_cw), -R_cw @ tr.C, tr.f, cx=400.0, cy=300.0)
-    d = eqx.tree_at(lambda x: x.uv_px, d, uv)
+    uv = camera.project(jnp.asarray(leds), camera.so3_log(R_cw), -R_cw @ tr.C, camera.pinhole(tr.f, 400.0, 300.0))
+    d = eqx.tree_at(lambda x: x.obs.uv_px, d, uv)
     m = map_estimate(d)
     assert bool(m.ok)
     np.testing.assert_allclose(m.theta[:3], tr.C, atol=1e-6)
@@ -205,4 +206,4 @@ def test_make_frame_validates():
     with pytest.raises(ValueError, match="sigma_px"):
         make_frame(np.zeros((3, 2)), np.zeros((3, 3)), sigma_px=np.ones(4), f_prior_px=600.0)
     d = make_frame(np.zeros((3, 2)), np.ones((3, 3)), sigma_px=[1.0, 2.0, 3.0], f_prior_px=600.0)
-    assert d.sigma_px.shape == (3, 2) and float(d.sigma_px[2, 1]) == 3.0
+    assert d.obs.cov_px.shape == (3, 2, 2) and float(d.obs.cov_px[2, 1, 1]) == 9.0

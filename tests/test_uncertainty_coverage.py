@@ -42,7 +42,7 @@ def test_laplace_coverage_detects_overconfidence():
     from occjax.uncertainty.coverage import _frames, map_laplace_batch
 
     fr = _frames(jax.random.PRNGKey(5), TRUTH, leds, n, **{**NOISE, "sigma_px": 4.5})
-    fr = eqx.tree_at(lambda d: d.sigma_px, fr, fr.sigma_px / 3.0)
+    fr = eqx.tree_at(lambda d: d.obs.cov_px, fr, fr.obs.cov_px / 9.0)
     _, ok, mean, std, _ = map_laplace_batch(fr, jax.numpy.asarray(all_pairs(4)))
     z = (np.asarray(mean[:, 0]) - float(TRUTH.C[0])) / np.asarray(std[:, 0])
     cover = np.mean(np.abs(z) <= 1.0)

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 
 from occjax.geometry import skew as _hat
 from occjax.geometry import so3_exp, so3_log
+from occjax.geometry.crlb import schur_complement
 
 LOSSES = ("linear", "huber", "cauchy")
 N_THETA = 3  # f, cx, cy
@@ -152,8 +153,7 @@ def schur_solve(U, W, V, gp, gt, free, lam):
 def marginal_cov_theta(U, W, V, free):
     """Covariance of theta marginalised over all poses: (S)^-1 restricted to the free intrinsics
     (fixed rows/columns are zero). Uses pseudo-inverses of near-singular pose blocks."""
-    Uinv = jnp.linalg.pinv(U, hermitian=True)
-    S = V - jnp.einsum("fki,fkl,flj->ij", W, Uinv, W)
+    S = schur_complement(U, W, V)
     S = S * jnp.outer(free, free) + jnp.diag(1.0 - free)
     cov = jnp.linalg.inv(S)
     return cov * jnp.outer(free, free), S

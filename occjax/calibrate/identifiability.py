@@ -25,7 +25,7 @@ import numpy as np
 
 from occjax.calibrate.bundle import covariance
 from occjax.calibrate.errors import CalibrationError
-from occjax.geometry import R_wc_to_attitude, pose_from_attitude, project, so3_exp
+from occjax.geometry import R_wc_to_attitude, pinhole, pose_from_attitude, project, so3_exp
 from occjax.geometry.padding import frame_bucket, pad_axis0
 
 _so3_exp = jax.jit(so3_exp)
@@ -37,7 +37,7 @@ DEFAULT_MAX_REL_SIGMA_F = 0.02  # refuse a capture set whose CRLB on f exceeds 2
 def _project_frames(world, rvecs, tvecs, f, cx, cy):
     """(F, L, 3) or (L, 3) world, (F, 3) poses -> (F, L, 2) px (occjax.geometry.project per frame)."""
     world = jnp.broadcast_to(world, rvecs.shape[:1] + world.shape[-2:])
-    return jax.vmap(lambda X, r, t: project(X, r, t, f, cx=cx, cy=cy))(world, rvecs, tvecs)
+    return jax.vmap(lambda X, r, t: project(X, r, t, pinhole(f, cx, cy)))(world, rvecs, tvecs)
 
 
 _pose_from_attitude = jax.jit(pose_from_attitude)
@@ -111,7 +111,7 @@ def crlb(
     poses = pad_axis0(np.concatenate([rvecs, tvecs], 1), Fp, 0.0)
     poses[F:, 5] = 1.0  # padded frames: unused, kept finite
     theta = jnp.array([focal_px, cx, cy], jnp.float64)
-    uv = jax.vmap(lambda X, p: project(X, p[:3], p[3:], focal_px, cx=cx, cy=cy))(
+    uv = jax.vmap(lambda X, p: project(X, p[:3], p[3:], pinhole(focal_px, cx, cy)))(
         jnp.asarray(world_p), jnp.asarray(poses)
     )
     free = jnp.array([1.0, 1.0, 1.0]) if fit_principal_point else jnp.array([1.0, 0.0, 0.0])

@@ -3,19 +3,36 @@
 The model layer is imported here (light: JAX only)::
 
     rotation     SO(3), IMU attitude convention, poses          (occjax.geometry.rotation)
-    camera       intrinsics, projection                         (occjax.geometry.camera)
-    status       the one status enumeration of every solver     (occjax.geometry.status)
+    camera       Camera = Intrinsics + distortion; project, undistort   (occjax.geometry.camera)
+    observations the one container of a frame's measurements and priors  (occjax.geometry.observations)
+    residual     the one residual function of the measurement model       (occjax.geometry.residual)
+    status       the one status enumeration of every solver              (occjax.geometry.status)
     padding      ragged per-frame LEDs -> padded arrays, size buckets
 
 Solvers and bounds are submodules, imported where used::
 
     ranging, trilateration, paper_pipeline   the paper's pipeline (eq. 2-19)
     pose_init, solve                         closed-form inits, joint pose + focal solver
-    crlb                                     Fisher information / Cramer-Rao bounds
+    crlb                                     Fisher information / Cramer-Rao bounds (one builder)
 """
 
-from occjax.geometry.camera import intrinsics, project, world_to_camera
+from occjax.geometry.camera import (
+    AbstractDistortion,
+    Camera,
+    Intrinsics,
+    NoDistortion,
+    RadialTangential,
+    distortion_from_coefficients,
+    normalised_rays,
+    pinhole,
+    project,
+    project_camera_points,
+    undistort,
+    world_to_camera,
+)
+from occjax.geometry.observations import Observations, make_observations
 from occjax.geometry.padding import bucket, pad_axis0, pad_frames
+from occjax.geometry.residual import prior_residuals, reprojection_residuals, residuals, wrap_angle
 from occjax.geometry.rotation import (
     R_wc_to_attitude,
     attitude_to_R_wc,
@@ -31,18 +48,31 @@ from occjax.geometry.rotation import (
 from occjax.geometry.status import STATUS, Status, is_ok, status_name
 
 __all__ = [
-    "STATUS",
+    "AbstractDistortion",
+    "Camera",
+    "Intrinsics",
+    "NoDistortion",
+    "Observations",
     "R_wc_to_attitude",
+    "RadialTangential",
+    "STATUS",
     "Status",
     "attitude_to_R_wc",
     "bucket",
     "camera_center",
-    "intrinsics",
+    "distortion_from_coefficients",
     "is_ok",
+    "make_observations",
+    "normalised_rays",
     "pad_axis0",
     "pad_frames",
+    "pinhole",
     "pose_from_attitude",
+    "prior_residuals",
     "project",
+    "project_camera_points",
+    "reprojection_residuals",
+    "residuals",
     "rot_x",
     "rot_y",
     "rot_z",
@@ -50,5 +80,7 @@ __all__ = [
     "so3_exp",
     "so3_log",
     "status_name",
+    "undistort",
     "world_to_camera",
+    "wrap_angle",
 ]

@@ -1,10 +1,14 @@
-"""Fisher information and Cramer-Rao bounds of the joint model (:mod:`occjax.geometry.solve`), in JAX.
+"""Fisher information and Cramer-Rao bounds: the one builder for every model in the package.
 
-With Gaussian LED-centre noise (``pixel_sigma``) and Gaussian gyroscope / focal priors, the Fisher
-information of the parameters is ``J^T J`` of the whitened residuals at the truth. Parameters
-(physical units): ``[delta (3) rad (left increment on R_cw), position (3) m, focal px,
-(cx, cy) px]``. Also: the multi-frame information with a shared focal length, and the f-depth
-correlation.
+With Gaussian measurement noise and Gaussian priors folded into whitened residuals ``r(x)``
+(:mod:`occjax.geometry.residual`), the Fisher information of parameters ``x`` is ``J^T J`` with
+``J = d r / d x`` at the truth (:func:`information`); the Cramer-Rao bound is its (pseudo-)inverse
+(:func:`crlb`), and the Laplace covariance of an estimate is the same inverse at the estimate
+(:func:`inverse_information`). Parameters shared by many frames (a focal length, intrinsics) are
+bounded by the Schur complement of the per-frame blocks (:func:`schur_complement`).
+
+:func:`fisher_information` is the joint model's information at a true pose, physical parameters
+``[delta (3) rad (left increment on R_cw), position (3) m, focal px, (cx, cy) px]``.
 """
 
 from __future__ import annotations
@@ -14,35 +18,69 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
-from occjax.geometry import R_wc_to_attitude, project, so3_exp
-from occjax.geometry.solve import FrameData, SolveConfig, physical, residuals, setup
+from occjax.geometry.camera import NoDistortion, pinhole, project_camera_points
+from occjax.geometry.observations import make_observations
+from occjax.geometry.residual import camera_points, residuals
+from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
+
+
+def information(fn, x: Float[Array, " k"], *args) -> Float[Array, "k k"]:
+    """``J^T J`` of the whitened residuals ``fn(x, *args)`` at ``x`` (forward-mode Jacobian)."""
+    J = jax.jacfwd(fn)(x, *args)
+    return J.T @ J
+
+
+def inverse_information(J: Float[Array, "m k"], rcond: float = 1e-15) -> tuple[Float[Array, "k k"], Float[Array, ""]]:
+    """``(J^T J)^-1`` of a whitened-residual Jacobian, and the condition number of the
+    column-scaled information (scale-free: a parameter in mm or m gives the same number).
+
+    Directions with eigenvalue below ``rcond`` x the largest get zero variance in the
+    pseudo-inverse (compare ``cond`` with a limit to know that it happened)."""
+    dsc = jnp.sqrt(jnp.clip(jnp.sum(J**2, 0), 1e-300))
+    Jn = J / dsc
+    ev, V = jnp.linalg.eigh(Jn.T @ Jn)
+    cond = ev[-1] / jnp.maximum(ev[0], ev[-1] * 1e-300)
+    inv_ev = jnp.where(ev > ev[-1] * rcond, 1.0 / jnp.where(ev > 0, ev, 1.0), 0.0)
+    cov = (V * inv_ev) @ V.T / dsc[:, None] / dsc[None, :]
+    return cov, cond
+
+
+def crlb(fim):
+    """Cramer-Rao bound (covariance lower bound) = FIM^-1 (pseudo-inverse if singular)."""
+    return jnp.linalg.pinv(fim, hermitian=True, rtol=1e-15)
+
+
+def schur_complement(U, W, V):
+    """Information of shared parameters after eliminating per-frame ones.
+
+    U (F, p, p) per-frame blocks, W (F, p, s) per-frame/shared cross terms, V (s, s) shared block:
+    ``S = V - sum_i W_i^T U_i^+ W_i`` (pseudo-inverses of near-singular frame blocks)."""
+    Uinv = jnp.linalg.pinv(U, hermitian=True)
+    return V - jnp.einsum("fki,fkl,flj->ij", W, Uinv, W)
 
 
 @functools.partial(jax.jit, static_argnames=("estimate_focal", "estimate_pp"))
-def _fim(position_m, rvec, focal_px, led_world, mask, cx, cy, pixel_sigma, imu_w, prior_w, estimate_focal, estimate_pp):
+def _fim(position_m, rvec, camera, obs, estimate_focal, estimate_pp):
     R = so3_exp(rvec)
-    roll, pitch, _ = R_wc_to_attitude(R.T)
-    uv = project(led_world, rvec, -R @ position_m, focal_px, cx=cx, cy=cy)
-    data = FrameData(
-        jnp.where(mask[:, None], uv, 0.0),
-        jnp.where(mask[:, None], led_world, 0.0),
-        mask,
-        focal_px,
-        jnp.stack([focal_px, prior_w]),
-        jnp.stack([roll, pitch]),
-        imu_w,
-        pixel_sigma,
-        cx,
-        cy,
-        jnp.asarray(False),
+    f0, cx0, cy0 = camera.intrinsics.fx, camera.intrinsics.cx, camera.intrinsics.cy
+
+    def fn(x):
+        Rx = so3_exp(x[:3]) @ R
+        k = 6
+        f = x[k] if estimate_focal else f0
+        k += int(estimate_focal)
+        cx, cy = (x[k], x[k + 1]) if estimate_pp else (cx0, cy0)
+        cam = pinhole(f, cx, cy, distortion=camera.distortion)
+        return residuals(Rx, x[3:6], cam, obs)
+
+    x = (
+        [jnp.zeros(3), position_m]
+        + ([f0[None]] if estimate_focal else [])
+        + ([jnp.stack([cx0, cy0])] if estimate_pp else [])
     )
-    config = SolveConfig(estimate_focal=estimate_focal, estimate_pp=estimate_pp)
-    args, p = setup(data, config, R, position_m, focal_px)
-    J = jax.jacfwd(lambda q: residuals(q, args, config))(p)
-    G = jax.jacfwd(physical)(p, args, config)
-    Jp = jnp.linalg.solve(G.T, J.T).T  # d r / d physical
-    return Jp.T @ Jp
+    return information(fn, jnp.concatenate(x))
 
 
 def fisher_information(
@@ -54,6 +92,7 @@ def fisher_information(
     *,
     cx=0.0,
     cy=0.0,
+    distortion=None,
     pixel_sigma=1.0,
     imu_sigma=None,
     focal_prior_sigma=None,
@@ -62,33 +101,29 @@ def fisher_information(
 ):
     """Fisher information (k, k) at the true pose, physical parameters (see module doc). Jitted.
 
-    position_m (3,), rvec (3,) world->camera, focal_px (), led_world (N, 3), mask (N,).
-    imu_sigma: gyroscope roll/pitch sigma (rad) or None; focal_prior_sigma (px) or None.
+    position_m (3,), rvec (3,) world->camera, focal_px (), led_world (N, 3), mask (N,);
+    pixel_sigma scalar, (N,), (N, 2) or a covariance (N, 2, 2); imu_sigma: gyroscope roll/pitch
+    sigma (rad) or None; focal_prior_sigma (px) or None; distortion: the lens (known).
     """
     a = lambda x: jnp.asarray(x, jnp.float64)
-    led_world = a(led_world)
-    mask = jnp.ones(led_world.shape[0], bool) if mask is None else jnp.asarray(mask, bool)
-    imu_w = 0.0 if imu_sigma is None else 1.0 / imu_sigma
-    prior_w = 0.0 if focal_prior_sigma is None else 1.0 / focal_prior_sigma
-    return _fim(
-        a(position_m),
-        a(rvec),
-        a(focal_px),
+    position_m, rvec, led_world = a(position_m), a(rvec), a(led_world)
+    camera = pinhole(focal_px, cx, cy, distortion=NoDistortion() if distortion is None else distortion)
+    R = so3_exp(rvec)
+    roll, pitch, _ = R_wc_to_attitude(R.T)
+    ps = a(pixel_sigma)
+    noise = dict(cov_px=ps) if ps.ndim == 3 else dict(sigma_px=ps)
+    obs0 = make_observations(jnp.zeros((led_world.shape[0], 2)), led_world, mask, **noise)
+    uv = project_camera_points(camera_points(R, position_m, obs0), camera)  # noise-free: J does not depend on it
+    obs = make_observations(
+        uv,
         led_world,
-        mask,
-        a(cx),
-        a(cy),
-        a(pixel_sigma),
-        a(imu_w),
-        a(prior_w),
-        bool(estimate_focal),
-        bool(estimate_pp),
+        obs0.mask,
+        **noise,
+        imu_rp_rad=jnp.stack([roll, pitch]),
+        imu_sigma_rad=imu_sigma,
+        focal_prior=None if focal_prior_sigma is None else (focal_px, focal_prior_sigma),
     )
-
-
-def crlb(fim):
-    """Cramer-Rao bound (covariance lower bound) = FIM^-1 (pseudo-inverse if singular)."""
-    return jnp.linalg.pinv(fim, hermitian=True, rtol=1e-15)
+    return _fim(position_m, rvec, camera, obs, bool(estimate_focal), bool(estimate_pp))
 
 
 def position_crlb_rmse(fim):

@@ -85,9 +85,9 @@ def _paper_batch(frames, leds, mask, weights=None):
         return paper_pipeline(uv, leds, mask > 0, F_PX, g[0], g[1], PP[0], PP[1], weights=w)
 
     if weights is None:
-        r = jax.vmap(lambda uv, g: one(uv, g, None))(frames.uv_px, frames.gyro_rad)
+        r = jax.vmap(lambda uv, g: one(uv, g, None))(frames.obs.uv_px, frames.obs.imu_rp_rad)
     else:
-        r = jax.vmap(one)(frames.uv_px, frames.gyro_rad, weights)
+        r = jax.vmap(one)(frames.obs.uv_px, frames.obs.imu_rp_rad, weights)
     return np.asarray(r.position_m), np.asarray(r.status)
 
 
@@ -102,7 +102,7 @@ def distance_errors(n_trials: int, seed: int = 0) -> dict:
     fr = _frames(keys, trs, jnp.asarray(leds), jnp.asarray(mask))
     h_true = CEILING - CAM_Z
     r = jax.vmap(lambda uv, g: pair_ranging(leds2[0], leds2[1], uv[0], uv[1], F_PX, PP[0], PP[1], g[0], g[1]))(
-        fr.uv_px, fr.gyro_rad
+        fr.obs.uv_px, fr.obs.imu_rp_rad
     )
     theta, ok, _ = _map_and_weights(fr, jnp.asarray(all_pairs(N_MAX)))
     e_joint = np.where(np.asarray(ok), np.abs(CEILING - np.asarray(theta[:, 2]) - h_true), np.nan)
@@ -133,17 +133,18 @@ def localization_errors(n_trials: int, n_emcee: int, seed: int = 0) -> dict:
                 warnings.simplefilter("ignore", ChainWarning)
                 post = sample_posterior(d, seed=t, start="scan")
             wt = np.nan_to_num(post.weights, nan=0.0)
-            p = paper_pipeline(d.uv_px, leds, mask > 0, F_PX, d.gyro_rad[0], d.gyro_rad[1], PP[0], PP[1], weights=wt)
+            rp = d.obs.imu_rp_rad
+            p = paper_pipeline(d.obs.uv_px, leds, mask > 0, F_PX, rp[0], rp[1], PP[0], PP[1], weights=wt)
             if int(p.status) == 0:
                 e_em[t] = float(np.linalg.norm(np.asarray(p.position_m) - C[t]))
         res["emcee_weighted"] = e_em
         sol = solve.solve_batch(
-            np.asarray(fr.uv_px),
+            np.asarray(fr.obs.uv_px),
             leds,
             np.broadcast_to(mask > 0, (n_trials, N_MAX)),
             focal_prior=(F_PX, SIGMA_F),
             focal_init_px=F_PX,
-            imu_rp=np.asarray(fr.gyro_rad),
+            imu_rp=np.asarray(fr.obs.imu_rp_rad),
             imu_sigma_rad=SIGMA_GYRO,
             pixel_sigma=SIGMA_PX,
             cx=PP[0],

@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax import geometry as camera
+from occjax import geometry as geo
 from occjax.uncertainty.map import map_estimate
-from occjax.uncertainty.model import FrameData, residuals
+from occjax.uncertainty.model import Frame, residuals
 from occjax.uncertainty.synthetic import Truth, grid_leds, noisy_frame
 
 N_MAX = 9
@@ -95,10 +95,10 @@ def stack(scenes) -> Scene:
 
 
 def truth_of(s: Scene) -> Truth:
-    return Truth(C=s.C, R_wc=camera.attitude_to_R_wc(s.rpy[0], s.rpy[1], s.rpy[2]), f=s.f, rpy=s.rpy)
+    return Truth(C=s.C, R_wc=geo.attitude_to_R_wc(s.rpy[0], s.rpy[1], s.rpy[2]), f=s.f, rpy=s.rpy)
 
 
-def _frame(key, s: Scene) -> FrameData:
+def _frame(key, s: Scene) -> Frame:
     d = noisy_frame(
         key,
         truth_of(s),
@@ -113,12 +113,13 @@ def _frame(key, s: Scene) -> FrameData:
     return d
 
 
-def _clean_frame(s: Scene) -> FrameData:
+def _clean_frame(s: Scene) -> Frame:
     """Noise-free frame at the truth (chart origin = true attitude)."""
     tr = truth_of(s)
     d = _frame(jax.random.PRNGKey(0), eqx.tree_at(lambda x: (x.sigma_px, x.sigma_led), s, (0.0 * s.sigma_px, 0.0)))
-    d = eqx.tree_at(lambda x: (x.gyro_rad, x.f_prior_px, x.R0_wc), d, (tr.rpy[:2], tr.f, tr.R_wc))
-    return eqx.tree_at(lambda x: x.sigma_px, d, jnp.full_like(d.sigma_px, s.sigma_px))
+    d = eqx.tree_at(lambda x: (x.obs.imu_rp_rad, x.obs.focal_prior_px, x.R0_wc), d, (tr.rpy[:2], tr.f, tr.R_wc))
+    cov = jnp.broadcast_to(jnp.eye(2) * s.sigma_px**2, d.obs.cov_px.shape)
+    return eqx.tree_at(lambda x: x.obs.cov_px, d, cov)
 
 
 def monte_carlo_errors(key, s: Scene, n_trials: int):
@@ -142,10 +143,13 @@ def first_order_cov(s: Scene):
     th = _theta_true(s)
 
     def r(theta, uv, leds, gyro, f0):
-        d = eqx.tree_at(lambda x: (x.uv_px, x.leds_m, x.gyro_rad, x.f_prior_px), d0, (uv, leds, gyro, f0))
+        d = eqx.tree_at(
+            lambda x: (x.obs.uv_px, x.obs.leds_m, x.obs.imu_rp_rad, x.obs.focal_prior_px), d0, (uv, leds, gyro, f0)
+        )
         return residuals(theta, d)
 
-    y = (d0.uv_px, d0.leds_m, d0.gyro_rad, d0.f_prior_px)
+    o = d0.obs
+    y = (o.uv_px, o.leds_m, o.imu_rp_rad, o.focal_prior_px)
     Jt = jax.jacfwd(r)(th, *y)
     Jy = jax.jacfwd(r, argnums=(1, 2, 3, 4))(th, *y)
     Jy = jnp.concatenate([j.reshape(j.shape[0], -1) for j in Jy], axis=1)
@@ -171,11 +175,11 @@ def crlb_cov(s: Scene):
 
     def r_ext(phi):
         theta, leds = phi[:7], phi[7:].reshape(-1, 3)
-        d = eqx.tree_at(lambda x: x.leds_m, d0, leds)
-        r_map = ((leds - d0.leds_m) / sl * s.mask[:, None]).reshape(-1)
+        d = eqx.tree_at(lambda x: x.obs.leds_m, d0, leds)
+        r_map = ((leds - d0.obs.leds_m) / sl * s.mask[:, None]).reshape(-1)
         return jnp.concatenate([residuals(theta, d), r_map])
 
-    phi = jnp.concatenate([th, d0.leds_m.reshape(-1)])
+    phi = jnp.concatenate([th, d0.obs.leds_m.reshape(-1)])
     J = jax.jacfwd(r_ext)(phi)
     info = J.T @ J
     # masked LEDs contribute nothing: give them unit information so the inverse exists

@@ -3,7 +3,7 @@ Cramer-Rao bound, the paper's eq. (19) weights and coverage checks.
 
 Public API::
 
-    make_frame, FrameData, log_prob, log_prob_batch, residuals     (model)
+    make_frame, Frame, log_prob, log_prob_batch, residuals     (model)
     map_estimate, map_from_solve, MapResult                         (MAP start)
     laplace, crlb, gaussian_at, Gaussian                            (linearised)
     sample_posterior, PosteriorResult, ChainWarning                 (emcee)
@@ -18,11 +18,11 @@ from occjax.uncertainty.importance import ImportanceResult, importance_posterior
 from occjax.uncertainty.laplace import Gaussian, crlb, gaussian_at, laplace
 from occjax.uncertainty.map import MapResult, map_estimate, map_from_solve
 from occjax.uncertainty.mcmc import ChainWarning, PosteriorResult, sample_posterior
-from occjax.uncertainty.model import FrameData, log_prob, log_prob_batch, make_frame, residuals
+from occjax.uncertainty.model import Frame, log_prob, log_prob_batch, make_frame, residuals
 
 __all__ = [
     "ChainWarning",
-    "FrameData",
+    "Frame",
     "Gaussian",
     "ImportanceResult",
     "MapResult",

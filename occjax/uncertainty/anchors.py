@@ -27,20 +27,25 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from occjax.uncertainty.model import camera_points, depth_m, project
+from occjax import geometry as geo
+from occjax.uncertainty.model import camera_points, depth_m
 
 
 def foot_points(theta, data, pairs):
-    """Paper anchors E (K, 3) m for ``pairs (K, 2)``."""
-    uv = project(theta, data.leds_m, data.R0_wc, data.principal_px)
-    z = camera_points(theta, data.leds_m, data.R0_wc)[:, 2]
+    """Paper anchors E (K, 3) m for ``pairs (K, 2)`` (constructed in the undistorted image, where
+    the paper's straight lines are straight)."""
+    leds = data.obs.leds_m
+    Xc = camera_points(theta, leds, data.R0_wc)
+    pp = data.principal_px
+    uv = geo.project_camera_points(Xc, geo.pinhole(theta[6], pp[0], pp[1]))
+    z = Xc[:, 2]
     ia, ib = pairs[:, 0], pairs[:, 1]
     a, b = uv[ia], uv[ib]
     ab = b - a
-    s = jnp.sum((data.principal_px - a) * ab, -1) / jnp.sum(ab * ab, -1)
+    s = jnp.sum((pp - a) * ab, -1) / jnp.sum(ab * ab, -1)
     za, zb = z[ia], z[ib]
     lam = s * za / (zb * (1.0 - s) + s * za)
-    A, B = data.leds_m[ia], data.leds_m[ib]
+    A, B = leds[ia], leds[ib]
     return A + lam[:, None] * (B - A)
 
 
@@ -56,7 +61,7 @@ def derived(theta, data, pairs):
         "position": C,
         "focal": theta[6],
         "depth": depth_m(theta, data),
-        "led_distance": jnp.linalg.norm(data.leds_m - C, axis=-1),
+        "led_distance": jnp.linalg.norm(data.obs.leds_m - C, axis=-1),
         "anchor": E,
         "pair_range": jnp.linalg.norm(E - C, axis=-1),
     }

@@ -21,7 +21,7 @@ import numpy as np
 
 from occjax.uncertainty.laplace import Gaussian
 from occjax.uncertainty.map import MapResult
-from occjax.uncertainty.model import NDIM, FrameData, log_prob_batch
+from occjax.uncertainty.model import NDIM, Frame, log_prob_batch
 
 
 @dataclass
@@ -62,7 +62,7 @@ def weighted_quantile(x, w, p):
 
 
 def importance_posterior(
-    data: FrameData,
+    data: Frame,
     map_result: MapResult,
     lap: Gaussian,
     *,

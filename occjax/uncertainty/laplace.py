@@ -20,17 +20,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax.geometry import crlb as fisher
 from occjax.uncertainty.anchors import derived
-from occjax.uncertainty.model import FrameData, residuals
+from occjax.uncertainty.model import Frame, residuals
 
 
-def information(theta, data: FrameData):
+def information(theta, data: Frame):
     """Gauss-Newton / Fisher information ``J^T J`` (7, 7) at ``theta`` (chart of data.R0_wc)."""
-    J = jax.jacfwd(residuals)(theta, data)
-    return J.T @ J
+    return fisher.information(residuals, theta, data)
 
 
-def covariance(theta, data: FrameData):
+def covariance(theta, data: Frame):
     """``(J^T J)^-1`` (7, 7); NaN-filled when the information is singular (rank < 7)."""
     info = information(theta, data)
     w, V = jnp.linalg.eigh(info)
@@ -78,7 +78,7 @@ class Gaussian(eqx.Module):
 
 
 @eqx.filter_jit
-def gaussian_at(theta, data: FrameData, pairs) -> Gaussian:
+def gaussian_at(theta, data: Frame, pairs) -> Gaussian:
     """Linearised Gaussian at ``theta`` (chart of ``data.R0_wc``): Laplace at the MAP, CRLB at the
     truth."""
     cov = covariance(theta, data)
@@ -89,17 +89,17 @@ def gaussian_at(theta, data: FrameData, pairs) -> Gaussian:
         R_wc=data.R0_wc,
         mean=_flat_derived(theta, data, pairs),
         cov=G @ cov @ G.T,
-        n_leds=data.leds_m.shape[0],
+        n_leds=data.obs.n_leds,
         n_pairs=pairs.shape[0],
     )
 
 
-def laplace(data: FrameData, map_result, pairs) -> Gaussian:
+def laplace(data: Frame, map_result, pairs) -> Gaussian:
     """Laplace approximation around a :class:`occjax.uncertainty.map.MapResult`."""
     return gaussian_at(map_result.theta, eqx.tree_at(lambda d: d.R0_wc, data, map_result.R_wc), pairs)
 
 
-def crlb(data: FrameData, C_true, R_wc_true, f_true, pairs) -> Gaussian:
+def crlb(data: Frame, C_true, R_wc_true, f_true, pairs) -> Gaussian:
     """Cramer-Rao bound at the true pose (the image data only fix sigma; J does not depend on u)."""
     theta = jnp.concatenate([jnp.asarray(C_true, dtype=jnp.float64), jnp.zeros(3), jnp.asarray(f_true)[None]])
     return gaussian_at(theta, eqx.tree_at(lambda d: d.R0_wc, data, jnp.asarray(R_wc_true)), pairs)

@@ -17,8 +17,9 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from occjax import geometry as camera
-from occjax.uncertainty.model import FrameData, recentre, residuals
+from occjax import geometry as geo
+from occjax.geometry.crlb import inverse_information
+from occjax.uncertainty.model import Frame, recentre, residuals
 
 
 class MapResult(eqx.Module):
@@ -32,30 +33,30 @@ class MapResult(eqx.Module):
     steps: jax.Array
 
 
-def _init_centre(data: FrameData, R_wc, f):
-    xn = (data.uv_px - data.principal_px) / f
+def _init_centre(data: Frame, R_wc, f):
+    xn = geo.normalised_rays(data.obs.uv_px, data.camera.with_focal(f))
     d = jnp.concatenate([xn, jnp.ones_like(xn[:, :1])], -1) @ R_wc.T
     d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
     M = jnp.eye(3) - d[:, :, None] * d[:, None, :]
-    M = M * data.mask[:, None, None]
+    M = M * data.obs.mask[:, None, None]
     A = jnp.sum(M, 0)
-    b = jnp.sum(M @ data.leds_m[:, :, None], 0)[:, 0]
+    b = jnp.sum(M @ data.obs.leds_m[:, :, None], 0)[:, 0]
     return jnp.linalg.solve(A + 1e-12 * jnp.eye(3), b)
 
 
-def initial_guess(data: FrameData, n_yaw: int = 36):
+def initial_guess(data: Frame, n_yaw: int = 36):
     """``(theta0 (7,), R0_wc (3, 3))`` from the yaw scan (see module doc)."""
-    f0 = data.f_prior_px
+    f0 = data.obs.focal_prior_px
     yaws = jnp.linspace(-jnp.pi, jnp.pi, n_yaw, endpoint=False)
-    g = jnp.where(jnp.isfinite(data.sigma_gyro_rad), data.gyro_rad, 0.0)
+    g = jnp.where(jnp.isfinite(data.obs.imu_sigma_rad), data.obs.imu_rp_rad, 0.0)
 
     def cand(yaw):
-        R = camera.attitude_to_R_wc(g[0], g[1], yaw)
+        R = geo.attitude_to_R_wc(g[0], g[1], yaw)
         C = _init_centre(data, R, f0)
         th = jnp.concatenate([C, jnp.zeros(3), f0[None]])
         r = residuals(th, eqx.tree_at(lambda d: d.R0_wc, data, R))
-        z = ((data.leds_m - C) @ R)[:, 2]
-        cost = jnp.sum(r * r) + 1e12 * jnp.sum((z <= 0) & (data.mask > 0))
+        z = ((data.obs.leds_m - C) @ R)[:, 2]
+        cost = jnp.sum(r * r) + 1e12 * jnp.sum((z <= 0) & data.obs.mask)
         return th, R, jnp.where(jnp.isfinite(cost), cost, jnp.inf)
 
     ths, Rs, costs = jax.vmap(cand)(yaws)
@@ -68,7 +69,7 @@ def _fn(theta, data):
 
 
 @eqx.filter_jit
-def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200) -> MapResult:
+def map_estimate(data: Frame, theta0=None, R0_wc=None, max_steps: int = 200) -> MapResult:
     """MAP of the frame posterior. Without ``theta0`` uses :func:`initial_guess`.
 
     ``theta0`` is interpreted in the chart of ``R0_wc`` (default ``data.R0_wc``).
@@ -83,40 +84,31 @@ def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200)
     theta, R = recentre(sol.value, R0)
     d1 = eqx.tree_at(lambda d: d.R0_wc, data, R)
     r = residuals(theta, d1)
-    z = (data.leds_m - theta[:3]) @ R
-    in_front = jnp.all((z[:, 2] > 0) | (data.mask == 0))
+    z = (data.obs.leds_m - theta[:3]) @ R
+    in_front = jnp.all((z[:, 2] > 0) | ~data.obs.mask)
     # converged: LM says so, or (vmapped LM can run on at a converged point until max_steps) the
     # gradient J^T r is negligible in the whitened, step-scaled sense
     J = jax.jacfwd(residuals)(theta, d1)
-    step = jnp.linalg.lstsq(J, r)[0]
-    stationary = jnp.max(jnp.abs(step) / (jnp.sqrt(jnp.diag(jnp.linalg.pinv(J.T @ J))) + 1e-300)) < 1e-3
+    # one eigendecomposition (lstsq + pinv, two batched SVDs, hung XLA's CPU thread pool on the second
+    # call of a 300-frame vmap with jaxlib 0.10.2)
+    cov, _ = inverse_information(J)
+    step = cov @ (J.T @ r)  # the Gauss-Newton step that is left, in units of its standard deviation below
+    stationary = jnp.max(jnp.abs(step) / (jnp.sqrt(jnp.diag(cov)) + 1e-300)) < 1e-3
     converged = (sol.result == optx.RESULTS.successful) | stationary
     ok = converged & jnp.all(jnp.isfinite(theta)) & in_front & (theta[6] > 0)
     return MapResult(theta=theta, R_wc=R, cost=0.5 * jnp.sum(r * r), ok=ok, steps=sol.stats["num_steps"])
 
 
-def map_from_solve(data: FrameData) -> MapResult:
-    """MAP started from the project's joint solver :func:`occjax.geometry.solve.solve_frame` (same model;
-    it takes one scalar pixel sigma, so its solution is polished here with the per-LED sigmas).
-    Falls back to :func:`initial_guess` when the solver reports a non-ok status."""
-    from occjax.geometry import solve
+def map_from_solve(data: Frame) -> MapResult:
+    """MAP started from the project's joint solver :class:`occjax.geometry.solve.JointSolver` (the
+    same observations and camera, focal started at the prior mean), polished here in the chart
+    of the posterior. Falls back to :func:`initial_guess` when the solver reports a non-ok status."""
+    from occjax.geometry.solve import JointSolver
 
-    finite = lambda s: bool(jnp.isfinite(s))
-    sol = solve.solve_frame(
-        data.uv_px,
-        data.leds_m,
-        data.mask > 0,
-        focal_prior=(float(data.f_prior_px), float(data.sigma_f_px)) if finite(data.sigma_f_px) else None,
-        focal_init_px=float(data.f_prior_px),
-        imu_rp=data.gyro_rad if finite(data.sigma_gyro_rad) else None,
-        imu_sigma_rad=float(data.sigma_gyro_rad) if finite(data.sigma_gyro_rad) else 1.0,
-        pixel_sigma=float(jnp.mean(data.sigma_px)),
-        cx=float(data.principal_px[0]),
-        cy=float(data.principal_px[1]),
-    )
-    if int(sol.status) != 0:
+    sol = JointSolver(estimate_focal=True, focal_init="given").solve(data.obs, data.camera)
+    if int(sol.status) != geo.Status.ok:
         return map_estimate(data)
-    R_wc = camera.so3_exp(sol.rvec).T
+    R_wc = geo.so3_exp(sol.rvec).T
     theta0 = jnp.concatenate([sol.position_m, jnp.zeros(3), jnp.asarray(sol.focal_px)[None]])
     polished = map_estimate(data, theta0, R_wc)
     return polished if bool(polished.ok) else map_estimate(data)

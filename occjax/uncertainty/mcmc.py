@@ -46,7 +46,7 @@ from occjax.geometry.trilateration import eq19_weights
 from occjax.uncertainty.anchors import derived_batch
 from occjax.uncertainty.laplace import Gaussian, laplace
 from occjax.uncertainty.map import MapResult, map_estimate, map_from_solve
-from occjax.uncertainty.model import NDIM, FrameData, log_prob_batch
+from occjax.uncertainty.model import NDIM, Frame, log_prob_batch
 
 
 @partial(jax.jit, static_argnums=1)
@@ -136,7 +136,7 @@ def _initial_walkers(rng, lap: Gaussian, n_walkers):
 
 
 def sample_posterior(
-    data: FrameData,
+    data: Frame,
     *,
     pairs=None,
     n_walkers: int = 32,
@@ -157,7 +157,7 @@ def sample_posterior(
     :func:`occjax.geometry.solve.solve_frame` (polished with the per-LED sigmas) and ``start="scan"``
     with the built-in yaw scan (:func:`occjax.uncertainty.map.map_estimate`).
     """
-    n = data.leds_m.shape[0]
+    n = data.obs.n_leds
     pairs = all_pairs(n) if pairs is None else np.asarray(pairs, dtype=np.int32)
     if map_result is None:
         if start not in ("solve", "scan"):
