@@ -90,6 +90,14 @@ def _read_csv(path: Path, columns: tuple[str, ...], n_required: int) -> np.ndarr
             out[c][r - 2] = v
     if out.size and np.any(out["frame"] != np.round(out["frame"])):
         raise RecordingError(f"{path}: column 'frame' must hold integers")
+    frames, counts = np.unique(out["frame"], return_counts=True)
+    if np.any(counts > 1):
+        f = frames[counts > 1][0]
+        lines = (np.flatnonzero(out["frame"] == f)[:3] + 2).tolist()  # +2: header line, 1-based
+        raise RecordingError(
+            f"{path}: frame {int(f)} appears {int(counts[counts > 1][0])} times (lines {lines}); "
+            "each frame needs exactly one row"
+        )
     return out
 
 

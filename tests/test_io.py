@@ -135,6 +135,26 @@ def test_bad_csv(rec_dir, csv_text, expect):
     assert "imu.csv" in str(exc.value)
 
 
+@pytest.mark.parametrize("name", ["imu.csv", "truth.csv"])
+def test_duplicate_frame_rows_are_errors_naming_file_and_frame(rec_dir, name):
+    text = {
+        "imu.csv": "frame,t_s,roll_rad,pitch_rad\n0,0,0,0\n1,0.05,0,0\n2,0.1,0,0\n1,0.05,0,0\n",
+        "truth.csv": "frame,x_m,y_m,z_m\n2,0,0,1\n0,0,0,1\n2,0,0,1.1\n",
+    }[name]
+    (rec_dir / name).write_text(text)
+    with pytest.raises(RecordingError) as exc:
+        read_recording(rec_dir)
+    msg = str(exc.value)
+    dup = {"imu.csv": 1, "truth.csv": 2}[name]
+    assert name in msg and f"frame {dup} appears 2 times" in msg
+    assert {"imu.csv": "lines [3, 5]", "truth.csv": "lines [2, 4]"}[name] in msg
+    # the same rows without the duplicate are accepted
+    lines = text.splitlines()
+    keep = lines[:-1] if name == "imu.csv" else [lines[0], lines[1], lines[2]]
+    (rec_dir / name).write_text("\n".join(keep) + "\n")
+    assert len(getattr(read_recording(rec_dir), name.split(".")[0])) == len(keep) - 1
+
+
 def test_missing_and_corrupt_frames_are_named_and_skipped(rec_dir):
     (rec_dir / "frames" / "000001.png").unlink()
     (rec_dir / "frames" / "000002.png").write_bytes(b"not a png")
