@@ -11,12 +11,17 @@ def render_banded_led(
     rng, row_time_s, hz, size=(800, 600), centre=(400, 300), radius=70, exposure_s=1.25e-4, noise_dn=2.0
 ):
     """Own minimal rolling-shutter frame (independent of occjax.sim): a disc LED whose square wave
-    at ``hz`` (duty 0.5, random phase) is integrated over each row's exposure window."""
+    at ``hz`` (duty 0.5, random phase) is integrated exactly over each row's exposure window
+    (cumulative on-cycles floor(c) / 2 + min(frac(c), 1/2) at both ends; a midpoint quadrature
+    would make the on-fraction a staircase with harmonics far above the line Nyquist limit)."""
     w, h = size
     t0 = rng.uniform(0, 1 / hz)
-    sub = (np.arange(32) + 0.5) / 32 * exposure_s
-    t = t0 + np.arange(h)[:, None] * row_time_s + sub[None]
-    on = ((t * hz) % 1.0 < 0.5).mean(1)  # (h,)
+
+    def cycles_on(c):
+        return np.floor(c) / 2 + np.minimum(c - np.floor(c), 0.5)
+
+    c0 = (t0 + np.arange(h) * row_time_s) * hz
+    on = (cycles_on(c0 + exposure_s * hz) - cycles_on(c0)) / (exposure_s * hz)  # (h,) fraction of the exposure
     v, u = np.mgrid[0:h, 0:w]
     disc = np.clip(radius + 0.5 - np.hypot(u - centre[0], v - centre[1]), 0, 1)
     img = 10 + 200 * disc * on[:, None] + noise_dn * rng.normal(size=(h, w))
