@@ -358,3 +358,37 @@ def test_firmware_restarts_cleanly_on_change_stop_and_start(firmware):
     sel = t > t_last
     a = waveform.analyse_fsk(t[sel], lv[sel], LineCode(framing="robust"), 17, led_id=7)
     assert a.exact and a.decode.led_id == 7
+
+
+def test_firmware_unpaced_commands_get_exactly_one_answer_each(firmware):
+    """100 commands sent back to back (faster than the rig can answer: each answer is longer than
+    its command) while all channels run: exactly one answer per line, in order, each the normal
+    answer or ERR overrun; the next command is answered normally; the waveform is not disturbed.
+    Before core/rig_rx.h: 79 answers of 100 (16 ERR overrun, 15 merged lines) and the next
+    command mis-answered."""
+    rng = random.Random(7)
+    lines = [rng.choice([f"GET {k % 6}", "PING", "VERSION?", "FROB"]) for k in range(100)]
+    terms = [rng.choice([b"\n", b"\r\n", b"\r"]) for _ in lines]
+    data = b"".join(line.encode() + t for line, t in zip(lines, terms, strict=True))
+    steps = ["wait 0.005"] + [f"send GET {k}" for k in range(6)] + ["send START", "wait 0.01", "raw " + data.hex()]
+    steps += ["wait 1.5", "send PING", "send STATUS?"]
+    res = sim.run_script(steps)
+    answers = res.answers()
+    before = {f"GET {k}": res.answer_to(f"GET {k}")[1] for k in range(6)}
+    flood = answers[7 : 7 + len(lines)]
+    assert len(answers) == 7 + len(lines) + 2, (len(answers), answers[-5:])
+    expected = {**before, "PING": "OK PONG", "FROB": "ERR unknown-command"}
+    n_ok = 0
+    for line, a in zip(lines, flood, strict=True):
+        if line == "VERSION?":
+            assert a == "ERR overrun" or a.startswith("OK VERSION occjax-rig"), (line, a)
+        else:
+            assert a in (expected[line], "ERR overrun"), (line, a)
+        n_ok += a != "ERR overrun"
+    assert 10 <= n_ok < len(lines), n_ok  # some answered, some lost: both paths taken
+    assert res.answer_to("PING")[1] == "OK PONG"
+    st = res.answer_to("STATUS?")[1]
+    assert "running=1" in st and "epoch=1" in st and "late_edges=0" in st, st
+    seconds = (res.sent_cycle("STATUS?") - res.answer_to("START")[0]) / F_CPU
+    worst = _check_channels(res, _configs(res), seconds - 0.01)
+    print(f"unpaced: {len(lines)} lines, {n_ok} answered normally, {len(lines) - n_ok} ERR overrun;", worst)

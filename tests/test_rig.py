@@ -168,3 +168,64 @@ def test_driver_against_simulated_mcu_over_pty(tmp_path):
         assert n >= code.packet_length
         a = waveform.analyse_fsk(t, lv, code, n, led_id=led_id)
         assert a.decode.status == "ok" and a.decode.led_id == led_id and a.exact, (k, a.decode)
+
+
+def test_set_ids_validates_every_id_before_changing_any_channel(host, capsys):
+    from occjax.cli import main
+
+    with Rig(host.port, timeout=1.0) as rig:
+        before = rig.channels()
+        with pytest.raises(ValueError, match=r"nothing changed: channel 2: id 99 \(needs 0..31 with 5 bits\)"):
+            rig.set_ids([5, 6, 99])
+        with pytest.raises(ValueError, match="7 IDs for a rig with 6 channels"):
+            rig.set_ids([1, 2, 3, 4, 5, 6, 7])
+        assert rig.channels() == before
+        assert [c.id for c in rig.set_ids([5, 6, 99], bits=7)] == [5, 6, 99]  # 99 fits in 7 bits
+        rig.defaults()
+    assert main(["rig", "--port", host.port, "ids", "5", "6", "99"]) == 1
+    assert "nothing changed: channel 2: id 99" in capsys.readouterr().err
+    with Rig(host.port, timeout=1.0) as rig:
+        assert rig.channels() == before
+
+
+def test_set_ids_restores_the_channels_it_changed_when_the_rig_refuses_one(host):
+    """Channel 0 accepts the new subcarriers, channel 1 then breaks the CPU-load limit (ERR load):
+    the driver puts channel 0 back and raises the refusal."""
+    with Rig(host.port, timeout=1.0) as rig:
+        for ch in range(4):
+            rig.set(ch, f0_hz=1000, f1_hz=2000)
+        before = rig.channels()
+        log = []
+        rig.log = log.append
+        with pytest.raises(RigCommandError, match="load"):
+            rig.set_ids([11, 12, 13, 14], f0_hz=3000, f1_hz=6000)
+        sets = [(e["command"].split()[1], e["answer"].split()[0]) for e in log if e["command"].startswith("SET")]
+        assert sets[:2] == [("0", "OK"), ("1", "ERR")], sets  # channel 0 was changed, then restored
+        assert rig.channels() == before
+
+
+def test_pipeline_keeps_within_the_receive_buffer_and_loses_nothing(tmp_path):
+    """The AVR image under simavr: 100 commands pipelined with credit flow control all get their
+    normal answer (none ERR overrun) in order; the same 100 written at once overrun the buffer
+    (and still get exactly one answer each)."""
+    require_firmware()
+    lines = [["GET 0", "PING", "VERSION?", "GET 5"][k % 4] for k in range(100)]
+    proc = sim.spawn_sim(speed=0)
+    try:
+        with Rig(proc.port, timeout=3.0) as rig:
+            ref = {c: rig.command(c) for c in set(lines)}
+            t0 = time.monotonic()
+            answers = rig.pipeline(lines)
+            dt_pipe = time.monotonic() - t0
+            assert answers == ["OK " + ref[c] for c in lines]
+            rig._drain()
+            rig._ser.write(b"".join(c.encode() + b"\n" for c in lines))  # unpaced
+            raw = [rig._readline(time.monotonic() + 5) for _ in lines]
+            assert None not in raw and raw.count("ERR overrun") > 10, raw
+            assert all(a in ("OK " + ref[c], "ERR overrun") for a, c in zip(raw, lines, strict=True))
+            assert rig.command("PING") == "PONG"
+            with pytest.raises(ValueError, match="one non-blank line"):
+                rig.pipeline(["PING", " "])
+    finally:
+        proc.close()
+    print(f"pipelined 100 commands in {dt_pipe:.2f} s wall (simulated MCU)")

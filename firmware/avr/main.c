@@ -22,6 +22,7 @@
 #include <stdint.h>
 
 #include "rig_cmd.h"
+#include "rig_rx.h"
 /* the scheduler is compiled into this file so the producer ISR inlines it (no per-event call) */
 #define RIG_SCHED_INLINE static inline __attribute__((always_inline))
 #include "rig_sched.c"
@@ -31,14 +32,12 @@
 #define PRE_TICKS 24   /* compare fires 12 us before the edge */
 #define MARGIN_TICKS 8 /* an edge nearer than PRE+MARGIN is served in the same ISR */
 #define START_DELAY_TICKS 4000u /* 2 ms from START to the first edge */
-#define RX_SIZE 128
 #define LATE_TICKS 4 /* an edge output more than 2 us after its tick counts as late */
 #define QN 16 /* event queue (power of two) */
 
 static volatile rig_sched_t g_sched;
 static volatile uint32_t g_ovf; /* Timer1 overflows: upper bits of the tick clock */
-static volatile uint8_t rx_buf[RX_SIZE];
-static volatile uint8_t rx_head, rx_tail, rx_overrun;
+static rig_rx_t g_rx; /* written by the RX interrupt, read by the main loop under cli */
 static volatile uint16_t q_t[QN];
 static volatile uint8_t q_m[QN];
 static volatile uint8_t q_head, q_tail; /* free-running counters: count = head - tail */
@@ -48,20 +47,28 @@ static volatile uint32_t late_edges; /* edges whose spin began after their tick 
 static volatile int16_t late_max;   /* worst lateness seen, ticks */
 static rig_t g_rig;
 
-static inline void rx_take(void)
+/* Received bytes go into the line-accounting buffer (core/rig_rx.h): a full buffer or a UART
+ * data overrun / framing error costs the line it hits one "ERR overrun", never a merged line. */
+#define UART_ERR (_BV(DOR0) | _BV(FE0))
+
+ISR(USART_RX_vect)
 {
     uint8_t st = UCSR0A;
     uint8_t c = UDR0;
-    uint8_t h = (uint8_t)((rx_head + 1) % RX_SIZE);
-    if ((st & (_BV(DOR0) | _BV(FE0))) || h == rx_tail) {
-        rx_overrun = 1;
-        return;
-    }
-    rx_buf[rx_head] = c;
-    rx_head = h;
+    rig_rx_put(&g_rx, c, (uint8_t)(st & UART_ERR));
 }
 
-ISR(USART_RX_vect) { rx_take(); }
+/* From the edge consumer (interrupts disabled): take a byte only on the fast path; otherwise
+ * (buffer full, dropping, UART error) it waits in the UART for the RX interrupt. Not inlined: the
+ * consumer saves the call-clobbered registers anyway, and an inlined body changes the block
+ * layout of its chained-edge loop (measured: +3 cycles per chained edge, one tick late in the
+ * odd-frequencies case). */
+static void __attribute__((noinline)) rx_poll(void)
+{
+    if ((UCSR0A & UART_ERR) || !rig_rx_fast_ok(&g_rx)) return;
+    uint8_t c = UDR0;
+    rig_rx_push(&g_rx, c >= 0x80 ? 0x80 : c);
+}
 
 /* Push the scheduler's next event and advance it (producer side). An event less than
  * MERGE_TICKS after the last queued one joins it (one PIND write): the consumer needs ~3.3 us
@@ -111,8 +118,11 @@ ISR(TIMER1_COMPA_vect)
             return;
         }
     }
+    /* the producer cannot run while the consumer does (interrupts are off): head and tail stay in
+     * registers for the chain (saves ~6 cycles per chained edge) */
+    uint8_t t = q_tail;
+    const uint8_t head = q_head;
     for (;;) {
-        uint8_t t = q_tail;
         uint16_t target = q_t[t & (QN - 1)];
         uint8_t m = q_m[t & (QN - 1)];
         int16_t late = (int16_t)(TCNT1 - target);
@@ -121,8 +131,7 @@ ISR(TIMER1_COMPA_vect)
         while ((int16_t)(TCNT1 - target) < 0) {
         }
         PIND = m; /* writing 1 to PINx toggles PORTx */
-        q_tail = ++t;
-        if (q_head == t) { /* underrun: the producer re-arms */
+        if (head == ++t) { /* underrun: the producer re-arms */
             armed = 0;
             underruns++;
             break;
@@ -132,8 +141,9 @@ ISR(TIMER1_COMPA_vect)
             OCR1A = (uint16_t)(next - PRE_TICKS);
             break;
         }
-        if (UCSR0A & _BV(RXC0)) rx_take(); /* a burst of close edges never starves the UART */
+        if (UCSR0A & _BV(RXC0)) rx_poll(); /* a burst of close edges never starves the UART */
     }
+    q_tail = t;
     if (!producing && (uint8_t)(q_head - q_tail) <= QN / 2) { /* wake the producer (compare B) */
         producing = 1; /* set here, so the producer is never woken twice */
         /* no TIFR1 write: a stale OCF1B only wakes the producer at once, which is what we want
@@ -295,6 +305,7 @@ int main(void)
     UCSR0A = _BV(U2X0);
     UBRR0 = 16;
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
+    rig_rx_init(&g_rx);
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
     /* Timer1: normal mode written first, then compare value, then interrupts. */
     TCCR1A = 0;
@@ -309,23 +320,18 @@ int main(void)
     rig_init(&g_rig, &hal);
     set_sleep_mode(SLEEP_MODE_IDLE);
     for (;;) {
+        uint8_t c = 0;
         cli();
-        if (rx_overrun) {
-            rx_overrun = 0;
-            sei();
-            rig_overrun(&g_rig);
-            continue;
-        }
-        if (rx_head == rx_tail) {
+        uint8_t got = rig_rx_get(&g_rx, &c);
+        if (!got) {
             sleep_enable();
             sei();
             sleep_cpu();
             sleep_disable();
             continue;
         }
-        uint8_t c = rx_buf[rx_tail];
-        rx_tail = (uint8_t)((rx_tail + 1) % RX_SIZE);
         sei();
-        rig_feed(&g_rig, c);
+        if (got == 1) rig_feed(&g_rig, c);
+        else rig_lost(&g_rig, c);
     }
 }

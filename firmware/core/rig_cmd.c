@@ -388,7 +388,7 @@ void rig_init(rig_t *r, const rig_hal_t *hal)
     r->running = 0;
     r->epoch = 0;
     r->cmds = r->errs = 0;
-    r->len = r->overlong = r->binary = r->overrun = 0;
+    r->len = r->overlong = r->binary = 0;
     r->out_n = r->resp_len = 0;
     rig_config_defaults(&r->cfg);
     uint8_t img[RIG_EE_SIZE];
@@ -410,9 +410,8 @@ static void respond(rig_t *r)
 void rig_feed(rig_t *r, uint8_t c)
 {
     if (c == '\r' || c == '\n') {
-        uint8_t bad = r->binary | r->overlong | r->overrun;
-        if (r->overrun) err(r, "overrun");
-        else if (r->binary) err(r, "binary");
+        uint8_t bad = r->binary | r->overlong;
+        if (r->binary) err(r, "binary");
         else if (r->overlong) err(r, "overlong");
         if (bad) {
             respond(r);
@@ -425,7 +424,7 @@ void rig_feed(rig_t *r, uint8_t c)
                 respond(r);
             }
         }
-        r->len = r->overlong = r->binary = r->overrun = 0;
+        r->len = r->overlong = r->binary = 0;
         return;
     }
     if ((c < 0x20 && c != '\t') || c >= 0x7F) r->binary = 1;
@@ -433,4 +432,14 @@ void rig_feed(rig_t *r, uint8_t c)
     else r->overlong = 1;
 }
 
-void rig_overrun(rig_t *r) { r->overrun = 1; }
+void rig_lost(rig_t *r, uint8_t info)
+{
+    uint8_t answered = (info & 0x80u) || r->binary || r->overlong;
+    for (uint8_t k = 0; k < r->len; k++) answered |= (r->line[k] != ' ' && r->line[k] != '\t');
+    uint8_t n = (uint8_t)((info & 0x7Fu) + (answered ? 1 : 0));
+    r->len = r->overlong = r->binary = 0;
+    while (n--) {
+        err(r, "overrun");
+        respond(r);
+    }
+}

@@ -35,7 +35,7 @@ typedef struct {
     uint32_t cmds, errs;
     int8_t boot_ee; /* rig_config_deserialize() result at boot */
     char line[RIG_LINE_MAX + 1];
-    uint8_t len, overlong, binary, overrun;
+    uint8_t len, overlong, binary;
     char out[24]; /* output chunk */
     uint8_t out_n, resp_len;
     rig_hal_t hal;
@@ -45,8 +45,10 @@ typedef struct {
 void rig_init(rig_t *r, const rig_hal_t *hal);
 /* Feed one received byte; a line terminator (CR or LF) executes the line and writes its response. */
 void rig_feed(rig_t *r, uint8_t byte);
-/* Report that received bytes were lost (UART overrun): the current line is answered "ERR overrun". */
-void rig_overrun(rig_t *r);
+/* Received input was lost (a marker of core/rig_rx.h, info byte): the line being assembled ends
+ * here and is answered "ERR overrun" if it was non-blank (its stored part, or its dropped part:
+ * info & 0x80); then (info & 0x7F) more lines are answered "ERR overrun". */
+void rig_lost(rig_t *r, uint8_t info);
 /* Execute one command line (NUL-terminated, modified in place); the response goes out through
  * hal.write, without its newline (rig_feed adds it). Returns 1 for OK, 0 for ERR. */
 uint8_t rig_execute(rig_t *r, char *line);

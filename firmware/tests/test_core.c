@@ -9,6 +9,7 @@
 #include "host_hal.h"
 #include "rig_cmd.h"
 #include "rig_packet.h"
+#include "rig_rx.h"
 #include "rig_sched.h"
 #include "vectors.h"
 
@@ -365,6 +366,135 @@ static void test_commands(void)
     CHECK(starts(cmd("STATUS?"), "OK STATUS running=1 epoch=1"), "status after boot: %s", H.out);
 }
 
+/* ---- receive buffer: exactly one answer per line under overrun ---- */
+static uint32_t rx_rng = 12345;
+static uint32_t rnd(uint32_t n)
+{
+    rx_rng = rx_rng * 1664525u + 1013904223u;
+    return (rx_rng >> 8) % n;
+}
+
+/* Split captured output into lines; returns the count (at most max). */
+static int split_lines(char *out, char **lines, int max)
+{
+    int n = 0;
+    for (char *p = out; *p && n < max;) {
+        char *nl = strchr(p, '\n');
+        if (!nl) break;
+        *nl = 0;
+        lines[n++] = p;
+        p = nl + 1;
+    }
+    return n;
+}
+
+/* A stream of lines (stateless commands, junk, blanks, every terminator) goes once straight into
+ * rig_feed (the reference: no loss) and once through rig_rx with a consumer that is often slower
+ * than the producer (bursts), with random UART error flags. Every non-blank line must get exactly
+ * one answer, in order: the reference's answer, or ERR overrun when the line lost bytes. */
+static void test_rx(void)
+{
+    static const char *const LINES[] = {
+        "PING", "GET 3", "VERSION?", "FROB", "SET 9 id=1", "   ", "", "  PING  ", "get 0\t",
+        "SET 0 colour=red", "AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAA",
+        "\x01\x02PING", "\xff\xfe", "START 1",
+    };
+    static const char *const TERMS[] = {"\n", "\r", "\r\n"};
+    static host_ctx_t HR, HX;
+    static rig_t ref, rx_rig;
+    static rig_rx_t q;
+    rig_hal_t hal;
+    host_hal(&HR, &hal);
+    rig_init(&ref, &hal);
+    host_hal(&HX, &hal);
+    rig_init(&rx_rig, &hal);
+    rig_rx_init(&q);
+    unsigned long n_lines = 0, n_same = 0, n_overrun = 0, n_err_flag = 0, bad = 0;
+    for (int round = 0; round < 3000; round++) {
+        uint8_t stream[4096];
+        uint8_t errflag[4096];
+        size_t n = 0;
+        int nl = 1 + (int)rnd(40);
+        for (int k = 0; k < nl; k++) {
+            const char *l = LINES[rnd(sizeof LINES / sizeof LINES[0])];
+            const char *t = TERMS[rnd(3)];
+            for (const char *p = l; *p; p++) stream[n] = (uint8_t)*p, errflag[n++] = 0;
+            for (const char *p = t; *p; p++) stream[n] = (uint8_t)*p, errflag[n++] = 0;
+        }
+        if (rnd(4) == 0) { /* a UART error flag on a random byte */
+            errflag[rnd((uint32_t)n)] = 1;
+            n_err_flag++;
+        }
+        /* per answered line (as the reference decides): did a UART error flag hit it? */
+        uint8_t hit[512];
+        int n_ans = 0;
+        {
+            size_t len = 0;
+            uint8_t blank = 1, flag = 0;
+            for (size_t k = 0; k < n; k++) {
+                flag |= errflag[k];
+                if (stream[k] == '\r' || stream[k] == '\n') {
+                    if ((!blank || len > RIG_LINE_MAX) && n_ans < 512) hit[n_ans++] = flag;
+                    len = 0, blank = 1, flag = 0;
+                } else {
+                    len++;
+                    if (stream[k] != ' ' && stream[k] != '\t') blank = 0;
+                }
+            }
+        }
+        HR.out_len = HX.out_len = 0;
+        HR.out[0] = HX.out[0] = 0;
+        for (size_t k = 0; k < n; k++) rig_feed(&ref, stream[k]);
+        int speed = (int)rnd(3); /* 0: consumer much slower, 1: about even, 2: faster */
+        for (size_t k = 0; k < n; k++) {
+            rig_rx_put(&q, stream[k], errflag[k]);
+            int pops = speed == 0 ? (rnd(8) == 0 ? 1 : 0) : speed == 1 ? (int)rnd(3) : 1 + (int)rnd(3);
+            if (rnd(200) == 0) pops = 300; /* the consumer catches up */
+            for (int j = 0; j < pops; j++) {
+                uint8_t c;
+                uint8_t kind = rig_rx_get(&q, &c);
+                if (kind == 1) rig_feed(&rx_rig, c);
+                else if (kind == 2) rig_lost(&rx_rig, c);
+                else break;
+            }
+            CHECK((uint8_t)(q.head - q.tail) <= RIG_RX_SIZE, "buffer count %u", (unsigned)(uint8_t)(q.head - q.tail));
+        }
+        for (;;) { /* drain */
+            uint8_t c;
+            uint8_t kind = rig_rx_get(&q, &c);
+            if (kind == 1) rig_feed(&rx_rig, c);
+            else if (kind == 2) rig_lost(&rx_rig, c);
+            else break;
+        }
+        char *a[512], *b[512];
+        int na = split_lines(HR.out, a, 512), nb = split_lines(HX.out, b, 512);
+        CHECK(HR.out_len + 1 < sizeof HR.out && HX.out_len + 1 < sizeof HX.out, "output buffer overflow");
+        if (na != nb) {
+            CHECK(0, "round %d: %d answers through the buffer for %d lines", round, nb, na);
+            bad++;
+            continue;
+        }
+        CHECK(na == n_ans, "round %d: reference answered %d lines, model says %d", round, na, n_ans);
+        uint8_t fits = n <= RIG_RX_SIZE && !memchr(errflag, 1, n);
+        for (int k = 0; k < na; k++) {
+            n_lines++;
+            if (k < n_ans && hit[k])
+                CHECK(!strcmp(b[k], "ERR overrun"), "round %d: a UART error in line %d, answered '%s'", round, k, b[k]);
+            if (fits) CHECK(!strcmp(a[k], b[k]), "round %d: %zu bytes fit the buffer, answer %d '%s'", round, n, k, b[k]);
+            if (!strcmp(a[k], b[k])) n_same++;
+            else if (!strcmp(b[k], "ERR overrun")) n_overrun++;
+            else {
+                CHECK(0, "round %d answer %d: '%s' through the buffer, '%s' direct", round, k, b[k], a[k]);
+                bad++;
+            }
+        }
+    }
+    CHECK(n_overrun > 1000 && n_same > 1000, "both regimes exercised: %lu same, %lu overrun", n_same, n_overrun);
+    CHECK(ref.len == 0 && rx_rig.len == 0, "no partial line left");
+    printf("test_rx: %lu answered lines, %lu as direct, %lu ERR overrun, %lu error flags, %lu bad\n", n_lines, n_same,
+           n_overrun, n_err_flag, bad);
+}
+
 int main(void)
 {
     test_vectors();
@@ -373,6 +503,7 @@ int main(void)
     test_sched();
     test_config_image();
     test_commands();
+    test_rx();
     printf("test_core: %d checks, %d failures\n", checks, failures);
     return failures ? 1 : 0;
 }

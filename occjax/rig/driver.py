@@ -25,6 +25,8 @@ from occjax.protocol import LineCode
 
 MODES = ("off", "on", "tone", "fsk")
 FRAMINGS = ("paper", "robust")
+LINE_MAX = 96  # longest command line the rig accepts (characters before the terminator)
+RX_BUFFER = 128  # the rig's receive buffer (firmware/core/rig_rx.h): the pipelining credit
 
 
 class RigError(Exception):
@@ -337,6 +339,52 @@ class Rig:
         self._record(time.time(), line, f"<{type(last).__name__}: {last}>", self.retries)
         raise last if isinstance(last, RigError) else RigTimeout(str(last))
 
+    def pipeline(self, lines: list[str], *, window: int = RX_BUFFER) -> list[str]:
+        """Send many command lines without waiting for each answer; return the answer lines in
+        order (``"OK ..."`` or ``"ERR ..."``, one per line: the protocol's guarantee).
+
+        Credit flow control (docs/rig-protocol.md): at most ``window`` bytes of unanswered lines
+        are outstanding, so they always fit the rig's receive buffer and none is lost to an
+        overrun. No retries (commands may not be idempotent in sequence); a missing answer raises
+        RigTimeout after the port is resynchronised."""
+        if not 0 < window <= RX_BUFFER:
+            raise ValueError(f"window must be in 1..{RX_BUFFER} bytes, got {window}")
+        data = []
+        for line in lines:
+            if "\n" in line or "\r" in line or not line.strip():
+                raise ValueError(f"a pipelined command is one non-blank line, got {line!r}")
+            if len(line) > LINE_MAX or not line.isascii():
+                raise ValueError(f"command {line!r}: at most {LINE_MAX} ASCII characters")
+            data.append((line + "\n").encode("ascii"))
+        if self._ser is None:
+            self.reconnect()
+        answers: list[str] = []
+        outstanding: list[int] = []  # byte counts of the unanswered lines, oldest first
+        sent = 0
+        t_send = time.time()
+        try:
+            self._drain()
+            while len(answers) < len(data):
+                while sent < len(data) and sum(outstanding) + len(data[sent]) <= window:
+                    self._ser.write(data[sent])
+                    outstanding.append(len(data[sent]))
+                    sent += 1
+                self._ser.flush()
+                answer = self._readline(time.monotonic() + self.timeout)
+                if answer is None:
+                    line = lines[len(answers)]
+                    self._resync()
+                    raise RigTimeout(f"{self.port}: no answer to pipelined {line!r} within {self.timeout:g} s")
+                if not answer.startswith(("OK ", "ERR ")):
+                    continue  # noise or an echo: not an answer
+                self._record(t_send, lines[len(answers)], answer, 0)
+                answers.append(answer)
+                outstanding.pop(0)
+        except (serial.SerialException, OSError, TypeError) as exc:
+            self.close()
+            raise RigError(f"{self.port}: connection lost during a pipeline of {len(lines)} commands: {exc}") from exc
+        return answers
+
     def _record(self, t: float, command: str, answer: str, attempt: int) -> None:
         if self.log is not None:
             self.log({"t_unix_s": t, "command": command, "answer": answer, "attempt": attempt})
@@ -376,15 +424,39 @@ class Rig:
         return self.set(channel, **{k: d[k] for k in keys if k in d})
 
     def set_ids(self, ids: list[int], *, framing: str | None = None, bits: int | None = None, **common) -> list:
-        """Put channels 0..len(ids)-1 in fsk mode with these IDs (plus any common fields)."""
-        out = []
+        """Put channels 0..len(ids)-1 in fsk mode with these IDs (plus any common fields), all or
+        nothing: every ID is checked against its channel's ID bits before anything is sent, and
+        if the rig still refuses a channel (e.g. ``ERR load``) the channels already changed are
+        restored (in reverse, through configurations the rig accepted before) and the refusal is
+        raised. The protocol's SET is atomic per channel only, so the driver owns this."""
+        n_ch = self.version().channels
+        if not ids:
+            raise ValueError("give at least one ID")
+        if len(ids) > n_ch:
+            raise ValueError(f"{len(ids)} IDs for a rig with {n_ch} channels")
+        if bits is not None and not 1 <= int(bits) <= 16:
+            raise ValueError(f"bits must be in 1..16, got {bits}")
+        old = [self.get(ch) for ch in range(len(ids))]
+        bad = [
+            f"channel {ch}: id {led_id} (needs 0..{2 ** (bits or o.bits) - 1} with {bits or o.bits} bits)"
+            for ch, (led_id, o) in enumerate(zip(ids, old, strict=True))
+            if not (isinstance(led_id, int) and 0 <= led_id < 2 ** (bits or o.bits))
+        ]
+        if bad:
+            raise ValueError("nothing changed: " + "; ".join(bad))
+        extra = dict(common)
+        if framing is not None:
+            extra["framing"] = framing
+        if bits is not None:
+            extra["bits"] = bits
+        out: list[ChannelConfig] = []
         for ch, led_id in enumerate(ids):
-            extra = dict(common)
-            if framing is not None:
-                extra["framing"] = framing
-            if bits is not None:
-                extra["bits"] = bits
-            out.append(self.set(ch, mode="fsk", id=led_id, **extra))
+            try:
+                out.append(self.set(ch, mode="fsk", id=led_id, **extra))
+            except RigCommandError:
+                for back in range(ch - 1, -1, -1):
+                    self.configure(back, old[back])
+                raise
         return out
 
     def start(self) -> int:
