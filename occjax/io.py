@@ -94,7 +94,25 @@ def _read_csv(path: Path, columns: tuple[str, ...], n_required: int) -> np.ndarr
 
 
 class Recording:
-    """A validated recording. See the module docstring and ``docs/recording-format.md``."""
+    """A validated recording. See the module docstring and ``docs/recording-format.md``.
+
+    Attributes (all read from ``meta.json`` and the CSV files, validated on opening):
+        path: the recording folder (Path); meta: ``meta.json`` as a dict.
+        width, height: frame size (px). n_frames (property), frame_names(), read_frame(i),
+            iter_frames(): the frames, read one at a time.
+        camera: dict with fx, fy, cx, cy (px; None when unknown: fy defaults to fx) and the
+            radial distortion k1, k2 (0 when absent).
+        row_time_s, exposure_s, fps: rolling-shutter line time (s), exposure (s), frame rate (Hz);
+            None when unknown. readout_axis: "rows" or "cols" (the direction of the read-out).
+        scheme: "2fsook" or "tone"; line_code: the :class:`occjax.protocol.LineCode` (2fsook).
+        leds: [{"id", "position_m" (3,) ndarray, "diameter_m", "tone_hz"}]; led_positions():
+            {id: position_m}.
+        imu: structured array (one row per frame with an IMU sample) with fields frame, t_s,
+            roll_rad, pitch_rad, yaw_rad (NaN where a column is absent), or None without
+            ``imu.csv``. Attitude convention: R_wc = Rz(yaw) Ry(pitch) Rx(roll), see occjax.camera.
+        truth: structured array with fields frame, x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad
+            (the camera's true pose, simulated recordings), or None without ``truth.csv``.
+    """
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)

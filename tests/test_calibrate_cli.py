@@ -50,9 +50,19 @@ def rowtime_rec(tmp_path_factory):
 
 
 def test_focal_end_to_end(calib_rec, tmp_path, capsys):
+    """The recording's camera.fx is 8 % off (700 px): calibrate starts from it (no --f-init
+    needed, it says so on stderr with its progress) and the data bring the estimate to 650 px."""
+    from conftest import make_variant
+
+    meta = json.loads((calib_rec / "meta.json").read_text())
+    rec = make_variant(calib_rec, tmp_path / "fx700", camera={**meta["camera"], "fx": 700.0, "fy": 700.0})
     out = tmp_path / "cal.json"
-    assert main(["calibrate", str(calib_rec), "--out", str(out), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)
+    assert main(["calibrate", str(rec), "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)
+    assert d["init_method"] == "given" and d["f_init"] == 700.0
+    assert "initial focal length 700.0 px (meta.json camera.fx)" in cap.err
+    assert "decoding 60 frames" in cap.err and "bundle adjustment:" in cap.err
     assert {"focal_px", "sigma_focal_px", "frames_used"} <= set(d)
     assert d["frames_used"] >= 6 and d["poses"] >= 8
     assert abs(d["focal_px"] - F_TRUE) < max(3 * d["sigma_focal_px"], 0.003 * F_TRUE)

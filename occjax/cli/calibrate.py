@@ -37,12 +37,18 @@ def register(subparsers) -> None:
     p.add_argument("--points", default=None, help="CSV frame,id,u_px,v_px[,sigma_px] instead of decoding (one REC)")
     p.add_argument("--fit-principal-point", action="store_true", help="also estimate cx, cy")
     p.add_argument("--device", default=None, help="device model for the initial focal length (database lookup)")
-    p.add_argument("--f-init", type=float, default=None, help="initial focal length (px)")
+    p.add_argument(
+        "--f-init",
+        type=float,
+        default=None,
+        help="initial focal length (px); default: --device, else the recordings' camera.fx, else from homographies",
+    )
     p.add_argument("--loss", default="huber", choices=("linear", "huber", "cauchy"), help="robust loss")
     p.add_argument("--no-segments", action="store_true", help="treat every frame as its own pose")
     p.add_argument("--min-frames", type=int, default=3, help="shortest static segment (frames)")
     p.add_argument("--max-sigma-rel", type=float, default=0.02, help="refuse if CRLB sigma_f/f exceeds this")
     p.add_argument("--sigma-px", type=float, default=None, help="LED-centre sigma (px) if not estimated")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
 
@@ -129,6 +135,19 @@ def run_plan(args) -> int:
     return 0
 
 
+def _focal_from_meta(recs) -> tuple[float | None, str | None]:
+    """The recordings' camera.fx as the initial focal length (None when a recording lacks it)."""
+    fx = [rec.camera.get("fx") for rec in recs]
+    if not fx or any(f is None for f in fx):
+        return None, None
+    if max(fx) > 1.02 * min(fx):
+        print(
+            f"warning: the recordings' camera.fx differ ({', '.join(f'{f:g}' for f in fx)}): starting from the first",
+            file=sys.stderr,
+        )
+    return float(fx[0]), "meta.json camera.fx"
+
+
 def run(args) -> int:
     if args.plan is not None:
         return run_plan(args)
@@ -145,16 +164,22 @@ def run(args) -> int:
         raise ValueError("give one or more recordings (REC...)")
     if args.points and len(args.recordings) != 1:
         raise ValueError("--points goes with exactly one recording")
+    from occjax.cli._progress import Progress
+
+    prog = Progress(not getattr(args, "no_progress", False))
     per = []
+    recs = []
     for path in args.recordings:
         rec = read_recording(path)
+        recs.append(rec)
         if args.points:
             dets = read_points_csv(args.points, rec.n_frames)
         else:
             from occjax.decode import decode_recording
 
             tones = {int(d["id"]): float(d["tone_hz"]) for d in rec.leds} if rec.scheme == "tone" else None
-            dets = detections_from_decode(decode_recording(rec), tones)
+            prog.stage(f"decoding {rec.n_frames} frames of {rec.path}", f"decoded {rec.path}")
+            dets = detections_from_decode(decode_recording(prog.frames(rec, "decoding")), tones)
         dets += [[] for _ in range(rec.n_frames - len(dets))]
         pts, segs, sdet = poses_from_detections(dets, rec.imu, segment=not args.no_segments, min_frames=args.min_frames)
         per.append(
@@ -170,9 +195,18 @@ def run(args) -> int:
         )
     arr = build_arrays(per)
     w, h = arr.resolution
-    f_init = args.f_init
+    f_init, f_source = args.f_init, "--f-init"
     if f_init is None and args.device:
-        f_init = device_intrinsics(args.device, (w, h))["focal_px"]
+        f_init, f_source = device_intrinsics(args.device, (w, h))["focal_px"], f"device {args.device}"
+    if f_init is None:
+        f_init, f_source = _focal_from_meta(recs)
+    if f_init is not None:
+        print(f"initial focal length {f_init:.1f} px ({f_source}); the estimate is from the data", file=sys.stderr)
+    prog.stage(
+        f"bundle adjustment over {len(arr.poses)} static poses (the first run compiles the solver, later runs load "
+        "it from the cache)",
+        "bundle adjustment",
+    )
     sigma = arr.sigma
     if args.sigma_px is not None:
         sigma = sigma * 0 + args.sigma_px
@@ -189,9 +223,11 @@ def run(args) -> int:
             max_rel_sigma_f=args.max_sigma_rel,
         )
     except CalibrationError as exc:
+        prog.done()
         if args.json:
             print(json.dumps({"error": str(exc), "poses": len(arr.poses)}))
         raise
+    prog.done()
     b = r.bound
     d = dict(
         r.summary(),

@@ -11,7 +11,9 @@ REGENERATE = "occjax simulate --scenario paper-table3 --frames 36 --seed 2019 --
 def register(sub):
     p = sub.add_parser("demo", help="run the pipeline on the shipped default recording", description=__doc__)
     p.add_argument("--recording", default=str(DEFAULT), help=f"recording to use (default {DEFAULT})")
-    p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p.add_argument(
+        "--method", choices=("joint", "paper"), default="joint", help="solver, as for occjax locate (default joint)"
+    )
     p.set_defaults(func=run)
 
 
@@ -43,4 +45,6 @@ def run(args) -> int:
         sig = f" +- ({s[0] * 100:.1f}, {s[1] * 100:.1f}, {s[2] * 100:.1f}) cm" if s else ""
         print(f"frame {last['index']}: camera at ({x:.3f}, {y:.3f}, {z:.3f}) m{sig}, LEDs {last['leds']}")
     print(format_summary(res))
-    return 0 if ok else 1
+    from occjax.cli import EXIT_NO_RESULT
+
+    return 0 if ok else EXIT_NO_RESULT

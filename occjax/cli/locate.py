@@ -4,12 +4,27 @@ from __future__ import annotations
 
 import sys
 
+FORMAT = "occjax-locate/1"  # the --json document: {"format", "frames", "summary"}
+
 
 def register(sub):
-    p = sub.add_parser("locate", help="decode + solve position per frame", description=__doc__)
-    p.add_argument("recording")
-    p.add_argument("--json", action="store_true", help="print one JSON document")
-    p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p = sub.add_parser(
+        "locate",
+        help="decode + solve position per frame",
+        description="Decode every frame of a recording (occjax decode), then solve each frame's camera position "
+        "(and focal length unless it is known) from the decoded LEDs and the LED map. Prints a table and a summary "
+        f"or, with --json, one {FORMAT} document; progress (decoding, compiling, solving) goes to stderr. "
+        "Exit status 3 when no frame was located (the reason is printed).",
+    )
+    p.add_argument("recording", help="recording directory (meta.json + frames; see docs/recording-format.md)")
+    p.add_argument("--json", action="store_true", help=f"print one {FORMAT} JSON document")
+    p.add_argument(
+        "--method",
+        choices=("joint", "paper"),
+        default="joint",
+        help="joint: pose + focal by least squares on the image points (default); paper: Le & Jang's pairwise "
+        "ranging + trilateration (needs a known focal length)",
+    )
     p.add_argument(
         "--paper-variant",
         choices=("paper", "derived", "rectified"),
@@ -27,7 +42,8 @@ def register(sub):
     p.add_argument("--estimate-focal", action="store_true", help="estimate focal per frame even if camera.fx is known")
     p.add_argument("--shared-focal", action="store_true", help="one focal length for the whole recording (bundle)")
     p.add_argument("--pixel-sigma", type=float, default=None, help="LED-centre noise (px) for the covariance")
-    p.add_argument("--max-frames", type=int, default=None)
+    p.add_argument("--max-frames", type=int, default=None, help="decode and solve at most the first N frames")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
 
@@ -64,11 +80,47 @@ def format_summary(res) -> str:
     return "\n".join(out)
 
 
+def no_result_reason(res, rec) -> str | None:
+    """None when some frame was located; else why not, in words."""
+    from occjax.cli.decode import track_reason
+
+    if any(f["status"] == "ok" for f in res.frames):
+        return None
+    skipped = [f for f in res.frames if f["status"].startswith("skipped")]
+    if len(skipped) == len(res.frames):
+        return f"nothing located: all {len(res.frames)} frame(s) of {rec.path} are missing or unreadable"
+    if not any(t.get("id") is not None for t in res.tracks):
+        why = sorted({track_reason(t, rec, skipped) for t in res.tracks}) or ["no modulated LED found"]
+        return f"nothing located: no LED ID decoded in {rec.path} ({'; '.join(why)})"
+    counts = res.summary()["status_counts"]
+    return f"nothing located in {rec.path}: frame statuses {counts}"
+
+
 def run(args) -> int:
+    import json
+
+    from occjax.cli import EXIT_NO_RESULT, EXIT_OK
+    from occjax.cli._progress import Progress
+    from occjax.cli.decode import track_reason
     from occjax.io import read_recording
     from occjax.locate import DEFAULT_PIXEL_SIGMA, locate_recording
 
     rec = read_recording(args.recording)
+    n = rec.n_frames if args.max_frames is None else min(rec.n_frames, args.max_frames)
+    prog = Progress(not args.no_progress)
+    prog.stage(f"decoding {n} frames of {rec.path}", f"decoded {n} frames")
+    seen = [0]
+
+    def count(k):
+        seen[0] += k
+        prog.count(min(seen[0], n), n)
+        if seen[0] == n:
+            prog.stage(
+                f"solving {n} frames ({args.method}; the first run compiles the solver, later runs load it "
+                "from the cache)",
+                f"solved {n} frames",
+            )
+
     res = locate_recording(
         rec,
         method=args.method,
@@ -80,10 +132,19 @@ def run(args) -> int:
         weights=args.weights,
         pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
         max_frames=args.max_frames,
+        progress=count,
     )
+    prog.done()
+    failed = no_result_reason(res, rec)
     if args.json:
-        sys.stdout.write(res.to_json(indent=1) + "\n")
+        doc = json.loads(res.to_json())
+        skipped = [f for f in res.frames if f["status"].startswith("skipped")]
+        for t in doc["summary"]["tracks"]:
+            t["reason"] = track_reason(t, rec, skipped)
+        sys.stdout.write(json.dumps({"format": FORMAT, **doc}, indent=1) + "\n")
     else:
         print(format_table(res))
         print(format_summary(res))
-    return 0
+    if failed:
+        print(f"occjax locate: {failed}", file=sys.stderr)
+    return EXIT_NO_RESULT if failed else EXIT_OK

@@ -23,9 +23,9 @@ def register(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--port", help="serial port: device, pty path, socket://host:port, loop://")
-    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--baud", type=int, default=115200, help="baud rate (the firmware: 115200)")
     p.add_argument("--timeout", type=float, default=1.0, help="seconds per answer (default 1)")
-    p.add_argument("--retries", type=int, default=2)
+    p.add_argument("--retries", type=int, default=2, help="extra attempts after a timeout or a lost port")
     p.add_argument(
         "--boot-wait", type=float, default=0.0, help="seconds to wait after opening (an Arduino resets on open: use 2)"
     )
@@ -33,32 +33,34 @@ def register(subparsers) -> None:
     sub.add_parser("version", help="firmware version")
     sub.add_parser("status", help="running state, counters, EEPROM state")
     g = sub.add_parser("get", help="channel configuration(s)")
-    g.add_argument("channels", nargs="*", type=int)
+    g.add_argument("channels", nargs="*", type=int, help="channel numbers (default: all)")
     s = sub.add_parser("set", help="set fields of a channel: set 0 mode=fsk id=5 framing=robust f0=2000")
     s.add_argument("channel", help="channel number or 'all'")
-    s.add_argument("fields", nargs="+", metavar="KEY=VALUE")
-    i = sub.add_parser("ids", help="IDs of channels 0..n-1 (fsk mode)")
-    i.add_argument("ids", nargs="+", type=int)
-    i.add_argument("--framing", choices=("paper", "robust"))
-    i.add_argument("--bits", type=int)
-    i.add_argument("--start", action="store_true")
+    s.add_argument(
+        "fields", nargs="+", metavar="KEY=VALUE", help="mode, id, bits, framing, f0, f1, rate (docs/rig-protocol.md)"
+    )
+    i = sub.add_parser("ids", help="IDs of channels 0..n-1 (fsk mode); every ID is checked before any channel changes")
+    i.add_argument("ids", nargs="+", type=int, help="one ID per channel, from channel 0")
+    i.add_argument("--framing", choices=("paper", "robust"), help="line code framing of these channels")
+    i.add_argument("--bits", type=int, help="ID bits of these channels (1..16; default: keep)")
+    i.add_argument("--start", action="store_true", help="start emitting afterwards")
     for name in ("start", "stop", "save", "load", "defaults"):
         sub.add_parser(name, help=f"{name.upper()} command")
     a = sub.add_parser("autostart", help="start emitting at power-up (after save)")
-    a.add_argument("on", type=int, choices=(0, 1))
+    a.add_argument("on", type=int, choices=(0, 1), help="1: start at power-up, 0: stay off")
     for name, hlp in (("sweep-freq", "step through subcarrier pairs"), ("sweep-rate", "step through symbol rates")):
         w = sub.add_parser(name, help=hlp)
         if name == "sweep-freq":
             w.add_argument("--pairs", required=True, help="F0:F1 pairs in Hz, e.g. 2000:4000,1500:3000")
         else:
             w.add_argument("--rates", required=True, help="symbol rates in Hz, e.g. 10,20,30")
-        w.add_argument("--channel", default="all")
+        w.add_argument("--channel", default="all", help="channel number or 'all' (default)")
         w.add_argument("--dwell", type=float, default=5.0, help="seconds per step")
         w.add_argument("--log", help="append the rig log (JSON lines) here")
     c = sub.add_parser("capture", help="capture a recording from a camera while the rig runs")
     c.add_argument("--camera", required=True, help="device index, path, URL or video file")
     c.add_argument("--out", required=True, help="recording directory to create")
-    c.add_argument("--frames", type=int, required=True)
+    c.add_argument("--frames", type=int, required=True, help="number of frames to capture")
     c.add_argument(
         "--led",
         action="append",
@@ -68,17 +70,17 @@ def register(subparsers) -> None:
     )
     c.add_argument("--exposure", type=float, help="camera exposure value (backend units), manual mode")
     c.add_argument("--exposure-s", type=float, help="exposure time to record (s)")
-    c.add_argument("--fps", type=float)
-    c.add_argument("--width", type=int)
-    c.add_argument("--height", type=int)
-    c.add_argument("--fx", type=float)
-    c.add_argument("--fy", type=float)
-    c.add_argument("--cx", type=float)
-    c.add_argument("--cy", type=float)
-    c.add_argument("--row-time-s", type=float)
-    c.add_argument("--grayscale", action="store_true")
+    c.add_argument("--fps", type=float, help="frame rate to request and record")
+    c.add_argument("--width", type=int, help="frame width to request (px)")
+    c.add_argument("--height", type=int, help="frame height to request (px)")
+    c.add_argument("--fx", type=float, help="focal length to record (px; from a calibration)")
+    c.add_argument("--fy", type=float, help="vertical focal length (px; default fx)")
+    c.add_argument("--cx", type=float, help="principal point x (px)")
+    c.add_argument("--cy", type=float, help="principal point y (px)")
+    c.add_argument("--row-time-s", type=float, help="rolling-shutter line time to record (s)")
+    c.add_argument("--grayscale", action="store_true", help="store single-channel frames")
     c.add_argument("--no-start", action="store_true", help="do not (re)start the rig")
-    c.add_argument("--overwrite", action="store_true")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing --out folder")
     m = sub.add_parser("sim", help="run the firmware under simavr behind a pty and print the port")
     m.add_argument("--speed", type=float, default=1.0, help="x real time (default 1)")
     m.add_argument("--edges", help="record LED edges to this file")
@@ -101,6 +103,10 @@ def run(args) -> int:
     if not args.port:
         print("occjax rig: --port is required", file=sys.stderr)
         return 2
+    if args.rig_action == "capture":
+        from occjax.cli import refuse_existing
+
+        refuse_existing(args.out, args.overwrite)  # before the rig and the camera are opened
     try:
         with Rig(
             args.port, baudrate=args.baud, timeout=args.timeout, retries=args.retries, boot_wait=args.boot_wait

@@ -39,6 +39,9 @@ def run(args) -> int:
         raise ValueError("--out DIR is required")
     if args.jpeg is not None and not 1 <= args.jpeg <= 100:
         raise ValueError(f"--jpeg must be in 1..100, got {args.jpeg}")
+    from occjax.cli import refuse_existing
+
+    refuse_existing(args.out, args.overwrite)
     sim = Simulation(get_scenario(args.scenario), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False)
     t0 = time.perf_counter()
     path = sim.write(args.out, overwrite=args.overwrite, progress=True)
