@@ -109,7 +109,7 @@ class Recording:
             {id: position_m}.
         imu: structured array (one row per frame with an IMU sample) with fields frame, t_s,
             roll_rad, pitch_rad, yaw_rad (NaN where a column is absent), or None without
-            ``imu.csv``. Attitude convention: R_wc = Rz(yaw) Ry(pitch) Rx(roll), see occjax.camera.
+            ``imu.csv``. Attitude convention: R_wc = Rz(yaw) Ry(pitch) Rx(roll), see occjax.geometry.rotation.
         truth: structured array with fields frame, x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad
             (the camera's true pose, simulated recordings), or None without ``truth.csv``.
     """

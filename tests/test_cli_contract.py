@@ -11,8 +11,8 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import make_variant
+
 from occjax.cli import EXIT_NO_RESULT, build_parser, main
 
 # commands whose options belong to another work package for now (help there: issue 15)
