@@ -1,5 +1,6 @@
-"""Simulator speed: ms per frame for every scenario, and the bounding-box renderer against a
-full-frame baseline (every pixel supersampled for every LED) in the same run.
+"""Simulator speed: ms per frame for every scenario, the bounding-box renderer against a
+full-frame baseline (every pixel supersampled for every LED), and the cost of the phone scenarios'
+veiling glare (the same scenario without it), all in the same run.
 
     python benchmarks/sim_render_speed.py [--frames N] [--out benchmarks/results/sim_render_speed.json]
 """
@@ -7,6 +8,7 @@ full-frame baseline (every pixel supersampled for every LED) in the same run.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import time
@@ -54,6 +56,14 @@ def main():
         ms = 1e3 * time_frames(sim, n)
         res["scenarios"][name] = {"ms_per_frame": ms, "size": [sim.camera.width, sim.camera.height]}
         print(f"{name:24s} {sim.camera.width}x{sim.camera.height}: {ms:7.1f} ms/frame")
+    for name in [n for n in SCENARIOS if SCENARIOS[n]().camera.glare is not None]:
+        sc = SCENARIOS[name]()
+        plain = dataclasses.replace(sc, camera=dataclasses.replace(sc.camera, glare=None))
+        sim = Simulation(plain, max(args.frames, 2), seed=0, jpeg_in_render=True)
+        ms = 1e3 * time_frames(sim, max(2, args.frames // 5))
+        with_glare = res["scenarios"][name]["ms_per_frame"]
+        res["scenarios"][name].update(ms_per_frame_without_glare=ms, glare_cost_ratio=with_glare / ms)
+        print(f"{name:24s} without glare: {ms:7.1f} ms/frame (glare costs x{with_glare / ms:.2f})")
     sim = Simulation("paper-table3", args.frames, seed=0)
     base = 1e3 * full_frame_baseline(sim, max(1, args.frames // 5))
     ours = res["scenarios"]["paper-table3"]["ms_per_frame"]

@@ -128,7 +128,7 @@ class Recording:
         self.camera = {
             k: _number(p, f"camera.{k}", cam.get(k), positive=k in ("fx", "fy")) for k in ("fx", "fy", "cx", "cy")
         }
-        for k in ("k1", "k2"):
+        for k in ("k1", "k2", "p1", "p2", "k3"):  # OpenCV radial-tangential distortion, default 0
             self.camera[k] = _number(p, f"camera.{k}", cam.get(k, 0.0)) or 0.0
         if self.camera["fx"] is not None and self.camera["fy"] is None:
             self.camera["fy"] = self.camera["fx"]

@@ -18,20 +18,11 @@ from occjax.sim.simulation import Simulation
 F_TRUE = 650.0  # the paper camera of occjax.sim.scenarios
 
 
-def tone_calibration_scenario(tilt_deg=25.0, hold=5, n_side=3, spacing=0.5, tones=None):
-    """3x3 tone beacons (distinct frequencies decode per frame) and static tilted poses."""
-    g = (np.arange(n_side) - (n_side - 1) / 2) * spacing
-    xy = [(float(x), float(y)) for y in g for x in g]
-    tones = tones or [1000.0 + 250 * i for i in range(len(xy))]
-    leds = tuple(S.LedSpec("tone", (x, y, S.CEILING_Z), i + 1, tone_hz=tones[i]) for i, (x, y) in enumerate(xy))
-    traj = lambda n, fps, rng: T.calibration(n, hold, (0.0, 0.0, S.HAND_Z), (0.2, 0.2, 0.2), np.radians(tilt_deg), rng)
-    return dataclasses.replace(S.tone(), name="tone-calibration", leds=leds, trajectory=traj)
-
-
 @pytest.fixture(scope="module")
 def calib_rec(tmp_path_factory):
     p = tmp_path_factory.mktemp("rec") / "cal"
-    Simulation(tone_calibration_scenario(), 60, 3, jpeg_in_render=False).write(p)
+    # the shipped scenario, through the CLI: `occjax simulate` then `occjax calibrate` (issue 16)
+    assert main(["simulate", "--scenario", "tone-calibration", "--frames", "60", "--seed", "3", "--out", str(p)]) == 0
     return p
 
 

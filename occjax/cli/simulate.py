@@ -44,12 +44,13 @@ def run(args) -> int:
     path = sim.write(args.out, overwrite=args.overwrite, progress=True)
     dt = time.perf_counter() - t0
     cam = sim.camera
-    occ = [led for led in sim.scene.leds if led.kind != "illumination"]
-    n_illum = len(sim.scene.leds) - len(occ)
+    occ = [led for led in sim.scene.leds if led.kind not in ("illumination", "reflection")]
+    n_illum = sum(led.kind == "illumination" for led in sim.scene.leds)
+    n_refl = len(sim.scene.leds) - len(occ) - n_illum
     vis, bnd = [], []
     with open(path / "truth_leds.csv", newline="") as f:  # stream back what was written
         for r in csv.DictReader(f):
-            if r["kind"] != "illumination":
+            if r["kind"] not in ("illumination", "reflection"):
                 vis.append(r["visible"] == "1")
             if r["kind"] == "occ" and r["visible"] == "1":
                 bnd.append(r["boundary_in_image"] == "1")
@@ -65,8 +66,8 @@ def run(args) -> int:
         f"{cam.exposure_s * 1e6:.0f} us, {cam.fps:g} fps"
     )
     print(
-        f"  {len(occ)} {sim.scenario.scheme} LEDs (ids {[led.led_id for led in occ]}), {n_illum} illumination LEDs;"
-        f" clock offsets {', '.join(f'{o * 100:+.2f}%' for o in offsets)}"
+        f"  {len(occ)} {sim.scenario.scheme} LEDs (ids {[led.led_id for led in occ]}), {n_illum} illumination LEDs"
+        f"{f', {n_refl} mirror images' if n_refl else ''}; clock offsets {', '.join(f'{o * 100:+.2f}%' for o in offsets)}"
     )
     if vis.size:
         print(f"  modulated LED visible in {100 * vis.mean():.1f}% of LED-frames", end="")

@@ -101,10 +101,11 @@ def led_truth(led: LED, camera: CameraModel, pose, t_frame: float, frame: int = 
             zip(("ellipse_u_px", "ellipse_v_px", "semi_major_px", "semi_minor_px", "angle_rad"), g.ellipse, strict=True)
         )
         row.update(zip(("bbox_u0", "bbox_v0", "bbox_u1", "bbox_v1"), g.bbox, strict=True))
-        e1, e2 = led.basis()
-        pts = led.position_m + 0.5 * led.diameter_m * (_DISC[:, :1] * e1 + _DISC[:, 1:] * e2)
+        pts = led.area_points(_DISC)
         uv, _ = project_points(pts, camera, pose)
         inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= W - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= H - 0.5)
+        if led.mirror is not None:
+            inside &= led.mirror.passes(pose.C, pts)
         frac = float(inside.mean()) if g.facing else 0.0
         u0, v0, u1, v1 = g.bbox
         visible = g.facing and frac > 0
@@ -112,6 +113,8 @@ def led_truth(led: LED, camera: CameraModel, pose, t_frame: float, frame: int = 
         row["cut_by_border"] = int(visible and (u0 < -0.5 or v0 < -0.5 or u1 > W - 0.5 or v1 > H - 0.5))
         w = g.cos_theta**4 * max(g.cos_phi, 0.0) ** (led.lambertian_m - 1.0)
         row["on_level_e"] = led.radiance_e_per_s * w * camera.exposure_s
+        if led.profile is not None:
+            row["on_level_e"] *= float(led.profile.radiance(0.0))
     row["visible"] = int(visible)
     if not g.in_front:
         row["cut_by_border"] = 0

@@ -14,7 +14,9 @@ import numpy as np
 
 from occjax.protocol import LineCode, safe_ids
 from occjax.sim import trajectory as T
-from occjax.sim.optics import LED, CameraModel
+from occjax.sim.emission import EmissionProfile
+from occjax.sim.optics import LED, CameraModel, Mirror, mirror_led
+from occjax.sim.psf import GlarePSF
 from occjax.sim.render import Scene
 from occjax.sim.sensor import SensorModel
 from occjax.sim.waveform import FSOOK, Constant, Tone, random_clock
@@ -24,7 +26,11 @@ DEG = np.pi / 180.0
 
 @dataclasses.dataclass(frozen=True)
 class LedSpec:
-    """kind: "occ" (2FSOOK, needs led_id), "tone" (needs tone_hz) or "illumination"."""
+    """kind: "occ" (2FSOOK, needs led_id), "tone" (needs tone_hz) or "illumination".
+
+    normal: emission axis (default down). profile: :class:`EmissionProfile` of the disc (None =
+    uniform). rect_m, rect_up: a rectangular panel instead of a disc (a lit window or doorway, a
+    wall light; see :class:`occjax.sim.optics.LED`)."""
 
     kind: str
     position_m: tuple
@@ -32,6 +38,10 @@ class LedSpec:
     diameter_m: float = 0.17
     tone_hz: float | None = None
     brightness: float = 1.0  # relative to the scenario's led_on_dn
+    normal: tuple = (0.0, 0.0, -1.0)
+    profile: EmissionProfile | None = None
+    rect_m: tuple | None = None
+    rect_up: tuple | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +54,8 @@ class Scenario:
     ``f(n_frames, fps, rng) -> Trajectory`` (poses at the nominal frame times i / fps).
     motion_during_readout: image each LED at the pose interpolated at its mid-readout time (rolling
     shutter skew between LEDs of a moving camera). frame_jitter_s: Gaussian jitter of frame starts.
+    mirrors: specular surfaces (:class:`occjax.sim.optics.Mirror`); each shows a virtual image of
+    every modulated (OCC or tone) LED in front of it (scene LEDs of kind "reflection").
     """
 
     name: str
@@ -63,6 +75,7 @@ class Scenario:
     jpeg_quality: int | None = None
     motion_during_readout: bool = False  # image each LED at the pose of its own readout time
     frame_jitter_s: float = 0.0  # std of the frame start times around i / fps
+    mirrors: tuple = ()
 
     @property
     def radiance_e_per_s(self) -> float:
@@ -99,8 +112,15 @@ class Scenario:
                     wf,
                     self.radiance_e_per_s * s.brightness,
                     self.lambertian_m,
+                    normal=np.asarray(s.normal, float),
+                    profile=s.profile,
+                    rect_m=s.rect_m,
+                    rect_up=s.rect_up,
                 )
             )
+        for mirror in self.mirrors:  # virtual images share their source's waveform (no random draws)
+            for src in [led for led in leds if led.kind in ("occ", "tone") and mirror.in_front(led.position_m)]:
+                leds.append(mirror_led(src, len(leds), mirror))
         return Scene(leds, self.ambient_e_per_s)
 
 
@@ -340,6 +360,143 @@ def calibration() -> Scenario:
     )
 
 
+def tone_calibration(tilt_deg: float = 25.0, hold: int = 5, n_side: int = 3, spacing: float = 0.5, tones=None):
+    """A scene ``occjax calibrate`` can calibrate from the CLI alone: 3 x 3 tone beacons (distinct
+    frequencies: every frame decodes every ID) seen from static tilted poses."""
+    g = (np.arange(n_side) - (n_side - 1) / 2) * spacing
+    xy = [(float(x), float(y)) for y in g for x in g]
+    tones = tones or [1000.0 + 250 * i for i in range(len(xy))]
+    leds = tuple(LedSpec("tone", (x, y, CEILING_Z), i + 1, tone_hz=tones[i]) for i, (x, y) in enumerate(xy))
+    return dataclasses.replace(
+        tone(),
+        name="tone-calibration",
+        description=f"Calibration set for `occjax calibrate`: {n_side}x{n_side} tone beacons 1.0-3.0 kHz ({spacing} m "
+        f"pitch) on the paper camera, static poses held {hold} frames, roll/pitch within +-{tilt_deg:g} deg, "
+        "position within +-0.2 m.",
+        leds=leds,
+        trajectory=lambda n, fps, rng: T.calibration(
+            n, hold, (0.0, 0.0, HAND_Z), (0.2, 0.2, 0.2), np.radians(tilt_deg), rng
+        ),
+    )
+
+
+# -- phone photographs ---------------------------------------------------------------------------
+# A 12 MP phone held upright: its 4032 x 3024 landscape sensor is stored in portrait (3024 wide x
+# 4032 tall), so the read-out lines are the stored image's columns. Exposure 60 us and the veiling
+# glare, dome-shaped LED discs, sRGB tone curve and black clamp were matched to real photographs
+# (Nokia Lumia 1020, ../shared/real/luxapose-chandelier0): see docs/simulator.md.
+PHONE_F_PX = 2900.0  # 26 mm-equivalent lens on 4032 px
+# glare matched on the Lumia photos (f = 5620 px; scripts/sim_vs_real_photo.py): 2.5 % of the
+# energy in a tail with r0 = 55 px and power 5; the same angles on this lens: px * 2900 / 5620
+PHONE_GLARE = GlarePSF(fraction=0.025, r0_px=28.4, power=5.0, radius_px=130)
+
+
+def phone_camera(scale: float = 1.0, fps: float = 2.0) -> CameraModel:
+    """The 12 MP portrait phone camera, or a reduced copy (``scale`` < 1: all pixel sizes, the focal
+    length and the glare shrink by ``scale``, the line time grows by ``1 / scale``, so every LED
+    covers the same number of subcarrier periods as at full size)."""
+    w, h = int(round(3024 * scale)), int(round(4032 * scale))
+    g = PHONE_GLARE
+    return CameraModel(
+        width=w,
+        height=h,
+        fx=PHONE_F_PX * scale,
+        fy=PHONE_F_PX * scale,
+        cx=(w - 1) / 2 + 7.3 * scale,
+        cy=(h - 1) / 2 - 5.1 * scale,
+        row_time_s=15e-6 / scale,
+        exposure_s=60e-6,
+        fps=fps,
+        k1=0.08,
+        k2=-0.2,
+        p1=0.0008,
+        p2=-0.0005,
+        k3=0.1,
+        readout_axis="cols",
+        psf_sigma_px=max(1.0 * scale, 0.5),
+        glare=GlarePSF(g.fraction, g.r0_px * scale, g.power, max(int(round(g.radius_px * scale)), 8)),
+    )
+
+
+# From the real photos: the halo's pixel variance is 0.03-0.05 x its mean (linear DN), i.e. about
+# 0.04 DN per electron; their dark parts are 1 DN with 0.07 DN rms after the sRGB curve, which
+# needs < 0.5 e- of effective read noise (the processor's denoising) and a black clamp.
+PHONE_SENSOR = SensorModel(
+    gain_dn_per_e=0.04,
+    read_noise_e=0.6,
+    full_well_e=6000.0,
+    black_level_dn=0.08,  # the 1 DN pedestal after the sRGB curve
+    dark_current_e_per_s=5.0,
+    tone_curve="srgb",
+    black_point_e=0.8,
+)
+HALL_CEILING_Z = 3.2
+PHOTO_HAND_Z = 1.3
+DOME = EmissionProfile("dome", depth=0.1)
+HOTSPOT = EmissionProfile("hotspot", spot_gain=1.5, spot_sigma=0.3)
+
+
+def phone_photo_tone(scale: float = 1.0) -> Scenario:
+    """Photos of a 6-beacon tone rig taken walking away from it (see docs/simulator.md)."""
+    tones = (2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 5000.0)
+    xy = ((0.0, 0.0), (0.45, 0.3), (-0.4, 0.35), (0.3, -0.45), (-0.45, -0.35), (0.85, -0.05))
+    leds = tuple(
+        LedSpec("tone", (x, y, HALL_CEILING_Z), i + 1, 0.15, tone_hz=f, profile=HOTSPOT if i == 3 else DOME)
+        for i, ((x, y), f) in enumerate(zip(xy, tones, strict=True))
+    )
+    far_wall = (-1.0, 0.0, 0.0)  # the wall behind the rig at x = 4 m faces the camera
+    leds += (
+        LedSpec("illumination", (4.0, -1.6, 1.05), normal=far_wall, rect_m=(1.0, 2.1), brightness=0.6),  # doorway
+        LedSpec("illumination", (4.0, -0.4, 1.9), normal=far_wall, rect_m=(0.05, 1.2), brightness=1.2),  # wall light
+        LedSpec("illumination", (4.0, 0.7, 1.9), normal=far_wall, rect_m=(0.05, 1.2), brightness=1.2),
+    )
+    glossy_wall = Mirror((0.5, 1.2, 1.6), (0.0, -1.0, 0.0), reflectance=0.04, size_m=(7.0, 3.2))
+    stations = [(-d, 0.25 * (-1) ** k, PHOTO_HAND_Z) for k, d in enumerate((1.5, 2.5, 3.5, 5.0, 6.5, 8.0))]
+    return Scenario(
+        "phone-photo-tone",
+        "Phone photos (12 MP portrait JPEG q=90; read-out along columns, 15 us/line, 60 us) of "
+        "6 tone beacons 2-5 kHz on a 3.2 m ceiling, taken 1.5-8 m away; veiling glare, dome/hot-spot discs, "
+        "a glossy side wall (4 % reflections), a lit doorway and two wall lights, lens distortion.",
+        phone_camera(scale),
+        PHONE_SENSOR,
+        leds,
+        lambda n, fps, rng: T.photo_series(n, stations, (0.2, 0.0, HALL_CEILING_Z), 1.5 * DEG, rng),
+        scheme="tone",
+        code=None,
+        led_on_dn=80.0,
+        ambient_dn=0.0,
+        clock_max_offset=0.001,
+        default_frames=len(stations),
+        jpeg_quality=90,
+        mirrors=(glossy_wall,),
+    )
+
+
+def phone_photo_2fsook(scale: float = 1.0) -> Scenario:
+    """A 10 fps burst of 12 MP photos of the paper's 2FSOOK rig (see docs/simulator.md)."""
+    leds = tuple(dataclasses.replace(s, profile=DOME) if s.kind == "occ" else s for s in _PAPER_LEDS)
+    leds += (
+        LedSpec("illumination", (2.0, 0.3, 2.2), normal=(-1.0, 0.0, 0.0), rect_m=(1.2, 1.0), brightness=0.8),  # window
+    )
+    glossy = Mirror((1.5, 0.0, 2.5), (-1.0, 0.0, 0.0), reflectance=0.04, size_m=(3.0, 1.0))  # glass partition
+    return Scenario(
+        "phone-photo-2fsook",
+        "10 fps burst of phone photos (12 MP portrait JPEG q=90; read-out along columns, 15 us/line, "
+        "60 us) of the paper's rig (4 OCC + 2 illumination LEDs, 2/4 kHz, 10 symbols/s) 2 m above, camera tilted "
+        "towards a lit window; veiling glare, dome discs, a glass partition (4 % reflections), lens distortion.",
+        phone_camera(scale, fps=10.0),
+        PHONE_SENSOR,
+        leds,
+        lambda n, fps, rng: T.static(n, (-0.1, -0.05, HAND_Z), 0.05, 0.3, 0.0, tremor_rad=0.3 * DEG, rng=rng),
+        code=LineCode(symbol_rate_hz=10.0),
+        led_on_dn=80.0,
+        ambient_dn=0.0,
+        default_frames=24,
+        jpeg_quality=90,
+        mirrors=(glossy,),
+    )
+
+
 SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "paper-table3": paper_table3,
     "paper-grid": paper_grid,
@@ -349,6 +506,9 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "tone": tone,
     "distance-sweep": distance_sweep,
     "calibration": calibration,
+    "tone-calibration": tone_calibration,
+    "phone-photo-tone": phone_photo_tone,
+    "phone-photo-2fsook": phone_photo_2fsook,
 }
 
 

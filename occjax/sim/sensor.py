@@ -21,6 +21,10 @@ class SensorModel:
     jpeg_quality: None for raw frames, else the JPEG quality applied by :meth:`digitise`.
     gamma: output tone curve ``255 (x / 255)^(1 / gamma)`` applied to the linear level x before
     rounding (1 = linear raw-like output; about 2.2 for processed phone/camera JPEGs).
+    tone_curve: "gamma" (the curve above) or "srgb" (IEC 61966-2-1: linear with slope 12.92 below
+    0.31 % of full scale, then ``1.055 x^(1/2.4) - 0.055``; what phone JPEGs are encoded with).
+    black_point_e: the image processor's black point: electrons (after read noise) below it become
+    black, ``max(e - black_point_e, 0)``, as a phone's black clamp does to dark noise (0 = off).
     """
 
     gain_dn_per_e: float = 0.05
@@ -31,8 +35,14 @@ class SensorModel:
     shot_noise: bool = True
     jpeg_quality: int | None = None
     gamma: float = 1.0
+    tone_curve: str = "gamma"
+    black_point_e: float = 0.0
 
     def __post_init__(self):
+        if self.tone_curve not in ("gamma", "srgb"):
+            raise ValueError(f"tone_curve must be 'gamma' or 'srgb', got {self.tone_curve!r}")
+        if not self.black_point_e >= 0:
+            raise ValueError("black_point_e must be >= 0")
         if not self.gain_dn_per_e > 0:
             raise ValueError("gain_dn_per_e must be positive")
         if self.jpeg_quality is not None and not 1 <= int(self.jpeg_quality) <= 100:
@@ -69,6 +79,8 @@ class SensorModel:
         er = np.minimum(er, self.full_well_e)
         if self.read_noise_e > 0:
             er = er + rng.normal(0.0, self.read_noise_e, size=er.shape)
+        if self.black_point_e > 0:
+            er = np.maximum(er - self.black_point_e, 0.0)
         img.ravel()[idx] = np.rint(self._tone(er * self.gain_dn_per_e + self.black_level_dn)).astype(np.uint8)
         return self._finish(img)
 
@@ -85,9 +97,10 @@ class SensorModel:
             n, pn = np.array([lam]), np.array([1.0])
         n = np.minimum(n, self.full_well_e)
         # code d is produced when tone(e*g + b) lies in [d - 1/2, d + 1/2) (clipped ends absorb the tails)
-        y = np.clip((np.arange(257) - 0.5) / 255.0, 0.0, None)
-        lin = 255.0 * y**self.gamma  # linear level at each output code edge (inverse tone curve)
+        lin = self._tone_inverse(np.arange(257) - 0.5)  # linear level at each output code edge
         edges = (lin - self.black_level_dn) / self.gain_dn_per_e  # electrons
+        if self.black_point_e > 0:  # e -> max(e - bp, 0): levels at or below the black go to black
+            edges = np.where(lin > self.black_level_dn, edges + self.black_point_e, -np.inf)
         edges[0], edges[-1] = -np.inf, np.inf
         if self.read_noise_e > 0:
             z = (edges[None, :] - n[:, None]) / (self.read_noise_e * math.sqrt(2.0))
@@ -100,7 +113,17 @@ class SensorModel:
     def _tone(self, x):
         """Linear level (DN) -> output level in [0, 255] through the tone curve."""
         x = np.clip(x, 0.0, 255.0)
+        if self.tone_curve == "srgb":
+            y = x / 255.0
+            return 255.0 * np.where(y <= 0.0031308, 12.92 * y, 1.055 * np.maximum(y, 0.0031308) ** (1 / 2.4) - 0.055)
         return x if self.gamma == 1.0 else 255.0 * (x / 255.0) ** (1.0 / self.gamma)
+
+    def _tone_inverse(self, out):
+        """Output level -> linear level (DN), the inverse of :meth:`_tone` on [0, 255] (clipped below at 0)."""
+        y = np.clip(np.asarray(out, dtype=np.float64) / 255.0, 0.0, None)
+        if self.tone_curve == "srgb":
+            return 255.0 * np.where(y <= 0.04045, y / 12.92, ((y + 0.055) / 1.055) ** 2.4)
+        return 255.0 * y**self.gamma
 
     def _finish(self, img):
         if self.jpeg_quality is not None:

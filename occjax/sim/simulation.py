@@ -26,6 +26,10 @@ def _fmt(v):
     return repr(float(v))
 
 
+def _reflection_of(led) -> dict:
+    return {"reflection_of": led.reflection_of} if led.reflection_of >= 0 else {}
+
+
 class Simulation:
     """scenario: a :class:`Scenario` or its name. n_frames: default the scenario's.
 
@@ -129,15 +133,42 @@ class Simulation:
             mod.update(
                 f0_hz=c.f0_hz, f1_hz=c.f1_hz, symbol_rate_hz=c.symbol_rate_hz, id_bits=c.id_bits, framing=c.framing
             )
-        leds, illum = [], []
+        leds, illum, reflections = [], [], []
         for led in self.scene.leds:
             if led.kind == "illumination":
-                illum.append({"index": led.index, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m})
+                d = {"index": led.index, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m}
+                if led.rect_m is not None:
+                    d.update(rect_m=list(led.rect_m), normal=led.normal.tolist())
+                illum.append(d)
+                continue
+            if led.kind == "reflection":  # not a map LED: a virtual image of one
+                reflections.append(
+                    {"index": led.index, "reflection_of": led.reflection_of, "id": led.led_id,
+                     "position_m": led.position_m.tolist(), "mirror": led.mirror.describe()}
+                )  # fmt: skip
                 continue
             d = {"id": led.led_id, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m}
             if led.kind == "tone":
                 d["tone_hz"] = led.waveform.f_hz
             leds.append(d)
+        sensor = {
+            k: getattr(self.sensor, k)
+            for k in ("gain_dn_per_e", "read_noise_e", "full_well_e", "black_level_dn", "dark_current_e_per_s")
+        }
+        optional = {}  # the new optics, only when used (older scenarios' meta.json stay as they were)
+        if self.sensor.tone_curve != "gamma":
+            sensor["tone_curve"] = self.sensor.tone_curve
+        if self.sensor.gamma != 1.0:
+            sensor["gamma"] = self.sensor.gamma
+        if self.sensor.black_point_e > 0:
+            sensor["black_point_e"] = self.sensor.black_point_e
+        if cam.glare is not None:
+            optional["glare"] = cam.glare.describe()
+        profiles = {str(led.index): led.profile.describe() for led in self.scene.leds if led.profile is not None}
+        if profiles:
+            optional["emission_profiles"] = profiles
+        if reflections:
+            optional["reflections"] = reflections
         return {
             "camera": cam.meta(),
             "row_time_s": cam.row_time_s,
@@ -159,16 +190,16 @@ class Simulation:
                 "motion_during_readout": sc.motion_during_readout,
                 "psf_sigma_px": cam.psf_sigma_px,
                 "jpeg_quality": self.jpeg_quality,
-                "sensor": {
-                    k: getattr(self.sensor, k)
-                    for k in ("gain_dn_per_e", "read_noise_e", "full_well_e", "black_level_dn", "dark_current_e_per_s")
-                },
+                "sensor": sensor,
                 "led_on_dn": sc.led_on_dn,
                 "ambient_dn": sc.ambient_dn,
                 "lambertian_m": sc.lambertian_m,
                 "clock_max_offset": sc.clock_max_offset,
-                "led_waveforms": [dict(index=led.index, **led.waveform.describe()) for led in self.scene.leds],
+                "led_waveforms": [
+                    dict(index=led.index, **led.waveform.describe(), **_reflection_of(led)) for led in self.scene.leds
+                ],
                 "illumination_leds": illum,
+                **optional,
                 "imu_bias_rad": self.imu_bias,
                 "imu_noise_rad": {"roll_pitch": sc.imu.noise_rad, "yaw": sc.imu.yaw_noise_rad},
                 "truth_leds": "truth_leds.csv",

@@ -135,6 +135,33 @@ def calibration(n, hold, center_m, spread_m, tilt_max_rad, rng=None) -> Trajecto
     return Trajectory(P[idx], A[idx, 0], A[idx, 1], A[idx, 2])
 
 
+def look_at(position_m, target_m) -> tuple:
+    """(roll, pitch, yaw) of an upright photo from ``position_m`` towards ``target_m``: the optical
+    axis on the target and the image's v axis (camera y) pointing down in the world, as when a phone
+    is held upright. The target must not be straight above or below."""
+    d = np.asarray(target_m, dtype=np.float64) - np.asarray(position_m, dtype=np.float64)
+    z = d / np.linalg.norm(d)
+    down = np.array([0.0, 0.0, -1.0])
+    y = down - (down @ z) * z
+    if np.linalg.norm(y) < 1e-6:
+        raise ValueError("look_at: the target is straight above or below the camera")
+    y /= np.linalg.norm(y)
+    R_wc = np.stack([np.cross(y, z), y, z], -1)  # columns: camera x, y, z in the world
+    pitch = float(np.arcsin(np.clip(-R_wc[2, 0], -1.0, 1.0)))
+    return float(np.arctan2(R_wc[2, 1], R_wc[2, 2])), pitch, float(np.arctan2(R_wc[1, 0], R_wc[0, 0]))
+
+
+def photo_series(n, positions_m, target_m, aim_jitter_rad=0.0, rng=None) -> Trajectory:
+    """One upright photo per position (cycling through ``positions_m``), each aimed at ``target_m``
+    with a random aiming error (roll, pitch, yaw each normal with ``aim_jitter_rad`` std)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    P = np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)
+    pos = P[np.arange(n) % len(P)]
+    att = np.array([look_at(p, target_m) for p in pos]).reshape(n, 3)
+    att = att + rng.normal(0.0, aim_jitter_rad, (n, 3))
+    return Trajectory(pos, att[:, 0], att[:, 1], att[:, 2])
+
+
 @dataclasses.dataclass(frozen=True)
 class ImuModel:
     """Attitude sensor: reading = truth + bias (drawn once per recording) + white noise (rad)."""
