@@ -68,10 +68,13 @@ def test_row_time_end_to_end(rowtime_rec, tmp_path, capsys):
     from occjax.calibrate import make_calibration, write_calibration
 
     write_calibration(out, make_calibration((800, 600), focal_px=651.0, sigma_focal_px=1.0, source="focal run"))
-    assert main(["calibrate", "--row-time", str(rec), "--known-hz", "2000", "--json", "--out", str(out)]) == 0
+    # the scenario's LED clock is off by U(+-0.1 %): its sigma 0.058 % goes in (the bands' own is ~0.01 %)
+    argv = ["calibrate", "--row-time", str(rec), "--known-hz", "2000", "--known-hz-sigma-rel", "0.00058"]
+    assert main([*argv, "--json", "--out", str(out)]) == 0
     d = json.loads(capsys.readouterr().out)
     assert abs(d["row_time_s"] / truth - 1) < 0.005
     assert abs(d["row_time_s"] - truth) < 4 * d["sigma_row_time_s"]
+    assert d["status"] == "ok" and d["recorded_row_time_s"] == truth
     merged = load_calibration(out)  # merged into the existing focal calibration
     assert merged["row_time_s"] == pytest.approx(d["row_time_s"]) and merged["focal_px"] == 651.0
     capsys.readouterr()
@@ -113,6 +116,19 @@ def test_points_csv_path_and_refusal(calib_rec, tmp_path, capsys):
 
 
 def test_errors_are_clear(calib_rec, capsys):
-    assert main(["calibrate", "--row-time", str(calib_rec)]) == 1
-    assert "--known-hz" in capsys.readouterr().err
+    assert main(["calibrate", "--row-time", str(calib_rec), "--max-frames", "0"]) == 1
+    assert "--max-frames" in capsys.readouterr().err
     assert main(["calibrate"]) == 1
+
+
+def test_row_time_from_the_tone_map(calib_rec, capsys):
+    """The focal capture's 9 tone beacons (1000..3000 Hz, clocks U(+-0.1 %)) give the row time too:
+    the LED map's tones are matched to the bands by their ratios, no --known-hz."""
+    from occjax.io import read_recording
+
+    truth = read_recording(calib_rec).row_time_s
+    argv = ["calibrate", "--row-time", str(calib_rec), "--known-hz-sigma-rel", "0.00058", "--json", "--no-progress"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["tones_hz"]) >= 5 and d["status"] == "ok", d["warnings"]
+    assert abs(d["row_time_s"] / truth - 1) < 5e-4 and abs(d["row_time_s"] - truth) < 3 * d["sigma_row_time_s"]

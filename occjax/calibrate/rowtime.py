@@ -61,21 +61,35 @@ class RowTimeResult:
     bands: list[dict] = field(default_factory=list)  # every measured band (Band.to_dict + tone_hz)
 
     def summary(self) -> dict:
-        return dict(
-            row_time_s=self.row_time_s,
-            sigma_row_time_s=self.sigma_row_time_s,
-            frames_used=self.frames_used,
-            rejected_frames=self.rejected_frames,
-            skipped_frames=self.skipped_frames,
-            chi2_per_dof=self.chi2_per_dof,
-            birge_ratio=self.birge_ratio,
-            status=self.status,
-            warnings=self.warnings,
-            per_tone=self.per_tone,
-            tones_chi2_per_dof=self.tones_chi2_per_dof,
-            tones_p_value=self.tones_p_value,
-            recorded_row_time_s=self.recorded_row_time_s,
+        """The result as JSON-ready values (NaN, e.g. chi2/dof of a single band, becomes None)."""
+        return _finite(
+            dict(
+                row_time_s=self.row_time_s,
+                sigma_row_time_s=self.sigma_row_time_s,
+                frames_used=self.frames_used,
+                rejected_frames=self.rejected_frames,
+                skipped_frames=self.skipped_frames,
+                chi2_per_dof=self.chi2_per_dof,
+                birge_ratio=self.birge_ratio,
+                status=self.status,
+                warnings=self.warnings,
+                per_tone=self.per_tone,
+                tones_chi2_per_dof=self.tones_chi2_per_dof,
+                tones_p_value=self.tones_p_value,
+                recorded_row_time_s=self.recorded_row_time_s,
+            )
         )
+
+
+def _finite(x):
+    """NaN / inf -> None inside dicts and lists (JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 def chi2_sf(x: float, dof: int) -> float:
@@ -231,6 +245,9 @@ def _explain_no_bands(first_image, tones, t_range, readout_axis, exposure_s, n_t
             )
     if first_image is not None:
         other = measure_bands(first_image, (0.002, 0.5), readout_axis=readout_axis)
+        flip = "cols" if readout_axis == "rows" else "rows"
+        if not other and measure_bands(first_image, (0.002, 0.5), readout_axis=flip):
+            hints.append(f"the bands run along the other image axis: the read-out axis is probably {flip!r}")
         if other:
             b = max(other, key=lambda b: b.amplitude)
             hints.append(

@@ -13,14 +13,37 @@ def register(subparsers) -> None:
         help="calibrate focal length / principal point (LED captures) or row read-out time",
         description="Focal length from recordings of a known LED map held still at several tilted poses "
         "(decoded with occjax.decode, split into static segments, bundle-adjusted with shared intrinsics), "
-        "or, with --row-time, the rolling-shutter line time from an LED blinking at --known-hz. Prints the "
+        "or, with --row-time, the rolling-shutter line time from any banded capture (a whole-sensor flicker frame "
+        "through a diffuser, LED discs, several tones at once) of LEDs blinking at --known-hz or the LED map's "
+        "tones, checked for consistency and against the recording's own row_time_s. Prints the "
         "estimate with 1-sigma and writes an occjax-calibration/1 file with --out (merged into it if it exists).",
     )
-    p.add_argument("recordings", nargs="*", metavar="REC", help="recording directories")
+    p.add_argument(
+        "recordings",
+        nargs="*",
+        metavar="REC",
+        help="recording directories (--row-time: one recording, or one image or video file)",
+    )
     p.add_argument("--out", default=None, help="write/merge the occjax-calibration/1 JSON file")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--row-time", action="store_true", help="calibrate the row read-out time instead")
-    p.add_argument("--known-hz", type=float, default=None, help="LED blink frequency for --row-time (Hz)")
+    p.add_argument(
+        "--known-hz",
+        type=float,
+        default=None,
+        help="LED blink frequency for --row-time (Hz); optional for a tone recording (its LED map's tones are "
+        "matched to the bands by their ratios)",
+    )
+    p.add_argument(
+        "--readout-axis",
+        choices=("rows", "cols"),
+        default=None,
+        help="--row-time: image axis along which read-out advances (default: the recording's, or rows for an "
+        "image/video file)",
+    )
+    p.add_argument(
+        "--max-frames", type=int, default=None, help="--row-time: use at most this many frames (default: all)"
+    )
     p.add_argument(
         "--known-hz-sigma-rel",
         type=float,
@@ -71,35 +94,132 @@ def _write(args, cal):
         print(f"wrote {out}")
 
 
+class _RowTimeSource:
+    """Frames and camera facts for --row-time: a recording directory, or one image / video file
+    (read in storage order, EXIF orientation ignored: there rows are usually the read-out lines)."""
+
+    def __init__(self, path: str, readout_axis: str | None, max_frames: int | None):
+        import cv2
+
+        from occjax.io import read_recording
+
+        p = Path(path)
+        self.name, self.max_frames = str(p), max_frames
+        self.recorded_row_time_s = self.exposure_s = None
+        self.tones_hz: list[float] = []
+        if p.is_dir():
+            rec = read_recording(p)
+            self._rec, self.width, self.height = rec, rec.width, rec.height
+            self.readout_axis = readout_axis or rec.readout_axis
+            self.recorded_row_time_s, self.exposure_s = rec.row_time_s, rec.exposure_s
+            if rec.scheme == "tone":
+                self.tones_hz = sorted({float(d["tone_hz"]) for d in rec.leds})
+            self.n_frames = rec.n_frames
+            return
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: no such recording, image or video")
+        self._rec = None
+        self.readout_axis = readout_axis or "rows"
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        if img is not None:
+            self._frames = [img]
+        else:
+            cap = cv2.VideoCapture(str(p))
+            if not cap.isOpened():
+                raise ValueError(f"{p}: OpenCV reads it neither as an image nor as a video")
+            self._cap = cap
+            self._frames = None
+            ok, img = cap.read()
+            if not ok:
+                raise ValueError(f"{p}: the video has no readable frame")
+            self._first = img
+        self.height, self.width = img.shape[:2]
+        self.n_frames = 1 if self._frames is not None else int(self._cap.get(7))  # CAP_PROP_FRAME_COUNT
+
+    def frames(self):
+        """(index, image) pairs, at most max_frames."""
+        limit = self.max_frames or (1 << 62)
+        if self._rec is not None:
+            for k, item in enumerate(self._rec.iter_frames()):
+                if k >= limit:
+                    return
+                yield item
+        elif self._frames is not None:
+            yield 0, self._frames[0]
+        else:
+            k, img = 0, self._first
+            while img is not None and k < limit:
+                yield k, img
+                ok, img = self._cap.read()
+                img = img if ok else None
+                k += 1
+
+
 def run_row_time(args) -> int:
     from occjax.calibrate.result import make_calibration
     from occjax.calibrate.rowtime import calibrate_row_time
-    from occjax.io import read_recording
+    from occjax.cli._progress import Progress
 
-    if args.known_hz is None:
-        raise ValueError("--row-time needs --known-hz F (the LED's blink frequency)")
     if len(args.recordings) != 1:
-        raise ValueError("--row-time takes exactly one recording")
-    rec = read_recording(args.recordings[0])
+        raise ValueError("--row-time takes exactly one recording, image or video")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise ValueError(f"--max-frames must be >= 1, got {args.max_frames}")
+    if not (args.known_hz_sigma_rel >= 0):
+        raise ValueError(f"--known-hz-sigma-rel must be >= 0, got {args.known_hz_sigma_rel}")
+    src = _RowTimeSource(args.recordings[0], args.readout_axis, args.max_frames)
+    if args.known_hz is None and not src.tones_hz:
+        raise ValueError(
+            "--row-time needs --known-hz F (the LED's blink frequency), unless the recording is a tone "
+            "recording whose LED map gives the tones"
+        )
+    prog = Progress(not getattr(args, "no_progress", False))
+    n = min(src.n_frames, args.max_frames or src.n_frames)
+    prog.stage(f"measuring bands in {n} frame(s) of {src.name}", f"measured {src.name}")
     r = calibrate_row_time(
-        rec.iter_frames(), args.known_hz, readout_axis=rec.readout_axis, known_hz_rel_sigma=args.known_hz_sigma_rel
+        src.frames(),
+        args.known_hz,
+        tones_hz=src.tones_hz or None,
+        readout_axis=src.readout_axis,
+        recorded_row_time_s=src.recorded_row_time_s,
+        exposure_s=src.exposure_s,
+        known_hz_rel_sigma=args.known_hz_sigma_rel,
     )
-    d = dict(r.summary(), known_hz=args.known_hz, resolution=[rec.width, rec.height], readout_axis=rec.readout_axis)
+    prog.done()
+    tones = [p["tone_hz"] for p in r.per_tone]
+    d = dict(
+        r.summary(),
+        known_hz=args.known_hz,
+        tones_hz=tones,
+        resolution=[src.width, src.height],
+        readout_axis=src.readout_axis,
+        source=src.name,
+    )
     rel = r.sigma_row_time_s / r.row_time_s
-    _emit(
-        args,
-        d,
-        f"row_time_s = {r.row_time_s * 1e6:.4f} +- {r.sigma_row_time_s * 1e6:.4f} us ({100 * rel:.2g}%, "
-        f"1 sigma) from {r.frames_used} frames at {args.known_hz:g} Hz; rejected {r.rejected_frames}, "
-        f"no LED in {len(r.skipped_frames)} frames; chi2/dof {r.chi2_per_dof:.3g}",
-    )
+    kinds = sorted({k for p in r.per_tone for k in p["kinds"]})
+    lines = [
+        f"row_time_s = {r.row_time_s * 1e6:.5f} +- {r.sigma_row_time_s * 1e6:.5f} us ({100 * rel:.2g}%, 1 sigma) "
+        f"from {r.frames_used} frames ({', '.join(kinds)}) at {', '.join(f'{f:g}' for f in tones)} Hz; "
+        f"status {r.status}; rejected frames {r.rejected_frames}, no bands in {len(r.skipped_frames)} frames"
+    ]
+    for p in r.per_tone:
+        lines.append(
+            f"  {p['tone_hz']:g} Hz: {p['row_time_s'] * 1e6:.5f} +- {p['sigma_s'] * 1e6:.5f} us from {p['bands']} "
+            f"band(s) in {p['frames_used']} frame(s), chi2/dof {p['chi2_per_dof']:.3g}"
+        )
+    if len(r.per_tone) > 1:
+        lines.append(f"  tones agree: chi2/dof {r.tones_chi2_per_dof:.3g}, p = {r.tones_p_value:.3g}")
+    for w in r.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    _emit(args, d, "\n".join(lines))
+    hz = f" --known-hz {args.known_hz:g}" if args.known_hz is not None else ""
     cal = make_calibration(
-        (rec.width, rec.height),
+        (src.width, src.height),
         row_time_s=r.row_time_s,
         sigma_row_time_s=r.sigma_row_time_s,
         frames_used=r.frames_used,
-        readout_axis=rec.readout_axis,
-        source=f"occjax calibrate --row-time {rec.path} --known-hz {args.known_hz:g}",
+        readout_axis=src.readout_axis,
+        source=f"occjax calibrate --row-time {src.name}{hz}",
+        details={k: d[k] for k in ("status", "warnings", "per_tone", "tones_hz")},
     )
     _write(args, cal)
     return 0

@@ -55,6 +55,7 @@ HARMONIC_LIMIT = 0.45  # harmonics are fitted up to this many cycles per line (l
 LIT_FRACTION = 0.25  # a column / line is lit when its level is >= this fraction of the brightest one
 WHOLE_SENSOR = 0.5  # flicker frame: lit columns, lit lines and banded strips each cover >= this fraction
 MIN_PERIODS = 3.0  # a flicker frame's record holds at least this many band periods
+MIN_PERIODS_LED = 1.5  # an LED region's lines hold at least this many band periods
 
 
 @dataclasses.dataclass(frozen=True)
@@ -383,34 +384,58 @@ def flicker_bands(gray, nu_range, *, frame: int = 0, min_fstat: float = 25.0, mi
 # ------------------------------------------------------------------------------------ LED regions
 
 
-def led_bands(gray, scale, nu_range, *, min_led_px: float = 20.0, frame: int = 0, min_depth=0.05, min_fstat=25.0):
-    """Bands of the decoder's bright regions (LED discs) in an oriented frame."""
-    nu_lo, nu_hi = nu_range
-    dark = min(1.0 / (2 * nu_lo), gray.shape[0] / 8)
+def _banded_regions(gray, scale, nu_range, dark, min_led_px, min_depth, min_fstat):
+    """The decoder's regions at dark-band length ``dark`` (lines), fitted; returns (fit dict of
+    the kept regions' arrays, T, W, records) or None. Kept: significant bands (depth, F statistic)
+    of >= MIN_PERIODS_LED periods (a sinusoid of a longer period only follows the disc's
+    brightness profile: a dome, glare), whose harmonic fit stays within a quarter period over the
+    record of the sinusoid's start (else the harmonics followed the shape of merged regions)."""
     items, recs, _ = measure_regions(gray, dark, min_led_px, scale)
     if not items:
-        return []
+        return None
     T, Y, W = frequency.pad_batch(items)
-    nu0, amp, fstat = _start_nu(T, Y, W, nu_lo, nu_hi)
-    keep = np.flatnonzero((amp >= min_depth) & (fstat >= min_fstat))
-    if keep.size == 0:
+    nu0, amp, fstat = _start_nu(T, Y, W, *nu_range)
+    n = (W > 0).sum(axis=1)
+    k = np.flatnonzero((amp >= min_depth) & (fstat >= min_fstat) & (nu0 * n >= MIN_PERIODS_LED))
+    if k.size == 0:
+        return None
+    fit = band_fit(T[k], Y[k], W[k], nu0[k])
+    ok = (fit["nu"] * fit["n_lines"] >= MIN_PERIODS_LED) & (np.abs(fit["nu"] - nu0[k]) * fit["n_lines"] <= 0.25)
+    if not ok.any():
+        return None
+    keep = k[ok]
+    return {key: v[ok] for key, v in fit.items()}, T[keep], W[keep], [recs[i] for i in keep]
+
+
+def led_bands(gray, scale, nu_range, *, min_led_px: float = 20.0, frame: int = 0, min_depth=0.05, min_fstat=25.0):
+    """Bands of the decoder's bright regions (LED discs) in an oriented frame.
+
+    The decoder merges bright lines across dark gaps up to a half band period; the row time being
+    unknown, the first pass allows the longest period of the range, which can merge LEDs stacked
+    along the read-out axis; a second pass uses 1.5 half-periods of the lowest band found."""
+    nu_lo, _ = nu_range
+    dark = min(1.0 / (2 * nu_lo), gray.shape[0] / 8)
+    got = _banded_regions(gray, scale, nu_range, dark, min_led_px, min_depth, min_fstat)
+    if got is None:
         return []
-    fit = band_fit(T[keep], Y[keep], W[keep], nu0[keep])
+    dark2 = 0.75 / float(got[0]["nu"].min())
+    if dark2 < 0.8 * dark:
+        got = _banded_regions(gray, scale, nu_range, dark2, min_led_px, min_depth, min_fstat) or got
+    fit, T, W, recs = got
     out = []
-    for j, k in enumerate(keep.tolist()):
+    for k, rec in enumerate(recs):
         rows = T[k][W[k] > 0]
-        x0, _, x1, _ = recs[k]["box"]
         out.append(
             Band(
                 kind="led",
-                nu=float(fit["nu"][j]),
-                sigma_nu=float(fit["sigma_nu"][j]),
-                amplitude=float(fit["amplitude"][j]),
-                n_lines=int(fit["n_lines"][j]),
-                n_harmonics=int(fit["harmonics"][j]),
+                nu=float(fit["nu"][k]),
+                sigma_nu=float(fit["sigma_nu"][k]),
+                amplitude=float(fit["amplitude"][k]),
+                n_lines=int(fit["n_lines"][k]),
+                n_harmonics=int(fit["harmonics"][k]),
                 lines=(int(rows.min()), int(rows.max())),
-                across=(int(x0), int(x1)),
-                hac_ratio=float(fit["sigma_nu"][j] / fit["sigma_nu_white"][j]),
+                across=(int(rec["box"][0]), int(rec["box"][2])),
+                hac_ratio=float(fit["sigma_nu"][k] / fit["sigma_nu_white"][k]),
                 frame=frame,
             )
         )

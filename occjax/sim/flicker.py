@@ -141,3 +141,33 @@ class FlickerCapture:
         """n frames of a video at ``fps`` (the LED phase drifts between frames as it would)."""
         rng = np.random.default_rng(seed)
         return [self.render(rng, t_frame=k / fps) for k in range(n)]
+
+    def meta(self, fps: float = 30.0, row_time_in_meta: bool = True) -> dict:
+        """meta.json of a recording of this capture: a tone recording whose LED map holds the tones
+        (positions are placeholders: a diffuser capture locates nothing); the true row time is in
+        ``simulation`` and, with ``row_time_in_meta``, in ``camera`` too."""
+        cam = {"width": self.width, "height": self.height, "exposure_s": self.exposure_s}
+        if row_time_in_meta:
+            cam["row_time_s"] = self.row_time_s
+        return {
+            "format": "occjax-recording/1",
+            "camera": cam,
+            "readout_axis": self.readout_axis,
+            "fps": fps,
+            "modulation": {"scheme": "tone"},
+            "leds": [
+                {"id": k + 1, "position_m": [0.0, 0.0, 0.0], "tone_hz": tn.freq_hz} for k, tn in enumerate(self.tones)
+            ],
+            "simulation": {
+                "kind": "whole-sensor flicker (occjax.sim.flicker)",
+                "row_time_s": self.row_time_s,
+                "tones_camera_hz": [tn.camera_hz for tn in self.tones],
+                "zones": self.zones,
+            },
+        }
+
+    def write(self, path, n: int, seed: int = 0, fps: float = 30.0, row_time_in_meta: bool = True):
+        """Write an occjax recording of n frames (PNG; the sensor's JPEG, if any, is already applied)."""
+        from occjax.io import write_recording
+
+        return write_recording(path, self.meta(fps, row_time_in_meta), self.frames(n, seed, fps))
