@@ -134,7 +134,7 @@ class _RowTimeSource:
                 raise ValueError(f"{p}: the video has no readable frame")
             self._first = img
         self.height, self.width = img.shape[:2]
-        self.n_frames = 1 if self._frames is not None else int(self._cap.get(7))  # CAP_PROP_FRAME_COUNT
+        self.n_frames = 1 if self._frames is not None else int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT))
 
     def frames(self):
         """(index, image) pairs, at most max_frames."""

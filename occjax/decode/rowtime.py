@@ -9,29 +9,31 @@ smooth envelope times a periodic function of ``nu y``: the envelope only modulat
 which leaves an estimate of ``nu`` unbiased, and the periodic function is a harmonic series
 (a square wave's odd harmonics, all harmonics at duty != 1/2 or through a tone curve).
 
-Two kinds of banded capture are measured:
+Two kinds of banded capture are measured (:func:`measure_bands`):
 
-- **flicker** (the standard read-out-time frame: the whole sensor lit through a diffuser, as
-  gyroflow's ``rollingshutter`` and OpenDroneMap's guides do it): the lit columns (their mean over
-  all lines is at least a quarter of the brightest column's) are averaged per line, in strips
-  across the frame; the profile is divided by its smooth envelope (a Legendre polynomial fit)
-  and fitted. Strips whose frequencies agree are merged into one zone (two LEDs lighting two
-  halves of the diffuser give two zones); the zone's columns are averaged and fitted again.
 - **led**: bright regions of the decoder (:func:`occjax.decode.frame.measure_regions`: the disc's
-  line means, background-subtracted and divided by the disc level), fitted the same way.
+  line means, background-subtracted and divided by the disc level), tried first;
+- **flicker**, when there are none (the standard read-out-time frame: the whole sensor lit
+  through a diffuser, as gyroflow's ``rollingshutter`` and OpenDroneMap's guides do it, is one
+  region cut by every border): the lit columns (their mean over all lines is at least a quarter
+  of the brightest column's) are averaged per line in strips across the frame, each strip's
+  profile ``E (1 + m)`` (smooth envelope E, periodic band modulation m) is fitted by alternating
+  least squares (:func:`smooth_fit` for E, :func:`band_fit` for m). Adjacent strips whose
+  frequencies agree form a zone (two LEDs lighting two halves of the diffuser give two zones);
+  each zone's columns are averaged and fitted again.
 
 Fit (:func:`band_fit`, batched over profiles): weighted least squares of
-``sum_j c_j P_j(u) + sum_k (a_k cos 2 pi k nu (y - y_c) + b_k sin ...)`` with Legendre ``P_j``
-(the envelope left after normalisation) and ``H`` harmonics below the line Nyquist limit,
-Gauss-Newton in ``nu`` with the linear terms projected out (variable projection: the step is
-``d_perp . r / |d_perp|^2``, ``d`` the model's derivative in ``nu``, ``d_perp`` its part
-orthogonal to the linear basis). Start: the peak of the least-squares sinusoid spectrum
-(:mod:`occjax.decode.frequency`), refined with one harmonic, then with all. A square wave's
-fundamental dominates its harmonics whatever the duty and exposure, so the spectral peak is the
-fundamental. Its 1-sigma is the sandwich (Huber-White) form ``sqrt(var(sum g_y)) / |d_perp|^2``
-with ``g_y = w_y d_perp,y r_y`` and ``var`` a Bartlett-weighted autocovariance over
-``HAC_LAGS`` lines (JPEG codes 8-16-line blocks; sensor row noise is correlated); for white
-noise it is the Cramer-Rao bound ``sigma^2 / |d_perp|^2``, and it is never taken below it.
+``sum_j c_j cos(pi j (y - y_0 + 1/2) / L) + sum_k (a_k cos 2 pi k nu (y - y_c) + b_k sin ...)``,
+a cosine trend too slow to follow the bands (what the envelope left) and harmonics up to 0.45
+cycle/line, Gauss-Newton in ``nu`` with the linear terms projected out (variable projection: the
+step is ``d_perp . r / |d_perp|^2``, ``d`` the model's derivative in ``nu``, ``d_perp`` its part
+orthogonal to the linear basis). Start: the periodogram peak, refined with one harmonic, then
+with all. A square wave's fundamental dominates its harmonics whatever the duty and exposure,
+so the spectral peak is the fundamental. Its 1-sigma is the sandwich (Huber-White) form
+``sqrt(var(sum g_y)) / |d_perp|^2`` with ``g_y = w_y d_perp,y r_y`` and ``var`` a
+Bartlett-weighted autocovariance over ``HAC_LAGS`` lines (JPEG codes 8-16-line blocks; sensor
+row noise is correlated); for white noise it is the Cramer-Rao form ``sigma^2 / |d_perp|^2``,
+and it is never taken below it. Measured accuracy and limits: docs/calibration.md.
 
 :func:`estimate_row_time` turns the bands of a set of images into ``row_time = nu / f`` for one
 known ``f``; :mod:`occjax.calibrate.rowtime` handles several tones, consistency and warnings.
@@ -365,20 +367,25 @@ def flicker_bands(gray, nu_range, *, frame: int = 0, min_fstat: float = 25.0, mi
     nu0 = np.array([np.median([per[i]["nu"] for i in z]) for z in zones])
     fit = _fit_profiles(_line_means(gray, col_ranges, lines), lines, (nu_lo, nu_hi), nu0)
     return [
-        Band(
-            kind="flicker",
-            nu=float(fit["nu"][z]),
-            sigma_nu=float(fit["sigma_nu"][z]),
-            amplitude=float(fit["amplitude"][z]),
-            n_lines=int(fit["n_lines"][z]),
-            n_harmonics=int(fit["harmonics"][z]),
-            lines=(lines[0], lines[1] - 1),
-            across=(col_ranges[z][0][0], col_ranges[z][-1][1] - 1),
-            hac_ratio=float(fit["sigma_nu"][z] / fit["sigma_nu_white"][z]),
-            frame=frame,
-        )
+        _band("flicker", fit, z, (lines[0], lines[1] - 1), (col_ranges[z][0][0], col_ranges[z][-1][1] - 1), frame)
         for z in range(len(zones))
     ]
+
+
+def _band(kind, fit, k, lines, across, frame) -> Band:
+    """Band k of a :func:`band_fit` result."""
+    return Band(
+        kind=kind,
+        nu=float(fit["nu"][k]),
+        sigma_nu=float(fit["sigma_nu"][k]),
+        amplitude=float(fit["amplitude"][k]),
+        n_lines=int(fit["n_lines"][k]),
+        n_harmonics=int(fit["harmonics"][k]),
+        lines=(int(lines[0]), int(lines[1])),
+        across=(int(across[0]), int(across[1])),
+        hac_ratio=float(fit["sigma_nu"][k] / fit["sigma_nu_white"][k]),
+        frame=frame,
+    )
 
 
 # ------------------------------------------------------------------------------------ LED regions
@@ -425,20 +432,7 @@ def led_bands(gray, scale, nu_range, *, min_led_px: float = 20.0, frame: int = 0
     out = []
     for k, rec in enumerate(recs):
         rows = T[k][W[k] > 0]
-        out.append(
-            Band(
-                kind="led",
-                nu=float(fit["nu"][k]),
-                sigma_nu=float(fit["sigma_nu"][k]),
-                amplitude=float(fit["amplitude"][k]),
-                n_lines=int(fit["n_lines"][k]),
-                n_harmonics=int(fit["harmonics"][k]),
-                lines=(int(rows.min()), int(rows.max())),
-                across=(int(rec["box"][0]), int(rec["box"][2])),
-                hac_ratio=float(fit["sigma_nu"][k] / fit["sigma_nu_white"][k]),
-                frame=frame,
-            )
-        )
+        out.append(_band("led", fit, k, (rows.min(), rows.max()), (rec["box"][0], rec["box"][2]), frame))
     return out
 
 
