@@ -8,8 +8,11 @@ optionally ``imu.csv`` and ``truth.csv``, and any extra files. The reader fails 
 
 from __future__ import annotations
 
+import collections
+import concurrent.futures as cf
 import csv
 import io as _io
+import itertools
 import json
 import math
 import os
@@ -23,6 +26,15 @@ from occjax.atomic import atomic_directory
 from occjax.protocol import FRAMINGS, LineCode
 
 FORMAT = "occjax-recording/1"
+FRAME_FORMATS = ("png", "jpg", "npy")
+# PNG frames: zlib level 3 without row filters. On the simulator's noisy 600x800 frames this
+# reads 36 % faster than OpenCV's default (2.1 vs 3.3 ms) for 5 % more bytes, where filtering
+# only costs decoding time (benchmarks/bench_io.py, benchmarks/results/io.json).
+PNG_PARAMS: list[int] = (
+    [cv2.IMWRITE_PNG_COMPRESSION, 3, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+    if hasattr(cv2, "IMWRITE_PNG_FILTER")  # OpenCV >= 4.11
+    else []
+)
 SCHEMES = ("2fsook", "tone")
 IMU_COLUMNS = ("frame", "t_s", "roll_rad", "pitch_rad", "yaw_rad")
 TRUTH_COLUMNS = ("frame", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
@@ -198,6 +210,7 @@ class Recording:
     def _resolve_frames(self):
         p, fr = self._meta_path, self.meta.get("frames")
         self._video = None
+        self._stack = None
         if isinstance(fr, list):
             if not all(isinstance(n, str) and n for n in fr):
                 _fail(p, "frames", "a list of frames must hold file names (strings)")
@@ -214,6 +227,9 @@ class Recording:
                 self._names = [pattern % (start + i) for i in range(count)]
             except (TypeError, ValueError) as exc:
                 _fail(p, "frames.pattern", f"{pattern!r} is not a printf pattern with one integer: {exc}")
+        elif isinstance(fr, dict) and "npy" in fr:
+            self._stack = _open_stack(self.path, fr["npy"], self.width, self.height, p)
+            self._names = [f"npy:{i}" for i in range(self._stack.shape[0])]
         elif isinstance(fr, dict) and "video" in fr:
             video = self.path / str(fr["video"])
             if not video.is_file():
@@ -226,7 +242,7 @@ class Recording:
             self._video = video
             self._names = [f"video:{i}" for i in range(n)]
         else:
-            _fail(p, "frames", "missing; expected a list of names, {'pattern', 'count'} or {'video'}")
+            _fail(p, "frames", "missing; expected a list of names, {'pattern', 'count'}, {'npy'} or {'video'}")
 
     def _optional_csv(self, name, columns):
         path = self.path / name
@@ -253,7 +269,12 @@ class Recording:
         if not 0 <= i < self.n_frames:
             raise IndexError(f"frame index {i} out of range 0..{self.n_frames - 1}")
         if self._video is not None:
-            return next(self._iter_video(start=i, stop=i + 1))[1]
+            img = next(self._iter_video(start=i, stop=i + 1))[1]
+            if isinstance(img, FrameError):
+                raise img
+            return img
+        if self._stack is not None:
+            return np.array(self._stack[i])  # a copy: the memory map is read-only
         name = self._names[i]
         path = self.path / name
         if not path.is_file():
@@ -291,21 +312,112 @@ class Recording:
         finally:
             cap.release()
 
-    def iter_frames(self) -> Iterator[tuple[int, np.ndarray | FrameError]]:
-        """Stream ``(index, image)``; a bad frame yields ``(index, FrameError)`` instead of raising."""
-        if self._video is not None:
-            yield from self._iter_video()
+    def _read_or_error(self, i):
+        try:
+            return i, self.read_frame(i)
+        except FrameError as exc:
+            return i, exc
+
+    def iter_frames(self, workers: int | None = None) -> Iterator[tuple[int, np.ndarray | FrameError]]:
+        """Stream ``(index, image)`` in order; a bad frame yields ``(index, FrameError)`` instead of raising.
+
+        Image files and video frames are read and decoded by ``workers`` background threads
+        (OpenCV releases the GIL while it decodes), at most ``2 * workers + 2`` frames ahead, so
+        reading overlaps with whatever the caller does with each frame. ``workers``: default
+        :func:`default_read_workers`; 0 reads in the calling thread. ``.npy`` stacks are
+        memory-mapped and read in the calling thread.
+        """
+        workers = default_read_workers() if workers is None else int(workers)
+        if self._stack is not None or workers <= 0:
+            if self._video is not None:
+                yield from self._iter_video()
+            else:
+                for i in range(self.n_frames):
+                    yield self._read_or_error(i)
             return
-        for i in range(self.n_frames):
+        if self._video is not None:  # one reader: a single worker runs the next() calls in order
+            video = self._iter_video()
             try:
-                yield i, self.read_frame(i)
-            except FrameError as exc:
-                yield i, exc
+                with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="occjax-read") as pool:
+                    yield from _prefetched(
+                        (pool.submit(next, video, _DONE) for _ in itertools.count()), 2 * workers + 2
+                    )
+            finally:
+                video.close()
+            return
+        with cf.ThreadPoolExecutor(max_workers=workers, thread_name_prefix="occjax-read") as pool:
+            yield from _prefetched((pool.submit(self._read_or_error, i) for i in range(self.n_frames)), 2 * workers + 2)
 
     def __repr__(self):
         return (
             f"Recording({str(self.path)!r}, {self.width}x{self.height}, {self.n_frames} frames, {len(self.leds)} LEDs)"
         )
+
+
+def default_read_workers() -> int:
+    """Background frame readers: ``$OCCJAX_READ_WORKERS`` if set, else 1 (2 on >= 4 cores).
+
+    On a 600x800 PNG a read costs about 1.5x a decode, so one reader keeps one decoding core
+    busy; more readers than cores only contend (``benchmarks/bench_io.py``)."""
+    env = os.environ.get("OCCJAX_READ_WORKERS")
+    if env:
+        return max(0, int(env))
+    return 2 if (os.cpu_count() or 1) >= 4 else 1
+
+
+_DONE = object()
+
+
+def _prefetched(futures, depth: int):
+    """Results of ``futures`` (an iterator of Future) in order, keeping ``depth`` of them in flight."""
+    pending: collections.deque = collections.deque()
+    it = iter(futures)
+    try:
+        for fut in it:
+            pending.append(fut)
+            if len(pending) >= depth:
+                item = pending.popleft().result()
+                if item is _DONE:
+                    return
+                yield item
+        while pending:
+            item = pending.popleft().result()
+            if item is _DONE:
+                return
+            yield item
+    finally:
+        for fut in pending:
+            fut.cancel()
+        close = getattr(it, "close", None)
+        if close is not None:
+            close()
+
+
+def _open_stack(root: Path, name, width: int, height: int, meta_path: Path) -> np.ndarray:
+    """The memory-mapped ``(N, H, W)`` or ``(N, H, W, 3)`` uint8/uint16 frame stack of ``frames.npy``."""
+    if not isinstance(name, str) or not name:
+        _fail(meta_path, "frames.npy", f"must be a file name, got {name!r}")
+    path = root / name
+    if not path.is_file():
+        _fail(meta_path, "frames.npy", f"frame stack {path} not found")
+    try:
+        stack = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError) as exc:  # bad magic or header, or shorter than its header says
+        _fail(meta_path, "frames.npy", f"{path} is not a readable .npy array: {exc}")
+    if not isinstance(stack, np.memmap):
+        _fail(meta_path, "frames.npy", f"{path} must hold one array (not an archive or an object array)")
+    if stack.dtype.newbyteorder("=") not in (np.dtype(np.uint8), np.dtype(np.uint16)) or stack.dtype.hasobject:
+        _fail(meta_path, "frames.npy", f"{path}: dtype {stack.dtype}, expected uint8 or uint16")
+    ok_shape = stack.ndim == 3 or (stack.ndim == 4 and stack.shape[3] == 3)
+    if not ok_shape or stack.shape[1:3] != (height, width):
+        _fail(
+            meta_path,
+            "frames.npy",
+            f"{path}: shape {stack.shape}, expected (frames, {height}, {width}) or (frames, {height}, {width}, 3)",
+        )
+    if stack.dtype.byteorder not in ("=", "|") and stack.dtype.byteorder != np.dtype(stack.dtype.type).byteorder:
+        stack = stack.astype(stack.dtype.newbyteorder("="))  # rare: a big-endian uint16 stack (copied)
+    return stack
 
 
 def read_recording(path: str | os.PathLike) -> Recording:
@@ -347,29 +459,32 @@ def write_recording(
 ) -> Path:
     """Write a recording atomically: everything goes to a temporary sibling, then one rename.
 
-    frames: iterable of (H, W) or (H, W, 3) uint8/uint16 arrays, streamed to ``frames/%06d.<ext>``.
+    frames: iterable of (H, W) or (H, W, 3) uint8/uint16 arrays, streamed to ``frames/%06d.<ext>``
+    (``frame_format`` "png" or "jpg") or to one memory-mappable stack ``frames.npy`` ("npy").
     imu, truth: structured arrays or dicts of columns (``frame`` first). Returns the final path.
     A crash leaves at most a ``.<name>.tmp-*`` directory, never a half recording under ``path``.
     """
     path = Path(path)
-    if frame_format not in ("png", "jpg"):
-        raise ValueError(f"frame_format must be 'png' or 'jpg', got {frame_format!r}")
+    if frame_format not in FRAME_FORMATS:
+        raise ValueError(f"frame_format must be one of {FRAME_FORMATS}, got {frame_format!r}")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
     with atomic_directory(path) as tmp:
-        (tmp / "frames").mkdir()
-        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if frame_format == "jpg" else []
-        count = 0
-        for img in frames:
-            img = np.asarray(img)
-            if img.dtype not in (np.uint8, np.uint16):
-                raise ValueError(f"frame {count}: dtype {img.dtype}, expected uint8 or uint16")
-            if not cv2.imwrite(str(tmp / "frames" / f"{count:06d}.{frame_format}"), img, params):
-                raise OSError(f"frame {count}: OpenCV could not write it")
-            count += 1
         meta = dict(meta)
         meta["format"] = FORMAT
-        meta["frames"] = {"pattern": f"frames/%06d.{frame_format}", "count": count}
+        if frame_format == "npy":
+            count = _write_stack(tmp / "frames.npy", frames)
+            meta["frames"] = {"npy": "frames.npy"}
+        else:
+            (tmp / "frames").mkdir()
+            params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if frame_format == "jpg" else PNG_PARAMS
+            count = 0
+            for img in frames:
+                img = _checked_frame(count, img)
+                if not cv2.imwrite(str(tmp / "frames" / f"{count:06d}.{frame_format}"), img, params):
+                    raise OSError(f"frame {count}: OpenCV could not write it")
+                count += 1
+            meta["frames"] = {"pattern": f"frames/%06d.{frame_format}", "count": count}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default) + "\n")
         if imu is not None:
             (tmp / "imu.csv").write_text(_csv_text(imu, IMU_COLUMNS))
@@ -381,6 +496,43 @@ def write_recording(
             target.write_bytes(content if isinstance(content, bytes) else content.encode())
         Recording(tmp)  # validate what we wrote before it becomes visible
     return path
+
+
+def _checked_frame(k: int, img) -> np.ndarray:
+    img = np.asarray(img)
+    if img.dtype not in (np.uint8, np.uint16):
+        raise ValueError(f"frame {k}: dtype {img.dtype}, expected uint8 or uint16")
+    return img
+
+
+def _write_stack(path: Path, frames: Iterable[np.ndarray]) -> int:
+    """Stream frames into one ``.npy`` array (N, H, W[, 3]); the header is rewritten with N at the end."""
+    count, first = 0, None
+    with open(path, "wb") as f:
+        for img in frames:
+            img = np.ascontiguousarray(_checked_frame(count, img))
+            if first is None:
+                first = img
+                f.write(_npy_header(img, 10**12))  # room for any count; rewritten below
+            elif img.shape != first.shape or img.dtype != first.dtype:
+                raise ValueError(
+                    f"frame {count}: {img.shape} {img.dtype} differs from frame 0's {first.shape} {first.dtype}"
+                )
+            f.write(img.tobytes())
+            count += 1
+        if first is None:
+            raise ValueError("frame_format='npy' needs at least one frame (its shape and dtype)")
+        f.seek(0)
+        f.write(_npy_header(first, count))
+    return count
+
+
+def _npy_header(frame: np.ndarray, count: int) -> bytes:
+    """An .npy version 1.0 header for ``count`` frames like ``frame``, always 128 bytes long."""
+    d = {"descr": np.lib.format.dtype_to_descr(frame.dtype), "fortran_order": False, "shape": (count, *frame.shape)}
+    text = repr(d).encode("latin1")
+    size = 128
+    return np.lib.format.MAGIC_PREFIX + b"\x01\x00" + (size - 10).to_bytes(2, "little") + text.ljust(size - 11) + b"\n"
 
 
 def _json_default(o):

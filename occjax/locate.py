@@ -383,12 +383,14 @@ def locate_recording(
     pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
     max_frames: int | None = None,
     progress=None,
+    stage=None,
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
     method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration;
     ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.ranging).
-    Returns per-frame results in the JSON shape of ``occjax locate``.
+    Returns per-frame results in the JSON shape of ``occjax locate``. ``progress(n)`` is called
+    as frames are decoded, ``stage("decoding" | "solving")`` as the work moves on.
     """
     from occjax.decode import decode_recording
 
@@ -399,6 +401,8 @@ def locate_recording(
     if method == "paper" and rec.imu is None:
         msgs.append("no imu.csv: the paper method assumes a level camera (roll = pitch = 0)")
     t0 = time.perf_counter()
+    if stage:
+        stage("decoding")
     source = _CountingRecording(rec, progress) if progress else rec
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -416,6 +420,8 @@ def locate_recording(
         raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
     if weights == "emcee" and method != "paper":
         raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
+    if stage:
+        stage("solving")
     sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
     t2 = time.perf_counter()
     truth = {}

@@ -44,10 +44,10 @@ def test_fit_outputs_and_failed_recording(recs, tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["versions"]["jax"] and len(manifest["inputs"]) == 2
     assert (out / "figures" / "error_cdf.png").is_file() and (out / "figures" / "residuals.png").is_file()
-    # restart: nothing is redone, same result
+    # restart: the successful recording is not redone, the failed one is tried again; same result
     before = _frames_csv(out)
     s2 = fit([str(good[0]), str(bad)], str(out), progress=False)
-    assert json.loads((out / "manifest.json").read_text())["skipped_already_done"] == [str(good[0]), str(bad)]
+    assert json.loads((out / "manifest.json").read_text())["skipped_already_done"] == [str(good[0])]
     assert s2 == s and _frames_csv(out) == before
     # other settings are a different result: redone
     fit([str(good[0])], str(out), progress=False, method="paper")
@@ -102,3 +102,98 @@ def test_glob_and_folder_inputs(recs, tmp_path):
     assert expand_inputs([str(parent / "r*")]) == good
     with pytest.raises(ValueError):
         fit([], str(tmp_path / "x"))
+
+
+def test_cli_exit_status_3_with_a_failed_recording_also_with_json(recs, tmp_path, capsys):
+    from occjax.cli import main
+
+    good, bad = recs
+    args = ["fit", str(good[0]), str(bad), "--out", str(tmp_path / "o"), "--no-progress"]
+    assert main(args + ["--json"]) == 3
+    assert json.loads(capsys.readouterr().out)["n_failed_recordings"] == 1
+    assert main(args) == 3
+    assert main(["fit", str(good[0]), "--out", str(tmp_path / "o"), "--no-progress", "--json"]) == 0
+
+
+def test_dask_executor_without_dask_names_the_extra_and_writes_nothing(recs, tmp_path, monkeypatch, capsys):
+    from occjax.cli import main
+    from occjax.fit.runner import DASK_HINT
+
+    monkeypatch.setitem(sys.modules, "dask", None)  # import dask -> ImportError, installed or not
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)
+    out = tmp_path / "never"
+    assert main(["fit", str(recs[0][0]), "--out", str(out), "--executor", "dask", "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert DASK_HINT in err and "Traceback" not in err
+    assert not out.exists()
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for doc in ("README.md", "docs/fit.md"):
+        assert DASK_HINT in open(os.path.join(root, doc)).read(), doc
+
+
+def test_a_failed_recording_is_tried_again(recs, tmp_path):
+    import shutil
+
+    rec = tmp_path / "flaky"
+    shutil.copytree(recs[0][0], rec)
+    truth = (rec / "truth.csv").read_text()
+    (rec / "truth.csv").unlink()
+    (rec / "truth.csv").mkdir()  # unreadable for a moment (same meta.json: same input fingerprint)
+    out = tmp_path / "o"
+    s = fit([str(rec)], str(out), progress=False)
+    assert s["n_failed_recordings"] == 1 and "truth.csv" in s["recordings"][0]["reason"]
+    (rec / "truth.csv").rmdir()
+    (rec / "truth.csv").write_text(truth)
+    s = fit([str(rec)], str(out), progress=False)
+    assert s["n_failed_recordings"] == 0 and s["n_frames_ok"] == 14
+    assert json.loads((out / "manifest.json").read_text())["skipped_already_done"] == []
+
+
+def test_output_folder_lock_protects_a_running_fit(recs, tmp_path):
+    from occjax.fit import OutputLockedError, RecordingStore
+
+    out = tmp_path / "o"
+    store = RecordingStore(out)
+    busy = store.root / ".other-run.tmp-123"  # the temporary folder of a run in progress
+    busy.mkdir()
+    with store.lock():
+        with pytest.raises(OutputLockedError, match=f"pid {os.getpid()}"):
+            fit([str(recs[0][0])], str(out), progress=False)
+        assert busy.is_dir()  # not removed under the running fit's feet
+    fit([str(recs[0][0])], str(out), progress=False)  # lock released: runs, and clears the leftover
+    assert not busy.exists()
+
+
+def test_stale_figures_removed_stages_reported_integer_columns(recs, tmp_path):
+    import shutil
+
+    from occjax.fit import run_recording
+
+    notruth = tmp_path / "notruth"
+    shutil.copytree(recs[0][0], notruth)
+    (notruth / "truth.csv").unlink()
+    out = tmp_path / "o"
+    fit([str(recs[0][0])], str(out), progress=False)
+    assert (out / "figures" / "error_cdf.png").is_file()
+    fit([str(notruth)], str(out), progress=False)  # no truth: no error CDF, and the old one is gone
+    assert not (out / "figures" / "error_cdf.png").exists() and (out / "figures" / "residuals.png").is_file()
+    stages = []
+    run_recording(str(recs[0][0]), str(tmp_path / "o2"), {}, stage=stages.append)
+    assert stages == ["decoding", "solving", "figures"]
+    npz = np.load(out / "recordings" / recording_key(notruth) / "frames.npz")
+    assert npz["frame"].dtype == np.int64 and npz["n_leds"].dtype == np.int64
+    assert npz["frame"].tolist() == list(range(14))
+
+
+def test_parquet_next_to_csv(recs, tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet")
+    import csv
+
+    out = tmp_path / "o"
+    fit([str(recs[0][0])], str(out), progress=False)
+    for folder in (out, out / "recordings" / recording_key(recs[0][0])):
+        table = pq.read_table(folder / "frames.parquet").to_pylist()
+        rows = list(csv.DictReader(open(folder / "frames.csv")))
+        assert len(table) == len(rows) == 14
+        assert [t["frame"] for t in table] == [int(r["frame"]) for r in rows]
+        assert all(abs(t["x_m"] - float(r["x_m"])) < 1e-8 for t, r in zip(table, rows, strict=True))

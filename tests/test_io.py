@@ -172,3 +172,70 @@ def test_overwrite_guard(rec_dir):
     write_recording(rec_dir, _meta(), _frames(1), overwrite=True)
     assert read_recording(rec_dir).n_frames == 1
     shutil.rmtree(rec_dir)
+
+
+def test_npy_stack_round_trip_and_read_pool(tmp_path):
+    frames = _frames(5)
+    d = write_recording(tmp_path / "n", _meta(), frames, frame_format="npy")
+    assert json.loads((d / "meta.json").read_text())["frames"] == {"npy": "frames.npy"}
+    assert np.array_equal(np.load(d / "frames.npy"), np.stack(frames))  # a plain .npy any tool reads
+    rec = read_recording(d)
+    assert rec.n_frames == 5 and np.array_equal(rec.read_frame(3), frames[3])
+    png = read_recording(write_recording(tmp_path / "p", _meta(), frames))
+    for r in (rec, png):
+        for workers in (0, 1, 3):
+            got = list(r.iter_frames(workers=workers))
+            assert [i for i, _ in got] == list(range(5))
+            assert all(np.array_equal(img, frames[i]) for i, img in got)
+    colour = write_recording(tmp_path / "c", _meta(), _frames(2, (30, 40, 3)), frame_format="npy")
+    assert read_recording(colour).read_frame(1).shape == (30, 40, 3)
+    with pytest.raises(ValueError, match="frame 1"):
+        write_recording(tmp_path / "mixed", _meta(), [frames[0], frames[0][:-1]], frame_format="npy")
+
+
+def _npy_rec(tmp_path, arr=None, raw=None):
+    d = tmp_path / "bad"
+    d.mkdir(exist_ok=True)
+    (d / "meta.json").write_text(json.dumps({**_meta(), "format": "occjax-recording/1", "frames": {"npy": "f.npy"}}))
+    if arr is not None:
+        np.save(d / "f.npy", arr)
+    if raw is not None:
+        (d / "f.npy").write_bytes(raw)
+    return d
+
+
+@pytest.mark.parametrize(
+    "arr, raw, expect",
+    [
+        (None, None, "not found"),
+        (np.zeros((2, 30, 41), np.uint8), None, r"shape \(2, 30, 41\)"),
+        (np.zeros((2, 30, 40), np.float32), None, "dtype float32"),
+        (np.zeros((2, 30, 40, 4), np.uint8), None, "shape"),
+        (None, b"not an npy file", "not a readable .npy"),
+    ],
+)
+def test_npy_stack_validation_names_the_field(tmp_path, arr, raw, expect):
+    with pytest.raises(RecordingError, match=rf"frames\.npy.*{expect}"):
+        read_recording(_npy_rec(tmp_path, arr, raw))
+
+
+def test_truncated_npy_stack_is_refused(tmp_path):
+    d = _npy_rec(tmp_path, np.zeros((3, 30, 40), np.uint8))
+    data = (d / "f.npy").read_bytes()
+    (d / "f.npy").write_bytes(data[: len(data) - 100])
+    with pytest.raises(RecordingError, match="frames.npy"):
+        read_recording(d)
+
+
+def test_read_pool_keeps_order_and_errors_and_stops_early(rec_dir):
+    import threading
+
+    (rec_dir / "frames" / "000001.png").unlink()
+    rec = read_recording(rec_dir)
+    got = list(rec.iter_frames(workers=2))
+    assert [i for i, _ in got] == [0, 1, 2]
+    assert isinstance(got[1][1], FrameError) and "000001.png" in str(got[1][1])
+    it = rec.iter_frames(workers=2)
+    next(it)
+    it.close()  # an abandoned stream leaves no reader thread behind
+    assert not [t for t in threading.enumerate() if t.name.startswith("occjax-read")]

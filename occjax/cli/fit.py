@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 
 def register(sub):
@@ -10,7 +11,13 @@ def register(sub):
     p.add_argument("recordings", nargs="+", help="recording folders or globs (a folder of recordings is expanded)")
     p.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
     p.add_argument("--jobs", type=int, default=1, help="parallel worker processes (default 1)")
-    p.add_argument("--executor", choices=("process", "dask"), default="process")
+    p.add_argument(
+        "--executor",
+        choices=("process", "dask"),
+        default="process",
+        help="process: --jobs local worker processes; dask: a Dask cluster (--scheduler, or a local one "
+        "of --jobs workers; needs pip install 'occjax[dask]')",
+    )
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
     p.add_argument("--method", choices=("joint", "paper"), default="joint")
     p.add_argument(
@@ -23,7 +30,9 @@ def register(sub):
     p.add_argument("--calibration", default=None, help="occjax-calibration/1 JSON file")
     p.add_argument("--shared-focal", action="store_true", help="one focal length per recording")
     p.add_argument("--weights", choices=("none", "emcee"), default="none", help="trilateration weights (paper method)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--no-progress", action="store_true", help="no progress bar on stderr (frames decoded, current stage)"
+    )
     p.add_argument("--json", action="store_true", help="print the run summary as JSON")
     p.set_defaults(func=run)
 
@@ -31,26 +40,35 @@ def register(sub):
 def run(args) -> int:
     from occjax.fit import fit
 
-    summary = fit(
-        args.recordings,
-        args.out,
-        jobs=args.jobs,
-        executor=args.executor,
-        scheduler=args.scheduler,
-        progress=not args.no_progress,
-        method=args.method,
-        focal_px=args.focal_px,
-        calibration=args.calibration,
-        shared_focal=args.shared_focal,
-        weights=args.weights,
-        paper_variant=args.paper_variant,
-    )
+    try:
+        summary = fit(
+            args.recordings,
+            args.out,
+            jobs=args.jobs,
+            executor=args.executor,
+            scheduler=args.scheduler,
+            progress=not args.no_progress,
+            method=args.method,
+            focal_px=args.focal_px,
+            calibration=args.calibration,
+            shared_focal=args.shared_focal,
+            weights=args.weights,
+            paper_variant=args.paper_variant,
+        )
+    except ModuleNotFoundError as exc:  # --executor dask without dask: the message says how to install it
+        print(f"occjax fit: error: {exc}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(summary, indent=1))
-        return 0
+    else:
+        _print_summary(summary, args.out)
+    return 0 if summary["n_failed_recordings"] == 0 else 3  # 3: some recording failed (with --json too)
+
+
+def _print_summary(summary, out):
     print(
         f"{summary['n_recordings']} recording(s), {summary['n_failed_recordings']} failed; "
-        f"{summary['n_frames_ok']}/{summary['n_frames']} frames located; results in {args.out}"
+        f"{summary['n_frames_ok']}/{summary['n_frames']} frames located; results in {out}"
     )
     for r in summary["recordings"]:
         if r["status"] == "failed":
@@ -64,4 +82,3 @@ def run(args) -> int:
         print(
             f"position error: median {e['median'] * 100:.2f} cm, mean {e['mean'] * 100:.2f} cm, 95th {e['p95'] * 100:.2f} cm"
         )
-    return 0 if summary["n_failed_recordings"] == 0 else 3

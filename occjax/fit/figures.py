@@ -1,4 +1,8 @@
-"""Figures of a fit: error CDF, trajectory over the LED map, reprojection residuals (PNG bytes)."""
+"""Figures of a fit: error CDF, trajectory over the LED map, reprojection residuals (PNG bytes).
+
+Drawn with matplotlib's object API (``Figure`` + Agg, no pyplot state), so figures can be made
+from any thread.
+"""
 
 from __future__ import annotations
 
@@ -6,20 +10,19 @@ import io
 
 import numpy as np
 
+N_ELLIPSES = 12  # error ellipses drawn along a trajectory (every k-th located frame)
 
-def _plt():
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _figure(w, h, ncols=1, **kw):
+    from matplotlib.figure import Figure
 
-    return plt
+    fig = Figure(figsize=(w, h), layout="constrained")
+    return fig, fig.subplots(1, ncols, **kw)
 
 
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
-    _plt().close(fig)
     return buf.getvalue()
 
 
@@ -45,34 +48,85 @@ def _cdf(ax, values, label):
         )
 
 
+def frame_times(rec, frames: np.ndarray) -> tuple[np.ndarray, str]:
+    """Time of each frame (s) from imu.csv or truth.csv ``t_s``, else ``frame / fps``; else the frame index."""
+    for table in (rec.imu, rec.truth):
+        if table is not None and "t_s" in table.dtype.names and np.isfinite(table["t_s"]).all():
+            lookup = dict(zip(table["frame"].astype(int).tolist(), table["t_s"].tolist(), strict=True))
+            t = np.array([lookup.get(int(f), np.nan) for f in frames])
+            if np.isfinite(t).all():
+                return t, "time (s)"
+    if rec.fps:
+        return frames / rec.fps, "time (s, frame / fps)"
+    return frames.astype(float), "frame"
+
+
+def _ellipses(ax, x, y, sx, sy, color="C0"):
+    """Axis-aligned 2-sigma ellipses (x, y sigmas of the Laplace covariance) at up to N_ELLIPSES frames."""
+    from matplotlib.patches import Ellipse
+
+    ok = np.flatnonzero(np.isfinite(x) & np.isfinite(sx) & np.isfinite(sy))
+    if not ok.size:
+        return
+    for k in ok[:: max(1, ok.size // N_ELLIPSES)]:
+        ax.add_patch(Ellipse((x[k], y[k]), 4 * sx[k], 4 * sy[k], fill=False, ec=color, lw=0.8, alpha=0.8))
+    ax.plot([], [], "o", mfc="none", mec=color, label="2σ (x, y) error ellipse")
+
+
 def recording_figures(rec, rows: list[dict]) -> dict[str, bytes]:
-    """trajectory.png (top view: estimate, truth, LEDs) and error_cdf.png when truth exists."""
+    """trajectory.png (top view over the LED map, and height vs time) and error_cdf.png when truth exists."""
     if not rows:
         return {}
-    plt = _plt()
     out = {}
-    x, y = _col(rows, "x_m"), _col(rows, "y_m")
-    fig, ax = plt.subplots(figsize=(5, 5))
+    frames = _col(rows, "frame")
+    x, y, z = _col(rows, "x_m"), _col(rows, "y_m"), _col(rows, "z_m")
+    sx, sy, sz = _col(rows, "sigma_x_m"), _col(rows, "sigma_y_m"), _col(rows, "sigma_z_m")
+    ok = np.array([r["status"] == "ok" for r in rows])
+    t, t_label = frame_times(rec, frames)
+    fig, (ax, axz) = _figure(10, 4.8, ncols=2, width_ratios=(1.2, 1))
     leds = np.array([led["position_m"] for led in rec.leds])
     ax.scatter(leds[:, 0], leds[:, 1], marker="s", s=60, c="gold", edgecolors="k", label="LEDs", zorder=3)
     for led in rec.leds:
-        ax.annotate(str(led["id"]), led["position_m"][:2], textcoords="offset points", xytext=(4, 4), fontsize=8)
+        ax.annotate(
+            str(led["id"]),
+            led["position_m"][:2],
+            textcoords="offset points",
+            xytext=(5, 5),
+            fontsize=8,
+            annotation_clip=False,
+        )
     if rec.truth is not None:
-        ax.plot(rec.truth["x_m"], rec.truth["y_m"], "-", c="0.6", lw=1, label="truth")
-    ok = np.array([r["status"] == "ok" for r in rows])
-    ax.plot(x[ok], y[ok], ".", ms=3, label="estimate")
+        ax.plot(rec.truth["x_m"], rec.truth["y_m"], "-", c="0.6", lw=1.2, label="truth")
+        tt, _ = frame_times(rec, rec.truth["frame"])
+        axz.plot(tt, rec.truth["z_m"], "-", c="0.6", lw=1.2, label="truth")
+    ax.plot(x[ok], y[ok], "-", c="C0", lw=0.6, alpha=0.6)
+    sc = ax.scatter(x[ok], y[ok], c=t[ok], s=8, cmap="viridis", zorder=4, label="estimate")
+    _ellipses(ax, x[ok], y[ok], sx[ok], sy[ok])
+    ax.margins(0.12)  # room for the LED labels
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8)
-    ax.set_title(f"{rec.path.name}: {ok.sum()}/{len(rows)} frames located")
+    ax.legend(fontsize=8, loc="best")
+    fig.colorbar(sc, ax=ax, label=t_label, shrink=0.8)
+    ax.set_title("top view")
+    axz.plot(t[ok], z[ok], ".-", ms=3, lw=0.6, c="C0", label="estimate")
+    band = ok & np.isfinite(sz)
+    if band.any():
+        axz.fill_between(t[band], (z - 2 * sz)[band], (z + 2 * sz)[band], color="C0", alpha=0.25, label="±2σ")
+    axz.set_xlabel(t_label)
+    axz.set_ylabel("height z (m)")
+    axz.grid(alpha=0.3)
+    axz.legend(fontsize=8)
+    axz.set_title("height")
+    fig.suptitle(f"{rec.path.name}: {ok.sum()}/{len(rows)} frames located")
     out["trajectory.png"] = _png(fig)
     err = _col(rows, "error_m")
     if np.isfinite(err).any():
-        fig, ax = plt.subplots(figsize=(5, 3.5))
+        fig, ax = _figure(5.5, 3.8)
         _cdf(ax, err, "position error")
         ax.set_xlabel("position error (cm)")
-        ax.set_ylabel("CDF")
+        ax.set_ylabel("fraction of frames")
+        ax.set_title(f"{rec.path.name}: position error vs truth")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         out["error_cdf.png"] = _png(fig)
@@ -83,26 +137,31 @@ def run_figures(rows: list[dict], out_dir) -> dict[str, bytes]:
     """error_cdf.png (per recording) and residuals.png (reprojection RMS histogram) for a run."""
     if not rows:
         return {}
-    plt = _plt()
     out = {}
     names = sorted({r["recording"] for r in rows})
     err = _col(rows, "error_m")
     if np.isfinite(err).any():
-        fig, ax = plt.subplots(figsize=(6, 4))
+        fig, ax = _figure(6.5, 4.2)
         for n in names[:12]:
             _cdf(ax, np.array([_num(r["error_m"]) for r in rows if r["recording"] == n]), n)
         if len(names) > 1:
             _cdf(ax, err, "all")
         ax.set_xlabel("position error (cm)")
-        ax.set_ylabel("CDF")
+        ax.set_ylabel("fraction of frames")
+        ax.set_title(
+            f"position error vs truth, {len(names)} recording(s)" + (" (first 12 shown)" if len(names) > 12 else "")
+        )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
         out["error_cdf.png"] = _png(fig)
     rms = _col(rows, "rms_px")
     if np.isfinite(rms).any():
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.hist(rms[np.isfinite(rms)], bins=50)
+        v = rms[np.isfinite(rms)]
+        fig, ax = _figure(6.5, 3.8)
+        ax.hist(v, bins=50)
         ax.set_xlabel("reprojection RMS per frame (px)")
         ax.set_ylabel("frames")
+        ax.set_title(f"reprojection residuals: {v.size} frames, median {np.median(v):.2f} px")
+        ax.grid(alpha=0.3)
         out["residuals.png"] = _png(fig)
     return out

@@ -26,9 +26,8 @@ from occjax.fit.store import (
     RecordingStore,
     input_fingerprint,
     read_frames_csv,
-    rows_to_csv,
     write_json_atomic,
-    write_text_atomic,
+    write_tables,
 )
 
 
@@ -88,11 +87,18 @@ def expand_inputs(items: list[str]) -> list[Path]:
 
 
 def _versions() -> dict:
+    from importlib import metadata
+
     import cv2
     import jax
-    import optimistix
 
     from occjax import __version__
+
+    def dist(name):
+        try:
+            return metadata.version(name)
+        except metadata.PackageNotFoundError:
+            return "?"
 
     return {
         "occjax": __version__,
@@ -100,15 +106,16 @@ def _versions() -> dict:
         "jax": jax.__version__,
         "numpy": np.__version__,
         "opencv": cv2.__version__,
-        "optimistix": optimistix.__version__ if hasattr(optimistix, "__version__") else "?",
+        "optimistix": dist("optimistix"),
     }
 
 
-def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None) -> dict:
+def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None, stage=None) -> dict:
     """One task: fit one recording and store its folder atomically. Returns its summary.
 
     Never raises for a bad recording: the failure is stored as a summary with ``status: failed``
-    and the reason. ``progress(n_frames_done_increment)`` is called as frames are processed.
+    and the reason. ``progress(n_frames_done_increment)`` is called as frames are decoded,
+    ``stage(text)`` when the work moves on ("decoding", "solving", "figures").
     """
     from occjax.fit.figures import recording_figures
     from occjax.io import RecordingError, read_recording
@@ -129,11 +136,14 @@ def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None) ->
             weights=st.weights,
             paper_variant=st.paper_variant,
             progress=progress,
+            stage=stage,
         )
         rows = result.table_rows()
         for r in rows:
             r["recording"] = rec.path.name
         summary = {**base, **result.summary(), "status": "ok", "wall_s": time.perf_counter() - t0}
+        if stage:
+            stage("figures")
         figures = recording_figures(rec, rows)
         store.save(rec_path, summary, rows, figures)
     except (RecordingError, OSError, ValueError) as exc:
@@ -160,6 +170,50 @@ def _count_frames(path: Path) -> int:
         return 0
 
 
+DASK_HINT = "pip install 'occjax[dask]'"
+
+
+def check_executor(executor: str) -> None:
+    """Refuse an unknown executor, or ``dask`` without dask installed, before anything is written."""
+    if executor not in ("process", "dask"):
+        raise ValueError(f"executor must be 'process' or 'dask', got {executor!r}")
+    if executor == "dask":
+        try:
+            import dask.distributed  # noqa: F401
+        except ImportError as exc:
+            raise ModuleNotFoundError(
+                f"--executor dask needs dask.distributed, which is not installed ({exc}): {DASK_HINT}"
+            ) from exc
+
+
+class _Progress:
+    """The run's progress bar: frames decoded, and what is happening now (decoding, solving...)."""
+
+    def __init__(self, total: int, enabled: bool):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="frame", disable=not enabled, desc="fit", smoothing=0.1)
+        self._solved_once = False
+
+    def frames(self, n: int) -> None:
+        self.bar.update(n)
+
+    def stage(self, name: str, text: str) -> None:
+        if text == "solving" and not self._solved_once:
+            self._solved_once = True
+            text = "solving (first solve in this process: loading or compiling the solver)"
+        self.bar.set_description_str(f"fit {name}: {text}", refresh=True)
+
+    def for_recording(self, path: Path):
+        return self.frames, lambda text: self.stage(path.name, text)
+
+    def write(self, msg: str) -> None:
+        self.bar.write(msg)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
 def fit(
     inputs: list[str],
     out_dir: str,
@@ -174,16 +228,23 @@ def fit(
 
     executor: "process" (``jobs`` local processes; 1 = in this process) or "dask" (a
     ``distributed`` cluster at ``scheduler``, or a LocalCluster of ``jobs`` workers when None).
+    One run at a time writes to ``out_dir`` (a lock file; a second run raises
+    :class:`OutputLockedError`). A recording is skipped when its folder holds a successful result
+    with the same settings and input; failed recordings are tried again.
     """
-    from tqdm import tqdm
-
+    check_executor(executor)
     st = FitSettings.create(**settings)
     paths = expand_inputs(list(inputs))
     if not paths:
         raise ValueError("no recordings given")
     out = Path(out_dir)
     store = RecordingStore(out)
-    store.clean_partial()
+    with store.lock():
+        store.clean_partial()
+        return _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress)
+
+
+def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> dict:
     started = time.time()
     todo, skipped = [], []
     for p in paths:
@@ -201,8 +262,8 @@ def fit(
         "skipped_already_done": [str(p) for p in skipped],
     }
     write_json_atomic(out / "manifest.json", manifest)
-    bar = tqdm(total=sum(counts.values()), unit="frame", disable=not progress, desc="fit", smoothing=0.1)
-    if skipped and progress:
+    bar = _Progress(sum(counts.values()), progress)
+    if skipped:
         bar.write(f"skipping {len(skipped)} recording(s) already done in {out}")
     sdict = asdict(st)
     try:
@@ -210,14 +271,16 @@ def fit(
             _run_dask(todo, out, sdict, jobs, scheduler, bar, counts)
         elif jobs <= 1:
             for p in todo:
-                run_recording(str(p), str(out), sdict, progress=bar.update)
+                run_recording(str(p), str(out), sdict, *bar.for_recording(p))
         else:
             ctx = mp.get_context("spawn")  # JAX is not fork-safe
             with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 futs = {pool.submit(run_recording, str(p), str(out), sdict): p for p in todo}
+                bar.stage(f"{len(todo)} recording(s)", f"decoding and solving in {min(jobs, len(todo))} processes")
                 for f in cf.as_completed(futs):
                     f.result()
-                    bar.update(counts[futs[f]])
+                    bar.frames(counts[futs[f]])
+        bar.stage(out.name, "run summary and figures")
     finally:
         bar.close()
     summary = rebuild_run_summary(out, paths, st.key())
@@ -240,9 +303,10 @@ def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
         client = Client(scheduler)
     try:
         futs = {client.submit(run_recording, str(p), str(out), sdict, pure=False): p for p in todo}
+        bar.stage(f"{len(todo)} recording(s)", "decoding and solving on the Dask cluster")
         for f in as_completed(list(futs)):
             f.result()
-            bar.update(counts[futs[f]])
+            bar.frames(counts[futs[f]])
     finally:
         client.close()
         if cluster is not None:
@@ -275,8 +339,14 @@ def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict
         "error_m": error_stats(errors),
     }
     write_json_atomic(out / "summary.json", summary)
-    write_text_atomic(out / "frames.csv", rows_to_csv(all_rows))
-    for name, data in run_figures(all_rows, out).items():
-        (out / "figures").mkdir(exist_ok=True)
-        (out / "figures" / name).write_bytes(data)
+    write_tables(out, "frames", all_rows)
+    figures = run_figures(all_rows, out)
+    fig_dir = out / "figures"
+    if fig_dir.is_dir():  # a figure an earlier run made (other settings, other inputs) must not stay
+        for old in fig_dir.glob("*.png"):
+            if old.name not in figures:
+                old.unlink()
+    for name, data in figures.items():
+        fig_dir.mkdir(exist_ok=True)
+        (fig_dir / name).write_bytes(data)
     return summary

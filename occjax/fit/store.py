@@ -8,7 +8,9 @@ Layout of a run folder::
     OUT/recordings/<key>/summary.json   per recording: status, error stats, settings fingerprint
     OUT/recordings/<key>/frames.csv     per-frame results
     OUT/recordings/<key>/frames.npz     the same as arrays
+    OUT/**/frames.parquet           the per-frame tables again, typed, when pyarrow is installed
     OUT/figures/*.png               error CDF, trajectory over the LED map, residuals
+    OUT/.lock                       held (flock) by the run writing to OUT
 
 A recording's folder appears only complete (temporary sibling + rename), so after a crash or
 ``kill -9`` the folder is either absent (redo it) or complete (skip it).
@@ -16,11 +18,14 @@ A recording's folder appears only complete (temporary sibling + rename), so afte
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import hashlib
 import io
 import json
 import os
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +50,11 @@ FRAME_COLUMNS = (
 )
 
 TEXT_COLUMNS = ("recording", "status", "leds")
+INT_COLUMNS = ("frame", "n_leds")
+
+
+class OutputLockedError(OSError):
+    """Another run is writing to the same output folder."""
 
 
 def recording_key(path: str | os.PathLike) -> str:
@@ -102,10 +112,51 @@ def read_frames_csv(path: Path) -> list[dict]:
 
 
 def rows_to_arrays(rows: list[dict]) -> dict[str, np.ndarray]:
-    num = [c for c in FRAME_COLUMNS if c not in TEXT_COLUMNS]
-    out = {k: np.array([np.nan if r.get(k) is None else float(r[k]) for r in rows], dtype=float) for k in num}
+    """Columns as arrays: ``frame`` and ``n_leds`` int64, text as str, the rest float64 (NaN = empty)."""
+    out = {}
+    for k in FRAME_COLUMNS:
+        if k in INT_COLUMNS:
+            out[k] = np.array([int(r[k]) for r in rows], dtype=np.int64)
+        elif k not in TEXT_COLUMNS:
+            out[k] = np.array([_float(r.get(k)) for r in rows], dtype=float)
     out["status"] = np.array([str(r.get("status")) for r in rows])
     return out
+
+
+def _float(v) -> float:
+    return np.nan if v is None or v == "" else float(v)
+
+
+def _parquet_table(rows: list[dict]):
+    """The rows as a typed pyarrow Table (nulls where empty), or None without pyarrow."""
+    try:
+        import pyarrow as pa
+    except ImportError:
+        return None
+    cols = {}
+    for k in FRAME_COLUMNS:
+        vals = [r.get(k) for r in rows]
+        if k in INT_COLUMNS:
+            cols[k] = pa.array([int(v) for v in vals], pa.int64())
+        elif k in TEXT_COLUMNS:
+            cols[k] = pa.array([None if v is None else _fmt(v) for v in vals], pa.string())
+        else:
+            cols[k] = pa.array(
+                [None if v in (None, "") or not np.isfinite(float(v)) else float(v) for v in vals], pa.float64()
+            )
+    return pa.table(cols)
+
+
+def write_tables(folder: Path, stem: str, rows: list[dict]) -> None:
+    """``stem.csv`` and, when pyarrow is installed, ``stem.parquet`` (each written atomically)."""
+    write_text_atomic(folder / f"{stem}.csv", rows_to_csv(rows))
+    table = _parquet_table(rows)
+    if table is not None:
+        import pyarrow.parquet as pq
+
+        tmp = folder / f".{stem}.parquet.tmp-{os.getpid()}"
+        pq.write_table(table, tmp)
+        os.replace(tmp, folder / f"{stem}.parquet")
 
 
 class RecordingStore:
@@ -129,17 +180,37 @@ class RecordingStore:
         except (OSError, json.JSONDecodeError):
             return None
         same_input = summary.get("input") == input_fingerprint(rec_path)
-        return summary if summary.get("settings_key") == settings_key and same_input else None
+        ok = summary.get("status") == "ok"  # a failure may be passing (a file briefly absent): retry it
+        return summary if ok and summary.get("settings_key") == settings_key and same_input else None
 
     def save(self, rec_path, summary: dict, rows: list[dict], figures: dict[str, bytes] | None = None) -> Path:
         final = self.folder(rec_path)
         with atomic_directory(final) as tmp:
-            (tmp / "frames.csv").write_text(rows_to_csv(rows))
+            write_tables(tmp, "frames", rows)
             np.savez_compressed(tmp / "frames.npz", **rows_to_arrays(rows))
             for name, data in (figures or {}).items():
                 (tmp / name).write_bytes(data)
             (tmp / "summary.json").write_text(json.dumps(summary, indent=1, sort_keys=True, default=_default) + "\n")
         return final
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold ``OUT/.lock`` (an exclusive ``flock``) for a run; raise :class:`OutputLockedError` if held."""
+        path = self.out / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "?"
+                raise OutputLockedError(
+                    f"{self.out} is being written by another occjax fit ({holder}); wait for it or choose another --out"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
 
     def clean_partial(self) -> int:
         """Remove temporary folders left by a killed run; returns how many."""
