@@ -18,20 +18,11 @@ from occjax.sim.simulation import Simulation
 F_TRUE = 650.0  # the paper camera of occjax.sim.scenarios
 
 
-def tone_calibration_scenario(tilt_deg=25.0, hold=5, n_side=3, spacing=0.5, tones=None):
-    """3x3 tone beacons (distinct frequencies decode per frame) and static tilted poses."""
-    g = (np.arange(n_side) - (n_side - 1) / 2) * spacing
-    xy = [(float(x), float(y)) for y in g for x in g]
-    tones = tones or [1000.0 + 250 * i for i in range(len(xy))]
-    leds = tuple(S.LedSpec("tone", (x, y, S.CEILING_Z), i + 1, tone_hz=tones[i]) for i, (x, y) in enumerate(xy))
-    traj = lambda n, fps, rng: T.calibration(n, hold, (0.0, 0.0, S.HAND_Z), (0.2, 0.2, 0.2), np.radians(tilt_deg), rng)
-    return dataclasses.replace(S.tone(), name="tone-calibration", leds=leds, trajectory=traj)
-
-
 @pytest.fixture(scope="module")
 def calib_rec(tmp_path_factory):
     p = tmp_path_factory.mktemp("rec") / "cal"
-    Simulation(tone_calibration_scenario(), 60, 3, jpeg_in_render=False).write(p)
+    # the shipped scenario, through the CLI: `occjax simulate` then `occjax calibrate` (issue 16)
+    assert main(["simulate", "--scenario", "tone-calibration", "--frames", "60", "--seed", "3", "--out", str(p)]) == 0
     return p
 
 
@@ -50,9 +41,19 @@ def rowtime_rec(tmp_path_factory):
 
 
 def test_focal_end_to_end(calib_rec, tmp_path, capsys):
+    """The recording's camera.fx is 8 % off (700 px): calibrate starts from it (no --f-init
+    needed, it says so on stderr with its progress) and the data bring the estimate to 650 px."""
+    from conftest import make_variant
+
+    meta = json.loads((calib_rec / "meta.json").read_text())
+    rec = make_variant(calib_rec, tmp_path / "fx700", camera={**meta["camera"], "fx": 700.0, "fy": 700.0})
     out = tmp_path / "cal.json"
-    assert main(["calibrate", str(calib_rec), "--out", str(out), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)
+    assert main(["calibrate", str(rec), "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)
+    assert d["init_method"] == "given" and d["f_init"] == 700.0
+    assert "initial focal length 700.0 px (meta.json camera.fx)" in cap.err
+    assert "decoding 60 frames" in cap.err and "bundle adjustment:" in cap.err
     assert {"focal_px", "sigma_focal_px", "frames_used"} <= set(d)
     assert d["frames_used"] >= 6 and d["poses"] >= 8
     assert abs(d["focal_px"] - F_TRUE) < max(3 * d["sigma_focal_px"], 0.003 * F_TRUE)
