@@ -263,6 +263,50 @@ def _hz(fs) -> str:
     return ", ".join(f"{f:g}" for f in fs) + " Hz"
 
 
+def _pick_hypothesis(matches, recorded_row_time_s, tones, warns) -> ToneMatch:
+    """The best tone hypothesis; rivals explaining as many bands at another row time make it
+    ambiguous: the recording's row_time_s decides (warned), else CalibrationError."""
+    best = matches[0]
+    rivals = [
+        m
+        for m in matches[1:]
+        if m.explained_bands == best.explained_bands and abs(math.log(m.row_time_s / best.row_time_s)) > SAME_TONE_REL
+    ]
+    if not rivals:
+        return best
+    alts = [best] + rivals
+    listed = ", ".join(f"{m.row_time_s:.4g} s" for m in alts)
+    if not recorded_row_time_s:
+        raise CalibrationError(
+            f"which tone is which is ambiguous from the band ratios: row times {listed} explain the bands at "
+            f"{_hz(tones)} equally well; capture more tones at once, or give --known-hz of the LED in view"
+        )
+    best = min(alts, key=lambda m: abs(math.log(m.row_time_s / recorded_row_time_s)))
+    warns.append(
+        f"which tone is which is ambiguous from the band ratios alone (row times {listed} explain the bands "
+        f"equally): took the one nearest the recording's row_time_s {recorded_row_time_s:.4g} s"
+    )
+    return best
+
+
+def _recorded_disagreement(mean, sigma, recorded_row_time_s, tones):
+    """Warning text when the result and the recording's row_time_s differ by > RECORDED_SIGMAS, else None."""
+    diff = mean - recorded_row_time_s
+    if abs(diff) <= RECORDED_SIGMAS * sigma:
+        return None
+    scale = mean / recorded_row_time_s  # the LED frequencies the recording's row time implies, over the given
+    implied = (
+        f"the LED blinks at {tones[0] * scale:.5g} Hz, not {tones[0]:g} Hz"
+        if len(tones) == 1
+        else f"the LEDs blink at {scale:.5g} x their map frequencies"
+    )
+    return (
+        f"row_time_s {mean:.6g} s disagrees with the recording's row_time_s {recorded_row_time_s:.6g} s by "
+        f"{100 * diff / recorded_row_time_s:+.3g}% ({diff / sigma:+.1f} sigma): if the LED frequency is right, the "
+        f"recording's row_time_s is off; if the recording's is right, {implied}"
+    )
+
+
 def calibrate_row_time(
     images: Iterable,
     known_hz: float | None = None,
@@ -327,29 +371,7 @@ def calibrate_row_time(
             f"the bands ({', '.join(f'{v:.4g}' for v in c_nu)} cycles/line) give no row time in "
             f"[{t_lo:g}, {t_hi:g}] s at {_hz(tones)}"
         )
-    best = matches[0]
-    rivals = [
-        m
-        for m in matches[1:]
-        if m.explained_bands == best.explained_bands and abs(math.log(m.row_time_s / best.row_time_s)) > SAME_TONE_REL
-    ]
-    if rivals:
-        alts = [best] + rivals
-        if recorded_row_time_s:
-            best = min(alts, key=lambda m: abs(math.log(m.row_time_s / recorded_row_time_s)))
-            warns.append(
-                "which tone is which is ambiguous from the band ratios alone (row times "
-                + ", ".join(f"{m.row_time_s:.4g}" for m in alts)
-                + f" s explain the bands equally): took the one nearest the recording's row_time_s "
-                f"{recorded_row_time_s:.4g} s"
-            )
-        else:
-            raise CalibrationError(
-                "which tone is which is ambiguous from the band ratios: row times "
-                + ", ".join(f"{m.row_time_s:.4g} s" for m in alts)
-                + f" explain the bands at {_hz(tones)} equally well; capture more tones at once, or give "
-                "--known-hz of the LED in view"
-            )
+    best = _pick_hypothesis(matches, recorded_row_time_s, tones, warns)
     inconsistent = False
     unexplained = [c for c in range(n_cl) if best.tone_of_cluster[c] < 0]
     if unexplained:
@@ -420,17 +442,10 @@ def calibrate_row_time(
     frames_used = sorted({row["frame"] for row in per_frame if row["used"]})
     rejected = sorted({f for r in results for f in r.rejected_frames} - set(frames_used))
     # 4. the recording's own row time
-    if recorded_row_time_s:
-        diff = mean - recorded_row_time_s
-        if abs(diff) > RECORDED_SIGMAS * sigma:
-            inconsistent = True
-            f_implied = tones[0] * mean / recorded_row_time_s
-            warns.append(
-                f"row_time_s {mean:.6g} s disagrees with the recording's row_time_s {recorded_row_time_s:.6g} s "
-                f"by {100 * diff / recorded_row_time_s:+.3g}% ({diff / sigma:+.1f} sigma): if the LED frequency is "
-                f"right, the recording's row_time_s is off; if the recording's is right, the LED blinks at "
-                f"{f_implied:.5g} Hz, not {tones[0]:g} Hz"
-            )
+    w = _recorded_disagreement(mean, sigma, recorded_row_time_s, tones) if recorded_row_time_s else None
+    if w:
+        inconsistent = True
+        warns.append(w)
     if len(per_tone) == 1:
         chi2_dof_frames, birge_frames = per_tone[0]["chi2_per_dof"], per_tone[0]["birge_ratio"]
     else:
