@@ -71,7 +71,7 @@ def on_time(tone: FlickerTone, t_start, exposure_s: float):
 class FlickerCapture:
     """A camera looking at a diffuser lit by blinking LEDs. Sizes in px, times in s.
 
-    zones: None = every tone lights the whole sensor (superposed); else one tone per zone, the
+    zones: False = every tone lights the whole sensor (superposed); True = one tone per zone, the
     zones splitting the image into equal bands of columns (``readout_axis="rows"``) or rows
     (``"cols"``), i.e. across the readout direction, so each zone holds every line.
     """
