@@ -3,6 +3,10 @@ full-frame baseline (every pixel supersampled for every LED), and the cost of th
 veiling glare (the same scenario without it), all in the same run.
 
     python benchmarks/sim_render_speed.py [--frames N] [--out benchmarks/results/sim_render_speed.json]
+                                          [--baseline DIR]
+
+--baseline DIR: a source tree of another version (e.g. ``git archive cbf21eb occjax | tar -x -C DIR``);
+paper-table3 is then timed alternately with it and with this tree, 3 times each, in subprocesses.
 """
 
 from __future__ import annotations
@@ -10,7 +14,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -44,10 +51,29 @@ def full_frame_baseline(sim: Simulation, n: int, supersample: int = 4) -> float:
     return (time.perf_counter() - t) / n
 
 
+AB_SNIPPET = (
+    "import time; from occjax.sim import Simulation; s = Simulation('paper-table3', 40, seed=0); s.frame(0, False); "
+    "t = time.perf_counter(); [s.frame(i, False) for i in range(40)]; print((time.perf_counter() - t) / 40)"
+)
+
+
+def ab_against(baseline: str, repeats: int = 3) -> dict:
+    """paper-table3 ms/frame of a baseline tree and of this one, alternating, in fresh processes."""
+    here = str(Path(__file__).resolve().parent.parent)
+    out = {"baseline": [], "this": []}
+    for _ in range(repeats):
+        for key, root in (("baseline", baseline), ("this", here)):
+            env = dict(os.environ, PYTHONPATH=root)
+            r = subprocess.run([sys.executable, "-c", AB_SNIPPET], env=env, cwd=root, capture_output=True, text=True)
+            out[key].append(1e3 * float(r.stdout.strip().splitlines()[-1]))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--out", default="benchmarks/results/sim_render_speed.json")
+    ap.add_argument("--baseline", default=None, help="source tree of another version to time paper-table3 against")
     args = ap.parse_args()
     res = {"machine": platform.processor() or platform.machine(), "frames": args.frames, "scenarios": {}}
     for name in SCENARIOS:
@@ -73,6 +99,11 @@ def main():
         f"paper-table3 full-frame baseline: {base:.0f} ms/frame (geometry only); "
         f"bbox renderer {base / ours:.1f}x faster"
     )
+    if args.baseline:
+        ab = ab_against(args.baseline)
+        res["paper_table3_ab_ms"] = ab
+        print(f"paper-table3 A/B (alternating): baseline {np.round(ab['baseline'], 1).tolist()} ms/frame, "
+              f"this tree {np.round(ab['this'], 1).tolist()} ms/frame")  # fmt: skip
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(res, indent=1) + "\n")
     print(f"wrote {args.out}")

@@ -13,8 +13,9 @@ Measures, with the same code on both, what a decoder sees around a beacon:
 
 Real: ``../shared/real/luxapose-chandelier0`` (Nokia Lumia 1020, 4352 x 7712 portrait, read-out
 along columns, 21.035 us/line, 60 us, ISO 400). Simulated: the same camera geometry (5620 px,
-21.035 us/line, 60 us) with the phone scenarios' sensor, glare and dome discs
-(``occjax.sim.scenarios``), four 15 cm beacons 2-5 kHz facing the camera 11 m away, JPEG q = 90.
+21.035 us/line, 60 us) with the phone scenarios' sensor (Bayer mosaic, sRGB), glare and dome discs
+(``occjax.sim.scenarios``), four 15 cm beacons 2-5 kHz facing the camera 11 m away, colour JPEG
+q = 90 (4:2:0); both measured on their gray conversion.
 
     python scripts/sim_vs_real_photo.py [--real DIR] [--out docs/figures/sim_vs_real_photo.png]
 """
@@ -151,6 +152,7 @@ def main():
         gray = cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2GRAY)
         real += [dict(measure(gray, *b), photo=f.name) for b in find_beacons(gray)]
     img = render_replica()
+    img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img  # as the real photos are measured
     sim = [measure(img, *b) for b in find_beacons(img)]
     res = {"real": summarise(real), "sim": summarise(sim), "shells_r_over_R": SHELLS, "glare": LUMIA_GLARE}
     for name in ("real", "sim"):

@@ -85,7 +85,11 @@ def test_halo_carries_the_bands_at_the_eq20_period():
 
 @pytest.mark.parametrize(
     "profile",
-    [EmissionProfile("dome", depth=0.3), EmissionProfile("dome", depth=1.0), EmissionProfile("hotspot", spot_gain=2.0, spot_sigma=0.25)],
+    [
+        EmissionProfile("dome", depth=0.3),
+        EmissionProfile("dome", depth=1.0),
+        EmissionProfile("hotspot", spot_gain=2.0, spot_sigma=0.25),
+    ],
 )
 def test_emission_profile_keeps_the_flux_and_shapes_the_disc(profile):
     mean, _ = integrate.quad(lambda rho: profile.radiance(rho * rho) * 2 * rho, 0.0, 1.0)

@@ -42,7 +42,8 @@ def test_every_scenario_renders(name):
     sim = Simulation(name, 2, seed=1)
     img, truth = sim.frame(0)
     cam = sim.camera
-    assert img.shape == (cam.height, cam.width) and img.dtype == np.uint8
+    colour = (3,) if sim.sensor.cfa else ()
+    assert img.shape == (cam.height, cam.width, *colour) and img.dtype == np.uint8
     vis = [t for t in truth if t["visible"] and t["kind"] != "illumination"]
     assert len(vis) >= 1, name
     assert img.max() > 100 and np.median(img) < 30  # bright LEDs on a dark ceiling

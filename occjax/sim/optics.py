@@ -340,6 +340,7 @@ class LED:
     rect_up: tuple | None = None
     mirror: Mirror | None = None
     reflection_of: int = -1
+    rgb: tuple | None = None
 
     def __post_init__(self):
         self.position_m = np.asarray(self.position_m, dtype=np.float64)
@@ -415,7 +416,7 @@ def mirror_led(led: LED, index: int, mirror: Mirror) -> LED:
     up = None if led.rect_up is None else mirror.reflect_vector(led.rect_up)
     return LED(index, led.led_id, "reflection", mirror.reflect_point(led.position_m), led.diameter_m, led.waveform,
                led.radiance_e_per_s * float(mirror.reflectance), led.lambertian_m, mirror.reflect_vector(led.normal),
-               led.profile, led.rect_m, up, mirror, led.index)  # fmt: skip
+               led.profile, led.rect_m, up, mirror, led.index, led.rgb)  # fmt: skip
 
 
 def ellipse_from_points(uv: np.ndarray):

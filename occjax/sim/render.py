@@ -148,10 +148,15 @@ def led_truth(led: LED, camera: CameraModel, pose, t_frame: float, frame: int = 
     return row
 
 
-def render_electrons(scene: Scene, camera: CameraModel, pose, t_frame: float, supersample: int = 4):
+def render_electrons(scene: Scene, camera: CameraModel, pose, t_frame: float, supersample: int = 4, sensor=None):
     """Noise-free mean electrons per pixel, (H, W) float64, and the per-LED geometries (None for an
-    LED that is certainly outside the image). pose: a :class:`Pose` or ``t -> Pose`` (:func:`led_pose`)."""
+    LED that is certainly outside the image). pose: a :class:`Pose` or ``t -> Pose`` (:func:`led_pose`).
+    sensor: a colour :class:`SensorModel` (``cfa`` set) makes this the raw mosaic: each photosite
+    collects its own channel's share of every source (``sensor.cfa_response(led.rgb)``)."""
     img = np.full((camera.height, camera.width), scene.ambient_e_per_s * camera.exposure_s, dtype=np.float64)
+    cfa = sensor.cfa_index(camera.height, camera.width) if sensor is not None and sensor.cfa else None
+    if cfa is not None:
+        img *= sensor.cfa_response()[cfa]
     geoms = []
     moving = not isinstance(pose, Pose)
     pose_fn = pose
@@ -174,7 +179,11 @@ def render_electrons(scene: Scene, camera: CameraModel, pose, t_frame: float, su
         else:
             t = t_frame + (u0 + np.arange(w)) * camera.row_time_s
             on = led.waveform.exposure_on_time(t, camera.exposure_s)[None, :]
-        img[v0 : v0 + h, u0 : u0 + w] += led.radiance_e_per_s * patch * on
+        if cfa is None:
+            img[v0 : v0 + h, u0 : u0 + w] += led.radiance_e_per_s * patch * on
+        else:
+            colour = sensor.cfa_response(led.rgb)[cfa[v0 : v0 + h, u0 : u0 + w]]
+            img[v0 : v0 + h, u0 : u0 + w] += led.radiance_e_per_s * patch * on * colour
     return img, geoms
 
 
@@ -189,14 +198,15 @@ def render_frame(
     frame: int = 0,
     supersample: int = 4,
 ):
-    """Render one frame: (uint8 image (H, W), list of per-LED truth dicts (led_truth rows)).
+    """Render one frame: (uint8 image (H, W), or (H, W, 3) BGR for a colour sensor; list of per-LED
+    truth dicts (led_truth rows)).
 
     pose: a :class:`Pose`, or a callable ``t -> Pose`` for a camera moving during readout.
     t_frame: camera time (s) at which line 0 starts exposing. rng: needed when noise is True.
     """
     if noise and rng is None:
         raise ValueError("render_frame: pass an rng (or noise=False)")
-    e, geoms = render_electrons(scene, camera, pose, t_frame, supersample)
+    e, geoms = render_electrons(scene, camera, pose, t_frame, supersample, sensor)
     img = sensor.digitise(
         e, camera.exposure_s, rng, noise=noise, background_e=scene.ambient_e_per_s * camera.exposure_s
     )

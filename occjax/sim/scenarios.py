@@ -42,6 +42,7 @@ class LedSpec:
     profile: EmissionProfile | None = None
     rect_m: tuple | None = None
     rect_up: tuple | None = None
+    rgb: tuple | None = None  # colour relative to white (colour sensors only)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +117,7 @@ class Scenario:
                     profile=s.profile,
                     rect_m=s.rect_m,
                     rect_up=s.rect_up,
+                    rgb=s.rgb,
                 )
             )
         for mirror in self.mirrors:  # virtual images share their source's waveform (no random draws)
@@ -429,7 +431,12 @@ PHONE_SENSOR = SensorModel(
     dark_current_e_per_s=5.0,
     tone_curve="srgb",
     black_point_e=0.8,
+    cfa="RGGB",
+    cfa_white=(0.55, 1.0, 0.7),
 )
+TUNGSTEN = (1.3, 1.0, 0.55)  # a lit doorway, against the white LEDs
+WARM_WHITE = (1.1, 1.0, 0.8)
+DAYLIGHT = (0.9, 1.0, 1.2)
 HALL_CEILING_Z = 3.2
 PHOTO_HAND_Z = 1.3
 DOME = EmissionProfile("dome", depth=0.1)
@@ -446,15 +453,19 @@ def phone_photo_tone(scale: float = 1.0) -> Scenario:
     )
     far_wall = (-1.0, 0.0, 0.0)  # the wall behind the rig at x = 4 m faces the camera
     leds += (
-        LedSpec("illumination", (4.0, -1.6, 1.05), normal=far_wall, rect_m=(1.0, 2.1), brightness=0.6),  # doorway
-        LedSpec("illumination", (4.0, -0.4, 1.9), normal=far_wall, rect_m=(0.05, 1.2), brightness=1.2),  # wall light
-        LedSpec("illumination", (4.0, 0.7, 1.9), normal=far_wall, rect_m=(0.05, 1.2), brightness=1.2),
+        LedSpec(
+            "illumination", (4.0, -1.6, 1.05), normal=far_wall, rect_m=(1.0, 2.1), brightness=0.6, rgb=TUNGSTEN
+        ),  # doorway
+        LedSpec(
+            "illumination", (4.0, -0.4, 1.9), normal=far_wall, rect_m=(0.05, 1.2), brightness=1.2, rgb=WARM_WHITE
+        ),  # wall light
+        LedSpec("illumination", (4.0, 0.7, 1.9), normal=far_wall, rect_m=(0.05, 1.2), brightness=1.2, rgb=WARM_WHITE),
     )
     glossy_wall = Mirror((0.5, 1.2, 1.6), (0.0, -1.0, 0.0), reflectance=0.04, size_m=(7.0, 3.2))
     stations = [(-d, 0.25 * (-1) ** k, PHOTO_HAND_Z) for k, d in enumerate((1.5, 2.5, 3.5, 5.0, 6.5, 8.0))]
     return Scenario(
         "phone-photo-tone",
-        "Phone photos (12 MP portrait JPEG q=90; read-out along columns, 15 us/line, 60 us) of "
+        "Phone photos (12 MP portrait colour JPEG q=90, 4:2:0; read-out along columns, 15 us/line, 60 us) of "
         "6 tone beacons 2-5 kHz on a 3.2 m ceiling, taken 1.5-8 m away; veiling glare, dome/hot-spot discs, "
         "a glossy side wall (4 % reflections), a lit doorway and two wall lights, lens distortion.",
         phone_camera(scale),
@@ -476,12 +487,14 @@ def phone_photo_2fsook(scale: float = 1.0) -> Scenario:
     """A 10 fps burst of 12 MP photos of the paper's 2FSOOK rig (see docs/simulator.md)."""
     leds = tuple(dataclasses.replace(s, profile=DOME) if s.kind == "occ" else s for s in _PAPER_LEDS)
     leds += (
-        LedSpec("illumination", (2.0, 0.3, 2.2), normal=(-1.0, 0.0, 0.0), rect_m=(1.2, 1.0), brightness=0.8),  # window
+        LedSpec(
+            "illumination", (2.0, 0.3, 2.2), normal=(-1.0, 0.0, 0.0), rect_m=(1.2, 1.0), brightness=0.8, rgb=DAYLIGHT
+        ),  # window
     )
     glossy = Mirror((1.5, 0.0, 2.5), (-1.0, 0.0, 0.0), reflectance=0.04, size_m=(3.0, 1.0))  # glass partition
     return Scenario(
         "phone-photo-2fsook",
-        "10 fps burst of phone photos (12 MP portrait JPEG q=90; read-out along columns, 15 us/line, "
+        "10 fps burst of phone photos (12 MP portrait colour JPEG q=90, 4:2:0; read-out along columns, 15 us/line, "
         "60 us) of the paper's rig (4 OCC + 2 illumination LEDs, 2/4 kHz, 10 symbols/s) 2 m above, camera tilted "
         "towards a lit window; veiling glare, dome discs, a glass partition (4 % reflections), lens distortion.",
         phone_camera(scale, fps=10.0),

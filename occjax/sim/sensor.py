@@ -25,6 +25,13 @@ class SensorModel:
     0.31 % of full scale, then ``1.055 x^(1/2.4) - 0.055``; what phone JPEGs are encoded with).
     black_point_e: the image processor's black point: electrons (after read noise) below it become
     black, ``max(e - black_point_e, 0)``, as a phone's black clamp does to dark noise (0 = off).
+    cfa: colour filter array of a colour sensor, its 2 x 2 tile row by row ("RGGB", "BGGR", "GRBG"
+    or "GBRG"); None = monochrome. A colour sensor's frames are (H, W, 3) BGR: the raw mosaic (noise
+    on every photosite, as on a monochrome one) is demosaiced (OpenCV bilinear), white-balanced,
+    passed through the tone curve and rounded; colour JPEGs are written with 4:2:0 chroma.
+    cfa_white: electrons of an R, G and B photosite per electron of a G photosite under the scene's
+    white LEDs (the filters' and the silicon's response to their spectrum). wb_gains: the white
+    balance applied after demosaicing (default 1 / cfa_white: white LEDs come out neutral).
     """
 
     gain_dn_per_e: float = 0.05
@@ -37,12 +44,17 @@ class SensorModel:
     gamma: float = 1.0
     tone_curve: str = "gamma"
     black_point_e: float = 0.0
+    cfa: str | None = None
+    cfa_white: tuple = (0.55, 1.0, 0.7)
+    wb_gains: tuple | None = None
 
     def __post_init__(self):
         if self.tone_curve not in ("gamma", "srgb"):
             raise ValueError(f"tone_curve must be 'gamma' or 'srgb', got {self.tone_curve!r}")
         if not self.black_point_e >= 0:
             raise ValueError("black_point_e must be >= 0")
+        if self.cfa is not None and self.cfa not in CFA_CODES:
+            raise ValueError(f"cfa must be one of {sorted(CFA_CODES)} or None, got {self.cfa!r}")
         if not self.gain_dn_per_e > 0:
             raise ValueError("gain_dn_per_e must be positive")
         if self.jpeg_quality is not None and not 1 <= int(self.jpeg_quality) <= 100:
@@ -63,6 +75,8 @@ class SensorModel:
         summed analytically) by inverse-CDF lookup, which is faster than per-pixel Poisson.
         """
         e = np.asarray(electrons, dtype=np.float64)
+        if self.cfa is not None:
+            return self._digitise_mosaic(e, exposure_s, rng, noise)
         if not noise:
             return self._finish(np.rint(self._tone(self.expected_dn(e, exposure_s))).astype(np.uint8))
         if background_e is not None:
@@ -83,6 +97,39 @@ class SensorModel:
             er = np.maximum(er - self.black_point_e, 0.0)
         img.ravel()[idx] = np.rint(self._tone(er * self.gain_dn_per_e + self.black_level_dn)).astype(np.uint8)
         return self._finish(img)
+
+    def _digitise_mosaic(self, e, exposure_s, rng, noise):
+        """Raw mosaic electrons (H, W) -> BGR uint8 (H, W, 3): noise on every photosite, the black
+        clamp and gain in 1/256 DN steps (16 bits, negative noise clipped), bilinear demosaicing,
+        white balance, then the pedestal (``black_level_dn``, neutral), tone curve, rounding."""
+        er = e + self.dark_current_e_per_s * exposure_s
+        if noise:
+            if self.shot_noise:
+                er = rng.poisson(np.maximum(er, 0.0)).astype(np.float64)
+            er = np.minimum(er, self.full_well_e)
+            if self.read_noise_e > 0:
+                er = er + rng.normal(0.0, self.read_noise_e, size=er.shape)
+        else:
+            er = np.minimum(er, self.full_well_e)
+        if self.black_point_e > 0:
+            er = np.maximum(er - self.black_point_e, 0.0)
+        raw = np.clip(np.rint(256.0 * er * self.gain_dn_per_e), 0, 65535).astype(np.uint16)
+        bgr = cv2.demosaicing(raw, CFA_CODES[self.cfa])
+        lut = _mosaic_lut(self)  # white balance, pedestal, tone curve, rounding: one lookup per plane
+        out = np.empty(bgr.shape, np.uint8)
+        for c in range(3):
+            out[..., c] = lut[c][bgr[..., c]]
+        return self._finish(out)
+
+    def cfa_index(self, height: int, width: int) -> np.ndarray:
+        """(height, width) uint8 channel of each photosite (0 = R, 1 = G, 2 = B)."""
+        return _cfa_index(self.cfa, int(height), int(width))
+
+    def cfa_response(self, rgb=None) -> np.ndarray:
+        """(3,) electrons of an R, G, B photosite per G electron of white, for a source of colour
+        ``rgb`` relative to white (None = white)."""
+        w = np.asarray(self.cfa_white, dtype=np.float64)
+        return w if rgb is None else w * np.asarray(rgb, dtype=np.float64)
 
     def dn_distribution(self, electrons: float, exposure_s: float) -> np.ndarray:
         """Probabilities (256,) of each 8-bit output of a pixel with this mean electron count."""
@@ -136,12 +183,42 @@ class SensorModel:
         return np.clip(np.minimum(e, self.full_well_e) * self.gain_dn_per_e + self.black_level_dn, 0, 255)
 
 
+CFA_CODES = {  # 2 x 2 tile, row by row -> OpenCV's demosaicing code
+    "RGGB": cv2.COLOR_BayerRGGB2BGR,
+    "BGGR": cv2.COLOR_BayerBGGR2BGR,
+    "GRBG": cv2.COLOR_BayerGRBG2BGR,
+    "GBRG": cv2.COLOR_BayerGBRG2BGR,
+}
+
+
+@functools.lru_cache(maxsize=8)
+def _mosaic_lut(sensor: SensorModel) -> np.ndarray:
+    """(3, 65536) uint8: output code of each 16-bit demosaiced level (1/256 DN) in the B, G, R planes."""
+    gains = sensor.wb_gains if sensor.wb_gains is not None else tuple(1.0 / c for c in sensor.cfa_white)
+    level = np.arange(65536) / 256.0
+    lut = np.stack([np.rint(sensor._tone(level * g + sensor.black_level_dn)) for g in gains[::-1]]).astype(np.uint8)
+    lut.setflags(write=False)
+    return lut
+
+
+@functools.lru_cache(maxsize=8)
+def _cfa_index(cfa: str, height: int, width: int) -> np.ndarray:
+    tile = np.array([{"R": 0, "G": 1, "B": 2}[c] for c in cfa], np.uint8).reshape(2, 2)
+    out = np.tile(tile, ((height + 1) // 2, (width + 1) // 2))[:height, :width]
+    out.setflags(write=False)
+    return out
+
+
 def jpeg_roundtrip(img: np.ndarray, quality: int) -> np.ndarray:
-    """Compress and decompress an 8-bit gray image with OpenCV's JPEG codec."""
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    """Compress and decompress an 8-bit gray or BGR image with OpenCV's JPEG codec (colour: 4:2:0
+    chroma, as phone cameras write)."""
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+    if img.ndim == 3:
+        params += [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_420]
+    ok, buf = cv2.imencode(".jpg", img, params)
     if not ok:
         raise RuntimeError("JPEG encoding failed")
-    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE if img.ndim == 2 else cv2.IMREAD_COLOR)
 
 
 _CELLS = 1 << 16

@@ -88,7 +88,7 @@ class Simulation:
             return render_frame(
                 self.scene, self.camera, pose, self.t_frame(i), rng, self.sensor, frame=i, supersample=self.supersample
             )
-        e, _ = render_electrons(self.scene, self.camera, pose, self.t_frame(i), self.supersample)
+        e, _ = render_electrons(self.scene, self.camera, pose, self.t_frame(i), self.supersample, self.sensor)
         bg = self.scene.ambient_e_per_s * self.camera.exposure_s
         return self.sensor.digitise(e, self.camera.exposure_s, rng, background_e=bg), None
 
@@ -158,10 +158,10 @@ class Simulation:
         optional = {}  # the new optics, only when used (older scenarios' meta.json stay as they were)
         if self.sensor.tone_curve != "gamma":
             sensor["tone_curve"] = self.sensor.tone_curve
-        if self.sensor.gamma != 1.0:
-            sensor["gamma"] = self.sensor.gamma
         if self.sensor.black_point_e > 0:
             sensor["black_point_e"] = self.sensor.black_point_e
+        if self.sensor.cfa is not None:
+            sensor.update(cfa=self.sensor.cfa, cfa_white=list(self.sensor.cfa_white))
         if cam.glare is not None:
             optional["glare"] = cam.glare.describe()
         profiles = {str(led.index): led.profile.describe() for led in self.scene.leds if led.profile is not None}
