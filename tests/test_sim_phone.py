@@ -79,7 +79,9 @@ def test_phone_2fsook_scenario_renders_its_rig():
     img, truth = sim.frame(0)
     assert img.shape == (1008, 756, 3)
     occ = [t for t in truth if t["kind"] == "occ" and t["visible"]]
-    assert len(occ) == 4 and all(t["semi_major_px"] > 20 for t in occ)
+    assert len(occ) == 4 and all(t["semi_major_px"] > 20 and t["visible_fraction"] == 1 for t in occ)
+    mirrored = [t for t in truth if t["kind"] == "reflection" and t["visible"]]
+    assert {t["led_id"] for t in mirrored} == {7, 20}  # the two LEDs nearest the glass partition
     assert sim.meta()["modulation"]["symbol_rate_hz"] == sim.camera.fps == 10.0
 
 

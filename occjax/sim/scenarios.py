@@ -486,27 +486,30 @@ def phone_photo_tone(scale: float = 1.0) -> Scenario:
 def phone_photo_2fsook(scale: float = 1.0) -> Scenario:
     """A 10 fps burst of 12 MP photos of the paper's 2FSOOK rig (see docs/simulator.md)."""
     leds = tuple(dataclasses.replace(s, profile=DOME) if s.kind == "occ" else s for s in _PAPER_LEDS)
+    wall = (-1.0, 0.0, 0.0)  # the wall at x = 1 m faces the rig
     leds += (
         LedSpec(
-            "illumination", (2.0, 0.3, 2.2), normal=(-1.0, 0.0, 0.0), rect_m=(1.2, 1.0), brightness=0.8, rgb=DAYLIGHT
+            "illumination", (1.0, -0.9, 2.6), normal=wall, rect_m=(0.6, 0.6), brightness=0.8, rgb=DAYLIGHT
         ),  # window
     )
-    glossy = Mirror((1.5, 0.0, 2.5), (-1.0, 0.0, 0.0), reflectance=0.04, size_m=(3.0, 1.0))  # glass partition
+    glass = Mirror((1.0, 0.2, 2.6), wall, reflectance=0.04, size_m=(1.6, 0.8))  # a glass partition beside it
+    camera_at, aim = (0.0, -0.05, HAND_Z), (0.45, 0.0, CEILING_Z)
+    roll, pitch, yaw = T.look_at(camera_at, aim)
     return Scenario(
         "phone-photo-2fsook",
         "10 fps burst of phone photos (12 MP portrait colour JPEG q=90, 4:2:0; read-out along columns, 15 us/line, "
         "60 us) of the paper's rig (4 OCC + 2 illumination LEDs, 2/4 kHz, 10 symbols/s) 2 m above, camera tilted "
-        "towards a lit window; veiling glare, dome discs, a glass partition (4 % reflections), lens distortion.",
+        "13 deg towards a window; veiling glare, dome discs, a glass partition (4 % reflections), lens distortion.",
         phone_camera(scale, fps=10.0),
         PHONE_SENSOR,
         leds,
-        lambda n, fps, rng: T.static(n, (-0.1, -0.05, HAND_Z), 0.05, 0.3, 0.0, tremor_rad=0.3 * DEG, rng=rng),
+        lambda n, fps, rng: T.static(n, camera_at, roll, pitch, yaw, tremor_rad=0.3 * DEG, rng=rng),
         code=LineCode(symbol_rate_hz=10.0),
         led_on_dn=80.0,
         ambient_dn=0.0,
         default_frames=24,
         jpeg_quality=90,
-        mirrors=(glossy,),
+        mirrors=(glass,),
     )
 
 
