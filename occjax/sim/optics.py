@@ -242,6 +242,27 @@ def project_points(points_w, camera: CameraModel, pose: Pose):
     return uv, z
 
 
+def plane_basis(normal, up=None):
+    """(e1, e2): unit vectors spanning the plane with this unit normal, e2 along ``up`` (default
+    world +z; +y when ``up`` is nearly the normal) projected into the plane, e1 = e2 x normal."""
+    n = np.asarray(normal, dtype=np.float64)
+    up = np.asarray(up if up is not None else (0.0, 0.0, 1.0), dtype=np.float64)
+    if abs(up @ n) > 0.99 * np.linalg.norm(up):
+        up = np.array([0.0, 1.0, 0.0])
+    e2 = up - (up @ n) * n
+    e2 /= np.linalg.norm(e2)
+    return np.cross(e2, n), e2
+
+
+def _hits_rectangle(t, x, y, centre_c, e1_c, e2_c, size):
+    """Whether the points ``t (x, y, 1)`` (camera frame) lie in front (t > 0) and within the
+    rectangle of ``size`` (w, h) centred on ``centre_c`` with axes e1_c, e2_c (camera frame)."""
+    dx, dy, dz = t * x - centre_c[0], t * y - centre_c[1], t - centre_c[2]
+    a = np.abs(dx * e1_c[0] + dy * e1_c[1] + dz * e1_c[2])
+    b = np.abs(dx * e2_c[0] + dy * e2_c[1] + dz * e2_c[2])
+    return (t > 0) & (a <= 0.5 * size[0]) & (b <= 0.5 * size[1])
+
+
 @dataclasses.dataclass(frozen=True)
 class Mirror:
     """A specular plane (glossy floor, table, wall or glass): ``point`` on it and its front-side
@@ -276,13 +297,7 @@ class Mirror:
         return float((np.asarray(X, dtype=np.float64) - self._q) @ self._n) > 0.0
 
     def basis(self):
-        n = self._n
-        up = np.asarray(self.up if self.up is not None else (0.0, 0.0, 1.0), dtype=np.float64)
-        if abs(up @ n) > 0.99 * np.linalg.norm(up):
-            up = np.array([0.0, 1.0, 0.0])
-        e2 = up - (up @ n) * n
-        e2 /= np.linalg.norm(e2)
-        return np.cross(e2, n), e2
+        return plane_basis(self._n, self.up)
 
     def passes(self, C, P) -> np.ndarray:
         """Whether the sight lines from the camera centre C (3,) to virtual points P (N, 3) cross the
@@ -361,12 +376,7 @@ class LED:
         """Two unit vectors spanning the LED plane (for a panel: across, then along ``rect_up``)."""
         n = self.normal
         if self.rect_m is not None:
-            up = np.asarray(self.rect_up if self.rect_up is not None else (0.0, 0.0, 1.0), dtype=np.float64)
-            if abs(up @ n) > 0.99 * np.linalg.norm(up):
-                up = np.array([0.0, 1.0, 0.0])
-            e2 = up - (up @ n) * n
-            e2 /= np.linalg.norm(e2)
-            return np.cross(e2, n), e2
+            return plane_basis(n, self.rect_up)
         a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
         e1 = np.cross(n, a)
         e1 /= np.linalg.norm(e1)
@@ -501,10 +511,7 @@ def _ray_weights(led: LED, camera: CameraModel, pose: Pose, u, v):
         inside = (lam > 0) & (r2 <= (0.5 * led.diameter_m) ** 2)
     else:
         e1, e2 = (pose.R_cw @ e for e in led.basis())
-        dx, dy, dz = lam * x - px, lam * y - py, lam - pz
-        a = np.abs(dx * e1[0] + dy * e1[1] + dz * e1[2])
-        b = np.abs(dx * e2[0] + dy * e2[1] + dz * e2[2])
-        inside = (lam > 0) & (a <= 0.5 * led.rect_m[0]) & (b <= 0.5 * led.rect_m[1])
+        inside = _hits_rectangle(lam, x, y, (px, py, pz), e1, e2, led.rect_m)
     norm2 = x * x + y * y + 1.0
     w = 1.0 / (norm2 * norm2)  # cos^4 theta
     if led.lambertian_m != 1.0:
@@ -514,15 +521,12 @@ def _ray_weights(led: LED, camera: CameraModel, pose: Pose, u, v):
         w = w * led.profile.radiance(np.minimum(r2 / (0.5 * led.diameter_m) ** 2, 1.0))
     if led.mirror is not None and led.mirror.size_m is not None:  # seen through the mirror's extent
         m = led.mirror
-        q0, q1, q2 = pose.R_cw @ m._q + pose.tvec
+        q = pose.R_cw @ m._q + pose.tvec
         m0, m1, m2 = pose.R_cw @ m._n
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (q0 * m0 + q1 * m1 + q2 * m2) / (m0 * x + m1 * y + m2)
+            t = (q[0] * m0 + q[1] * m1 + q[2] * m2) / (m0 * x + m1 * y + m2)
         e1, e2 = (pose.R_cw @ e for e in m.basis())
-        dx, dy, dz = t * x - q0, t * y - q1, t - q2
-        a = np.abs(dx * e1[0] + dy * e1[1] + dz * e1[2])
-        b = np.abs(dx * e2[0] + dy * e2[1] + dz * e2[2])
-        inside = inside & (t > 0) & (a <= 0.5 * m.size_m[0]) & (b <= 0.5 * m.size_m[1])
+        inside = inside & _hits_rectangle(t, x, y, q, e1, e2, m.size_m)
     return np.where(inside, w, 0.0)
 
 
