@@ -150,6 +150,19 @@ def test_reader_takes_the_full_distortion_model(tone_rec, tmp_path):
         read_recording(bad)
 
 
+def test_simulate_cli_makes_reduced_phone_recordings(tmp_path, capsys):
+    out = tmp_path / "small"
+    assert (
+        main(["simulate", "--scenario", "phone-photo-2fsook", "--scale", "0.2", "--frames", "2", "--out", str(out)])
+        == 0
+    )
+    rec = read_recording(out)
+    assert (rec.width, rec.height) == (605, 806) and rec.read_frame(1).shape == (806, 605, 3)
+    assert rec.row_time_s == pytest.approx(15e-6 / 0.2)
+    assert main(["simulate", "--scenario", "paper-table3", "--scale", "0.5", "--out", str(tmp_path / "x")]) == 1
+    assert "has no scale" in capsys.readouterr().err
+
+
 def test_tone_calibration_scenario_is_shipped(capsys):
     """(`occjax simulate --scenario tone-calibration` then `occjax calibrate` runs in
     tests/test_calibrate_cli.py::test_focal_end_to_end.)"""

@@ -20,6 +20,14 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", help="output recording directory (required unless --list)")
     p.add_argument("--jpeg", type=int, default=None, metavar="Q", help="store JPEG frames at quality Q (1..100)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="phone-photo scenarios only: a reduced copy (pixels and focal length x S, line time / S: every LED "
+        "spans the same subcarrier periods), e.g. 0.25 for quick tests",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.set_defaults(func=run)
@@ -42,7 +50,9 @@ def run(args) -> int:
     from occjax.cli import refuse_existing
 
     refuse_existing(args.out, args.overwrite)
-    sim = Simulation(get_scenario(args.scenario), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False)
+    sim = Simulation(
+        get_scenario(args.scenario, args.scale), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False
+    )
     t0 = time.perf_counter()
     path = sim.write(args.out, overwrite=args.overwrite, progress=True)
     dt = time.perf_counter() - t0

@@ -528,7 +528,17 @@ SCENARIOS: dict[str, Callable[[], Scenario]] = {
 }
 
 
-def get_scenario(name: str) -> Scenario:
+SCALABLE = ("phone-photo-tone", "phone-photo-2fsook")  # their factories take ``scale``
+
+
+def get_scenario(name: str, scale: float | None = None) -> Scenario:
+    """The scenario ``name``; ``scale`` (phone-photo scenarios only) makes its reduced copy."""
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
-    return SCENARIOS[name]()
+    if scale is None:
+        return SCENARIOS[name]()
+    if name not in SCALABLE:
+        raise ValueError(f"scenario {name!r} has no scale; scalable: {', '.join(SCALABLE)}")
+    if not 0.05 <= float(scale) <= 1.0:
+        raise ValueError(f"scale must be in [0.05, 1], got {scale}")
+    return SCENARIOS[name](float(scale))
