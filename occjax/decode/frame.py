@@ -113,6 +113,7 @@ def _measure_by_size(gray, scale, regs, kh, max_ratio: float = 2.0):
         cat("profile"),
         cat("weight"),
         np.concatenate([m.n_rows for m in parts])[back],
+        np.concatenate([m.center_cov for m in parts])[back],
     )
 
 
@@ -148,6 +149,7 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
             continue
         keep.append(k)
         recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": meas.amp[k], "background": regs.background})
+        recs[-1]["center_cov"] = meas.center_cov[k]
     lens = meas.n_rows[keep]
     L = max(int(lens.max()) if len(keep) else 0, 1)
     return (meas.rows[keep, :L], meas.profile[keep, :L], meas.weight[keep, :L], lens), recs, rejected
@@ -296,10 +298,13 @@ def _public(rec: dict, readout_axis: str) -> dict:
     """Oriented internal record -> public dict in image coordinates."""
     out = rec["outline"]
     cx, cy = rec["cx"], rec["cy"]
+    cov = rec["center_cov"]
     if readout_axis == "cols":
         cx, cy = cy, cx
+        cov = cov[::-1, ::-1]
     d = {
         "center_px": [float(cx), float(cy)],
+        "center_cov_px2": cov.tolist(),
         "radius_px": float(out.radius),
         "axes_px": [float(out.a), float(out.b)],
         "outline": out.kind,

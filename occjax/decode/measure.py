@@ -17,6 +17,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from . import covariance
 from .centre import Outline, conic_of, fit_outline
 
 VERT_SHRINK = 0.5  # px the interior loses at the first and last lines (see measure_batch)
@@ -150,7 +151,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     K = len(boxes)
     if K == 0:
         z = np.zeros((0, 1))
-        return Measurements([], [], z, z, z, np.zeros(0, np.int64))
+        return Measurements([], [], z, z, z, np.zeros(0, np.int64), np.zeros((0, 2, 2)))
     bl = boxes.tolist()
     hs = [y1 - y0 for _, y0, _, y1 in bl]
     H, Wd = max(hs), max(x1 - x0 for x0, _, x1, _ in bl) + 2
@@ -208,6 +209,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
             continue
         cx, cy, r = pl[k]
         outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle"))
+    cov = covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, e0)
     # --- band profiles (all regions) ---
     # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
     # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
@@ -269,6 +271,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         np.where(pad, 0.0, prof.reshape(-1)[flat]),
         np.where(pad, 0.0, n.reshape(-1)[flat]),
         cnt,
+        cov,
     )
 
 
@@ -276,7 +279,8 @@ class Measurements(NamedTuple):
     """:func:`measure_batch` of K regions. outlines: K entries, None where no outline was found
     (crop pixels); amp: K disc levels (gray units above the background); rows, profile, weight:
     (K, L) band profiles (frame rows, profile in units of amp, pixels per line), each region's
-    n_rows[k] lines first, zero after them."""
+    n_rows[k] lines first, zero after them; center_cov: (K, 2, 2) covariance of each outline
+    centre (px^2, :func:`occjax.decode.covariance.centre_covariance`)."""
 
     outlines: list
     amp: list
@@ -284,6 +288,7 @@ class Measurements(NamedTuple):
     profile: np.ndarray
     weight: np.ndarray
     n_rows: np.ndarray
+    center_cov: np.ndarray
 
 
 def _interior_conic(o: Outline | None) -> tuple:
