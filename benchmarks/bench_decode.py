@@ -67,6 +67,7 @@ def timeit(fn, n):
 BASELINES = {
     "a42a31b": "before the call-overhead work (2.7-2.8 ms per 600x800 frame)",
     "b43079f": "end of the previous session (2.12 ms per frame)",
+    "8cd8b0f": "main before the per-LED centre covariance (occjax.decode.covariance)",
 }
 
 _TIMER = """

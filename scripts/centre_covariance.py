@@ -51,6 +51,7 @@ from occjax.io import read_recording  # noqa: E402
 cv2.setNumThreads(1)
 CHI2_95 = 5.991  # chi-square(2) 95 % quantile
 MATCH_PX = 3.0
+FIXED_SIGMA_PX = 0.3  # occjax.locate's DEFAULT_PIXEL_SIGMA before the per-LED covariance
 
 
 def summary(E, S) -> dict:
@@ -78,6 +79,10 @@ def summary(E, S) -> dict:
         "median_sigma_px": float(np.median(np.sqrt(np.trace(S, axis1=1, axis2=2) / 2))),
         "median_err_px": float(np.median(np.hypot(E[:, 0], E[:, 1]))),
         "p95_err_px": float(np.percentile(np.hypot(E[:, 0], E[:, 1]), 95)),
+        # the solvers' previous noise model: one sigma for every LED (occjax.locate, 0.3 px)
+        "fixed_sigma_px": FIXED_SIGMA_PX,
+        "coverage_fixed": float(np.mean((E**2).sum(1) <= CHI2_95 * FIXED_SIGMA_PX**2)),
+        "median_ratio_fixed": float(np.median(np.hypot(E[:, 0], E[:, 1]) / FIXED_SIGMA_PX)),
     }
 
 
@@ -111,7 +116,10 @@ def robustness_case(params: dict, seeds) -> tuple[list, list]:
     return E, S
 
 
-def sim_case(scenario: str, frames: int, seed: int, workdir: Path) -> tuple[list, list]:
+def sim_case(scenario: str, frames: int, seed: int, workdir: Path) -> tuple[list, list, list]:
+    """Errors against the centre of the imaged rim ellipse (``ellipse_u_px``, what the outline
+    fit measures), the same against the projected LED centre (``u_px``: differs by the
+    perspective and distortion offset of the disc), and the covariances."""
     out = workdir / f"{scenario}-{seed}"
     cmd = [sys.executable, "-m", "occjax", "simulate", "--scenario", scenario, "--frames", str(frames)]
     cmd += ["--seed", str(seed), "--out", str(out), "--overwrite"]
@@ -121,24 +129,31 @@ def sim_case(scenario: str, frames: int, seed: int, workdir: Path) -> tuple[list
         warnings.simplefilter("ignore")
         res = decode_recording(rec)
     truth = np.genfromtxt(out / "truth_leds.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
-    E, S = [], []
+    E, Ep, S = [], [], []
     for fr in res.frames:
         t = truth[(truth["frame"] == fr["index"]) & (truth["visible"] == 1) & (truth["cut_by_border"] == 0)]
-        for o, xy in _match(fr["leds"], [(float(a), float(b)) for a, b in zip(t["u_px"], t["v_px"], strict=True)]):
+        if "kind" in t.dtype.names:
+            t = t[t["kind"] != "reflection"]
+        ell = [(float(a), float(b)) for a, b in zip(t["ellipse_u_px"], t["ellipse_v_px"], strict=True)]
+        proj = {e: (float(a), float(b)) for e, a, b in zip(ell, t["u_px"], t["v_px"], strict=True)}
+        for o, xy in _match(fr["leds"], ell):
             E.append(np.subtract(o["center_px"], xy))
+            Ep.append(np.subtract(o["center_px"], proj[xy]))
             S.append(o["center_cov_px2"])
-    return E, S
+    return E, Ep, S
 
 
-SIM_CASES = [
-    ("paper-table3", 1),
-    ("distance-sweep", 1),
-    ("paper-walk", 1),
-    ("calibration", 1),
-    ("phone-1080p", 1),
-    ("tone", 1),
-    ("camera-4000x3000-jpeg", 1),
-    ("paper-grid", 1),
+SIM_CASES = [  # (scenario, seed, frames: None = --sim-frames)
+    ("paper-table3", 1, None),
+    ("paper-grid", 1, None),
+    ("distance-sweep", 1, 64),
+    ("paper-walk", 1, None),
+    ("calibration", 1, 60),
+    ("phone-1080p", 1, None),
+    ("tone", 1, None),
+    ("camera-4000x3000-jpeg", 1, 10),
+    ("phone-photo-2fsook", 1, 4),
+    ("phone-photo-tone", 1, 4),
 ]
 
 
@@ -161,7 +176,8 @@ def main(argv=None):
         print(
             f"{group:12s} {name[:58]:58s} n={s['n']:4d} cov={s['coverage']:.3f} med_ratio={s['median_ratio']:.2f}"
             f" x={s['coverage_x']:.2f} y={s['coverage_y']:.2f} sigma={s['median_sigma_px']:.3f}"
-            f" |e|={s['median_err_px']:.3f} p95={s['p95_err_px']:.3f}",
+            f" |e|={s['median_err_px']:.3f} p95={s['p95_err_px']:.3f}"
+            f" | fixed 0.3 px: cov={s['coverage_fixed']:.3f} ratio={s['median_ratio_fixed']:.2f}",
             flush=True,
         )
 
@@ -181,13 +197,15 @@ def main(argv=None):
             allS += S
     if not args.no_sim:
         with tempfile.TemporaryDirectory() as td:
-            for scen, seed in SIM_CASES:
+            for scen, seed, frames in SIM_CASES:
                 if args.only and args.only not in scen:
                     continue
-                E, S = sim_case(scen, args.sim_frames, seed, Path(td))
+                E, Ep, S = sim_case(scen, frames or args.sim_frames, seed, Path(td))
                 s = summary(E, S)
+                sp = summary(Ep, S)
                 show("sim", scen, s)
-                results.append({"source": "sim", "group": "sim", "case": scen, **s})
+                show("sim (proj.)", scen, sp)
+                results.append({"source": "sim", "group": "sim", "case": scen, **s, "vs_projected_centre": sp})
                 allE += E
                 allS += S
     s = summary(allE, allS)

@@ -47,7 +47,6 @@ Validation: scripts/centre_covariance.py, docs/decoder.md ("Centre covariance").
 from __future__ import annotations
 
 import functools
-import math
 from statistics import NormalDist
 
 import numpy as np
@@ -99,14 +98,15 @@ def _masked_median(A, valid):
     return np.where(n > 0, S[np.arange(len(A)), np.clip((n - 1) // 2, 0, A.shape[1] - 1)], np.inf)
 
 
-def centre_covariance(V, bg, Fe, Wt, outlines, level, e0, lsb=0.0, parts=False):
+def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
     outline centres of K regions; NaN where there is no outline or fewer lines than parameters.
 
     V: (K, H, W) the regions' stack (gray units, background ``bg`` outside); Fe (K, 2 He, 4) edge
-    features [x, y, 1, x^2 + y^2], left edges then right, on lines e0..e0 + He; Wt (K, 2 He) their
-    fit weights (0: no point); outlines: K :class:`~occjax.decode.centre.Outline` or None;
-    level (K, He) each line's level above bg; lsb: the quantisation step in gray units (0: none).
+    features [x, y, 1, x^2 + y^2] (x, y: crop column and line), left edges then right, He lines;
+    Wt (K, 2 He) their fit weights (0: no point); outlines: K :class:`~occjax.decode.centre.Outline`
+    or None; level (K, H) the level of every crop line above bg; lsb: the quantisation step in gray
+    units (0: none).
     ``parts``: also return a dict of the parts (diagnostics).
     """
     K, M = Wt.shape
@@ -131,7 +131,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, e0, lsb=0.0, parts=False):
     w = np.where(ell[:, None], keep, Wt * keep)  # cv2.fitEllipseDirect is unweighted
     nk = np.maximum(keep.sum(1), 1)
     lv = level.astype(np.float64)
-    li = np.minimum(np.maximum(Y.astype(np.int64) - e0, 0), lv.shape[1] - 1)
+    li = np.minimum(np.maximum(Y.astype(np.int64), 0), lv.shape[1] - 1)
     lvl = lv[kcol, li]  # (K, M) the line's level
     # --- part 3: the two samples around each crossing, and 3 pixels ~2.5 sigma_e inside it
     Hs, Ws = V.shape[1:]
@@ -180,9 +180,15 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, e0, lsb=0.0, parts=False):
     h = -np.matmul(Jw, np.concatenate([Api[:, :2], Ai[:, -1:]], 1).transpose(0, 2, 1))
     a = h[..., :2]
     anx = np.abs(nx)
-    # a^T [a, a |n_x|, q, eps_g]: the floor's sum a a^T, the local-level noise's, u_band, b_grad
-    T = np.matmul(a.transpose(0, 2, 1), np.concatenate([a, a * (anx * anx)[..., None], q[..., None], eps_g[..., None]], -1))
-    aa, aga, u_band, b_grad = T[..., :2], T[..., 2:4], T[..., 4], T[..., 5]
+    # a^T [a, a n_x^2, q, eps_g, d]: the floor's sum a a^T, the local-level noise's, u_band, b_grad
+    # and the step to the geometric least-squares optimum of these points (b_fit = -step: the
+    # algebraic ellipse fit, cv2.fitEllipseDirect, is biased by up to ~0.2 px on a row-sampled
+    # outline; the circle fits sit at the optimum)
+    T = np.matmul(
+        a.transpose(0, 2, 1),
+        np.stack([*a.transpose(2, 0, 1), *(a * (anx * anx)[..., None]).transpose(2, 0, 1), q, eps_g, d * keep], -1),
+    )
+    aa, aga, u_band, b_grad, b_fit = T[..., :2], T[..., 2:4], T[..., 4], T[..., 5], -T[..., 6]
     # --- part 1: line-clustered sandwich (the two edges of a line are one cluster); the same
     # clusters give the noise of kappa
     nl = (keep[:, :He] | keep[:, He:]).sum(1)
@@ -203,7 +209,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, e0, lsb=0.0, parts=False):
     k0 = sig_e**2
     v_post = 1.0 / (1.0 / np.maximum(var_kappa, 1e-30) + 1.0 / k0**2)
     kappa = np.maximum(v_post * (-beta[:, -1, 0] / np.maximum(var_kappa, 1e-30) + 1.0 / k0), 0.0)
-    b = kappa[:, None] * u_band + b_grad
+    b = kappa[:, None] * u_band + b_grad + b_fit
     # squared bias, with the noise of the local-level estimate taken out (scalar shrinkage by its
     # share of the trace, which keeps the matrix positive semidefinite)
     Sb = b[:, :, None] * b[:, None, :] + v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :]

@@ -209,7 +209,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
             continue
         cx, cy, r = pl[k]
         outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle"))
-    cov = covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, e0)
+    cov = covariance.centre_covariance(V, bg, Fe, Wt, outlines, rowmax - bg, scale if gray.dtype.kind in "ui" else 0.0)
     # --- band profiles (all regions) ---
     # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
     # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK

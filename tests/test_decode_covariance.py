@@ -1,0 +1,218 @@
+"""The decoder's per-LED centre covariance (``center_cov_px2``, occjax.decode.covariance) against
+truth from the independent renderer tests/_stripes.py (not occjax.sim): coverage of the centre
+errors, scaling with noise / radius / blur, rotation, orientation and the output format."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from _stripes import PAPER, Led, render
+
+from occjax.decode import decode_frame
+from occjax.decode.measure import kernel_rows, measure_batch
+from occjax.decode.regions import detect_regions, prepare, region_masks
+
+TR = PAPER["row_time_s"]
+CHI2_2_95 = -2 * math.log(0.05)  # 5.99
+
+
+def _grid_leds(rng, radius, n=(3, 2), shape=(600, 800), **kw):
+    h, w = shape
+    xs = np.linspace(0.5 * w / n[0], w - 0.5 * w / n[0], n[0])
+    ys = np.linspace(0.5 * h / n[1], h - 0.5 * h / n[1], n[1])
+    return [
+        Led(
+            (x + rng.uniform(-8, 8), y + rng.uniform(-8, 8)),
+            radius * rng.uniform(0.9, 1.1),
+            freq_hz=float(rng.choice([2000.0, 4000.0])),
+            phase=rng.uniform(),
+            **kw,
+        )
+        for x in xs
+        for y in ys
+    ]
+
+
+def _errors(img, leds, readout="rows"):
+    """(centre errors (n, 2), covariances (n, 2, 2)) of the decoded LEDs matched to ``leds``."""
+    out = decode_frame(img, TR, readout_axis=readout, min_led_px=10)
+    E, S = [], []
+    for d in out:
+        c = np.array(d["center_px"])
+        t = min(leds, key=lambda led: np.hypot(*(np.array(led.center) - c)))
+        if np.hypot(*(np.array(t.center) - c)) < 3:
+            E.append(c - t.center)
+            S.append(d["center_cov_px2"])
+    return np.array(E), np.array(S)
+
+
+@pytest.fixture(scope="session")
+def coverage_sample():
+    """~48 LEDs (8 frames x 6) with varied radius, blur, noise, tone curve, JPEG, vignetting-free:
+    conditions the covariance was not designed on (other seeds and row time than its study)."""
+    E, S = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(9100 + seed)
+        radius = float(rng.uniform(16, 45))
+        leds = _grid_leds(rng, radius, brightness=float(rng.uniform(0.3, 1.2)))
+        img = render(
+            leds=leds,
+            row_time_s=TR * 1.3,
+            blur_sigma=float(rng.uniform(0.7, 1.6)),
+            full_well=float(rng.choice([500.0, 3000.0])),
+            gamma=[None, 2.2][seed % 2],
+            jpeg_quality=[None, 85][(seed // 2) % 2],
+            seed=seed,
+        )
+        e, s = _errors(img, leds)
+        E.append(e)
+        S.append(s)
+    return np.concatenate(E), np.concatenate(S)
+
+
+def test_covariance_covers_centre_errors(coverage_sample):
+    """d^2 = e^T S^-1 e is chi-square(2) if S is honest: 95 % of LEDs below 5.99. With n ~ 48 the
+    binomial standard error is 0.03; the band [0.85, 1] is 3 of them below 0.95 (a covariance 2x too
+    small in sigma covers ~50 %). And not far too large: median |e| / sqrt(tr S / 2) is 1.18 for
+    chi-square(2); [0.55, 2.2] rejects sigma 2x too large or too small."""
+    E, S = coverage_sample
+    assert len(E) >= 40
+    assert np.isfinite(S).all()
+    d2 = np.einsum("ki,kij,kj->k", E, np.linalg.inv(S), E)
+    cov = np.mean(d2 <= CHI2_2_95)
+    ratio = np.median(np.hypot(E[:, 0], E[:, 1]) / np.sqrt(np.trace(S, axis1=1, axis2=2) / 2))
+    assert 0.85 <= cov <= 1.0, (cov, ratio)
+    assert 0.55 <= ratio <= 2.2, (cov, ratio)
+
+
+def test_covariance_symmetric_positive_definite(coverage_sample):
+    _, S = coverage_sample
+    np.testing.assert_allclose(S, S.transpose(0, 2, 1), rtol=0, atol=1e-15)
+    assert (np.linalg.eigvalsh(S) > 0).all()
+
+
+def _median_sigma(radius, *, read_noise, blur=1.0, seeds=range(3), steady=False):
+    """Median (sigma_x, sigma_y) px over the LEDs of a few noisy 16-bit renders (noise-dominated:
+    no quantisation, few photo-electrons' worth of read noise)."""
+    sx, sy = [], []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        leds = _grid_leds(rng, radius, brightness=0.6)
+        img = render(
+            leds=leds, row_time_s=TR, blur_sigma=blur, full_well=1e7, read_noise=read_noise, bits=16, seed=seed
+        )
+        _, S = _errors(img, leds)
+        sx += list(np.sqrt(S[:, 0, 0]))
+        sy += list(np.sqrt(S[:, 1, 1]))
+    return np.median(sx), np.median(sy)
+
+
+def test_sigma_doubles_with_the_noise():
+    """Pixel-noise-dominated LEDs: the edge positions' noise is read noise / edge slope, so sigma
+    is proportional to the noise (x: no band term; y shares the floor and band terms)."""
+    lo = _median_sigma(30, read_noise=0.02)
+    hi = _median_sigma(30, read_noise=0.04)
+    assert 1.7 <= hi[0] / lo[0] <= 2.3, (lo, hi)
+    assert 1.4 <= hi[1] / lo[1] <= 2.3, (lo, hi)
+
+
+def test_sigma_falls_with_the_radius():
+    """About 4 r edge points (two per line), each with the same noise: sigma ~ 1 / sqrt(r);
+    r 18 -> 72 px: x 2 expected."""
+    small = _median_sigma(18, read_noise=0.03)
+    big = _median_sigma(72, read_noise=0.03)
+    assert 1.5 <= small[0] / big[0] <= 2.7, (small, big)
+
+
+def test_sigma_grows_with_the_blur():
+    """The edge slope is level / (sqrt(2 pi) sigma_e): a blurrier edge is noisier, sigma ~ sigma_e
+    (blur 0.8 -> 2.0 px: sigma_e 0.85 -> 2.0, x2.4); along the readout axis the band term grows as
+    sigma_v^2 on top."""
+    sharp = _median_sigma(30, read_noise=0.03, blur=0.8)
+    soft = _median_sigma(30, read_noise=0.03, blur=2.0)
+    assert 1.6 <= soft[0] / sharp[0] <= 3.2, (sharp, soft)
+    assert soft[1] / sharp[1] >= soft[0] / sharp[0] * 0.9, (sharp, soft)
+
+
+def _measured(img):
+    """[(outline, centre (x, y) px, covariance)] of every region through measure_batch (steady
+    LEDs included: the band test comes later)."""
+    gray, sc = prepare(img)
+    dark = 1 / (2 * 2000 * TR)
+    regs = detect_regions(gray, dark, min_led_px=10, scale=sc)
+    idx = [k for k in range(len(regs.boxes)) if not regs.cut[k]]
+    m = measure_batch(gray, sc, regs.boxes[idx], region_masks(regs, idx), regs.background, kernel_rows(dark))
+    out = []
+    for o, S, box in zip(m.outlines, m.center_cov, regs.boxes[idx], strict=True):
+        if o is not None:
+            out.append((o, np.array([o.cx + box[0], o.cy + box[1]]), S))
+    return out
+
+
+def test_tilted_disc_ellipse_covariance_covers_its_errors():
+    """A steady elliptical LED (b/a = 0.75) at two orientations, 2 x 16 noise draws: the outline is
+    an ellipse (cv2.fitEllipseDirect, whose algebraic fit is off the geometric optimum by up to
+    ~0.2 px on a row-sampled outline: covered as a bias) and the covariance must cover the errors
+    about the true centre at both orientations."""
+    E, S = [], []
+    for angle in (0.2, 1.77):
+        for seed in range(16):
+            leds = [Led((400.3, 300.6), 60.0, brightness=0.7, axes_ratio=0.75, angle_rad=angle)]
+            img = render(leds=leds, row_time_s=TR, blur_sigma=1.0, full_well=1e7, read_noise=0.03, bits=16, seed=seed)
+            ((o, c, cov),) = _measured(img)
+            assert o.kind == "ellipse"
+            E.append(c - leds[0].center)
+            S.append(cov)
+    E, S = np.array(E), np.array(S)
+    d2 = np.einsum("ki,kij,kj->k", E, np.linalg.inv(S), E)
+    ratio = np.median(np.hypot(E[:, 0], E[:, 1]) / np.sqrt(np.trace(S, axis1=1, axis2=2) / 2))
+    assert np.mean(d2 <= CHI2_2_95) >= 0.85, d2
+    assert 0.45 <= ratio <= 2.2, ratio
+
+
+def test_half_turn_leaves_the_covariance():
+    """Rotating the frame by 180 deg maps every edge point to its mirror image (the readout runs
+    backwards: the bands' phase pattern is mirrored too); the centre covariance is a tensor,
+    R S R^T with R = -I: the same matrix, up to the pixel sampling of the local level."""
+    rng = np.random.default_rng(11)
+    leds = _grid_leds(rng, 28)
+    img = render(leds=leds, row_time_s=TR, blur_sigma=1.2, seed=11)
+    h, w = img.shape
+    a = decode_frame(img, TR, min_led_px=10)
+    b = decode_frame(np.ascontiguousarray(img[::-1, ::-1]), TR, min_led_px=10)
+    assert len(a) == len(b) >= 4
+    for d in a:
+        x, y = d["center_px"]
+        m = min(b, key=lambda o: math.hypot(o["center_px"][0] - (w - 1 - x), o["center_px"][1] - (h - 1 - y)))
+        assert math.hypot(m["center_px"][0] - (w - 1 - x), m["center_px"][1] - (h - 1 - y)) < 1e-6
+        S, Sm = np.array(d["center_cov_px2"]), np.array(m["center_cov_px2"])
+        assert np.linalg.norm(S - Sm) <= 0.1 * np.linalg.norm(S), (S, Sm)
+
+
+def test_column_readout_transposes_the_covariance():
+    """The decoder works on the transposed frame for readout_axis='cols': the same scene rendered
+    with column read-out gives the covariance with x and y exchanged, exactly."""
+    rng = np.random.default_rng(5)
+    leds = _grid_leds(rng, 30)
+    img = render(leds=leds, row_time_s=TR, seed=5)
+    rows = decode_frame(img, TR, min_led_px=10)
+    cols = decode_frame(np.ascontiguousarray(img.T), TR, readout_axis="cols", min_led_px=10)
+    assert len(rows) == len(cols) >= 4
+    key = lambda d: tuple(np.round(d["center_px"], 6))  # noqa: E731
+    by_c = {key({"center_px": d["center_px"][::-1]}): d for d in cols}
+    for d in rows:
+        S = np.array(d["center_cov_px2"])
+        St = np.array(by_c[key(d)]["center_cov_px2"])
+        np.testing.assert_allclose(St, S[::-1, ::-1], rtol=1e-9, atol=1e-15)
+
+
+def test_decode_json_carries_the_covariance():
+    rng = np.random.default_rng(2)
+    leds = _grid_leds(rng, 25)
+    out = decode_frame(render(leds=leds, row_time_s=TR, seed=2), TR, min_led_px=10)
+    assert out
+    doc = json.loads(json.dumps(out))
+    for d in doc:
+        S = np.array(d["center_cov_px2"])
+        assert S.shape == (2, 2) and np.isfinite(S).all()
