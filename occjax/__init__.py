@@ -44,6 +44,7 @@ _EXPORTS = {
     "load_calibration": "occjax.calibrate",
     "write_calibration": "occjax.calibrate",
     "fit": "occjax.fit",
+    "import_capture": "occjax.importer",
     "Simulation": "occjax.sim.simulation",
     "get_scenario": "occjax.sim.scenarios",
     "SCENARIOS": "occjax.sim.scenarios",

@@ -13,6 +13,7 @@ import io as _io
 import json
 import math
 import os
+import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -362,8 +363,10 @@ def _csv_text(table, columns) -> str:
 def write_recording(
     path: str | os.PathLike,
     meta: dict,
-    frames: Iterable[np.ndarray],
+    frames: Iterable[np.ndarray] | None = None,
     *,
+    frame_files: Iterable[str | os.PathLike] | None = None,
+    video: str | os.PathLike | None = None,
     frame_format: str = "png",
     jpeg_quality: int = 95,
     imu=None,
@@ -373,7 +376,9 @@ def write_recording(
 ) -> Path:
     """Write a recording atomically: everything goes to a temporary sibling, then one rename.
 
-    frames: iterable of (H, W) or (H, W, 3) uint8/uint16 arrays, streamed to ``frames/%06d.<ext>``.
+    frames: iterable of (H, W) or (H, W, 3) uint8/uint16 arrays, streamed to ``frames/%06d.<ext>``;
+    or frame_files: image files copied byte for byte (no re-encoding) to ``frames/%06d<suffix>``;
+    or video: one video file copied to ``video<suffix>`` (``{"video": ...}`` frames).
     imu, truth: structured arrays or dicts of columns (``frame`` first). Returns the final path.
     A crash leaves at most a ``.<name>.tmp-*`` directory, never a half recording under ``path``.
     """
@@ -382,20 +387,34 @@ def write_recording(
         raise ValueError(f"frame_format must be 'png' or 'jpg', got {frame_format!r}")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
+    if sum(x is not None for x in (frames, frame_files, video)) != 1:
+        raise ValueError("give exactly one of frames (arrays), frame_files (paths) or video (a path)")
     with atomic_directory(path) as tmp:
-        (tmp / "frames").mkdir()
-        params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if frame_format == "jpg" else []
-        count = 0
-        for img in frames:
-            img = np.asarray(img)
-            if img.dtype not in (np.uint8, np.uint16):
-                raise ValueError(f"frame {count}: dtype {img.dtype}, expected uint8 or uint16")
-            if not cv2.imwrite(str(tmp / "frames" / f"{count:06d}.{frame_format}"), img, params):
-                raise OSError(f"frame {count}: OpenCV could not write it")
-            count += 1
         meta = dict(meta)
         meta["format"] = FORMAT
-        meta["frames"] = {"pattern": f"frames/%06d.{frame_format}", "count": count}
+        if video is not None:
+            name = "video" + Path(video).suffix.lower()
+            shutil.copyfile(video, tmp / name)
+            meta["frames"] = {"video": name}
+        elif frame_files is not None:
+            (tmp / "frames").mkdir()
+            names = []
+            for k, src in enumerate(frame_files):
+                names.append(f"frames/{k:06d}{Path(src).suffix.lower()}")
+                shutil.copyfile(src, tmp / names[-1])
+            meta["frames"] = names
+        else:
+            (tmp / "frames").mkdir()
+            params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if frame_format == "jpg" else []
+            count = 0
+            for img in frames:
+                img = np.asarray(img)
+                if img.dtype not in (np.uint8, np.uint16):
+                    raise ValueError(f"frame {count}: dtype {img.dtype}, expected uint8 or uint16")
+                if not cv2.imwrite(str(tmp / "frames" / f"{count:06d}.{frame_format}"), img, params):
+                    raise OSError(f"frame {count}: OpenCV could not write it")
+                count += 1
+            meta["frames"] = {"pattern": f"frames/%06d.{frame_format}", "count": count}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default) + "\n")
         if imu is not None:
             (tmp / "imu.csv").write_text(_csv_text(imu, IMU_COLUMNS))

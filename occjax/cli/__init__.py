@@ -21,13 +21,14 @@ DESCRIPTION = (
 EPILOG = """typical use:
   occjax demo                                   the pipeline on the shipped recording
   occjax simulate --frames 36 --out rec/        a rendered recording with truth
+  occjax import --photos 'IMG_*.jpg' --leds leds.csv --out rec/   a phone capture (docs/import.md)
   occjax decode rec/ ; occjax locate rec/       IDs and image points; position per frame
   occjax calibrate rec/ --out phone.json        focal length from tilted captures
   occjax COMMAND --help                         the options of one command
 
 exit status: 0 success, 1 error (the message names the file/field), 2 usage error,
 3 ran but produced no result (nothing decoded or located, a failed recording).
-docs: README.md, docs/tutorial.md (Python API), docs/recording-format.md."""
+docs: README.md, docs/recording-format.md, docs/import.md."""
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NO_RESULT = 0, 1, 2, 3
 
 
