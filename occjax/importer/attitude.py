@@ -93,19 +93,24 @@ def rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def _bracket(t_src, t_dst, max_gap_s):
+    """Neighbour indices lo, hi of every t_dst in t_src, the weight a of hi, and ok (inside the
+    samples, neighbours at most max_gap_s apart)."""
+    t_src = np.asarray(t_src, float)
+    j = np.searchsorted(t_src, t_dst)
+    lo, hi = np.clip(j - 1, 0, len(t_src) - 1), np.clip(j, 0, len(t_src) - 1)
+    lo = np.where(t_src[hi] == t_dst, hi, lo)
+    ok = (t_dst >= t_src[0]) & (t_dst <= t_src[-1]) & (t_src[hi] - t_src[lo] <= max_gap_s)
+    span = np.where(t_src[hi] > t_src[lo], t_src[hi] - t_src[lo], 1.0)
+    return lo, hi, np.clip((t_dst - t_src[lo]) / span, 0.0, 1.0), ok
+
+
 def interpolate(t_src, values, t_dst, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Linear interpolation of (N, k) samples at t_dst; ok (M,) is False where t_dst is outside
     the samples or its neighbours are more than max_gap_s apart."""
-    t_src = np.asarray(t_src, float)
     values = np.asarray(values, float)
-    j = np.searchsorted(t_src, t_dst)
-    lo, hi = np.clip(j - 1, 0, len(t_src) - 1), np.clip(j, 0, len(t_src) - 1)
-    exact = t_src[hi] == t_dst
-    lo = np.where(exact, hi, lo)
-    ok = (t_dst >= t_src[0]) & (t_dst <= t_src[-1]) & (t_src[hi] - t_src[lo] <= max_gap_s)
-    span = np.where(t_src[hi] > t_src[lo], t_src[hi] - t_src[lo], 1.0)
-    a = np.clip((t_dst - t_src[lo]) / span, 0.0, 1.0)[:, None]
-    return (1 - a) * values[lo] + a * values[hi], ok
+    lo, hi, a, ok = _bracket(t_src, t_dst, max_gap_s)
+    return (1 - a)[:, None] * values[lo] + a[:, None] * values[hi], ok
 
 
 def window_mean(t_src, values, t_dst, half_width_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -128,13 +133,7 @@ def slerp(t_src, q, t_dst, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
     for k in range(1, len(q)):  # q and -q are one rotation: keep neighbours on one hemisphere
         if q[k] @ q[k - 1] < 0:
             q[k] = -q[k]
-    t_src = np.asarray(t_src, float)
-    j = np.searchsorted(t_src, t_dst)
-    lo, hi = np.clip(j - 1, 0, len(t_src) - 1), np.clip(j, 0, len(t_src) - 1)
-    lo = np.where(t_src[hi] == t_dst, hi, lo)
-    ok = (t_dst >= t_src[0]) & (t_dst <= t_src[-1]) & (t_src[hi] - t_src[lo] <= max_gap_s)
-    span = np.where(t_src[hi] > t_src[lo], t_src[hi] - t_src[lo], 1.0)
-    a = np.clip((t_dst - t_src[lo]) / span, 0.0, 1.0)
+    lo, hi, a, ok = _bracket(t_src, t_dst, max_gap_s)
     q0, q1 = q[lo], q[hi]
     dot = np.clip(np.sum(q0 * q1, -1), -1.0, 1.0)
     om = np.arccos(dot)
