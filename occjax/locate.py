@@ -18,6 +18,7 @@ import numpy as np
 
 from occjax.geometry.padding import bucket, pad_axis0
 from occjax.geometry.status import Status, status_name
+from occjax.model_check import NO_CHECK, check_and_repair, decoder_alternatives, focal_conflict
 
 CHUNK_FRAMES = 64
 DEFAULT_PIXEL_SIGMA = 0.3  # px, 1-sigma LED-centre noise assumed for the covariance (docs/decoder.md)
@@ -247,6 +248,9 @@ def solve_frames(
         "focal": np.full(F, np.nan),
         "status": np.empty(F, dtype=object),
         "rms": np.full(F, np.nan),
+        "rvec": np.full((F, 3), np.nan),  # world->camera (joint); NaN: position-only fix (paper)
+        "cx": np.full(F, intr.cx),
+        "cy": np.full(F, intr.cy),
     }
     for s, e in _chunks(F, CHUNK_FRAMES):
         P, W, M = (pad_axis0(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
@@ -272,6 +276,8 @@ def solve_frames(
             out["sigma"][s:e] = np.asarray(sol.sigma_position_m)[:n]
             out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
             out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
+            out["rvec"][s:e] = np.asarray(sol.rvec)[:n]
+            out["cx"][s:e], out["cy"][s:e] = np.asarray(sol.cx)[:n], np.asarray(sol.cy)[:n]
             out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
         else:
             from occjax.geometry.paper_pipeline import paper_pipeline_batch
@@ -371,12 +377,15 @@ def locate_recording(
     pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
     max_frames: int | None = None,
     progress=None,
+    decoded=None,
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
     method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration;
     ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.geometry.ranging).
-    Returns per-frame results in the JSON shape of ``occjax locate``.
+    decoded: a :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding it
+    (fault-injection studies and tests). Returns per-frame results in the JSON shape of
+    ``occjax locate``; every fix is model-checked (:mod:`occjax.model_check`).
     """
     from occjax.decode import decode_recording
 
@@ -388,9 +397,11 @@ def locate_recording(
         msgs.append("no imu.csv: the paper method assumes a level camera (roll = pitch = 0)")
     t0 = time.perf_counter()
     source = _CountingRecording(rec, progress) if progress else rec
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        dec = decode_recording(source, max_frames=max_frames)
+    dec, caught = decoded, []
+    if dec is None:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            dec = decode_recording(source, max_frames=max_frames)
     msgs.extend(dec.warnings)
     msgs.extend(str(w.message) for w in caught if str(w.message) not in msgs)
     t1 = time.perf_counter()
@@ -405,6 +416,23 @@ def locate_recording(
     if weights == "emcee" and method != "paper":
         raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
     sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+    checks = check_and_repair(
+        sol,
+        pts,
+        world,
+        mask,
+        ids,
+        imu_rp,
+        imu_sigma,
+        solve=lambda P, W, M, RP, SG: solve_frames(P, W, M, intr, RP, SG, method, pixel_sigma, paper_variant),
+        pixel_sigma=pixel_sigma,
+        focal_prior=intr.focal_prior,
+        estimate_focal=method == "joint" and intr.focal_px is None,
+        position_only=method == "paper",
+        image_area_px2=float(rec.width * rec.height),
+        alternatives=decoder_alternatives(dec, ids, led_map),
+        conflict=focal_conflict(rec, intr, msgs),
+    )
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -416,18 +444,20 @@ def locate_recording(
     for k, i in enumerate(idx):
         status = sol["status"][k]
         ok = status == "ok"
+        has_fix = ok or status in ("inconsistent", "untestable")  # numbers shown, flagged
         pos = sol["position"][k]
         err = float(np.linalg.norm(pos - truth[int(i)])) if ok and int(i) in truth else None
         frames.append(
             {
                 "index": int(i),
                 "status": status,
-                "position_m": pos.tolist() if ok else None,
-                "focal_px": float(sol["focal"][k]) if ok else None,
-                "sigma_m": sol["sigma"][k].tolist() if ok and np.all(np.isfinite(sol["sigma"][k])) else None,
+                "position_m": pos.tolist() if has_fix else None,
+                "focal_px": float(sol["focal"][k]) if has_fix else None,
+                "sigma_m": sol["sigma"][k].tolist() if has_fix and np.all(np.isfinite(sol["sigma"][k])) else None,
                 "leds": ids[k],
                 "error_m": err,
-                "rms_px": float(sol["rms"][k]) if ok and np.isfinite(sol["rms"][k]) else None,
+                "rms_px": float(sol["rms"][k]) if has_fix and np.isfinite(sol["rms"][k]) else None,
+                **checks[k],
             }
         )
     for sk in dec.skipped:
@@ -441,6 +471,7 @@ def locate_recording(
                 "leds": [],
                 "error_m": None,
                 "rms_px": None,
+                **NO_CHECK,
             }
         )
     frames.sort(key=lambda f: f["index"])

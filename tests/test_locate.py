@@ -33,9 +33,12 @@ def test_reported_sigma_is_the_right_size(joint):
 
 
 def test_paper_method(default_rec):
+    """The paper's eq. 6-15 as printed are exact only for a level camera: in frames where that
+    approximation exceeds the centre noise the model check flags the fix (occjax.model_check)."""
     res = locate_recording(read_recording(default_rec), method="paper")
     s = res.summary()
-    assert s["n_ok"] == 36 and s["error_m"]["median"] < 0.05
+    assert s["status_counts"].get("inconsistent", 0) + s["n_ok"] == 36 and s["n_ok"] >= 24
+    assert s["error_m"]["median"] < 0.05
 
 
 def test_paper_method_needs_focal(default_rec, tmp_path):
@@ -85,9 +88,11 @@ def test_paper_method_with_emcee_weights(default_rec, tmp_path):
     rec = read_recording(make_variant(default_rec, tmp_path / "w", 14))
     res = locate_recording(rec, method="paper", weights="emcee")
     s = res.summary()
-    assert s["n_ok"] == 14 and s["error_m"]["median"] < 0.05
+    # as printed, eq. 6-15 exceed the centre noise in some frames: those are flagged (test_paper_method)
+    assert s["status_counts"].get("inconsistent", 0) + s["n_ok"] == 14 and s["n_ok"] >= 10
+    assert s["error_m"]["median"] < 0.05
     # the posterior spread of the camera centre is reported and of the size of the errors
-    ratio = np.median([f["error_m"] / np.linalg.norm(f["sigma_m"]) for f in res.frames])
+    ratio = np.median([f["error_m"] / np.linalg.norm(f["sigma_m"]) for f in res.frames if f["status"] == "ok"])
     assert 0.1 < ratio < 5.0
     with pytest.raises(ValueError, match="method='paper'"):
         locate_recording(rec, weights="emcee")

@@ -32,19 +32,28 @@ def register(sub):
 
 
 def format_table(res) -> str:
+    """One line per frame (position, sigma, error, reprojection RMS, model-check p-value, LEDs);
+    under a frame whose status has a reason (repaired, inconsistent, ...), the reason."""
     lines = [
-        f"{'frame':>5} {'status':<16} {'x_m':>8} {'y_m':>8} {'z_m':>8} {'f_px':>8} {'sigma_xyz_cm':>18} {'err_cm':>7}  leds"
+        f"{'frame':>5} {'status':<13} {'x_m':>8} {'y_m':>8} {'z_m':>8} {'f_px':>8} {'sigma_xyz_cm':>18} {'err_cm':>7}"
+        f" {'rms_px':>7} {'p':>7}  leds"
     ]
     for f in res.frames:
+        rms = f"{f['rms_px']:7.2f}" if f.get("rms_px") is not None else f"{'-':>7}"
+        pv = f.get("p_value")
+        p = f"{'-':>7}" if pv is None else (f"{pv:7.3f}" if pv >= 1e-3 else f"{pv:7.0e}")
         if f["position_m"]:
             x, y, z = f["position_m"]
             s = " ".join(f"{v * 100:5.1f}" for v in f["sigma_m"]) if f["sigma_m"] else "-"
             e = f"{f['error_m'] * 100:7.2f}" if f["error_m"] is not None else "      -"
             lines.append(
-                f"{f['index']:>5} {f['status']:<16} {x:8.3f} {y:8.3f} {z:8.3f} {f['focal_px']:8.1f} {s:>18} {e}  {f['leds']}"
+                f"{f['index']:>5} {f['status']:<13} {x:8.3f} {y:8.3f} {z:8.3f} {f['focal_px']:8.1f} {s:>18} {e} {rms} {p}"
+                f"  {f['leds']}"
             )
         else:
-            lines.append(f"{f['index']:>5} {f['status'][:40]:<16} {'':>62}  {f['leds']}")
+            lines.append(f"{f['index']:>5} {f['status'][:40]:<13} {'':>59} {rms} {p}  {f['leds']}")
+        if f.get("status_reason"):
+            lines.append(f"{'':>6}{f['status_reason']}")
     return "\n".join(lines)
 
 

@@ -25,6 +25,9 @@ class Status(enum.IntEnum):
     behind_camera = 5  # the solution puts a used LED behind the camera
     too_few_anchors = 6  # trilateration: fewer anchors than dimensions + 1
     degenerate_geometry = 7  # trilateration: the anchors' design matrix is ill conditioned
+    inconsistent = 8  # the fix fails its model check (occjax.geometry.check): data contradict the noise model
+    untestable = 9  # no redundancy (observations = parameters): nothing can test the fix against the model
+    ambiguous = 10  # two hypotheses about the data (occjax.geometry.hypotheses) fit equally well, far apart
 
 
 STATUS = {s.value: s.name for s in Status}

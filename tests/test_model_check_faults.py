@@ -1,0 +1,155 @@
+"""Faults injected into the shipped recording: each is flagged or repaired, never an `ok` that is
+far off (issue 12: model check + hypothesis search, occjax.geometry.hypotheses)."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from occjax.cli.locate import format_table
+from occjax.decode import decode_recording
+from occjax.io import read_recording
+from occjax.locate import locate_recording
+
+
+@pytest.fixture(scope="module")
+def rec(default_rec):
+    return read_recording(default_rec)
+
+
+@pytest.fixture(scope="module")
+def decoded(rec):
+    return decode_recording(rec)
+
+
+def _statuses(res):
+    return [f["status"] for f in res.frames]
+
+
+def _assert_no_confident_error(res):
+    for f in res.frames:
+        if f["status"] == "ok":
+            assert f["error_m"] < max(5 * np.linalg.norm(f["sigma_m"]), 0.02), f
+
+
+def _moved(rec, k, offset):
+    r = copy.deepcopy(rec)
+    r.leds[k]["position_m"] = np.asarray(r.leds[k]["position_m"], float) + np.asarray(offset)
+    return r
+
+
+def test_clean_recording_passes_unchanged(rec, decoded):
+    res = locate_recording(rec, decoded=decoded)
+    assert _statuses(res) == ["ok"] * 36
+    assert all(f["rejected_leds"] == [] and f["status_reason"] is None for f in res.frames)
+    assert all(f["p_value"] > 1e-3 and f["dof"] == 4 and f["rms_px"] < 0.5 for f in res.frames)
+
+
+def _swapped(rec, i, j):
+    r = copy.deepcopy(rec)
+    r.leds[i]["position_m"], r.leds[j]["position_m"] = rec.leds[j]["position_m"], rec.leds[i]["position_m"]
+    return r
+
+
+def test_two_swapped_map_entries_are_repaired_as_a_swap(rec, decoded):
+    r = _swapped(rec, 0, 1)
+    res = locate_recording(r, decoded=decoded)
+    assert _statuses(res) == ["ok"] * 36
+    for f in res.frames:
+        assert sorted(x["id"] for x in f["rejected_leds"]) == sorted([r.leds[0]["id"], r.leds[1]["id"]])
+        assert all(x["reason"].startswith("swapped with") for x in f["rejected_leds"])
+        assert f["status_reason"].startswith("repaired")
+    _assert_no_confident_error(res)
+
+
+def test_a_diagonal_swap_of_a_symmetric_layout_is_ambiguous(rec, decoded):
+    """The 4 LEDs form a rectangle: swapping one diagonal or the other is the same image up to a
+    180 deg turn (the IMU has no yaw), with the camera at the point-mirrored position."""
+    res = locate_recording(_swapped(rec, 0, 3), decoded=decoded)
+    assert _statuses(res) == ["ambiguous"] * 36
+    assert "explain the frame equally well" in res.frames[0]["status_reason"]
+
+
+@pytest.mark.parametrize("offset_m", [0.1, 0.3, 1.0])
+def test_a_moved_led_is_rejected(rec, decoded, offset_m):
+    r = _moved(rec, 2, (offset_m, 0.0, 0.0))
+    res = locate_recording(r, decoded=decoded)
+    moved = r.leds[2]["id"]
+    for f in res.frames:
+        assert f["status"] in ("ok", "inconsistent")
+        if f["status"] == "ok":
+            assert [x["id"] for x in f["rejected_leds"]] == [moved]
+            assert "residual" in f["rejected_leds"][0]["reason"]
+    assert sum(s == "ok" for s in _statuses(res)) >= 30
+    _assert_no_confident_error(res)
+
+
+def test_imu_in_degrees_is_rejected(rec, decoded):
+    r = copy.deepcopy(rec)
+    for col in ("roll_rad", "pitch_rad"):
+        r.imu[col] = np.rad2deg(r.imu[col])
+    res = locate_recording(r, decoded=decoded)
+    assert _statuses(res) == ["ok"] * 36
+    assert all(f["rejected_priors"] == ["imu"] and "IMU contradicts vision" in f["status_reason"] for f in res.frames)
+    _assert_no_confident_error(res)
+
+
+@pytest.mark.parametrize("focal_px", [1e6, 3 * 650.0])
+def test_a_focal_length_far_from_the_recordings_is_flagged(rec, decoded, focal_px):
+    res = locate_recording(rec, decoded=decoded, focal_px=focal_px)
+    assert _statuses(res) == ["inconsistent"] * 36
+    assert "camera.fx" in res.frames[0]["status_reason"] and res.summary()["n_ok"] == 0
+    assert any("camera.fx" in w for w in res.warnings)
+
+
+def test_a_reflection_decoded_as_its_source_is_rejected(rec, decoded):
+    """The region that got the ID is a mirror image of the LED elsewhere in the image."""
+    dec = copy.deepcopy(decoded)
+    for fr in dec.frames:
+        for d in fr["leds"]:
+            if d["id"] == 13:
+                d["center_px"] = [d["center_px"][0] + 60.0, d["center_px"][1] + 140.0]
+    res = locate_recording(rec, decoded=dec)
+    assert _statuses(res) == ["ok"] * 36
+    assert all([x["id"] for x in f["rejected_leds"]] == [13] for f in res.frames)
+    _assert_no_confident_error(res)
+
+
+def test_a_wrong_id_is_corrected_from_the_decoders_alternatives(rec, decoded):
+    """LED 7 decoded as 25 (a map LED out of view), with 7 among its alternatives."""
+    r = copy.deepcopy(rec)
+    r.leds.append({"id": 25, "position_m": np.array([2.5, 2.0, 3.0]), "diameter_m": 0.17, "tone_hz": None})
+    dec = copy.deepcopy(decoded)
+    for fr in dec.frames:
+        for d in fr["leds"]:
+            if d["id"] == 7:
+                d["id"], d["alternatives"] = 25, [[25, 0.0], [7, -3.0]]
+    res = locate_recording(r, decoded=dec)
+    assert _statuses(res) == ["ok"] * 36
+    assert all(f["rejected_leds"] == [{"id": 25, "reason": "fits as ID 7"}] for f in res.frames)
+    _assert_no_confident_error(res)
+
+
+def test_paper_method_reports_its_residual_and_is_checked(rec, decoded):
+    res = locate_recording(rec, decoded=decoded, method="paper", paper_variant="rectified")
+    assert all(f["rms_px"] is not None and f["p_value"] is not None for f in res.frames)
+    r = _moved(rec, 2, (1.0, 0.0, 0.0))
+    bad = locate_recording(r, decoded=decoded, method="paper", paper_variant="rectified")
+    assert all(f["status"] != "ok" or f["rejected_leds"] for f in bad.frames)
+
+
+def test_three_leds_without_imu_are_untestable(rec, decoded):
+    r = copy.deepcopy(rec)
+    r.imu = None
+    dec = copy.deepcopy(decoded)
+    for fr in dec.frames:
+        fr["leds"] = [d for d in fr["leds"] if d["id"] != 20]
+    res = locate_recording(r, decoded=dec)
+    assert _statuses(res) == ["untestable"] * 36
+    assert "no redundancy" in res.frames[0]["status_reason"]
+
+
+def test_text_output_shows_rms_p_value_and_reason(rec, decoded):
+    res = locate_recording(_moved(rec, 2, (0.3, 0.0, 0.0)), decoded=decoded)
+    text = format_table(res)
+    assert "rms_px" in text.splitlines()[0] and "repaired (LED 13 residual" in text
