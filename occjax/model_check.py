@@ -98,6 +98,8 @@ def check_and_repair(
     same arrays for a batch of hypotheses. conflict: a reason that flags every fix (a focal
     length against the recording's). Returns per frame the check fields (:data:`NO_CHECK`)."""
     F = len(ids)
+    if F == 0:
+        return []
 
     def check(points, w, m, rp, sg, s):
         o = observations(points, w, m, pixel_sigma, rp, sg, focal_prior)

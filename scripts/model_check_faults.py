@@ -1,0 +1,257 @@
+"""Fault table of the model check (issue 12): faults injected into simulated recordings, the share
+of frames flagged or repaired, and the error of the frames still ``ok``.
+
+For each scenario (rendered once into benchmarks/data/model_check/, decoded once) and each fault,
+``locate_recording`` runs on the faulty map / IMU / intrinsics / decoded output. A frame is
+*flagged* when its status is not ``ok`` although it has a fix (inconsistent, ambiguous,
+untestable), *repaired* when it is ``ok`` with rejected LEDs or priors. Acceptance: no ``ok`` frame
+with an error above max(5 sigma, 2 cm) (``bad_ok``), clean data ``ok``.
+
+    python scripts/model_check_faults.py                 # all scenarios, JSON + markdown table
+    python scripts/model_check_faults.py --quick         # the shipped default recording only
+
+Writes docs/results/model_check_faults.json and prints the table of docs/model-check.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "benchmarks" / "data" / "model_check"
+OUT = ROOT / "docs" / "results" / "model_check_faults.json"
+
+# (scenario, frames, seed); paper-table3 36/2019 is datasets/default
+SCENARIOS = [
+    ("paper-table3", 36, 2019),
+    ("paper-walk", 120, 31),
+    ("calibration", 150, 32),
+    ("phone-1080p", 60, 33),
+    ("tone", 60, 34),
+]
+MIRROR_OFFSET_M = 0.25  # the reflecting wall is this far beside the LED: its image is 2x this away
+
+
+def recording(name, frames, seed):
+    from occjax.io import read_recording
+
+    if (name, frames, seed) == ("paper-table3", 36, 2019):
+        return read_recording(ROOT / "datasets" / "default")
+    path = DATA / f"{name}-{frames}-{seed}"
+    if not (path / "meta.json").is_file():
+        from occjax.sim.scenarios import get_scenario
+        from occjax.sim.simulation import Simulation
+
+        t0 = time.perf_counter()
+        Simulation(get_scenario(name), frames, seed).write(path, overwrite=True)
+        print(f"rendered {path.name} in {time.perf_counter() - t0:.0f} s", flush=True)
+    return read_recording(path)
+
+
+def _seen(dec):
+    """Map IDs by how many frames decoded them, most first; and the most common pair in a frame."""
+    count, pairs = {}, {}
+    for fr in dec.frames:
+        ids = sorted({d["id"] for d in fr["leds"] if d.get("id") is not None})
+        for i in ids:
+            count[i] = count.get(i, 0) + 1
+        for a in ids:
+            for b in ids:
+                if a < b:
+                    pairs[(a, b)] = pairs.get((a, b), 0) + 1
+    order = sorted(count, key=lambda i: -count[i])
+    return order, max(pairs, key=pairs.get) if pairs else None
+
+
+def _led(rec, i):
+    return next(led for led in rec.leds if led["id"] == i)
+
+
+def _truth_poses(rec):
+    from occjax.geometry.rotation import pose_from_attitude
+
+    t = rec.truth
+    rv, tv = pose_from_attitude(
+        np.stack([t["x_m"], t["y_m"], t["z_m"]], -1),
+        np.asarray(t["roll_rad"]),
+        np.asarray(t["pitch_rad"]),
+        np.asarray(t["yaw_rad"]),
+    )
+    return {int(f): (np.asarray(r), np.asarray(v)) for f, r, v in zip(t["frame"], rv, tv, strict=True)}
+
+
+def faults(rec, dec):
+    """name -> (recording, decoded, locate kwargs)."""
+    order, pair = _seen(dec)
+    target = order[0]
+    out = {"clean": (rec, dec, {})}
+    if pair:
+        r = copy.deepcopy(rec)
+        a, b = _led(r, pair[0]), _led(r, pair[1])
+        a["position_m"], b["position_m"] = b["position_m"], a["position_m"]
+        out["two IDs swapped in the map"] = (r, dec, {})
+    for off in (0.1, 0.3, 1.0):
+        r = copy.deepcopy(rec)
+        _led(r, target)["position_m"] = np.asarray(_led(r, target)["position_m"], float) + [off, 0.0, 0.0]
+        out[f"one LED {off:g} m off"] = (r, dec, {})
+    fx = rec.camera["fx"]
+    out["focal 3x"] = (rec, dec, {"focal_px": 3 * fx})
+    out["focal 1e6"] = (rec, dec, {"focal_px": 1e6})
+    r = copy.deepcopy(rec)
+    r.camera = {k: v for k, v in r.camera.items() if k not in ("fx", "fy")}
+    out["focal 3x, no camera.fx"] = (r, dec, {"focal_px": 3 * fx})
+    if rec.imu is not None:
+        r = copy.deepcopy(rec)
+        for col in ("roll_rad", "pitch_rad"):
+            r.imu[col] = np.rad2deg(r.imu[col])
+        out["IMU in degrees"] = (r, dec, {})
+    if rec.truth is not None and "roll_rad" in rec.truth:
+        out["reflection decoded as its source"] = (rec, _reflected(rec, dec, target), {})
+    if len(order) > 1:
+        out["wrong ID (its owner not decoded)"] = (rec, _wrong_id(dec, order[0], order[1]), {})
+    return out
+
+
+def _reflected(rec, dec, target):
+    """The region with ID ``target`` is its mirror image in a wall MIRROR_OFFSET_M beside the LED."""
+    from occjax.geometry.camera import project
+
+    poses = _truth_poses(rec)
+    L = np.asarray(_led(rec, target)["position_m"], float) + [2 * MIRROR_OFFSET_M, 0.0, 0.0]
+    cam = rec.camera
+    out = copy.deepcopy(dec)
+    for fr in out.frames:
+        if fr["index"] not in poses:
+            continue
+        rv, tv = poses[fr["index"]]
+        uv = np.asarray(
+            project(
+                L[None], rv, tv, cam["fx"], cam.get("fy"), cam["cx"], cam["cy"], cam.get("k1", 0.0), cam.get("k2", 0.0)
+            )
+        )[0]
+        inside = 0 <= uv[0] < rec.width and 0 <= uv[1] < rec.height
+        for d in fr["leds"]:
+            if d.get("id") == target and inside:
+                d["center_px"] = uv.tolist()
+    return out
+
+
+def _wrong_id(dec, victim, owner):
+    """LED ``victim`` decoded as ``owner``, whose own region is not decoded (lost, occluded)."""
+    out = copy.deepcopy(dec)
+    for fr in out.frames:
+        fr["leds"] = [d for d in fr["leds"] if d.get("id") != owner]
+        for d in fr["leds"]:
+            if d.get("id") == victim:
+                d["id"] = owner
+    return out
+
+
+def frame_rows(res, rec):
+    truth = {}
+    if rec.truth is not None:
+        t = rec.truth
+        truth = {
+            int(f): np.array([x, y, z]) for f, x, y, z in zip(t["frame"], t["x_m"], t["y_m"], t["z_m"], strict=True)
+        }
+    rows = []
+    for f in res.frames:
+        if f["position_m"] is None:
+            continue
+        err = float(np.linalg.norm(np.array(f["position_m"]) - truth[f["index"]])) if f["index"] in truth else None
+        sig = float(np.linalg.norm(f["sigma_m"])) if f["sigma_m"] else None
+        rows.append(
+            {
+                "frame": f["index"],
+                "status": f["status"],
+                "error_m": err,
+                "sigma_m": sig,
+                "repaired": bool(f["rejected_leds"] or f["rejected_priors"]),
+                "p_value": f["p_value"],
+            }
+        )
+    return rows
+
+
+def summarise(rows):
+    n = len(rows)
+    ok = [r for r in rows if r["status"] == "ok"]
+    err = np.array([r["error_m"] for r in ok if r["error_m"] is not None])
+    bound = [max(5 * (r["sigma_m"] or 0.0), 0.02) for r in ok if r["error_m"] is not None]
+    bad = int(np.sum(err > np.array(bound))) if err.size else 0
+    counts = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    return {
+        "n_frames": n,
+        "status_counts": counts,
+        "flagged": (n - len(ok)) / n if n else None,
+        "repaired": sum(r["repaired"] for r in ok) / n if n else None,
+        "ok_unrepaired": sum(not r["repaired"] for r in ok) / n if n else None,
+        "ok_error_median_m": float(np.median(err)) if err.size else None,
+        "ok_error_max_m": float(np.max(err)) if err.size else None,
+        "bad_ok": bad,
+    }
+
+
+def run(scenarios):
+    from occjax.decode import decode_recording
+    from occjax.locate import locate_recording
+
+    results = []
+    for name, frames, seed in scenarios:
+        rec = recording(name, frames, seed)
+        t0 = time.perf_counter()
+        dec = decode_recording(rec)
+        print(f"{name}: decoded {len(dec.frames)} frames in {time.perf_counter() - t0:.1f} s", flush=True)
+        for fault, (r, d, kw) in faults(rec, dec).items():
+            t0 = time.perf_counter()
+            res = locate_recording(r, decoded=d, **kw)
+            s = summarise(frame_rows(res, rec))
+            s.update(scenario=name, fault=fault, seconds=time.perf_counter() - t0)
+            results.append(s)
+            print(json.dumps(s), flush=True)
+    return results
+
+
+def table(results) -> str:
+    pct = lambda x: "-" if x is None else f"{100 * x:.0f} %"
+    cm = lambda x: "-" if x is None else f"{100 * x:.2f}"
+    lines = [
+        "| scenario | fault | frames | flagged | repaired | ok as is | ok error median / max (cm) | ok > max(5 sigma, 2 cm) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in results:
+        lines.append(
+            f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(s['repaired'])} | "
+            f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} |"
+        )
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the shipped default recording only")
+    ap.add_argument("--scenario", action="append", help="only these scenario names")
+    ap.add_argument("--out", default=str(OUT))
+    args = ap.parse_args()
+    sc = SCENARIOS[:1] if args.quick else [s for s in SCENARIOS if not args.scenario or s[0] in args.scenario]
+    import subprocess
+
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
+    ).stdout.strip()
+    results = run(sc)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"commit": commit, "scenarios": sc, "results": results}, indent=1) + "\n")
+    print(table(results))
+
+
+if __name__ == "__main__":
+    main()
