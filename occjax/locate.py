@@ -377,15 +377,18 @@ def locate_recording(
     pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
     max_frames: int | None = None,
     progress=None,
+    stage=None,
     decoded=None,
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
     method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration;
     ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.geometry.ranging).
-    decoded: a :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding it
-    (fault-injection studies and tests). Returns per-frame results in the JSON shape of
-    ``occjax locate``; every fix is model-checked (:mod:`occjax.model_check`).
+    Returns per-frame results in the JSON shape of ``occjax locate``; every fix is model-checked
+    (:mod:`occjax.model_check`). ``progress(n)`` is called as frames are decoded,
+    ``stage("decoding" | "solving")`` as the work moves on. decoded: a
+    :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding it (fault-injection
+    studies and tests).
     """
     from occjax.decode import decode_recording
 
@@ -396,6 +399,8 @@ def locate_recording(
     if method == "paper" and rec.imu is None:
         msgs.append("no imu.csv: the paper method assumes a level camera (roll = pitch = 0)")
     t0 = time.perf_counter()
+    if stage:
+        stage("decoding")
     source = _CountingRecording(rec, progress) if progress else rec
     dec, caught = decoded, []
     if dec is None:
@@ -415,6 +420,8 @@ def locate_recording(
         raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
     if weights == "emcee" and method != "paper":
         raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
+    if stage:
+        stage("solving")
     sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
     checks = check_and_repair(
         sol,
