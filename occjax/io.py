@@ -16,6 +16,7 @@ import itertools
 import json
 import math
 import os
+import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -474,8 +475,10 @@ def _csv_text(table, columns) -> str:
 def write_recording(
     path: str | os.PathLike,
     meta: dict,
-    frames: Iterable[np.ndarray],
+    frames: Iterable[np.ndarray] | None = None,
     *,
+    frame_files: Iterable[str | os.PathLike] | None = None,
+    video: str | os.PathLike | None = None,
     frame_format: str = "png",
     jpeg_quality: int = 95,
     imu=None,
@@ -486,7 +489,9 @@ def write_recording(
     """Write a recording atomically: everything goes to a temporary sibling, then one rename.
 
     frames: iterable of (H, W) or (H, W, 3) uint8/uint16 arrays, streamed to ``frames/%06d.<ext>``
-    (``frame_format`` "png" or "jpg") or to one memory-mappable stack ``frames.npy`` ("npy").
+    (``frame_format`` "png" or "jpg") or to one memory-mappable stack ``frames.npy`` ("npy");
+    or frame_files: image files copied byte for byte (no re-encoding) to ``frames/%06d<suffix>``;
+    or video: one video file copied to ``video<suffix>`` (``{"video": ...}`` frames).
     imu, truth: structured arrays or dicts of columns (``frame`` first). Returns the final path.
     A crash leaves at most a ``.<name>.tmp-*`` directory, never a half recording under ``path``.
     """
@@ -495,10 +500,23 @@ def write_recording(
         raise ValueError(f"frame_format must be one of {FRAME_FORMATS}, got {frame_format!r}")
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} exists (pass overwrite=True to replace it)")
+    if sum(x is not None for x in (frames, frame_files, video)) != 1:
+        raise ValueError("give exactly one of frames (arrays), frame_files (paths) or video (a path)")
     with atomic_directory(path) as tmp:
         meta = dict(meta)
         meta["format"] = FORMAT
-        if frame_format == "npy":
+        if video is not None:
+            name = "video" + Path(video).suffix.lower()
+            shutil.copyfile(video, tmp / name)
+            meta["frames"] = {"video": name}
+        elif frame_files is not None:
+            (tmp / "frames").mkdir()
+            names = []
+            for k, src in enumerate(frame_files):
+                names.append(f"frames/{k:06d}{Path(src).suffix.lower()}")
+                shutil.copyfile(src, tmp / names[-1])
+            meta["frames"] = names
+        elif frame_format == "npy":
             count = _write_stack(tmp / "frames.npy", frames)
             meta["frames"] = {"npy": "frames.npy"}
         else:
