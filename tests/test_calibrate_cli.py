@@ -18,20 +18,11 @@ from occjax.sim.simulation import Simulation
 F_TRUE = 650.0  # the paper camera of occjax.sim.scenarios
 
 
-def tone_calibration_scenario(tilt_deg=25.0, hold=5, n_side=3, spacing=0.5, tones=None):
-    """3x3 tone beacons (distinct frequencies decode per frame) and static tilted poses."""
-    g = (np.arange(n_side) - (n_side - 1) / 2) * spacing
-    xy = [(float(x), float(y)) for y in g for x in g]
-    tones = tones or [1000.0 + 250 * i for i in range(len(xy))]
-    leds = tuple(S.LedSpec("tone", (x, y, S.CEILING_Z), i + 1, tone_hz=tones[i]) for i, (x, y) in enumerate(xy))
-    traj = lambda n, fps, rng: T.calibration(n, hold, (0.0, 0.0, S.HAND_Z), (0.2, 0.2, 0.2), np.radians(tilt_deg), rng)
-    return dataclasses.replace(S.tone(), name="tone-calibration", leds=leds, trajectory=traj)
-
-
 @pytest.fixture(scope="module")
 def calib_rec(tmp_path_factory):
     p = tmp_path_factory.mktemp("rec") / "cal"
-    Simulation(tone_calibration_scenario(), 60, 3, jpeg_in_render=False).write(p)
+    # the shipped scenario, through the CLI: `occjax simulate` then `occjax calibrate` (issue 16)
+    assert main(["simulate", "--scenario", "tone-calibration", "--frames", "60", "--seed", "3", "--out", str(p)]) == 0
     return p
 
 
@@ -50,9 +41,19 @@ def rowtime_rec(tmp_path_factory):
 
 
 def test_focal_end_to_end(calib_rec, tmp_path, capsys):
+    """The recording's camera.fx is 8 % off (700 px): calibrate starts from it (no --f-init
+    needed, it says so on stderr with its progress) and the data bring the estimate to 650 px."""
+    from conftest import make_variant
+
+    meta = json.loads((calib_rec / "meta.json").read_text())
+    rec = make_variant(calib_rec, tmp_path / "fx700", camera={**meta["camera"], "fx": 700.0, "fy": 700.0})
     out = tmp_path / "cal.json"
-    assert main(["calibrate", str(calib_rec), "--out", str(out), "--json"]) == 0
-    d = json.loads(capsys.readouterr().out)
+    assert main(["calibrate", str(rec), "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    d = json.loads(cap.out)
+    assert d["init_method"] == "given" and d["f_init"] == 700.0
+    assert "initial focal length 700.0 px (meta.json camera.fx)" in cap.err
+    assert "decoding 60 frames" in cap.err and "bundle adjustment:" in cap.err
     assert {"focal_px", "sigma_focal_px", "frames_used"} <= set(d)
     assert d["frames_used"] >= 6 and d["poses"] >= 8
     assert abs(d["focal_px"] - F_TRUE) < max(3 * d["sigma_focal_px"], 0.003 * F_TRUE)
@@ -67,10 +68,13 @@ def test_row_time_end_to_end(rowtime_rec, tmp_path, capsys):
     from occjax.calibrate import make_calibration, write_calibration
 
     write_calibration(out, make_calibration((800, 600), focal_px=651.0, sigma_focal_px=1.0, source="focal run"))
-    assert main(["calibrate", "--row-time", str(rec), "--known-hz", "2000", "--json", "--out", str(out)]) == 0
+    # the scenario's LED clock is off by U(+-0.1 %): its sigma 0.058 % goes in (the bands' own is ~0.01 %)
+    argv = ["calibrate", "--row-time", str(rec), "--known-hz", "2000", "--known-hz-sigma-rel", "0.00058"]
+    assert main([*argv, "--json", "--out", str(out)]) == 0
     d = json.loads(capsys.readouterr().out)
     assert abs(d["row_time_s"] / truth - 1) < 0.005
     assert abs(d["row_time_s"] - truth) < 4 * d["sigma_row_time_s"]
+    assert d["status"] == "ok" and d["recorded_row_time_s"] == truth
     merged = load_calibration(out)  # merged into the existing focal calibration
     assert merged["row_time_s"] == pytest.approx(d["row_time_s"]) and merged["focal_px"] == 651.0
     capsys.readouterr()
@@ -112,6 +116,19 @@ def test_points_csv_path_and_refusal(calib_rec, tmp_path, capsys):
 
 
 def test_errors_are_clear(calib_rec, capsys):
-    assert main(["calibrate", "--row-time", str(calib_rec)]) == 1
-    assert "--known-hz" in capsys.readouterr().err
+    assert main(["calibrate", "--row-time", str(calib_rec), "--max-frames", "0"]) == 1
+    assert "--max-frames" in capsys.readouterr().err
     assert main(["calibrate"]) == 1
+
+
+def test_row_time_from_the_tone_map(calib_rec, capsys):
+    """The focal capture's 9 tone beacons (1000..3000 Hz, clocks U(+-0.1 %)) give the row time too:
+    the LED map's tones are matched to the bands by their ratios, no --known-hz."""
+    from occjax.io import read_recording
+
+    truth = read_recording(calib_rec).row_time_s
+    argv = ["calibrate", "--row-time", str(calib_rec), "--known-hz-sigma-rel", "0.00058", "--json", "--no-progress"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["tones_hz"]) >= 5 and d["status"] == "ok", d["warnings"]
+    assert abs(d["row_time_s"] / truth - 1) < 5e-4 and abs(d["row_time_s"] - truth) < 3 * d["sigma_row_time_s"]

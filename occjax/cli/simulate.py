@@ -20,6 +20,14 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", help="output recording directory (required unless --list)")
     p.add_argument("--jpeg", type=int, default=None, metavar="Q", help="store JPEG frames at quality Q (1..100)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="phone-photo scenarios only: a reduced copy (pixels and focal length x S, line time / S: every LED "
+        "spans the same subcarrier periods), e.g. 0.25 for quick tests",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing recording")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.set_defaults(func=run)
@@ -39,17 +47,23 @@ def run(args) -> int:
         raise ValueError("--out DIR is required")
     if args.jpeg is not None and not 1 <= args.jpeg <= 100:
         raise ValueError(f"--jpeg must be in 1..100, got {args.jpeg}")
-    sim = Simulation(get_scenario(args.scenario), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False)
+    from occjax.cli import refuse_existing
+
+    refuse_existing(args.out, args.overwrite)
+    sim = Simulation(
+        get_scenario(args.scenario, args.scale), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False
+    )
     t0 = time.perf_counter()
     path = sim.write(args.out, overwrite=args.overwrite, progress=True)
     dt = time.perf_counter() - t0
     cam = sim.camera
-    occ = [led for led in sim.scene.leds if led.kind != "illumination"]
-    n_illum = len(sim.scene.leds) - len(occ)
+    occ = [led for led in sim.scene.leds if led.kind not in ("illumination", "reflection")]
+    n_illum = sum(led.kind == "illumination" for led in sim.scene.leds)
+    n_refl = len(sim.scene.leds) - len(occ) - n_illum
     vis, bnd = [], []
     with open(path / "truth_leds.csv", newline="") as f:  # stream back what was written
         for r in csv.DictReader(f):
-            if r["kind"] != "illumination":
+            if r["kind"] not in ("illumination", "reflection"):
                 vis.append(r["visible"] == "1")
             if r["kind"] == "occ" and r["visible"] == "1":
                 bnd.append(r["boundary_in_image"] == "1")
@@ -65,8 +79,8 @@ def run(args) -> int:
         f"{cam.exposure_s * 1e6:.0f} us, {cam.fps:g} fps"
     )
     print(
-        f"  {len(occ)} {sim.scenario.scheme} LEDs (ids {[led.led_id for led in occ]}), {n_illum} illumination LEDs;"
-        f" clock offsets {', '.join(f'{o * 100:+.2f}%' for o in offsets)}"
+        f"  {len(occ)} {sim.scenario.scheme} LEDs (ids {[led.led_id for led in occ]}), {n_illum} illumination LEDs"
+        f"{f', {n_refl} mirror images' if n_refl else ''}; clock offsets {', '.join(f'{o * 100:+.2f}%' for o in offsets)}"
     )
     if vis.size:
         print(f"  modulated LED visible in {100 * vis.mean():.1f}% of LED-frames", end="")
