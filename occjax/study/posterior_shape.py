@@ -38,7 +38,7 @@ def compare(distances, n_leds_list=(3, 4), sigma_px=2.0, sigma_f_px=60.0, seed=0
                 principal_px=PRINCIPAL,
                 mask=s.mask,
             )
-            d = eqx.tree_at(lambda x: x.f_prior_px, d, tr.f)  # prior centred on the truth: shape only
+            d = eqx.tree_at(lambda x: x.obs.focal_prior_px, d, tr.f)  # prior centred on the truth: shape only
             pairs = jnp.asarray(all_pairs(s.leds.shape[0]))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ChainWarning)

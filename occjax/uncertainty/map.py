@@ -105,7 +105,8 @@ def map_from_solve(data: Frame) -> MapResult:
     of the posterior. Falls back to :func:`initial_guess` when the solver reports a non-ok status."""
     from occjax.geometry.solve import JointSolver
 
-    sol = JointSolver(estimate_focal=True, focal_init="given").solve(data.obs, data.camera)
+    start = data.camera.with_focal(data.obs.focal_prior_px)
+    sol = JointSolver(estimate_focal=True, focal_init="given").solve(data.obs, start)
     if int(sol.status) != geo.Status.ok:
         return map_estimate(data)
     R_wc = geo.so3_exp(sol.rvec).T
