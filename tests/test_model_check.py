@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from occjax.geometry.camera import project
+from occjax.geometry.camera import pinhole, project
 from occjax.geometry.check import check_residuals, check_solutions, chi2_sf, observations
 from occjax.geometry.rotation import pose_from_attitude
 from occjax.locate import Intrinsics, solve_frames
@@ -82,7 +82,7 @@ def _frames(rng, n_frames, n_leds=4):
     )
     roll, pitch, yaw = (rng.uniform(-a, a, n_frames) for a in (0.3, 0.3, 3.0))
     rv, tv = pose_from_attitude(C, roll, pitch, yaw)
-    uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, F, F, CX, CY))(leds, rv, tv))
+    uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, pinhole(F, CX, CY)))(leds, rv, tv))
     uv = uv + rng.normal(0, SIGMA_PX, uv.shape)
     imu = np.stack([roll, pitch], -1) + rng.normal(0, SIGMA_IMU, (n_frames, 2))
     return uv, leds, np.ones((n_frames, n_leds), bool), imu, np.full(n_frames, SIGMA_IMU), C
