@@ -431,7 +431,7 @@ def locate_recording(
         ids,
         imu_rp,
         imu_sigma,
-        solve=lambda P, W, M, RP, SG: solve_frames(P, W, M, intr, RP, SG, method, pixel_sigma, paper_variant),
+        solve=lambda P, W, M, RP, SG, sigma: solve_frames(P, W, M, intr, RP, SG, method, sigma, paper_variant),
         pixel_sigma=pixel_sigma,
         focal_prior=intr.focal_prior,
         estimate_focal=method == "joint" and intr.focal_px is None,
@@ -439,6 +439,7 @@ def locate_recording(
         image_area_px2=float(rec.width * rec.height),
         alternatives=decoder_alternatives(dec, ids, led_map),
         conflict=focal_conflict(rec, intr, msgs),
+        msgs=msgs,
     )
     t2 = time.perf_counter()
     truth = {}

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from occjax.geometry import hypotheses as hyp
-from occjax.geometry.check import ALPHA, check_solutions, led_loglik_at, observations
+from occjax.geometry.check import ALPHA, check_solutions, led_loglik_at, observations, variance_factor
 
 NO_CHECK = {
     "chi2": None,
@@ -22,6 +22,7 @@ NO_CHECK = {
     "status_reason": None,
     "rejected_leds": [],
     "rejected_priors": [],
+    "sigma_scale": None,
 }
 """The check fields of a frame without a fix (skipped, too few LEDs)."""
 
@@ -88,18 +89,74 @@ def check_and_repair(
     alternatives=None,
     conflict: str | None = None,
     alpha: float = ALPHA,
+    msgs: list | None = None,
 ) -> list[dict]:
-    """Model check of F fixes and, where one fails, the hypothesis search.
+    """Model check of F fixes and, where one fails, the hypothesis search; then the recording's
+    variance factor (:func:`occjax.geometry.check.variance_factor`) from every frame's kept
+    chi-square: where the residuals as a whole exceed the noise model, the frames are solved and
+    checked again with the pixel noise scaled by it (``sigma_scale``; the covariance follows).
 
     sol: the solver's arrays (``position`` (F, 3), ``sigma``, ``focal``, ``cx``, ``cy``, ``rvec``
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
     hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
-    imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma) -> the
-    same arrays for a batch of hypotheses. conflict: a reason that flags every fix (a focal
+    imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma,
+    pixel_sigma) -> the same arrays for a batch. conflict: a reason that flags every fix (a focal
     length against the recording's). Returns per frame the check fields (:data:`NO_CHECK`)."""
     F = len(ids)
     if F == 0:
         return []
+    kw = dict(
+        solve=solve,
+        focal_prior=focal_prior,
+        estimate_focal=estimate_focal,
+        position_only=position_only,
+        image_area_px2=image_area_px2,
+        alternatives=alternatives,
+        conflict=conflict,
+        alpha=alpha,
+    )
+    out = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma, **kw)
+    chi2 = np.array([np.nan if f["chi2"] is None else f["chi2"] for f in out])
+    dof = np.array([0 if f["dof"] is None else f["dof"] for f in out])
+    s2, p = variance_factor(chi2, dof, alpha)
+    if s2 <= 1.0:
+        return out
+    scale = float(np.sqrt(s2))
+    sol.update(solve(pts, world, mask, imu_rp, imu_sigma, pixel_sigma * scale))
+    out = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma * scale, **kw)
+    note = (
+        f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
+        f"binomial p {p:.2g}): pixel noise and sigma scaled by {scale:.3g}"
+    )
+    if msgs is not None:
+        msgs.append(note)
+    for f in out:
+        f["sigma_scale"] = scale
+        f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
+    return out
+
+
+def _check_pass(
+    sol,
+    pts,
+    world,
+    mask,
+    ids,
+    imu_rp,
+    imu_sigma,
+    pixel_sigma,
+    *,
+    solve,
+    focal_prior,
+    estimate_focal,
+    position_only,
+    image_area_px2,
+    alternatives,
+    conflict,
+    alpha,
+):
+    """One pass of :func:`check_and_repair` at a given pixel noise."""
+    F = len(ids)
 
     def check(points, w, m, rp, sg, s):
         o = observations(points, w, m, pixel_sigma, rp, sg, focal_prior)
@@ -117,7 +174,7 @@ def check_and_repair(
     def solve_check(h):
         P, RP = pts[h.frame], imu_rp[h.frame]
         SG = np.where(h.use_imu, imu_sigma[h.frame], np.inf)
-        s = solve(P, h.world, h.mask, RP, SG)
+        s = solve(P, h.world, h.mask, RP, SG, pixel_sigma)
         c, R = check(P, h.world, h.mask, RP, SG, s)
         as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
         return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
@@ -139,7 +196,7 @@ def check_and_repair(
         fields = dict(NO_CHECK, rejected_leds=[], rejected_priors=[])
         c = _pick(chk, k)
         if np.isfinite(c["chi2"]) and (solved[k] or todo[k]):
-            fields.update(chi2=float(c["chi2"]), dof=int(c["dof"]), p_value=_num(c["p_value"]))
+            fields.update(chi2=float(c["chi2"]), dof=int(c["dof"]), p_value=_num(c["p_value"]), sigma_scale=1.0)
         if solved[k] and c["dof"] <= 0:
             sol["status"][k] = "untestable"
             fields["status_reason"] = f"no redundancy: {len(ids[k])} LEDs and the priors determine the fix exactly"

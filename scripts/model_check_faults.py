@@ -111,7 +111,7 @@ def faults(rec, dec):
         for col in ("roll_rad", "pitch_rad"):
             r.imu[col] = np.rad2deg(r.imu[col])
         out["IMU in degrees"] = (r, dec, {})
-    if rec.truth is not None and "roll_rad" in rec.truth:
+    if rec.truth is not None and "roll_rad" in rec.truth.dtype.names:
         out["reflection decoded as its source"] = (rec, _reflected(rec, dec, target), {})
     if len(order) > 1:
         out["wrong ID (its owner not decoded)"] = (rec, _wrong_id(dec, order[0], order[1]), {})

@@ -135,3 +135,25 @@ def test_an_outlier_led_and_a_wrong_imu_fail_their_own_tests():
     assert flagged.mean() > 0.85
     assert np.mean(np.argmax(chk.led_stat[:32][flagged], 1) == 1) > 0.85
     assert np.all(chk.imu_p[32:] < 1e-6) and not chk.passed[32:].any()
+
+
+def test_chi2_median_matches_scipy():
+    from occjax.geometry.check import chi2_median
+
+    dof = np.array([1, 2, 4, 9, 30])
+    np.testing.assert_allclose(chi2_median(dof), stats.chi2.median(dof), rtol=1e-9)
+
+
+def test_variance_factor_is_robust_and_applied_only_when_significant():
+    from occjax.geometry.check import variance_factor
+
+    rng = np.random.default_rng(3)
+    dof = rng.integers(2, 9, 200)
+    good = stats.chi2.rvs(dof, random_state=rng)
+    assert variance_factor(good, dof)[0] == 1.0  # the model holds: nothing to scale
+    s2, p = variance_factor(2.5 * good, dof)
+    assert 2.0 < s2 < 3.1 and p < 1e-3
+    spoilt = 2.5 * good
+    spoilt[:60] *= 1e4  # 30 % faulty frames hardly move the median
+    assert abs(variance_factor(spoilt, dof)[0] / s2 - 1) < 0.5
+    assert variance_factor(good[:5] * 10, dof[:5])[0] == 1.0  # too few frames to say

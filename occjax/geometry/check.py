@@ -430,3 +430,39 @@ def led_loglik_at(position, R_cw, focal_px, cx, cy, obs: FixObservations):
         out.append(np.asarray(_led_loglik_batch(Pose(R, C, f, x0, y0), _chunk_obs(obs, s, e)))[: e - s])
     ll = np.concatenate(out) if out else np.zeros((0,) + np.shape(obs.mask)[1:])
     return np.where(finite[:, None] | ~np.asarray(obs.mask), ll, -np.inf)
+
+
+def chi2_median(dof):
+    """Median of chi-square(dof) (dof > 0), by bisection on :func:`chi2_sf`. (F,) -> (F,)."""
+    dof = np.asarray(dof, float)
+    lo, hi = np.zeros_like(dof), dof + 10.0 * np.sqrt(2.0 * dof) + 10.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        above = np.asarray(chi2_sf(mid, dof)) > 0.5
+        lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+MIN_FRAMES_FOR_VARIANCE_FACTOR = 8
+
+
+def variance_factor(chi2, dof, alpha=ALPHA):
+    """A recording's a-posteriori variance factor: (s2, p).
+
+    chi2, dof (F,): each frame's model-check chi-square (nan / dof 0: no fix). Robust to a
+    minority of faulty frames: ``s2 = median_i(chi2_i / m(dof_i))`` with ``m`` the chi-square
+    median, so s2 ~ 1 when the noise model is right. It is applied (s2 > 1 returned) only when
+    the residuals as a whole exceed the model: more frames above their own median than a fair
+    coin gives, binomial tail p < alpha (at least MIN_FRAMES_FOR_VARIANCE_FACTOR frames). Never
+    below 1: residuals smaller than the model do not shrink the reported sigma (they can come
+    from a conservative pixel noise while the error is a bias the residuals do not show)."""
+    chi2, dof = np.asarray(chi2, float), np.asarray(dof, float)
+    ok = np.isfinite(chi2) & (dof > 0)
+    n = int(ok.sum())
+    if n < MIN_FRAMES_FOR_VARIANCE_FACTOR:
+        return 1.0, 1.0
+    med = chi2_median(dof[ok])
+    s2 = float(np.median(chi2[ok] / med))
+    k = int(np.sum(chi2[ok] > med))
+    p = float(jsp.betainc(k, n - k + 1, 0.5)) if k > 0 else 1.0  # P(X >= k), X ~ Binomial(n, 1/2)
+    return (s2 if (s2 > 1.0 and p < alpha) else 1.0), p
