@@ -249,6 +249,7 @@ def solve_frames(
         "status": np.empty(F, dtype=object),
         "rms": np.full(F, np.nan),
         "rvec": np.full((F, 3), np.nan),  # world->camera (joint); NaN: position-only fix (paper)
+        "sigma_focal": np.full(F, np.nan),  # px (joint with the focal length estimated)
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),
     }
@@ -277,6 +278,7 @@ def solve_frames(
             out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
             out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
             out["rvec"][s:e] = np.asarray(sol.rvec)[:n]
+            out["sigma_focal"][s:e] = np.asarray(sol.sigma_focal_px)[:n]
             out["cx"][s:e], out["cy"][s:e] = np.asarray(sol.cx)[:n], np.asarray(sol.cy)[:n]
             out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
         else:
@@ -431,7 +433,17 @@ def locate_recording(
         ids,
         imu_rp,
         imu_sigma,
-        solve=lambda P, W, M, RP, SG, sigma: solve_frames(P, W, M, intr, RP, SG, method, sigma, paper_variant),
+        solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
+            P,
+            W,
+            M,
+            dataclasses.replace(intr, focal_px=None) if free_focal else intr,
+            RP,
+            SG,
+            method,
+            sigma,
+            paper_variant,
+        ),
         pixel_sigma=pixel_sigma,
         focal_prior=intr.focal_prior,
         estimate_focal=method == "joint" and intr.focal_px is None,
@@ -440,6 +452,7 @@ def locate_recording(
         alternatives=decoder_alternatives(dec, ids, led_map),
         conflict=focal_conflict(rec, intr, msgs),
         msgs=msgs,
+        focal_fixed=intr.focal_px if method == "joint" else None,
     )
     t2 = time.perf_counter()
     truth = {}

@@ -10,6 +10,7 @@ untestable, None for a plain ``ok``), ``rejected_leds`` ([{"id", "reason"}]) and
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 from occjax.geometry import hypotheses as hyp
@@ -53,18 +54,29 @@ def decoder_alternatives(dec, ids, led_map, top=3):
     return out
 
 
+MIN_FOV_DEG, MAX_FOV_DEG = 5.0, 170.0
+"""Horizontal fields of view outside this range are no phone or webcam lens (a 10x periscope
+telephoto is ~9 deg; a pinhole model cannot describe > 170 deg)."""
+
+
 def focal_conflict(rec, intr, msgs) -> str | None:
-    """A fixed focal length (``--focal-px`` / calibration) more than 2x from the recording's own
-    ``camera.fx``: the image cannot show it (f / depth is all it measures for a near-level camera),
-    so every fix of the recording is flagged with this reason (also appended to ``msgs``)."""
-    fx = rec.camera.get("fx")
-    if intr.focal_px is None or fx is None or intr.source == "recording camera.fx":
+    """What the recording says against a fixed focal length (``--focal-px`` / calibration): more
+    than 2x from its own ``camera.fx``, or a field of view no camera of this kind has. The image
+    cannot show a wrong focal length (for a near-level camera f / depth is all it measures), so
+    every fix of the recording is flagged with this reason (also appended to ``msgs``)."""
+    if intr.focal_px is None or intr.source == "recording camera.fx":
         return None
-    ratio = intr.focal_px / float(fx)
-    if 1 / FOCAL_CONFLICT_RATIO <= ratio <= FOCAL_CONFLICT_RATIO:
+    fov = float(np.rad2deg(2 * np.arctan(rec.width / (2 * intr.focal_px))))
+    fx = rec.camera.get("fx")
+    ratio = None if fx is None else intr.focal_px / float(fx)
+    if ratio is not None and not 1 / FOCAL_CONFLICT_RATIO <= ratio <= FOCAL_CONFLICT_RATIO:
+        what = f"is {ratio:.3g}x the recording's camera.fx {float(fx):g} px"
+    elif not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:
+        what = f"gives a {fov:.3g} deg horizontal field of view over {rec.width} px: no phone or webcam lens"
+    else:
         return None
     reason = (
-        f"focal length {intr.focal_px:g} px ({intr.source}) is {ratio:.3g}x the recording's camera.fx {float(fx):g} px: "
+        f"focal length {intr.focal_px:g} px ({intr.source}) {what}; "
         "a wrong focal length scales the distance to the LEDs without changing the image"
     )
     msgs.append(reason)
@@ -90,6 +102,7 @@ def check_and_repair(
     conflict: str | None = None,
     alpha: float = ALPHA,
     msgs: list | None = None,
+    focal_fixed: float | None = None,
 ) -> list[dict]:
     """Model check of F fixes and, where one fails, the hypothesis search; then the recording's
     variance factor (:func:`occjax.geometry.check.variance_factor`) from every frame's kept
@@ -100,8 +113,10 @@ def check_and_repair(
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
     hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
     imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma,
-    pixel_sigma) -> the same arrays for a batch. conflict: a reason that flags every fix (a focal
-    length against the recording's). Returns per frame the check fields (:data:`NO_CHECK`)."""
+    pixel_sigma, free_focal) -> the same arrays for a batch (free_focal: estimate the focal length,
+    with ``sigma_focal``). conflict: a reason that flags every fix (a focal length against the
+    recording's). focal_fixed: the fixed focal length (px) a ``free_focal`` hypothesis may reject.
+    Returns per frame the check fields (:data:`NO_CHECK`)."""
     F = len(ids)
     if F == 0:
         return []
@@ -114,16 +129,20 @@ def check_and_repair(
         alternatives=alternatives,
         conflict=conflict,
         alpha=alpha,
+        focal_fixed=focal_fixed,
     )
-    out = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma, **kw)
-    chi2 = np.array([np.nan if f["chi2"] is None else f["chi2"] for f in out])
-    dof = np.array([0 if f["dof"] is None else f["dof"] for f in out])
-    s2, p = variance_factor(chi2, dof, alpha)
+    out, kept_mask, kept_world = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma, **kw)
+    s2, p = _pixel_variance_factor(pts, kept_world, kept_mask, solve, pixel_sigma, position_only, estimate_focal, alpha)
+    if s2 < 0 and msgs is not None:
+        msgs.append(
+            f"the recording's residuals exceed the noise model {-s2:.3g}x in chi2 (binomial p {p:.2g}): "
+            "too much for a noise level (a fault most frames share: units, LED map, intrinsics?); sigma not scaled"
+        )
     if s2 <= 1.0:
         return out
     scale = float(np.sqrt(s2))
     sol.update(solve(pts, world, mask, imu_rp, imu_sigma, pixel_sigma * scale))
-    out = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma * scale, **kw)
+    out, _, _ = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma * scale, **kw)
     note = (
         f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
         f"binomial p {p:.2g}): pixel noise and sigma scaled by {scale:.3g}"
@@ -154,6 +173,7 @@ def _check_pass(
     alternatives,
     conflict,
     alpha,
+    focal_fixed,
 ):
     """One pass of :func:`check_and_repair` at a given pixel noise."""
     F = len(ids)
@@ -171,13 +191,23 @@ def _check_pass(
     retry = np.isin(status, RETRY_STATUSES) & (mask.sum(1) >= 4)
     todo = (solved & ~chk.passed & (chk.dof > 0)) | retry
 
-    def solve_check(h):
+    def solve_check_part(h, free):
         P, RP = pts[h.frame], imu_rp[h.frame]
         SG = np.where(h.use_imu, imu_sigma[h.frame], np.inf)
-        s = solve(P, h.world, h.mask, RP, SG, pixel_sigma)
-        c, R = check(P, h.world, h.mask, RP, SG, s)
+        s = solve(P, h.world, h.mask, RP, SG, pixel_sigma, free)
+        o = observations(P, h.world, h.mask, pixel_sigma, RP, SG, None if free else focal_prior)
+        rv = None if position_only else s["rvec"]
+        c, R = check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha)
         as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
         return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
+
+    def solve_check(h):
+        parts = [
+            (idx, solve_check_part(h.take(idx), free))
+            for free in (False, True)
+            if (idx := np.flatnonzero(h.free_focal == free)).size
+        ]
+        return _merge(len(h), parts)
 
     found = hyp.search(
         np.flatnonzero(todo),
@@ -189,6 +219,7 @@ def _check_pass(
         image_area_px2=image_area_px2,
         alternatives=alternatives,
         alpha=alpha,
+        focal_fixed=focal_fixed,
     )
     level = alpha / 3
     out = []
@@ -206,7 +237,30 @@ def _check_pass(
             sol["status"][k] = "inconsistent"
             fields["status_reason"] = conflict
         out.append(fields)
-    return out
+    kept_mask, kept_world = mask & solved[:, None], world.copy()
+    for k in np.flatnonzero(todo & found.passed):
+        j = found.chosen[k]
+        kept_mask[k], kept_world[k] = found.h.mask[j], found.h.world[j]
+    return out, kept_mask, kept_world
+
+
+def _pixel_variance_factor(pts, world, mask, solve, pixel_sigma, position_only, estimate_focal, alpha):
+    """The recording's variance factor of the *pixel* noise: from vision-only fits (no IMU: an IMU
+    fault must not look like pixel noise) of each frame's kept LEDs (a rejected LED neither)."""
+    F = len(pts)
+    use = mask.sum(1) >= hyp.min_leds(estimate_focal, False)
+    if use.sum() < 1:
+        return 1.0, 1.0
+    none = np.full(int(use.sum()), np.inf)
+    rp = np.zeros((int(use.sum()), 2))
+    s = solve(pts[use], world[use], mask[use], rp, none, pixel_sigma, False)
+    o = observations(pts[use], world[use], mask[use], pixel_sigma, rp, none)
+    rv = None if position_only else s["rvec"]
+    c, _ = check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha)
+    solved = np.asarray(s["status"]) == "ok"
+    chi2, dof = np.full(F, np.nan), np.zeros(F)
+    chi2[np.flatnonzero(use)[solved]], dof[np.flatnonzero(use)[solved]] = c.chi2[solved], c.dof[solved]
+    return variance_factor(chi2, dof, alpha)
 
 
 def _resolve(k, sol, fields, found, pts, world, mask, ids, before, solved, level):
@@ -241,6 +295,21 @@ def _resolve(k, sol, fields, found, pts, world, mask, ids, before, solved, level
         return
     sol["status"][k] = "ok"
     fields["status_reason"] = f"repaired ({what or 'as solved'}); before: {before}"
+
+
+def _merge(n, parts):
+    """Solutions, checks, rotations and log-densities of hypothesis subsets [(indices, (s, c, R, ll))]
+    -> the same for all n hypotheses in order."""
+    idx0, (s0, c0, R0, l0) = parts[0]
+    s = {k: np.empty((n,) + np.shape(v)[1:], dtype=np.asarray(v).dtype) for k, v in s0.items()}
+    c = jax.tree_util.tree_map(lambda a: np.empty((n,) + a.shape[1:], a.dtype), c0)
+    R, ll = np.empty((n, 3, 3)), np.empty((n,) + l0.shape[1:])
+    for idx, (si, ci, Ri, li) in parts:
+        for k in s:
+            s[k][idx] = np.asarray(si[k])
+        jax.tree_util.tree_map(lambda a, b, idx=idx: a.__setitem__(idx, b), c, ci)
+        R[idx], ll[idx] = Ri, li
+    return s, c, R, ll
 
 
 def _what(rej, pri) -> str:

@@ -18,12 +18,14 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's occjax, not an installed one
 DATA = ROOT / "benchmarks" / "data" / "model_check"
 OUT = ROOT / "docs" / "results" / "model_check_faults.json"
 
@@ -106,6 +108,7 @@ def faults(rec, dec):
     r = copy.deepcopy(rec)
     r.camera = {k: v for k, v in r.camera.items() if k not in ("fx", "fy")}
     out["focal 3x, no camera.fx"] = (r, dec, {"focal_px": 3 * fx})
+    out["focal 1e6, no camera.fx"] = (r, dec, {"focal_px": 1e6})
     if rec.imu is not None:
         r = copy.deepcopy(rec)
         for col in ("roll_rad", "pitch_rad"):

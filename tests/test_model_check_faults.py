@@ -153,3 +153,12 @@ def test_text_output_shows_rms_p_value_and_reason(rec, decoded):
     res = locate_recording(_moved(rec, 2, (0.3, 0.0, 0.0)), decoded=decoded)
     text = format_table(res)
     assert "rms_px" in text.splitlines()[0] and "repaired (LED 13 residual" in text
+
+
+def test_a_focal_length_no_phone_has_is_flagged_without_camera_fx(rec, decoded):
+    r = copy.deepcopy(rec)
+    r.camera = {k: v for k, v in r.camera.items() if k not in ("fx", "fy")}
+    res = locate_recording(r, decoded=decoded, focal_px=1e6)
+    assert _statuses(res) == ["inconsistent"] * 36 and "field of view" in res.frames[0]["status_reason"]
+    ok = locate_recording(r, decoded=decoded, focal_px=650.0)  # a plausible focal passes
+    assert _statuses(ok) == ["ok"] * 36

@@ -444,6 +444,9 @@ def chi2_median(dof):
 
 
 MIN_FRAMES_FOR_VARIANCE_FACTOR = 8
+MAX_VARIANCE_FACTOR = 1e4
+"""Beyond 100x in sigma the residuals are not a noise level but a fault most frames share (wrong
+units, map, intrinsics): no scaling (the frames stay inconsistent)."""
 
 
 def variance_factor(chi2, dof, alpha=ALPHA):
@@ -455,7 +458,8 @@ def variance_factor(chi2, dof, alpha=ALPHA):
     the residuals as a whole exceed the model: more frames above their own median than a fair
     coin gives, binomial tail p < alpha (at least MIN_FRAMES_FOR_VARIANCE_FACTOR frames). Never
     below 1: residuals smaller than the model do not shrink the reported sigma (they can come
-    from a conservative pixel noise while the error is a bias the residuals do not show)."""
+    from a conservative pixel noise while the error is a bias the residuals do not show), nor
+    above :data:`MAX_VARIANCE_FACTOR` (s2 is then returned negated: -s2, for the caller to say)."""
     chi2, dof = np.asarray(chi2, float), np.asarray(dof, float)
     ok = np.isfinite(chi2) & (dof > 0)
     n = int(ok.sum())
@@ -465,4 +469,6 @@ def variance_factor(chi2, dof, alpha=ALPHA):
     s2 = float(np.median(chi2[ok] / med))
     k = int(np.sum(chi2[ok] > med))
     p = float(jsp.betainc(k, n - k + 1, 0.5)) if k > 0 else 1.0  # P(X >= k), X ~ Binomial(n, 1/2)
-    return (s2 if (s2 > 1.0 and p < alpha) else 1.0), p
+    if not (s2 > 1.0 and p < alpha):
+        return 1.0, p
+    return (s2 if s2 <= MAX_VARIANCE_FACTOR else -s2), p

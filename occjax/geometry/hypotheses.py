@@ -7,14 +7,18 @@ that each explain part of its data as a fault:
   moved or wrong map entry, a reflection or a wrong ID): it is left out;
 - ``exchange``: two LEDs of the frame have each other's IDs (swapped map entries, swapped IDs);
 - ``alternative``: one LED has another ID the decoder considered (``alternatives``), one not
-  otherwise in the frame;
-- ``no_imu``: the IMU's roll/pitch are wrong (wrong units, a misaligned sensor): left out.
+  otherwise in the frame (these two only where the LEDs alone leave a degree of freedom: on a
+  minimal set any assignment fits exactly and only a prior, perhaps the faulty one, would test it);
+- ``no_imu``: the IMU's roll/pitch are wrong (wrong units, a misaligned sensor): left out;
+- ``free_focal``: a fixed focal length is wrong: estimated instead (joint solver only; it needs
+  perspective, i.e. tilt, to be seen at all).
 
 Each hypothesis is scored by its log-likelihood with an explicit outlier model (as in MLESAC): a
 used LED contributes the Gaussian log-density of its residual under its centre covariance, an LED
 the hypothesis leaves out that of an outlier uniform over the image (``-log(width height)``),
 a used IMU the Gaussian log-density of its roll/pitch residual, a dropped one that of a uniform
-attitude (``-log(2 pi^2)``, roll in (-pi, pi], pitch in (-pi/2, pi/2]); an alternative ID adds the
+attitude (``-log(2 pi^2)``, roll in (-pi, pi], pitch in (-pi/2, pi/2]), a freed focal length
+that of a focal log-uniform over a factor 100 (``-log(f ln 100)``); an alternative ID adds the
 decoder's log-likelihood of that ID relative to its first choice. The best hypothesis that passes
 the check is kept; when none does, the best one's numbers are reported with the frame flagged.
 
@@ -29,9 +33,15 @@ import math
 
 import numpy as np
 
-BASE, DROP, DROP2, EXCHANGE, ALTERNATIVE, NO_IMU = range(6)
-KINDS = ("base", "drop", "drop2", "exchange", "alternative", "no_imu")
+BASE, DROP, DROP2, EXCHANGE, ALTERNATIVE, NO_IMU, FREE_FOCAL = range(7)
+KINDS = ("base", "drop", "drop2", "exchange", "alternative", "no_imu", "free_focal")
 LOG_UNIFORM_ATTITUDE = -math.log(2 * math.pi**2)  # density of (roll, pitch) uniform over its range
+FOCAL_RANGE = 100.0  # a freed focal length: log-uniform over this factor
+
+
+def log_uniform_focal(f):
+    """Log-density (1/px) of a focal length log-uniform over a factor FOCAL_RANGE, at f px."""
+    return -np.log(np.asarray(f, float) * math.log(FOCAL_RANGE))
 
 
 def min_leds(estimate_focal: bool, has_imu: bool) -> int:
@@ -48,6 +58,7 @@ class Hypotheses:
     mask: np.ndarray  # (H, N) bool: LEDs used
     world: np.ndarray  # (H, N, 3) m: the LED positions the hypothesis assigns
     use_imu: np.ndarray  # (H,) bool
+    free_focal: np.ndarray  # (H,) bool: estimate the focal length the frame has fixed
     kind: np.ndarray  # (H,) int, one of BASE ... NO_IMU
     a: np.ndarray  # (H,) int: first LED slot concerned (-1: none)
     b: np.ndarray  # (H,) int: second slot (drop2, exchange) (-1: none)
@@ -66,13 +77,11 @@ def _concat(parts: list[Hypotheses]) -> Hypotheses:
 
 
 def _empty_like(n_leds: int) -> Hypotheses:
-    z = np.zeros(0, int)
-    return Hypotheses(
-        z, np.zeros((0, n_leds), bool), np.zeros((0, n_leds, 3)), np.zeros(0, bool), z, z, z, z, np.zeros(0)
-    )
+    z, b = np.zeros(0, int), np.zeros(0, bool)
+    return Hypotheses(z, np.zeros((0, n_leds), bool), np.zeros((0, n_leds, 3)), b, b, z, z, z, z, np.zeros(0))
 
 
-def _make(frame, mask, world, use_imu, kind, a, b, alt_id, dll) -> Hypotheses:
+def _make(frame, mask, world, use_imu, kind, a, b, alt_id, dll, free_focal=False) -> Hypotheses:
     H = len(frame)
     full = lambda v, dt: np.broadcast_to(np.asarray(v, dt), (H,)).copy()
     return Hypotheses(
@@ -80,6 +89,7 @@ def _make(frame, mask, world, use_imu, kind, a, b, alt_id, dll) -> Hypotheses:
         np.asarray(mask, bool),
         np.asarray(world, float),
         full(use_imu, bool),
+        full(free_focal, bool),
         full(kind, int),
         full(a, int),
         full(b, int),
@@ -96,11 +106,13 @@ def generate(
     *,
     estimate_focal: bool,
     alternatives: list[list[tuple[int, np.ndarray, float]]] | None = None,
+    can_free_focal: bool = False,
 ) -> Hypotheses:
     """Hypotheses for the frames ``frames`` (indices into mask (F, N), world (F, N, 3), has_imu (F,)).
 
     alternatives: per frame (indexed like mask), a list of (slot, world position (3,) of the
-    alternative ID, decoder log-likelihood <= 0, alt ID) for IDs not otherwise in the frame."""
+    alternative ID, decoder log-likelihood <= 0, alt ID) for IDs not otherwise in the frame.
+    can_free_focal: the focal length is fixed and the solver can estimate it instead."""
     frames = np.asarray(frames, int)
     N = mask.shape[1]
     parts = [_empty_like(N)]
@@ -129,7 +141,9 @@ def generate(
         m2[np.arange(f_p.size), pi[p_k]] = False
         m2[np.arange(f_p.size), pj[p_k]] = False
         parts.append(_make(frames[f_p], m2, W[f_p], I[f_p], DROP2, pi[p_k], pj[p_k], -1, 0.0))
-    f_x, x_k = np.nonzero(pair_ok)
+    # a changed assignment on a minimal set is always fitted (P3P): only priors would test it
+    vision_testable = n_valid >= min_leds(estimate_focal, False)
+    f_x, x_k = np.nonzero(pair_ok & vision_testable[:, None])
     if f_x.size:
         wx = W[f_x].copy()
         r = np.arange(f_x.size)
@@ -141,9 +155,20 @@ def generate(
     if f_n.size:
         parts.append(_make(frames[f_n], M[f_n], W[f_n], False, NO_IMU, -1, -1, -1, 0.0))
 
+    # the fixed focal length is wrong (testable with one more parameter)
+    f_f = np.nonzero(n_valid >= need + (0 if estimate_focal else 1))[0] if can_free_focal and not estimate_focal else []
+    if len(f_f):
+        parts.append(_make(frames[f_f], M[f_f], W[f_f], I[f_f], FREE_FOCAL, -1, -1, -1, 0.0, free_focal=True))
+
     # another ID the decoder considered, for one LED
     if alternatives is not None:
-        rows = [(k, s, w, ll, aid) for k, fr in enumerate(frames) for (s, w, ll, aid) in alternatives[fr] if M[k, s]]
+        rows = [
+            (k, s, w, ll, aid)
+            for k, fr in enumerate(frames)
+            if vision_testable[k]
+            for (s, w, ll, aid) in alternatives[fr]
+            if M[k, s]
+        ]
         if rows:
             k = np.array([r[0] for r in rows])
             s = np.array([r[1] for r in rows])
@@ -155,11 +180,12 @@ def generate(
     return _concat(parts)
 
 
-def loglik(h: Hypotheses, led_loglik, prior_loglik, frame_mask, image_area_px2: float) -> np.ndarray:
+def loglik(h: Hypotheses, led_loglik, prior_loglik, frame_mask, image_area_px2: float, focal_px=None) -> np.ndarray:
     """(H,) log-likelihood of each hypothesis: its used LEDs' and priors' Gaussian log-densities
     (``led_loglik`` (H, N) and ``prior_loglik`` (H,) from the check at its solution), an outlier
     density for every LED of the frame (``frame_mask`` (F, N)) it leaves out, a uniform attitude
-    when it drops the IMU, and the decoder's log-likelihood of its IDs."""
+    when it drops the IMU, a log-uniform focal (at ``focal_px`` (H,)) when it frees the focal
+    length, and the decoder's log-likelihood of its IDs."""
     led = np.where(h.mask, np.asarray(led_loglik), 0.0).sum(1)
     n_out = (frame_mask[h.frame] & ~h.mask).sum(1)
     imu_dropped = h.kind == NO_IMU
@@ -168,6 +194,9 @@ def loglik(h: Hypotheses, led_loglik, prior_loglik, frame_mask, image_area_px2: 
         + np.asarray(prior_loglik)
         - n_out * math.log(image_area_px2)
         + np.where(imu_dropped, LOG_UNIFORM_ATTITUDE, 0.0)
+        + np.where(
+            h.free_focal, log_uniform_focal(np.where(h.free_focal, 1.0 if focal_px is None else focal_px, 1.0)), 0.0
+        )
         + h.decoder_loglik
     )
 
@@ -204,7 +233,17 @@ class SearchResult:
 
 
 def search(
-    frames, mask, world, imu_sigma, *, estimate_focal, solve_check, image_area_px2, alternatives=None, alpha=1e-3
+    frames,
+    mask,
+    world,
+    imu_sigma,
+    *,
+    estimate_focal,
+    solve_check,
+    image_area_px2,
+    alternatives=None,
+    alpha=1e-3,
+    focal_fixed=None,
 ) -> SearchResult:
     """Generate, solve, check and score the hypotheses of ``frames``; pick one per frame.
 
@@ -212,15 +251,26 @@ def search(
     (solution dict with ``status`` names, ``position`` (H, 3) and ``sigma`` (H, 3); FixCheck of
     numpy arrays (H,) whose ``imu_residual_rad`` is against the measured IMU even where the
     hypothesis drops it; R_cw (H, 3, 3); (H, N) log-density of the frame's LEDs *as decoded* at
-    the hypothesis' pose): the caller's solver and :mod:`occjax.geometry.check`.
+    the hypothesis' pose): the caller's solver and :mod:`occjax.geometry.check`; ``free_focal``
+    hypotheses are solved with the focal length estimated, and their solution dict has
+    ``focal`` and ``sigma_focal``. focal_fixed: the frames' fixed focal length (px), if any.
 
     A hypothesis that leaves data out must leave out what its own solution does not explain: each
-    dropped LED (dropped IMU) must be more likely an outlier than an inlier at its pose. The kept
+    dropped LED (dropped IMU, freed focal) must be more likely an outlier than an inlier at its pose
+    (for the focal: the fixed value under the freed estimate and its sigma). The kept
     hypothesis has a *rival* when another passing one has a likelihood within a factor 1 / alpha
     of it and a position more than 5 sigma away (e.g. a symmetric LED layout where two different
     swaps explain the frame): the data cannot tell them apart."""
     has_imu = np.isfinite(imu_sigma)
-    h = generate(frames, mask, world, has_imu, estimate_focal=estimate_focal, alternatives=alternatives)
+    h = generate(
+        frames,
+        mask,
+        world,
+        has_imu,
+        estimate_focal=estimate_focal,
+        alternatives=alternatives,
+        can_free_focal=focal_fixed is not None,
+    )
     F = mask.shape[0]
     none = np.full(F, -1)
     if len(h) == 0:
@@ -232,8 +282,14 @@ def search(
     sig = np.where(has_imu[h.frame], imu_sigma[h.frame], 1.0)
     imu_ll = -0.5 * np.sum((chk.imu_residual_rad / sig[:, None]) ** 2, 1) - math.log(2 * math.pi) - 2 * np.log(sig)
     unexplained &= (h.kind != NO_IMU) | (imu_ll < LOG_UNIFORM_ATTITUDE)
+    if focal_fixed is not None:
+        sf = np.where(h.free_focal, np.nan_to_num(sol["sigma_focal"], nan=np.inf), 1.0)
+        z = (np.asarray(sol["focal"]) - focal_fixed) / np.maximum(sf, 1e-12)
+        fixed_ll = -0.5 * z**2 - 0.5 * math.log(2 * math.pi) - np.log(np.maximum(sf, 1e-12))
+        unexplained &= ~h.free_focal | (fixed_ll < log_uniform_focal(focal_fixed))
     ok = solved & chk.passed & unexplained
-    score = np.where(solved, loglik(h, chk.led_loglik, chk.prior_loglik, mask, image_area_px2), -np.inf)
+    ll = loglik(h, chk.led_loglik, chk.prior_loglik, mask, image_area_px2, sol["focal"])
+    score = np.where(solved, ll, -np.inf)
     best_pass, best_any = best_per_frame(h.frame, score, ok, F)
     best_any = np.where(np.isfinite(score[np.maximum(best_any, 0)]), best_any, -1)
     chosen = np.where(best_pass >= 0, best_pass, best_any)
@@ -267,4 +323,6 @@ def describe(kind: int, a: int, b: int, alt_id: int, ids: list[int], dropped_res
         return [{"id": ids[a], "reason": f"fits as ID {alt_id}"}], []
     if kind == NO_IMU:
         return [], ["imu"]
+    if kind == FREE_FOCAL:
+        return [], ["focal"]
     return [], []
