@@ -105,9 +105,12 @@ def check_and_repair(
     focal_fixed: float | None = None,
 ) -> list[dict]:
     """Model check of F fixes and, where one fails, the hypothesis search; then the recording's
-    variance factor (:func:`occjax.geometry.check.variance_factor`) from every frame's kept
-    chi-square: where the residuals as a whole exceed the noise model, the frames are solved and
-    checked again with the pixel noise scaled by it (``sigma_scale``; the covariance follows).
+    variance factor of the pixel noise (:func:`occjax.geometry.check.variance_factor` over
+    vision-only fits of every frame's kept LEDs): where the residuals as a whole exceed the noise
+    model, every frame's reported sigma is scaled by it (``sigma_scale``, and the reason says so).
+    The statuses stay those of the model's own noise: a fault every frame shares (a wrong focal
+    length, a moved LED seen in every frame) inflates the residuals like an underestimated noise,
+    and re-testing at the inflated noise would pass it.
 
     sol: the solver's arrays (``position`` (F, 3), ``sigma``, ``focal``, ``cx``, ``cy``, ``rvec``
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
@@ -120,68 +123,12 @@ def check_and_repair(
     F = len(ids)
     if F == 0:
         return []
-    kw = dict(
-        solve=solve,
-        focal_prior=focal_prior,
-        estimate_focal=estimate_focal,
-        position_only=position_only,
-        image_area_px2=image_area_px2,
-        alternatives=alternatives,
-        conflict=conflict,
-        alpha=alpha,
-        focal_fixed=focal_fixed,
-    )
-    out, kept_mask, kept_world = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma, **kw)
-    s2, p = _pixel_variance_factor(pts, kept_world, kept_mask, solve, pixel_sigma, position_only, estimate_focal, alpha)
-    if s2 < 0 and msgs is not None:
-        msgs.append(
-            f"the recording's residuals exceed the noise model {-s2:.3g}x in chi2 (binomial p {p:.2g}): "
-            "too much for a noise level (a fault most frames share: units, LED map, intrinsics?); sigma not scaled"
-        )
-    if s2 <= 1.0:
-        return out
-    scale = float(np.sqrt(s2))
-    sol.update(solve(pts, world, mask, imu_rp, imu_sigma, pixel_sigma * scale))
-    out, _, _ = _check_pass(sol, pts, world, mask, ids, imu_rp, imu_sigma, pixel_sigma * scale, **kw)
-    note = (
-        f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
-        f"binomial p {p:.2g}): pixel noise and sigma scaled by {scale:.3g}"
-    )
-    if msgs is not None:
-        msgs.append(note)
-    for f in out:
-        f["sigma_scale"] = scale
-        f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
-    return out
 
-
-def _check_pass(
-    sol,
-    pts,
-    world,
-    mask,
-    ids,
-    imu_rp,
-    imu_sigma,
-    pixel_sigma,
-    *,
-    solve,
-    focal_prior,
-    estimate_focal,
-    position_only,
-    image_area_px2,
-    alternatives,
-    conflict,
-    alpha,
-    focal_fixed,
-):
-    """One pass of :func:`check_and_repair` at a given pixel noise."""
-    F = len(ids)
-
-    def check(points, w, m, rp, sg, s):
-        o = observations(points, w, m, pixel_sigma, rp, sg, focal_prior)
+    def check(points, w, m, rp, sg, s, free=False):
+        """Check solutions ``s`` of frames (points, w, m, rp, sg); free: the focal was estimated."""
+        o = observations(points, w, m, pixel_sigma, rp, sg, None if free else focal_prior)
         rv = None if position_only else s["rvec"]
-        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha)
+        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha)
 
     chk, _ = check(pts, world, mask, imu_rp, imu_sigma, sol)
     n_valid = np.maximum(mask.sum(1), 1)
@@ -195,9 +142,7 @@ def _check_pass(
         P, RP = pts[h.frame], imu_rp[h.frame]
         SG = np.where(h.use_imu, imu_sigma[h.frame], np.inf)
         s = solve(P, h.world, h.mask, RP, SG, pixel_sigma, free)
-        o = observations(P, h.world, h.mask, pixel_sigma, RP, SG, None if free else focal_prior)
-        rv = None if position_only else s["rvec"]
-        c, R = check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha)
+        c, R = check(P, h.world, h.mask, RP, SG, s, free)
         as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
         return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
 
@@ -241,10 +186,29 @@ def _check_pass(
     for k in np.flatnonzero(todo & found.passed):
         j = found.chosen[k]
         kept_mask[k], kept_world[k] = found.h.mask[j], found.h.world[j]
-    return out, kept_mask, kept_world
+    s2, p = _pixel_variance_factor(pts, kept_world, kept_mask, solve, check, pixel_sigma, estimate_focal, alpha)
+    if s2 < 0 and msgs is not None:
+        msgs.append(
+            f"the recording's residuals exceed the noise model {-s2:.3g}x in chi2 (binomial p {p:.2g}): "
+            "too much for a noise level (a fault most frames share: units, LED map, intrinsics?); sigma not scaled"
+        )
+    if s2 <= 1.0:
+        return out
+    scale = float(np.sqrt(s2))
+    sol["sigma"] = sol["sigma"] * scale
+    note = (
+        f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
+        f"binomial p {p:.2g}): sigma scaled by {scale:.3g}"
+    )
+    if msgs is not None:
+        msgs.append(note)
+    for f in out:
+        f["sigma_scale"] = scale
+        f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
+    return out
 
 
-def _pixel_variance_factor(pts, world, mask, solve, pixel_sigma, position_only, estimate_focal, alpha):
+def _pixel_variance_factor(pts, world, mask, solve, check, pixel_sigma, estimate_focal, alpha):
     """The recording's variance factor of the *pixel* noise: from vision-only fits (no IMU: an IMU
     fault must not look like pixel noise) of each frame's kept LEDs (a rejected LED neither)."""
     F = len(pts)
@@ -254,9 +218,7 @@ def _pixel_variance_factor(pts, world, mask, solve, pixel_sigma, position_only, 
     none = np.full(int(use.sum()), np.inf)
     rp = np.zeros((int(use.sum()), 2))
     s = solve(pts[use], world[use], mask[use], rp, none, pixel_sigma, False)
-    o = observations(pts[use], world[use], mask[use], pixel_sigma, rp, none)
-    rv = None if position_only else s["rvec"]
-    c, _ = check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha)
+    c, _ = check(pts[use], world[use], mask[use], rp, none, s)
     solved = np.asarray(s["status"]) == "ok"
     chi2, dof = np.full(F, np.nan), np.zeros(F)
     chi2[np.flatnonzero(use)[solved]], dof[np.flatnonzero(use)[solved]] = c.chi2[solved], c.dof[solved]

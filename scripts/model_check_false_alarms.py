@@ -111,7 +111,7 @@ def main():
         if rec.truth is not None and "roll_rad" in rec.truth.dtype.names:
             n = int(np.max(rec.truth["frame"])) + 1
             rp = np.zeros((n, 2))
-            rp[rec.truth["frame"]] = np.stack([rec.truth["roll_rad"], rec.truth["pitch_rad"]], -1)
+            rp[np.asarray(rec.truth["frame"], int)] = np.stack([rec.truth["roll_rad"], rec.truth["pitch_rad"]], -1)
             rp += rng.normal(0, np.deg2rad(0.5), rp.shape)
             row["true px, unbiased IMU"] = summary(*base_checks(rec, dec, sigma, rp, np.deg2rad(0.5)))
         print(json.dumps(row), flush=True)
