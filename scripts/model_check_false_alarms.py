@@ -37,7 +37,6 @@ SCENARIOS = [
     ("calibration", 150, 32),
     ("phone-1080p", 60, 33),
     ("tone", 60, 34),
-    ("phone-photo-2fsook", 20, 35),
 ]
 
 
@@ -117,18 +116,30 @@ def main():
         print(json.dumps(row), flush=True)
         results.append(row)
     OUT.write_text(json.dumps({"scenarios": SCENARIOS, "results": results}, indent=1) + "\n")
+    print(table(results))
+
+
+def table(results) -> str:
     keys = ["default", "true px", "true px, no IMU", "true px, unbiased IMU"]
-    print("| scenario | centre rms px | " + " | ".join(f"{k}: flagged / p<0.05 / KS p" for k in keys) + " |")
-    print("|---|---|" + "---|" * len(keys))
+    lines = [
+        "| scenario | centre rms px | " + " | ".join(f"{k}: flagged / p<0.05 / KS p" for k in keys) + " |",
+        "|---|---|" + "---|" * len(keys),
+    ]
     for r in results:
         cells = []
         for k in keys:
             s = r.get(k)
             cells.append(
-                "-" if not s else f"{100 * s['flagged_at_1e-3']:.1f} % / {100 * s['p_below_0.05']:.0f} % / {s['ks_uniform_p']:.2g}"
+                "-"
+                if not s or not s["n_frames"]
+                else f"{100 * s['flagged_at_1e-3']:.1f} % / {100 * s['p_below_0.05']:.0f} % / {s['ks_uniform_p']:.2g}"
             )
-        print(f"| {r['scenario']} | {r['centre_error_rms_px']:.3f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r['scenario']} | {r['centre_error_rms_px']:.3f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--table"]:  # the table of the stored results
+        print(table(json.loads(OUT.read_text())["results"]))
+    else:
+        main()

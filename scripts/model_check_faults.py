@@ -243,7 +243,11 @@ def main():
     ap.add_argument("--quick", action="store_true", help="the shipped default recording only")
     ap.add_argument("--scenario", action="append", help="only these scenario names")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
     args = ap.parse_args()
+    if args.table:
+        print(table(json.loads(Path(args.out).read_text())["results"]))
+        return
     sc = SCENARIOS[:1] if args.quick else [s for s in SCENARIOS if not args.scenario or s[0] in args.scenario]
     import subprocess
 
