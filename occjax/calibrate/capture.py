@@ -50,6 +50,8 @@ def detections_from_decode(result, tones: dict | None = None, tone_tolerance: fl
                 continue
             i = led.get("id")
             fr = led.get("freq_hz")
+            if i is None and led.get("reflection_of") is not None:
+                continue  # a fainter copy of an LED the decoder assigned in this frame
             if i is None and tones and fr is not None and math.isfinite(float(fr)):
                 i = nearest_tone(float(fr), tones, tone_tolerance)[0]
             out[int(f["index"])].append((-1 if i is None else int(i), float(c[0]), float(c[1])))

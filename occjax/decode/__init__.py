@@ -22,10 +22,11 @@ import warnings
 
 import numpy as np
 
+from .assign import assign
 from .frame import FrameParams, decode_frame, decode_frame_p
 from .rowtime import RowTimeEstimate, estimate_row_time, row_time_from_lines
 from .stream import decode_track
-from .tone import nearest_tone, tone_track
+from .tone import tone_loglik, tone_track
 from .tracking import Tracker
 
 __all__ = [
@@ -183,24 +184,94 @@ def decode_recording(
             d["id"] = None
             if scheme == "tone":
                 d["symbol"] = None
-                d["tone_id"] = nearest_tone(d["freq_hz"], tones, tone_tolerance)[0]
                 d["confidence"] = None
         frames.append({"index": i, "leds": leds})
 
     tracks = _decode_tracks(
         frames, scheme, code, ids, tr, fps, eps_max, tones if scheme == "tone" else None, tone_tolerance
     )
-    by_track = {t["track"]: t for t in tracks}
-    for fr in frames:
-        for d in fr["leds"]:
-            t = by_track[d["track"]]
-            d["id"] = t["id"]
-            if scheme == "tone":
-                d["confidence"] = t["confidence"]
+    assign_frames(frames, tracks, ids, min_confidence=TONE_MIN_CONFIDENCE if scheme == "tone" else None)
     _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_done - len(skipped))
     info["frames_decoded"] = len(frames)
     info["frames_skipped"] = len(skipped)
     return DecodeResult(frames, tracks, msgs, skipped, info)
+
+
+TONE_MIN_CONFIDENCE = 0.99
+
+
+def assign_frames(frames, tracks, ids, *, min_confidence=None):
+    """One LED, one region: in every frame, the regions' tracks are assigned to the map's IDs
+    jointly (:func:`occjax.decode.assign.assign` on each track's evidence over the IDs and its
+    disc level), so no two regions of a frame claim one LED. Sets per region ``id``,
+    ``confidence`` (tones), ``alternatives`` ([[id, log-likelihood relative to the frame's best
+    joint assignment], ...] best first, the region's options under the constraint) and
+    ``reflection_of`` where a fainter region carries an assigned LED's modulation; per track
+    ``id``/``status`` (``reflection`` or ``conflict`` where it lost its ID in a frame).
+
+    min_confidence: the posterior a region's label needs for its ID (tones); None: the track's
+    own decision stands (2FSOOK: the stream decoder's), the frame assignment only removes
+    double claims."""
+    by_track = {t["track"]: t for t in tracks}
+    ids = list(ids)
+    cache: dict[tuple, object] = {}
+    lost: dict[int, list] = {}
+    for fr in frames:
+        leds = [d for d in fr["leds"] if "_evidence" in by_track[d["track"]]]
+        for d in fr["leds"]:
+            t = by_track[d["track"]]
+            if "_evidence" not in t:
+                d["id"] = t["id"]
+        if not leds:
+            continue
+        key = tuple(sorted(d["track"] for d in leds))
+        if key not in cache:
+            ev = [by_track[k]["_evidence"] for k in key]
+            cache[key] = assign(
+                np.array([e[0] for e in ev]), np.array([e[1] for e in ev]), [by_track[k]["level"] for k in key]
+            )
+        a = cache[key]
+        for d in leds:
+            k = key.index(d["track"])
+            t = by_track[d["track"]]
+            lab = int(a.label[k])
+            conf = float(a.confidence[k])
+            own = t["id"] if min_confidence is None else (ids[lab] if lab >= 0 and conf >= min_confidence else None)
+            d["id"] = own if lab >= 0 and own == ids[lab] else None
+            if min_confidence is not None:
+                d["alternatives"] = [[None if j < 0 else ids[j], s] for j, s in a.options[k]]
+                d["confidence"] = conf
+            else:
+                d["alternatives"] = t["alternatives"]
+            if a.reflection_of[k] >= 0:
+                d["reflection_of"] = ids[int(a.reflection_of[k])]
+            if t["id"] is not None and d["id"] != t["id"]:
+                lost.setdefault(t["track"], []).append(d.get("reflection_of"))
+    for t in tracks:
+        ev = t.pop("_evidence", None)
+        if ev is None:
+            continue
+        if min_confidence is not None:  # tones: the track's ID is its frames' common one
+            got = {d["id"] for fr in frames for d in fr["leds"] if d["track"] == t["track"]}
+            refl = {d.get("reflection_of") for fr in frames for d in fr["leds"] if d["track"] == t["track"]}
+            if len(got) == 1 and None not in got:
+                t["id"], t["status"] = got.pop(), "ok"
+                t["confidence"] = min(d["confidence"] for fr in frames for d in fr["leds"] if d["track"] == t["track"])
+            elif got == {None} and len(refl) == 1 and None not in refl:
+                t["id"], t["status"], t["reflection_of"] = None, "reflection", refl.pop()
+            elif t["status"] == "ok":
+                t["id"], t["status"] = None, "ambiguous"
+        elif t["track"] in lost:
+            r = set(lost[t["track"]])
+            t["id"] = None
+            if len(r) == 1 and None not in r:
+                t["status"], t["reflection_of"] = "reflection", r.pop()
+            else:
+                t["status"] = "conflict"
+    for fr in frames:  # a track's ID applies to its frames only where the frame assignment agrees
+        for d in fr["leds"]:
+            if d["id"] is not None and by_track[d["track"]]["id"] != d["id"]:
+                d["id"] = None
 
 
 def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tolerance):
@@ -208,9 +279,13 @@ def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tole
     for fr in frames:
         i = fr["index"]
         for d in fr["leds"]:
-            o = obs.setdefault(d["track"], {"t": [], "s": [], "f": [], "n": 0, "f_sym": {0: [], 1: []}})
+            o = obs.setdefault(
+                d["track"], {"t": [], "s": [], "f": [], "fs": [], "level": [], "n": 0, "f_sym": {0: [], 1: []}}
+            )
             o["n"] += 1
             o["f"].append(d["freq_hz"])
+            o["fs"].append(d["freq_sigma_hz"])
+            o["level"].append(d["level"])
             if scheme != "2fsook":
                 continue
             t_frame = i / fps
@@ -245,7 +320,7 @@ def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tole
                 freq1_hz=float(np.median(o["f_sym"][1])) if o["f_sym"][1] else None,
             )
         else:
-            r = tone_track(o["f"], tones, tolerance=tone_tolerance)
+            r = tone_track(o["f"], tones, sigmas_hz=o["fs"], tolerance=tone_tolerance)
             entry.update(
                 id=r.led_id,
                 status=r.status,
@@ -255,6 +330,21 @@ def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tole
                 sigma_hz=r.sigma_hz,
                 alternatives=[list(a) for a in r.alternatives],
             )
+            ll, ll_none = tone_loglik([r.freq_hz], [r.sigma_hz / r.freq_hz], [tones[i] for i in ids])
+            if tone_tolerance is not None:  # (a hard cap on the relative distance, if asked for)
+                far = np.abs(r.freq_hz / np.array([tones[i] for i in ids]) - 1) > tone_tolerance
+                ll[0, far] = -np.inf
+            entry["_evidence"] = (ll[0], float(ll_none[0]))
+        entry["level"] = float(np.median(o["level"]))
+        if scheme == "2fsook" and r.status == "ok":
+            # an ID decoded with confidence: its log posterior over the candidate IDs, and "none"
+            # at the posterior mass it leaves (a region with this stream is someone else)
+            lp = np.full(len(ids), -np.inf)
+            pos = {int(v): k for k, v in enumerate(r.ids)}
+            for k, i in enumerate(ids):
+                if i in pos:
+                    lp[k] = r.loglik[pos[i]]
+            entry["_evidence"] = (lp, math.log(max(1.0 - r.confidence, 1e-300)))
         tracks.append(entry)
     return tracks
 

@@ -238,6 +238,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     nu_pk, rss_pk, rss0, amp_pk, n_rows = res[:5]
     dof = np.maximum(n_rows - 4, 1)
     fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
+    sigma_nu = frequency.frequency_sigma(T, W, rss_pk, amp_pk, n_rows)
     modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
     smooth = _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p) & modulated
     modulated &= ~smooth
@@ -268,6 +269,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
         rec.update(
             nu=float(nu_pk[k]),
             freq_hz=float(nu_pk[k] / p.row_time_s),
+            freq_sigma_hz=float(sigma_nu[k] / p.row_time_s),
             depth=float(amp_pk[k]),
             fstat=float(fstat[k]),
             rows=int(n_rows[k]),
@@ -305,6 +307,8 @@ def _public(rec: dict, readout_axis: str) -> dict:
         "outline": out.kind,
         "outline_rms_px": float(out.rms_px),
         "freq_hz": rec["freq_hz"],
+        "freq_sigma_hz": rec["freq_sigma_hz"],
+        "level": float(rec["level"]),
         "depth": rec["depth"],
         "snr_f": rec["fstat"],
         "rows": rec["rows"],

@@ -195,6 +195,20 @@ def peak_frequency(T, Y, W, nu_grid, extra=None, refine_passes: int = 1):
     return nu_peak, rss_p, rss0, amp_p, n_rows, rss_all[:, G:]
 
 
+def frequency_sigma(T, W, rss, amp, n_rows):
+    """Cramer-Rao standard deviation of the peak frequency (cycles/line), (K,): for
+    ``a + b u + A cos(2 pi nu t + phi)`` with independent line errors of variance sigma^2 / w
+    (sigma^2 = rss / (n - 5)), the Fisher information of nu is
+    ``2 pi^2 A^2 sum w (t - t_mean)^2 / sigma^2`` (t centred, where nu and phi decouple). The
+    residual holds the square wave's harmonics and any model error, so this is conservative for
+    clean bands and honest for distorted ones."""
+    sw = np.maximum(W.sum(1), 1e-300)
+    tm = (W * T).sum(1) / sw
+    s_tt = (W * (T - tm[:, None]) ** 2).sum(1)
+    s2 = rss / np.maximum(n_rows - 5, 1)
+    return np.sqrt(s2 / np.maximum(2 * np.pi**2 * amp**2 * s_tt, 1e-300))
+
+
 def stripe_count_frequency(y_profile: np.ndarray) -> float:
     """Baseline estimator (the paper's stripe-width idea): mean spacing of rising mid-level crossings.
 

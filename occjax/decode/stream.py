@@ -39,7 +39,9 @@ class TrackDecode:
     conflicts: int
     mismatches: int
     known: int
-    alternatives: tuple
+    alternatives: tuple  # ((id, log-likelihood relative to the best ID), ...) best first
+    loglik: np.ndarray | None = None  # (I,) log posterior of each candidate ID (uniform prior)
+    ids: np.ndarray | None = None  # (I,) the candidate IDs
 
 
 def clock_slots(t, rate_hz: float, eps_max: float = 0.015, n_phase: int = 16):
@@ -146,7 +148,8 @@ def decode_track(
     )
     M = int(t.size)
     conf = float(post[best])
-    alts = tuple((int(ids[k]), float(post[k])) for k in order[:3])
+    lpost = per_id - np.logaddexp.reduce(per_id)
+    alts = tuple((int(ids[k]), float(per_id[k] - per_id[best])) for k in order[:4])
     if m_best > 0.25 * M:
         status = "inconsistent"
     elif conf < min_confidence or d.status != "ok" or d.led_id != int(ids[best]):
@@ -164,4 +167,6 @@ def decode_track(
         m_best,
         M,
         alts,
+        lpost,
+        ids,
     )
