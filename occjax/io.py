@@ -20,10 +20,11 @@ import cv2
 import numpy as np
 
 from occjax.atomic import atomic_directory
-from occjax.protocol import FRAMINGS, LineCode
+from occjax.modulation import SCHEMES as MODULATION_SCHEMES
+from occjax.modulation import scheme_from_meta
 
 FORMAT = "occjax-recording/1"
-SCHEMES = ("2fsook", "tone")
+SCHEMES = tuple(MODULATION_SCHEMES)
 IMU_COLUMNS = ("frame", "t_s", "roll_rad", "pitch_rad", "yaw_rad")
 TRUTH_COLUMNS = ("frame", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
 _REQUIRED = {"imu.csv": 4, "truth.csv": 4}  # the first N columns of each are required
@@ -146,23 +147,6 @@ class Recording:
         self.scheme = mod.get("scheme")
         if self.scheme not in SCHEMES:
             _fail(p, "modulation.scheme", f"must be one of {SCHEMES}, got {self.scheme!r}")
-        self.line_code = None
-        if self.scheme == "2fsook":
-            framing = mod.get("framing", "paper")
-            if framing not in FRAMINGS:
-                _fail(p, "modulation.framing", f"must be one of {FRAMINGS}, got {framing!r}")
-            kw = {}
-            for k in ("f0_hz", "f1_hz", "symbol_rate_hz"):
-                if k in mod:
-                    kw[k] = _number(p, f"modulation.{k}", mod[k], positive=True, allow_none=False)
-            if "id_bits" in mod:
-                kw["id_bits"] = _number(
-                    p, "modulation.id_bits", mod["id_bits"], positive=True, integer=True, allow_none=False
-                )
-            try:
-                self.line_code = LineCode(framing=framing, **kw)
-            except ValueError as exc:
-                _fail(p, "modulation", str(exc))
 
         leds = m.get("leds")
         if not isinstance(leds, list) or not leds:
@@ -176,8 +160,6 @@ class Recording:
             led_id = _number(p, f"{f}.id", led.get("id"), integer=True, allow_none=False)
             if led_id < 0:
                 _fail(p, f"{f}.id", f"must be >= 0, got {led_id}")
-            if self.line_code is not None and led_id >= self.line_code.n_ids:
-                _fail(p, f"{f}.id", f"{led_id} does not fit in id_bits={self.line_code.id_bits}")
             if led_id in seen:
                 _fail(p, f"{f}.id", f"duplicate LED id {led_id}")
             seen.add(led_id)
@@ -187,9 +169,14 @@ class Recording:
             pos = np.array([_number(p, f"{f}.position_m[{j}]", v, allow_none=False) for j, v in enumerate(pos)])
             diameter = _number(p, f"{f}.diameter_m", led.get("diameter_m"), positive=True)
             tone = _number(p, f"{f}.tone_hz", led.get("tone_hz"), positive=True)
-            if self.scheme == "tone" and tone is None:
-                _fail(p, f"{f}.tone_hz", "required for scheme 'tone'")
             self.leds.append({"id": led_id, "position_m": pos, "diameter_m": diameter, "tone_hz": tone})
+        # the scheme's own parameters (and the LED fields it needs), then the IDs it can send
+        self.modulation = scheme_from_meta(mod, self.leds, lambda field, msg: _fail(p, field, msg))
+        self.line_code = getattr(self.modulation, "code", None)  # 2FSOOK's line code
+        for k, led in enumerate(self.leds):
+            why = self.modulation.check_id(led["id"])
+            if why:
+                _fail(p, f"leds[{k}].id", why)
 
         self._resolve_frames()
         self.imu = self._optional_csv("imu.csv", IMU_COLUMNS)

@@ -73,6 +73,15 @@ def disc_coverage(shape, led: Led, ss: int = 4) -> np.ndarray:
     return out
 
 
+def glare_kernel(share: float, scale_px: float, extent_px: float) -> np.ndarray:
+    """Normalised long-tailed PSF (2 n + 1, 2 n + 1), n = extent_px (share is unused here)."""
+    n = int(extent_px)
+    yy, xx = np.mgrid[-n : n + 1, -n : n + 1]
+    k = (1 + (xx * xx + yy * yy) / scale_px**2) ** -1.5
+    k[xx * xx + yy * yy > n * n] = 0
+    return k / k.sum()
+
+
 def render(
     shape=(600, 800),
     leds=(),
@@ -94,8 +103,13 @@ def render(
     jpeg_quality: int | None = None,
     gamma: float | None = None,  # sensor tone curve: value ** (1 / gamma) before quantisation
     seed: int = 0,
+    glare: tuple[float, float, float] | None = None,  # (share of the light, core scale px, extent px)
 ) -> np.ndarray:
-    """Render one frame; returns uint8/uint16 (H, W) or (H, W, 3) BGR."""
+    """Render one frame; returns uint8/uint16 (H, W) or (H, W, 3) BGR.
+
+    glare: veiling glare, a share of each LED's light spread by the long-tailed (Moffat, beta =
+    1.5) PSF ``(1 + (rho / scale)^2)^-1.5`` truncated at ``extent``, before the line's modulation is
+    applied (glare and scatter happen in the optics, within the line's exposure)."""
     rng = np.random.default_rng(seed)
     h, w = shape
     # render in sensor orientation (readout along rows); transpose at the end for "cols"
@@ -106,10 +120,13 @@ def render(
         if readout == "cols":
             bx, by = by, bx
         img += bp * np.exp(-((xx - bx) ** 2 + (yy - by) ** 2) / (2 * bs**2))
+    kern = glare_kernel(*glare) if glare else None
     for led in leds:
         if readout == "cols":
             led = dataclasses.replace(led, center=(led.center[1], led.center[0]), angle_rad=np.pi / 2 - led.angle_rad)
         cov = disc_coverage(sh, led)
+        if kern is not None:  # veiling glare: a share of the disc's light spread by a long-tailed PSF
+            cov = (1 - glare[0]) * cov + glare[0] * cv2.filter2D(cov, -1, kern, borderType=cv2.BORDER_CONSTANT)
         frac = row_on_fraction(led, sh[0], t0, row_time_s, exposure_s)
         img += led.brightness * cov * frac[:, None]
     for x0, y0, x1, y1 in occluders:

@@ -153,7 +153,7 @@ def run(args) -> int:
         else:
             from occjax.decode import decode_recording
 
-            tones = {int(d["id"]): float(d["tone_hz"]) for d in rec.leds} if rec.scheme == "tone" else None
+            tones = getattr(rec.modulation, "tones", None)  # tone beacons: id -> Hz
             dets = detections_from_decode(decode_recording(rec), tones)
         dets += [[] for _ in range(rec.n_frames - len(dets))]
         pts, segs, sdet = poses_from_detections(dets, rec.imu, segment=not args.no_segments, min_frames=args.min_frames)

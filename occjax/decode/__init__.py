@@ -15,6 +15,7 @@ frequencies, LED map ids), never simulator truth.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -25,8 +26,6 @@ import numpy as np
 from .assign import assign
 from .frame import FrameParams, decode_frame, decode_frame_p
 from .rowtime import RowTimeEstimate, estimate_row_time, row_time_from_lines
-from .stream import decode_track
-from .tone import tone_loglik, tone_track
 from .tracking import Tracker
 
 __all__ = [
@@ -102,17 +101,14 @@ def decode_recording(
     (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
     """
     msgs: list[str] = []
-    scheme = rec.scheme
+    mod = rec.modulation  # the scheme (occjax.modulation): its frequencies, symbols, track decoder
+    scheme = mod.name
+    if tone_tolerance is not None and hasattr(mod, "tolerance"):
+        mod = copy.copy(mod)
+        mod.tolerance = tone_tolerance
     ids = [int(led["id"]) for led in rec.leds]
-    if scheme == "2fsook":
-        code = rec.line_code
-        freqs = (code.f0_hz, code.f1_hz)
-        rate = code.symbol_rate_hz
-    else:
-        code = None
-        tones = {int(led["id"]): float(led["tone_hz"]) for led in rec.leds}
-        freqs = tuple(sorted(set(tones.values())))
-        rate = None
+    freqs = tuple(mod.frequencies_hz)
+    rate = mod.symbol_rate_hz
     fps = rec.fps
     info = {"scheme": scheme, "readout_axis": rec.readout_axis}
     tr = row_time_s if row_time_s is not None else rec.row_time_s
@@ -182,22 +178,17 @@ def decode_recording(
         for d, t in zip(leds, tids, strict=True):
             d["track"] = int(t)
             d["id"] = None
-            if scheme == "tone":
+            if not params.binary:
                 d["symbol"] = None
                 d["confidence"] = None
         frames.append({"index": i, "leds": leds})
 
-    tracks = _decode_tracks(
-        frames, scheme, code, ids, tr, fps, eps_max, tones if scheme == "tone" else None, tone_tolerance
-    )
-    assign_frames(frames, tracks, ids, min_confidence=TONE_MIN_CONFIDENCE if scheme == "tone" else None)
-    _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_done - len(skipped))
+    tracks = _decode_tracks(frames, mod, ids, tr, fps, eps_max)
+    assign_frames(frames, tracks, ids, min_confidence=mod.frame_min_confidence)
+    _check_frequencies(frames, freqs, tr, msgs, n_bright_rejected, n_done - len(skipped))
     info["frames_decoded"] = len(frames)
     info["frames_skipped"] = len(skipped)
     return DecodeResult(frames, tracks, msgs, skipped, info)
-
-
-TONE_MIN_CONFIDENCE = 0.99
 
 
 def assign_frames(frames, tracks, ids, *, min_confidence=None):
@@ -274,8 +265,11 @@ def assign_frames(frames, tracks, ids, *, min_confidence=None):
                 d["id"] = None
 
 
-def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tolerance):
+def _decode_tracks(frames, mod, ids, tr, fps, eps_max):
+    """Per track: its observations (symbol times and values, frequencies, levels), then the
+    scheme's track decoder (:meth:`occjax.modulation.ModulationScheme.track_evidence`)."""
     obs: dict[int, dict] = {}
+    binary = mod.symbol_freqs_hz is not None
     for fr in frames:
         i = fr["index"]
         for d in fr["leds"]:
@@ -286,7 +280,7 @@ def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tole
             o["f"].append(d["freq_hz"])
             o["fs"].append(d["freq_sigma_hz"])
             o["level"].append(d["level"])
-            if scheme != "2fsook":
+            if not binary:
                 continue
             t_frame = i / fps
             if d.get("boundary"):
@@ -304,52 +298,13 @@ def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tole
     for k in sorted(obs):
         o = obs[k]
         entry = {"track": k, "frames": o["n"], "freq_hz": float(np.median(o["f"]))}
-        if scheme == "2fsook":
-            r = decode_track(o["t"], o["s"], code, candidate_ids=ids, eps_max=eps_max, rate_hz=code.symbol_rate_hz)
-            entry.update(
-                id=r.led_id,
-                status=r.status,
-                confidence=r.confidence,
-                best_id=r.best_id,
-                symbols_known=r.known,
-                mismatches=r.mismatches,
-                clock_offset=r.clock_offset,
-                alternatives=[list(a) for a in r.alternatives],
-                stream="".join("?" if v < 0 else str(int(v)) for v in r.stream),
-                freq0_hz=float(np.median(o["f_sym"][0])) if o["f_sym"][0] else None,
-                freq1_hz=float(np.median(o["f_sym"][1])) if o["f_sym"][1] else None,
-            )
-        else:
-            r = tone_track(o["f"], tones, sigmas_hz=o["fs"], tolerance=tone_tolerance)
-            entry.update(
-                id=r.led_id,
-                status=r.status,
-                confidence=r.confidence,
-                best_id=r.best_id,
-                freq_hz=r.freq_hz,
-                sigma_hz=r.sigma_hz,
-                alternatives=[list(a) for a in r.alternatives],
-            )
-            ll, ll_none = tone_loglik([r.freq_hz], [r.sigma_hz / r.freq_hz], [tones[i] for i in ids])
-            if tone_tolerance is not None:  # (a hard cap on the relative distance, if asked for)
-                far = np.abs(r.freq_hz / np.array([tones[i] for i in ids]) - 1) > tone_tolerance
-                ll[0, far] = -np.inf
-            entry["_evidence"] = (ll[0], float(ll_none[0]))
+        entry.update(mod.track_evidence(o, ids, fps=fps, row_time_s=tr, eps_max=eps_max))
         entry["level"] = float(np.median(o["level"]))
-        if scheme == "2fsook" and r.status == "ok":
-            # an ID decoded with confidence: its log posterior over the candidate IDs, and "none"
-            # at the posterior mass it leaves (a region with this stream is someone else)
-            lp = np.full(len(ids), -np.inf)
-            pos = {int(v): k for k, v in enumerate(r.ids)}
-            for k, i in enumerate(ids):
-                if i in pos:
-                    lp[k] = r.loglik[pos[i]]
-            entry["_evidence"] = (lp, math.log(max(1.0 - r.confidence, 1e-300)))
         tracks.append(entry)
     return tracks
 
 
-def _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_frames):
+def _check_frequencies(frames, freqs, tr, msgs, n_bright_rejected, n_frames):
     f = np.array([d["freq_hz"] for fr in frames for d in fr["leds"]])
     fs = np.asarray(freqs)
     if f.size == 0:

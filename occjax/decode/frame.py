@@ -12,7 +12,10 @@ import math
 
 import numpy as np
 
-from . import frequency, symbols
+from occjax.modulation import SCHEMES
+from occjax.modulation.binary import BinaryScheme
+
+from . import frequency, halo, symbols
 from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_batch
 from .regions import detect_regions, prepare, region_masks
 
@@ -21,7 +24,8 @@ from .regions import detect_regions, prepare, region_masks
 class FrameParams:
     """What the decoder needs to know about the camera and the transmitters.
 
-    freqs_hz: (f0, f1) for ``scheme="2fsook"``; the tone set for ``scheme="tone"``.
+    freqs_hz: (f0, f1) for a binary-symbol scheme (``"2fsook"``, ``"nrz"``: regions carry a
+    symbol); the tone set for ``scheme="tone"``. scheme: a name in :data:`occjax.modulation.SCHEMES`.
     """
 
     row_time_s: float
@@ -35,16 +39,22 @@ class FrameParams:
     tolerance: float = 0.15  # relative distance of the measured frequency to a subcarrier
     min_confidence: float = 0.9
     detect_boundaries: bool = True
+    whole_extent: bool = True  # measure over the LED's halo too (occjax.decode.halo)
 
     def __post_init__(self):
         if not (self.row_time_s and self.row_time_s > 0 and math.isfinite(self.row_time_s)):
             raise ValueError(f"row_time_s must be a positive number, got {self.row_time_s!r}")
         if not self.freqs_hz or min(self.freqs_hz) <= 0:
             raise ValueError(f"freqs_hz must be positive frequencies, got {self.freqs_hz!r}")
-        if self.scheme not in ("2fsook", "tone"):
-            raise ValueError(f"scheme must be '2fsook' or 'tone', got {self.scheme!r}")
-        if self.scheme == "2fsook" and len(self.freqs_hz) != 2:
-            raise ValueError(f"2fsook needs (f0, f1), got {self.freqs_hz!r}")
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {self.scheme!r}")
+        if self.binary and len(self.freqs_hz) != 2:
+            raise ValueError(f"{self.scheme} needs (f0, f1), got {self.freqs_hz!r}")
+
+    @property
+    def binary(self) -> bool:
+        """Regions carry one binary symbol on two subcarriers (a symbol decision per region)."""
+        return issubclass(SCHEMES[self.scheme], BinaryScheme)
 
     @property
     def dark_band_rows(self) -> float:
@@ -61,7 +71,7 @@ def _nu_range(p: FrameParams):
 @functools.lru_cache(maxsize=64)
 def _hypotheses(p: FrameParams):
     """The symbol hypotheses' frequencies (cycles/row) evaluated with the spectrum, or None (tones)."""
-    if p.scheme != "2fsook":
+    if not p.binary:
         return None
     g = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz])
     g.flags.writeable = False
@@ -213,28 +223,56 @@ def _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p: FrameParams) -> np.ndarr
     return out
 
 
-def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
-    """Oriented frame -> (accepted region records, rejected region records). Internal units:
-    oriented pixels (readout along rows)."""
-    (T, Y, W, lens), recs, rejected = measure_regions_batch(gray, p.dark_band_rows, p.min_led_px, scale)
-    # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
-    # (steady illumination LED): reject it before the spectral stage
-    if not recs:
-        return [], rejected
-    flat = _trend_rms_batch(Y, W, lens) < 0.25 * p.min_depth
-    for rec, f in zip(recs, flat, strict=True):
-        if f:
-            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
-    if flat.all():
-        return [], rejected
-    keep = ~flat
-    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
-    L = int(lens[keep].max())
-    T, Y, W = T[keep, :L], Y[keep, :L], W[keep, :L]
+def _halo_profiles(gray, scale, recs, idx, others, nus):
+    """Whole-extent profiles (:mod:`occjax.decode.halo`) of the regions ``idx`` whose light
+    reaches beyond the disc: {k: (rows, profile, weight, halo info)}. The LEDs' own discs
+    decide which pixels each owns; ``others``: boxes of the frame's other bright regions."""
+
+    def disc(r):  # an outline larger than the region it was fitted to is not a disc
+        bx = r["box"]
+        return 2 * r["outline"].radius <= 1.5 * max(bx[2] - bx[0], bx[3] - bx[1])
+
+    others = list(others) + [recs[k]["box"] for k in idx if not disc(recs[k])]
+    idx = [k for k in idx if disc(recs[k])]
+    centres = [(recs[k]["cx"], recs[k]["cy"]) for k in idx]
+    radii = [math.sqrt(recs[k]["outline"].a * recs[k]["outline"].b) for k in idx]
+    amps = [recs[k]["level"] for k in idx]
+    out = {}
+    for j, k in enumerate(idx):
+        rec = recs[k]
+        bx = rec["box"]
+        boxes = [b for b in others if not (b[0] < bx[2] and bx[0] < b[2] and b[1] < bx[3] and bx[1] < b[3])]
+        hp = halo.halo_profile(
+            gray, scale, j, centres, radii, amps, rec["background"], rec["core"], nus[k], boxes=boxes
+        )
+        if hp is not None:
+            out[k] = hp
+    return out
+
+
+@dataclasses.dataclass
+class _Spectral:
+    """The spectral stage of K profiles (all (K,) unless noted)."""
+
+    nu: np.ndarray
+    rss: np.ndarray
+    rss0: np.ndarray
+    amp: np.ndarray
+    n_rows: np.ndarray
+    fstat: np.ndarray
+    sigma_nu: np.ndarray
+    smooth: np.ndarray
+    modulated: np.ndarray
+    first: np.ndarray  # first and last measured line
+    last: np.ndarray
+    dec: symbols.SymbolDecisions | None
+
+
+def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
+    """Frequency, band statistics and (2FSOOK) symbol decisions of K padded profiles."""
     lo, hi = _nu_range(p)
     grid = frequency.frequency_grid(lo, hi, T.shape[1], oversample=1.25)
-    extra = _hypotheses(p)
-    res = frequency.peak_frequency(T, Y, W, grid, extra=extra, refine_passes=1 if p.scheme == "2fsook" else 2)
+    res = frequency.peak_frequency(T, Y, W, grid, extra=_hypotheses(p), refine_passes=1 if p.binary else 2)
     nu_pk, rss_pk, rss0, amp_pk, n_rows = res[:5]
     dof = np.maximum(n_rows - 4, 1)
     fstat = ((rss0 - rss_pk) / 2) / np.maximum(rss_pk / dof, 1e-15)
@@ -242,7 +280,8 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     modulated = (amp_pk >= p.min_depth) & (fstat >= p.min_f)
     smooth = _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p) & modulated
     modulated &= ~smooth
-    if p.scheme == "2fsook":
+    dec = None
+    if p.binary:
         nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)
         dec = symbols.decide(
             T,
@@ -257,28 +296,117 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             detect_boundaries=p.detect_boundaries,
             rss_grid=res[5],
             rss0=rss0,
-            cap_rows=[
-                max(0.0, min(1.0 + 0.1 * r["outline"].radius, 0.3 * r["outline"].radius) - VERT_SHRINK) + 1.0
-                for r in recs
-            ],
+            cap_rows=[max(0.0, min(1.0 + 0.1 * r, 0.3 * r) - VERT_SHRINK) + 1.0 for r in radii],
         )
         modulated |= dec.boundary  # two subcarriers in one region: no single sinusoid fits, the split model does
+    kk = np.arange(len(T))
+    last = T[kk, np.maximum(n_rows - 1, 0)]
+    return _Spectral(nu_pk, rss_pk, rss0, amp_pk, n_rows, fstat, sigma_nu, smooth, modulated, T[:, 0], last, dec)
+
+
+def _replace(a: _Spectral, idx, b: _Spectral) -> _Spectral:
+    """``a`` with the regions ``idx`` taken from ``b`` (same order)."""
+    out = {}
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if f.name == "dec":
+            out[f.name] = (
+                None
+                if x is None
+                else symbols.SymbolDecisions(
+                    *(_put(getattr(x, g.name), idx, getattr(y, g.name)) for g in dataclasses.fields(x))
+                )
+            )
+        else:
+            out[f.name] = _put(x, idx, y)
+    return _Spectral(**out)
+
+
+def _subset(a: _Spectral, idx) -> _Spectral:
+    """The regions ``idx`` of ``a``."""
+    out = {}
+    for f in dataclasses.fields(a):
+        x = getattr(a, f.name)
+        if f.name == "dec":
+            x = (
+                None
+                if x is None
+                else symbols.SymbolDecisions(*(getattr(x, g.name)[idx] for g in dataclasses.fields(x)))
+            )
+        else:
+            x = x[idx]
+        out[f.name] = x
+    return _Spectral(**out)
+
+
+def _put(x, idx, y):
+    x = np.array(x, copy=True)
+    x[idx] = y
+    return x
+
+
+def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
+    """Oriented frame -> (accepted region records, rejected region records). Internal units:
+    oriented pixels (readout along rows).
+
+    Every region is measured on its core (the disc); the regions the core finds modulated whose
+    light reaches beyond the disc (glare, scatter) are measured again over their whole extent,
+    and those measurements replace the core ones (``band_lines`` against ``core_lines``)."""
+    (T, Y, W, lens), recs, rejected = measure_regions_batch(gray, p.dark_band_rows, p.min_led_px, scale)
+    # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
+    # (steady illumination LED): reject it before the spectral stage
+    if not recs:
+        return [], rejected
+    flat = _trend_rms_batch(Y, W, lens) < 0.25 * p.min_depth
+    for rec, f in zip(recs, flat, strict=True):
+        if f:
+            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
+    if flat.all():
+        return [], rejected
+    keep = ~flat
+    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
+    L = int(lens[keep].max())
+    T, Y, W, lens = T[keep, :L], Y[keep, :L], W[keep, :L], lens[keep]
+    radii = [r["outline"].radius for r in recs]
+    sp = _spectral(T, Y, W, radii, p)
+    for k, rec in enumerate(recs):
+        n = int(lens[k])
+        rec["core_lines"] = rec["band_lines"] = (int(T[k, 0]), int(T[k, n - 1]), n)
+        rec["core"] = (T[k, :n], Y[k, :n], W[k, :n])
+    if p.whole_extent and sp.modulated.any():
+        idx = np.flatnonzero(sp.modulated)
+        steady = [recs[k]["box"] for k in np.flatnonzero(~sp.modulated)]
+        hps = _halo_profiles(gray, scale, recs, idx, [r["box"] for r in rejected] + steady, sp.nu)
+        if hps:
+            hk = sorted(hps)
+            Th, Yh, Wh = frequency.pad_batch([(hps[k]["rows"], hps[k]["profile"], hps[k]["weight"]) for k in hk])
+            sh = _spectral(Th, Yh, Wh, [radii[k] for k in hk], p)
+            # a halo whose lines do not hold bands (a neighbour's light, a non-separable smear)
+            # is no better a measurement than the core: those keep the core's
+            good = np.flatnonzero(sh.modulated)
+            if good.size:
+                sp = _replace(sp, [hk[i] for i in good], _subset(sh, good))
+            for i in good:
+                recs[hk[i]]["band_lines"] = hps[hk[i]]["lines"]
+                recs[hk[i]]["halo_px"] = hps[hk[i]]["rho_max"]
+    dec = sp.dec
     accepted = []
     for k, rec in enumerate(recs):
         rec = dict(rec)
+        del rec["core"]
         rec.update(
-            nu=float(nu_pk[k]),
-            freq_hz=float(nu_pk[k] / p.row_time_s),
-            freq_sigma_hz=float(sigma_nu[k] / p.row_time_s),
-            depth=float(amp_pk[k]),
-            fstat=float(fstat[k]),
-            rows=int(n_rows[k]),
+            nu=float(sp.nu[k]),
+            freq_hz=float(sp.nu[k] / p.row_time_s),
+            freq_sigma_hz=float(sp.sigma_nu[k] / p.row_time_s),
+            depth=float(sp.amp[k]),
+            fstat=float(sp.fstat[k]),
+            rows=int(sp.n_rows[k]),
         )
-        if not modulated[k]:
-            why = "a smooth brightness profile, " if smooth[k] else ""
-            rejected.append({**rec, "reason": f"no band modulation ({why}depth {amp_pk[k]:.3f}, F {fstat[k]:.1f})"})
+        if not sp.modulated[k]:
+            why = "a smooth brightness profile, " if sp.smooth[k] else ""
+            rejected.append({**rec, "reason": f"no band modulation ({why}depth {sp.amp[k]:.3f}, F {sp.fstat[k]:.1f})"})
             continue
-        if p.scheme == "2fsook":
+        if p.binary:
             rec.update(
                 symbol=int(dec.symbol[k]),
                 confidence=float(dec.confidence[k]),
@@ -287,8 +415,8 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
                 sym_top=int(dec.sym_top[k]),
                 sym_bottom=int(dec.sym_bottom[k]),
                 llr=float(dec.llr[k]),
-                row_first=float(T[k, 0]),
-                row_last=float(T[k, int(n_rows[k]) - 1]),
+                row_first=float(sp.first[k]),
+                row_last=float(sp.last[k]),
             )
         accepted.append(rec)
     return accepted, rejected
@@ -312,6 +440,8 @@ def _public(rec: dict, readout_axis: str) -> dict:
         "depth": rec["depth"],
         "snr_f": rec["fstat"],
         "rows": rec["rows"],
+        "band_lines": list(rec["band_lines"]),
+        "core_lines": list(rec["core_lines"]),
         "sample_line": float(rec["cy"]),  # readout coordinate of the centre (time = line * row_time_s)
     }
     if "symbol" in rec:

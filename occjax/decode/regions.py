@@ -144,8 +144,9 @@ def detect_regions(
             continue
         rx, ry, rw, rh = cv2.boundingRect(c)
         if rw >= min_side and rh >= min_side:
-            kept.append(c)
-            rects.append((rx, ry, rw, rh))
+            for cc in _split_cores(small, c, (rx, ry, rw, rh), bg / float(sc32), kh, min_side):
+                kept.append(cc)
+                rects.append(cv2.boundingRect(cc))
     st = np.asarray(rects, np.int64).reshape(-1, 4)
     x0, y0 = st[:, 0], st[:, 1]
     x1, y1 = x0 + st[:, 2], y0 + st[:, 3]
@@ -166,6 +167,35 @@ def detect_regions(
     )
     area = np.array([cv2.contourArea(c) for c in kept], np.float64) * s * s
     return Regions(boxes, cut, area, kept, np.arange(len(kept)), s, bg, noise)
+
+
+def _split_cores(small, contour, rect, bg_native: float, kh: int, min_side: float, frac: float = 0.5) -> list:
+    """The contour, or one contour per LED core when several LEDs' halos (glare, scatter) have
+    joined them into one region above the detection threshold: within the region, the parts
+    above ``frac`` of its peak (over the background), closed along the readout like the
+    detection, are the discs; two or more of them of LED size are split apart."""
+    rx, ry, rw, rh = rect
+    sub = small[ry : ry + rh, rx : rx + rw]
+    inside = np.zeros((rh, rw), np.uint8)
+    cv2.drawContours(inside, [contour], 0, 1, thickness=cv2.FILLED, offset=(-rx, -ry))
+    peak = float(sub[inside > 0].max())
+    level = bg_native + frac * (peak - bg_native)
+    core = ((sub > level) & (inside > 0)).astype(np.uint8)
+    core = cv2.morphologyEx(core, cv2.MORPH_CLOSE, np.ones((kh, 3), np.uint8))
+    parts, _ = cv2.findContours(core, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cores, sides = [], []
+    for c in parts:
+        _, _, w, h = cv2.boundingRect(c)
+        if len(c) < 4 or w < min_side or h < min_side:
+            continue
+        # a disc (its stripes closed): compact and round, not a lit wall's patch or a streak
+        if cv2.contourArea(c) < 0.5 * w * h or max(w, h) > 2.5 * min(w, h):
+            return [contour]
+        cores.append(c + np.array([rx, ry], dtype=c.dtype))
+        sides.append(max(w, h))
+    if len(cores) < 2 or max(sides) > 3 * min(sides):
+        return [contour]
+    return cores
 
 
 def _median(a: np.ndarray) -> float:

@@ -104,7 +104,7 @@ def _score_window(t, sym, book, rate, eps_max, p):
 def decode_track(
     t,
     sym,
-    code: LineCode,
+    code,
     *,
     candidate_ids=None,
     rate_hz: float | None = None,
@@ -113,7 +113,10 @@ def decode_track(
     min_confidence: float = 0.99,
     max_window_s: float = MAX_WINDOW_S,
 ) -> TrackDecode:
-    """ID of one track from its observations (see module docstring).
+    """ID of one track from its observations (see module docstring). code: a
+    :class:`occjax.protocol.LineCode` (2FSOOK), or a binary scheme
+    (:class:`occjax.modulation.binary.BinaryScheme`: its ``codebook``, ``packet_length``, ``n_ids``
+    and its own ``decode_stream``, which may be None: then the codebook likelihood alone decides).
 
     Every (clock hypothesis, ID, packet phase) is scored at once by its mismatches with the
     observations (counts of 0s and 1s per slot residue modulo the packet length). The number of
@@ -128,7 +131,7 @@ def decode_track(
     if t.size < code.packet_length:
         return TrackDecode("insufficient", None, 0.0, None, sym.astype(np.int8), 0.0, 0, 0, int(t.size), ())
     ids = np.arange(code.n_ids) if candidate_ids is None else np.unique(np.asarray(candidate_ids, np.int64))
-    book = codebook(code)[ids].astype(np.float64)  # (I, P)
+    book = (codebook(code)[ids] if isinstance(code, LineCode) else code.codebook(ids)).astype(np.float64)  # (I, P)
     p = float(np.clip(symbol_error_rate, 1e-9, 0.5))
     windows = _windows(t, max_window_s)
     scored = [_score_window(t[w], sym[w], book, rate, eps_max, p) for w in windows]
@@ -143,17 +146,20 @@ def decode_track(
     cand = np.nonzero(m_h == m_h.min())[0]
     h = int(cand[np.argmin(np.abs(eps[cand]))])
     stream, n_conf = slot_stream(slots[h], sym[windows[main]])
-    d = decode_stream(
-        stream, code, candidate_ids=ids, symbol_error_rate=symbol_error_rate, min_confidence=min_confidence
-    )
+    if isinstance(code, LineCode):
+        d = decode_stream(
+            stream, code, candidate_ids=ids, symbol_error_rate=symbol_error_rate, min_confidence=min_confidence
+        )
+    else:  # a scheme (occjax.modulation.binary.BinaryScheme): its own stream reader, if it has one
+        d = code.decode_stream(stream, ids, symbol_error_rate=symbol_error_rate, min_confidence=min_confidence)
     M = int(t.size)
     conf = float(post[best])
     lpost = per_id - np.logaddexp.reduce(per_id)
     alts = tuple((int(ids[k]), float(per_id[k] - per_id[best])) for k in order[:4])
     if m_best > 0.25 * M:
         status = "inconsistent"
-    elif conf < min_confidence or d.status != "ok" or d.led_id != int(ids[best]):
-        status = "ambiguous" if d.status != "inconsistent" else "inconsistent"
+    elif conf < min_confidence or (d is not None and (d.status != "ok" or d.led_id != int(ids[best]))):
+        status = "ambiguous" if d is None or d.status != "inconsistent" else "inconsistent"
     else:
         status = "ok"
     return TrackDecode(

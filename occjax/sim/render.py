@@ -131,7 +131,7 @@ def led_truth(led: LED, camera: CameraModel, pose, t_frame: float, frame: int = 
         row.update(freq_first_hz=float(wf.frequency_of_index(ka)), freq_last_hz=float(wf.frequency_of_index(kb)))
         # majority symbol: the one overlapping [ta, tb] the longest
         ks = np.arange(ka, kb + 1)
-        if wf.kind == "2fsook":
+        if hasattr(wf, "rate"):  # symbols at a symbol rate (2FSOOK and other binary schemes)
             bounds = wf.clock.camera_time(np.arange(ka, kb + 2) / wf.rate)
             overlap = np.minimum(bounds[1:], tb) - np.maximum(bounds[:-1], ta)
             km = int(ks[np.argmax(overlap)])

@@ -17,7 +17,7 @@ from occjax.sim import trajectory as T
 from occjax.sim.optics import LED, CameraModel
 from occjax.sim.render import Scene
 from occjax.sim.sensor import SensorModel
-from occjax.sim.waveform import FSOOK, Constant, Tone, random_clock
+from occjax.sim.waveform import Constant, random_clock
 
 DEG = np.pi / 180.0
 
@@ -72,19 +72,29 @@ class Scenario:
     def ambient_e_per_s(self) -> float:
         return self.ambient_dn / (self.sensor.gain_dn_per_e * self.camera.exposure_s)
 
+    def modulation(self):
+        """The scenario's :class:`occjax.modulation.ModulationScheme`: ``code`` itself when it is
+        one, else 2FSOOK with the line code ``code`` or tones from the LED specs."""
+        from occjax.modulation import ModulationScheme
+        from occjax.modulation.fsook import FSOOKScheme
+        from occjax.modulation.tone import ToneScheme
+
+        if isinstance(self.code, ModulationScheme):
+            return self.code
+        if self.scheme == "tone":
+            return ToneScheme({s.led_id: s.tone_hz for s in self.leds if s.kind == "tone"})
+        if self.code is None:
+            raise ValueError(f"scenario {self.name}: OCC LED needs a line code")
+        return FSOOKScheme(self.code)
+
     def scene(self, rng: np.random.Generator) -> Scene:
         """Realise the LEDs: random clock offset and phase per modulated LED, random packet phase."""
         leds = []
-        rate = self.code.symbol_rate_hz if self.code is not None else self.camera.fps
+        mod = self.modulation()
+        rate = mod.symbol_rate_hz or self.camera.fps
         for i, s in enumerate(self.leds):
-            if s.kind == "occ":
-                if self.code is None:
-                    raise ValueError(f"scenario {self.name}: OCC LED needs a line code")
-                clock = random_clock(rng, self.clock_max_offset, self.code.symbol_rate_hz)
-                P = self.code.packet_length
-                wf = FSOOK(s.led_id, self.code, clock, int(rng.integers(P)), float(rng.uniform()))
-            elif s.kind == "tone":
-                wf = Tone(s.tone_hz, random_clock(rng, self.clock_max_offset, rate), float(rng.uniform()))
+            if s.kind in ("occ", "tone"):  # modulated: the scheme's waveform for this LED
+                wf = mod.waveform(s.led_id, random_clock(rng, self.clock_max_offset, rate), rng)
             elif s.kind == "illumination":
                 wf = Constant()
             else:

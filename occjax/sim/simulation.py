@@ -123,20 +123,15 @@ class Simulation:
 
     def meta(self) -> dict:
         sc, cam = self.scenario, self.camera
-        mod = {"scheme": sc.scheme}
-        if sc.scheme == "2fsook":
-            c = sc.code
-            mod.update(
-                f0_hz=c.f0_hz, f1_hz=c.f1_hz, symbol_rate_hz=c.symbol_rate_hz, id_bits=c.id_bits, framing=c.framing
-            )
+        scheme = sc.modulation()
+        mod = scheme.meta()
         leds, illum = [], []
         for led in self.scene.leds:
             if led.kind == "illumination":
                 illum.append({"index": led.index, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m})
                 continue
             d = {"id": led.led_id, "position_m": led.position_m.tolist(), "diameter_m": led.diameter_m}
-            if led.kind == "tone":
-                d["tone_hz"] = led.waveform.f_hz
+            d.update(scheme.led_meta(led.led_id))
             leds.append(d)
         return {
             "camera": cam.meta(),

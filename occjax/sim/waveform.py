@@ -152,11 +152,14 @@ class FSOOK(Waveform):
         clock: Clock = Clock(),
         packet_phase: int = 0,
         phase_cycles: float = 0.0,
+        packet=None,
     ):
         self.led_id = int(led_id)
-        self.code = code
+        self.code = code  # anything with f0_hz, f1_hz, symbol_rate_hz (a LineCode, a binary scheme)
         self.clock = clock
-        self.packet = encode_packet(led_id, code).astype(np.int64)
+        # the packet: 2FSOOK's line code, or the given symbols (another binary scheme's packet)
+        self.packet = (encode_packet(led_id, code) if packet is None else np.asarray(packet)).astype(np.int64)
+        self.kind = getattr(code, "name", "2fsook")
         P = len(self.packet)
         self.packet_phase = int(packet_phase) % P
         self.phase_cycles = float(phase_cycles)
