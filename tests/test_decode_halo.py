@@ -128,3 +128,32 @@ def test_touching_halos_stay_apart(share, sep):
     for led, o in zip(leds, got, strict=True):
         assert np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) < 1.0
         assert abs(o["freq_hz"] / led.freq_hz - 1) < 0.02
+
+
+def test_phone_photo_tone_ids_and_centres(tmp_path):
+    """The simulator's phone-photo rig (half size: 1512x2016, glare, domed and hot-spot discs seen
+    at 30-50 deg, 4 % reflections, a doorway and wall lights), photos 1-3 (2.5-5 m): every beacon
+    right with its centre within 2 px, every reflection reported, no other region with an ID.
+    Before: circles 20-45 px off on the elliptic discs, wall lights decoded as LEDs."""
+    import csv
+
+    sim = pytest.importorskip("occjax.sim")
+    sc = sim.scenarios.phone_photo_tone(0.5)
+    s = sim.Simulation(sc, n_frames=4, seed=1)
+    rec = read_recording(s.write(tmp_path / "pp"))
+    res = decode_recording(rec)
+    with open(rec.extra_path("truth_leds.csv")) as f:
+        truth = [r for r in csv.DictReader(f) if r["visible"] == "1" and r["cut_by_border"] == "0"]
+    for fr in res.frames[1:]:
+        here = [r for r in truth if int(r["frame"]) == fr["index"] and r["kind"] in ("tone", "reflection")]
+        claimed = []
+        for r in here:
+            u, v = float(r["u_px"]), float(r["v_px"])
+            d = [np.hypot(o["center_px"][0] - u, o["center_px"][1] - v) for o in fr["leds"]]
+            o = fr["leds"][int(np.argmin(d))]
+            if r["kind"] == "tone":
+                assert min(d) < 2.0 and o["id"] == int(r["led_id"]), (fr["index"], r["led_id"], min(d), o["id"])
+                claimed.append(id(o))
+            elif min(d) < 2.0:
+                assert o["id"] is None and o.get("reflection_of") == int(r["led_id"])
+        assert all(id(o) in claimed for o in fr["leds"] if o["id"] is not None)

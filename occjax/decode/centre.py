@@ -137,7 +137,34 @@ def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | N
         f_test = ((rms_c**2 - rms_e**2) * n_in / 2) / max(rms_e**2 * n_in / max(n_in - 5, 1), 1e-12)
         if b / a < 0.97 and f_test > 20.0 and near:
             out = Outline(float(ex), float(ey), float(a), float(b), th, rms_e, int(keep.sum()), "ellipse")
+    if out.kind == "circle" and x.size >= 30:
+        # a strongly elliptic disc (a tilted view: axes 69 x 42 px on the phone renders) pulls the
+        # circle 20+ px off and its trimming keeps arcs that look round, so the test above, which
+        # wants the ellipse near that circle, fails; an ellipse through *all* points that explains
+        # them (>= 90 % within 0.75 px; an occluder's chord would not fit) is the outline then
+        e = _ellipse_all(x, y)
+        if e is not None and e[3] / e[2] < 0.97 and e[6] >= 0.9 and e[5] < 0.5 * rms_c:
+            out = Outline(*(float(v) for v in e[:6]), int(x.size), "ellipse")
     return out
+
+
+def _ellipse_all(x, y):
+    """cv2.fitEllipseDirect through all points: (cx, cy, a, b, angle, rms, share within 0.75 px) or None."""
+    pts = np.stack([x, y], axis=1).astype(np.float32)
+    try:
+        (ex, ey), (d1, d2), ang = cv2.fitEllipseDirect(pts)
+    except cv2.error:
+        return None
+    a, b = max(d1, d2) / 2, min(d1, d2) / 2
+    if not (np.isfinite([ex, ey, a, b]).all() and b > 0):
+        return None
+    th = math.radians(ang) + (0.0 if d1 >= d2 else math.pi / 2)
+    c, s_ = math.cos(th), math.sin(th)
+    dx, dy = x - ex, y - ey
+    u, v_ = c * dx + s_ * dy, -s_ * dx + c * dy
+    rho = np.sqrt((u / a) ** 2 + (v_ / b) ** 2)
+    res = np.abs(np.hypot(dx, dy) * (1 - 1 / np.maximum(rho, 1e-9)))
+    return ex, ey, a, b, th, float(np.sqrt(np.mean(res**2))), float(np.mean(res < 0.75))
 
 
 def conic_of(cx: float, cy: float, a: float, b: float, th: float) -> np.ndarray:

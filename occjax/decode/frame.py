@@ -152,6 +152,10 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
                 reason = f"too small ({2 * r:.1f} px across)"
             elif n < 6:
                 reason = "too few rows"
+            elif n < 0.5 * 2 * math.hypot(out.a * math.sin(out.angle_rad), out.b * math.cos(out.angle_rad)):
+                # a disc's light spans its outline's lines; a lit strip (a wall light seen along
+                # the lines) fits a large circle through its ends but lights only a few lines
+                reason = f"not a disc (the outline spans {2 * out.b:.0f}+ lines, light on {n})"
         if reason is not None:
             # a region that touches the border and fails is the part of an LED inside the image
             rejected.append({**rec, "reason": "cut by the image border" if touches else reason})
