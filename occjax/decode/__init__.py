@@ -23,6 +23,8 @@ import warnings
 
 import numpy as np
 
+from occjax.modulation import scheme_of
+
 from .assign import assign
 from .frame import FrameParams, decode_frame, decode_frame_p
 from .rowtime import RowTimeEstimate, estimate_row_time, row_time_from_lines
@@ -101,7 +103,7 @@ def decode_recording(
     (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
     """
     msgs: list[str] = []
-    mod = rec.modulation  # the scheme (occjax.modulation): its frequencies, symbols, track decoder
+    mod = scheme_of(rec)  # the scheme (occjax.modulation): its frequencies, symbols, track decoder
     scheme = mod.name
     if tone_tolerance is not None and hasattr(mod, "tolerance"):
         mod = copy.copy(mod)

@@ -30,8 +30,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-from scipy.special import log_ndtr
 
 _NEG = -1e12  # an impossible pairing (finite: linear_sum_assignment needs a feasible matrix)
 
@@ -51,6 +49,8 @@ class Assignment:
 def radiance_term(cand: np.ndarray, level: np.ndarray, level_sigma: float = 0.05) -> np.ndarray:
     """(K, I) log-probability that region k is the brightest of the regions consistent with LED
     i (``cand`` (K, I) bool), i.e. that the others can be its reflections (module docstring)."""
+    from scipy.special import log_ndtr  # (scipy imported on first use: decoder start-up)
+
     level = np.maximum(np.asarray(level, np.float64), 1e-6)
     K = len(level)
     lk, lj = level[:, None], level[None, :]
@@ -61,6 +61,8 @@ def radiance_term(cand: np.ndarray, level: np.ndarray, level_sigma: float = 0.05
 
 def _solve(S, ll_none):
     """Best total and labels of the (K, I) score matrix with one dummy column per region."""
+    from scipy.optimize import linear_sum_assignment
+
     K, n_ids = S.shape
     dummy = np.full((K, K), _NEG)
     np.fill_diagonal(dummy, ll_none)

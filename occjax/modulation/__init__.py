@@ -108,3 +108,21 @@ def scheme_from_meta(mod: dict, leds: list[dict], fail: Fail) -> ModulationSchem
     if name not in SCHEMES:
         fail("modulation.scheme", f"must be one of {tuple(SCHEMES)}, got {name!r}")
     return SCHEMES[name].from_meta(mod, leds, fail)
+
+
+def scheme_of(rec) -> ModulationScheme:
+    """A recording's scheme: ``rec.modulation``, or, for an object with only the older attributes
+    (``scheme``, ``line_code``, ``leds`` with ``tone_hz``), the scheme they describe."""
+    mod = getattr(rec, "modulation", None)
+    if mod is not None:
+        return mod
+
+    def fail(field, msg):
+        raise ValueError(f"{field}: {msg}")
+
+    block = {"scheme": rec.scheme}
+    code = getattr(rec, "line_code", None)
+    if code is not None:
+        block.update(f0_hz=code.f0_hz, f1_hz=code.f1_hz, symbol_rate_hz=code.symbol_rate_hz, id_bits=code.id_bits,
+                     framing=code.framing)  # fmt: skip
+    return scheme_from_meta(block, list(rec.leds), fail)
