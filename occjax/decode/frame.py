@@ -326,6 +326,25 @@ def _replace(a: _Spectral, idx, b: _Spectral) -> _Spectral:
     return _Spectral(**out)
 
 
+SHORT_CORE_PERIODS = 2.0
+
+
+def _halo_better(core: _Spectral, hk, halo_sp: _Spectral) -> np.ndarray:
+    """(len(hk),) bool: the whole-extent measurement replaces the core's. It must still show
+    bands (a halo of a neighbour's light or a non-separable smear does not) and be at least as
+    precise (Cramer-Rao sigma). If the two frequencies disagree beyond 3 combined sigmas, one of
+    the models failed: a core of fewer than ``SHORT_CORE_PERIODS`` periods is the suspect (the
+    sinusoid fit of 1-2 periods of a clipped, blurred square wave is biased by more than its
+    sigma: 2-4 % at 1.2 periods on the glare renders), a longer core is kept (on the phone-photo
+    renders a halo disagreeing with a 4-period core was the one off, by 4 %)."""
+    c = np.asarray(hk)
+    nu_c, s_c, nu_h, s_h = core.nu[c], core.sigma_nu[c], halo_sp.nu, halo_sp.sigma_nu
+    periods = core.nu[c] * (core.last[c] - core.first[c] + 1)
+    agree = np.abs(nu_h - nu_c) <= 3.0 * np.hypot(s_c, s_h)
+    short = periods < SHORT_CORE_PERIODS
+    return halo_sp.modulated & np.where(agree, s_h <= s_c, short)
+
+
 def _subset(a: _Spectral, idx) -> _Spectral:
     """The regions ``idx`` of ``a``."""
     out = {}
@@ -385,9 +404,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             hk = sorted(hps)
             Th, Yh, Wh = frequency.pad_batch([(hps[k]["rows"], hps[k]["profile"], hps[k]["weight"]) for k in hk])
             sh = _spectral(Th, Yh, Wh, [radii[k] for k in hk], p)
-            # a halo whose lines do not hold bands (a neighbour's light, a non-separable smear)
-            # is no better a measurement than the core: those keep the core's
-            good = np.flatnonzero(sh.modulated)
+            good = np.flatnonzero(_halo_better(sp, hk, sh))
             if good.size:
                 sp = _replace(sp, [hk[i] for i in good], _subset(sh, good))
             for i in good:
