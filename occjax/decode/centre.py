@@ -117,26 +117,15 @@ def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | N
     rms_c = float(np.sqrt(np.mean(res**2)))
     out = Outline(cx, cy, r, r, 0.0, rms_c, int(keep.sum()), "circle")
     if keep.sum() >= 30:
-        pts = np.stack([x[keep], y[keep]], axis=1).astype(np.float32)
-        try:
-            (ex, ey), (d1, d2), ang = cv2.fitEllipseDirect(pts)
-        except cv2.error:
-            return out
-        a, b = max(d1, d2) / 2, min(d1, d2) / 2
-        if not (np.isfinite([ex, ey, a, b]).all() and b > 0):
-            return out
-        th = math.radians(ang) + (0.0 if d1 >= d2 else math.pi / 2)
-        c, s_ = math.cos(th), math.sin(th)
-        dx, dy = x[keep] - ex, y[keep] - ey
-        u, v_ = c * dx + s_ * dy, -s_ * dx + c * dy
-        rho = np.sqrt((u / a) ** 2 + (v_ / b) ** 2)
-        rms_e = float(np.sqrt(np.mean((np.hypot(dx, dy) * (1 - 1 / np.maximum(rho, 1e-9))) ** 2)))
-        near = math.hypot(ex - cx, ey - cy) < 0.3 * r and 0.7 * r < math.sqrt(a * b) < 1.3 * r
-        n_in = int(keep.sum())
-        # F test of the 5-parameter ellipse against the 3-parameter circle
-        f_test = ((rms_c**2 - rms_e**2) * n_in / 2) / max(rms_e**2 * n_in / max(n_in - 5, 1), 1e-12)
-        if b / a < 0.97 and f_test > 20.0 and near:
-            out = Outline(float(ex), float(ey), float(a), float(b), th, rms_e, int(keep.sum()), "ellipse")
+        e = _ellipse_all(x[keep], y[keep])
+        if e is not None:
+            ex, ey, a, b, th, rms_e, _ = e
+            near = math.hypot(ex - cx, ey - cy) < 0.3 * r and 0.7 * r < math.sqrt(a * b) < 1.3 * r
+            n_in = int(keep.sum())
+            # F test of the 5-parameter ellipse against the 3-parameter circle
+            f_test = ((rms_c**2 - rms_e**2) * n_in / 2) / max(rms_e**2 * n_in / max(n_in - 5, 1), 1e-12)
+            if b / a < 0.97 and f_test > 20.0 and near:
+                out = Outline(float(ex), float(ey), float(a), float(b), th, rms_e, n_in, "ellipse")
     if out.kind == "circle" and x.size >= 30:
         # a strongly elliptic disc (a tilted view: axes 69 x 42 px on the phone renders) pulls the
         # circle 20+ px off and its trimming keeps arcs that look round, so the test above, which
@@ -149,7 +138,8 @@ def fit_outline(x, y, w, *, n_trim: int = 2, min_points: int = 6) -> Outline | N
 
 
 def _ellipse_all(x, y):
-    """cv2.fitEllipseDirect through all points: (cx, cy, a, b, angle, rms, share within 0.75 px) or None."""
+    """cv2.fitEllipseDirect through the points: (cx, cy, a, b, angle, rms distance, share within
+    0.75 px) or None."""
     pts = np.stack([x, y], axis=1).astype(np.float32)
     try:
         (ex, ey), (d1, d2), ang = cv2.fitEllipseDirect(pts)

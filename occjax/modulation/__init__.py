@@ -80,6 +80,18 @@ class ModulationScheme(abc.ABC):
         obs: ``t`` (s), ``s`` (symbols), ``f`` (Hz), ``fs`` (their sigmas), ``level``, ``n``, ``f_sym``."""
 
 
+def track_fields(r) -> dict:
+    """The fields every track decoder reports, from its result ``r`` (id, status, confidence,
+    best_id, alternatives)."""
+    return dict(
+        id=r.led_id,
+        status=r.status,
+        confidence=r.confidence,
+        best_id=r.best_id,
+        alternatives=[list(a) for a in r.alternatives],
+    )
+
+
 def number(fail: Fail, field: str, value, *, integer: bool = False) -> float | int:
     """A positive finite number from meta.json (``fail`` names the field otherwise)."""
     import math

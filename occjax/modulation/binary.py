@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from . import ModulationScheme
+from . import ModulationScheme, track_fields
 
 
 class BinaryScheme(ModulationScheme):
@@ -55,15 +55,11 @@ class BinaryScheme(ModulationScheme):
         from occjax.decode.stream import decode_track
 
         r = decode_track(obs["t"], obs["s"], self, candidate_ids=ids, eps_max=eps_max, rate_hz=self.symbol_rate_hz)
-        entry = dict(
-            id=r.led_id,
-            status=r.status,
-            confidence=r.confidence,
-            best_id=r.best_id,
+        entry = track_fields(r)
+        entry.update(
             symbols_known=r.known,
             mismatches=r.mismatches,
             clock_offset=r.clock_offset,
-            alternatives=[list(a) for a in r.alternatives],
             stream="".join("?" if v < 0 else str(int(v)) for v in r.stream),
             freq0_hz=float(np.median(obs["f_sym"][0])) if obs["f_sym"][0] else None,
             freq1_hz=float(np.median(obs["f_sym"][1])) if obs["f_sym"][1] else None,

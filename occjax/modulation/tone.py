@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from . import ModulationScheme
+from . import ModulationScheme, track_fields
 
 
 class ToneScheme(ModulationScheme):
@@ -53,15 +53,8 @@ class ToneScheme(ModulationScheme):
         from occjax.decode.tone import tone_loglik, tone_track
 
         r = tone_track(obs["f"], self.tones, sigmas_hz=obs["fs"], tolerance=self.tolerance, drift=self.drift)
-        entry = dict(
-            id=r.led_id,
-            status=r.status,
-            confidence=r.confidence,
-            best_id=r.best_id,
-            freq_hz=r.freq_hz,
-            sigma_hz=r.sigma_hz,
-            alternatives=[list(a) for a in r.alternatives],
-        )
+        entry = track_fields(r)
+        entry.update(freq_hz=r.freq_hz, sigma_hz=r.sigma_hz)
         if math.isfinite(r.freq_hz):
             F = np.array([self.tones[i] for i in ids])
             ll, ll_none = tone_loglik([r.freq_hz], [r.sigma_hz / r.freq_hz], F, drift=self.drift)
