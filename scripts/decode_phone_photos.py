@@ -118,13 +118,44 @@ def fsook_study(seed, tmp):
     return out
 
 
+def figure(rows, seeds, path):
+    """|relative frequency error| vs distance, core only and whole extent."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.6, 4.2))
+    direct = [r for r in rows if r["kind"] == "tone"]
+    for key, mk, lab in (("core", "x", "core only (disc)"), ("whole", "o", "whole extent (core + halo)")):
+        pts = [(r["distance_m"], abs(r[key]["rel_err"])) for r in direct if r[key]]
+        ax.semilogy(*zip(*pts, strict=True), mk, ms=5, alpha=0.7, label=lab, mfc="none" if mk == "o" else None)
+        d = sorted({round(r["distance_m"]) for r in direct})
+        med = [np.median([abs(r[key]["rel_err"]) for r in direct if r[key] and round(r["distance_m"]) == x]) for x in d]
+        ax.semilogy(d, med, "-", lw=1.5, color="C0" if key == "core" else "C1")
+    ax.axhline(0.5 * 0.125, color="gray", ls=":", lw=1)
+    ax.text(1.5, 0.5 * 0.125 * 1.15, "half the 3.5/4 kHz spacing", fontsize=8, color="gray")
+    ax.set_xlabel("distance camera-LED (m)")
+    ax.set_ylabel("|relative frequency error|")
+    ax.set_title(f"phone-photo-tone, seeds {seeds}: LED-photos, medians per metre", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/decode_phone_photos.json"))
     ap.add_argument("--fig", default=str(ROOT / "docs/figures/decode_phone_freq_error.png"))
     ap.add_argument("--no-fsook", action="store_true")
+    ap.add_argument("--figure-only", action="store_true", help="redraw the figure from --out")
     args = ap.parse_args()
+    if args.figure_only:
+        d = json.loads(Path(args.out).read_text())
+        figure(d["rows"], d["seeds"], args.fig)
+        return
     seeds = [int(s) for s in args.seeds.split(",")]
     rows, false, fsook = [], [], {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -161,28 +192,7 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps({"seeds": seeds, "summary": summary, "fsook": fsook, "rows": rows,
                                           "false_ids": false}, indent=1, default=str))  # fmt: skip
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.6, 4.2))
-    direct = [r for r in rows if r["kind"] == "tone"]
-    for key, mk, lab in (("core", "x", "core only (disc)"), ("whole", "o", "whole extent (core + halo)")):
-        pts = [(r["distance_m"], abs(r[key]["rel_err"])) for r in direct if r[key]]
-        ax.semilogy(*zip(*pts, strict=True), mk, ms=5, alpha=0.7, label=lab, mfc="none" if mk == "o" else None)
-        d = sorted({round(r["distance_m"]) for r in direct})
-        med = [np.median([abs(r[key]["rel_err"]) for r in direct if r[key] and round(r["distance_m"]) == x]) for x in d]
-        ax.semilogy(d, med, "-", lw=1.5, color="C0" if key == "core" else "C1")
-    ax.axhline(0.5 * 0.125, color="gray", ls=":", lw=1)
-    ax.text(1.5, 0.5 * 0.125 * 1.15, "half the 3.5/4 kHz spacing", fontsize=8, color="gray")
-    ax.set_xlabel("distance camera-LED (m)")
-    ax.set_ylabel("|relative frequency error|")
-    ax.set_title(f"phone-photo-tone (seeds {args.seeds}): markers LED-photos, lines medians per metre")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(args.fig, dpi=110)
+    figure(rows, seeds, args.fig)
     print("wrote", args.out, args.fig)
 
 
