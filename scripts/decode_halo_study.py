@@ -6,8 +6,9 @@ light spread by a long-tailed Moffat PSF before the line's modulation), a 5-tone
 (21.035 us), exposure 1/10000 s, LED 1.5x full scale (clipped core), gamma 2.2, JPEG 90. The LED
 radius stands for the distance (r = f d / (2 D)); per radius and setting, ``--renders`` frames of
 5 LEDs. Decoded with ``decode_frame(scheme="tone")`` with ``whole_extent`` off and on; the error is
-against the LED's true tone; "wrong" counts LEDs whose nearest tone is not their own, "IDs" the
-frame assignment's result (``occjax.decode.assign`` on the per-region tone likelihoods).
+against the LED's true tone; "IDs" are the frame assignment's (``occjax.decode.assign`` on the
+per-region tone likelihoods, confidence >= 0.99, records of >= 1 period as in the decoder),
+"wrong" the LEDs given another LED's ID.
 
 Usage: OMP_NUM_THREADS=1 python scripts/decode_halo_study.py [--renders 6]
 Writes benchmarks/results/decode_halo_study.json and docs/figures/decode_halo_freq_error.png.
@@ -31,6 +32,7 @@ from _stripes import Led, render  # noqa: E402
 from occjax.decode import decode_frame  # noqa: E402
 from occjax.decode.assign import assign  # noqa: E402
 from occjax.decode.tone import tone_loglik  # noqa: E402
+from occjax.modulation.tone import MIN_PERIODS  # noqa: E402
 
 TR = 21.035e-6
 TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]
@@ -54,7 +56,9 @@ def one(radius, seed):
         for led in leds:
             d = [np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) for o in dec]
             got.append(dec[int(np.argmin(d))] if d and min(d) < 2.0 else None)
-        found = [o for o in got if o is not None]
+        # (as the decoder's tone scheme: no ID for a record under MIN_PERIODS of its frequency)
+        got_id = [o if o is not None and o["band_lines"][2] * o["freq_hz"] * TR >= MIN_PERIODS else None for o in got]
+        found = [o for o in got_id if o is not None]
         ids = [None] * 5
         if found:
             f = np.array([o["freq_hz"] for o in found])
@@ -62,7 +66,7 @@ def one(radius, seed):
             ll, ll_none = tone_loglik(f, s, TONES)
             a = assign(ll, ll_none, [o["level"] for o in found])
             it = iter(range(len(found)))
-            for k, o in enumerate(got):
+            for k, o in enumerate(got_id):
                 if o is not None:
                     j = next(it)
                     ids[k] = int(a.label[j]) if a.label[j] >= 0 and a.confidence[j] >= 0.99 else None

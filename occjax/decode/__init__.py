@@ -276,9 +276,11 @@ def _decode_tracks(frames, mod, ids, tr, fps, eps_max):
         i = fr["index"]
         for d in fr["leds"]:
             o = obs.setdefault(
-                d["track"], {"t": [], "s": [], "f": [], "fs": [], "level": [], "n": 0, "f_sym": {0: [], 1: []}}
+                d["track"],
+                {"t": [], "s": [], "f": [], "fs": [], "level": [], "lines": [], "n": 0, "f_sym": {0: [], 1: []}},
             )
             o["n"] += 1
+            o["lines"].append(d["band_lines"][2])
             o["f"].append(d["freq_hz"])
             o["fs"].append(d["freq_sigma_hz"])
             o["level"].append(d["level"])

@@ -77,7 +77,8 @@ class ModulationScheme(abc.ABC):
         ``confidence``, ``alternatives`` ...), with ``_evidence`` = (log-likelihood over ``ids``
         (I,), log-likelihood of "none of them") for the frame assignment when the track may claim an ID.
 
-        obs: ``t`` (s), ``s`` (symbols), ``f`` (Hz), ``fs`` (their sigmas), ``level``, ``n``, ``f_sym``."""
+        obs: ``t`` (s), ``s`` (symbols), ``f`` (Hz), ``fs`` (their sigmas), ``level``, ``lines``
+        (measured lines per region), ``n``, ``f_sym``."""
 
 
 def track_fields(r) -> dict:

@@ -11,6 +11,10 @@ import numpy as np
 
 from . import ModulationScheme, track_fields
 
+# periods of its frequency a region's band record needs for a tone ID (scripts/decode_halo_study.py:
+# confidently wrong tones on cores of <= 1.0 periods of 2 kHz, none from 1.18)
+MIN_PERIODS = 1.2
+
 
 class ToneScheme(ModulationScheme):
     name = "tone"
@@ -55,7 +59,13 @@ class ToneScheme(ModulationScheme):
         r = tone_track(obs["f"], self.tones, sigmas_hz=obs["fs"], tolerance=self.tolerance, drift=self.drift)
         entry = track_fields(r)
         entry.update(freq_hz=r.freq_hz, sigma_hz=r.sigma_hz)
-        if math.isfinite(r.freq_hz):
+        periods = float(np.median(obs["lines"])) * r.freq_hz * row_time_s if obs.get("lines") else math.inf
+        entry["periods"] = periods
+        if periods < MIN_PERIODS:
+            # a partial cycle fits a range of frequencies with a small formal sigma: no ID
+            # (glare renders, cores of 0.7-1.0 periods: 16 of 60 LEDs got a wrong tone at >= 0.99)
+            entry.update(id=None, status="insufficient")
+        elif math.isfinite(r.freq_hz):
             F = np.array([self.tones[i] for i in ids])
             ll, ll_none = tone_loglik([r.freq_hz], [r.sigma_hz / r.freq_hz], F, drift=self.drift)
             if self.tolerance is not None:  # (a hard cap on the relative distance)
