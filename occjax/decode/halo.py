@@ -81,6 +81,28 @@ def _excluded(X, Y, k, centres, radii, boxes):
     return out
 
 
+_COS, _SIN = (
+    np.cos(np.linspace(0.0, 2 * np.pi, 48, endpoint=False)),
+    np.sin(np.linspace(0.0, 2 * np.pi, 48, endpoint=False)),
+)
+
+
+def _annulus_lit(gray, scale, cx, cy, r0, r1, bg, q) -> bool:
+    """Is the time-averaged light on a sparse sample of the annulus r0..r1 (3 circles of 48
+    points) more than 3 standard errors above the background? A cheap first test: without
+    light there, there is no halo to measure."""
+    h, w = gray.shape
+    rr = np.array([r0, 0.5 * (r0 + r1), r1])[:, None]
+    xs = np.rint(cx + rr * _COS).astype(np.int64).ravel()
+    ys = np.rint(cy + rr * _SIN).astype(np.int64).ravel()
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    if inside.sum() < 16:
+        return False
+    v = gray[ys[inside], xs[inside]].astype(np.float64) * scale - bg
+    se = math.sqrt(max(float(v.var()), q * q) / v.size)
+    return float(v.mean()) > 3.0 * se
+
+
 def _line_stats(yi, v, w, n_lines):
     """Per-line weighted sums: (sum w v, sum w) over pixels with line index yi."""
     return np.bincount(yi, weights=w * v, minlength=n_lines), np.bincount(yi, weights=w, minlength=n_lines)
@@ -118,15 +140,17 @@ def halo_profile(gray, scale, k, centres, radii, amps, bg, core, nu, *, boxes=()
     R, amp = float(radii[k]), float(amps[k])
     if amp <= 0 or R <= 0:
         return None
-    if clip is None:
-        clip = (np.iinfo(gray.dtype).max * scale if gray.dtype.kind in "ui" else 1.0) * (1 - 1e-3)
     q = scale / math.sqrt(12.0) if gray.dtype.kind in "ui" else 1e-4  # quantisation noise floor
     d = _delta(R)
+    ann = d + max(4.0, 0.25 * R)
+    if not _annulus_lit(gray, scale, cx, cy, R + d, R + ann, bg, q):
+        return None  # (the common case without glare, for a few microseconds)
+    if clip is None:
+        clip = (np.iinfo(gray.dtype).max * scale if gray.dtype.kind in "ui" else 1.0) * (1 - 1e-3)
     rows_c, prof_c, w_c = (np.asarray(a, np.float64) for a in core)
     if rows_c.size < 4:
         return None
     # 1. the annulus outside the disc, over the core's lines: does it follow the core's modulation?
-    ann = d + max(4.0, 0.25 * R)
     step = max(1, int(R // 24))
     V, X, Y = _window(gray, cx, cy, R + ann, step)
     rho = np.hypot(X - cx, Y - cy)

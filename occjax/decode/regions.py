@@ -175,6 +175,8 @@ def _split_cores(small, contour, rect, bg_native: float, kh: int, min_side: floa
     above ``frac`` of its peak (over the background), closed along the readout like the
     detection, are the discs; two or more of them of LED size are split apart."""
     rx, ry, rw, rh = rect
+    if max(rw, rh) < 1.4 * min(rw, rh) and cv2.contourArea(contour) > 0.7 * rw * rh:
+        return [contour]  # one round blob (a disc fills pi/4 of its box): not several LEDs
     sub = small[ry : ry + rh, rx : rx + rw]
     inside = np.zeros((rh, rw), np.uint8)
     cv2.drawContours(inside, [contour], 0, 1, thickness=cv2.FILLED, offset=(-rx, -ry))
