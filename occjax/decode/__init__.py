@@ -15,6 +15,7 @@ frequencies, LED map ids), never simulator truth.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -22,10 +23,11 @@ import warnings
 
 import numpy as np
 
+from occjax.modulation import scheme_of
+
+from .assign import assign
 from .frame import FrameParams, decode_frame, decode_frame_p
 from .rowtime import RowTimeEstimate, estimate_row_time, row_time_from_lines
-from .stream import decode_track
-from .tone import nearest_tone, tone_track
 from .tracking import Tracker
 
 __all__ = [
@@ -101,17 +103,14 @@ def decode_recording(
     (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
     """
     msgs: list[str] = []
-    scheme = rec.scheme
+    mod = scheme_of(rec)  # the scheme (occjax.modulation): its frequencies, symbols, track decoder
+    scheme = mod.name
+    if tone_tolerance is not None and hasattr(mod, "tolerance"):
+        mod = copy.copy(mod)
+        mod.tolerance = tone_tolerance
     ids = [int(led["id"]) for led in rec.leds]
-    if scheme == "2fsook":
-        code = rec.line_code
-        freqs = (code.f0_hz, code.f1_hz)
-        rate = code.symbol_rate_hz
-    else:
-        code = None
-        tones = {int(led["id"]): float(led["tone_hz"]) for led in rec.leds}
-        freqs = tuple(sorted(set(tones.values())))
-        rate = None
+    freqs = tuple(mod.frequencies_hz)
+    rate = mod.symbol_rate_hz
     fps = rec.fps
     info = {"scheme": scheme, "readout_axis": rec.readout_axis}
     tr = row_time_s if row_time_s is not None else rec.row_time_s
@@ -181,37 +180,111 @@ def decode_recording(
         for d, t in zip(leds, tids, strict=True):
             d["track"] = int(t)
             d["id"] = None
-            if scheme == "tone":
+            if not params.binary:
                 d["symbol"] = None
-                d["tone_id"] = nearest_tone(d["freq_hz"], tones, tone_tolerance)[0]
                 d["confidence"] = None
         frames.append({"index": i, "leds": leds})
 
-    tracks = _decode_tracks(
-        frames, scheme, code, ids, tr, fps, eps_max, tones if scheme == "tone" else None, tone_tolerance
-    )
-    by_track = {t["track"]: t for t in tracks}
-    for fr in frames:
-        for d in fr["leds"]:
-            t = by_track[d["track"]]
-            d["id"] = t["id"]
-            if scheme == "tone":
-                d["confidence"] = t["confidence"]
-    _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_done - len(skipped))
+    tracks = _decode_tracks(frames, mod, ids, tr, fps, eps_max)
+    assign_frames(frames, tracks, ids, min_confidence=mod.frame_min_confidence)
+    _check_frequencies(frames, freqs, tr, msgs, n_bright_rejected, n_done - len(skipped))
     info["frames_decoded"] = len(frames)
     info["frames_skipped"] = len(skipped)
     return DecodeResult(frames, tracks, msgs, skipped, info)
 
 
-def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tolerance):
+def assign_frames(frames, tracks, ids, *, min_confidence=None):
+    """One LED, one region: in every frame, the regions' tracks are assigned to the map's IDs
+    jointly (:func:`occjax.decode.assign.assign` on each track's evidence over the IDs and its
+    disc level), so no two regions of a frame claim one LED. Sets per region ``id``,
+    ``confidence`` (tones), ``alternatives`` ([[id, log-likelihood relative to the frame's best
+    joint assignment], ...] best first, the region's options under the constraint) and
+    ``reflection_of`` where a fainter region carries an assigned LED's modulation; per track
+    ``id``/``status`` (``reflection`` or ``conflict`` where it lost its ID in a frame).
+
+    min_confidence: the posterior a region's label needs for its ID (tones); None: the track's
+    own decision stands (2FSOOK: the stream decoder's), the frame assignment only removes
+    double claims."""
+    by_track = {t["track"]: t for t in tracks}
+    ids = list(ids)
+    cache: dict[tuple, object] = {}
+    lost: dict[int, list] = {}
+    for fr in frames:
+        leds = [d for d in fr["leds"] if "_evidence" in by_track[d["track"]]]
+        for d in fr["leds"]:
+            t = by_track[d["track"]]
+            if "_evidence" not in t:
+                d["id"] = t["id"]
+        if not leds:
+            continue
+        key = tuple(sorted(d["track"] for d in leds))
+        if key not in cache:
+            ev = [by_track[k]["_evidence"] for k in key]
+            cache[key] = assign(
+                np.array([e[0] for e in ev]), np.array([e[1] for e in ev]), [by_track[k]["level"] for k in key]
+            )
+        a = cache[key]
+        for d in leds:
+            k = key.index(d["track"])
+            t = by_track[d["track"]]
+            lab = int(a.label[k])
+            conf = float(a.confidence[k])
+            own = t["id"] if min_confidence is None else (ids[lab] if lab >= 0 and conf >= min_confidence else None)
+            d["id"] = own if lab >= 0 and own == ids[lab] else None
+            if min_confidence is not None:
+                d["alternatives"] = [[None if j < 0 else ids[j], s] for j, s in a.options[k]]
+                d["confidence"] = conf
+            else:
+                d["alternatives"] = t["alternatives"]
+            if a.reflection_of[k] >= 0:
+                d["reflection_of"] = ids[int(a.reflection_of[k])]
+            if t["id"] is not None and d["id"] != t["id"]:
+                lost.setdefault(t["track"], []).append(d.get("reflection_of"))
+    for t in tracks:
+        ev = t.pop("_evidence", None)
+        if ev is None:
+            continue
+        if min_confidence is not None:  # tones: the track's ID is its frames' common one
+            got = {d["id"] for fr in frames for d in fr["leds"] if d["track"] == t["track"]}
+            refl = {d.get("reflection_of") for fr in frames for d in fr["leds"] if d["track"] == t["track"]}
+            if len(got) == 1 and None not in got:
+                t["id"], t["status"] = got.pop(), "ok"
+                t["confidence"] = min(d["confidence"] for fr in frames for d in fr["leds"] if d["track"] == t["track"])
+            elif got == {None} and len(refl) == 1 and None not in refl:
+                t["id"], t["status"], t["reflection_of"] = None, "reflection", refl.pop()
+            elif t["status"] == "ok":
+                t["id"], t["status"] = None, "ambiguous"
+        elif t["track"] in lost:
+            r = set(lost[t["track"]])
+            t["id"] = None
+            if len(r) == 1 and None not in r:
+                t["status"], t["reflection_of"] = "reflection", r.pop()
+            else:
+                t["status"] = "conflict"
+    for fr in frames:  # a track's ID applies to its frames only where the frame assignment agrees
+        for d in fr["leds"]:
+            if d["id"] is not None and by_track[d["track"]]["id"] != d["id"]:
+                d["id"] = None
+
+
+def _decode_tracks(frames, mod, ids, tr, fps, eps_max):
+    """Per track: its observations (symbol times and values, frequencies, levels), then the
+    scheme's track decoder (:meth:`occjax.modulation.ModulationScheme.track_evidence`)."""
     obs: dict[int, dict] = {}
+    binary = mod.symbol_freqs_hz is not None
     for fr in frames:
         i = fr["index"]
         for d in fr["leds"]:
-            o = obs.setdefault(d["track"], {"t": [], "s": [], "f": [], "n": 0, "f_sym": {0: [], 1: []}})
+            o = obs.setdefault(
+                d["track"],
+                {"t": [], "s": [], "f": [], "fs": [], "level": [], "lines": [], "n": 0, "f_sym": {0: [], 1: []}},
+            )
             o["n"] += 1
+            o["lines"].append(d["band_lines"][2])
             o["f"].append(d["freq_hz"])
-            if scheme != "2fsook":
+            o["fs"].append(d["freq_sigma_hz"])
+            o["level"].append(d["level"])
+            if not binary:
                 continue
             t_frame = i / fps
             if d.get("boundary"):
@@ -229,37 +302,13 @@ def _decode_tracks(frames, scheme, code, ids, tr, fps, eps_max, tones, tone_tole
     for k in sorted(obs):
         o = obs[k]
         entry = {"track": k, "frames": o["n"], "freq_hz": float(np.median(o["f"]))}
-        if scheme == "2fsook":
-            r = decode_track(o["t"], o["s"], code, candidate_ids=ids, eps_max=eps_max, rate_hz=code.symbol_rate_hz)
-            entry.update(
-                id=r.led_id,
-                status=r.status,
-                confidence=r.confidence,
-                best_id=r.best_id,
-                symbols_known=r.known,
-                mismatches=r.mismatches,
-                clock_offset=r.clock_offset,
-                alternatives=[list(a) for a in r.alternatives],
-                stream="".join("?" if v < 0 else str(int(v)) for v in r.stream),
-                freq0_hz=float(np.median(o["f_sym"][0])) if o["f_sym"][0] else None,
-                freq1_hz=float(np.median(o["f_sym"][1])) if o["f_sym"][1] else None,
-            )
-        else:
-            r = tone_track(o["f"], tones, tolerance=tone_tolerance)
-            entry.update(
-                id=r.led_id,
-                status=r.status,
-                confidence=r.confidence,
-                best_id=r.best_id,
-                freq_hz=r.freq_hz,
-                sigma_hz=r.sigma_hz,
-                alternatives=[list(a) for a in r.alternatives],
-            )
+        entry.update(mod.track_evidence(o, ids, fps=fps, row_time_s=tr, eps_max=eps_max))
+        entry["level"] = float(np.median(o["level"]))
         tracks.append(entry)
     return tracks
 
 
-def _check_frequencies(frames, freqs, tr, scheme, msgs, n_bright_rejected, n_frames):
+def _check_frequencies(frames, freqs, tr, msgs, n_bright_rejected, n_frames):
     f = np.array([d["freq_hz"] for fr in frames for d in fr["leds"]])
     fs = np.asarray(freqs)
     if f.size == 0:
