@@ -10,10 +10,11 @@ untestable, None for a plain ``ok``), ``rejected_leds`` ([{"id", "reason"}]) and
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 from occjax.geometry import hypotheses as hyp
-from occjax.geometry.check import ALPHA, check_solutions, led_loglik_at, observations
+from occjax.geometry.check import ALPHA, check_solutions, led_loglik_at, observations, variance_factor
 
 NO_CHECK = {
     "chi2": None,
@@ -22,6 +23,7 @@ NO_CHECK = {
     "status_reason": None,
     "rejected_leds": [],
     "rejected_priors": [],
+    "sigma_scale": None,
 }
 """The check fields of a frame without a fix (skipped, too few LEDs)."""
 
@@ -52,18 +54,29 @@ def decoder_alternatives(dec, ids, led_map, top=3):
     return out
 
 
+MIN_FOV_DEG, MAX_FOV_DEG = 5.0, 170.0
+"""Horizontal fields of view outside this range are no phone or webcam lens (a 10x periscope
+telephoto is ~9 deg; a pinhole model cannot describe > 170 deg)."""
+
+
 def focal_conflict(rec, intr, msgs) -> str | None:
-    """A fixed focal length (``--focal-px`` / calibration) more than 2x from the recording's own
-    ``camera.fx``: the image cannot show it (f / depth is all it measures for a near-level camera),
-    so every fix of the recording is flagged with this reason (also appended to ``msgs``)."""
-    fx = rec.camera.get("fx")
-    if intr.focal_px is None or fx is None or intr.source == "recording camera.fx":
+    """What the recording says against a fixed focal length (``--focal-px`` / calibration): more
+    than 2x from its own ``camera.fx``, or a field of view no camera of this kind has. The image
+    cannot show a wrong focal length (for a near-level camera f / depth is all it measures), so
+    every fix of the recording is flagged with this reason (also appended to ``msgs``)."""
+    if intr.focal_px is None or intr.source == "recording camera.fx":
         return None
-    ratio = intr.focal_px / float(fx)
-    if 1 / FOCAL_CONFLICT_RATIO <= ratio <= FOCAL_CONFLICT_RATIO:
+    fov = float(np.rad2deg(2 * np.arctan(rec.width / (2 * intr.focal_px))))
+    fx = rec.camera.get("fx")
+    ratio = None if fx is None else intr.focal_px / float(fx)
+    if ratio is not None and not 1 / FOCAL_CONFLICT_RATIO <= ratio <= FOCAL_CONFLICT_RATIO:
+        what = f"is {ratio:.3g}x the recording's camera.fx {float(fx):g} px"
+    elif not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:
+        what = f"gives a {fov:.3g} deg horizontal field of view over {rec.width} px: no phone or webcam lens"
+    else:
         return None
     reason = (
-        f"focal length {intr.focal_px:g} px ({intr.source}) is {ratio:.3g}x the recording's camera.fx {float(fx):g} px: "
+        f"focal length {intr.focal_px:g} px ({intr.source}) {what}; "
         "a wrong focal length scales the distance to the LEDs without changing the image"
     )
     msgs.append(reason)
@@ -88,23 +101,34 @@ def check_and_repair(
     alternatives=None,
     conflict: str | None = None,
     alpha: float = ALPHA,
+    msgs: list | None = None,
+    focal_fixed: float | None = None,
 ) -> list[dict]:
-    """Model check of F fixes and, where one fails, the hypothesis search.
+    """Model check of F fixes and, where one fails, the hypothesis search; then the recording's
+    variance factor of the pixel noise (:func:`occjax.geometry.check.variance_factor` over
+    vision-only fits of every frame's kept LEDs): where the residuals as a whole exceed the noise
+    model, every frame's reported sigma is scaled by it (``sigma_scale``, and the reason says so).
+    The statuses stay those of the model's own noise: a fault every frame shares (a wrong focal
+    length, a moved LED seen in every frame) inflates the residuals like an underestimated noise,
+    and re-testing at the inflated noise would pass it.
 
     sol: the solver's arrays (``position`` (F, 3), ``sigma``, ``focal``, ``cx``, ``cy``, ``rvec``
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
     hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
-    imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma) -> the
-    same arrays for a batch of hypotheses. conflict: a reason that flags every fix (a focal
-    length against the recording's). Returns per frame the check fields (:data:`NO_CHECK`)."""
+    imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma,
+    pixel_sigma, free_focal) -> the same arrays for a batch (free_focal: estimate the focal length,
+    with ``sigma_focal``). conflict: a reason that flags every fix (a focal length against the
+    recording's). focal_fixed: the fixed focal length (px) a ``free_focal`` hypothesis may reject.
+    Returns per frame the check fields (:data:`NO_CHECK`)."""
     F = len(ids)
     if F == 0:
         return []
 
-    def check(points, w, m, rp, sg, s):
-        o = observations(points, w, m, pixel_sigma, rp, sg, focal_prior)
+    def check(points, w, m, rp, sg, s, free=False):
+        """Check solutions ``s`` of frames (points, w, m, rp, sg); free: the focal was estimated."""
+        o = observations(points, w, m, pixel_sigma, rp, sg, None if free else focal_prior)
         rv = None if position_only else s["rvec"]
-        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha)
+        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha)
 
     chk, _ = check(pts, world, mask, imu_rp, imu_sigma, sol)
     n_valid = np.maximum(mask.sum(1), 1)
@@ -114,13 +138,21 @@ def check_and_repair(
     retry = np.isin(status, RETRY_STATUSES) & (mask.sum(1) >= 4)
     todo = (solved & ~chk.passed & (chk.dof > 0)) | retry
 
-    def solve_check(h):
+    def solve_check_part(h, free):
         P, RP = pts[h.frame], imu_rp[h.frame]
         SG = np.where(h.use_imu, imu_sigma[h.frame], np.inf)
-        s = solve(P, h.world, h.mask, RP, SG)
-        c, R = check(P, h.world, h.mask, RP, SG, s)
+        s = solve(P, h.world, h.mask, RP, SG, pixel_sigma, free)
+        c, R = check(P, h.world, h.mask, RP, SG, s, free)
         as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
         return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
+
+    def solve_check(h):
+        parts = [
+            (idx, solve_check_part(h.take(idx), free))
+            for free in (False, True)
+            if (idx := np.flatnonzero(h.free_focal == free)).size
+        ]
+        return _merge(len(h), parts)
 
     found = hyp.search(
         np.flatnonzero(todo),
@@ -132,6 +164,7 @@ def check_and_repair(
         image_area_px2=image_area_px2,
         alternatives=alternatives,
         alpha=alpha,
+        focal_fixed=focal_fixed,
     )
     level = alpha / 3
     out = []
@@ -139,7 +172,7 @@ def check_and_repair(
         fields = dict(NO_CHECK, rejected_leds=[], rejected_priors=[])
         c = _pick(chk, k)
         if np.isfinite(c["chi2"]) and (solved[k] or todo[k]):
-            fields.update(chi2=float(c["chi2"]), dof=int(c["dof"]), p_value=_num(c["p_value"]))
+            fields.update(chi2=float(c["chi2"]), dof=int(c["dof"]), p_value=_num(c["p_value"]), sigma_scale=1.0)
         if solved[k] and c["dof"] <= 0:
             sol["status"][k] = "untestable"
             fields["status_reason"] = f"no redundancy: {len(ids[k])} LEDs and the priors determine the fix exactly"
@@ -149,7 +182,47 @@ def check_and_repair(
             sol["status"][k] = "inconsistent"
             fields["status_reason"] = conflict
         out.append(fields)
+    kept_mask, kept_world = mask & solved[:, None], world.copy()
+    for k in np.flatnonzero(todo & found.passed):
+        j = found.chosen[k]
+        kept_mask[k], kept_world[k] = found.h.mask[j], found.h.world[j]
+    s2, p = _pixel_variance_factor(pts, kept_world, kept_mask, solve, check, pixel_sigma, estimate_focal, alpha)
+    if s2 < 0 and msgs is not None:
+        msgs.append(
+            f"the recording's residuals exceed the noise model {-s2:.3g}x in chi2 (binomial p {p:.2g}): "
+            "too much for a noise level (a fault most frames share: units, LED map, intrinsics?); sigma not scaled"
+        )
+    if s2 <= 1.0:
+        return out
+    scale = float(np.sqrt(s2))
+    sol["sigma"] = sol["sigma"] * scale
+    note = (
+        f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
+        f"binomial p {p:.2g}): sigma scaled by {scale:.3g}"
+    )
+    if msgs is not None:
+        msgs.append(note)
+    for f in out:
+        f["sigma_scale"] = scale
+        f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
     return out
+
+
+def _pixel_variance_factor(pts, world, mask, solve, check, pixel_sigma, estimate_focal, alpha):
+    """The recording's variance factor of the *pixel* noise: from vision-only fits (no IMU: an IMU
+    fault must not look like pixel noise) of each frame's kept LEDs (a rejected LED neither)."""
+    F = len(pts)
+    use = mask.sum(1) >= hyp.min_leds(estimate_focal, False)
+    if use.sum() < 1:
+        return 1.0, 1.0
+    none = np.full(int(use.sum()), np.inf)
+    rp = np.zeros((int(use.sum()), 2))
+    s = solve(pts[use], world[use], mask[use], rp, none, pixel_sigma, False)
+    c, _ = check(pts[use], world[use], mask[use], rp, none, s)
+    solved = np.asarray(s["status"]) == "ok"
+    chi2, dof = np.full(F, np.nan), np.zeros(F)
+    chi2[np.flatnonzero(use)[solved]], dof[np.flatnonzero(use)[solved]] = c.chi2[solved], c.dof[solved]
+    return variance_factor(chi2, dof, alpha)
 
 
 def _resolve(k, sol, fields, found, pts, world, mask, ids, before, solved, level):
@@ -184,6 +257,21 @@ def _resolve(k, sol, fields, found, pts, world, mask, ids, before, solved, level
         return
     sol["status"][k] = "ok"
     fields["status_reason"] = f"repaired ({what or 'as solved'}); before: {before}"
+
+
+def _merge(n, parts):
+    """Solutions, checks, rotations and log-densities of hypothesis subsets [(indices, (s, c, R, ll))]
+    -> the same for all n hypotheses in order."""
+    idx0, (s0, c0, R0, l0) = parts[0]
+    s = {k: np.empty((n,) + np.shape(v)[1:], dtype=np.asarray(v).dtype) for k, v in s0.items()}
+    c = jax.tree_util.tree_map(lambda a: np.empty((n,) + a.shape[1:], a.dtype), c0)
+    R, ll = np.empty((n, 3, 3)), np.empty((n,) + l0.shape[1:])
+    for idx, (si, ci, Ri, li) in parts:
+        for k in s:
+            s[k][idx] = np.asarray(si[k])
+        jax.tree_util.tree_map(lambda a, b, idx=idx: a.__setitem__(idx, b), c, ci)
+        R[idx], ll[idx] = Ri, li
+    return s, c, R, ll
 
 
 def _what(rej, pri) -> str:

@@ -18,12 +18,14 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's occjax, not an installed one
 DATA = ROOT / "benchmarks" / "data" / "model_check"
 OUT = ROOT / "docs" / "results" / "model_check_faults.json"
 
@@ -106,12 +108,13 @@ def faults(rec, dec):
     r = copy.deepcopy(rec)
     r.camera = {k: v for k, v in r.camera.items() if k not in ("fx", "fy")}
     out["focal 3x, no camera.fx"] = (r, dec, {"focal_px": 3 * fx})
+    out["focal 1e6, no camera.fx"] = (r, dec, {"focal_px": 1e6})
     if rec.imu is not None:
         r = copy.deepcopy(rec)
         for col in ("roll_rad", "pitch_rad"):
             r.imu[col] = np.rad2deg(r.imu[col])
         out["IMU in degrees"] = (r, dec, {})
-    if rec.truth is not None and "roll_rad" in rec.truth:
+    if rec.truth is not None and "roll_rad" in rec.truth.dtype.names:
         out["reflection decoded as its source"] = (rec, _reflected(rec, dec, target), {})
     if len(order) > 1:
         out["wrong ID (its owner not decoded)"] = (rec, _wrong_id(dec, order[0], order[1]), {})
@@ -240,7 +243,11 @@ def main():
     ap.add_argument("--quick", action="store_true", help="the shipped default recording only")
     ap.add_argument("--scenario", action="append", help="only these scenario names")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
     args = ap.parse_args()
+    if args.table:
+        print(table(json.loads(Path(args.out).read_text())["results"]))
+        return
     sc = SCENARIOS[:1] if args.quick else [s for s in SCENARIOS if not args.scenario or s[0] in args.scenario]
     import subprocess
 

@@ -297,7 +297,7 @@ def run(args) -> int:
         else:
             from occjax.decode import decode_recording
 
-            tones = {int(d["id"]): float(d["tone_hz"]) for d in rec.leds} if rec.scheme == "tone" else None
+            tones = getattr(rec.modulation, "tones", None)  # tone beacons: id -> Hz
             prog.stage(f"decoding {rec.n_frames} frames of {rec.path}", f"decoded {rec.path}")
             dets = detections_from_decode(decode_recording(prog.frames(rec, "decoding")), tones)
         dets += [[] for _ in range(rec.n_frames - len(dets))]
