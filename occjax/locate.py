@@ -77,7 +77,9 @@ class _CountingRecording:
 
 @dataclasses.dataclass
 class LocateResult:
-    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px"}
+    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px",
+    # + the model check's "chi2", "dof", "p_value", "status_reason", "rejected_leds", "rejected_priors",
+    # "sigma_scale" (occjax.model_check)}
     tracks: list[dict]
     intrinsics: dict
     method: str
@@ -126,6 +128,10 @@ class LocateResult:
                     "leds": f["leds"],
                     "rms_px": f["rms_px"],
                     "error_m": f["error_m"],
+                    "p_value": f.get("p_value"),
+                    "sigma_scale": f.get("sigma_scale"),
+                    "status_reason": f.get("status_reason"),
+                    "rejected_leds": [r["id"] for r in f.get("rejected_leds") or []],
                 }
             )
         return rows
