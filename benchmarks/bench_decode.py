@@ -37,14 +37,12 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 cv2.setNumThreads(1)
-
-from _stripes import Led, render  # noqa: E402
 
 from occjax.decode.frame import FrameParams, decode_frame_p, measure_regions  # noqa: E402
 from occjax.decode.frequency import frequency_grid, pad_batch, peak_frequency, stripe_count_frequency  # noqa: E402
 from occjax.decode.regions import prepare  # noqa: E402
+from occjax.testing.stripes import Led, render  # noqa: E402
 
 
 def timeit(fn, n):

@@ -60,7 +60,7 @@ CHILD_THROUGHPUT = r"""
 import json, sys, time
 import numpy as np
 from occjax.io import read_recording
-from occjax.locate import locate_recording, frames_to_arrays, resolve_intrinsics, _imu_for, DEFAULT_PIXEL_SIGMA
+from occjax.locate import locate_recording, frames_to_arrays, resolve_intrinsics, imu_priors, DEFAULT_PIXEL_SIGMA
 from occjax.decode import decode_recording
 from occjax.geometry.solve import solve_frame
 rec = read_recording(sys.argv[1])
@@ -70,7 +70,7 @@ s = res.summary()
 # naive: the same decode, then one jitted solve per frame in a Python loop
 t2 = time.perf_counter(); dec = decode_recording(rec); t3 = time.perf_counter()
 idx, pts, world, mask, ids = frames_to_arrays(dec.frames, rec.led_positions())
-rp, sg = _imu_for(rec, idx)
+rp, sg = imu_priors(rec, idx)
 intr = resolve_intrinsics(rec)
 def one(k):
     return solve_frame(pts[k], world[k], mask[k], focal_px=intr.focal_px, imu_rp=rp[k], imu_sigma_rad=sg[k],

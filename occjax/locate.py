@@ -16,48 +16,87 @@ import warnings
 
 import numpy as np
 
-from occjax.geometry.padding import bucket, pad_axis0
+from occjax.geometry.padding import pad_axis0, stack_by_id
 from occjax.geometry.status import Status, status_name
+from occjax.locate_settings import DEFAULT_PIXEL_SIGMA, LocateSettings
 from occjax.model_check import NO_CHECK, check_and_repair, decoder_alternatives, focal_conflict
 
 CHUNK_FRAMES = 64
-DEFAULT_PIXEL_SIGMA = 0.3  # px, 1-sigma LED-centre noise assumed for the covariance (docs/decoder.md)
 DEFAULT_IMU_SIGMA_RAD = np.deg2rad(0.5)
 
 
 @dataclasses.dataclass
-class Intrinsics:
+class CameraSetup:
+    """The camera a recording is solved with, and where each part came from."""
+
     focal_px: float | None  # None: estimate
     cx: float
     cy: float
     source: str
     focal_prior: tuple[float, float] | None = None
+    distortion: tuple = (0.0,) * 5  # OpenCV (k1, k2, p1, p2, k3), known
+    distortion_source: str | None = None
+
+    @property
+    def lens(self):
+        """The distortion as a :class:`occjax.geometry.camera.AbstractDistortion`."""
+        from occjax.geometry.camera import distortion_from_coefficients
+
+        return distortion_from_coefficients(self.distortion)
+
+    def camera(self, focal_px=None):
+        """A :class:`occjax.geometry.camera.Camera` (focal: the known one, or ``focal_px``)."""
+        from occjax.geometry.camera import pinhole
+
+        return pinhole(self.focal_px if focal_px is None else focal_px, self.cx, self.cy, distortion=self.lens)
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("focal_px", "cx", "cy", "source", "focal_prior")}
+        if any(self.distortion):
+            d.update(distortion=list(self.distortion), distortion_source=self.distortion_source)
+        return d
 
 
-def resolve_intrinsics(rec, focal_px=None, calibration=None, estimate_focal=False) -> Intrinsics:
-    """Focal length and principal point for a recording, and where they came from."""
+DISTORTION = ("k1", "k2", "p1", "p2", "k3")
+
+
+def resolve_intrinsics(rec, focal_px=None, calibration=None, estimate_focal=False) -> CameraSetup:
+    """Focal length, principal point and lens distortion for a recording, and where they came from.
+
+    Focal: ``--focal-px``, a calibration file, the recording's ``camera.fx`` (unless estimated).
+    Distortion: a calibration file's k1, k2, p1, p2, k3 when it has any, else the recording's
+    ``camera`` block; every solver models it, whether or not the focal length is known."""
     cx = rec.camera.get("cx")
     cy = rec.camera.get("cy")
     cx = (rec.width - 1) / 2.0 if cx is None else cx
     cy = (rec.height - 1) / 2.0 if cy is None else cy
+    dist = tuple(float(rec.camera.get(k) or 0.0) for k in DISTORTION)
+    dsrc = "recording camera block" if any(dist) else None
     if calibration is not None:
         from occjax.calibrate import load_calibration
 
         cal = load_calibration(calibration, width=rec.width, height=rec.height)
         cx = cal.get("cx", cx) if cal.get("cx") is not None else cx
         cy = cal.get("cy", cy) if cal.get("cy") is not None else cy
-        if focal_px is None:
-            f = float(cal["focal_px"])
-            sigma = cal.get("sigma_focal_px")
-            if estimate_focal and sigma:
-                return Intrinsics(None, cx, cy, f"calibration {calibration} (prior)", (f, float(sigma)))
-            return Intrinsics(f, cx, cy, f"calibration {calibration}")
+        if any(cal.get(k) is not None for k in DISTORTION):
+            dist = tuple(float(cal.get(k) or 0.0) for k in DISTORTION)
+            dsrc = f"calibration {calibration}"
+
+    def setup(f, src, prior=None):
+        return CameraSetup(f, cx, cy, src, prior, dist, dsrc)
+
+    if calibration is not None and focal_px is None:
+        f = float(cal["focal_px"])
+        sigma = cal.get("sigma_focal_px")
+        if estimate_focal and sigma:
+            return setup(None, f"calibration {calibration} (prior)", (f, float(sigma)))
+        return setup(f, f"calibration {calibration}")
     if focal_px is not None:
-        return Intrinsics(float(focal_px), cx, cy, "--focal-px")
+        return setup(float(focal_px), "--focal-px")
     f = rec.camera.get("fx")
     if f is not None and not estimate_focal:
-        return Intrinsics(float(f), cx, cy, "recording camera.fx")
-    return Intrinsics(None, cx, cy, "estimated per frame" + (" (init from camera.fx)" if f else ""))
+        return setup(float(f), "recording camera.fx")
+    return setup(None, "estimated per frame")
 
 
 class _CountingRecording:
@@ -162,52 +201,13 @@ def frames_to_arrays(decoded_frames: list[dict], led_map: dict[int, np.ndarray])
 
     Only LEDs with an ID in the map are used; an ID seen twice in a frame is dropped (both).
     """
-    per_frame = []
-    for fr in decoded_frames:
-        seen: dict[int, list] = {}
-        for led in fr["leds"]:
-            i = led.get("id")
-            if i is None or i not in led_map:
-                continue
-            seen.setdefault(int(i), []).append(led["center_px"])
-        per_frame.append({i: c[0] for i, c in seen.items() if len(c) == 1})
-    n = bucket(max([len(p) for p in per_frame] + [1]))
-    F = len(per_frame)
-    pts = np.zeros((F, n, 2))
-    world = np.zeros((F, n, 3))
-    mask = np.zeros((F, n), bool)
-    ids = []
-    for k, p in enumerate(per_frame):
-        keys = sorted(p)
-        ids.append(keys)
-        for j, i in enumerate(keys):
-            pts[k, j] = p[i]
-            world[k, j] = led_map[i]
-            mask[k, j] = True
+    dets = [[(led.get("id"), led["center_px"]) for led in fr["leds"]] for fr in decoded_frames]
+    pts, world, mask, ids = stack_by_id(dets, led_map)
     idx = np.array([fr["index"] for fr in decoded_frames], dtype=int)
     return idx, pts, world, mask, ids
 
 
-def _undistort(pts, mask, rec, intr: Intrinsics, msgs):
-    """Remove the recording's radial distortion (k1, k2) from the image points (the solvers are
-    pinhole). Needs the focal length: with an estimated focal the points stay as measured (warned)."""
-    k1, k2 = rec.camera.get("k1", 0.0), rec.camera.get("k2", 0.0)
-    if not (k1 or k2) or not mask.any():
-        return pts
-    if intr.focal_px is None:
-        msgs.append("camera.k1/k2 given but the focal length is estimated: image points are not undistorted")
-        return pts
-    import cv2
-
-    K = np.array([[intr.focal_px, 0, intr.cx], [0, intr.focal_px, intr.cy], [0, 0, 1.0]])
-    flat = pts[mask].reshape(-1, 1, 2).astype(np.float64)
-    und = cv2.undistortPoints(flat, K, np.array([k1, k2, 0.0, 0.0]), P=K).reshape(-1, 2)
-    out = pts.copy()
-    out[mask] = und
-    return out
-
-
-def _imu_for(rec, idx):
+def imu_priors(rec, idx):
     """(F, 2) roll, pitch and (F,) sigma (inf where the frame has no IMU row)."""
     rp = np.zeros((len(idx), 2))
     sig = np.full(len(idx), np.inf)
@@ -222,6 +222,15 @@ def _imu_for(rec, idx):
     return rp, sig
 
 
+def _undistorted(P, M, intr: CameraSetup):
+    """Pixels of a pinhole camera (same focal length and principal point) where the lens has distortion."""
+    if not any(intr.distortion):
+        return P
+    from occjax.geometry.camera import undistort
+
+    return np.where(M[..., None], np.asarray(undistort(P, intr.camera())), P)
+
+
 def _chunks(F, size):
     for s in range(0, F, size):
         yield s, min(F, s + size)
@@ -231,7 +240,7 @@ def solve_frames(
     points,
     world,
     mask,
-    intr: Intrinsics,
+    intr: CameraSetup,
     imu_rp,
     imu_sigma,
     method="joint",
@@ -270,6 +279,7 @@ def solve_frames(
                 pixel_sigma=pixel_sigma,
                 cx=intr.cx,
                 cy=intr.cy,
+                distortion=intr.lens,
             )
             n = e - s
             out["position"][s:e] = np.asarray(sol.position_m)[:n]
@@ -285,6 +295,7 @@ def solve_frames(
             if intr.focal_px is None:
                 raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
             n = e - s
+            P = _undistorted(P, M, intr)  # the paper's formulas are pinhole
             if weights == "emcee":
                 res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], pixel_sigma, paper_variant)
                 out["sigma"][s:e] = res.sigma_position_m
@@ -342,6 +353,7 @@ def _paper_emcee_weighted(P, W, M, intr, RP, SG, pixel_sigma, variant):
                 sigma_gyro_rad=float(SG[k]),
                 f_prior_px=intr.focal_px,
                 sigma_f_px=1e-3 * intr.focal_px,
+                distortion=intr.lens,
             )
             post = sample_posterior(data, n_walkers=32, max_steps=4000, seed=k)
         sub = {tuple(p): i for i, p in enumerate(all_pairs(n).tolist())}
@@ -365,37 +377,26 @@ def _paper_emcee_weighted(P, W, M, intr, RP, SG, pixel_sigma, variant):
 
 
 def locate_recording(
-    rec,
-    *,
-    method: str = "joint",
-    focal_px: float | None = None,
-    calibration: str | None = None,
-    estimate_focal: bool = False,
-    shared_focal: bool = False,
-    weights: str = "none",
-    paper_variant: str = "paper",
-    pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
-    max_frames: int | None = None,
-    progress=None,
-    stage=None,
-    decoded=None,
+    rec, settings: LocateSettings | None = None, *, progress=None, stage=None, decoded=None, **options
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
-    method: "joint" (pose + focal, optimistix LM) or "paper" (pairwise ranging + trilateration;
-    ``paper_variant`` "paper" as printed, "derived" or "rectified", see occjax.geometry.ranging).
-    Returns per-frame results in the JSON shape of ``occjax locate``; every fix is model-checked
-    (:mod:`occjax.model_check`). ``progress(n)`` is called as frames are decoded,
-    ``stage("decoding" | "solving")`` as the work moves on. decoded: a
-    :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding it (fault-injection
-    studies and tests).
+    settings: a :class:`occjax.locate_settings.LocateSettings` (default: its defaults), with any of
+    its fields overridden by ``options`` (e.g. ``method="paper"``): method "joint" (pose + focal,
+    optimistix LM) or "paper" (pairwise ranging + trilateration; ``paper_variant`` "paper" as
+    printed, "derived" or "rectified", see occjax.geometry.ranging). Returns per-frame results in
+    the JSON shape of ``occjax locate``; every fix is model-checked (:mod:`occjax.model_check`).
+    ``progress(n)`` is called as frames are decoded, ``stage("decoding" | "solving")`` as the work
+    moves on. decoded: a :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding
+    it (fault-injection studies and tests).
     """
     from occjax.decode import decode_recording
 
-    if method not in ("joint", "paper"):
-        raise ValueError(f"method must be 'joint' or 'paper', got {method!r}")
+    st = (settings or LocateSettings()).replace(**options) if options else (settings or LocateSettings())
+    method, weights, paper_variant, pixel_sigma = st.method, st.weights, st.paper_variant, st.pixel_sigma
+    shared_focal, max_frames = st.shared_focal, st.max_frames
     msgs: list[str] = []
-    intr = resolve_intrinsics(rec, focal_px, calibration, estimate_focal or shared_focal)
+    intr = resolve_intrinsics(rec, st.focal_px, st.calibration, st.estimate_focal or shared_focal)
     if method == "paper" and rec.imu is None:
         msgs.append("no imu.csv: the paper method assumes a level camera (roll = pitch = 0)")
     t0 = time.perf_counter()
@@ -412,14 +413,9 @@ def locate_recording(
     t1 = time.perf_counter()
     led_map = rec.led_positions()
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
-    pts = _undistort(pts, mask, rec, intr, msgs)
-    imu_rp, imu_sigma = _imu_for(rec, idx)
+    imu_rp, imu_sigma = imu_priors(rec, idx)
     if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
         intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)
-    if weights not in ("none", "emcee"):
-        raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
-    if weights == "emcee" and method != "paper":
-        raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
     if stage:
         stage("solving")
     sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
@@ -439,6 +435,7 @@ def locate_recording(
         image_area_px2=float(rec.width * rec.height),
         alternatives=decoder_alternatives(dec, ids, led_map),
         conflict=focal_conflict(rec, intr, msgs),
+        distortion=intr.lens,
     )
     t2 = time.perf_counter()
     truth = {}
@@ -482,14 +479,7 @@ def locate_recording(
             }
         )
     frames.sort(key=lambda f: f["index"])
-    intr_d = {
-        "focal_px": intr.focal_px,
-        "cx": intr.cx,
-        "cy": intr.cy,
-        "source": intr.source,
-        "focal_prior": intr.focal_prior,
-    }
-    return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
+    return LocateResult(frames, dec.tracks, intr.as_dict(), method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
@@ -497,7 +487,16 @@ def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
     from occjax.calibrate import estimate_shared_focal
 
     f, sigma = estimate_shared_focal(
-        pts, world, mask, cx=intr.cx, cy=intr.cy, imu_rp=imu_rp, imu_sigma=imu_sigma, pixel_sigma=pixel_sigma
+        pts,
+        world,
+        mask,
+        cx=intr.cx,
+        cy=intr.cy,
+        imu_rp=imu_rp,
+        imu_sigma=imu_sigma,
+        pixel_sigma=pixel_sigma,
+        distortion=intr.distortion,
     )
     msgs.append(f"shared focal length over the recording: {f:.1f} +- {sigma:.1f} px")
-    return Intrinsics(float(f), intr.cx, intr.cy, f"shared over recording ({f:.1f} +- {sigma:.1f} px)")
+    src = f"shared over recording ({f:.1f} +- {sigma:.1f} px)"
+    return dataclasses.replace(intr, focal_px=float(f), source=src, focal_prior=None)

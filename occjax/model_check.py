@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from occjax.geometry import hypotheses as hyp
+from occjax.geometry.camera import NoDistortion
 from occjax.geometry.check import ALPHA, check_solutions, led_loglik_at, observations
 
 NO_CHECK = {
@@ -88,6 +89,7 @@ def check_and_repair(
     alternatives=None,
     conflict: str | None = None,
     alpha: float = ALPHA,
+    distortion=None,
 ) -> list[dict]:
     """Model check of F fixes and, where one fails, the hypothesis search.
 
@@ -96,7 +98,10 @@ def check_and_repair(
     hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
     imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma) -> the
     same arrays for a batch of hypotheses. conflict: a reason that flags every fix (a focal
-    length against the recording's). Returns per frame the check fields (:data:`NO_CHECK`)."""
+    length against the recording's). distortion: the lens the solver modelled
+    (:class:`occjax.geometry.camera.AbstractDistortion`, None: pinhole). Returns per frame the
+    check fields (:data:`NO_CHECK`)."""
+    lens = NoDistortion() if distortion is None else distortion
     F = len(ids)
     if F == 0:
         return []
@@ -104,7 +109,7 @@ def check_and_repair(
     def check(points, w, m, rp, sg, s):
         o = observations(points, w, m, pixel_sigma, rp, sg, focal_prior)
         rv = None if position_only else s["rvec"]
-        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha)
+        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha, lens)
 
     chk, _ = check(pts, world, mask, imu_rp, imu_sigma, sol)
     n_valid = np.maximum(mask.sum(1), 1)
@@ -120,7 +125,7 @@ def check_and_repair(
         s = solve(P, h.world, h.mask, RP, SG)
         c, R = check(P, h.world, h.mask, RP, SG, s)
         as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
-        return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
+        return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded, lens)
 
     found = hyp.search(
         np.flatnonzero(todo),

@@ -9,7 +9,7 @@ per-axis coverage of the 95 % interval, the median sigma (px) and the median |e|
 Material (none of it was used to design the covariance, see docs/decoder.md "Centre covariance"):
 
 * ``robustness``: the cases of ``scripts/decode_robustness.py`` (the independent renderer
-  ``tests/_stripes.py`` wrapped with emission profiles, vignetting, tone curves, colour JPEG 4:2:0,
+  ``occjax/testing/stripes.py`` wrapped with emission profiles, vignetting, tone curves, colour JPEG 4:2:0,
   blur, motion, resolutions and read-out times), ``--renders`` renders each;
 * ``sim``: the simulator's scenarios (``occjax simulate``), centres against ``truth_leds.csv``
   (the projection of the LED centre, u_px, v_px).
@@ -41,7 +41,6 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
-sys.path.insert(0, str(ROOT / "tests"))
 
 import decode_robustness as rb  # noqa: E402
 

@@ -1,6 +1,6 @@
 """Robustness sweep of the single-frame decoder on frames it was not designed on.
 
-Frames come from the independent renderer ``tests/_stripes.py`` (not ``occjax.sim``), extended here
+Frames come from the independent renderer ``occjax/testing/stripes.py`` (not ``occjax.sim``), extended here
 only by wrapping it (the renderer file is not changed):
 
 * ``lens_effects``: temporarily replaces ``_stripes.disc_coverage`` so that each LED disc is
@@ -59,12 +59,10 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-
-import _stripes  # noqa: E402
-from _stripes import Led  # noqa: E402
 
 from occjax.decode import decode_frame  # noqa: E402
+from occjax.testing import stripes as _stripes  # noqa: E402
+from occjax.testing.stripes import Led  # noqa: E402
 
 cv2.setNumThreads(1)
 
@@ -821,7 +819,7 @@ def figure(results, path):
         ax.tick_params(labelsize=7)
         ax.grid(axis="x", alpha=0.3)
     fig.suptitle(
-        "decode_frame on tests/_stripes.py renders: one factor at a time around a 1080p phone, then combined",
+        "decode_frame on occjax/testing/stripes.py renders: one factor at a time around a 1080p phone, then combined",
         fontsize=10,
     )
     fig.subplots_adjust(

@@ -120,21 +120,19 @@ def faults(rec, dec):
 
 def _reflected(rec, dec, target):
     """The region with ID ``target`` is its mirror image in a wall MIRROR_OFFSET_M beside the LED."""
-    from occjax.geometry.camera import project
+    from occjax.geometry.camera import distortion_from_coefficients, pinhole, project
 
     poses = _truth_poses(rec)
     L = np.asarray(_led(rec, target)["position_m"], float) + [2 * MIRROR_OFFSET_M, 0.0, 0.0]
     cam = rec.camera
+    lens = distortion_from_coefficients([cam.get(k) or 0.0 for k in ("k1", "k2", "p1", "p2", "k3")])
+    camera = pinhole(cam["fx"], cam["cx"], cam["cy"], fy=cam.get("fy"), distortion=lens)
     out = copy.deepcopy(dec)
     for fr in out.frames:
         if fr["index"] not in poses:
             continue
         rv, tv = poses[fr["index"]]
-        uv = np.asarray(
-            project(
-                L[None], rv, tv, cam["fx"], cam.get("fy"), cam["cx"], cam["cy"], cam.get("k1", 0.0), cam.get("k2", 0.0)
-            )
-        )[0]
+        uv = np.asarray(project(L[None], rv, tv, camera))[0]
         inside = 0 <= uv[0] < rec.width and 0 <= uv[1] < rec.height
         for d in fr["leds"]:
             if d.get("id") == target and inside:

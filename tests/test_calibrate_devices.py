@@ -121,3 +121,14 @@ def test_bad_calibration_files_name_the_field(tmp_path, patch, field):
     p.write_text(json.dumps(d))
     with pytest.raises(ValueError, match=f"c.json: field '{field}'"):
         load_calibration(p)
+
+
+def test_package_database_is_built_from_the_calibration_source():
+    """calibration/devices.json is the source of truth; the package data is its build, unchanged."""
+    import json
+    from pathlib import Path
+
+    from occjax.calibrate.devices import build_database
+
+    src = Path(__file__).resolve().parents[1] / "calibration" / "devices.json"
+    assert build_database(json.loads(src.read_text())) == load_database()

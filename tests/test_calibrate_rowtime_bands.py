@@ -1,15 +1,15 @@
 """Row time from any banded capture: whole-sensor flicker frames (occjax.sim.flicker, exact exposure
-integrals), several tones at once (tests/_stripes.py, an independent renderer), the checks that
+integrals), several tones at once (occjax/testing/stripes.py, an independent renderer), the checks that
 catch a wrong --known-hz or a misassigned tone, and the statistics they rest on."""
 
 import numpy as np
 import pytest
-from _stripes import Led, render
 
 from occjax.calibrate.errors import CalibrationError
 from occjax.calibrate.rowtime import calibrate_row_time, chi2_sf, cluster_bands, leave_one_out_z, match_tones
 from occjax.sim.flicker import FlickerCapture, FlickerTone, on_time
 from occjax.sim.sensor import SensorModel
+from occjax.testing.stripes import Led, render
 
 TARGET = 5e-4  # issue 12: 0.05 % from one 1080p frame at 1 kHz
 

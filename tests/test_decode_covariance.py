@@ -1,5 +1,5 @@
 """The decoder's per-LED centre covariance (``center_cov_px2``, occjax.decode.covariance) against
-truth from the independent renderer tests/_stripes.py (not occjax.sim): coverage of the centre
+truth from the independent renderer occjax/testing/stripes.py (not occjax.sim): coverage of the centre
 errors, scaling with noise / radius / blur, rotation, orientation and the output format."""
 
 import json
@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, render
 
 from occjax.decode import decode_frame
 from occjax.decode.measure import kernel_rows, measure_batch
 from occjax.decode.regions import detect_regions, prepare, region_masks
+from occjax.testing.stripes import PAPER, Led, render
 
 TR = PAPER["row_time_s"]
 CHI2_2_95 = -2 * math.log(0.05)  # 5.99

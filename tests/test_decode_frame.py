@@ -1,14 +1,14 @@
-"""Single-frame decoding against the independent stripe renderer (tests/_stripes.py)."""
+"""Single-frame decoding against the independent stripe renderer (occjax/testing/stripes.py)."""
 
 import zlib
 
 import cv2
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, render
 
 from occjax.decode import decode_frame
 from occjax.decode.frequency import frequency_grid, ls_spectrum, pad_batch, peak_frequency
+from occjax.testing.stripes import PAPER, Led, render
 
 TR = PAPER["row_time_s"]
 

@@ -11,10 +11,10 @@ import math
 import cv2
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, render
 
 from occjax.decode.measure import VERT_SHRINK, kernel_rows, measure_batch
 from occjax.decode.regions import detect_regions, prepare, region_masks
+from occjax.testing.stripes import PAPER, Led, render
 
 TR = PAPER["row_time_s"]
 

@@ -7,10 +7,10 @@ import warnings
 
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, make_recording, render
 
 from occjax.decode import DecodeWarning, decode_recording
 from occjax.io import read_recording, write_recording
+from occjax.testing.stripes import PAPER, Led, make_recording, render
 
 CENTRES = [(200.0, 150.0), (520.0, 310.0), (330.0, 460.0)]
 RADII = [26, 22, 16]

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from _stripes import Led, render
 
 from occjax.decode.rowtime import estimate_row_time, row_time_from_lines
 from occjax.decode.stream import decode_track
 from occjax.decode.tone import nearest_tone, tone_track
 from occjax.decode.tracking import Tracker
 from occjax.protocol import LineCode, ambiguous_ids, encode_packet, safe_ids
+from occjax.testing.stripes import Led, render
 
 
 def _observe(led_id, code, n_frames, offset, phase_s, fps=20.0, line_s=0.01, p_err=0.0, p_miss=0.0, seed=0):

@@ -212,3 +212,24 @@ def test_residuals_match_a_direct_computation():
     e[3] = 0.0
     np.testing.assert_allclose(r[:8], e.ravel(), atol=1e-8)
     np.testing.assert_allclose(r[8:], [(0.1 - 0.12) / 0.01, (-0.05 + 0.04) / 0.01, (600 - 610) / 5.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("dist", LENSES)
+def test_simulator_projection_agrees_with_the_shared_model(dist):
+    """The renderer keeps a numpy path for speed (it back-projects every subpixel); it must be the
+    shared camera model to 1e-9 px: projection, and the undistortion its back-projection uses."""
+    from occjax.sim import optics
+
+    cam = optics.CameraModel(
+        4032, 3024, 3000.0, 3010.0, 2015.5, 1511.5, row_time_s=1e-5, exposure_s=1e-4, fps=10.0,
+        k1=dist[0], k2=dist[1], p1=dist[2], p2=dist[3], k3=dist[4],
+    )  # fmt: skip
+    pose = optics.Pose((0.1, -0.2, 0.5), 0.1, -0.05, 0.3)
+    pts = np.asarray(pose.C) + _points(5)[0] @ pose.R_wc.T  # in front of the camera, filling the frame
+    uv_sim, _ = optics.project_points(pts, cam, pose)
+    ours = np.asarray(C.project(pts, pose.rvec, pose.tvec, _camera(dist)))
+    np.testing.assert_allclose(uv_sim, ours, atol=1e-9, rtol=0)
+    xd = (uv_sim - [cam.cx, cam.cy]) / [cam.fx, cam.fy]
+    xn_sim = optics.undistort(xd, *dist)
+    xn = np.asarray(_camera(dist).distortion.undistort(jnp.asarray(xd)))
+    np.testing.assert_allclose(xn_sim * cam.fx, xn * cam.fx, atol=1e-9, rtol=0)

@@ -98,26 +98,48 @@ def test_paper_method_with_emcee_weights(default_rec, tmp_path):
         locate_recording(rec, weights="emcee")
 
 
-def test_undistort_inverts_opencv_radial_distortion():
-    import cv2
+def _distorted_frames(lens, n_frames=8, f=900.0, cx=540.0, cy=960.0, level=False):
+    """Noise-free LED centres seen through a distorting lens: tilted (or level) poses, 6 LEDs each."""
+    from occjax import geometry as geo
 
-    from occjax.locate import Intrinsics, _undistort
+    rng = np.random.default_rng(5)
+    F_, N = n_frames, 6
+    world = np.concatenate([rng.uniform(-1.2, 1.2, (F_, N, 2)), np.full((F_, N, 1), 3.0)], -1)
+    C = np.c_[rng.uniform(-0.3, 0.3, (F_, 2)), np.full(F_, 1.0)]
+    rp = np.zeros((F_, 2)) if level else rng.uniform(-0.3, 0.3, (F_, 2))
+    cam = geo.pinhole(f, cx, cy, distortion=geo.RadialTangential(*lens))
+    uv = []
+    for k in range(F_):
+        rv, tv = geo.pose_from_attitude(C[k], rp[k, 0], rp[k, 1], 0.4 * k)
+        uv.append(np.asarray(geo.project(world[k], rv, tv, cam)))
+    return np.array(uv), world, np.ones((F_, N), bool), rp, np.full(F_, np.deg2rad(0.5)), C
 
-    class Rec:
-        camera = {"k1": -0.08, "k2": 0.01}
 
-    rng = np.random.default_rng(2)
-    world = rng.uniform([-1, -1, 2], [1, 1, 3], (2, 4, 3))
-    K = np.array([[900.0, 0, 540.0], [0, 900.0, 960.0], [0, 0, 1]])
-    dist, ideal = [], []
-    for w in world:
-        dist.append(cv2.projectPoints(w, np.zeros(3), np.zeros(3), K, np.array([-0.08, 0.01, 0, 0]))[0][:, 0])
-        ideal.append(cv2.projectPoints(w, np.zeros(3), np.zeros(3), K, None)[0][:, 0])
-    mask = np.array([[True, True, True, False], [True, True, True, True]])
-    msgs = []
-    out = _undistort(np.array(dist), mask, Rec(), Intrinsics(900.0, 540.0, 960.0, "test"), msgs)
-    np.testing.assert_allclose(out[mask], np.array(ideal)[mask], atol=1e-3)
-    assert np.array_equal(out[~mask], np.array(dist)[~mask]) and not msgs
-    # with an estimated focal the points cannot be undistorted: left as they are, and said so
-    same = _undistort(np.array(dist), mask, Rec(), Intrinsics(None, 540.0, 960.0, "est"), msgs)
-    assert np.array_equal(same, np.array(dist)) and "not undistorted" in msgs[0]
+@pytest.mark.parametrize("focal", [None, 900.0])
+def test_distortion_enters_the_solver_whether_or_not_f_is_known(focal):
+    """The recording's lens is in the joint solver's model (no undistortion with an unknown f):
+    noise-free distorted centres give the exact pose with it, a biased one without it."""
+    from occjax.locate import CameraSetup, solve_frames
+
+    lens = (-0.1, 0.02, 0.0, 0.0, 0.0)
+    uv, world, mask, rp, isig, C = _distorted_frames(lens)
+    errs = {}
+    for name, d in (("modelled", lens), ("ignored", (0.0,) * 5)):
+        setup = CameraSetup(focal, 540.0, 960.0, "test", distortion=d)
+        sol = solve_frames(uv, world, mask, setup, rp, isig, pixel_sigma=0.3)
+        assert list(sol["status"]) == ["ok"] * len(C) or name == "ignored"
+        errs[name] = np.linalg.norm(sol["position"] - C, axis=1)
+    assert np.max(errs["modelled"]) < 1e-6
+    assert np.median(errs["ignored"]) > 1e-3
+
+
+def test_paper_method_undistorts_with_the_known_focal():
+    from occjax.locate import CameraSetup, solve_frames
+
+    lens = (-0.1, 0.0, 0.0, 0.0, 0.0)
+    uv, world, mask, rp, isig, C = _distorted_frames(lens, level=True)
+    kw = dict(method="paper", paper_variant="rectified", pixel_sigma=0.3)
+    good = solve_frames(uv, world, mask, CameraSetup(900.0, 540.0, 960.0, "t", distortion=lens), rp, isig, **kw)
+    bad = solve_frames(uv, world, mask, CameraSetup(900.0, 540.0, 960.0, "t"), rp, isig, **kw)
+    assert np.max(np.linalg.norm(good["position"] - C, axis=1)) < 1e-6
+    assert np.median(np.linalg.norm(bad["position"] - C, axis=1)) > 1e-3

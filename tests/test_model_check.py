@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from occjax.geometry.camera import project
+from occjax.geometry.camera import pinhole, project
 from occjax.geometry.check import check_residuals, check_solutions, chi2_sf, observations
 from occjax.geometry.rotation import pose_from_attitude
-from occjax.locate import Intrinsics, solve_frames
+from occjax.locate import CameraSetup, solve_frames
 
 F, CX, CY, SIGMA_PX, SIGMA_IMU = 650.0, 399.5, 299.5, 0.3, np.deg2rad(0.5)
 
@@ -82,7 +82,7 @@ def _frames(rng, n_frames, n_leds=4):
     )
     roll, pitch, yaw = (rng.uniform(-a, a, n_frames) for a in (0.3, 0.3, 3.0))
     rv, tv = pose_from_attitude(C, roll, pitch, yaw)
-    uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, F, F, CX, CY))(leds, rv, tv))
+    uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, pinhole(F, CX, CY)))(leds, rv, tv))
     uv = uv + rng.normal(0, SIGMA_PX, uv.shape)
     imu = np.stack([roll, pitch], -1) + rng.normal(0, SIGMA_IMU, (n_frames, 2))
     return uv, leds, np.ones((n_frames, n_leds), bool), imu, np.full(n_frames, SIGMA_IMU), C
@@ -93,7 +93,7 @@ def simulated():
     """512 frames solved by locate's solver (f known, IMU) and checked at alpha = 0.05."""
     rng = np.random.default_rng(2024)
     uv, leds, mask, imu, isig, C = _frames(rng, 512)
-    intr = Intrinsics(F, CX, CY, "test")
+    intr = CameraSetup(F, CX, CY, "test")
     sol = solve_frames(uv, leds, mask, intr, imu, isig, pixel_sigma=SIGMA_PX)
     obs = observations(uv, leds, mask, SIGMA_PX, imu, isig)
     chk, _ = check_solutions(sol["position"], sol["rvec"], sol["focal"], sol["cx"], sol["cy"], obs, alpha=0.05)
@@ -125,7 +125,7 @@ def test_an_outlier_led_and_a_wrong_imu_fail_their_own_tests():
     uv, leds, mask, imu, isig, C = _frames(rng, 64)
     uv[:32, 1] += 5.0  # LED 1 off by 5 px (17 sigma)
     imu[32:] += np.deg2rad(5.0)  # IMU off by 5 deg (10 sigma)
-    intr = Intrinsics(F, CX, CY, "test")
+    intr = CameraSetup(F, CX, CY, "test")
     sol = solve_frames(uv, leds, mask, intr, imu, isig, pixel_sigma=SIGMA_PX)
     obs = observations(uv, leds, mask, SIGMA_PX, imu, isig)
     chk, _ = check_solutions(sol["position"], sol["rvec"], sol["focal"], sol["cx"], sol["cy"], obs)

@@ -1,17 +1,21 @@
 """Bundle adjustment of shared intrinsics from many frames of a known LED map.
 
-Model (OpenCV conventions, :mod:`occjax.geometry`): frame ``i`` has its own pose ``(rvec_i, tvec_i)``
-(6 dof), all frames share ``theta = (f, cx, cy)`` (square pixels, fx = fy = f; cx, cy optionally
-free). Residuals are the LED centres' reprojection errors divided by their per-point sigma:
-``e_il = (project(X_il; pose_i, theta) - uv_il) / sigma_il`` (2-vector, pixels / pixels).
+Model: the camera model of :mod:`occjax.geometry.camera` (OpenCV conventions). Frame ``i`` has
+its own pose ``(rvec_i, tvec_i)`` (6 dof); all frames share ``theta = (f, cx, cy, k1, k2, p1, p2,
+k3)`` (:data:`THETA`: square pixels, fx = fy = f; OpenCV's radial-tangential distortion), each
+free or fixed (``free`` mask). Residuals are the LED centres' reprojection errors divided by their
+per-point sigma: ``e_il = (project(X_il; pose_i, theta) - uv_il) / sigma_il`` (2-vector, px / px),
+with :func:`occjax.geometry.camera.project_camera_points`; the Jacobians are forward-mode
+derivatives of that same function.
 
 Solver: Levenberg-Marquardt written with ``jax.lax.while_loop``. The normal equations have the
-arrow structure ``[[U_1 .. 0, W_1], .., [W_1^T .., V]]`` (U_i 6x6 per frame, V 3x3 shared); each
+arrow structure ``[[U_1 .. 0, W_1], .., [W_1^T .., V]]`` (U_i 6x6 per frame, V 8x8 shared); each
 step eliminates the poses (Schur complement ``S = V - sum_i W_i^T U_i^-1 W_i``, the 6x6 solves
-batched with ``vmap``), solves the 3x3 system for ``dtheta`` and back-substitutes the poses, so a
-step costs O(frames). Robust losses (Huber, Cauchy) are applied as iteratively reweighted least
+batched with ``vmap``), solves the shared system for ``dtheta`` and back-substitutes the poses, so
+a step costs O(frames). Robust losses (Huber, Cauchy) are applied as iteratively reweighted least
 squares on the per-point normalised residual norm. The same blocks give the Fisher information
-and the marginal covariance of ``theta`` (``S^-1``), see :mod:`occjax.calibrate.identifiability`.
+and the marginal covariance of ``theta`` (:func:`occjax.geometry.crlb.schur_complement`), see
+:mod:`occjax.calibrate.identifiability`.
 
 Array shapes: ``world (F, L, 3)`` m (or ``(L, 3)``, broadcast), ``uv (F, L, 2)`` px,
 ``mask (F, L)`` bool (LED l seen in frame i), ``sigma (F, L)`` px, ``rvecs, tvecs (F, 3)``.
@@ -24,51 +28,76 @@ import jax.numpy as jnp
 
 from occjax.geometry import skew as _hat
 from occjax.geometry import so3_exp, so3_log
+from occjax.geometry.camera import RadialTangential, pinhole, project_camera_points
 from occjax.geometry.crlb import schur_complement
 
 LOSSES = ("linear", "huber", "cauchy")
-N_THETA = 3  # f, cx, cy
+THETA = ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+N_THETA = len(THETA)
+DISTORTION = THETA[3:]
+
+
+def camera_of(theta):
+    """The :class:`~occjax.geometry.camera.Camera` of a theta vector (8,)."""
+    return pinhole(theta[0], theta[1], theta[2], distortion=RadialTangential(*(theta[k] for k in range(3, 8))))
+
+
+def theta_vector(f, cx, cy, distortion=(0.0, 0.0, 0.0, 0.0, 0.0)):
+    """theta (8,) from the focal length, principal point and OpenCV (k1, k2, p1, p2, k3)."""
+    d = [float(v) for v in distortion] + [0.0] * (5 - len(distortion))
+    return jnp.array([f, cx, cy, *d], jnp.float64)
+
+
+def free_mask(fit_principal_point=False, fit_distortion=()):
+    """The ``free`` vector (8,) of theta: f always, (cx, cy) if asked, the named distortion terms."""
+    bad = set(fit_distortion) - set(DISTORTION)
+    if bad:
+        raise ValueError(f"fit_distortion: unknown coefficient(s) {sorted(bad)}; choose from {', '.join(DISTORTION)}")
+    return jnp.array(
+        [1.0, float(fit_principal_point), float(fit_principal_point)] + [float(k in fit_distortion) for k in DISTORTION]
+    )
+
+
+def _point_residual(d6, theta, P, t, uv, s):
+    """Normalised residual (2,) of one point; pose perturbation d6 = (d_rot, d_t), left-multiplicative:
+    ``X_c = exp(d_rot) P + t + d_t`` with ``P = R X``."""
+    Xc = so3_exp(d6[:3]) @ P + t + d6[3:]
+    return (project_camera_points(Xc, camera_of(theta)) - uv) / s
+
+
+_point_terms = jax.vmap(  # over frames, then points
+    jax.vmap(
+        lambda P, t, uv, s, theta: (
+            _point_residual(jnp.zeros(6), theta, P, t, uv, s),
+            jax.jacfwd(_point_residual, 0)(jnp.zeros(6), theta, P, t, uv, s),
+            jax.jacfwd(_point_residual, 1)(jnp.zeros(6), theta, P, t, uv, s),
+        ),
+        in_axes=(0, None, 0, 0, None),
+    ),
+    in_axes=(0, 0, 0, 0, None),
+)
 
 
 def terms(R, t, theta, world, uv, sigma):
-    """Normalised residuals and analytic Jacobians for all points.
+    """Normalised residuals and Jacobians for all points.
 
-    R (F, 3, 3), t (F, 3) world-to-camera; theta (3,); world (F, L, 3); uv (F, L, 2); sigma (F, L).
-    The pose perturbation is left-multiplicative, ``R <- exp(d) R``, ``t <- t + dt``, so
-    ``dXc/dd = -[R X]_x`` and ``dXc/dt = I``. Returns r (F, L, 2), Jp (F, L, 2, 6), Jt (F, L, 2, 3).
+    R (F, 3, 3), t (F, 3) world-to-camera; theta (8,); world (F, L, 3); uv (F, L, 2); sigma (F, L).
+    The pose perturbation is left-multiplicative, ``R <- exp(d) R``, ``t <- t + dt``. Returns
+    r (F, L, 2), Jp (F, L, 2, 6), Jt (F, L, 2, 8).
     """
     P = jnp.einsum("fij,flj->fli", R, world)
-    Xc = P + t[:, None]
-    z = Xc[..., 2]
-    z = jnp.where(jnp.abs(z) < 1e-9, 1e-9, z)
-    x, y = Xc[..., 0] / z, Xc[..., 1] / z
-    f = theta[0]
-    s = sigma[..., None]
-    r = (jnp.stack([f * x + theta[1], f * y + theta[2]], -1) - uv) / s
-    zero = jnp.zeros_like(z)
-    dproj = jnp.stack(  # (F, L, 2, 3) d(u, v)/dXc
-        [jnp.stack([f / z, zero, -f * x / z], -1), jnp.stack([zero, f / z, -f * y / z], -1)], -2
-    )
-    dXc_dd = -_hat(P)  # (F, L, 3, 3)
-    Jrot = jnp.einsum("flij,fljk->flik", dproj, dXc_dd)
-    Jp = jnp.concatenate([Jrot, dproj], -1) / s[..., None]
-    one = jnp.ones_like(z)
-    Jt = jnp.stack([jnp.stack([x, one, zero], -1), jnp.stack([y, zero, one], -1)], -2) / s[..., None]
-    return r, Jp, Jt
+    return _point_terms(P, t, uv, sigma, theta)
 
 
 def project_point(pose, theta, X):
-    """One LED centre: pose (6,) = (rvec, tvec), theta (3,) = (f, cx, cy), X (3,) m -> (2,) px."""
-    Xc = so3_exp(pose[:3]) @ X + pose[3:]
-    z = jnp.where(jnp.abs(Xc[2]) < 1e-9, 1e-9, Xc[2])
-    return theta[0] * Xc[:2] / z + theta[1:]
+    """One LED centre: pose (6,) = (rvec, tvec), theta (8,), X (3,) m -> (2,) px."""
+    return project_camera_points(so3_exp(pose[:3]) @ X + pose[3:], camera_of(theta))
 
 
 def residuals_R(R, t, theta, world, uv, sigma, mask):
     """Normalised residuals (F, L, 2) for rotation-matrix poses, zero where not observed."""
     Xc = jnp.einsum("fij,flj->fli", R, world) + t[:, None]
-    z = jnp.where(jnp.abs(Xc[..., 2]) < 1e-9, 1e-9, Xc[..., 2])
-    r = (theta[0] * Xc[..., :2] / z[..., None] + theta[1:] - uv) / sigma[..., None]
+    r = (project_camera_points(Xc, camera_of(theta)) - uv) / sigma[..., None]
     return jnp.where(mask[..., None], r, 0.0)
 
 
@@ -113,8 +142,8 @@ def gravity_prior_terms(R, g_imu, w_imu):
 def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None, w_imu=None):
     """Blocks of the (weighted) normal equations J^T W J, J^T W r.
 
-    Returns U (F, 6, 6), W (F, 6, 3), V (3, 3), g_pose (F, 6), g_theta (3,), r (F, L, 2).
-    ``weights`` (F, L) are the IRLS weights (0 where unobserved); ``free`` (3,) marks the free
+    Returns U (F, 6, 6), W (F, 6, 8), V (8, 8), g_pose (F, 6), g_theta (8,), r (F, L, 2).
+    ``weights`` (F, L) are the IRLS weights (0 where unobserved); ``free`` (8,) marks the free
     intrinsics (fixed ones get zero Jacobian columns).
     """
     r, Jp, Jt = terms(R, t, theta, world, uv, sigma)
@@ -134,7 +163,7 @@ def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None
 
 
 def schur_solve(U, W, V, gp, gt, free, lam):
-    """Damped solve of the arrow system for (dpose (F, 6), dtheta (3,)); step = -solution.
+    """Damped solve of the arrow system for (dpose (F, 6), dtheta (8,)); step = -solution.
 
     Damping is Marquardt's (lam * diag); fixed intrinsics get a unit diagonal so they stay put.
     """
@@ -193,7 +222,7 @@ def lm_solve(
     Optional IMU prior: g_imu (F, 3) camera-frame up vectors, w_imu (F,) = 1/sigma^2 (rad^-2),
     see :func:`gravity_prior_terms` (kept quadratic whatever the loss).
 
-    Returns a dict with poses (F, 6), R (F, 3, 3), theta (3,), cost, n_iter, converged,
+    Returns a dict with poses (F, 6), R (F, 3, 3), theta (8,), cost, n_iter, converged,
     w (F, L) final IRLS weights, r (F, L, 2) normalised residuals.
     """
     world = jnp.broadcast_to(jnp.asarray(world), uv.shape[:2] + (3,))
@@ -269,7 +298,7 @@ def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w
     """Fisher-information covariance at a solution (unit weights on the observed points).
 
     poses (F, 6) = (rvec, tvec) (or give ``R`` (F, 3, 3) to avoid so3_exp/log round trips).
-    Returns dict: cov_theta (3, 3), S (3, 3) Schur complement, U (F, 6, 6), W (F, 6, 3),
+    Returns dict: cov_theta (8, 8), S (8, 8) Schur complement, U (F, 6, 6), W (F, 6, 8),
     depth (F,) mean camera-frame depth of the observed LEDs (m), corr_f_depth (F,),
     sigma_depth (F,) m.
     """

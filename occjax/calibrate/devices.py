@@ -1,7 +1,9 @@
 """Device database lookup: model string -> intrinsics (and row time) at a resolution.
 
-The database is ``occjax/calibrate/data/devices.json`` (format ``occjax-devices/1``, built by
-``scripts/calibration_devices_build.py``); every number carries its source and derivation.
+The database is ``occjax/calibrate/data/devices.json`` (format ``occjax-devices/1``, package data),
+derived by :func:`build_database` from the source of truth ``calibration/devices.json`` (the
+published base figures with their sources; ``python scripts/calibration_devices_build.py``
+rebuilds it); every number carries its source and derivation.
 Model strings match case-, spacing- and punctuation-insensitively against the model name and its
 aliases (``"nexus5"``, ``"LG-D821"``, ``"Google  PIXEL"``); vendor words and parenthesised
 codenames are tried too (``"LGE Nexus 5 (hammerhead)"``), never substrings (``"Pixel 3a"`` is
@@ -143,3 +145,79 @@ def device_intrinsics(model: str, resolution=None, path=None) -> dict:
             row_time_s="unknown for this mode: measure it with occjax calibrate --row-time",
         ),
     )
+
+
+def build_database(source: dict) -> dict:
+    """The ``occjax-devices/1`` database from its source (``calibration/devices.json``, format
+    ``occjax-device-sources/1``): per device and resolution, focal length in px derived from the
+    published focal length (mm) and pixel pitch, principal point at the centre, row time from the
+    third-party measurements (one line delay, or a frame read-out time / rows)."""
+    if source.get("format") != "occjax-device-sources/1":
+        raise ValueError(
+            f"device sources: field 'format': expected 'occjax-device-sources/1', got {source.get('format')!r}"
+        )
+    sources = source["sources"]
+    return dict(
+        format=DB_FORMAT,
+        note=source["database_note"],
+        devices=[_entry(d, sources, source["resolutions"]) for d in source["devices"]],
+    )
+
+
+def _entry(d, sources, resolutions):
+    W0, H0 = d["native"]
+    f0 = d["focal_mm"] / (d["pitch_um"] * 1e-3)
+    out = []
+    for res in resolutions:
+        w, h = (W0, H0) if res is None else res
+        scale = w / W0
+        crop = abs(w / h - W0 / H0) > 1e-3
+        how = (
+            f"{d['focal_mm']} mm / {d['pitch_um']} um = {f0:.1f} px at the native {W0}x{H0}"
+            + ("" if res is None else f", scaled by {w}/{W0}")
+            + (
+                " assuming the mode keeps the full sensor width and crops rows (video modes with "
+                "stabilisation crop more: then f is larger)"
+                if crop
+                else ""
+            )
+        )
+        r = dict(
+            resolution=[w, h],
+            focal_px=dict(value=round(f0 * scale, 1), derived=True, how=how, source=sources["spec"]),
+            cx=dict(value=(w - 1) / 2, derived=True, how="image centre (assumed, not measured)"),
+            cy=dict(value=(h - 1) / 2, derived=True, how="image centre (assumed, not measured)"),
+            row_time_s=dict(value=None, how="unknown for this mode: measure it with occjax calibrate --row-time"),
+        )
+        for m in d["row"]:
+            if m["resolution"] == [w, h]:
+                if "line_delay_us" in m:
+                    v, s, how = m["line_delay_us"] * 1e-6, m["sigma_us"] * 1e-6, "published line delay"
+                else:
+                    v = m["frame_readout_ms"] * 1e-3 / h
+                    s = m["sigma_ms"] * 1e-3 / h
+                    how = f"published frame readout time {m['frame_readout_ms']} ms / {h} rows"
+                r["row_time_s"] = dict(
+                    value=v,
+                    sigma=s,
+                    derived=False,
+                    measured_by="third party",
+                    how=how,
+                    source=sources[m["source"]],
+                    **({"note": m["note"]} if "note" in m else {}),
+                )
+        out.append(r)
+    dev = dict(
+        model=d["model"],
+        aliases=d["aliases"],
+        camera=d["camera"],
+        sensor=d["sensor"],
+        native_resolution=d["native"],
+        pixel_pitch_um=dict(value=d["pitch_um"], source=sources["spec"]),
+        focal_length_mm=dict(value=d["focal_mm"], source=sources["spec"]),
+        verified_here=False,
+        resolutions=out,
+    )
+    if "paper" in d:
+        dev["used_by"] = d["paper"]
+    return dev

@@ -1,4 +1,5 @@
-"""Focal length (and principal point) from LED captures: init, robust bundle, outlier report.
+"""Focal length, principal point and lens distortion from LED captures: init, robust bundle,
+outlier report.
 
 :func:`calibrate_focal` takes plain arrays (frames x LEDs): the CLI glue only has to turn
 decoded LED centres + IDs into them (:func:`arrays_from_points`).
@@ -13,6 +14,9 @@ the typical frame's) is a wrong decode and is excluded; (4) robust bundle (Huber
 wrong decode of the IDs typically corrupts several points of one frame); (6) a final plain
 least-squares bundle on the kept points gives the estimate and its Fisher covariance (scaled by
 sqrt(chi2/dof) when that exceeds 1); (7) the CRLB check refuses an undetermined capture set.
+Distortion (OpenCV k1, k2, p1, p2, k3): known coefficients (``distortion``) enter the model; the
+ones named in ``fit_distortion`` are estimated with the focal length (the bundle's model is the
+shared camera model, :mod:`occjax.geometry.camera`).
 """
 
 from __future__ import annotations
@@ -24,9 +28,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax.calibrate import bundle, init
+from occjax.calibrate.bundle import DISTORTION
 from occjax.calibrate.errors import CalibrationError
-from occjax.calibrate.identifiability import CRLB, DEFAULT_MAX_REL_SIGMA_F, check_identifiable, crlb
-from occjax.geometry.padding import frame_bucket, pad_axis0
+from occjax.calibrate.identifiability import (
+    CRLB,
+    DEFAULT_MAX_REL_SIGMA_F,
+    DEFAULT_MAX_SIGMA_CORNER_PX,
+    check_identifiable,
+    crlb,
+)
+from occjax.geometry.padding import frame_bucket, pad_axis0, stack_by_id
 
 
 @dataclass
@@ -40,6 +51,9 @@ class FocalResult:
     sigma_cx: float
     sigma_cy: float
     fit_principal_point: bool
+    distortion: tuple  # OpenCV (k1, k2, p1, p2, k3): estimated where fitted, else as given
+    sigma_distortion: tuple  # 1-sigma of each (0 where not fitted)
+    fit_distortion: tuple  # names of the fitted coefficients
     rvecs: np.ndarray  # (F, 3), NaN for excluded frames
     tvecs: np.ndarray
     frames_used: list[int]
@@ -65,6 +79,9 @@ class FocalResult:
             cy=self.cy,
             sigma_cx=self.sigma_cx,
             sigma_cy=self.sigma_cy,
+            **dict(zip(DISTORTION, self.distortion, strict=True)),
+            **{f"sigma_{k}": s for k, s in zip(DISTORTION, self.sigma_distortion, strict=True)},
+            fit_distortion=list(self.fit_distortion),
             frames_used=len(self.frames_used),
             outlier_frames=self.outlier_frames,
             n_outlier_points=len(self.outlier_points),
@@ -78,6 +95,8 @@ class FocalResult:
         )
         if self.bound is not None:
             d["max_abs_corr_f_depth"] = self.bound.max_abs_corr_f_depth
+            if self.fit_distortion:
+                d["crlb_sigma_corner_px"] = self.bound.sigma_corner_px
         return d
 
 
@@ -90,29 +109,12 @@ def arrays_from_points(frame_points, led_positions):
     mask (F, L), sigma (F, L) (NaN where not given), ids (L,).
     """
     ids = sorted(int(i) for i in led_positions)
-    col = {i: k for k, i in enumerate(ids)}
-    F, L = len(frame_points), len(ids)
-    uv = np.zeros((F, L, 2))
-    mask = np.zeros((F, L), bool)
-    sigma = np.full((F, L), np.nan)
-    for f, pts in enumerate(frame_points):
-        seen = {}
-        for p in pts:
-            i = int(p[0])
-            if i not in col:
-                continue
-            seen.setdefault(i, []).append(p)
-        for i, ps in seen.items():
-            if len(ps) != 1:
-                continue
-            p = ps[0]
-            k = col[i]
-            uv[f, k] = (float(p[1]), float(p[2]))
-            mask[f, k] = True
-            if len(p) > 3 and p[3] is not None and math.isfinite(float(p[3])):
-                sigma[f, k] = float(p[3])
-    world = np.array([np.asarray(led_positions[i], dtype=np.float64) for i in ids]).reshape(L, 3)
-    return world, uv, mask, sigma, np.array(ids)
+    sig = lambda p: float(p[3]) if len(p) > 3 and p[3] is not None and math.isfinite(float(p[3])) else math.nan
+    dets = [[(int(p[0]), (float(p[1]), float(p[2]), sig(p))) for p in pts] for pts in frame_points]
+    vals, _, mask, _ = stack_by_id(dets, led_positions, columns=ids, width=3)
+    sigma = np.where(mask, vals[..., 2], np.nan)
+    world = np.array([np.asarray(led_positions[i], dtype=np.float64) for i in ids]).reshape(len(ids), 3)
+    return world, vals[..., :2], mask, sigma, np.array(ids)
 
 
 def imu_prior(imu_rp, imu_sigma_rad, F):
@@ -141,6 +143,7 @@ def estimate_shared_focal(
     f_init=None,
     loss="huber",
     max_rel_sigma=0.05,
+    distortion=None,
 ):
     """One focal length for a recording's frames (used by ``occjax locate --shared-focal``).
 
@@ -161,11 +164,12 @@ def estimate_shared_focal(
         max_rel_sigma_f=max_rel_sigma,
         imu_rp=imu_rp,
         imu_sigma_rad=imu_sigma,
+        distortion=distortion,
     )
     return r.focal_px, r.sigma_focal_px
 
 
-def _init(world, uv, mask, cx, cy, f_init):
+def _init(world, uv, mask, cx, cy, f_init, dist0):
     H, o, E, planarity, ok = init.homographies(world, uv, mask)
     ok = np.asarray(ok)
     planar = bool(np.all(np.asarray(planarity)[np.asarray(mask).sum(1) >= 4] < 1e-6))
@@ -185,10 +189,10 @@ def _init(world, uv, mask, cx, cy, f_init):
         f_init, method = f_h, "homography"
     # poses: from the homographies (batched) and from PnP (per frame, init only); keep, per
     # frame, the one with the smaller reprojection error (4-point homographies are fragile)
-    rv, tv, _ = init.poses_pnp(world, uv, mask, f_init, cx, cy)
+    rv, tv, _ = init.poses_pnp(world, uv, mask, f_init, cx, cy, dist0)
     if planar:
         rh, th = init.poses_from_homographies(H, o, E, f_init, cx, cy)
-        theta = jnp.array([f_init, cx, cy])
+        theta = bundle.theta_vector(f_init, cx, cy, dist0)
         sig = jnp.ones(mask.shape)
 
         def err(r, t):
@@ -222,6 +226,9 @@ def calibrate_focal(
     max_iter=100,
     imu_rp=None,
     imu_sigma_rad=None,
+    distortion=None,
+    fit_distortion=(),
+    max_sigma_corner_px=DEFAULT_MAX_SIGMA_CORNER_PX,
 ) -> FocalResult:
     """Shared intrinsics from frames of a known LED map (see the module docstring).
 
@@ -233,6 +240,10 @@ def calibrate_focal(
     ``imu_rp`` (F, 2) roll, pitch (rad, occjax.geometry attitude convention) with ``imu_sigma_rad``
     (scalar or (F,), inf/NaN = none) adds a gravity prior on each frame's attitude (it breaks
     part of the f-depth degeneracy: a known tilt fixes the foreshortening).
+    ``distortion``: OpenCV (k1, k2, p1, p2, k3) of the lens (known, or the start of the fitted
+    ones); ``fit_distortion``: names of the coefficients to estimate (e.g. ``("k1", "k2")``); the
+    CRLB check then also refuses a capture set that leaves the distortion at the image corner
+    uncertain by more than ``max_sigma_corner_px`` (1 sigma).
     """
     uv = np.asarray(uv, np.float64)
     mask = np.asarray(mask, bool).copy()
@@ -262,9 +273,11 @@ def calibrate_focal(
             f"only {int(use.sum())} frame(s) with >= 4 identified LEDs (of {F}); a calibration needs "
             "many tilted poses with 4+ LEDs in view"
         )
-    f0, rv, tv, method = _init(world, uv, mask, float(cx), float(cy), f_init)
-    free = np.array([1.0, 1.0, 1.0]) if fit_principal_point else np.array([1.0, 0.0, 0.0])
-    theta0 = jnp.array([f0, cx, cy])
+    fit_distortion = tuple(fit_distortion or ())
+    dist0 = tuple(float(v) for v in (distortion if distortion is not None else (0.0,) * 5))
+    f0, rv, tv, method = _init(world, uv, mask, float(cx), float(cy), f_init, dist0)
+    free = np.asarray(bundle.free_mask(fit_principal_point, fit_distortion))
+    theta0 = bundle.theta_vector(f0, cx, cy, dist0)
     poses0 = jnp.asarray(np.concatenate([np.nan_to_num(rv), np.nan_to_num(tv)], 1))
     # pad the frame axis to a bucket size so repeated calls reuse the compiled solver; padded
     # frames have no observations (zero blocks, untouched by the solver)
@@ -281,7 +294,7 @@ def calibrate_focal(
         # gross-error screen: poses alone (f fixed at its robust init, Cauchy loss); a frame whose
         # median point residual is huge (wrong IDs) cannot be explained by any pose
         sol = bundle.lm_solve(
-            poses0, theta0, W, UV, S, M, np.zeros(3), loss="cauchy", k=loss_k, max_iter=max_iter, **pri
+            poses0, theta0, W, UV, S, M, np.zeros(bundle.N_THETA), loss="cauchy", k=loss_k, max_iter=max_iter, **pri
         )
         e = np.sqrt(np.sum(np.asarray(sol["r"])[:F] ** 2, -1))
         med = np.array([np.median(e[i, mask[i]]) if mask[i].any() else 0.0 for i in range(F)])
@@ -332,7 +345,11 @@ def calibrate_focal(
         fit_principal_point,
         imu_g=g_imu[used],
         imu_w=w_imu[used],
+        distortion=tuple(float(v) for v in theta[3:]),
+        fit_distortion=fit_distortion,
+        image_size=image_size,
     )
+    sd = np.sqrt(np.clip(np.diag(C)[3:], 0.0, None))
     res = FocalResult(
         focal_px=float(theta[0]),
         sigma_focal_px=float(math.sqrt(max(C[0, 0], 0.0))) if np.isfinite(C[0, 0]) else math.inf,
@@ -341,6 +358,9 @@ def calibrate_focal(
         sigma_cx=float(math.sqrt(max(C[1, 1], 0.0))),
         sigma_cy=float(math.sqrt(max(C[2, 2], 0.0))),
         fit_principal_point=bool(fit_principal_point),
+        distortion=tuple(float(v) for v in theta[3:]),
+        sigma_distortion=tuple(float(v) for v in sd),
+        fit_distortion=fit_distortion,
         rvecs=rv_out,
         tvecs=tv_out,
         frames_used=[int(i) for i in np.nonzero(used)[0]],
@@ -359,7 +379,7 @@ def calibrate_focal(
     )
     if check:
         try:
-            check_identifiable(bound, max_rel_sigma_f)
+            check_identifiable(bound, max_rel_sigma_f, max_sigma_corner_px)
         except CalibrationError as exc:
             exc.result = res
             raise

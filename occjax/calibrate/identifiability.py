@@ -1,11 +1,14 @@
-"""Is the focal length determined by a capture set? Fisher information, CRLB and a planner.
+"""Are the intrinsics determined by a capture set? Fisher information, CRLB and a planner.
 
 For Gaussian centre noise the Fisher information of (poses, theta) is ``J^T Sigma^-1 J`` with
 the same arrow structure as the bundle's normal equations; the CRLB of theta is the inverse of
 its Schur complement (:func:`occjax.calibrate.bundle.covariance`). f is weakly determined by
 ceiling LEDs because a change of f is almost exactly absorbed by a change of depth (the image
 of a fronto-parallel plane depends on f / depth only); tilt breaks that degeneracy (perspective
-foreshortening depends on f alone). ``corr_f_depth`` near 1 is the symptom.
+foreshortening depends on f alone). ``corr_f_depth`` near 1 is the symptom. Lens distortion is
+determined by LED centres far from the image centre (its displacement grows like r^3): its bound
+is reported as the 1-sigma uncertainty of the distortion's displacement at the worst image corner
+(``sigma_corner_px``), the number that matters for a fix there.
 
 Functions:
 - :func:`crlb` of a given capture set (poses, LED map, masks, sigma),
@@ -23,21 +26,33 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.calibrate.bundle import covariance
+from occjax.calibrate.bundle import DISTORTION, camera_of, covariance, free_mask, theta_vector
 from occjax.calibrate.errors import CalibrationError
-from occjax.geometry import R_wc_to_attitude, pinhole, pose_from_attitude, project, so3_exp
+from occjax.geometry import R_wc_to_attitude, RadialTangential, pinhole, pose_from_attitude, project, so3_exp
 from occjax.geometry.padding import frame_bucket, pad_axis0
 
 _so3_exp = jax.jit(so3_exp)
 
 DEFAULT_MAX_REL_SIGMA_F = 0.02  # refuse a capture set whose CRLB on f exceeds 2 %
+DEFAULT_MAX_SIGMA_CORNER_PX = 1.0  # ... or, when distortion is fitted, leaves the corner displacement uncertain by > 1 px
 
 
 @jax.jit
-def _project_frames(world, rvecs, tvecs, f, cx, cy):
+def _project_frames(world, rvecs, tvecs, camera):
     """(F, L, 3) or (L, 3) world, (F, 3) poses -> (F, L, 2) px (occjax.geometry.project per frame)."""
     world = jnp.broadcast_to(world, rvecs.shape[:1] + world.shape[-2:])
-    return jax.vmap(lambda X, r, t: project(X, r, t, pinhole(f, cx, cy)))(world, rvecs, tvecs)
+    return jax.vmap(lambda X, r, t: project(X, r, t, camera))(world, rvecs, tvecs)
+
+
+def corner_sigma_px(theta, cov_theta, corners_px) -> float:
+    """1-sigma (px) of the distortion's displacement ``f (distort(x) - x)`` at the worst of
+    ``corners_px`` (K, 2): the largest eigenvalue of ``G C G^T``, ``G`` its derivative with respect to
+    (k1, k2, p1, p2, k3) (the displacement is linear in them) and ``C`` their covariance."""
+    theta = jnp.asarray(theta, jnp.float64)
+    x = (jnp.asarray(corners_px, jnp.float64) - theta[1:3]) / theta[0]
+    G = jax.vmap(lambda xi: jax.jacfwd(lambda k: theta[0] * RadialTangential(*k).distort(xi))(theta[3:]))(x)
+    ev = jnp.linalg.eigvalsh(G @ jnp.asarray(cov_theta)[3:, 3:] @ jnp.swapaxes(G, 1, 2))
+    return float(jnp.sqrt(jnp.maximum(jnp.max(ev), 0.0)))
 
 
 _pose_from_attitude = jax.jit(pose_from_attitude)
@@ -58,6 +73,11 @@ class CRLB:
     tilt_deg: np.ndarray
     n_frames: int
     n_points: int
+    distortion: tuple = (0.0,) * 5  # (k1, k2, p1, p2, k3) where the bound is evaluated
+    fit_distortion: tuple = ()  # the estimated coefficients
+    sigma_distortion: tuple = (0.0,) * 5  # their CRLB 1-sigma (0 where fixed)
+    sigma_corner_px: float = 0.0  # CRLB 1-sigma of the distortion displacement at the worst image corner
+    radius_coverage: float = math.nan  # largest LED-centre radius / image half-diagonal
 
     @property
     def max_abs_corr_f_depth(self) -> float:
@@ -75,6 +95,10 @@ class CRLB:
             depth_m_range=[float(self.depth_m.min()), float(self.depth_m.max())] if self.depth_m.size else None,
             n_frames=self.n_frames,
             n_points=self.n_points,
+            fit_distortion=list(self.fit_distortion),
+            **{f"sigma_{k}": s for k, s in zip(DISTORTION, self.sigma_distortion, strict=True) if k in self.fit_distortion},
+            sigma_corner_px=self.sigma_corner_px,
+            radius_coverage=self.radius_coverage,
         )
 
 
@@ -96,11 +120,17 @@ def crlb(
     imu_sigma_rad=None,
     imu_g=None,
     imu_w=None,
+    distortion=(0.0,) * 5,
+    fit_distortion=(),
+    image_size=None,
 ) -> CRLB:
-    """CRLB of (f, cx, cy) for a capture set. world (F, L, 3) or (L, 3) m; rvecs, tvecs (F, 3);
-    mask (F, L) bool; sigma_px scalar or (F, L). Evaluated at the given poses and intrinsics.
-    ``imu_sigma_rad`` (scalar): an IMU roll/pitch prior of that sigma on every frame (its value
-    does not matter for the bound, only its sigma); or give the prior arrays ``imu_g, imu_w``."""
+    """CRLB of (f, cx, cy, k1, k2, p1, p2, k3) for a capture set. world (F, L, 3) or (L, 3) m; rvecs,
+    tvecs (F, 3); mask (F, L) bool; sigma_px scalar or (F, L). Evaluated at the given poses and
+    intrinsics (``distortion``: OpenCV coefficients of the lens; ``fit_distortion``: the estimated
+    ones, e.g. ("k1", "k2")). ``imu_sigma_rad`` (scalar): an IMU roll/pitch prior of that sigma on
+    every frame (its value does not matter for the bound, only its sigma); or give the prior arrays
+    ``imu_g, imu_w``. ``image_size=(w, h)``: the corners for ``sigma_corner_px`` (default: the
+    observed points' extent)."""
 
     rvecs, tvecs, mask = np.asarray(rvecs, np.float64), np.asarray(tvecs, np.float64), np.asarray(mask, bool)
     F, L = mask.shape
@@ -110,11 +140,10 @@ def crlb(
     world_p, sigma_p, mask_p = pad_axis0(world, Fp, 0.0), pad_axis0(sigma, Fp, 1.0), pad_axis0(mask, Fp, False)
     poses = pad_axis0(np.concatenate([rvecs, tvecs], 1), Fp, 0.0)
     poses[F:, 5] = 1.0  # padded frames: unused, kept finite
-    theta = jnp.array([focal_px, cx, cy], jnp.float64)
-    uv = jax.vmap(lambda X, p: project(X, p[:3], p[3:], pinhole(focal_px, cx, cy)))(
-        jnp.asarray(world_p), jnp.asarray(poses)
-    )
-    free = jnp.array([1.0, 1.0, 1.0]) if fit_principal_point else jnp.array([1.0, 0.0, 0.0])
+    fit_distortion = tuple(fit_distortion or ())
+    theta = theta_vector(focal_px, cx, cy, distortion)
+    uv = _project_frames(jnp.asarray(world_p), jnp.asarray(poses[:, :3]), jnp.asarray(poses[:, 3:]), camera_of(theta))
+    free = free_mask(fit_principal_point, fit_distortion)
     if imu_w is None:
         imu_w = np.full(F, 0.0 if imu_sigma_rad is None else 1.0 / float(imu_sigma_rad) ** 2)
     if imu_g is None:
@@ -136,6 +165,15 @@ def crlb(
     # tilt of the optical axis from the LED-plane normal (world z)
     R_wc = np.swapaxes(np.asarray(_so3_exp(jnp.asarray(rvecs))), 1, 2)
     tilt = np.degrees(np.arccos(np.clip(np.abs(R_wc[:, 2, 2]), 0, 1)))
+    seen = np.asarray(uv)[:F][mask]
+    if image_size is not None:
+        w, h = image_size
+        corners = np.array([[0.0, 0.0], [w - 1.0, 0.0], [0.0, h - 1.0], [w - 1.0, h - 1.0]])
+    else:
+        corners = np.array([seen.min(0), seen.max(0), [seen[:, 0].min(), seen[:, 1].max()], [seen[:, 0].max(), seen[:, 1].min()]]) if seen.size else np.zeros((1, 2))
+    half_diag = np.max(np.linalg.norm(corners - [cx, cy], axis=1))
+    coverage = float(np.max(np.linalg.norm(seen - [cx, cy], axis=1)) / half_diag) if seen.size and half_diag > 0 else math.nan
+    sd = tuple(_sanitize(np.sqrt(max(cov[3 + i, 3 + i], 0))) if k in fit_distortion else 0.0 for i, k in enumerate(DISTORTION))
     return CRLB(
         focal_px=float(focal_px),
         sigma_focal_px=sf,
@@ -148,6 +186,23 @@ def crlb(
         tilt_deg=tilt,
         n_frames=F,
         n_points=int(mask.sum()),
+        distortion=tuple(float(v) for v in np.asarray(theta)[3:]),
+        fit_distortion=fit_distortion,
+        sigma_distortion=sd,
+        sigma_corner_px=corner_sigma_px(theta, cov, corners) if fit_distortion else 0.0,
+        radius_coverage=coverage,
+    )
+
+
+def distortion_advice(bound: CRLB, max_sigma_corner_px: float) -> str:
+    """What to capture so the distortion is determined (short, user-facing)."""
+    cov = bound.radius_coverage
+    reach = f"the LED centres reach {100 * cov:.0f}% of the image half-diagonal; " if math.isfinite(cov) else ""
+    return (
+        f"{reach}distortion grows like r^3 and is measured by LEDs far from the image centre. Capture poses that "
+        f"put LEDs near each image corner and edge (>= 80% of the half-diagonal), tilted so the LED grid fills "
+        f"the frame, or fit fewer coefficients (k1 only). Target: the corner displacement known to "
+        f"{max_sigma_corner_px:g} px (1 sigma)."
     )
 
 
@@ -168,8 +223,18 @@ def advice(bound: CRLB, target_rel: float) -> str:
     )
 
 
-def check_identifiable(bound: CRLB, max_rel_sigma_f: float = DEFAULT_MAX_REL_SIGMA_F) -> CRLB:
-    """Raise :class:`CalibrationError` when the CRLB on f exceeds ``max_rel_sigma_f``."""
+def check_identifiable(
+    bound: CRLB, max_rel_sigma_f: float = DEFAULT_MAX_REL_SIGMA_F, max_sigma_corner_px: float = DEFAULT_MAX_SIGMA_CORNER_PX
+) -> CRLB:
+    """Raise :class:`CalibrationError` when the CRLB on f exceeds ``max_rel_sigma_f`` or, with
+    fitted distortion, the corner displacement's CRLB exceeds ``max_sigma_corner_px``."""
+    if bound.fit_distortion and not (bound.sigma_corner_px <= max_sigma_corner_px):
+        s = "unbounded" if not math.isfinite(bound.sigma_corner_px) else f"{bound.sigma_corner_px:.2g} px"
+        raise CalibrationError(
+            f"lens distortion ({', '.join(bound.fit_distortion)}) not determined by this capture set: the CRLB of "
+            f"its displacement at the image corner is {s} (limit {max_sigma_corner_px:g} px, {bound.n_frames} frames, "
+            f"{bound.n_points} LED centres). Reason: {distortion_advice(bound, max_sigma_corner_px)}"
+        )
     if not (bound.rel_sigma_f <= max_rel_sigma_f):
         rel = "unbounded" if not math.isfinite(bound.rel_sigma_f) else f"{100 * bound.rel_sigma_f:.2g}%"
         raise CalibrationError(
@@ -202,8 +267,10 @@ def random_capture_set(
     focal_px=650.0,
     cx=None,
     cy=None,
+    distortion=None,
 ):
-    """Random calibration poses under an LED map.
+    """Random calibration poses under an LED map (``distortion``: OpenCV (k1, k2, p1, p2, k3) of
+    the lens that makes ``uv``).
 
     Camera centre ``xy_m`` (uniform) around the map centre, vertical distance below the LED
     plane uniform in ``dist_m``, yaw uniform; ``tilt_mode="rp"``: roll and pitch each uniform in
@@ -231,7 +298,8 @@ def random_capture_set(
         cx = 0.0 if image_size is None else (image_size[0] - 1) / 2
     if cy is None:
         cy = 0.0 if image_size is None else (image_size[1] - 1) / 2
-    uv = np.asarray(_project_frames(jnp.asarray(leds), rv, tv, float(focal_px), float(cx), float(cy)))
+    cam = pinhole(float(focal_px), float(cx), float(cy), distortion=RadialTangential(*(distortion or (0.0,) * 5)))
+    uv = np.asarray(_project_frames(jnp.asarray(leds), rv, tv, cam))
     Xc = np.einsum("fij,lj->fli", np.asarray(_so3_exp(rv)), leds) + np.asarray(tv)[:, None]
     mask = Xc[..., 2] > 0.05
     if image_size is not None:

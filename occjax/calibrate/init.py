@@ -119,9 +119,10 @@ def poses_from_homographies(H, o, E, f, cx, cy):
     return so3_log(R), tvec
 
 
-def poses_pnp(world, uv, mask, f, cx, cy):
+def poses_pnp(world, uv, mask, f, cx, cy, distortion=None):
     """Fallback pose init for a non-planar map: ``cv2.solvePnP`` per frame (init only, not in the
-    estimation loop). Returns (F, 3), (F, 3) and ok (F,) bool."""
+    estimation loop); ``distortion``: OpenCV (k1, k2, p1, p2, k3) or None. Returns (F, 3), (F, 3)
+    and ok (F,) bool."""
     import cv2
 
     world, uv, mask = np.asarray(world), np.asarray(uv), np.asarray(mask)
@@ -132,7 +133,8 @@ def poses_pnp(world, uv, mask, f, cx, cy):
         m = mask[i]
         if m.sum() < 4:
             continue
-        good, r, t = cv2.solvePnP(world[i, m], uv[i, m], K, None, flags=cv2.SOLVEPNP_SQPNP)
+        d = None if distortion is None else np.asarray(distortion, np.float64)
+        good, r, t = cv2.solvePnP(world[i, m], uv[i, m], K, d, flags=cv2.SOLVEPNP_SQPNP)
         if good:
             rv[i], tv[i], ok[i] = r[:, 0], t[:, 0], True
     return rv, tv, ok

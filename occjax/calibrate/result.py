@@ -4,11 +4,14 @@ A JSON object::
 
     {"format": "occjax-calibration/1", "resolution": [w, h],
      "focal_px": 652.1, "sigma_focal_px": 1.9, "cx": 399.5, "cy": 299.5,
-     "sigma_cx": 0.0, "sigma_cy": 0.0, "row_time_s": 2.1e-05, "sigma_row_time_s": 4e-08,
+     "sigma_cx": 0.0, "sigma_cy": 0.0, "k1": -0.1, "sigma_k1": 0.002, "k2": 0.0, "p1": 0.0, "p2": 0.0,
+     "k3": 0.0, "row_time_s": 2.1e-05, "sigma_row_time_s": 4e-08,
      "frames_used": 37, "source": "...", "created_utc": "...", "details": {...}}
 
 ``resolution`` and ``format`` are required and at least one of ``focal_px`` / ``row_time_s``;
-every other number may be null (unknown). ``sigma_*`` are 1-sigma. ``locate`` and ``fit`` read it
+every other number may be null (unknown). ``sigma_*`` are 1-sigma. ``k1, k2, p1, p2, k3`` are
+OpenCV's radial-tangential distortion coefficients (null or absent: no distortion known; they do
+not change with the resolution). ``locate`` and ``fit`` read it
 with :func:`load_calibration` (``--calibration FILE``); :func:`scale_calibration` converts it to
 another resolution of the same sensor mode.
 """
@@ -23,7 +26,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 FORMAT = "occjax-calibration/1"
-NUMBERS = ("focal_px", "sigma_focal_px", "cx", "cy", "sigma_cx", "sigma_cy", "row_time_s", "sigma_row_time_s")
+DISTORTION = ("k1", "k2", "p1", "p2", "k3")
+NUMBERS = (
+    ("focal_px", "sigma_focal_px", "cx", "cy", "sigma_cx", "sigma_cy")
+    + DISTORTION
+    + tuple(f"sigma_{k}" for k in DISTORTION)
+    + ("row_time_s", "sigma_row_time_s")
+)
 POSITIVE = ("focal_px", "row_time_s")
 
 
@@ -98,6 +107,10 @@ def load_calibration(path, width=None, height=None) -> dict:
             cy=cal["cx"],
             sigma_cx=cal["sigma_cy"],
             sigma_cy=cal["sigma_cx"],
+            p1=cal["p2"],  # the tangential terms swap with the axes (radial ones are symmetric)
+            p2=cal["p1"],
+            sigma_p1=cal["sigma_p2"],
+            sigma_p2=cal["sigma_p1"],
             rotated=True,
         )
         if cal["row_time_s"] is not None:

@@ -59,6 +59,21 @@ def register(subparsers) -> None:
     )
     p.add_argument("--points", default=None, help="CSV frame,id,u_px,v_px[,sigma_px] instead of decoding (one REC)")
     p.add_argument("--fit-principal-point", action="store_true", help="also estimate cx, cy")
+    p.add_argument(
+        "--fit-distortion",
+        default=None,
+        metavar="TERMS",
+        help="also estimate OpenCV lens distortion: comma-separated coefficients of k1,k2,p1,p2,k3 (e.g. k1 or "
+        "k1,k2), started from the recordings' camera block; refused when the capture set leaves the corner "
+        "displacement uncertain by more than --max-sigma-corner-px",
+    )
+    p.add_argument(
+        "--max-sigma-corner-px",
+        type=float,
+        default=1.0,
+        help="with --fit-distortion: refuse if the CRLB of the distortion displacement at the image corner exceeds "
+        "this (px, 1 sigma)",
+    )
     p.add_argument("--device", default=None, help="device model for the initial focal length (database lookup)")
     p.add_argument(
         "--f-init",
@@ -268,6 +283,41 @@ def _focal_from_meta(recs) -> tuple[float | None, str | None]:
     return float(fx[0]), "meta.json camera.fx"
 
 
+def _distortion_from_meta(recs) -> tuple:
+    """The recordings' camera-block distortion (k1, k2, p1, p2, k3) (zeros when absent); they must agree."""
+    from occjax.calibrate.result import DISTORTION
+
+    ds = [tuple(float(rec.camera.get(k) or 0.0) for k in DISTORTION) for rec in recs]
+    if any(d != ds[0] for d in ds):
+        raise ValueError(f"the recordings' camera distortion differs ({ds}): calibrate them separately")
+    return ds[0] if ds else (0.0,) * 5
+
+
+def _distortion_fields(r) -> dict:
+    """Calibration-file distortion fields: the fitted coefficients with their sigma, known non-zero
+    ones with sigma null; null for the rest (no distortion known)."""
+    from occjax.calibrate.result import DISTORTION
+
+    out = {}
+    for k, v, s in zip(DISTORTION, r.distortion, r.sigma_distortion, strict=True):
+        fitted = k in r.fit_distortion
+        out[k] = v if fitted or v != 0.0 else None
+        out[f"sigma_{k}"] = s if fitted else None
+    return out
+
+
+def _fit_terms(text) -> tuple:
+    if not text:
+        return ()
+    terms = tuple(t.strip() for t in text.split(",") if t.strip())
+    from occjax.calibrate.result import DISTORTION
+
+    bad = [t for t in terms if t not in DISTORTION]
+    if bad:
+        raise ValueError(f"--fit-distortion: unknown coefficient(s) {bad}; choose from {','.join(DISTORTION)}")
+    return terms
+
+
 def run(args) -> int:
     if args.plan is not None:
         return run_plan(args)
@@ -277,7 +327,7 @@ def run(args) -> int:
     from occjax.calibrate.devices import device_intrinsics
     from occjax.calibrate.errors import CalibrationError
     from occjax.calibrate.focal import calibrate_focal
-    from occjax.calibrate.result import make_calibration
+    from occjax.calibrate.result import DISTORTION, make_calibration
     from occjax.io import read_recording
 
     if not args.recordings:
@@ -341,6 +391,9 @@ def run(args) -> int:
             f_init=f_init,
             loss=args.loss,
             max_rel_sigma_f=args.max_sigma_rel,
+            distortion=_distortion_from_meta(recs),
+            fit_distortion=_fit_terms(args.fit_distortion),
+            max_sigma_corner_px=args.max_sigma_corner_px,
         )
     except CalibrationError as exc:
         prog.done()
@@ -370,6 +423,13 @@ def run(args) -> int:
         f"frames); outlier poses {r.outlier_frames}, outlier points {len(r.outlier_points)}; chi2/dof "
         f"{r.chi2 / r.dof:.3g}; max |corr(f, depth)| {b.max_abs_corr_f_depth:.3f}"
     )
+    if r.fit_distortion:
+        terms = ", ".join(
+            f"{k} = {v:.5g} +- {s:.2g}"
+            for k, v, s in zip(DISTORTION, r.distortion, r.sigma_distortion, strict=True)
+            if k in r.fit_distortion
+        )
+        text += f"\n  distortion {terms} (1 sigma); corner displacement known to {b.sigma_corner_px:.2g} px (CRLB)"
     if r.chi2_scale > 3:
         print(f"warning: poor fit (chi2/dof {r.chi2 / r.dof:.3g}): wrong LED map or decodes?", file=sys.stderr)
     _emit(args, d, text)
@@ -381,6 +441,7 @@ def run(args) -> int:
         cy=r.cy,
         sigma_cx=r.sigma_cx,
         sigma_cy=r.sigma_cy,
+        **_distortion_fields(r),
         frames_used=len(r.frames_used),
         source="occjax calibrate (LED bundle) " + " ".join(str(p) for p in args.recordings),
         details=dict(
@@ -389,6 +450,7 @@ def run(args) -> int:
             chi2=r.chi2,
             dof=r.dof,
             fit_principal_point=r.fit_principal_point,
+            fit_distortion=list(r.fit_distortion),
             loss=args.loss,
         ),
     )

@@ -7,6 +7,8 @@ import sys
 
 
 def register(sub):
+    from occjax.locate_settings import add_arguments
+
     p = sub.add_parser("fit", help="batch-fit recordings (resumable; parallel; Dask)", description=__doc__)
     p.add_argument("recordings", nargs="+", help="recording folders or globs (a folder of recordings is expanded)")
     p.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
@@ -19,17 +21,7 @@ def register(sub):
         "of --jobs workers; needs pip install 'occjax[dask]')",
     )
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
-    p.add_argument("--method", choices=("joint", "paper"), default="joint")
-    p.add_argument(
-        "--paper-variant",
-        choices=("paper", "derived", "rectified"),
-        default="paper",
-        help="paper method: eq. 6-15 as printed, with sign/foreshortening fixes, or tilt-rectified (docs/ranging-derivation.md)",
-    )
-    p.add_argument("--focal-px", type=float, default=None, help="known focal length (px)")
-    p.add_argument("--calibration", default=None, help="occjax-calibration/1 JSON file")
-    p.add_argument("--shared-focal", action="store_true", help="one focal length per recording")
-    p.add_argument("--weights", choices=("none", "emcee"), default="none", help="trilateration weights (paper method)")
+    add_arguments(p)  # the LocateSettings fields, as for occjax locate (checked on entry)
     p.add_argument(
         "--no-progress", action="store_true", help="no progress bar on stderr (frames decoded, current stage)"
     )
@@ -39,6 +31,7 @@ def register(sub):
 
 def run(args) -> int:
     from occjax.fit import fit
+    from occjax.locate_settings import LocateSettings
 
     try:
         summary = fit(
@@ -48,12 +41,7 @@ def run(args) -> int:
             executor=args.executor,
             scheduler=args.scheduler,
             progress=not args.no_progress,
-            method=args.method,
-            focal_px=args.focal_px,
-            calibration=args.calibration,
-            shared_focal=args.shared_focal,
-            weights=args.weights,
-            paper_variant=args.paper_variant,
+            **LocateSettings.from_args(args).as_dict(),
         )
     except ModuleNotFoundError as exc:  # --executor dask without dask: the message says how to install it
         print(f"occjax fit: error: {exc}", file=sys.stderr)

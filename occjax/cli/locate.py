@@ -8,6 +8,8 @@ FORMAT = "occjax-locate/1"  # the --json document: {"format", "frames", "summary
 
 
 def register(sub):
+    from occjax.locate_settings import add_arguments
+
     p = sub.add_parser(
         "locate",
         help="decode + solve position per frame",
@@ -18,31 +20,7 @@ def register(sub):
     )
     p.add_argument("recording", help="recording directory (meta.json + frames; see docs/recording-format.md)")
     p.add_argument("--json", action="store_true", help=f"print one {FORMAT} JSON document")
-    p.add_argument(
-        "--method",
-        choices=("joint", "paper"),
-        default="joint",
-        help="joint: pose + focal by least squares on the image points (default); paper: Le & Jang's pairwise "
-        "ranging + trilateration (needs a known focal length)",
-    )
-    p.add_argument(
-        "--paper-variant",
-        choices=("paper", "derived", "rectified"),
-        default="paper",
-        help="paper method: eq. 6-15 as printed, with sign/foreshortening fixes, or tilt-rectified (docs/ranging-derivation.md)",
-    )
-    p.add_argument(
-        "--weights",
-        choices=("none", "emcee"),
-        default="none",
-        help="paper method: eq. 19 weights from an emcee posterior per frame",
-    )
-    p.add_argument("--focal-px", type=float, default=None, help="known focal length in pixels")
-    p.add_argument("--calibration", default=None, help="occjax-calibration/1 file (from occjax calibrate)")
-    p.add_argument("--estimate-focal", action="store_true", help="estimate focal per frame even if camera.fx is known")
-    p.add_argument("--shared-focal", action="store_true", help="one focal length for the whole recording (bundle)")
-    p.add_argument("--pixel-sigma", type=float, default=None, help="LED-centre noise (px) for the covariance")
-    p.add_argument("--max-frames", type=int, default=None, help="decode and solve at most the first N frames")
+    add_arguments(p)  # the LocateSettings fields: --method, --focal-px, --pixel-sigma, ... (checked on entry)
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
@@ -112,8 +90,10 @@ def run(args) -> int:
     from occjax.cli._progress import Progress
     from occjax.cli.decode import track_reason
     from occjax.io import read_recording
-    from occjax.locate import DEFAULT_PIXEL_SIGMA, locate_recording
+    from occjax.locate import locate_recording
+    from occjax.locate_settings import LocateSettings
 
+    settings = LocateSettings.from_args(args)
     rec = read_recording(args.recording)
     n = rec.n_frames if args.max_frames is None else min(rec.n_frames, args.max_frames)
     prog = Progress(not args.no_progress)
@@ -125,24 +105,12 @@ def run(args) -> int:
         prog.count(min(seen[0], n), n)
         if seen[0] == n:
             prog.stage(
-                f"solving {n} frames ({args.method}; the first run compiles the solver, later runs load it "
+                f"solving {n} frames ({settings.method}; the first run compiles the solver, later runs load it "
                 "from the cache)",
                 f"solved {n} frames",
             )
 
-    res = locate_recording(
-        rec,
-        method=args.method,
-        focal_px=args.focal_px,
-        calibration=args.calibration,
-        estimate_focal=args.estimate_focal,
-        shared_focal=args.shared_focal,
-        paper_variant=args.paper_variant,
-        weights=args.weights,
-        pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
-        max_frames=args.max_frames,
-        progress=count,
-    )
+    res = locate_recording(rec, settings, progress=count)
     prog.done()
     failed = no_result_reason(res, rec)
     if args.json:

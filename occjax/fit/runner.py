@@ -29,18 +29,14 @@ from occjax.fit.store import (
     write_json_atomic,
     write_tables,
 )
+from occjax.locate_settings import LocateSettings
 
 
 @dataclass(frozen=True)
-class FitSettings:
-    """What determines a fit's result (hashed into ``settings_key``)."""
+class FitSettings(LocateSettings):
+    """What determines a fit's result (hashed into ``settings_key``): the locate settings and the
+    content of the calibration file."""
 
-    method: str = "joint"  # "joint" | "paper"
-    focal_px: float | None = None
-    calibration: str | None = None  # path of an occjax-calibration/1 file
-    shared_focal: bool = False  # one focal length per recording (joint over its frames)
-    weights: str = "none"  # "none" | "emcee" (paper pipeline weights, eq. 19)
-    paper_variant: str = "paper"  # "paper" | "derived" | "rectified"
     calibration_sha1: str | None = field(default=None, compare=False)
 
     def key(self) -> str:
@@ -57,10 +53,6 @@ class FitSettings:
                 raise FileNotFoundError(f"calibration file {p} not found")
             kw["calibration"] = str(p.resolve())
             kw["calibration_sha1"] = hashlib.sha1(p.read_bytes()).hexdigest()
-        if kw.get("method", "joint") not in ("joint", "paper"):
-            raise ValueError(f"method must be 'joint' or 'paper', got {kw['method']!r}")
-        if kw.get("weights", "none") not in ("none", "emcee"):
-            raise ValueError(f"weights must be 'none' or 'emcee', got {kw['weights']!r}")
         return cls(**kw)
 
 
@@ -127,17 +119,7 @@ def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None, st
     base = {"recording": str(rec_path), "settings_key": st.key(), "input": input_fingerprint(rec_path)}
     try:
         rec = read_recording(rec_path)
-        result = locate_recording(
-            rec,
-            method=st.method,
-            focal_px=st.focal_px,
-            calibration=st.calibration,
-            shared_focal=st.shared_focal,
-            weights=st.weights,
-            paper_variant=st.paper_variant,
-            progress=progress,
-            stage=stage,
-        )
+        result = locate_recording(rec, st, progress=progress, stage=stage)
         rows = result.table_rows()
         for r in rows:
             r["recording"] = rec.path.name

@@ -38,7 +38,17 @@ import jax.numpy as jnp
 import jax.scipy.special as jsp
 import numpy as np
 
+from occjax.geometry.camera import (
+    AbstractDistortion,
+    Camera,
+    NoDistortion,
+    normalised_rays,
+    pinhole,
+    project_camera_points,
+)
+from occjax.geometry.observations import Observations
 from occjax.geometry.padding import pad_axis0
+from occjax.geometry.residual import camera_points, residuals, wrap_angle
 from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
 
 ALPHA = 1e-3
@@ -47,30 +57,20 @@ REDUNDANCY_TOL = 1e-6
 """Eigenvalues of a block's ``(I - H)_bb`` below this are treated as 0 (no redundancy)."""
 
 
-class FixObservations(NamedTuple):
-    """What a frame measured (one frame; leading batch dims under vmap). Absent priors have sigma inf.
-
-    uv_px (N, 2) px, cov_px (N, 2, 2) px^2, leds_m (N, 3) world m, mask (N,) bool, imu_rp_rad (2,),
-    imu_sigma_rad (), focal_prior_px (), focal_sigma_px ()."""
-
-    uv_px: jnp.ndarray
-    cov_px: jnp.ndarray
-    leds_m: jnp.ndarray
-    mask: jnp.ndarray
-    imu_rp_rad: jnp.ndarray
-    imu_sigma_rad: jnp.ndarray
-    focal_prior_px: jnp.ndarray
-    focal_sigma_px: jnp.ndarray
-
-
 class Pose(NamedTuple):
-    """A solution to check: R_cw (3, 3) world->camera, C (3,) camera centre m, focal, cx, cy px."""
+    """A solution to check: R_cw (3, 3) world->camera, C (3,) camera centre m, focal, cx, cy px;
+    the lens (distortion, known) comes with it so the check sees the solver's model."""
 
     R_cw: jnp.ndarray
     C: jnp.ndarray
     focal_px: jnp.ndarray
     cx: jnp.ndarray
     cy: jnp.ndarray
+    distortion: AbstractDistortion = NoDistortion()
+
+    @property
+    def camera(self) -> Camera:
+        return pinhole(self.focal_px, self.cx, self.cy, distortion=self.distortion)
 
 
 class FixCheck(eqx.Module):
@@ -176,48 +176,16 @@ def check_residuals(r, J, valid, n_leds: int, alpha: float = ALPHA):
 # ---------------------------------------------------------------- the measurement model at a pose
 
 
-def _chol2(cov):
-    """Lower Cholesky factor entries (a, b, c) of 2x2 covariances (..., 2, 2): L = [[a, 0], [b, c]]."""
-    a = jnp.sqrt(cov[..., 0, 0])
-    b = cov[..., 1, 0] / a
-    c = jnp.sqrt(jnp.maximum(cov[..., 1, 1] - b * b, 0.0))
-    return a, b, c
-
-
-def whiten(e, cov, mask):
-    """L^-1 e per LED (cov = L L^T); 0 where masked. e (N, 2), cov (N, 2, 2), mask (N,)."""
-    a, b, c = _chol2(cov)
-    y0 = e[..., 0] / a
-    y1 = (e[..., 1] - b * y0) / c
-    return jnp.where(mask[..., None], jnp.stack([y0, y1], -1), 0.0)
-
-
-def _wrap(a):
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
-
-
-def project_leds(pose: Pose, obs: FixObservations):
+def project_leds(pose: Pose, obs: Observations):
     """Predicted LED centres (N, 2) px and camera-frame depths (N,) m (masked slots: depth 1)."""
-    Xc = (obs.leds_m - pose.C) @ pose.R_cw.T
-    z = jnp.where(obs.mask, Xc[:, 2], 1.0)
-    z = jnp.where(jnp.abs(z) < 1e-12, 1e-12, z)
-    uv = pose.focal_px * Xc[:, :2] / z[:, None] + jnp.stack([pose.cx, pose.cy])
-    return uv, z
+    Xc = camera_points(pose.R_cw, pose.C, obs)
+    return project_camera_points(Xc, pose.camera), Xc[:, 2]
 
 
-def _inv_sigma(s):
-    finite = jnp.isfinite(s)
-    return jnp.where(finite, 1.0 / jnp.where(finite, s, 1.0), 0.0)
-
-
-def fix_residuals(pose: Pose, obs: FixObservations):
-    """Whitened residuals (2N + 3,) at a pose: LEDs (row-major), IMU roll, pitch, focal prior."""
-    uv, _ = project_leds(pose, obs)
-    e = whiten(uv - obs.uv_px, obs.cov_px, obs.mask)
-    roll, pitch, _ = R_wc_to_attitude(pose.R_cw.T)
-    imu = _inv_sigma(obs.imu_sigma_rad) * _wrap(jnp.stack([roll, pitch]) - obs.imu_rp_rad)
-    fp = (pose.focal_px - obs.focal_prior_px) * _inv_sigma(obs.focal_sigma_px)
-    return jnp.concatenate([e.ravel(), imu, fp[None]])
+def fix_residuals(pose: Pose, obs: Observations):
+    """Whitened residuals (2N + 3,) at a pose: LEDs (row-major), IMU roll, pitch, focal prior
+    (the measurement model's :func:`occjax.geometry.residual.residuals`)."""
+    return residuals(pose.R_cw, pose.C, pose.camera, obs)
 
 
 def perturb(pose: Pose, theta, estimate_focal: bool, estimate_pp: bool) -> Pose:
@@ -231,26 +199,26 @@ def perturb(pose: Pose, theta, estimate_focal: bool, estimate_pp: bool) -> Pose:
         k += 1
     if estimate_pp:
         cx, cy = cx + theta[k], cy + theta[k + 1]
-    return Pose(R, C, f, cx, cy)
+    return Pose(R, C, f, cx, cy, pose.distortion)
 
 
 def n_params(estimate_focal: bool, estimate_pp: bool) -> int:
     return 6 + int(estimate_focal) + 2 * int(estimate_pp)
 
 
-def valid_rows(obs: FixObservations):
+def valid_rows(obs: Observations):
     """(2N + 3,) bool: the residual rows that are observations."""
     led = jnp.repeat(obs.mask, 2)
     imu = jnp.broadcast_to(jnp.isfinite(obs.imu_sigma_rad), (2,))
     return jnp.concatenate([led, imu, jnp.isfinite(obs.focal_sigma_px)[None]])
 
 
-def log_density(pose: Pose, obs: FixObservations):
+def log_density(pose: Pose, obs: Observations):
     """Gaussian log-densities: per LED (N,) of its 2D residual in px (0 where masked), and of the
     present priors' residuals (()), each with its normalisation (roll/pitch in rad, focal in px)."""
     r = fix_residuals(pose, obs)
     n = obs.mask.shape[0]
-    a, _, c = _chol2(obs.cov_px)
+    a, _, c = obs.cholesky()
     e2 = jnp.sum(r[: 2 * n].reshape(n, 2) ** 2, -1)
     led = jnp.where(obs.mask, -0.5 * e2 - jnp.log(2 * jnp.pi) - jnp.log(a * c), 0.0)
     has_imu, has_f = jnp.isfinite(obs.imu_sigma_rad), jnp.isfinite(obs.focal_sigma_px)
@@ -263,7 +231,7 @@ def log_density(pose: Pose, obs: FixObservations):
 
 
 def check_fix(
-    pose: Pose, obs: FixObservations, estimate_focal: bool = False, estimate_pp: bool = False, alpha: float = ALPHA
+    pose: Pose, obs: Observations, estimate_focal: bool = False, estimate_pp: bool = False, alpha: float = ALPHA
 ) -> FixCheck:
     """Model check of one fix (a least-squares solution of ``obs``; see the module docstring).
 
@@ -283,29 +251,30 @@ def check_fix(
     return FixCheck(
         led_residual_px=res_px,
         led_loglik=led_ll,
-        imu_residual_rad=_wrap(jnp.stack([roll, pitch]) - obs.imu_rp_rad),
+        imu_residual_rad=wrap_angle(jnp.stack([roll, pitch]) - obs.imu_rp_rad),
         prior_loglik=prior_ll,
         **st,
     )
 
 
 @functools.partial(jax.jit, static_argnames=("estimate_focal", "estimate_pp", "alpha"))
-def check_batch(pose: Pose, obs: FixObservations, estimate_focal=False, estimate_pp=False, alpha=ALPHA) -> FixCheck:
+def check_batch(pose: Pose, obs: Observations, estimate_focal=False, estimate_pp=False, alpha=ALPHA) -> FixCheck:
     """:func:`check_fix` over a leading batch axis of ``pose`` and ``obs``."""
-    return jax.vmap(lambda p, o: check_fix(p, o, estimate_focal, estimate_pp, alpha))(pose, obs)
+    axes = Pose(0, 0, 0, 0, 0, None)  # one lens for the batch
+    return jax.vmap(lambda p, o: check_fix(p, o, estimate_focal, estimate_pp, alpha), in_axes=(axes, 0))(pose, obs)
 
 
 # ---------------------------------------------------------------- a pose for a position-only fix
 
 
-def attitude_given_position(C, focal_px, cx, cy, obs: FixObservations, steps: int = 10):
+def attitude_given_position(C, focal_px, cx, cy, obs: Observations, steps: int = 10, distortion=NoDistortion()):
     """World->camera rotation (3, 3) that best explains ``obs`` for a camera at ``C`` (m).
 
     For fixes that give a position only (the paper's pipeline): Kabsch on the LED rays (camera
     rays K^-1 u against world directions L - C), then Gauss-Newton on the whitened LED and IMU
     residuals over the rotation alone (the focal length and principal point are held)."""
     w = obs.mask.astype(jnp.float64)
-    b = jnp.stack([(obs.uv_px[:, 0] - cx) / focal_px, (obs.uv_px[:, 1] - cy) / focal_px, jnp.ones_like(w)], -1)
+    b = jnp.concatenate([normalised_rays(obs.uv_px, pinhole(focal_px, cx, cy, distortion=distortion)), w[:, None] * 0 + 1], -1)
     b = b / jnp.linalg.norm(b, axis=-1, keepdims=True)
     a = obs.leds_m - C
     a = a / jnp.maximum(jnp.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
@@ -316,7 +285,7 @@ def attitude_given_position(C, focal_px, cx, cy, obs: FixObservations, steps: in
     R0 = jnp.where(jnp.all(jnp.isfinite(R0)), R0, jnp.eye(3))
 
     def fn(th, R):
-        return fix_residuals(Pose(so3_exp(th) @ R, C, focal_px, cx, cy), obs)
+        return fix_residuals(Pose(so3_exp(th) @ R, C, focal_px, cx, cy, distortion), obs)
 
     def body(_, R):
         z = jnp.zeros(3)
@@ -331,16 +300,16 @@ def attitude_given_position(C, focal_px, cx, cy, obs: FixObservations, steps: in
 
 
 @jax.jit
-def _attitudes(C, f, cx, cy, obs):
-    return jax.vmap(attitude_given_position)(C, f, cx, cy, obs)
+def _attitudes(C, f, cx, cy, obs, distortion):
+    return jax.vmap(lambda *a: attitude_given_position(*a, distortion=distortion))(C, f, cx, cy, obs)
 
 
 CHUNK = 64
 """Fixes are checked in chunks of this many (one compiled shape per LED bucket)."""
 
 
-def observations(points, world, mask, cov_px, imu_rp, imu_sigma, focal_prior=None) -> FixObservations:
-    """:class:`FixObservations` for F frames from numpy arrays: points (F, N, 2), world (F, N, 3),
+def observations(points, world, mask, cov_px, imu_rp, imu_sigma, focal_prior=None) -> Observations:
+    """:class:`Observations` for F frames from numpy arrays: points (F, N, 2), world (F, N, 3),
     mask (F, N), cov_px (F, N, 2, 2) (or a scalar pixel sigma), imu_rp (F, 2), imu_sigma (F,)
     (inf: no IMU), focal_prior (mean, sigma) or None."""
     points = np.asarray(points, float)
@@ -350,15 +319,15 @@ def observations(points, world, mask, cov_px, imu_rp, imu_sigma, focal_prior=Non
         cov = np.broadcast_to(float(cov) ** 2 * np.eye(2), (F, N, 2, 2))
     cov = np.where(np.asarray(mask)[..., None, None], cov, np.eye(2))
     fm, fs = (0.0, np.inf) if focal_prior is None else (float(focal_prior[0]), float(focal_prior[1]))
-    return FixObservations(
-        points,
-        np.ascontiguousarray(cov),
-        np.asarray(world, float),
-        np.asarray(mask, bool),
-        np.asarray(imu_rp, float),
-        np.asarray(imu_sigma, float),
-        np.full(F, fm),
-        np.full(F, fs),
+    return Observations(
+        uv_px=points,
+        cov_px=np.ascontiguousarray(cov),
+        leds_m=np.asarray(world, float),
+        mask=np.asarray(mask, bool),
+        imu_rp_rad=np.asarray(imu_rp, float),
+        imu_sigma_rad=np.asarray(imu_sigma, float),
+        focal_prior_px=np.full(F, fm),
+        focal_sigma_px=np.full(F, fs),
     )
 
 
@@ -371,9 +340,9 @@ def _chunk(arrays, s, e):
     return out
 
 
-def _chunk_obs(obs: FixObservations, s, e) -> FixObservations:
-    o = FixObservations(*_chunk(obs, s, e))
-    return o._replace(cov_px=np.where(o.mask[..., None, None], o.cov_px, np.eye(2)))
+def _chunk_obs(obs: Observations, s, e) -> Observations:
+    o = jax.tree_util.tree_map(lambda a: _chunk([a], s, e)[0], obs)
+    return eqx.tree_at(lambda x: x.cov_px, o, np.where(o.mask[..., None, None], o.cov_px, np.eye(2)))
 
 
 def _finite_fixes(position, rvec, focal_px, cx, cy):
@@ -388,11 +357,13 @@ def _finite_fixes(position, rvec, focal_px, cx, cy):
     return np.where(finite[:, None], position, 0.0), rvec, np.where(finite, focal_px, 1.0), cx, cy, finite
 
 
-def check_solutions(position, rvec, focal_px, cx, cy, obs: FixObservations, estimate_focal=False, alpha=ALPHA):
+def check_solutions(
+    position, rvec, focal_px, cx, cy, obs: Observations, estimate_focal=False, alpha=ALPHA, distortion=NoDistortion()
+):
     """Check F fixes (numpy in, numpy out): position (F, 3) m, rvec (F, 3) world->camera or None
     (position-only fixes: the attitude is fitted, :func:`attitude_given_position`), focal_px, cx,
-    cy (F,) px. Frames with a non-finite position get a failing check. Returns (FixCheck of numpy
-    arrays, R_cw (F, 3, 3))."""
+    cy (F,) px; distortion: the lens the solver modelled. Frames with a non-finite position get a
+    failing check. Returns (FixCheck of numpy arrays, R_cw (F, 3, 3))."""
     pos, rvec, fpx, cx, cy, finite = _finite_fixes(position, rvec, focal_px, cx, cy)
     F = pos.shape[0]
     outs, Rs = [], []
@@ -401,10 +372,10 @@ def check_solutions(position, rvec, focal_px, cx, cy, obs: FixObservations, esti
         o = _chunk_obs(obs, s, e)
         C, f, x0, y0 = _chunk((pos, fpx, cx, cy), s, e)
         if rvec is None:
-            R = _attitudes(C, f, x0, y0, o)
+            R = _attitudes(C, f, x0, y0, o, distortion)
         else:
             R = so3_exp(jnp.asarray(_chunk([rvec], s, e)[0]))
-        chk = check_batch(Pose(R, C, f, x0, y0), o, estimate_focal=estimate_focal, alpha=alpha)
+        chk = check_batch(Pose(R, C, f, x0, y0, distortion), o, estimate_focal=estimate_focal, alpha=alpha)
         outs.append(jax.tree_util.tree_map(lambda a, n=e - s: np.asarray(a)[:n], chk))
         Rs.append(np.asarray(R)[: e - s])
     chk = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *outs)
@@ -414,10 +385,10 @@ def check_solutions(position, rvec, focal_px, cx, cy, obs: FixObservations, esti
 
 @jax.jit
 def _led_loglik_batch(pose, obs):
-    return jax.vmap(lambda p, o: log_density(p, o)[0])(pose, obs)
+    return jax.vmap(lambda p, o: log_density(p, o)[0], in_axes=(Pose(0, 0, 0, 0, 0, None), 0))(pose, obs)
 
 
-def led_loglik_at(position, R_cw, focal_px, cx, cy, obs: FixObservations):
+def led_loglik_at(position, R_cw, focal_px, cx, cy, obs: Observations, distortion=NoDistortion()):
     """(F, N) Gaussian log-density of each LED of ``obs`` at the given poses (R_cw (F, 3, 3));
     -inf for a non-finite pose, 0 where masked."""
     pos, _, fpx, cx, cy, finite = _finite_fixes(position, None, focal_px, cx, cy)
@@ -427,6 +398,6 @@ def led_loglik_at(position, R_cw, focal_px, cx, cy, obs: FixObservations):
         e = min(pos.shape[0], s + CHUNK)
         C, R, f, x0, y0 = _chunk((pos, R_cw, fpx, cx, cy), s, e)
         R = np.where(np.arange(CHUNK)[:, None, None] < e - s, R, np.eye(3))
-        out.append(np.asarray(_led_loglik_batch(Pose(R, C, f, x0, y0), _chunk_obs(obs, s, e)))[: e - s])
+        out.append(np.asarray(_led_loglik_batch(Pose(R, C, f, x0, y0, distortion), _chunk_obs(obs, s, e)))[: e - s])
     ll = np.concatenate(out) if out else np.zeros((0,) + np.shape(obs.mask)[1:])
     return np.where(finite[:, None] | ~np.asarray(obs.mask), ll, -np.inf)

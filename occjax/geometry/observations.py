@@ -40,11 +40,16 @@ class Observations(eqx.Module):
         """Number of LED slots (padded size), not of valid LEDs."""
         return self.uv_px.shape[-2]
 
-    def whiten(self, e: Float[Array, "*b n 2"]) -> Float[Array, "*b n 2"]:
-        """``L^-1 e`` per LED with ``cov = L L^T`` (so the result has unit covariance); 0 where masked."""
+    def cholesky(self):
+        """Entries (a, b, c) of each LED's lower Cholesky factor ``L = [[a, 0], [b, c]]`` (``cov = L L^T``)."""
         a = jnp.sqrt(self.cov_px[..., 0, 0])
         b = self.cov_px[..., 1, 0] / a
-        c = jnp.sqrt(self.cov_px[..., 1, 1] - b * b)
+        c = jnp.sqrt(jnp.maximum(self.cov_px[..., 1, 1] - b * b, 0.0))
+        return a, b, c
+
+    def whiten(self, e: Float[Array, "*b n 2"]) -> Float[Array, "*b n 2"]:
+        """``L^-1 e`` per LED with ``cov = L L^T`` (so the result has unit covariance); 0 where masked."""
+        a, b, c = self.cholesky()
         y0 = e[..., 0] / a
         y1 = (e[..., 1] - b * y0) / c
         return jnp.where(self.mask[..., None], jnp.stack([y0, y1], -1), 0.0)

@@ -56,3 +56,35 @@ def pad_frames(image_points_list, led_world_list, n_max=None):
         k = len(p)
         uv[b, :k], lw[b, :k], m[b, :k] = np.asarray(p, float).reshape(k, 2), np.asarray(w, float).reshape(k, 3), True
     return uv, lw, m
+
+
+def stack_by_id(frames, led_map, columns=None, width: int = 2):
+    """Ragged detections keyed by LED ID -> padded arrays.
+
+    frames: per frame, an iterable of (id, values) with ``values`` a sequence of ``width`` numbers
+    (e.g. u, v px); IDs not in ``led_map`` (id -> (3,) m) are skipped, and an ID seen twice in a
+    frame is dropped (both: ambiguous). columns: None puts each frame's IDs first, sorted, in
+    :func:`bucket` slots; a list of IDs gives every frame those columns (ID j in column j).
+    Returns (values (F, n, width) (0 where absent), world (F, n, 3), mask (F, n), ids per frame).
+    """
+    per_frame = []
+    for fr in frames:
+        seen: dict[int, list] = {}
+        for i, v in fr:
+            if i is None or int(i) not in led_map:
+                continue
+            seen.setdefault(int(i), []).append(v)
+        per_frame.append({i: v[0] for i, v in seen.items() if len(v) == 1})
+    F = len(per_frame)
+    n = bucket(max([len(p) for p in per_frame] + [1])) if columns is None else len(columns)
+    col = None if columns is None else {int(i): k for k, i in enumerate(columns)}
+    vals, world, mask, ids = np.zeros((F, n, width)), np.zeros((F, n, 3)), np.zeros((F, n), bool), []
+    for k, p in enumerate(per_frame):
+        keys = sorted(p) if col is None else sorted(i for i in p if i in col)
+        ids.append(keys)
+        for j, i in enumerate(keys):
+            s = j if col is None else col[i]
+            vals[k, s] = np.asarray(p[i], float)[:width]
+            world[k, s] = led_map[i]
+            mask[k, s] = True
+    return vals, world, mask, ids

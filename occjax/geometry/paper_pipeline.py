@@ -174,31 +174,16 @@ def paper_pipeline_details(
     )
 
 
-def paper_pipeline(
-    image_points,
-    led_world,
-    mask,
-    focal_px,
-    roll,
-    pitch,
-    cx,
-    cy,
-    weights=None,
-    pixel_sigma=1.0,
-    variant="paper",
-    refine=False,
-    yaw=None,
-) -> PaperResult:
+def paper_pipeline(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, **options) -> PaperResult:
     """The paper's pipeline for one frame -> (position_m (3,), status, ranges_m (P,), anchors_m (P, 3)).
 
     image_points (N, 2) px, led_world (N, 3) m, mask (N,) bool, focal_px (known), gyroscope roll
     and pitch (rad, convention of occjax.geometry), principal point cx, cy (px). ``variant``:
     "paper" (eq. 6-15 as printed), "derived" or "rectified" (see :mod:`occjax.geometry.ranging`).
     Needs >= 3 LEDs (>= 3 non-collinear anchors); status: occjax.geometry.status.Status codes.
+    options: weights, pixel_sigma, variant, refine, yaw of :func:`paper_pipeline_details`.
     """
-    return paper_pipeline_details(
-        image_points, led_world, mask, focal_px, roll, pitch, cx, cy, weights, pixel_sigma, variant, refine, yaw
-    )[0]
+    return paper_pipeline_details(image_points, led_world, mask, focal_px, roll, pitch, cx, cy, **options)[0]
 
 
 @functools.lru_cache(maxsize=32)

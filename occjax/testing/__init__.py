@@ -1,0 +1,6 @@
+"""Reference implementations for tests and studies, independent of the pipeline they check.
+
+:mod:`occjax.testing.stripes` renders rolling-shutter LED frames by numerical quadrature, without
+sharing code with :mod:`occjax.sim` or :mod:`occjax.decode` (the decoder tests and the decode and
+row-time studies use it). Nothing in the pipeline imports this package.
+"""
