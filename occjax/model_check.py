@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 from occjax.geometry import hypotheses as hyp
+from occjax.geometry.camera import NoDistortion
 from occjax.geometry.check import ALPHA, check_solutions, led_loglik_at, observations, variance_factor
 
 NO_CHECK = {
@@ -103,6 +104,7 @@ def check_and_repair(
     alpha: float = ALPHA,
     msgs: list | None = None,
     focal_fixed: float | None = None,
+    distortion=None,
 ) -> list[dict]:
     """Model check of F fixes and, where one fails, the hypothesis search; then the recording's
     variance factor of the pixel noise (:func:`occjax.geometry.check.variance_factor` over
@@ -119,7 +121,9 @@ def check_and_repair(
     pixel_sigma, free_focal) -> the same arrays for a batch (free_focal: estimate the focal length,
     with ``sigma_focal``). conflict: a reason that flags every fix (a focal length against the
     recording's). focal_fixed: the fixed focal length (px) a ``free_focal`` hypothesis may reject.
-    Returns per frame the check fields (:data:`NO_CHECK`)."""
+    Returns per frame the check fields (:data:`NO_CHECK`). distortion: the lens the solver modelled
+    (:class:`occjax.geometry.camera.AbstractDistortion`, None: pinhole)."""
+    lens = NoDistortion() if distortion is None else distortion
     F = len(ids)
     if F == 0:
         return []
@@ -128,7 +132,7 @@ def check_and_repair(
         """Check solutions ``s`` of frames (points, w, m, rp, sg); free: the focal was estimated."""
         o = observations(points, w, m, pixel_sigma, rp, sg, None if free else focal_prior)
         rv = None if position_only else s["rvec"]
-        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha)
+        return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha, lens)
 
     chk, _ = check(pts, world, mask, imu_rp, imu_sigma, sol)
     n_valid = np.maximum(mask.sum(1), 1)
@@ -144,7 +148,7 @@ def check_and_repair(
         s = solve(P, h.world, h.mask, RP, SG, pixel_sigma, free)
         c, R = check(P, h.world, h.mask, RP, SG, s, free)
         as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
-        return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
+        return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded, lens)
 
     def solve_check(h):
         parts = [

@@ -1,6 +1,6 @@
 """Band frequency error versus LED image size: the core alone against the whole extent (core + halo).
 
-Renders: the independent ``tests/_stripes.py`` renderer with veiling glare (a share of each LED's
+Renders: the independent ``occjax/testing/stripes.py`` renderer with veiling glare (a share of each LED's
 light spread by a long-tailed Moffat PSF before the line's modulation), a 5-tone beacon rig
 (2/2.5/3/3.5/4 kHz, each tone off its nominal by N(0, 0.4 %)), the Lumia 1020's line time
 (21.035 us), exposure 1/10000 s, LED 1.5x full scale (clipped core), gamma 2.2, JPEG 90. The LED
@@ -25,9 +25,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
 
-from _stripes import Led, render  # noqa: E402
+from occjax.testing.stripes import Led, render  # noqa: E402
 
 from occjax.decode import decode_frame  # noqa: E402
 from occjax.decode.assign import assign  # noqa: E402
@@ -128,7 +127,7 @@ def main():
     ax.text(x[0], 0.5 * (2500 / 2000 - 1) * 1.1, "half the 2/2.5 kHz spacing", fontsize=8, color="gray")
     ax.set_xlabel("periods of 2 kHz across the core (LED diameter x f0 x t_r)")
     ax.set_ylabel("rms relative frequency error")
-    ax.set_title("5-tone rig with veiling glare (tests/_stripes.py), Lumia t_r")
+    ax.set_title("5-tone rig with veiling glare (occjax/testing/stripes.py), Lumia t_r")
     ax.legend()
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()

@@ -62,19 +62,18 @@ def centre_errors(rec, dec):
 
 def base_checks(rec, dec, pixel_sigma, imu_rp=None, imu_sigma_rad=None, use_imu=True):
     from occjax.geometry.check import check_solutions, observations
-    from occjax.locate import _imu_for, _undistort, frames_to_arrays, resolve_intrinsics, solve_frames
+    from occjax.locate import frames_to_arrays, imu_priors, resolve_intrinsics, solve_frames
 
-    intr = resolve_intrinsics(rec)
+    intr = resolve_intrinsics(rec)  # the lens (if any) is in the solver's and the check's model
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, rec.led_positions())
-    pts = _undistort(pts, mask, rec, intr, [])
-    rp, sg = _imu_for(rec, idx)
+    rp, sg = imu_priors(rec, idx)
     if imu_rp is not None:
         rp, sg = imu_rp[idx], np.full(len(idx), imu_sigma_rad)
     if not use_imu:
         sg = np.full(len(idx), np.inf)
     sol = solve_frames(pts, world, mask, intr, rp, sg, pixel_sigma=pixel_sigma)
     obs = observations(pts, world, mask, pixel_sigma, rp, sg)
-    chk, _ = check_solutions(sol["position"], sol["rvec"], sol["focal"], sol["cx"], sol["cy"], obs)
+    chk, _ = check_solutions(sol["position"], sol["rvec"], sol["focal"], sol["cx"], sol["cy"], obs, distortion=intr.lens)
     ok = (np.asarray(sol["status"]) == "ok") & (chk.dof > 0)
     return chk.p_value[ok], chk.imu_p[ok], chk.passed[ok]
 

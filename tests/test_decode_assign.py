@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from _stripes import PAPER, Led, fsook_leds, paper_meta, render
+from occjax.testing.stripes import PAPER, Led, fsook_leds, paper_meta, render
 
 from occjax.decode import decode_recording
 from occjax.decode.assign import assign, radiance_term

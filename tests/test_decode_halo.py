@@ -1,9 +1,9 @@
-"""Whole-extent measurement (occjax.decode.halo) on renders with veiling glare (tests/_stripes.py
+"""Whole-extent measurement (occjax.decode.halo) on renders with veiling glare (occjax/testing/stripes.py
 with a long-tailed PSF applied to the disc before the line's modulation)."""
 
 import numpy as np
 import pytest
-from _stripes import Led, render, row_on_fraction
+from occjax.testing.stripes import Led, render, row_on_fraction
 
 from occjax.decode import decode_frame, decode_recording
 from occjax.decode.frame import FrameParams, analyse
