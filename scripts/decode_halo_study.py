@@ -26,12 +26,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from occjax.testing.stripes import Led, render  # noqa: E402
-
 from occjax.decode import decode_frame  # noqa: E402
 from occjax.decode.assign import assign  # noqa: E402
 from occjax.decode.tone import tone_loglik  # noqa: E402
 from occjax.modulation.tone import MIN_PERIODS  # noqa: E402
+from occjax.testing.stripes import Led, render  # noqa: E402
 
 TR = 21.035e-6
 TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]

@@ -6,12 +6,12 @@ import itertools
 
 import numpy as np
 import pytest
-from occjax.testing.stripes import PAPER, Led, fsook_leds, paper_meta, render
 
 from occjax.decode import decode_recording
 from occjax.decode.assign import assign, radiance_term
 from occjax.io import read_recording, write_recording
 from occjax.protocol import LineCode
+from occjax.testing.stripes import PAPER, Led, fsook_leds, paper_meta, render
 
 
 def _brute(S, ll_none):

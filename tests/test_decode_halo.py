@@ -3,12 +3,12 @@ with a long-tailed PSF applied to the disc before the line's modulation)."""
 
 import numpy as np
 import pytest
-from occjax.testing.stripes import Led, render, row_on_fraction
 
 from occjax.decode import decode_frame, decode_recording
 from occjax.decode.frame import FrameParams, analyse
 from occjax.decode.regions import prepare
 from occjax.io import read_recording, write_recording
+from occjax.testing.stripes import Led, render, row_on_fraction
 
 TR = 21.035e-6  # Lumia 1020 line time
 TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]  # a 5-tone rig
