@@ -94,7 +94,7 @@ def test_paper_method_with_emcee_weights(default_rec, tmp_path):
     # the posterior spread of the camera centre is reported and of the size of the errors
     ratio = np.median([f["error_m"] / np.linalg.norm(f["sigma_m"]) for f in res.frames if f["status"] == "ok"])
     assert 0.1 < ratio < 5.0
-    with pytest.raises(ValueError, match="method='paper'"):
+    with pytest.raises(ValueError, match="weights.*--method paper"):
         locate_recording(rec, weights="emcee")
 
 

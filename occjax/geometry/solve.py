@@ -211,8 +211,22 @@ def initial_guess(obs: Observations, camera: Camera, js: JointSolver):
     """Closed-form init on the undistorted LED centres: homography (>= 4 LEDs) or tilt-compensated
     similarity, the lower reprojection cost wins. Returns (R0 (3, 3), C0 (3,), f0 ())."""
     obs, camera = jax.tree_util.tree_map(jax.lax.stop_gradient, (obs, camera))
-    ip = jnp.where(obs.mask[:, None], undistort(obs.uv_px, camera), 0.0)
     f, cx, cy = camera.intrinsics.fx, camera.intrinsics.cx, camera.intrinsics.cy
+    if not isinstance(camera.distortion, NoDistortion):
+        if js.estimate_focal and js.focal_init == "homography":
+            # undistorting needs the focal length's scale: a first homography on the raw centres
+            # (distortion ignored: f off by a few %, where a start 3x off would undistort far
+            # beyond the lens' field)
+            raw = jnp.where(obs.mask[:, None], obs.uv_px, 0.0)
+            f = homography_init(raw, obs.leds_m, obs.mask, f, cx, cy, True)[2]
+            camera = camera.with_focal(f)
+        und = undistort(obs.uv_px, camera)
+        # outside the lens' invertible field (a wrong f) Newton's method does not converge: raw centres
+        back = camera.intrinsics.to_pixels(camera.distortion.distort(camera.intrinsics.to_normalised(und)))
+        good = jnp.all(jnp.isfinite(und), -1) & (jnp.linalg.norm(back - obs.uv_px, axis=-1) < 1e-3)
+        ip = jnp.where((obs.mask & good)[:, None], und, jnp.where(obs.mask[:, None], obs.uv_px, 0.0))
+    else:
+        ip = jnp.where(obs.mask[:, None], obs.uv_px, 0.0)
     has_imu = obs.imu_weight > 0
     roll = jnp.where(has_imu, obs.imu_rp_rad[0], 0.0)
     pitch = jnp.where(has_imu, obs.imu_rp_rad[1], 0.0)
