@@ -16,6 +16,7 @@ import warnings
 
 import numpy as np
 
+from occjax.geometry.camera import distortion_coefficients
 from occjax.geometry.padding import pad_axis0, stack_by_id
 from occjax.geometry.status import Status, status_name
 from occjax.locate_settings import DEFAULT_PIXEL_SIGMA, LocateSettings
@@ -57,9 +58,6 @@ class CameraSetup:
         return d
 
 
-DISTORTION = ("k1", "k2", "p1", "p2", "k3")
-
-
 def resolve_intrinsics(rec, focal_px=None, calibration=None, estimate_focal=False) -> CameraSetup:
     """Focal length, principal point and lens distortion for a recording, and where they came from.
 
@@ -70,7 +68,7 @@ def resolve_intrinsics(rec, focal_px=None, calibration=None, estimate_focal=Fals
     cy = rec.camera.get("cy")
     cx = (rec.width - 1) / 2.0 if cx is None else cx
     cy = (rec.height - 1) / 2.0 if cy is None else cy
-    dist = tuple(float(rec.camera.get(k) or 0.0) for k in DISTORTION)
+    dist = distortion_coefficients(rec.camera) or (0.0,) * 5
     dsrc = "recording camera block" if any(dist) else None
     if calibration is not None:
         from occjax.calibrate import load_calibration
@@ -78,8 +76,8 @@ def resolve_intrinsics(rec, focal_px=None, calibration=None, estimate_focal=Fals
         cal = load_calibration(calibration, width=rec.width, height=rec.height)
         cx = cal.get("cx", cx) if cal.get("cx") is not None else cx
         cy = cal.get("cy", cy) if cal.get("cy") is not None else cy
-        if any(cal.get(k) is not None for k in DISTORTION):
-            dist = tuple(float(cal.get(k) or 0.0) for k in DISTORTION)
+        if distortion_coefficients(cal) is not None:
+            dist = distortion_coefficients(cal)
             dsrc = f"calibration {calibration}"
 
     def setup(f, src, prior=None):

@@ -90,3 +90,24 @@ def test_pinhole_model_is_biased_and_refuted(monte_carlo):
     rmse = np.sqrt(np.mean(np.sum((sol["position"] - monte_carlo["C"]) ** 2, 1)))
     assert rmse > 3 * monte_carlo["crlb_rmse"]
     assert np.all(pixel_chi2_p(sol) < 1e-6)
+
+
+def test_the_full_opencv_model_is_read_from_meta_and_calibration(tmp_path):
+    """All five OpenCV coefficients reach the solver's camera: from the recording's camera block, or
+    (replacing it) from a calibration file; a camera block with none of them is a pinhole."""
+    from types import SimpleNamespace
+
+    from occjax.calibrate.result import make_calibration, write_calibration
+    from occjax.locate import resolve_intrinsics
+
+    meta = dict(fx=900.0, k1=-0.1, k2=0.02, p1=1e-3, p2=-5e-4, k3=0.01)
+    rec = SimpleNamespace(camera=meta, width=1080, height=1920)
+    s = resolve_intrinsics(rec)
+    assert s.distortion == (-0.1, 0.02, 1e-3, -5e-4, 0.01) and s.distortion_source == "recording camera block"
+    np.testing.assert_array_equal(np.asarray(s.camera().distortion.coefficients), s.distortion)
+    cal = write_calibration(tmp_path / "cal.json", make_calibration((1080, 1920), focal_px=905.0, k1=-0.08, p2=2e-4))
+    s = resolve_intrinsics(rec, calibration=cal)
+    assert s.focal_px == 905.0 and s.distortion == (-0.08, 0.0, 0.0, 2e-4, 0.0)
+    assert isinstance(resolve_intrinsics(SimpleNamespace(camera=dict(fx=900.0), width=10, height=10)).lens, geo.NoDistortion)
+    assert geo.distortion_coefficients({"fx": 1.0}) is None
+    assert geo.distortion_coefficients({"k1": None, "p2": "0.5"}) == (0.0, 0.0, 0.0, 0.5, 0.0)

@@ -28,13 +28,12 @@ import jax.numpy as jnp
 
 from occjax.geometry import skew as _hat
 from occjax.geometry import so3_exp, so3_log
-from occjax.geometry.camera import RadialTangential, pinhole, project_camera_points
+from occjax.geometry.camera import DISTORTION_TERMS, RadialTangential, pinhole, project_camera_points
 from occjax.geometry.crlb import schur_complement
 
 LOSSES = ("linear", "huber", "cauchy")
-THETA = ("f", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+THETA = ("f", "cx", "cy", *DISTORTION_TERMS)
 N_THETA = len(THETA)
-DISTORTION = THETA[3:]
 
 
 def camera_of(theta):
@@ -50,11 +49,11 @@ def theta_vector(f, cx, cy, distortion=(0.0, 0.0, 0.0, 0.0, 0.0)):
 
 def free_mask(fit_principal_point=False, fit_distortion=()):
     """The ``free`` vector (8,) of theta: f always, (cx, cy) if asked, the named distortion terms."""
-    bad = set(fit_distortion) - set(DISTORTION)
+    bad = set(fit_distortion) - set(DISTORTION_TERMS)
     if bad:
-        raise ValueError(f"fit_distortion: unknown coefficient(s) {sorted(bad)}; choose from {', '.join(DISTORTION)}")
+        raise ValueError(f"fit_distortion: unknown coefficient(s) {sorted(bad)}; choose from {', '.join(DISTORTION_TERMS)}")
     return jnp.array(
-        [1.0, float(fit_principal_point), float(fit_principal_point)] + [float(k in fit_distortion) for k in DISTORTION]
+        [1.0, float(fit_principal_point), float(fit_principal_point)] + [float(k in fit_distortion) for k in DISTORTION_TERMS]
     )
 
 

@@ -28,7 +28,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax.calibrate import bundle, init
-from occjax.calibrate.bundle import DISTORTION
 from occjax.calibrate.errors import CalibrationError
 from occjax.calibrate.identifiability import (
     CRLB,
@@ -37,6 +36,7 @@ from occjax.calibrate.identifiability import (
     check_identifiable,
     crlb,
 )
+from occjax.geometry.camera import DISTORTION_TERMS
 from occjax.geometry.padding import frame_bucket, pad_axis0, stack_by_id
 
 
@@ -79,8 +79,8 @@ class FocalResult:
             cy=self.cy,
             sigma_cx=self.sigma_cx,
             sigma_cy=self.sigma_cy,
-            **dict(zip(DISTORTION, self.distortion, strict=True)),
-            **{f"sigma_{k}": s for k, s in zip(DISTORTION, self.sigma_distortion, strict=True)},
+            **dict(zip(DISTORTION_TERMS, self.distortion, strict=True)),
+            **{f"sigma_{k}": s for k, s in zip(DISTORTION_TERMS, self.sigma_distortion, strict=True)},
             fit_distortion=list(self.fit_distortion),
             frames_used=len(self.frames_used),
             outlier_frames=self.outlier_frames,

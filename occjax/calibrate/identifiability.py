@@ -26,9 +26,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.calibrate.bundle import DISTORTION, camera_of, covariance, free_mask, theta_vector
+from occjax.calibrate.bundle import camera_of, covariance, free_mask, theta_vector
 from occjax.calibrate.errors import CalibrationError
 from occjax.geometry import R_wc_to_attitude, RadialTangential, pinhole, pose_from_attitude, project, so3_exp
+from occjax.geometry.camera import DISTORTION_TERMS
 from occjax.geometry.padding import frame_bucket, pad_axis0
 
 _so3_exp = jax.jit(so3_exp)
@@ -96,7 +97,7 @@ class CRLB:
             n_frames=self.n_frames,
             n_points=self.n_points,
             fit_distortion=list(self.fit_distortion),
-            **{f"sigma_{k}": s for k, s in zip(DISTORTION, self.sigma_distortion, strict=True) if k in self.fit_distortion},
+            **{f"sigma_{k}": s for k, s in zip(DISTORTION_TERMS, self.sigma_distortion, strict=True) if k in self.fit_distortion},
             sigma_corner_px=self.sigma_corner_px,
             radius_coverage=self.radius_coverage,
         )
@@ -173,7 +174,7 @@ def crlb(
         corners = np.array([seen.min(0), seen.max(0), [seen[:, 0].min(), seen[:, 1].max()], [seen[:, 0].max(), seen[:, 1].min()]]) if seen.size else np.zeros((1, 2))
     half_diag = np.max(np.linalg.norm(corners - [cx, cy], axis=1))
     coverage = float(np.max(np.linalg.norm(seen - [cx, cy], axis=1)) / half_diag) if seen.size and half_diag > 0 else math.nan
-    sd = tuple(_sanitize(np.sqrt(max(cov[3 + i, 3 + i], 0))) if k in fit_distortion else 0.0 for i, k in enumerate(DISTORTION))
+    sd = tuple(_sanitize(np.sqrt(max(cov[3 + i, 3 + i], 0))) if k in fit_distortion else 0.0 for i, k in enumerate(DISTORTION_TERMS))
     return CRLB(
         focal_px=float(focal_px),
         sigma_focal_px=sf,

@@ -25,12 +25,13 @@ import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
+from occjax.geometry.camera import DISTORTION_TERMS
+
 FORMAT = "occjax-calibration/1"
-DISTORTION = ("k1", "k2", "p1", "p2", "k3")
 NUMBERS = (
     ("focal_px", "sigma_focal_px", "cx", "cy", "sigma_cx", "sigma_cy")
-    + DISTORTION
-    + tuple(f"sigma_{k}" for k in DISTORTION)
+    + DISTORTION_TERMS
+    + tuple(f"sigma_{k}" for k in DISTORTION_TERMS)
     + ("row_time_s", "sigma_row_time_s")
 )
 POSITIVE = ("focal_px", "row_time_s")

@@ -285,9 +285,9 @@ def _focal_from_meta(recs) -> tuple[float | None, str | None]:
 
 def _distortion_from_meta(recs) -> tuple:
     """The recordings' camera-block distortion (k1, k2, p1, p2, k3) (zeros when absent); they must agree."""
-    from occjax.calibrate.result import DISTORTION
+    from occjax.geometry.camera import distortion_coefficients
 
-    ds = [tuple(float(rec.camera.get(k) or 0.0) for k in DISTORTION) for rec in recs]
+    ds = [distortion_coefficients(rec.camera) or (0.0,) * 5 for rec in recs]
     if any(d != ds[0] for d in ds):
         raise ValueError(f"the recordings' camera distortion differs ({ds}): calibrate them separately")
     return ds[0] if ds else (0.0,) * 5
@@ -296,10 +296,10 @@ def _distortion_from_meta(recs) -> tuple:
 def _distortion_fields(r) -> dict:
     """Calibration-file distortion fields: the fitted coefficients with their sigma, known non-zero
     ones with sigma null; null for the rest (no distortion known)."""
-    from occjax.calibrate.result import DISTORTION
+    from occjax.geometry.camera import DISTORTION_TERMS
 
     out = {}
-    for k, v, s in zip(DISTORTION, r.distortion, r.sigma_distortion, strict=True):
+    for k, v, s in zip(DISTORTION_TERMS, r.distortion, r.sigma_distortion, strict=True):
         fitted = k in r.fit_distortion
         out[k] = v if fitted or v != 0.0 else None
         out[f"sigma_{k}"] = s if fitted else None
@@ -310,11 +310,11 @@ def _fit_terms(text) -> tuple:
     if not text:
         return ()
     terms = tuple(t.strip() for t in text.split(",") if t.strip())
-    from occjax.calibrate.result import DISTORTION
+    from occjax.geometry.camera import DISTORTION_TERMS
 
-    bad = [t for t in terms if t not in DISTORTION]
+    bad = [t for t in terms if t not in DISTORTION_TERMS]
     if bad:
-        raise ValueError(f"--fit-distortion: unknown coefficient(s) {bad}; choose from {','.join(DISTORTION)}")
+        raise ValueError(f"--fit-distortion: unknown coefficient(s) {bad}; choose from {','.join(DISTORTION_TERMS)}")
     return terms
 
 
@@ -327,7 +327,8 @@ def run(args) -> int:
     from occjax.calibrate.devices import device_intrinsics
     from occjax.calibrate.errors import CalibrationError
     from occjax.calibrate.focal import calibrate_focal
-    from occjax.calibrate.result import DISTORTION, make_calibration
+    from occjax.calibrate.result import make_calibration
+    from occjax.geometry.camera import DISTORTION_TERMS
     from occjax.io import read_recording
 
     if not args.recordings:
@@ -426,7 +427,7 @@ def run(args) -> int:
     if r.fit_distortion:
         terms = ", ".join(
             f"{k} = {v:.5g} +- {s:.2g}"
-            for k, v, s in zip(DISTORTION, r.distortion, r.sigma_distortion, strict=True)
+            for k, v, s in zip(DISTORTION_TERMS, r.distortion, r.sigma_distortion, strict=True)
             if k in r.fit_distortion
         )
         text += f"\n  distortion {terms} (1 sigma); corner displacement known to {b.sigma_corner_px:.2g} px (CRLB)"

@@ -17,11 +17,13 @@ Solvers and bounds are submodules, imported where used::
 """
 
 from occjax.geometry.camera import (
+    DISTORTION_TERMS,
     AbstractDistortion,
     Camera,
     Intrinsics,
     NoDistortion,
     RadialTangential,
+    distortion_coefficients,
     distortion_from_coefficients,
     normalised_rays,
     pinhole,
@@ -60,6 +62,8 @@ __all__ = [
     "attitude_to_R_wc",
     "bucket",
     "camera_center",
+    "DISTORTION_TERMS",
+    "distortion_coefficients",
     "distortion_from_coefficients",
     "is_ok",
     "make_observations",

@@ -97,6 +97,17 @@ class RadialTangential(AbstractDistortion):
         return jnp.stack([self.k1, self.k2, self.p1, self.p2, self.k3], -1)
 
 
+DISTORTION_TERMS = ("k1", "k2", "p1", "p2", "k3")  # OpenCV distCoeffs order: the names in meta.json and calibration files
+
+
+def distortion_coefficients(block) -> tuple[float, ...] | None:
+    """(k1, k2, p1, p2, k3) of a mapping (a meta.json ``camera`` block, a calibration file): absent or
+    null terms are 0; None when it names none of them."""
+    if not any(block.get(k) is not None for k in DISTORTION_TERMS):
+        return None
+    return tuple(float(block.get(k) or 0.0) for k in DISTORTION_TERMS)
+
+
 def distortion_from_coefficients(coeffs) -> AbstractDistortion:
     """OpenCV ``distCoeffs`` (up to 5 numbers; None or all zero: :class:`NoDistortion`)."""
     if coeffs is None:
