@@ -213,13 +213,6 @@ def initial_guess(obs: Observations, camera: Camera, js: JointSolver):
     obs, camera = jax.tree_util.tree_map(jax.lax.stop_gradient, (obs, camera))
     f, cx, cy = camera.intrinsics.fx, camera.intrinsics.cx, camera.intrinsics.cy
     if not isinstance(camera.distortion, NoDistortion):
-        if js.estimate_focal and js.focal_init == "homography":
-            # undistorting needs the focal length's scale: a first homography on the raw centres
-            # (distortion ignored: f off by a few %, where a start 3x off would undistort far
-            # beyond the lens' field)
-            raw = jnp.where(obs.mask[:, None], obs.uv_px, 0.0)
-            f = homography_init(raw, obs.leds_m, obs.mask, f, cx, cy, True)[2]
-            camera = camera.with_focal(f)
         und = undistort(obs.uv_px, camera)
         # outside the lens' invertible field (a wrong f) Newton's method does not converge: raw centres
         back = camera.intrinsics.to_pixels(camera.distortion.distort(camera.intrinsics.to_normalised(und)))
@@ -258,13 +251,32 @@ def initial_guess(obs: Observations, camera: Camera, js: JointSolver):
 # ---------------------------------------------------------------- solve
 
 
+def _pinhole_start(obs: Observations, camera: Camera, js: JointSolver):
+    """(R0, C0, f0) for a lens with the focal length free: the closed-form init and a solve of the
+    pinhole model (distortion ignored), whose f is a few % off where an init without the lens'
+    focal scale can land in another minimum of the full model (undistorting needs f)."""
+    pin = eqx.tree_at(lambda c: c.distortion, camera, NoDistortion())
+    R0, C0, f0 = initial_guess(obs, pin, js)
+    chart, p0 = setup(obs, pin, js, R0, C0, f0)
+    fn = lambda p, a: residuals(p, a, js)
+    sol = optx.least_squares(fn, js.solver, p0, args=chart, max_steps=js.max_steps, throw=False)
+    R, C, cam = _unpack(sol.value, chart, js)
+    good = jnp.all(jnp.isfinite(sol.value))
+    R0, C0, f0 = (jnp.where(good, a, b) for a, b in ((R, R0), (C, C0), (cam.intrinsics.fx, f0)))
+    return jax.lax.stop_gradient((R0, C0, f0)), sol.stats["num_steps"]
+
+
 def _solve_one(obs: Observations, camera: Camera, js: JointSolver, R0=None, C0=None, f0=None) -> FrameSolution:
-    if R0 is None:
+    pre_steps = 0
+    if R0 is None and js.estimate_focal and not isinstance(camera.distortion, NoDistortion):
+        (R0, C0, f0), pre_steps = _pinhole_start(obs, camera, js)
+    elif R0 is None:
         R0, C0, f0 = initial_guess(obs, camera, js)
     chart, p0 = setup(obs, camera, js, R0, C0, f0)
     fn = lambda p, a: residuals(p, a, js)
     sol = optx.least_squares(fn, js.solver, p0, args=chart, max_steps=js.max_steps, throw=False)
-    p, n_steps, ok_lm = sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.successful
+    p, ok_lm = sol.value, sol.result == optx.RESULTS.successful
+    n_steps = sol.stats["num_steps"] + pre_steps
     if isinstance(sol.state, MarquardtState):  # residual and Jacobian at p are in the state
         r, J = sol.state.residual, sol.state.jac
     else:
