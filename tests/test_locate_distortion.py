@@ -6,6 +6,8 @@ Camera: 4000 x 3000 px, f = 3000 px, OpenCV k1 = -0.1 (the corner, r = 0.83, mov
 0.5 deg. Pixels by ``cv2.projectPoints`` (independent of the package's ``project``). The >= 1000-trial
 study over five scenarios: scripts/geometry_distortion.py (docs/geometry.md)."""
 
+import functools
+
 import cv2
 import numpy as np
 import pytest
@@ -22,73 +24,83 @@ LENS = (K1, 0.0, 0.0, 0.0, 0.0)
 TRIALS = 1024
 
 
-def scene(tilt=0.35, seed=43):
-    """9 LEDs on the ceiling (z = 3 m) whose images reach the corners; camera at z = 1 m."""
+ORDER = [0, 8, 2, 6, 4, 1, 7, 3, 5]  # 3 x 3 grid cells: corners first, then centre and edges
+N_SLOTS = 9  # every scenario padded to 9 LED slots (mask): one compiled shape
+
+
+def scene(n, tilt, seed):
+    """n ceiling LEDs (z = 3 m) whose images reach out to the corners; camera at z = 1 m."""
     rng = np.random.default_rng(seed)
     C = np.array([0.05, -0.1, 1.0])
     ang = rng.uniform(0, 2 * np.pi)
     roll, pitch, yaw = tilt * np.cos(ang), tilt * np.sin(ang), rng.uniform(-np.pi, np.pi)
     rv, tv = (np.asarray(v) for v in geo.pose_from_attitude(C, roll, pitch, yaw))
     K = np.array([[F, 0, CX], [0, F, CY], [0, 0, 1.0]])
-    g = np.array([[x, y] for x in (-1, 0, 1) for y in (-1, 0, 1)], float)
-    uv_t = np.c_[CX + g[:, 0] * 0.9 * CX, CY + g[:, 1] * 0.9 * CY] + rng.normal(0, 20, (9, 2))
+    g = np.array([[x, y] for x in (-1, 0, 1) for y in (-1, 0, 1)], float)[ORDER[:n]]
+    uv_t = np.c_[CX + g[:, 0] * 0.9 * CX, CY + g[:, 1] * 0.9 * CY] + rng.normal(0, 20, (n, 2))
     rays = cv2.undistortPoints(uv_t.reshape(-1, 1, 2), K, np.array(LENS), criteria=(3, 50, 1e-14))[:, 0]
     R_wc = np.asarray(geo.so3_exp(rv)).T
-    d = np.c_[rays, np.ones(9)] @ R_wc.T
+    d = np.c_[rays, np.ones(n)] @ R_wc.T
     leds = C + d * ((3.0 - C[2]) / d[:, 2])[:, None]
     uv = cv2.projectPoints(leds, rv, tv, K, np.array(LENS))[0][:, 0]
     return leds, uv, C, rv, (roll, pitch)
 
 
-@pytest.fixture(scope="module")
-def monte_carlo():
-    leds, uv, C, rv, rp = scene()
+@functools.cache
+def monte_carlo(n, tilt, lens):
+    """TRIALS noise draws of one pose solved by locate.solve_frames (focal free, ``lens`` known)."""
+    leds, uv, C, rv, rp = scene(n, tilt, seed=43)
     rng = np.random.default_rng(1)
-    uvn = uv[None] + rng.normal(0, SIGMA, (TRIALS,) + uv.shape)
+    pad = lambda x: np.concatenate([x, np.zeros((N_SLOTS - n,) + x.shape[1:])])
+    uvn = pad(uv)[None] + rng.normal(0, SIGMA, (TRIALS, N_SLOTS, 2))
     rpn = np.asarray(rp)[None] + rng.normal(0, IMU_SIGMA, (TRIALS, 2))
-    world = np.broadcast_to(leds, (TRIALS,) + leds.shape)
-    mask = np.ones((TRIALS, len(leds)), bool)
-    isig = np.full(TRIALS, IMU_SIGMA)
-    out = {}
-    for label, lens in (("modelled", LENS), ("ignored", (0.0,) * 5)):
-        setup = CameraSetup(None, CX, CY, "test", distortion=lens)
-        out[label] = solve_frames(uvn, world, mask, setup, rpn, isig, pixel_sigma=SIGMA)
+    world = np.broadcast_to(pad(leds), (TRIALS, N_SLOTS, 3))
+    mask = np.broadcast_to(np.arange(N_SLOTS) < n, (TRIALS, N_SLOTS))
+    setup = CameraSetup(None, CX, CY, "test", distortion=lens)
+    sol = solve_frames(uvn, world, mask, setup, rpn, np.full(TRIALS, IMU_SIGMA), pixel_sigma=SIGMA)
     fim = crlb.fisher_information(
         C, rv, F, leds, cx=CX, cy=CY, distortion=geo.RadialTangential(*LENS), pixel_sigma=SIGMA, imu_sigma=IMU_SIGMA
     )
-    out["crlb_rmse"] = float(np.sqrt(np.trace(np.asarray(crlb.crlb(fim))[3:6, 3:6])))
-    out["C"] = C
-    return out
+    sol["crlb_rmse"] = float(np.sqrt(np.trace(np.asarray(crlb.crlb(fim))[3:6, 3:6])))
+    sol["rmse"] = float(np.sqrt(np.mean(np.sum((sol["position"] - C) ** 2, 1))))
+    sol["n"] = n
+    return sol
 
 
-def test_rmse_within_10_percent_of_crlb_with_the_lens_modelled(monte_carlo):
-    sol = monte_carlo["modelled"]
+# (9 LEDs, 0.35 rad): well determined; (4 LEDs, 0.1 rad): the f-depth valley, where a start
+# without the lens' focal scale used to converge to another minimum (RMSE 10x the bound)
+SCENARIOS = [(9, 0.35), (4, 0.1)]
+
+
+@pytest.mark.parametrize("n,tilt", SCENARIOS)
+def test_rmse_within_10_percent_of_crlb_with_the_lens_modelled(n, tilt):
+    sol = monte_carlo(n, tilt, LENS)
     assert np.all(sol["status"] == "ok")
     assert np.all(np.isfinite(sol["focal"])) and np.all(sol["sigma_focal"] > 0)  # estimated per frame
-    rmse = np.sqrt(np.mean(np.sum((sol["position"] - monte_carlo["C"]) ** 2, 1)))
     # 1024 trials: the sampling error of the RMSE is ~2 %, so 10 % is a > 4 sigma margin
-    assert abs(rmse / monte_carlo["crlb_rmse"] - 1) < 0.10, (rmse, monte_carlo["crlb_rmse"])
+    assert abs(sol["rmse"] / sol["crlb_rmse"] - 1) < 0.10, (sol["rmse"], sol["crlb_rmse"])
     # the reported per-frame sigma is the bound's size too
     sig = np.sqrt(np.median(np.sum(sol["sigma"] ** 2, 1)))
-    assert abs(sig / monte_carlo["crlb_rmse"] - 1) < 0.10
+    assert abs(sig / sol["crlb_rmse"] - 1) < 0.10
 
 
-def pixel_chi2_p(sol, n_leds=9, n_params=7, n_imu=2):
+def pixel_chi2_p(sol, n_params=7, n_imu=2):
     """Chi-square p-value of each frame's LED residuals (sum = n rms^2 / sigma^2; dof 2n + 2 - 7)."""
-    return chi2_dist.sf(n_leds * sol["rms"] ** 2 / SIGMA**2, 2 * n_leds + n_imu - n_params)
+    n = sol["n"]
+    return chi2_dist.sf(n * sol["rms"] ** 2 / SIGMA**2, 2 * n + n_imu - n_params)
 
 
-def test_residuals_pass_their_chi2_test_with_the_lens_modelled(monte_carlo):
-    p = pixel_chi2_p(monte_carlo["modelled"])
+@pytest.mark.parametrize("n,tilt", SCENARIOS)
+def test_residuals_pass_their_chi2_test_with_the_lens_modelled(n, tilt):
+    p = pixel_chi2_p(monte_carlo(n, tilt, LENS))
     assert np.mean(p < 0.01) < 0.03  # a false-alarm rate of about 1 %
 
 
-def test_pinhole_model_is_biased_and_refuted(monte_carlo):
+def test_pinhole_model_is_biased_and_refuted():
     """Ignoring the lens (what locate did with f estimated before issue 13) moves the fix by
     several bound widths, and every frame's residuals fail the chi-square test of the noise."""
-    sol = monte_carlo["ignored"]
-    rmse = np.sqrt(np.mean(np.sum((sol["position"] - monte_carlo["C"]) ** 2, 1)))
-    assert rmse > 3 * monte_carlo["crlb_rmse"]
+    sol = monte_carlo(9, 0.35, (0.0,) * 5)
+    assert sol["rmse"] > 3 * sol["crlb_rmse"]
     assert np.all(pixel_chi2_p(sol) < 1e-6)
 
 
