@@ -1,9 +1,8 @@
 """Lens distortion in the joint solver: Monte Carlo RMSE vs the Cramer-Rao bound on a phone-like
 camera with radial distortion, focal length estimated (issue 13 acceptance: within 10 %).
 
-Camera: 4000 x 3000 px, f = 3000 px (67 deg horizontal field of view), principal point at the
-centre, OpenCV k1 = -0.1 (barrel: the image corner, r = 0.83 in normalised units, moves 6.9 %
-inwards, ~ 170 px). LEDs on a ceiling 2 m above, spread over the field of view out to the corners;
+Scene: :mod:`occjax.testing.lens_scene` (4000 x 3000 px, f = 3000 px, OpenCV k1 = -0.1: the corner
+moves 6.9 % inwards, ~170 px; LEDs 2 m above, imaged out to the corners; made with OpenCV);
 1 px Gaussian noise on the LED centres, IMU roll/pitch with 0.5 deg. Per scenario (LED count,
 tilt) one fixed pose and ``--trials`` noise draws; the joint solver knows the lens (from a
 calibration) and estimates pose + focal. Also: the same frames solved with a pinhole model (what
@@ -26,29 +25,16 @@ sys.path.insert(0, str(ROOT))
 from occjax import geometry as geo  # noqa: E402
 from occjax.geometry import crlb  # noqa: E402
 from occjax.geometry.solve import solve_batch  # noqa: E402
+from occjax.testing.lens_scene import CX, CY, F, H, W, lens_scene  # noqa: E402
+from occjax.testing.lens_scene import LENS as LENS_COEFFS  # noqa: E402
 
-W, H, F = 4000, 3000, 3000.0
-CX, CY = (W - 1) / 2, (H - 1) / 2
-K1 = -0.1
 SIGMA, IMU_SIGMA = 1.0, np.deg2rad(0.5)
-LENS = geo.RadialTangential(K1)
+LENS = geo.RadialTangential(*LENS_COEFFS)
 
 
 def scene(n, tilt, seed):
-    """LEDs whose images spread over the frame (out to the corners) for a camera 2 m below."""
-    rng = np.random.default_rng(seed)
-    C = np.array([0.05, -0.1, 1.0])
-    ang = rng.uniform(0, 2 * np.pi)
-    roll, pitch, yaw = tilt * np.cos(ang), tilt * np.sin(ang), rng.uniform(-np.pi, np.pi)
-    rv, tv = (np.asarray(v) for v in geo.pose_from_attitude(C, roll, pitch, yaw))
-    R_wc = np.asarray(geo.attitude_to_R_wc(roll, pitch, yaw))
-    # image targets on a jittered grid reaching 90 % of the half-diagonal, then back-projected to z = 3 m
-    g = np.array([[x, y] for x in (-1, 0, 1) for y in (-1, 0, 1)], float)[[0, 8, 2, 6, 4, 1, 7, 3, 5]][:n]
-    uv_t = np.c_[CX + g[:, 0] * 0.9 * CX, CY + g[:, 1] * 0.9 * CY] + rng.normal(0, 20, (n, 2))
-    rays = np.c_[np.asarray(geo.normalised_rays(uv_t, geo.pinhole(F, CX, CY, distortion=LENS))), np.ones(n)] @ R_wc.T
-    leds = C + rays * ((3.0 - C[2]) / rays[:, 2])[:, None]
-    uv = np.asarray(geo.project(leds, rv, tv, geo.pinhole(F, CX, CY, distortion=LENS)))
-    return leds, uv, C, rv, (roll, pitch)
+    sc = lens_scene(n, tilt, seed)
+    return sc["leds"], sc["uv"], sc["C"], sc["rvec"], sc["rp"]
 
 
 def main():
@@ -87,7 +73,7 @@ def main():
         row["seconds"] = time.time() - t0
         print(json.dumps(row), flush=True)
         rows.append(row)
-    out = dict(width=W, height=H, focal_px=F, k1=K1, pixel_sigma=SIGMA, imu_sigma_rad=IMU_SIGMA, scenarios=rows)
+    out = dict(width=W, height=H, focal_px=F, k1=LENS_COEFFS[0], pixel_sigma=SIGMA, imu_sigma_rad=IMU_SIGMA, scenarios=rows)
     (ROOT / "docs/results").mkdir(parents=True, exist_ok=True)
     (ROOT / "docs/results/geometry_distortion.json").write_text(json.dumps(out, indent=2))
 

@@ -1,14 +1,13 @@
 """``locate``'s joint solver on a phone-like lens with the focal length estimated (issue 13
 acceptance): Monte Carlo RMSE within 10 % of the Cramer-Rao bound with the lens modelled.
 
-Camera: 4000 x 3000 px, f = 3000 px, OpenCV k1 = -0.1 (the corner, r = 0.83, moves 6.9 % inwards,
-~170 px); 9 ceiling LEDs imaged out to 90 % of the half-diagonal; 1 px centre noise, IMU roll/pitch
-0.5 deg. Pixels by ``cv2.projectPoints`` (independent of the package's ``project``). The >= 1000-trial
+Scene: :mod:`occjax.testing.lens_scene` (4000 x 3000 px, f = 3000 px, OpenCV k1 = -0.1: the corner
+moves ~170 px; LEDs imaged out to 90 % of the half-diagonal; pixels by ``cv2.projectPoints``,
+independent of the package's ``project``); 1 px centre noise, IMU roll/pitch 0.5 deg. The >= 1000-trial
 study over five scenarios: scripts/geometry_distortion.py (docs/geometry.md)."""
 
 import functools
 
-import cv2
 import numpy as np
 import pytest
 from scipy.stats import chi2 as chi2_dist
@@ -16,40 +15,18 @@ from scipy.stats import chi2 as chi2_dist
 from occjax import geometry as geo
 from occjax.geometry import crlb
 from occjax.locate import CameraSetup, solve_frames
+from occjax.testing.lens_scene import CX, CY, LENS, F, lens_scene
 
-W, H, F, K1 = 4000, 3000, 3000.0, -0.1
-CX, CY = (W - 1) / 2, (H - 1) / 2
 SIGMA, IMU_SIGMA = 1.0, np.deg2rad(0.5)
-LENS = (K1, 0.0, 0.0, 0.0, 0.0)
 TRIALS = 1024
-
-
-ORDER = [0, 8, 2, 6, 4, 1, 7, 3, 5]  # 3 x 3 grid cells: corners first, then centre and edges
 N_SLOTS = 9  # every scenario padded to 9 LED slots (mask): one compiled shape
-
-
-def scene(n, tilt, seed):
-    """n ceiling LEDs (z = 3 m) whose images reach out to the corners; camera at z = 1 m."""
-    rng = np.random.default_rng(seed)
-    C = np.array([0.05, -0.1, 1.0])
-    ang = rng.uniform(0, 2 * np.pi)
-    roll, pitch, yaw = tilt * np.cos(ang), tilt * np.sin(ang), rng.uniform(-np.pi, np.pi)
-    rv, tv = (np.asarray(v) for v in geo.pose_from_attitude(C, roll, pitch, yaw))
-    K = np.array([[F, 0, CX], [0, F, CY], [0, 0, 1.0]])
-    g = np.array([[x, y] for x in (-1, 0, 1) for y in (-1, 0, 1)], float)[ORDER[:n]]
-    uv_t = np.c_[CX + g[:, 0] * 0.9 * CX, CY + g[:, 1] * 0.9 * CY] + rng.normal(0, 20, (n, 2))
-    rays = cv2.undistortPoints(uv_t.reshape(-1, 1, 2), K, np.array(LENS), criteria=(3, 50, 1e-14))[:, 0]
-    R_wc = np.asarray(geo.so3_exp(rv)).T
-    d = np.c_[rays, np.ones(n)] @ R_wc.T
-    leds = C + d * ((3.0 - C[2]) / d[:, 2])[:, None]
-    uv = cv2.projectPoints(leds, rv, tv, K, np.array(LENS))[0][:, 0]
-    return leds, uv, C, rv, (roll, pitch)
 
 
 @functools.cache
 def monte_carlo(n, tilt, lens):
     """TRIALS noise draws of one pose solved by locate.solve_frames (focal free, ``lens`` known)."""
-    leds, uv, C, rv, rp = scene(n, tilt, seed=43)
+    sc = lens_scene(n, tilt, seed=43)
+    leds, uv, C, rv, rp = sc["leds"], sc["uv"], sc["C"], sc["rvec"], sc["rp"]
     rng = np.random.default_rng(1)
     pad = lambda x: np.concatenate([x, np.zeros((N_SLOTS - n,) + x.shape[1:])])
     uvn = pad(uv)[None] + rng.normal(0, SIGMA, (TRIALS, N_SLOTS, 2))

@@ -2,5 +2,7 @@
 
 :mod:`occjax.testing.stripes` renders rolling-shutter LED frames by numerical quadrature, without
 sharing code with :mod:`occjax.sim` or :mod:`occjax.decode` (the decoder tests and the decode and
-row-time studies use it). Nothing in the pipeline imports this package.
+row-time studies use it); :mod:`occjax.testing.lens_scene` makes a phone-like distorted scene with
+OpenCV (the distortion tests and ``scripts/geometry_distortion.py``). Nothing in the pipeline
+imports this package.
 """
