@@ -291,6 +291,30 @@ class Recording:
     def extra_path(self, name: str) -> Path:
         return self.path / name
 
+    def frame_times(self) -> tuple[np.ndarray | None, str]:
+        """Capture time of every frame, (n_frames,) s from the first frame, and its source:
+        ``frame_times.csv`` (written by occjax import), else imu.csv ``t_s`` when it covers every
+        frame, else index / fps; (None, "unknown") when none is known."""
+        path = self.path / "frame_times.csv"
+        if path.is_file():
+            tab = _read_csv(path, ("frame", "t_s"), 2)
+            t = np.full(self.n_frames, np.nan)
+            k = tab["frame"].astype(int)
+            if k.size and (k.min() < 0 or k.max() >= self.n_frames):
+                raise RecordingError(f"{path}: frame numbers outside 0..{self.n_frames - 1}")
+            t[k] = tab["t_s"]
+            return t, "frame_times.csv"
+        if self.imu is not None and np.isfinite(self.imu["t_s"]).all():
+            t = np.full(self.n_frames, np.nan)
+            k = self.imu["frame"].astype(int)
+            ok = (k >= 0) & (k < self.n_frames)
+            t[k[ok]] = self.imu["t_s"][ok]
+            if np.isfinite(t).all():
+                return t, "imu.csv t_s"
+        if self.fps:
+            return np.arange(self.n_frames) / self.fps, "frame index / fps"
+        return None, "unknown"
+
     def read_frame(self, i: int) -> np.ndarray:
         """Frame ``i`` as stored: (H, W) or (H, W, 3) uint8/uint16 (colour in BGR, OpenCV order)."""
         if not 0 <= i < self.n_frames:

@@ -76,7 +76,7 @@ class _CountingRecording:
 
 @dataclasses.dataclass
 class LocateResult:
-    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px"}
+    frames: list[dict]  # one per frame, the fields of _frame_record (index, t_s, status, position_m, ...)
     tracks: list[dict]
     intrinsics: dict
     method: str
@@ -239,7 +239,8 @@ def solve_frames(
     weights="none",
 ):
     """Solve F frames in fixed chunks. Returns dict of arrays: position (F,3), sigma (F,3), focal (F,),
-    status (F,) str, rms_px (F,)."""
+    status (F,) str, rms_px (F,); joint method also rvec, tvec (F,3) (world -> camera, OpenCV) and
+    cov (F, k, k) over :func:`cov_params` (NaN where not computed)."""
     F = points.shape[0]
     out = {
         "position": np.full((F, 3), np.nan),
@@ -247,6 +248,9 @@ def solve_frames(
         "focal": np.full(F, np.nan),
         "status": np.empty(F, dtype=object),
         "rms": np.full(F, np.nan),
+        "rvec": np.full((F, 3), np.nan),
+        "tvec": np.full((F, 3), np.nan),
+        "cov": None,
     }
     for s, e in _chunks(F, CHUNK_FRAMES):
         P, W, M = (pad_axis0(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
@@ -273,6 +277,12 @@ def solve_frames(
             out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
             out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
             out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
+            out["rvec"][s:e] = np.asarray(sol.rvec)[:n]
+            out["tvec"][s:e] = np.asarray(sol.tvec)[:n]
+            cov = np.asarray(sol.cov)[:n]
+            if out["cov"] is None:
+                out["cov"] = np.full((F,) + cov.shape[1:], np.nan)
+            out["cov"][s:e] = cov
         else:
             from occjax.geometry.paper_pipeline import paper_pipeline_batch
 
@@ -418,37 +428,38 @@ def locate_recording(
             int(f): np.array([x, y, z])
             for f, x, y, z in zip(rec.truth["frame"], rec.truth["x_m"], rec.truth["y_m"], rec.truth["z_m"], strict=True)
         }
+    t_frames, _ = rec.frame_times()
+    params = cov_params(sol["cov"].shape[-1]) if sol["cov"] is not None else None
     frames = []
     for k, i in enumerate(idx):
         status = sol["status"][k]
         ok = status == "ok"
         pos = sol["position"][k]
         err = float(np.linalg.norm(pos - truth[int(i)])) if ok and int(i) in truth else None
-        frames.append(
-            {
-                "index": int(i),
-                "status": status,
-                "position_m": pos.tolist() if ok else None,
-                "focal_px": float(sol["focal"][k]) if ok else None,
-                "sigma_m": sol["sigma"][k].tolist() if ok and np.all(np.isfinite(sol["sigma"][k])) else None,
-                "leds": ids[k],
-                "error_m": err,
-                "rms_px": float(sol["rms"][k]) if ok and np.isfinite(sol["rms"][k]) else None,
-            }
+        fr = _frame_record(int(i), status, t_frames)
+        fr.update(
+            position_m=pos.tolist() if ok else None,
+            focal_px=float(sol["focal"][k]) if ok else None,
+            sigma_m=sol["sigma"][k].tolist() if ok and np.all(np.isfinite(sol["sigma"][k])) else None,
+            leds=ids[k],
+            error_m=err,
+            rms_px=float(sol["rms"][k]) if ok and np.isfinite(sol["rms"][k]) else None,
         )
+        if ok and np.all(np.isfinite(sol["rvec"][k])):
+            from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
+
+            R_wc = np.asarray(so3_exp(sol["rvec"][k])).T
+            fr.update(
+                attitude_rad=[float(a) for a in R_wc_to_attitude(R_wc)],
+                rvec=sol["rvec"][k].tolist(),
+                tvec=sol["tvec"][k].tolist(),
+            )
+            c = sol["cov"][k]
+            if np.all(np.isfinite(c)):
+                fr.update(cov={"params": params, "matrix": c.tolist()}, cov_position_m2=c[3:6, 3:6].tolist())
+        frames.append(fr)
     for sk in dec.skipped:
-        frames.append(
-            {
-                "index": sk["index"],
-                "status": f"skipped: {sk['reason']}",
-                "position_m": None,
-                "focal_px": None,
-                "sigma_m": None,
-                "leds": [],
-                "error_m": None,
-                "rms_px": None,
-            }
-        )
+        frames.append(_frame_record(sk["index"], f"skipped: {sk['reason']}", t_frames))
     frames.sort(key=lambda f: f["index"])
     intr_d = {
         "focal_px": intr.focal_px,
@@ -458,6 +469,40 @@ def locate_recording(
         "focal_prior": intr.focal_prior,
     }
     return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
+
+
+def cov_params(k: int) -> list[str]:
+    """Names of the joint solver's covariance parameters (geometry.solve.FrameSolution.cov): a
+    small rotation of the camera (rad; R_cw = exp([d]x) R_cw_hat), the camera centre (m, world),
+    then the focal length and the principal point (px) when they were estimated."""
+    names = ["rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px"]
+    return names[:k]
+
+
+def _frame_record(index: int, status: str, t_frames) -> dict:
+    """One frame of the locate result with every field present (None until filled).
+
+    model_check: reserved for the recording-level model check (issue 14), None until it exists."""
+    t = None
+    if t_frames is not None and 0 <= index < len(t_frames) and np.isfinite(t_frames[index]):
+        t = float(t_frames[index])
+    return {
+        "index": index,
+        "t_s": t,
+        "status": status,
+        "position_m": None,
+        "focal_px": None,
+        "sigma_m": None,
+        "attitude_rad": None,  # [roll, pitch, yaw]: R_wc = Rz(yaw) Ry(pitch) Rx(roll)
+        "rvec": None,  # world -> camera (OpenCV)
+        "tvec": None,
+        "cov": None,  # {"params": cov_params(k), "matrix": k x k}
+        "cov_position_m2": None,  # 3 x 3, world axes
+        "leds": [],
+        "error_m": None,
+        "rms_px": None,
+        "model_check": None,
+    }
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

@@ -133,3 +133,19 @@ def test_package_exports_and_recording_attributes_are_documented():
     for attr in ("imu:", "truth:", "camera:", "row_time_s", "readout_axis", "leds:"):
         assert attr in doc, attr
     assert "jax_enable_x64" in occjax.__doc__ and "OCCJAX_JAX_CACHE" in occjax.__doc__
+
+
+def test_solvers_warn_when_the_principal_point_is_not_given():
+    import inspect
+    import warnings
+
+    from occjax.geometry import solve
+
+    for fn in (solve.solve_frame, solve.solve_batch):
+        ps = inspect.signature(fn).parameters
+        assert ps["cx"].default is None and ps["cy"].default is None
+    with pytest.warns(UserWarning, match=r"solve_frame: cx, cy not given: .* \(0, 0\), the image corner"):
+        assert solve._principal_point(None, None, "solve_frame") == (0.0, 0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert solve._principal_point(399.5, 299.5, "solve_frame") == (399.5, 299.5)

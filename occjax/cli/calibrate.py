@@ -135,99 +135,52 @@ def run_plan(args) -> int:
     return 0
 
 
-def _focal_from_meta(recs) -> tuple[float | None, str | None]:
-    """The recordings' camera.fx as the initial focal length (None when a recording lacks it)."""
-    fx = [rec.camera.get("fx") for rec in recs]
-    if not fx or any(f is None for f in fx):
-        return None, None
-    if max(fx) > 1.02 * min(fx):
-        print(
-            f"warning: the recordings' camera.fx differ ({', '.join(f'{f:g}' for f in fx)}): starting from the first",
-            file=sys.stderr,
-        )
-    return float(fx[0]), "meta.json camera.fx"
-
-
 def run(args) -> int:
     if args.plan is not None:
         return run_plan(args)
     if args.row_time:
         return run_row_time(args)
-    from occjax.calibrate.capture import build_arrays, detections_from_decode, poses_from_detections, read_points_csv
-    from occjax.calibrate.devices import device_intrinsics
     from occjax.calibrate.errors import CalibrationError
-    from occjax.calibrate.focal import calibrate_focal
+    from occjax.calibrate.recordings import calibrate_recordings
     from occjax.calibrate.result import make_calibration
-    from occjax.io import read_recording
+    from occjax.cli._progress import Progress
 
     if not args.recordings:
         raise ValueError("give one or more recordings (REC...)")
     if args.points and len(args.recordings) != 1:
         raise ValueError("--points goes with exactly one recording")
-    from occjax.cli._progress import Progress
 
-    prog = Progress(not getattr(args, "no_progress", False))
-    per = []
-    recs = []
-    for path in args.recordings:
-        rec = read_recording(path)
-        recs.append(rec)
-        if args.points:
-            dets = read_points_csv(args.points, rec.n_frames)
-        else:
-            from occjax.decode import decode_recording
-
-            tones = {int(d["id"]): float(d["tone_hz"]) for d in rec.leds} if rec.scheme == "tone" else None
-            prog.stage(f"decoding {rec.n_frames} frames of {rec.path}", f"decoded {rec.path}")
-            dets = detections_from_decode(decode_recording(prog.frames(rec, "decoding")), tones)
-        dets += [[] for _ in range(rec.n_frames - len(dets))]
-        pts, segs, sdet = poses_from_detections(dets, rec.imu, segment=not args.no_segments, min_frames=args.min_frames)
-        per.append(
-            dict(
-                points=pts,
-                segments=segs,
-                leds=rec.led_positions(),
-                resolution=(rec.width, rec.height),
-                name=str(rec.path),
-                n_frames=rec.n_frames,
-                sigma_det=sdet,
+    def tell(run):
+        for note in run.notes:
+            print(f"warning: {note}", file=sys.stderr)
+        if run.f_init is not None:
+            print(
+                f"initial focal length {run.f_init:.1f} px ({run.f_init_source}); the estimate is from the data",
+                file=sys.stderr,
             )
-        )
-    arr = build_arrays(per)
-    w, h = arr.resolution
-    f_init, f_source = args.f_init, "--f-init"
-    if f_init is None and args.device:
-        f_init, f_source = device_intrinsics(args.device, (w, h))["focal_px"], f"device {args.device}"
-    if f_init is None:
-        f_init, f_source = _focal_from_meta(recs)
-    if f_init is not None:
-        print(f"initial focal length {f_init:.1f} px ({f_source}); the estimate is from the data", file=sys.stderr)
-    prog.stage(
-        f"bundle adjustment over {len(arr.poses)} static poses (the first run compiles the solver, later runs load "
-        "it from the cache)",
-        "bundle adjustment",
-    )
-    sigma = arr.sigma
-    if args.sigma_px is not None:
-        sigma = sigma * 0 + args.sigma_px
+
     try:
-        r = calibrate_focal(
-            arr.world,
-            arr.uv,
-            arr.mask,
-            sigma,
-            image_size=(w, h),
+        run = calibrate_recordings(
+            args.recordings,
+            points=args.points,
             fit_principal_point=args.fit_principal_point,
-            f_init=f_init,
+            f_init=args.f_init,
+            device=args.device,
             loss=args.loss,
+            segments=not args.no_segments,
+            min_frames=args.min_frames,
             max_rel_sigma_f=args.max_sigma_rel,
+            sigma_px=args.sigma_px,
+            progress=Progress(not args.no_progress),
         )
     except CalibrationError as exc:
-        prog.done()
+        tell(exc.run)
         if args.json:
-            print(json.dumps({"error": str(exc), "poses": len(arr.poses)}))
+            print(json.dumps({"error": str(exc), "poses": len(exc.run.arrays.poses)}))
         raise
-    prog.done()
+    tell(run)
+    r, arr = run.result, run.arrays
+    w, h = arr.resolution
     b = r.bound
     d = dict(
         r.summary(),

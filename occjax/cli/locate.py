@@ -108,13 +108,16 @@ def run(args) -> int:
     rec = read_recording(args.recording)
     n = rec.n_frames if args.max_frames is None else min(rec.n_frames, args.max_frames)
     prog = Progress(not args.no_progress)
-    prog.stage(f"decoding {n} frames of {rec.path}", f"decoded {n} frames")
     seen = [0]
 
     def count(k):
         seen[0] += k
         prog.count(min(seen[0], n), n)
-        if seen[0] == n:
+
+    def stage(name):
+        if name == "decoding":
+            prog.stage(f"decoding {n} frames of {rec.path}", f"decoded {n} frames")
+        else:
             prog.stage(
                 f"solving {n} frames ({args.method}; the first run compiles the solver, later runs load it "
                 "from the cache)",
@@ -133,6 +136,7 @@ def run(args) -> int:
         pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
         max_frames=args.max_frames,
         progress=count,
+        stage=stage,
     )
     prog.done()
     failed = no_result_reason(res, rec)

@@ -386,6 +386,20 @@ def make_frame_data(
     return data, estimate
 
 
+def _principal_point(cx, cy, fn):
+    """cx, cy, or (0, 0) with a warning when they were not given (a silent image-corner principal
+    point biases every pose: the solvers do not know the image size)."""
+    if cx is None or cy is None:
+        import warnings
+
+        warnings.warn(
+            f"{fn}: cx, cy not given: the principal point is taken as (0, 0), the image corner; pass the image "
+            "centre ((width - 1) / 2, (height - 1) / 2) or a calibrated principal point",
+            stacklevel=3,
+        )
+    return (0.0 if cx is None else cx), (0.0 if cy is None else cy)
+
+
 def solve_frame(
     image_points,
     led_world,
@@ -396,8 +410,8 @@ def solve_frame(
     imu_rp=None,
     imu_sigma_rad=np.deg2rad(1.0),
     pixel_sigma=1.0,
-    cx=0.0,
-    cy=0.0,
+    cx=None,
+    cy=None,
     robust=None,
     robust_scale_px=2.0,
     estimate_pp=False,
@@ -411,7 +425,10 @@ def solve_frame(
     imu_rp: gyroscope (roll, pitch) rad or None, with ``imu_sigma_rad``; pixel_sigma: px noise of
     the LED centres (scales the covariance); robust: None | "huber" | "cauchy".
     Differentiable (implicit adjoint) w.r.t. image_points, led_world, imu_rp, focal_px.
+    cx, cy: principal point (px); give it (the image centre ((w - 1) / 2, (h - 1) / 2) when
+    nothing better is known): without it (0, 0), the image corner, is used and a warning says so.
     """
+    cx, cy = _principal_point(cx, cy, "solve_frame")
     data, est = make_frame_data(
         image_points,
         led_world,
@@ -441,8 +458,8 @@ def solve_batch(
     imu_rp=None,
     imu_sigma_rad=np.deg2rad(1.0),
     pixel_sigma=1.0,
-    cx=0.0,
-    cy=0.0,
+    cx=None,
+    cy=None,
     robust=None,
     robust_scale_px=2.0,
     estimate_pp=False,
@@ -458,7 +475,8 @@ def solve_batch(
     method: "lm" (optimistix LevenbergMarquardt), "dogleg", "gn" or "fast" (:func:`marquardt`).
     first_pass_steps: if set, solve all frames with this step cap first, then re-solve only the
     frames that did not converge with ``max_steps`` (under vmap every frame pays for the slowest
-    one, so a short first pass raises throughput)."""
+    one, so a short first pass raises throughput). cx, cy: as for :func:`solve_frame`."""
+    cx, cy = _principal_point(cx, cy, "solve_batch")
     data, est = make_frame_data(
         image_points,
         led_world,

@@ -1,0 +1,62 @@
+"""What a located frame carries (occjax locate --json, LocateResult.frames): position and its
+sigma, the attitude, OpenCV rvec/tvec, the solver's covariance and the frame time, checked
+against the simulator's truth and OpenCV's projection on a tilted capture (the calibration
+scenario: roll -17 deg, pitch 15 deg, yaw -173 deg), so that a wrong sign or convention shows."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from occjax.decode import decode_recording
+from occjax.io import read_recording
+from occjax.locate import cov_params, locate_recording
+from occjax.sim.scenarios import get_scenario
+from occjax.sim.simulation import Simulation
+
+
+@pytest.fixture(scope="module")
+def tilted(tmp_path_factory):
+    p = tmp_path_factory.mktemp("tilted") / "rec"
+    Simulation(get_scenario("calibration"), 14, 1, jpeg_in_render=False).write(p)  # one held pose, 4 LEDs decoded
+    rec = read_recording(p)
+    return rec, locate_recording(rec), decode_recording(rec)
+
+
+def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
+    rec, res, dec = tilted
+    truth = {int(r["frame"]): r for r in rec.truth}
+    ok = [f for f in res.frames if f["status"] == "ok"]
+    assert len(ok) >= 12
+    K = np.array([[rec.camera["fx"], 0, rec.camera["cx"]], [0, rec.camera["fy"], rec.camera["cy"]], [0, 0, 1.0]])
+    centres = {fr["index"]: {d["id"]: d["center_px"] for d in fr["leds"] if d["id"] is not None} for fr in dec.frames}
+    led = rec.led_positions()
+    for f in ok:
+        t = truth[f["index"]]
+        att = np.asarray(f["attitude_rad"])
+        tru = np.array([t["roll_rad"], t["pitch_rad"], t["yaw_rad"]])
+        assert np.all(np.abs(tru[:2]) > np.radians(10))  # tilted: a sign error would be > 20 deg off
+        d = np.angle(np.exp(1j * (att - tru)))
+        assert np.all(np.abs(d) < np.radians(3)), np.degrees(d)
+        R, _ = cv2.Rodrigues(np.asarray(f["rvec"]))
+        np.testing.assert_allclose(-R.T @ np.asarray(f["tvec"]), f["position_m"], atol=1e-9)  # C = -R^T t
+        ids = f["leds"]
+        uv, _ = cv2.projectPoints(np.array([led[i] for i in ids]), np.asarray(f["rvec"]), np.asarray(f["tvec"]), K, None)
+        resid = uv[:, 0] - np.array([centres[f["index"]][i] for i in ids])
+        assert np.sqrt(np.mean(np.sum(resid**2, 1))) == pytest.approx(f["rms_px"], rel=1e-6, abs=1e-9)
+        c = np.asarray(f["cov"]["matrix"])
+        assert f["cov"]["params"] == cov_params(c.shape[0]) and np.allclose(c, c.T)
+        assert np.all(np.linalg.eigvalsh(c) > -1e-12 * np.abs(c).max())
+        np.testing.assert_allclose(np.sqrt(np.diag(f["cov_position_m2"])), f["sigma_m"], rtol=1e-12)
+        assert f["t_s"] == pytest.approx(f["index"] / rec.fps) and f["model_check"] is None
+    errs = np.array([f["error_m"] for f in ok])
+    sig = np.array([np.linalg.norm(f["sigma_m"]) for f in ok])
+    assert np.median(errs / sig) < 5  # the reported sigma is of the size of the errors
+
+
+def test_every_frame_record_has_the_same_fields(tilted):
+    _, res, _ = tilted
+    keys = {frozenset(f) for f in res.frames}
+    assert len(keys) == 1
+    assert {"t_s", "attitude_rad", "rvec", "tvec", "cov", "cov_position_m2", "model_check"} <= set(next(iter(keys)))
