@@ -42,7 +42,9 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
         R, _ = cv2.Rodrigues(np.asarray(f["rvec"]))
         np.testing.assert_allclose(-R.T @ np.asarray(f["tvec"]), f["position_m"], atol=1e-9)  # C = -R^T t
         ids = f["leds"]
-        uv, _ = cv2.projectPoints(np.array([led[i] for i in ids]), np.asarray(f["rvec"]), np.asarray(f["tvec"]), K, None)
+        uv, _ = cv2.projectPoints(
+            np.array([led[i] for i in ids]), np.asarray(f["rvec"]), np.asarray(f["tvec"]), K, None
+        )
         resid = uv[:, 0] - np.array([centres[f["index"]][i] for i in ids])
         assert np.sqrt(np.mean(np.sum(resid**2, 1))) == pytest.approx(f["rms_px"], rel=1e-6, abs=1e-9)
         c = np.asarray(f["cov"]["matrix"])

@@ -28,7 +28,7 @@ EPILOG = """typical use:
 
 exit status: 0 success, 1 error (the message names the file/field), 2 usage error,
 3 ran but produced no result (nothing decoded or located, a failed recording).
-docs: README.md, docs/recording-format.md, docs/import.md."""
+docs: README.md, docs/tutorial.md (Python API), docs/recording-format.md, docs/import.md."""
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_NO_RESULT = 0, 1, 2, 3
 
 
