@@ -51,7 +51,8 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
         assert f["cov"]["params"] == cov_params(c.shape[0]) and np.allclose(c, c.T)
         assert np.all(np.linalg.eigvalsh(c) > -1e-12 * np.abs(c).max())
         np.testing.assert_allclose(np.sqrt(np.diag(f["cov_position_m2"])), f["sigma_m"], rtol=1e-12)
-        assert f["t_s"] == pytest.approx(f["index"] / rec.fps) and f["model_check"] is None
+        assert f["t_s"] == pytest.approx(f["index"] / rec.fps)
+        assert f["dof"] > 0 and 0 <= f["p_value"] <= 1  # the model check's fields sit next to them
     errs = np.array([f["error_m"] for f in ok])
     sig = np.array([np.linalg.norm(f["sigma_m"]) for f in ok])
     assert np.median(errs / sig) < 5  # the reported sigma is of the size of the errors
@@ -61,4 +62,6 @@ def test_every_frame_record_has_the_same_fields(tilted):
     _, res, _ = tilted
     keys = {frozenset(f) for f in res.frames}
     assert len(keys) == 1
-    assert {"t_s", "attitude_rad", "rvec", "tvec", "cov", "cov_position_m2", "model_check"} <= set(next(iter(keys)))
+    assert {"t_s", "attitude_rad", "rvec", "tvec", "cov", "cov_position_m2", "p_value", "status_reason"} <= set(
+        next(iter(keys))
+    )
