@@ -28,7 +28,7 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
     rec, res, dec = tilted
     truth = {int(r["frame"]): r for r in rec.truth}
     ok = [f for f in res.frames if f["status"] == "ok"]
-    assert len(ok) >= 12
+    assert len(ok) >= 10  # of 14 (the model check flags the worst)
     K = np.array([[rec.camera["fx"], 0, rec.camera["cx"]], [0, rec.camera["fy"], rec.camera["cy"]], [0, 0, 1.0]])
     centres = {fr["index"]: {d["id"]: d["center_px"] for d in fr["leds"] if d["id"] is not None} for fr in dec.frames}
     led = rec.led_positions()
