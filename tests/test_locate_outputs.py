@@ -41,7 +41,7 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
         assert np.all(np.abs(d) < np.radians(3)), np.degrees(d)
         R, _ = cv2.Rodrigues(np.asarray(f["rvec"]))
         np.testing.assert_allclose(-R.T @ np.asarray(f["tvec"]), f["position_m"], atol=1e-9)  # C = -R^T t
-        ids = f["leds"]
+        ids = [i for i in f["leds"] if i not in {r["id"] for r in f["rejected_leds"]}]  # rms over the kept LEDs
         uv, _ = cv2.projectPoints(
             np.array([led[i] for i in ids]), np.asarray(f["rvec"]), np.asarray(f["tvec"]), K, None
         )
