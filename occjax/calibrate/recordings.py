@@ -81,7 +81,7 @@ def calibrate_recordings(
         if points is not None:
             dets = read_points_csv(points, rec.n_frames)
         else:
-            tones = {int(d["id"]): float(d["tone_hz"]) for d in rec.leds} if rec.scheme == "tone" else None
+            tones = getattr(rec.modulation, "tones", None)  # tone beacons: id -> Hz
             src = rec
             if progress is not None:
                 progress.stage(f"decoding {rec.n_frames} frames of {rec.path}", f"decoded {rec.path}")
