@@ -5,7 +5,7 @@ Main entry points (imported on first use, so ``import occjax`` itself stays chea
     rec = occjax.read_recording("rec/")            # validated recording (occjax.io.Recording)
     dec = occjax.decode_recording(rec)             # LED IDs and image points per frame
     res = occjax.locate_recording(rec)             # position (+ sigma) per frame
-    occjax.fit(["rec/"], "out/")                   # batch fit: CSV/NPZ per frame, summaries
+    occjax.fit_recordings(["rec/"], "out/")        # batch fit (occjax.fit.fit): CSV/NPZ per frame
     occjax.Simulation(occjax.get_scenario("paper-table3"), 36, seed=0).write("sim/")
 
 See docs/tutorial.md for a walk through the Python API and ``occjax --help`` for the CLI.
@@ -29,7 +29,9 @@ import sys
 
 __version__ = "0.1.0"
 
-# public name -> module that defines it (resolved lazily by __getattr__)
+# public name -> module that defines it, or (module, name there) (resolved lazily by __getattr__).
+# No export may share a name with a subpackage (``occjax.fit`` is the package: importing it sets
+# the package attribute), hence ``fit_recordings`` for ``occjax.fit.fit``.
 _EXPORTS = {
     "Recording": "occjax.io",
     "RecordingError": "occjax.io",
@@ -43,7 +45,7 @@ _EXPORTS = {
     "calibrate_focal": "occjax.calibrate",
     "load_calibration": "occjax.calibrate",
     "write_calibration": "occjax.calibrate",
-    "fit": "occjax.fit",
+    "fit_recordings": ("occjax.fit", "fit"),
     "import_capture": "occjax.importer",
     "Simulation": "occjax.sim.simulation",
     "get_scenario": "occjax.sim.scenarios",
@@ -107,10 +109,11 @@ else:
 
 
 def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
+    target = _EXPORTS.get(name)
+    if target is None:
         raise AttributeError(f"module 'occjax' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    module, attr = target if isinstance(target, tuple) else (target, name)
+    value = getattr(importlib.import_module(module), attr)
     globals()[name] = value  # later lookups skip this function
     return value
 

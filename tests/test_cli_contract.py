@@ -125,7 +125,7 @@ def test_package_exports_and_recording_attributes_are_documented():
     from occjax.locate import locate_recording
 
     assert occjax.read_recording is read_recording and occjax.locate_recording is locate_recording
-    assert {"read_recording", "decode_recording", "locate_recording", "fit", "Simulation"} <= set(occjax.__all__)
+    assert {"read_recording", "decode_recording", "locate_recording", "fit_recordings", "Simulation"} <= set(occjax.__all__)
     assert set(occjax.__all__) <= set(dir(occjax))
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         occjax.nope  # noqa: B018
@@ -149,3 +149,16 @@ def test_solvers_warn_when_the_principal_point_is_not_given():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert solve._principal_point(399.5, 299.5, "solve_frame") == (399.5, 299.5)
+
+
+def test_no_export_is_shadowed_by_a_subpackage():
+    """Importing a subpackage sets the package attribute of that name: an export named like a
+    subpackage (occjax.fit) would turn into the module once anything imports it."""
+    import pkgutil
+
+    import occjax
+    import occjax.fit  # noqa: F401  (the clash this guards against)
+
+    subs = {m.name for m in pkgutil.iter_modules(occjax.__path__)}
+    assert not subs & set(occjax._EXPORTS), subs & set(occjax._EXPORTS)
+    assert callable(occjax.fit_recordings) and occjax.fit_recordings is occjax.fit.fit
