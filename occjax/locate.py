@@ -77,7 +77,9 @@ class _CountingRecording:
 
 @dataclasses.dataclass
 class LocateResult:
-    frames: list[dict]  # one per frame, the fields of _frame_record (index, t_s, status, position_m, ...)
+    frames: list[dict]  # one per frame, the fields of _frame_record (index, t_s, status, position_m, ...,
+    # + the model check's "chi2", "dof", "p_value", "status_reason", "rejected_leds", "rejected_priors",
+    # "sigma_scale" (occjax.model_check))
     tracks: list[dict]
     intrinsics: dict
     method: str
@@ -126,6 +128,10 @@ class LocateResult:
                     "leds": f["leds"],
                     "rms_px": f["rms_px"],
                     "error_m": f["error_m"],
+                    "p_value": f.get("p_value"),
+                    "sigma_scale": f.get("sigma_scale"),
+                    "status_reason": f.get("status_reason"),
+                    "rejected_leds": [r["id"] for r in f.get("rejected_leds") or []],
                 }
             )
         return rows
@@ -252,6 +258,7 @@ def solve_frames(
         "rvec": np.full((F, 3), np.nan),  # world->camera (joint); NaN: position-only fix (paper)
         "tvec": np.full((F, 3), np.nan),
         "cov": None,
+        "sigma_focal": np.full(F, np.nan),  # px (joint with the focal length estimated)
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),
     }
@@ -280,6 +287,7 @@ def solve_frames(
             out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
             out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
             out["rvec"][s:e] = np.asarray(sol.rvec)[:n]
+            out["sigma_focal"][s:e] = np.asarray(sol.sigma_focal_px)[:n]
             out["cx"][s:e], out["cy"][s:e] = np.asarray(sol.cx)[:n], np.asarray(sol.cy)[:n]
             out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
             out["tvec"][s:e] = np.asarray(sol.tvec)[:n]
@@ -439,7 +447,17 @@ def locate_recording(
         ids,
         imu_rp,
         imu_sigma,
-        solve=lambda P, W, M, RP, SG: solve_frames(P, W, M, intr, RP, SG, method, pixel_sigma, paper_variant),
+        solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
+            P,
+            W,
+            M,
+            dataclasses.replace(intr, focal_px=None) if free_focal else intr,
+            RP,
+            SG,
+            method,
+            sigma,
+            paper_variant,
+        ),
         pixel_sigma=pixel_sigma,
         focal_prior=intr.focal_prior,
         estimate_focal=method == "joint" and intr.focal_px is None,
@@ -447,6 +465,8 @@ def locate_recording(
         image_area_px2=float(rec.width * rec.height),
         alternatives=decoder_alternatives(dec, ids, led_map),
         conflict=focal_conflict(rec, intr, msgs),
+        msgs=msgs,
+        focal_fixed=intr.focal_px if method == "joint" else None,
     )
     t2 = time.perf_counter()
     truth = {}

@@ -18,12 +18,14 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's occjax, not an installed one
 DATA = ROOT / "benchmarks" / "data" / "model_check"
 OUT = ROOT / "docs" / "results" / "model_check_faults.json"
 
@@ -106,12 +108,13 @@ def faults(rec, dec):
     r = copy.deepcopy(rec)
     r.camera = {k: v for k, v in r.camera.items() if k not in ("fx", "fy")}
     out["focal 3x, no camera.fx"] = (r, dec, {"focal_px": 3 * fx})
+    out["focal 1e6, no camera.fx"] = (r, dec, {"focal_px": 1e6})
     if rec.imu is not None:
         r = copy.deepcopy(rec)
         for col in ("roll_rad", "pitch_rad"):
             r.imu[col] = np.rad2deg(r.imu[col])
         out["IMU in degrees"] = (r, dec, {})
-    if rec.truth is not None and "roll_rad" in rec.truth:
+    if rec.truth is not None and "roll_rad" in rec.truth.dtype.names:
         out["reflection decoded as its source"] = (rec, _reflected(rec, dec, target), {})
     if len(order) > 1:
         out["wrong ID (its owner not decoded)"] = (rec, _wrong_id(dec, order[0], order[1]), {})
@@ -120,21 +123,19 @@ def faults(rec, dec):
 
 def _reflected(rec, dec, target):
     """The region with ID ``target`` is its mirror image in a wall MIRROR_OFFSET_M beside the LED."""
-    from occjax.geometry.camera import project
+    from occjax.geometry.camera import distortion_from_coefficients, pinhole, project
 
     poses = _truth_poses(rec)
     L = np.asarray(_led(rec, target)["position_m"], float) + [2 * MIRROR_OFFSET_M, 0.0, 0.0]
     cam = rec.camera
+    lens = distortion_from_coefficients([cam.get(k) or 0.0 for k in ("k1", "k2", "p1", "p2", "k3")])
+    camera = pinhole(cam["fx"], cam["cx"], cam["cy"], fy=cam.get("fy"), distortion=lens)
     out = copy.deepcopy(dec)
     for fr in out.frames:
         if fr["index"] not in poses:
             continue
         rv, tv = poses[fr["index"]]
-        uv = np.asarray(
-            project(
-                L[None], rv, tv, cam["fx"], cam.get("fy"), cam["cx"], cam["cy"], cam.get("k1", 0.0), cam.get("k2", 0.0)
-            )
-        )[0]
+        uv = np.asarray(project(L[None], rv, tv, camera))[0]
         inside = 0 <= uv[0] < rec.width and 0 <= uv[1] < rec.height
         for d in fr["leds"]:
             if d.get("id") == target and inside:
@@ -240,7 +241,11 @@ def main():
     ap.add_argument("--quick", action="store_true", help="the shipped default recording only")
     ap.add_argument("--scenario", action="append", help="only these scenario names")
     ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
     args = ap.parse_args()
+    if args.table:
+        print(table(json.loads(Path(args.out).read_text())["results"]))
+        return
     sc = SCENARIOS[:1] if args.quick else [s for s in SCENARIOS if not args.scenario or s[0] in args.scenario]
     import subprocess
 

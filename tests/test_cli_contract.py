@@ -125,7 +125,9 @@ def test_package_exports_and_recording_attributes_are_documented():
     from occjax.locate import locate_recording
 
     assert occjax.read_recording is read_recording and occjax.locate_recording is locate_recording
-    assert {"read_recording", "decode_recording", "locate_recording", "fit_recordings", "Simulation"} <= set(occjax.__all__)
+    assert {"read_recording", "decode_recording", "locate_recording", "fit_recordings", "Simulation"} <= set(
+        occjax.__all__
+    )
     assert set(occjax.__all__) <= set(dir(occjax))
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         occjax.nope  # noqa: B018
@@ -141,14 +143,12 @@ def test_solvers_warn_when_the_principal_point_is_not_given():
 
     from occjax.geometry import solve
 
-    for fn in (solve.solve_frame, solve.solve_batch):
-        ps = inspect.signature(fn).parameters
-        assert ps["cx"].default is None and ps["cy"].default is None
-    with pytest.warns(UserWarning, match=r"solve_frame: cx, cy not given: .* \(0, 0\), the image corner"):
-        assert solve._principal_point(None, None, "solve_frame") == (0.0, 0.0)
+    assert inspect.signature(solve.problem).parameters["cx"].default is None
+    with pytest.warns(UserWarning, match=r"cx, cy not given: .* \(0, 0\), the image corner"):
+        assert solve._principal_point(None, None) == (0.0, 0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert solve._principal_point(399.5, 299.5, "solve_frame") == (399.5, 299.5)
+        assert solve._principal_point(399.5, 299.5) == (399.5, 299.5)
 
 
 def test_no_export_is_shadowed_by_a_subpackage():
