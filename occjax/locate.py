@@ -247,7 +247,9 @@ def solve_frames(
 ):
     """Solve F frames in fixed chunks. Returns dict of arrays: position (F,3), sigma (F,3), focal (F,),
     status (F,) str, rms_px (F,); joint method also rvec, tvec (F,3) (world -> camera, OpenCV) and
-    cov (F, k, k) over :func:`cov_params` (NaN where not computed)."""
+    cov (F, 9, 9) over :data:`COV_PARAMS`, NaN in the rows and columns of parameters a frame's solve
+    did not estimate (focal length, principal point) and where not computed: one shape whatever
+    the solve, so the model check can swap in a hypothesis solved with another parameter set."""
     F = points.shape[0]
     out = {
         "position": np.full((F, 3), np.nan),
@@ -293,8 +295,9 @@ def solve_frames(
             out["tvec"][s:e] = np.asarray(sol.tvec)[:n]
             cov = np.asarray(sol.cov)[:n]
             if out["cov"] is None:
-                out["cov"] = np.full((F,) + cov.shape[1:], np.nan)
-            out["cov"][s:e] = cov
+                out["cov"] = np.full((F, len(COV_PARAMS), len(COV_PARAMS)), np.nan)
+            k = cov.shape[-1]
+            out["cov"][s:e, :k, :k] = cov
         else:
             from occjax.geometry.paper_pipeline import paper_pipeline_batch
 
@@ -476,7 +479,6 @@ def locate_recording(
             for f, x, y, z in zip(rec.truth["frame"], rec.truth["x_m"], rec.truth["y_m"], rec.truth["z_m"], strict=True)
         }
     t_frames, _ = rec.frame_times()
-    params = cov_params(sol["cov"].shape[-1]) if sol["cov"] is not None else None
     frames = []
     for k, i in enumerate(idx):
         status = sol["status"][k]
@@ -503,9 +505,10 @@ def locate_recording(
                 rvec=sol["rvec"][k].tolist(),
                 tvec=sol["tvec"][k].tolist(),
             )
-            c = sol["cov"][k]
-            if np.all(np.isfinite(c)):
-                fr.update(cov={"params": params, "matrix": c.tolist()}, cov_position_m2=c[3:6, 3:6].tolist())
+            cov = _estimated_cov(sol["cov"][k]) if sol["cov"] is not None else None
+            if cov is not None:
+                fr.update(cov=cov, cov_position_m2=cov["matrix"][3:6, 3:6].tolist())
+                cov["matrix"] = cov["matrix"].tolist()
         frames.append(fr)
     for sk in dec.skipped:
         frames.append(_frame_record(sk["index"], f"skipped: {sk['reason']}", t_frames))
@@ -520,12 +523,20 @@ def locate_recording(
     return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
 
 
-def cov_params(k: int) -> list[str]:
-    """Names of the joint solver's covariance parameters (geometry.solve.FrameSolution.cov): a
-    small rotation of the camera (rad; R_cw = exp([d]x) R_cw_hat), the camera centre (m, world),
-    then the focal length and the principal point (px) when they were estimated."""
-    names = ["rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px"]
-    return names[:k]
+COV_PARAMS = ("rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px")
+"""The joint solver's covariance parameters (geometry.solve.FrameSolution.cov): a small rotation
+of the camera (rad; R_cw = exp([d]x) R_cw_hat), the camera centre (m, world), then the focal
+length and the principal point (px) when they were estimated."""
+
+
+def _estimated_cov(c) -> dict | None:
+    """{"params", "matrix"} of a frame's (9, 9) NaN-padded covariance over the parameters its solve
+    estimated (finite diagonal); None when the pose block is not finite."""
+    keep = np.isfinite(np.diagonal(c))
+    block = c[np.ix_(keep, keep)]
+    if not keep[:6].all() or not np.all(np.isfinite(block)):
+        return None
+    return {"params": [n for n, k in zip(COV_PARAMS, keep, strict=True) if k], "matrix": block}
 
 
 def _frame_record(index: int, status: str, t_frames) -> dict:
@@ -544,7 +555,7 @@ def _frame_record(index: int, status: str, t_frames) -> dict:
         "attitude_rad": None,  # [roll, pitch, yaw]: R_wc = Rz(yaw) Ry(pitch) Rx(roll)
         "rvec": None,  # world -> camera (OpenCV)
         "tvec": None,
-        "cov": None,  # {"params": cov_params(k), "matrix": k x k}
+        "cov": None,  # {"params": the estimated COV_PARAMS (k), "matrix": k x k}
         "cov_position_m2": None,  # 3 x 3, world axes
         "leds": [],
         "error_m": None,

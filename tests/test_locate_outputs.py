@@ -11,7 +11,7 @@ import pytest
 
 from occjax.decode import decode_recording
 from occjax.io import read_recording
-from occjax.locate import cov_params, locate_recording
+from occjax.locate import COV_PARAMS, locate_recording
 from occjax.sim.scenarios import get_scenario
 from occjax.sim.simulation import Simulation
 
@@ -48,7 +48,7 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
         resid = uv[:, 0] - np.array([centres[f["index"]][i] for i in ids])
         assert np.sqrt(np.mean(np.sum(resid**2, 1))) == pytest.approx(f["rms_px"], rel=1e-6, abs=1e-9)
         c = np.asarray(f["cov"]["matrix"])
-        assert f["cov"]["params"] == cov_params(c.shape[0]) and np.allclose(c, c.T)
+        assert f["cov"]["params"] == list(COV_PARAMS[: c.shape[0]]) and np.allclose(c, c.T)
         assert np.all(np.linalg.eigvalsh(c) > -1e-12 * np.abs(c).max())
         np.testing.assert_allclose(np.sqrt(np.diag(f["cov_position_m2"])), f["sigma_m"], rtol=1e-12)
         assert f["t_s"] == pytest.approx(f["index"] / rec.fps)
@@ -65,3 +65,23 @@ def test_every_frame_record_has_the_same_fields(tilted):
     assert {"t_s", "attitude_rad", "rvec", "tvec", "cov", "cov_position_m2", "p_value", "status_reason"} <= set(
         next(iter(keys))
     )
+
+
+def test_fixed_and_free_focal_solves_share_one_covariance_shape_with_their_own_names(tilted):
+    """The model check swaps a hypothesis solved with the focal length free into a frame solved
+    with it fixed: the covariances must have one shape, and the names follow the solve."""
+    import dataclasses
+
+    from occjax.locate import _estimated_cov, frames_to_arrays, resolve_intrinsics, solve_frames
+
+    rec, _, dec = tilted
+    _, pts, world, mask, _ = frames_to_arrays(dec.frames[:3], rec.led_positions())
+    rp, sg = np.zeros((len(pts), 2)), np.full(len(pts), np.inf)
+    fixed = resolve_intrinsics(rec, focal_px=float(rec.camera["fx"]))
+    free = dataclasses.replace(fixed, focal_px=None)
+    a, b = (solve_frames(pts, world, mask, i, rp, sg) for i in (fixed, free))
+    assert a["cov"].shape == b["cov"].shape == (len(pts), len(COV_PARAMS), len(COV_PARAMS))
+    ca, cb = _estimated_cov(a["cov"][0]), _estimated_cov(b["cov"][0])
+    assert ca["params"] == list(COV_PARAMS[:6]) and cb["params"] == list(COV_PARAMS[:7])
+    assert np.sqrt(cb["matrix"][6, 6]) == pytest.approx(b["sigma_focal"][0], rel=1e-9)  # the focal's own sigma
+    np.testing.assert_allclose(np.sqrt(np.diag(ca["matrix"])[3:6]), a["sigma"][0], rtol=1e-9)
