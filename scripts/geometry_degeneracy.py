@@ -119,8 +119,10 @@ def main():
     plot(out)
 
 
-def plot(out):
-    fig, axs = plt.subplots(2, 3, figsize=(11, 6), sharex="col")
+def plot(out, path=ROOT / "docs/figures/geometry_degeneracy.png"):
+    """The figure (returned and written to ``path``). Top row 1 - |corr(f, t_z)| on a log axis (|corr| itself is 0.99999..., unreadable); bottom
+    row the CRLB sigma_f with each focal prior's sigma_f as a labelled line."""
+    fig, axs = plt.subplots(2, 3, figsize=(11, 6.2), sharex="col", layout="constrained")
     groups = [
         ("vs_tilt", "max tilt (rad), 4 LEDs", float, None),
         ("vs_leds", "LEDs (tilt <= 0.1 rad)", int, None),
@@ -131,19 +133,33 @@ def plot(out):
             if name is None:
                 continue
             x = [conv(k) for k in out[name]]
-            axs[0, j].plot(x, [v["median_abs_corr_f_tz"] for v in out[name].values()], mk, label=lab)
+            one_minus = [1 - v["median_abs_corr_f_tz"] for v in out[name].values()]
+            one_minus = [d if d > 0 else np.nan for d in one_minus]  # |corr| = 1: singular (the level camera)
+            axs[0, j].semilogy(x, one_minus, mk, label=lab)
             axs[1, j].semilogy(x, [v["median_sigma_f_px"] for v in out[name].values()], mk, label=lab)
         axs[1, j].set_xlabel(label)
         for i in (0, 1):
             axs[i, j].grid(alpha=0.3)
-    for v in out["focal_prior"].values():
-        axs[1, 0].axhline(v["median_sigma_f_px"], color="gray", lw=0.6, ls=":")
-    axs[0, 0].set_ylabel("median |corr(f, t_z)|")
+    for rel, v in out["focal_prior"].items():
+        s = v["median_sigma_f_px"]
+        axs[1, 0].axhline(s, color="gray", lw=0.6, ls=":")
+        axs[1, 0].annotate(
+            f"focal prior {100 * float(rel):g} %",
+            (1, s),
+            xycoords=("axes fraction", "data"),
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color="0.35",
+        )
+    axs[0, 0].set_ylabel("1 - median |corr(f, t_z)|\n(level camera: |corr| = 1, not drawn)")
     axs[1, 0].set_ylabel("median CRLB sigma_f (px)")
     axs[0, 2].legend()
-    fig.suptitle("f-depth degeneracy, f = 600 px, 2 m, 0.5 px (dotted: focal priors 5/2/1 %)")
-    fig.tight_layout()
-    fig.savefig(ROOT / "docs/figures/geometry_degeneracy.png", dpi=120)
+    fig.suptitle(
+        f"f-depth degeneracy, f = {out['focal_px']:g} px, {out['distance_m']:g} m, {out['pixel_sigma']:g} px centres"
+    )
+    fig.savefig(path, dpi=120)
+    return fig
 
 
 if __name__ == "__main__":

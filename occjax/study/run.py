@@ -81,10 +81,7 @@ def study_propagation(out: Path, n: dict, key) -> dict:
                 )
             )
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(
-        "Error propagation through the joint MAP (baseline: " + ", ".join(f"{k}={v}" for k, v in BASE.items()) + ")",
-        fontsize=8,
-    )
+    fig.suptitle(f"Error propagation through the joint MAP; baseline: {baseline_words(BASE)}", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "propagation.png", dpi=110)
     plt.close(fig)
@@ -180,6 +177,17 @@ def study_paper(out: Path, n: dict, seed: int) -> dict:
     }
 
 
+def baseline_words(base: dict) -> str:
+    """The propagation baseline (occjax.study.propagation.BASE) in words, for a figure title."""
+    b = base
+    return (
+        f"{b['n_leds']} LEDs {b['spacing_m']:g} m apart on a {b['ceiling_m']:g} m ceiling, camera {b['distance_m']:g} m "
+        f"below, {b['offset_xy'][0]:g}/{b['offset_xy'][1]:g} m off centre, roll/pitch/yaw {b['roll_deg']:g}/"
+        f"{b['pitch_deg']:g}/{b['yaw_deg']:g} deg, f {b['f_px']:g} px; noise: centres {b['sigma_px']:g} px, gyroscope "
+        f"{b['sigma_gyro_deg']:g} deg, focal prior {b['sigma_f_px']:g} px, LED map {100 * b['sigma_led_m']:g} cm"
+    )
+
+
 def SIGMA(paper):  # noqa: N802
     return f"sigma {paper.SIGMA_PX:g} px, gyro {np.rad2deg(paper.SIGMA_GYRO):g} deg"
 
@@ -209,6 +217,37 @@ def study_degeneracy(out: Path) -> dict:
     return {"rows": rows}
 
 
+def posterior_shape_figure(rows: list[dict]):
+    """posterior_shape.png from :func:`occjax.study.posterior_shape.compare`'s rows: a row of panels
+    per quantity (depth, focal length), colour per LED count, at most 4 series per panel."""
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7), sharex=True, squeeze=False)
+    for row, q in enumerate(("depth", "focal")):  # one row per quantity: at most 4 series per panel
+        ax_sd, ax_shape, ax_ks = axes[row]
+        for c, nl in enumerate(sorted({r["n_leds"] for r in rows})):
+            rr = [r for r in rows if r["n_leds"] == nl]
+            D, col = [r["distance_m"] for r in rr], f"C{c}"
+            ax_sd.plot(D, [r[f"{q}_sd_emcee"] / r[f"{q}_sd_crlb"] for r in rr], "o-", c=col, label=f"emcee, {nl} LEDs")
+            ax_sd.plot(
+                D, [r[f"{q}_sd_laplace"] / r[f"{q}_sd_crlb"] for r in rr], "x--", c=col, label=f"Laplace, {nl} LEDs"
+            )
+            ax_shape.plot(D, [r[f"{q}_skew"] for r in rr], "o-", c=col, label=f"skewness, {nl} LEDs")
+            ax_shape.plot(D, [r[f"{q}_excess_kurtosis"] for r in rr], "s--", c=col, label=f"excess kurtosis, {nl} LEDs")
+            ax_ks.plot(D, [r[f"{q}_ks"] for r in rr], "o-", c=col, label=f"{nl} LEDs")
+        ax_sd.axhline(1.0, color="k", lw=0.8, ls=":")
+        ax_shape.axhline(0.0, color="k", lw=0.8, ls=":")
+        ax_sd.set_ylabel(f"{q}: sigma / CRLB sigma")
+        ax_shape.set_ylabel(f"{q}: emcee marginal shape\n(0 for a Gaussian)")
+        ax_ks.set_ylabel(f"{q}: KS distance,\nemcee vs Laplace Gaussian")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("distance below LED plane (m)")
+    fig.suptitle("emcee vs Laplace vs CRLB: depth (top) and focal length (bottom); 3 px centres, focal prior 200 px")
+    fig.tight_layout()
+    return fig
+
+
 def study_shape(out: Path, n: dict, seed: int) -> dict:
     from occjax.study.posterior_shape import compare
 
@@ -216,32 +255,7 @@ def study_shape(out: Path, n: dict, seed: int) -> dict:
         n["shape_d"], n["shape_n"], sigma_px=3.0, sigma_f_px=200.0, seed=seed, max_steps=n.get("shape_steps", 20000)
     )
     _write_csv(out / "posterior_shape.csv", rows)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for nl in sorted({r["n_leds"] for r in rows}):
-        rr = [r for r in rows if r["n_leds"] == nl]
-        D = [r["distance_m"] for r in rr]
-        for q, ls in (("depth", "-"), ("focal", "--")):
-            axes[0].plot(
-                D, [r[f"{q}_sd_emcee"] / r[f"{q}_sd_crlb"] for r in rr], "o" + ls, label=f"{q}, {nl} LEDs: emcee/CRLB"
-            )
-            axes[0].plot(
-                D,
-                [r[f"{q}_sd_laplace"] / r[f"{q}_sd_crlb"] for r in rr],
-                "x" + ls,
-                label=f"{q}, {nl} LEDs: Laplace/CRLB",
-            )
-            axes[1].plot(D, [r[f"{q}_skew"] for r in rr], "o" + ls, label=f"{q} skew, {nl} LEDs")
-            axes[1].plot(D, [r[f"{q}_excess_kurtosis"] for r in rr], "s" + ls, label=f"{q} excess kurtosis, {nl} LEDs")
-            axes[2].plot(D, [r[f"{q}_ks"] for r in rr], "o" + ls, label=f"{q}, {nl} LEDs")
-    axes[0].set_ylabel("sigma / CRLB sigma")
-    axes[1].set_ylabel("emcee marginal shape")
-    axes[2].set_ylabel("KS distance emcee vs Laplace Gaussian")
-    for ax in axes:
-        ax.set_xlabel("distance below LED plane (m)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
-    fig.suptitle("emcee vs Laplace vs CRLB (3 px centres, focal prior 200 px)")
-    fig.tight_layout()
+    fig = posterior_shape_figure(rows)
     fig.savefig(out / "posterior_shape.png", dpi=110)
     plt.close(fig)
     return {"rows": rows}
