@@ -15,9 +15,6 @@ from conftest import make_variant
 
 from occjax.cli import EXIT_NO_RESULT, build_parser, main
 
-# commands whose options belong to another work package for now (help there: issue 15)
-NOT_CHECKED = {"fit", "study"}
-
 
 def _actions(parser, path=()):
     for a in parser._actions:
@@ -30,7 +27,7 @@ def _actions(parser, path=()):
 
 def test_every_argument_has_help_and_the_description_is_whole():
     parser = build_parser()
-    missing = [f"{' '.join(p)} {a.dest}" for p, a in _actions(parser) if not a.help and p[0] not in NOT_CHECKED]
+    missing = [f"{' '.join(p)} {a.dest}" for p, a in _actions(parser) if not a.help]
     assert not missing, missing
     text = parser.format_help()
     assert "attitude and focal length with uncertainties." in text and "exit status:" in text
@@ -162,3 +159,17 @@ def test_no_export_is_shadowed_by_a_subpackage():
     subs = {m.name for m in pkgutil.iter_modules(occjax.__path__)}
     assert not subs & set(occjax._EXPORTS), subs & set(occjax._EXPORTS)
     assert callable(occjax.fit_recordings) and occjax.fit_recordings is occjax.fit.fit
+
+
+def test_study_lists_its_choices_and_reports_each_study_on_stderr(tmp_path, capsys):
+    from occjax.study import STUDIES
+
+    with pytest.raises(SystemExit) as e:
+        main(["study", "--out", str(tmp_path / "x"), "--only", "nonsense"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert all(name in err for name in STUDIES)  # the refusal lists the choices
+    assert main(["study", "--out", str(tmp_path / "s"), "--quick", "--only", "degeneracy"]) == 0
+    out = capsys.readouterr()
+    assert "study 1/1: degeneracy" in out.err and "study degeneracy:" in out.err  # start, and end with duration
+    assert "wrote" in out.out and (tmp_path / "s" / "degeneracy.png").is_file()

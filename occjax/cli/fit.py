@@ -7,6 +7,8 @@ import sys
 
 
 def register(sub):
+    from occjax.cli.locate import METHOD_HELP
+
     p = sub.add_parser("fit", help="batch-fit recordings (resumable; parallel; Dask)", description=__doc__)
     p.add_argument("recordings", nargs="+", help="recording folders or globs (a folder of recordings is expanded)")
     p.add_argument("--out", required=True, help="output folder (re-run the same command to resume)")
@@ -19,7 +21,7 @@ def register(sub):
         "of --jobs workers; needs pip install 'occjax[dask]')",
     )
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
-    p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p.add_argument("--method", choices=("joint", "paper"), default="joint", help=METHOD_HELP)
     p.add_argument(
         "--paper-variant",
         choices=("paper", "derived", "rectified"),

@@ -5,6 +5,10 @@ from __future__ import annotations
 import sys
 
 FORMAT = "occjax-locate/1"  # the --json document: {"format", "frames", "summary"}
+METHOD_HELP = (
+    "joint: pose + focal by least squares on the image points (default); paper: Le & Jang's pairwise "
+    "ranging + trilateration (needs a known focal length)"
+)
 
 
 def register(sub):
@@ -22,8 +26,7 @@ def register(sub):
         "--method",
         choices=("joint", "paper"),
         default="joint",
-        help="joint: pose + focal by least squares on the image points (default); paper: Le & Jang's pairwise "
-        "ranging + trilateration (needs a known focal length)",
+        help=METHOD_HELP,
     )
     p.add_argument(
         "--paper-variant",

@@ -18,6 +18,8 @@ import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from occjax.study import STUDIES  # noqa: E402
+
 COUNTS = {
     "quick": dict(mc=24, fig29=100, loc=20, loc_emcee=2, shape_d=(2.0, 6.0), shape_n=(3,), cov_lap=100, cov_mc=2),
     "full": dict(
@@ -389,22 +391,23 @@ def study_channel(out: Path, n: dict | None = None, seed: int = 0) -> dict:
     }
 
 
-STUDIES = ("propagation", "paper", "degeneracy", "shape", "coverage", "channel")
-
-
-def run_study(out_dir, quick: bool = False, seed: int = 0, only=None, counts=None) -> dict:
-    """Run the studies (all, or the names in ``only``) into ``out_dir``; returns the summary dict
-    (also written as ``summary.json`` and ``summary.md``). ``counts`` overrides entries of
-    :data:`COUNTS`."""
+def run_study(out_dir, quick: bool = False, seed: int = 0, only=None, counts=None, stage=None) -> dict:
+    """Run the studies (all of :data:`occjax.study.STUDIES`, or the names in ``only``) into
+    ``out_dir``; returns the summary dict (also written as ``summary.json`` and ``summary.md``).
+    ``counts`` overrides entries of :data:`COUNTS`. stage(name, i, n), if given, is called as
+    study i of n (from 1) starts."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = {**COUNTS["quick" if quick else "full"], **(counts or {})}
     key = jax.random.PRNGKey(seed)
     summary = {"mode": "quick" if quick else "full", "seed": seed, "counts": n, "timings_s": {}}
-    todo = STUDIES if only is None else tuple(only)
+    todo = tuple(STUDIES) if only is None else tuple(only)
     for name in todo:
         if name not in STUDIES:
-            raise ValueError(f"unknown study {name!r}; choose from {STUDIES}")
+            raise ValueError(f"unknown study {name!r}; choose from {', '.join(STUDIES)}")
+    for i, name in enumerate(todo, start=1):
+        if stage:
+            stage(name, i, len(todo))
         t0 = time.perf_counter()
         if name == "propagation":
             summary[name] = study_propagation(out, n, key)
