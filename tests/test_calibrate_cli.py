@@ -4,6 +4,8 @@ calibration file; row time with --known-hz; the --points path; refusal of a dege
 import csv
 import dataclasses
 import json
+import shlex
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -132,3 +134,28 @@ def test_row_time_from_the_tone_map(calib_rec, capsys):
     d = json.loads(capsys.readouterr().out)
     assert len(d["tones_hz"]) >= 5 and d["status"] == "ok", d["warnings"]
     assert abs(d["row_time_s"] / truth - 1) < 5e-4 and abs(d["row_time_s"] - truth) < 3 * d["sigma_row_time_s"]
+
+
+def _readme_calibration_commands():
+    """The README's 'calibration from the CLI alone' block: [argv, ...] without the leading occjax."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text.split("calibration scenario")[1].split("```bash")[1].split("```")[0]
+    return [shlex.split(line.split("#")[0])[1:] for line in block.strip().splitlines()]
+
+
+def test_the_readme_calibrates_the_shipped_scenario_from_the_cli_alone(calib_rec, tmp_path, capsys):
+    """README.md's three commands, as written (the recording path swapped): simulate is this
+    module's fixture; focal length and row time come out within 3 sigma of the truth."""
+    sim, focal, row = _readme_calibration_commands()
+    assert sim[:-1] == ["simulate", "--scenario", "tone-calibration", "--frames", "60", "--seed", "3", "--out"]
+    out = tmp_path / "cal.json"
+    swap = {sim[-1]: str(calib_rec), "/tmp/cal.json": str(out)}
+    for argv in (focal, row):
+        assert main([swap.get(a, a) for a in argv] + ["--no-progress"]) == 0
+    capsys.readouterr()
+    cal = json.loads(out.read_text())
+    assert abs(cal["focal_px"] - F_TRUE) < 3 * cal["sigma_focal_px"]
+    from occjax.io import read_recording
+
+    row_time = read_recording(calib_rec).row_time_s  # the simulator's (41.67 us)
+    assert abs(cal["row_time_s"] - row_time) < 3 * cal["sigma_row_time_s"]
