@@ -108,30 +108,39 @@ class LocateResult:
         }
 
     def table_rows(self) -> list[dict]:
-        """Flat rows (one per frame) for CSV output."""
+        """Flat rows (one per frame) for CSV output (the columns of occjax.fit.store.FRAME_COLUMNS
+        but ``recording``): the frame record's vectors split into x/y/z columns, the off-diagonal
+        position covariance, the rejected LED IDs and priors as lists."""
         rows = []
         for f in self.frames:
-            p = f["position_m"] or [None] * 3
-            s = f["sigma_m"] or [None] * 3
+            p, s = f["position_m"] or [None] * 3, f["sigma_m"] or [None] * 3
+            att, rv, tv = (f.get(k) or [None] * 3 for k in ("attitude_rad", "rvec", "tvec"))
+            c = f.get("cov_position_m2")
             rows.append(
                 {
                     "frame": f["index"],
+                    "t_s": f.get("t_s"),
                     "status": f["status"],
-                    "x_m": p[0],
-                    "y_m": p[1],
-                    "z_m": p[2],
+                    **dict(zip(("x_m", "y_m", "z_m"), p, strict=True)),
                     "focal_px": f["focal_px"],
-                    "sigma_x_m": s[0],
-                    "sigma_y_m": s[1],
-                    "sigma_z_m": s[2],
+                    **dict(zip(("sigma_x_m", "sigma_y_m", "sigma_z_m"), s, strict=True)),
+                    "cov_xy_m2": c[0][1] if c else None,
+                    "cov_xz_m2": c[0][2] if c else None,
+                    "cov_yz_m2": c[1][2] if c else None,
+                    **dict(zip(("roll_rad", "pitch_rad", "yaw_rad"), att, strict=True)),
+                    **dict(zip(("rvec_x", "rvec_y", "rvec_z"), rv, strict=True)),
+                    **dict(zip(("tvec_x_m", "tvec_y_m", "tvec_z_m"), tv, strict=True)),
                     "n_leds": len(f["leds"]),
                     "leds": f["leds"],
                     "rms_px": f["rms_px"],
                     "error_m": f["error_m"],
+                    "chi2": f.get("chi2"),
+                    "dof": f.get("dof"),
                     "p_value": f.get("p_value"),
                     "sigma_scale": f.get("sigma_scale"),
                     "status_reason": f.get("status_reason"),
                     "rejected_leds": [r["id"] for r in f.get("rejected_leds") or []],
+                    "rejected_priors": list(f.get("rejected_priors") or []),
                 }
             )
         return rows

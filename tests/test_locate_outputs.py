@@ -85,3 +85,33 @@ def test_fixed_and_free_focal_solves_share_one_covariance_shape_with_their_own_n
     assert ca["params"] == list(COV_PARAMS[:6]) and cb["params"] == list(COV_PARAMS[:7])
     assert np.sqrt(cb["matrix"][6, 6]) == pytest.approx(b["sigma_focal"][0], rel=1e-9)  # the focal's own sigma
     np.testing.assert_allclose(np.sqrt(np.diag(ca["matrix"])[3:6]), a["sigma"][0], rtol=1e-9)
+
+
+def test_frames_csv_carries_the_frame_records_fields(tilted):
+    """fit's frames.csv (occjax.fit.store) holds what locate --json holds, per frame: time,
+    attitude, rvec/tvec, the position covariance, the model check's fields."""
+    import csv
+    import io
+
+    from occjax.fit.store import FRAME_COLUMNS, rows_to_arrays, rows_to_csv
+
+    _, res, _ = tilted
+    rows = list(csv.DictReader(io.StringIO(rows_to_csv(res.table_rows()))))
+    assert list(rows[0]) == list(FRAME_COLUMNS) and len(rows) == len(res.frames)
+    for f, r in zip(res.frames, rows, strict=True):
+        assert int(r["frame"]) == f["index"] and float(r["t_s"]) == pytest.approx(f["t_s"])
+        assert r["status_reason"] == (f["status_reason"] or "")
+        assert r["rejected_leds"] == ";".join(str(x["id"]) for x in f["rejected_leds"])
+        if f["attitude_rad"] is None:
+            assert r["roll_rad"] == r["tvec_z_m"] == r["cov_xy_m2"] == ""
+            continue
+        got = [float(r[k]) for k in ("roll_rad", "pitch_rad", "yaw_rad", "rvec_x", "rvec_y", "rvec_z")]
+        np.testing.assert_allclose(got, f["attitude_rad"] + f["rvec"], rtol=1e-8)
+        np.testing.assert_allclose([float(r[f"tvec_{a}_m"]) for a in "xyz"], f["tvec"], rtol=1e-8)
+        c = np.asarray(f["cov_position_m2"])
+        np.testing.assert_allclose(
+            [float(r[k]) for k in ("cov_xy_m2", "cov_xz_m2", "cov_yz_m2")], c[[0, 0, 1], [1, 2, 2]]
+        )
+        assert float(r["p_value"]) == pytest.approx(f["p_value"]) and int(r["dof"]) == f["dof"]
+    arr = rows_to_arrays(rows)
+    assert arr["frame"].dtype == np.int64 and arr["t_s"].dtype == np.float64

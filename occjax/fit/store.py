@@ -35,6 +35,7 @@ from occjax.atomic import atomic_directory, remove_partials, write_text_atomic
 FRAME_COLUMNS = (
     "recording",
     "frame",
+    "t_s",
     "status",
     "x_m",
     "y_m",
@@ -43,13 +44,33 @@ FRAME_COLUMNS = (
     "sigma_x_m",
     "sigma_y_m",
     "sigma_z_m",
+    "cov_xy_m2",
+    "cov_xz_m2",
+    "cov_yz_m2",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "rvec_x",
+    "rvec_y",
+    "rvec_z",
+    "tvec_x_m",
+    "tvec_y_m",
+    "tvec_z_m",
     "n_leds",
     "leds",
     "rms_px",
     "error_m",
+    "chi2",
+    "dof",
+    "p_value",
+    "sigma_scale",
+    "status_reason",
+    "rejected_leds",
+    "rejected_priors",
 )
+"""One row per frame (occjax.locate.LocateResult.table_rows; docs/fit.md names each)."""
 
-TEXT_COLUMNS = ("recording", "status", "leds")
+TEXT_COLUMNS = ("recording", "status", "leds", "status_reason", "rejected_leds", "rejected_priors")
 INT_COLUMNS = ("frame", "n_leds")
 
 
