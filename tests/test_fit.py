@@ -197,3 +197,5 @@ def test_parquet_next_to_csv(recs, tmp_path):
         assert len(table) == len(rows) == 14
         assert [t["frame"] for t in table] == [int(r["frame"]) for r in rows]
         assert all(abs(t["x_m"] - float(r["x_m"])) < 1e-8 for t, r in zip(table, rows, strict=True))
+        assert list(table[0]) == list(rows[0])  # every column, typed: times float, reasons text
+        assert all(isinstance(t["t_s"], float) and isinstance(t["status"], str) for t in table)
