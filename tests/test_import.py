@@ -397,3 +397,22 @@ def test_cli_imports_the_real_lumia_photos_and_they_decode(tmp_path, capsys):
     assert main(["decode", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert {t["id"] for t in doc["tracks"] if t["status"] == "ok"} == {1, 2, 3, 4}
+
+
+def test_focal_length_fallbacks_in_order():
+    """EXIF mm x FocalPlaneXResolution (per cm, of a larger original), then the device database at
+    this resolution, then the 35 mm equivalent by the diagonal (warned), then unknown."""
+    from occjax.importer.capture import Frames, _focal
+
+    def frames(**exif):
+        return Frames(None, None, 2000, 1500, None, False, "none", exif)
+
+    notes = []
+    f, how = _focal(frames(FocalLength=4.0, FocalPlaneXResolution=5000.0, FocalPlaneResolutionUnit=3,
+                           PixelXDimension=4000), None, None, notes)  # fmt: skip
+    assert f == pytest.approx(4.0 * 500.0 * 2000 / 4000) and "FocalPlaneXResolution" in how  # 500 px/mm
+    f, how = _focal(frames(FocalLengthIn35mmFilm=28), "no such phone 9", None, notes)
+    assert f == pytest.approx(28 / 43.267 * 2500.0) and "FocalLengthIn35mmFilm" in how
+    assert any("not in the database" in n for n in notes) and any("35 mm equivalent" in n for n in notes)
+    assert _focal(frames(), None, None, notes) == (None, "unknown")
+    assert _focal(frames(FocalLength=4.0), None, 1234.0, notes) == (1234.0, "given")
