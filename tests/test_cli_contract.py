@@ -9,6 +9,7 @@ import os
 import pydoc
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import make_variant
@@ -173,3 +174,20 @@ def test_study_lists_its_choices_and_reports_each_study_on_stderr(tmp_path, caps
     out = capsys.readouterr()
     assert "study 1/1: degeneracy" in out.err and "study degeneracy:" in out.err  # start, and end with duration
     assert "wrote" in out.out and (tmp_path / "s" / "degeneracy.png").is_file()
+
+
+def test_the_readme_quick_start_demo_runs_and_names_how_to_regenerate_its_recording(tmp_path, capsys):
+    """README's first command, `occjax demo`: the shipped recording is located (exit 0); without
+    it the error gives the README's regeneration command."""
+    from occjax.cli.demo import REGENERATE
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert "python3 -m pip install -e . && occjax demo" in readme and f"`{REGENERATE}`" in readme
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    import re
+
+    n_ok = int(re.search(r"(\d+)/36 frames located", out).group(1))
+    assert n_ok >= 30 and "position error vs truth" in out
+    assert main(["demo", "--recording", str(tmp_path)]) == 1
+    assert REGENERATE in capsys.readouterr().err

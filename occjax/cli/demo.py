@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 DEFAULT = Path(__file__).resolve().parents[2] / "datasets" / "default"
-REGENERATE = "occjax simulate --scenario paper-table3 --frames 36 --seed 2019 --out datasets/default"
+REGENERATE = "occjax simulate --scenario paper-table3 --frames 36 --seed 2019 --out datasets/default --overwrite"
 
 
 def register(sub):
