@@ -154,6 +154,9 @@ def check_and_repair(
         ]
         return _merge(len(h), parts)
 
+    consensus = _consensus(
+        np.flatnonzero(todo), sol, pts, world, mask, imu_sigma, pixel_sigma, estimate_focal, image_area_px2, alpha
+    )
     found = hyp.search(
         np.flatnonzero(todo),
         mask,
@@ -165,6 +168,7 @@ def check_and_repair(
         alternatives=alternatives,
         alpha=alpha,
         focal_fixed=focal_fixed,
+        consensus=consensus,
     )
     level = alpha / 3
     out = []
@@ -206,6 +210,27 @@ def check_and_repair(
         f["sigma_scale"] = scale
         f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
     return out
+
+
+def _consensus(frames, sol, pts, world, mask, imu_sigma, pixel_sigma, estimate_focal, image_area_px2, alpha):
+    """Minimal-set consensus sets (:func:`occjax.geometry.minimal.consensus_sets`) of the frames
+    that could have three wrong LEDs and still be tested: (frame (K,), mask (K, N))."""
+    from occjax.geometry.minimal import consensus_sets
+
+    need = np.array([hyp.min_leds(estimate_focal, bool(h)) for h in np.isfinite(imu_sigma[frames])], int)
+    frames = frames[mask[frames].sum(1) >= need + hyp.MIN_CONSENSUS_OUTLIERS]
+    if not frames.size:
+        return None
+    f = np.asarray(sol["focal"], float)
+    ok = np.isfinite(f) & (f > 0)
+    start = float(np.median(f[ok])) if ok.any() else float(np.sqrt(image_area_px2))
+    f = np.where(ok, f, start)
+    F = len(pts)
+    o = observations(pts, world, mask, pixel_sigma, np.zeros((F, 2)), np.full(F, np.inf))
+    rows, masks, _ = consensus_sets(
+        o, frames, f, sol["cx"], sol["cy"], estimate_focal=estimate_focal, image_area_px2=image_area_px2, alpha=alpha
+    )
+    return rows, masks
 
 
 def _pixel_variance_factor(pts, world, mask, solve, check, pixel_sigma, estimate_focal, alpha):

@@ -11,7 +11,9 @@ that each explain part of its data as a fault:
   minimal set any assignment fits exactly and only a prior, perhaps the faulty one, would test it);
 - ``no_imu``: the IMU's roll/pitch are wrong (wrong units, a misaligned sensor): left out;
 - ``free_focal``: a fixed focal length is wrong: estimated instead (joint solver only; it needs
-  perspective, i.e. tilt, to be seen at all).
+  perspective, i.e. tilt, to be seen at all);
+- ``consensus``: three or more LEDs are wrong: the LEDs of a minimal-set seed's consensus set
+  (:mod:`occjax.geometry.minimal`, P3P or 4-point homography, MLESAC) are kept, the rest left out.
 
 Each hypothesis is scored by its log-likelihood with an explicit outlier model (as in MLESAC): a
 used LED contributes the Gaussian log-density of its residual under its centre covariance, an LED
@@ -33,8 +35,11 @@ import math
 
 import numpy as np
 
-BASE, DROP, DROP2, EXCHANGE, ALTERNATIVE, NO_IMU, FREE_FOCAL = range(7)
-KINDS = ("base", "drop", "drop2", "exchange", "alternative", "no_imu", "free_focal")
+BASE, DROP, DROP2, EXCHANGE, ALTERNATIVE, NO_IMU, FREE_FOCAL, CONSENSUS = range(8)
+KINDS = ("base", "drop", "drop2", "exchange", "alternative", "no_imu", "free_focal", "consensus")
+MIN_CONSENSUS_OUTLIERS = 3
+"""Consensus sets are hypotheses only where they leave out at least this many LEDs (one or two
+are tried exhaustively by ``drop`` / ``drop2``)."""
 LOG_UNIFORM_ATTITUDE = -math.log(2 * math.pi**2)  # density of (roll, pitch) uniform over its range
 FOCAL_RANGE = 100.0  # a freed focal length: log-uniform over this factor
 
@@ -107,12 +112,16 @@ def generate(
     estimate_focal: bool,
     alternatives: list[list[tuple[int, np.ndarray, float]]] | None = None,
     can_free_focal: bool = False,
+    consensus: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Hypotheses:
     """Hypotheses for the frames ``frames`` (indices into mask (F, N), world (F, N, 3), has_imu (F,)).
 
     alternatives: per frame (indexed like mask), a list of (slot, world position (3,) of the
     alternative ID, decoder log-likelihood <= 0, alt ID) for IDs not otherwise in the frame.
-    can_free_focal: the focal length is fixed and the solver can estimate it instead."""
+    can_free_focal: the focal length is fixed and the solver can estimate it instead.
+    consensus: (frame (K,) indices into mask, mask (K, N) bool) consensus sets of minimal-set seeds
+    (:func:`occjax.geometry.minimal.consensus_sets`); those of ``frames`` that leave out at least
+    :data:`MIN_CONSENSUS_OUTLIERS` LEDs and keep enough to be tested become hypotheses."""
     frames = np.asarray(frames, int)
     N = mask.shape[1]
     parts = [_empty_like(N)]
@@ -159,6 +168,19 @@ def generate(
     f_f = np.nonzero(n_valid >= need + (0 if estimate_focal else 1))[0] if can_free_focal and not estimate_focal else []
     if len(f_f):
         parts.append(_make(frames[f_f], M[f_f], W[f_f], I[f_f], FREE_FOCAL, -1, -1, -1, 0.0, free_focal=True))
+
+    # three or more LEDs wrong: a minimal-set seed's consensus set
+    if consensus is not None and len(consensus[0]):
+        pos = {int(fr): k for k, fr in enumerate(frames)}
+        cf, cm = np.asarray(consensus[0], int), np.asarray(consensus[1], bool)
+        k = np.array([pos.get(int(fr), -1) for fr in cf], int)
+        sel = k >= 0
+        k, cm = k[sel], cm[sel]
+        cm = cm & M[k]
+        keep = ((M[k] & ~cm).sum(1) >= MIN_CONSENSUS_OUTLIERS) & (cm.sum(1) >= need[k])
+        k, cm = k[keep], cm[keep]
+        if k.size:
+            parts.append(_make(frames[k], cm, W[k], I[k], CONSENSUS, -1, -1, -1, 0.0))
 
     # another ID the decoder considered, for one LED
     if alternatives is not None:
@@ -244,6 +266,7 @@ def search(
     alternatives=None,
     alpha=1e-3,
     focal_fixed=None,
+    consensus=None,
 ) -> SearchResult:
     """Generate, solve, check and score the hypotheses of ``frames``; pick one per frame.
 
@@ -254,6 +277,7 @@ def search(
     the hypothesis' pose): the caller's solver and :mod:`occjax.geometry.check`; ``free_focal``
     hypotheses are solved with the focal length estimated, and their solution dict has
     ``focal`` and ``sigma_focal``. focal_fixed: the frames' fixed focal length (px), if any.
+    consensus: minimal-set consensus sets (frame (K,), mask (K, N)), see :func:`generate`.
 
     A hypothesis that leaves data out must leave out what its own solution does not explain: each
     dropped LED (dropped IMU, freed focal) must be more likely an outlier than an inlier at its pose
@@ -270,6 +294,7 @@ def search(
         estimate_focal=estimate_focal,
         alternatives=alternatives,
         can_free_focal=focal_fixed is not None,
+        consensus=consensus,
     )
     F = mask.shape[0]
     none = np.full(F, -1)
@@ -325,4 +350,8 @@ def describe(kind: int, a: int, b: int, alt_id: int, ids: list[int], dropped_res
         return [], ["imu"]
     if kind == FREE_FOCAL:
         return [], ["focal"]
+    if kind == CONSENSUS:
+        return [
+            {"id": ids[s], "reason": res(s) + " (outside the consensus set)"} for s in sorted(dropped_residual_px)
+        ], []
     return [], []
