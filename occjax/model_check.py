@@ -186,6 +186,9 @@ def check_and_repair(
             sol["status"][k] = "inconsistent"
             fields["status_reason"] = conflict
         out.append(fields)
+    imu_note = imu_contradiction(chk, level, solved | todo)
+    if imu_note and msgs is not None:
+        msgs.append(imu_note)
     kept_mask, kept_world = mask & solved[:, None], world.copy()
     for k in np.flatnonzero(todo & found.passed):
         j = found.chosen[k]
@@ -210,6 +213,22 @@ def check_and_repair(
         f["sigma_scale"] = scale
         f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
     return out
+
+
+def imu_contradiction(chk, level, fixed) -> str | None:
+    """One line for the recording when the IMU's roll/pitch fail their own test (block statistic of
+    :func:`occjax.geometry.check.check_fix`, at ``level``) in some frames that have a fix
+    (``fixed`` (F,) bool): how many, and by how much (median over those frames). None when none do."""
+    testable = fixed & (np.asarray(chk.imu_dof) > 0)
+    bad = testable & (np.asarray(chk.imu_p) < level)
+    if not bad.any():
+        return None
+    d = np.rad2deg(np.median(np.asarray(chk.imu_residual_rad)[bad], 0))
+    return (
+        f"the IMU's roll/pitch contradict the vision fix beyond their sigma in {int(bad.sum())} of "
+        f"{int(testable.sum())} testable frames (fitted - IMU, median: roll {d[0]:.2f}, pitch {d[1]:.2f} deg): "
+        "check its units, axes and mounting"
+    )
 
 
 def _consensus(frames, sol, pts, world, mask, imu_sigma, pixel_sigma, estimate_focal, image_area_px2, alpha):

@@ -91,6 +91,8 @@ def test_imu_in_degrees_is_rejected(rec, decoded):
     res = locate_recording(r, decoded=decoded)
     assert _statuses(res) == ["ok"] * 36
     assert all(f["rejected_priors"] == ["imu"] and "IMU contradicts vision" in f["status_reason"] for f in res.frames)
+    assert any("IMU's roll/pitch contradict the vision fix" in w and "in 36 of 36" in w for w in res.warnings)
+    assert not any("IMU's roll/pitch" in w for w in locate_recording(rec, decoded=decoded).warnings)
     _assert_no_confident_error(res)
 
 
@@ -171,3 +173,31 @@ def test_residuals_above_the_noise_model_scale_the_reported_sigma(rec, decoded):
     assert all(f["sigma_scale"] and f["sigma_scale"] > 1.05 for f in base.frames)
     assert "sigma scaled" in base.frames[0]["status_reason"] and any("sigma scaled" in w for w in base.warnings)
     assert all(f["sigma_scale"] == 1.0 for f in locate_recording(rec, decoded=decoded).frames)
+
+
+def _fault_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "model_check_faults.py"
+    spec = importlib.util.spec_from_file_location("model_check_faults", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_no_fault_of_the_fault_table_comes_back_ok_far_off(rec, decoded):
+    """The fault table's own faults and summary (scripts/model_check_faults.py) on 12 frames of the
+    shipped recording: no ``ok`` frame off by more than max(5 sigma, 2 cm), except the documented
+    limit (a plausible wrong focal with no camera.fx to contradict it, near-level camera)."""
+    script = _fault_script()
+    dec = copy.copy(decoded)
+    dec.frames = decoded.frames[:12]
+    table = script.faults(rec, dec)
+    assert len(table) == 12
+    for name, (r, d, kw) in table.items():
+        s = script.summarise(script.frame_rows(locate_recording(r, decoded=d, **kw), rec))
+        if name != "focal 3x, no camera.fx":
+            assert s["bad_ok"] == 0, (name, s)
+        if name == "clean":
+            assert s["flagged"] == 0 and s["repaired"] == 0
