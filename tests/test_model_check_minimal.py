@@ -10,7 +10,7 @@ from occjax.geometry.camera import pinhole, project
 from occjax.geometry.check import observations
 from occjax.geometry.minimal import bearings_of, consensus_sets, p3p, quartic_roots, well_posed
 from occjax.geometry.rotation import pose_from_attitude, so3_exp
-from occjax.locate import Intrinsics, solve_frames
+from occjax.locate import CameraSetup, solve_frames
 from occjax.model_check import check_and_repair
 
 F, CX, CY, SIGMA_PX, SIGMA_IMU = 900.0, 639.5, 359.5, 0.3, np.deg2rad(0.5)
@@ -104,7 +104,7 @@ def test_the_best_consensus_set_is_the_frames_inliers(estimate_focal):
 def test_three_moved_leds_are_repaired_by_a_consensus_set():
     rng = np.random.default_rng(3)
     uv, world, mask, imu, isig, C, bad = _grid_frames(rng, 4, 3)
-    intr = Intrinsics(F, CX, CY, "test")
+    intr = CameraSetup(F, CX, CY, "test")
     solve = lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(P, W, M, intr, RP, SG, pixel_sigma=sigma)
     sol = solve(uv, world, mask, imu, isig, SIGMA_PX)
     ids = [list(range(8))] * 4
