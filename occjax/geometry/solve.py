@@ -18,7 +18,6 @@ optimistix's implicit adjoint; the init is stop-gradiented.
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import equinox as eqx
@@ -27,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from occjax.compiled import exported_jit
 from occjax.geometry.padding import bucket
 from occjax.geometry.pose_init import homography_init, similarity_init
 from occjax.geometry.rotation import R_wc_to_attitude, so3_exp, so3_log
@@ -322,12 +322,14 @@ def _solve_one(data, config, R0=None, C0=None, f0=None):
     )
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
+# exported_jit: jax.jit whose traced program is kept on disk (occjax.compiled), so a new process
+# skips the 3-8 s trace of the LM solver
+@exported_jit(static_argnames=("config",), name="geometry.solve_frame")
 def _solve_frame_jit(data, config):
     return _solve_one(data, config)
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
+@exported_jit(static_argnames=("config",), name="geometry.solve_batch")
 def _solve_batch_jit(data, config):
     return jax.vmap(lambda d: _solve_one(d, config))(data)
 
@@ -351,37 +353,42 @@ def make_frame_data(
     focal_px: known focal (fixes it) or None (estimated; init from ``focal_init_px``, the prior
     mean, the homography, or :data:`DEFAULT_FOCAL_PX`).
     """
-    ip = jnp.asarray(image_points, jnp.float64)
+    inputs = (image_points, led_world, mask, focal_px, focal_prior, imu_rp, imu_sigma_rad, pixel_sigma, cx, cy)
+    # NumPy for concrete inputs (no eager JAX ops: each would compile a small program in a new
+    # process); jax.numpy when traced (gradients through solve_frame)
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(inputs))
+    xp = jnp if traced else np
+    ip = xp.asarray(image_points, xp.float64)
     if ip.shape[-1] != 2:
         raise ValueError(f"solve: image_points must be (..., N, 2) px, got shape {ip.shape}")
-    lw = jnp.asarray(led_world, jnp.float64)
+    lw = xp.asarray(led_world, xp.float64)
     if lw.shape[-1] != 3 or lw.shape[-2] != ip.shape[-2]:
         raise ValueError(f"solve: led_world must be (..., N, 3) with N = {ip.shape[-2]}, got {lw.shape}")
     batch = ip.shape[:-2]
-    lw = jnp.broadcast_to(lw, batch + lw.shape[-2:])
-    m = jnp.ones(ip.shape[:-1], bool) if mask is None else jnp.broadcast_to(jnp.asarray(mask, bool), ip.shape[:-1])
-    m = m & jnp.all(jnp.isfinite(ip), -1) & jnp.all(jnp.isfinite(lw), -1)
-    ip = jnp.where(m[..., None], ip, 0.0)
-    lw = jnp.where(m[..., None], lw, 0.0)
-    b = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float64), batch)
+    lw = xp.broadcast_to(lw, batch + lw.shape[-2:])
+    m = xp.ones(ip.shape[:-1], bool) if mask is None else xp.broadcast_to(xp.asarray(mask, bool), ip.shape[:-1])
+    m = m & xp.all(xp.isfinite(ip), -1) & xp.all(xp.isfinite(lw), -1)
+    ip = xp.where(m[..., None], ip, 0.0)
+    lw = xp.where(m[..., None], lw, 0.0)
+    b = lambda x: xp.broadcast_to(xp.asarray(x, xp.float64), batch)
     estimate = focal_px is None
     if focal_prior is not None:
         mean, sigma = focal_prior
-        prior = jnp.stack([b(mean), 1.0 / b(sigma)], -1)
+        prior = xp.stack([b(mean), 1.0 / b(sigma)], -1)
     else:
-        prior = jnp.zeros(batch + (2,))
+        prior = xp.zeros(batch + (2,))
     if estimate:
         guess = focal_init_px if focal_init_px is not None else (focal_prior[0] if focal_prior is not None else None)
         f = b(DEFAULT_FOCAL_PX if guess is None else guess)
-        use_h = jnp.broadcast_to(guess is None, batch)
+        use_h = xp.broadcast_to(guess is None, batch)
     else:
         f = b(focal_px)
-        use_h = jnp.zeros(batch, bool)
+        use_h = xp.zeros(batch, bool)
     if imu_rp is not None:
-        rp = jnp.broadcast_to(jnp.asarray(imu_rp, jnp.float64), batch + (2,))
+        rp = xp.broadcast_to(xp.asarray(imu_rp, xp.float64), batch + (2,))
         imu_w = 1.0 / b(imu_sigma_rad)
     else:
-        rp, imu_w = jnp.zeros(batch + (2,)), b(0.0)
+        rp, imu_w = xp.zeros(batch + (2,)), b(0.0)
     data = FrameData(ip, lw, m, f, prior, rp, imu_w, b(pixel_sigma), b(cx), b(cy), use_h)
     return data, estimate
 

@@ -1,0 +1,219 @@
+"""Compiled programs kept across processes: ``exported_jit``, a ``jax.jit`` whose traced program is
+stored on disk (``jax.export``) per static arguments and input shapes.
+
+A fresh process normally re-traces every jitted function before the persistent XLA cache can
+serve its compiled code; for the joint solver (optimistix LM under ``vmap``) the tracing alone
+takes 3-8 s. ``exported_jit(fn)`` looks the program up in ``$OCCJAX_EXPORT_CACHE`` (default
+``~/.cache/occjax/export``; empty disables it) instead: a hit deserialises the StableHLO (no
+tracing) and the persistent compilation cache (``occjax.jax_settings()``) supplies the
+executable, so the first call of a warm process costs about a second instead of the trace.
+
+A stored program is keyed by the function, its static arguments, the shapes and dtypes of its
+inputs, the versions of jax/jaxlib, the x64 flag and a fingerprint of occjax's source files, so
+an edit to occjax, an upgrade or another setting makes a new program (older ones of the same
+function are deleted when a new one is written). Calls under a JAX transformation (``grad``,
+``vmap``, an outer ``jit``) and calls with non-array inputs use the plain ``jax.jit``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import importlib
+import inspect
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import jax
+import numpy as np
+
+_MEMORY: dict = {}  # key -> (callable on flat leaves, output recipe)
+STATS = {"exported": 0, "loaded": 0, "fallback": 0}  # counters (tests, benchmarks)
+
+
+def cache_dir() -> Path | None:
+    d = os.environ.get("OCCJAX_EXPORT_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "occjax", "export"))
+    return Path(d) if d else None
+
+
+@functools.cache
+def source_fingerprint() -> str:
+    """sha1 over occjax's .py files (path and content): any edit makes new programs."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None):
+    """Decorator: ``jax.jit(fn, static_argnames=...)`` with its traced programs stored on disk.
+
+    Static arguments (by position or keyword) must be hashable with a stable ``repr`` (NamedTuples,
+    numbers, strings). Outputs may be arrays, tuples, lists, dicts, NamedTuples or dataclasses
+    (e.g. ``equinox.Module``) of arrays.
+    """
+    if fn is None:
+        return functools.partial(exported_jit, static_argnames=static_argnames, name=name)
+    jitted = jax.jit(fn, static_argnames=static_argnames)
+    label = name or f"{fn.__module__}.{fn.__qualname__}"
+    signature = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        dynamic = dict(bound.arguments)
+        static = {k: dynamic.pop(k) for k in static_argnames}
+        leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+        if cache_dir() is None or not all(_concrete(x) for x in leaves):
+            STATS["fallback"] += 1
+            return jitted(*args, **kwargs)
+        leaves = [np.asarray(x) if not isinstance(x, jax.Array) else x for x in leaves]
+        sig = tuple((np.shape(x), str(x.dtype)) for x in leaves)
+        key = (label, repr(sorted(static.items())), str(treedef), sig)
+        prog = _MEMORY.get(key)
+        if prog is None:
+            prog = _MEMORY[key] = _load_or_export(key, jitted, treedef, leaves, static)
+        run, recipe = prog
+        return _rebuild(recipe, iter(run(*leaves)))
+
+    call.jitted = jitted
+    return call
+
+
+def _concrete(x) -> bool:
+    if isinstance(x, jax.core.Tracer):
+        return False
+    return isinstance(x, jax.Array | np.ndarray | np.generic | bool | int | float)
+
+
+def _digest(key) -> str:
+    extra = (jax.__version__, jax.lib.__version__, bool(jax.config.jax_enable_x64), jax.default_backend())
+    return hashlib.sha1(repr((key, extra, source_fingerprint())).encode()).hexdigest()[:20]
+
+
+def _file_name(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", label)
+
+
+def _load_or_export(key, jitted, treedef, leaves, static):
+    label = key[0]
+    folder = cache_dir()
+    stem = f"{_file_name(label)}-{source_fingerprint()[:10]}"
+    path = folder / f"{stem}-{_digest(key)}.jaxexport"
+    if path.is_file():
+        try:
+            recipe_text, blob = path.read_bytes().split(b"\n", 1)
+            exp = jax.export.deserialize(bytearray(blob))
+            STATS["loaded"] += 1
+            return jax.jit(exp.call), _parse_recipe(recipe_text.decode())
+        except Exception:  # unreadable or from an incompatible jax: make it again
+            path.unlink(missing_ok=True)
+
+    captured = {}
+
+    def flat(*xs):  # flat leaves in, flat leaves out; the output structure is noted while tracing
+        out = jitted(**jax.tree_util.tree_unflatten(treedef, xs), **static)
+        captured["recipe"] = _recipe(out)
+        return tuple(jax.tree_util.tree_leaves(out))
+
+    specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
+    flat_jit = jax.jit(flat)
+    # a local cache tied to this jax version: LAPACK custom calls need no cross-version guarantee
+    text = flat_jit.lower(*specs).as_text()
+    targets = sorted(set(re.findall(r"custom_call @([A-Za-z0-9_]+)", text)))
+    checks = [jax.export.DisabledSafetyCheck.custom_call(t) for t in targets]
+    exp = jax.export.export(flat_jit, disabled_checks=checks)(*specs)
+    recipe = captured["recipe"]
+    STATS["exported"] += 1
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob(f"{_file_name(label)}-*.jaxexport"):
+            if not old.name.startswith(stem):  # made by other occjax sources: never used again
+                old.unlink(missing_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(_format_recipe(recipe).encode() + b"\n" + bytes(exp.serialize()))
+        os.replace(tmp, path)
+    except OSError:  # a read-only or full disk: keep going without storing
+        pass
+    return jax.jit(exp.call), recipe
+
+
+# -- output structure: a small recipe (JSON-like) instead of a pickled treedef -------------------
+def _recipe(tree):
+    if isinstance(tree, jax.Array | jax.ShapeDtypeStruct | np.ndarray):
+        return "leaf"
+    if isinstance(tree, tuple) and hasattr(tree, "_fields"):
+        return ("namedtuple", _qualname(type(tree)), [_recipe(v) for v in tree])
+    if isinstance(tree, tuple | list):
+        return (type(tree).__name__, [_recipe(v) for v in tree])
+    if isinstance(tree, dict):
+        return ("dict", [(k, _recipe(tree[k])) for k in sorted(tree)])
+    if dataclasses.is_dataclass(tree):
+        fields = [f.name for f in dataclasses.fields(tree)]
+        return ("dataclass", _qualname(type(tree)), [(k, _recipe(getattr(tree, k))) for k in fields])
+    if tree is None:
+        return "none"
+    raise TypeError(f"exported_jit: unsupported output type {type(tree).__name__}")
+
+
+def _qualname(cls) -> str:
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _resolve(name: str):
+    module, qual = name.split(":")
+    obj = importlib.import_module(module)
+    for part in qual.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _rebuild(recipe, leaves):
+    """The output pytree (in ``tree_leaves`` order: dicts sorted, dataclass fields in order)."""
+    if recipe == "leaf":
+        return next(leaves)
+    if recipe == "none":
+        return None
+    kind = recipe[0]
+    if kind == "namedtuple":
+        return _resolve(recipe[1])(*[_rebuild(r, leaves) for r in recipe[2]])
+    if kind in ("tuple", "list"):
+        vals = [_rebuild(r, leaves) for r in recipe[1]]
+        return tuple(vals) if kind == "tuple" else vals
+    if kind == "dict":
+        return {k: _rebuild(r, leaves) for k, r in recipe[1]}
+    cls = _resolve(recipe[1])
+    obj = object.__new__(cls)  # frozen dataclasses (equinox modules): set the fields directly
+    for k, r in recipe[2]:
+        object.__setattr__(obj, k, _rebuild(r, leaves))
+    return obj
+
+
+def _format_recipe(recipe) -> str:
+    return json.dumps(recipe)
+
+
+def _parse_recipe(text: str):
+    """Inverse of :func:`_format_recipe` (JSON turned the tuples into lists)."""
+
+    def fix(r):
+        if isinstance(r, str):
+            return r
+        kind = r[0]
+        if kind == "namedtuple":
+            return (kind, r[1], [fix(v) for v in r[2]])
+        if kind in ("tuple", "list"):
+            return (kind, [fix(v) for v in r[1]])
+        if kind == "dict":
+            return (kind, [(k, fix(v)) for k, v in r[1]])
+        return (kind, r[1], [(k, fix(v)) for k, v in r[2]])
+
+    return fix(json.loads(text))

@@ -1,0 +1,132 @@
+"""occjax.compiled: programs stored by jax.export; a second process traces and compiles nothing."""
+
+import json
+import os
+import subprocess
+import sys
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from occjax import compiled
+from occjax.compiled import exported_jit
+
+
+class _Cfg(NamedTuple):
+    scale: float = 2.0
+
+
+class _Out(eqx.Module):
+    y: jax.Array
+    parts: dict
+
+
+def _f(x, w, config):
+    return _Out(y=jnp.sin(x) * config.scale + w.sum(), parts={"b": x**2, "a": (w, jnp.cumsum(x))})
+
+
+@pytest.fixture
+def export_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("OCCJAX_EXPORT_CACHE", str(tmp_path / "export"))
+    compiled._MEMORY.clear()
+    return tmp_path / "export"
+
+
+def test_exported_jit_equals_jit_and_reloads_from_disk(export_dir):
+    f = exported_jit(_f, static_argnames=("config",), name="test._f")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    ref = jax.jit(_f, static_argnames=("config",))(x, w, config=_Cfg(3.0))
+    before = dict(compiled.STATS)
+    got = f(x, w, config=_Cfg(3.0))
+    assert compiled.STATS["exported"] == before["exported"] + 1 and len(list(export_dir.glob("*.jaxexport"))) == 1
+    compiled._MEMORY.clear()  # as in a new process: the program comes from the file
+    again = f(x, w, config=_Cfg(3.0))
+    assert compiled.STATS["loaded"] == before["loaded"] + 1
+    for out in (got, again):
+        assert isinstance(out, _Out) and sorted(out.parts) == ["a", "b"]
+        for a, b in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(ref), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    f(x, w, config=_Cfg(4.0))  # another static value, another program
+    f(x[:4], w, config=_Cfg(3.0))  # another shape, another program
+    assert len(list(export_dir.glob("*.jaxexport"))) == 3
+
+
+def test_exported_jit_under_transformations_uses_plain_jit(export_dir):
+    f = exported_jit(_f, static_argnames=("config",), name="test._f_grad")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    g = jax.grad(lambda x: f(x, w, config=_Cfg()).y.sum())(x)
+    np.testing.assert_allclose(g, 2.0 * np.cos(x))
+    assert not export_dir.exists()  # nothing was exported for a traced call
+
+
+def test_exported_jit_disabled_by_empty_env(monkeypatch):
+    monkeypatch.setenv("OCCJAX_EXPORT_CACHE", "")
+    f = exported_jit(_f, static_argnames=("config",), name="test._f_off")
+    before = compiled.STATS["fallback"]
+    f(np.ones(2), np.ones(2), config=_Cfg())
+    assert compiled.STATS["fallback"] == before + 1
+
+
+# The warm start: two fresh processes solve the same 64-frame chunk through locate.solve_frames (the
+# path of `occjax fit` and `occjax locate`). Every XLA compilation goes to the persistent cache
+# (min compile time 0), so the second process must hit it for every program, and must not trace the
+# solver. Counted with jax.monitoring events.
+_CHILD = r"""
+import json, sys
+import jax
+counts = {"compiles": 0, "hits": 0, "traced": []}
+def duration(event, secs, **kw):
+    if event == "/jax/core/compile/backend_compile_duration":
+        counts["compiles"] += 1
+    if event == "/jax/core/compile/jaxpr_trace_duration":
+        counts["traced"].append(kw.get("fun_name", "?"))
+def event(name, **kw):
+    if name == "/jax/compilation_cache/cache_hits":
+        counts["hits"] += 1
+jax.monitoring.register_event_duration_secs_listener(duration)
+jax.monitoring.register_event_listener(event)
+import numpy as np
+import occjax
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+from occjax import compiled
+from occjax.locate import Intrinsics, solve_frames
+rng = np.random.default_rng(0)
+leds = np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.5, 0.35, 3.0]])
+C = np.array([0.05, -0.03, 1.0])
+uv = 650 * (leds[:, :2] - C[:2]) / (leds[:, 2:] - C[2]) + [399.5, 299.5]
+F = 10
+pts = uv[None] + rng.normal(0, 0.3, (F, 4, 2))
+world = np.broadcast_to(leds, (F, 4, 3)).copy()
+out = solve_frames(pts, world, np.ones((F, 4), bool), Intrinsics(650.0, 399.5, 299.5, "test"),
+                   np.zeros((F, 2)), np.full(F, 0.01))
+counts["stats"] = dict(compiled.STATS)
+counts["position"] = out["position"].tolist()
+counts["status"] = list(out["status"])
+print(json.dumps(counts))
+"""
+
+
+def test_second_process_compiles_and_traces_nothing(tmp_path):
+    env = {
+        **os.environ,
+        "OCCJAX_JAX_CACHE": str(tmp_path / "xla"),
+        "OCCJAX_EXPORT_CACHE": str(tmp_path / "export"),
+        "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    }
+
+    def child():
+        r = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    first, second = child(), child()
+    assert first["stats"]["exported"] >= 1 and first["compiles"] > first["hits"]
+    assert second["stats"]["exported"] == 0 and second["stats"]["loaded"] == first["stats"]["exported"]
+    assert second["compiles"] == second["hits"], second  # every program came from the cache
+    assert not [t for t in second["traced"] if "solve" in t], second["traced"]
+    assert second["position"] == first["position"] and second["status"] == first["status"] == ["ok"] * 10
