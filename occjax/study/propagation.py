@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax import geometry as camera
+from occjax.compiled import exported_jit
 from occjax.uncertainty.map import map_estimate
 from occjax.uncertainty.model import FrameData, residuals
 from occjax.uncertainty.synthetic import Truth, grid_leds, noisy_frame
@@ -184,7 +185,7 @@ def crlb_cov(s: Scene):
     return cov[:3, :3]
 
 
-@eqx.filter_jit
+@exported_jit(static_argnames=("n_trials",), name="study.propagation.sweep")
 def sweep(key, scenes: Scene, n_trials: int):
     """For stacked scenes (S,): MC errors (S, T, 3), ok (S, T), first-order cov (S, 3, 3), CRLB
     cov (S, 3, 3)."""

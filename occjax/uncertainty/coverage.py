@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import warnings
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
+from occjax.compiled import exported_jit
 from occjax.geometry.ranging import all_pairs
 from occjax.geometry.trilateration import eq19_weights
 from occjax.uncertainty.laplace import laplace
@@ -38,7 +38,7 @@ def _frames(key, truth, leds, n_trials, **noise):
     return jax.vmap(lambda k: noisy_frame(k, truth, leds, **noise))(keys)
 
 
-@eqx.filter_jit
+@exported_jit(name="uncertainty.map_laplace_batch")  # traced once per machine, not per process (occjax.compiled)
 def map_laplace_batch(frames, pairs):
     """vmapped MAP + Laplace over stacked frames: returns ``theta (T, 7)``, ``ok (T,)``,
     ``mean (T, 4)`` and ``std (T, 4)`` of (x, y, z, f), and eq. (19) weights ``(T, K)`` of the

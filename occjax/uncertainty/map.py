@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import optimistix as optx
 
 from occjax import geometry as camera
+from occjax.compiled import exported_jit
 from occjax.uncertainty.model import FrameData, recentre, residuals
 
 
@@ -67,7 +68,7 @@ def _fn(theta, data):
     return residuals(theta, data)
 
 
-@eqx.filter_jit
+@exported_jit(static_argnames=("max_steps",), name="uncertainty.map_estimate")  # traced once per machine
 def map_estimate(data: FrameData, theta0=None, R0_wc=None, max_steps: int = 200) -> MapResult:
     """MAP of the frame posterior. Without ``theta0`` uses :func:`initial_guess`.
 
