@@ -42,7 +42,15 @@ def test_study_smoke(tmp_path):
     old = propagation.SWEEPS
     try:
         propagation.SWEEPS = {k: (v[0], v[1][::2], v[2]) for k, v in old.items() if k in ("pixel_noise", "distance")}
-        run_study(tmp_path, quick=True, only=("propagation", "channel", "degeneracy"), counts={"mc": 16})
+        stages = []
+        run_study(
+            tmp_path,
+            quick=True,
+            only=("propagation", "channel", "degeneracy"),
+            counts={"mc": 16},
+            stage=lambda k, n, name: stages.append((k, n, name)),
+        )
+        assert stages == [(1, 3, "propagation"), (2, 3, "channel"), (3, 3, "degeneracy")]
     finally:
         propagation.SWEEPS = old
     for f in ("propagation.png", "propagation.csv", "fig17_18_channel.png", "fig20_datarate.png", "degeneracy.png"):
@@ -60,3 +68,16 @@ def test_study_smoke(tmp_path):
     deg = list(csv.DictReader(open(tmp_path / "degeneracy.csv")))
     c = {(r["layout"], float(r["tilt_deg"])): float(r["corr_f_depth"]) for r in deg}
     assert c[("3x3, 0.6 m", 40.0)] < c[("3x3, 0.6 m", 5.0)] < 1.0
+
+
+def test_study_cli_lists_and_checks_its_choices(capsys):
+    from occjax.cli import build_parser
+    from occjax.study import STUDIES
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["study", "--out", "x", "--only", "propagatoin"])
+    assert "invalid choice" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["study", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert all(name in text for name in STUDIES) and "--no-progress" in text

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+from occjax.study import STUDIES
+
 
 def register(subparsers):
     p = subparsers.add_parser(
@@ -17,7 +19,15 @@ def register(subparsers):
     p.add_argument("--out", required=True, help="output directory (created)")
     p.add_argument("--quick", action="store_true", help="reduced trial counts (smoke run)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--only", nargs="+", default=None, help="run only these studies")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        choices=tuple(STUDIES),
+        metavar="STUDY",
+        help="run only these studies, of: " + "; ".join(f"{k}: {v}" for k, v in STUDIES.items()),
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr (which study is running)")
     p.set_defaults(func=_run)
 
 
@@ -28,9 +38,16 @@ def _run(args):
     if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    from occjax.cli._progress import Progress
     from occjax.study.run import run_study
 
-    s = run_study(args.out, quick=args.quick, seed=args.seed, only=args.only)
+    prog = Progress(not args.no_progress)
+
+    def stage(k, n, name):
+        prog.stage(f"study {k}/{n}: {name} ({STUDIES[name]})", f"study {k}/{n}: {name}")
+
+    s = run_study(args.out, quick=args.quick, seed=args.seed, only=args.only, stage=stage)
+    prog.done()
     times = ", ".join(f"{k} {v:.0f} s" for k, v in s["timings_s"].items())
     print(f"occjax study: wrote {args.out}/summary.md ({times})")
     return 0

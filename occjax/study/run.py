@@ -18,6 +18,8 @@ import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from occjax.study import STUDIES  # noqa: E402
+
 COUNTS = {
     "quick": dict(mc=24, fig29=100, loc=20, loc_emcee=2, shape_d=(2.0, 6.0), shape_n=(3,), cov_lap=100, cov_mc=2),
     "full": dict(
@@ -82,8 +84,7 @@ def study_propagation(out: Path, n: dict, key) -> dict:
             )
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(
-        "Error propagation through the joint MAP (baseline: " + ", ".join(f"{k}={v}" for k, v in BASE.items()) + ")",
-        fontsize=8,
+        f"Error propagation through the joint MAP; each panel varies one factor of the baseline:\n{_baseline_text(BASE)}"
     )
     fig.tight_layout()
     fig.savefig(out / "propagation.png", dpi=110)
@@ -92,6 +93,16 @@ def study_propagation(out: Path, n: dict, key) -> dict:
     px = [r for r in rows if r["sweep"] == rows[0]["sweep"]]
     base = min(px, key=lambda r: abs(r["value"] - BASE["sigma_px"]))
     return {"baseline_mc_rms_m": base["mc_rms_m"], "baseline_crlb_rms_m": base["crlb_rms_m"], "sweeps": list(SWEEPS)}
+
+
+def _baseline_text(b: dict) -> str:
+    """The propagation baseline in words (the suptitle of propagation.png)."""
+    return (
+        f"{b['n_leds']} LEDs {b['spacing_m']:g} m apart on a {b['ceiling_m']:g} m ceiling, camera {b['distance_m']:g} m "
+        f"below, offset ({b['offset_xy'][0]:g}, {b['offset_xy'][1]:g}) m, roll/pitch/yaw {b['roll_deg']:g}/"
+        f"{b['pitch_deg']:g}/{b['yaw_deg']:g} deg, f = {b['f_px']:g} px; noise: LED centres {b['sigma_px']:g} px, "
+        f"gyroscope {b['sigma_gyro_deg']:g} deg, focal prior {b['sigma_f_px']:g} px, LED map {b['sigma_led_m']:g} m"
+    )
 
 
 def study_paper(out: Path, n: dict, seed: int) -> dict:
@@ -216,31 +227,32 @@ def study_shape(out: Path, n: dict, seed: int) -> dict:
         n["shape_d"], n["shape_n"], sigma_px=3.0, sigma_f_px=200.0, seed=seed, max_steps=n.get("shape_steps", 20000)
     )
     _write_csv(out / "posterior_shape.csv", rows)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for nl in sorted({r["n_leds"] for r in rows}):
-        rr = [r for r in rows if r["n_leds"] == nl]
-        D = [r["distance_m"] for r in rr]
-        for q, ls in (("depth", "-"), ("focal", "--")):
-            axes[0].plot(
-                D, [r[f"{q}_sd_emcee"] / r[f"{q}_sd_crlb"] for r in rr], "o" + ls, label=f"{q}, {nl} LEDs: emcee/CRLB"
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5), sharex=True)
+    n_leds = sorted({r["n_leds"] for r in rows})
+    for row, q in enumerate(("depth", "focal")):
+        ax_sd, ax_shape, ax_ks = axes[row]
+        for c, nl in enumerate(n_leds):
+            rr = [r for r in rows if r["n_leds"] == nl]
+            D = [r["distance_m"] for r in rr]
+            col = f"C{c}"
+            ax_sd.plot(D, [r[f"{q}_sd_emcee"] / r[f"{q}_sd_crlb"] for r in rr], "o-", c=col, label=f"{nl} LEDs, emcee")
+            ax_sd.plot(
+                D, [r[f"{q}_sd_laplace"] / r[f"{q}_sd_crlb"] for r in rr], "x--", c=col, label=f"{nl} LEDs, Laplace"
             )
-            axes[0].plot(
-                D,
-                [r[f"{q}_sd_laplace"] / r[f"{q}_sd_crlb"] for r in rr],
-                "x" + ls,
-                label=f"{q}, {nl} LEDs: Laplace/CRLB",
-            )
-            axes[1].plot(D, [r[f"{q}_skew"] for r in rr], "o" + ls, label=f"{q} skew, {nl} LEDs")
-            axes[1].plot(D, [r[f"{q}_excess_kurtosis"] for r in rr], "s" + ls, label=f"{q} excess kurtosis, {nl} LEDs")
-            axes[2].plot(D, [r[f"{q}_ks"] for r in rr], "o" + ls, label=f"{q}, {nl} LEDs")
-    axes[0].set_ylabel("sigma / CRLB sigma")
-    axes[1].set_ylabel("emcee marginal shape")
-    axes[2].set_ylabel("KS distance emcee vs Laplace Gaussian")
-    for ax in axes:
+            ax_shape.plot(D, [r[f"{q}_skew"] for r in rr], "o-", c=col, label=f"{nl} LEDs, skewness")
+            ax_shape.plot(D, [r[f"{q}_excess_kurtosis"] for r in rr], "s--", c=col, label=f"{nl} LEDs, excess kurtosis")
+            ax_ks.plot(D, [r[f"{q}_ks"] for r in rr], "o-", c=col, label=f"{nl} LEDs")
+        ax_sd.axhline(1.0, c="0.5", lw=0.8)
+        ax_shape.axhline(0.0, c="0.5", lw=0.8)
+        ax_sd.set_ylabel(f"{q}: sigma / CRLB sigma")
+        ax_shape.set_ylabel(f"{q}: emcee marginal shape")
+        ax_ks.set_ylabel(f"{q}: KS distance, emcee vs Laplace")
+        for ax in axes[row]:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+    for ax in axes[1]:
         ax.set_xlabel("distance below LED plane (m)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
-    fig.suptitle("emcee vs Laplace vs CRLB (3 px centres, focal prior 200 px)")
+    fig.suptitle("emcee vs Laplace vs CRLB (3 px centres, focal prior 200 px): depth (top), focal length (bottom)")
     fig.tight_layout()
     fig.savefig(out / "posterior_shape.png", dpi=110)
     plt.close(fig)
@@ -375,22 +387,22 @@ def study_channel(out: Path, n: dict | None = None, seed: int = 0) -> dict:
     }
 
 
-STUDIES = ("propagation", "paper", "degeneracy", "shape", "coverage", "channel")
-
-
-def run_study(out_dir, quick: bool = False, seed: int = 0, only=None, counts=None) -> dict:
+def run_study(out_dir, quick: bool = False, seed: int = 0, only=None, counts=None, stage=None) -> dict:
     """Run the studies (all, or the names in ``only``) into ``out_dir``; returns the summary dict
     (also written as ``summary.json`` and ``summary.md``). ``counts`` overrides entries of
-    :data:`COUNTS`."""
+    :data:`COUNTS`. ``stage(k, n, name)`` is called before the k-th of n studies starts."""
+    todo = tuple(STUDIES) if only is None else tuple(only)
+    unknown = [name for name in todo if name not in STUDIES]
+    if unknown:
+        raise ValueError(f"unknown study {unknown[0]!r}; choose from {tuple(STUDIES)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n = {**COUNTS["quick" if quick else "full"], **(counts or {})}
     key = jax.random.PRNGKey(seed)
     summary = {"mode": "quick" if quick else "full", "seed": seed, "counts": n, "timings_s": {}}
-    todo = STUDIES if only is None else tuple(only)
-    for name in todo:
-        if name not in STUDIES:
-            raise ValueError(f"unknown study {name!r}; choose from {STUDIES}")
+    for k, name in enumerate(todo, start=1):
+        if stage:
+            stage(k, len(todo), name)
         t0 = time.perf_counter()
         if name == "propagation":
             summary[name] = study_propagation(out, n, key)
