@@ -54,20 +54,10 @@ def simulate(path: Path, seed: int, frames: int = N_FRAMES, extra: tuple[str, ..
 
 def cycled(src: Path, n: int) -> Path:
     """A recording of ``n`` frames whose frame list cycles over ``src``'s (absolute paths)."""
-    dst = DATA / f"cycled-{n}"
-    if (dst / "meta.json").is_file():
-        return dst
-    shutil.rmtree(dst, ignore_errors=True)
-    meta = json.loads((src / "meta.json").read_text())
-    k = meta["frames"]["count"]
-    meta["frames"] = [str(src / (meta["frames"]["pattern"] % (i % k))) for i in range(n)]
-    dst.mkdir(parents=True)
-    (dst / "meta.json").write_text(json.dumps(meta))
-    for name in ("imu.csv", "truth.csv"):
-        lines = (src / name).read_text().splitlines()
-        body = [ln.split(",", 1)[1] for ln in lines[1:]]
-        (dst / name).write_text("\n".join([lines[0]] + [f"{i},{body[i % k]}" for i in range(n)]) + "\n")
-    return dst
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_fit import cycled_recording
+
+    return cycled_recording(src, n, DATA)
 
 
 def timed(cmd: list[str], cwd: Path, env: dict) -> dict:

@@ -37,9 +37,9 @@ def ensure_recording(n: int) -> Path:
     return path
 
 
-def cycled_recording(src: Path, n: int) -> Path:
-    """A recording of ``n`` frames whose frame list cycles over ``src``'s files."""
-    dst = DATA / f"cycled-{n}"
+def cycled_recording(src: Path, n: int, data: Path = DATA) -> Path:
+    """A recording of ``n`` frames (under ``data``) whose frame list cycles over ``src``'s files."""
+    dst = data / f"cycled-{n}"
     if (dst / "meta.json").is_file():
         return dst
     shutil.rmtree(dst, ignore_errors=True)

@@ -87,6 +87,14 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
     return call
 
 
+_LAPACK_CHECKS = [
+    jax.export.DisabledSafetyCheck.custom_call(f"lapack_{t}{op}_ffi")
+    for t in "sdcz"
+    for op in ("geqrf", "orgqr", "ungqr", "ormqr", "unmqr", "potrf", "getrf", "gesdd", "gesvd", "syevd", "heevd")
+    + ("trsm", "gees", "geev", "gehrd", "sytrd", "hetrd", "geqp3", "gtsv")
+]
+
+
 def _concrete(x) -> bool:
     if isinstance(x, jax.core.Tracer):
         return False
@@ -126,10 +134,13 @@ def _load_or_export(key, jitted, treedef, leaves, static):
     specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
     flat_jit = jax.jit(flat)
     # a local cache tied to this jax version: LAPACK custom calls need no cross-version guarantee
-    text = flat_jit.lower(*specs).as_text()
-    targets = sorted(set(re.findall(r"custom_call @([A-Za-z0-9_]+)", text)))
-    checks = [jax.export.DisabledSafetyCheck.custom_call(t) for t in targets]
-    exp = jax.export.export(flat_jit, disabled_checks=checks)(*specs)
+    try:
+        exp = jax.export.export(flat_jit, disabled_checks=_LAPACK_CHECKS)(*specs)
+    except ValueError:  # another custom call: find every target in the lowered module (one more lowering)
+        text = flat_jit.lower(*specs).as_text()
+        targets = sorted(set(re.findall(r"custom_call @([A-Za-z0-9_]+)", text)))
+        checks = [jax.export.DisabledSafetyCheck.custom_call(t) for t in targets]
+        exp = jax.export.export(flat_jit, disabled_checks=checks)(*specs)
     recipe = captured["recipe"]
     STATS["exported"] += 1
     try:

@@ -382,14 +382,16 @@ class Recording:
 
 
 def default_read_workers() -> int:
-    """Background frame readers: ``$OCCJAX_READ_WORKERS`` if set, else 1 (2 on >= 4 cores).
+    """Background frame readers: ``$OCCJAX_READ_WORKERS`` if set, else 1 on 2-3 usable cores, 2 on
+    more, 0 (read in the calling thread) on one.
 
     On a 600x800 PNG a read costs about 1.5x a decode, so one reader keeps one decoding core
     busy; more readers than cores only contend (``benchmarks/bench_io.py``)."""
     env = os.environ.get("OCCJAX_READ_WORKERS")
     if env:
         return max(0, int(env))
-    return 2 if (os.cpu_count() or 1) >= 4 else 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 0 if cores <= 1 else (1 if cores < 4 else 2)  # one usable core: a reader only contends
 
 
 _DONE = object()

@@ -1,7 +1,6 @@
 """Figures of a fit: error CDF, trajectory over the LED map, reprojection residuals (PNG bytes).
 
-Drawn with matplotlib's object API (``Figure`` + Agg, no pyplot state), so figures can be made
-from any thread.
+Drawn with matplotlib's object API (``Figure`` + Agg, no pyplot state) with fixed margins.
 """
 
 from __future__ import annotations
@@ -13,10 +12,14 @@ import numpy as np
 N_ELLIPSES = 12  # error ellipses drawn along a trajectory (every k-th located frame)
 
 
-def _figure(w, h, ncols=1, **kw):
+def _figure(w, h, ncols=1, margins=(0.75, 0.6, 0.25, 0.45), **kw):
+    """A Figure with fixed margins (left, bottom, right, top in inches): no layout engine, which
+    measured every text box and cost more than drawing (0.2-0.4 s per figure)."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(w, h), layout="constrained")
+    left, bottom, right, top = margins
+    fig = Figure(figsize=(w, h))
+    fig.subplots_adjust(left=left / w, bottom=bottom / h, right=1 - right / w, top=1 - top / h, wspace=0.35)
     return fig, fig.subplots(1, ncols, **kw)
 
 
@@ -83,7 +86,7 @@ def recording_figures(rec, rows: list[dict]) -> dict[str, bytes]:
     sx, sy, sz = _col(rows, "sigma_x_m"), _col(rows, "sigma_y_m"), _col(rows, "sigma_z_m")
     ok = np.array([r["status"] == "ok" for r in rows])
     t, t_label = frame_times(rec, frames)
-    fig, (ax, axz) = _figure(10, 4.8, ncols=2, width_ratios=(1.2, 1))
+    fig, (ax, axz) = _figure(10.5, 4.8, ncols=2, margins=(0.75, 0.6, 0.25, 0.65), width_ratios=(1.2, 1))
     leds = np.array([led["position_m"] for led in rec.leds])
     ax.scatter(leds[:, 0], leds[:, 1], marker="s", s=60, c="gold", edgecolors="k", label="LEDs", zorder=3)
     for led in rec.leds:
@@ -107,7 +110,7 @@ def recording_figures(rec, rows: list[dict]) -> dict[str, bytes]:
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.legend(fontsize=8, loc="best")
-    fig.colorbar(sc, ax=ax, label=t_label, shrink=0.8)
+    fig.colorbar(sc, ax=ax, label=t_label, shrink=0.8, pad=0.02)
     ax.set_title("top view")
     axz.plot(t[ok], z[ok], ".-", ms=3, lw=0.6, c="C0", label="estimate")
     band = ok & np.isfinite(sz)
