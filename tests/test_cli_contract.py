@@ -15,8 +15,7 @@ from conftest import make_variant
 
 from occjax.cli import EXIT_NO_RESULT, build_parser, main
 
-# commands whose options belong to another work package for now (help there: issue 15)
-NOT_CHECKED = {"fit", "study"}
+NOT_CHECKED: set[str] = set()  # every command's options have help
 
 
 def _actions(parser, path=()):

@@ -19,7 +19,13 @@ def register(sub):
         "of --jobs workers; needs pip install 'occjax[dask]')",
     )
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (default: a LocalCluster)")
-    p.add_argument("--method", choices=("joint", "paper"), default="joint")
+    p.add_argument(
+        "--method",
+        choices=("joint", "paper"),
+        default="joint",
+        help="joint: pose + focal by Levenberg-Marquardt with the Laplace covariance (default); paper: pairwise "
+        "ranging + trilateration (Le & Jang 2019)",
+    )
     p.add_argument(
         "--paper-variant",
         choices=("paper", "derived", "rectified"),

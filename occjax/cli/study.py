@@ -18,7 +18,9 @@ def register(subparsers):
     )
     p.add_argument("--out", required=True, help="output directory (created)")
     p.add_argument("--quick", action="store_true", help="reduced trial counts (smoke run)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--seed", type=int, default=0, help="random seed of every study (default 0; same seed, same results)"
+    )
     p.add_argument(
         "--only",
         nargs="+",
