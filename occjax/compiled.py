@@ -131,6 +131,7 @@ def _load_or_export(key, jitted, treedef, leaves, static):
         captured["recipe"] = _recipe(out)
         return tuple(jax.tree_util.tree_leaves(out))
 
+    flat.__name__ = flat.__qualname__ = f"export_{_file_name(label)}"  # the name jax's trace events report
     specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
     flat_jit = jax.jit(flat)
     # a local cache tied to this jax version: LAPACK custom calls need no cross-version guarantee

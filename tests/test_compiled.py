@@ -71,11 +71,13 @@ def test_exported_jit_disabled_by_empty_env(monkeypatch):
     assert compiled.STATS["fallback"] == before + 1
 
 
-# The warm start: two fresh processes solve the same 64-frame chunk through locate.solve_frames (the
-# path of `occjax fit` and `occjax locate`). Every XLA compilation goes to the persistent cache
-# (min compile time 0), so the second process must hit it for every program, and must not trace the
-# solver. Counted with jax.monitoring events.
-_CHILD = r"""
+# The warm start: two fresh processes run the same exported program. Every XLA compilation goes to
+# the persistent cache (min compile time 0), so the second process must hit it for every program
+# and must not trace the exported function; counted with jax.monitoring events. The default suite
+# uses a small Newton loop (while_loop + LAPACK solve, the structure of the solvers, seconds to
+# compile); the slow variant runs the joint solver through locate.solve_frames (the path of
+# `occjax fit` and `occjax locate`; 1.5-3 min on a loaded 2-core machine).
+_MONITOR = r"""
 import json, sys
 import jax
 counts = {"compiles": 0, "hits": 0, "traced": []}
@@ -94,6 +96,29 @@ import occjax
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 from occjax import compiled
+"""
+
+_CHILD_NEWTON = _MONITOR + r"""
+import jax.numpy as jnp
+from occjax.compiled import exported_jit
+
+@exported_jit(static_argnames=("steps",), name="test.newton_solve")
+def newton_solve(A, b, steps):  # x minimising |A x - b|^2 + |x|^4 / 4 by damped Newton steps
+    def body(_, x):
+        g = A.T @ (A @ x - b) + (x @ x) * x
+        H = A.T @ A + (x @ x) * jnp.eye(x.size) + 2 * jnp.outer(x, x)
+        return x - jnp.linalg.solve(H, g)
+    return jax.lax.fori_loop(0, steps, body, jnp.zeros(A.shape[1]))
+
+rng = np.random.default_rng(0)
+A, b = rng.normal(size=(8, 3)), rng.normal(size=8)
+x = newton_solve(A, b, steps=20)
+counts["stats"] = dict(compiled.STATS)
+counts["x"] = np.asarray(x).tolist()
+print(json.dumps(counts))
+"""
+
+_CHILD_SOLVER = _MONITOR + r"""
 from occjax.locate import Intrinsics, solve_frames
 rng = np.random.default_rng(0)
 leds = np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.5, 0.35, 3.0]])
@@ -111,7 +136,7 @@ print(json.dumps(counts))
 """
 
 
-def test_second_process_compiles_and_traces_nothing(tmp_path):
+def _two_processes(tmp_path, script):
     env = {
         **os.environ,
         "OCCJAX_JAX_CACHE": str(tmp_path / "xla"),
@@ -120,7 +145,7 @@ def test_second_process_compiles_and_traces_nothing(tmp_path):
     }
 
     def child():
-        r = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True, env=env, timeout=600)
+        r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
         assert r.returncode == 0, r.stderr[-3000:]
         return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -128,5 +153,23 @@ def test_second_process_compiles_and_traces_nothing(tmp_path):
     assert first["stats"]["exported"] >= 1 and first["compiles"] > first["hits"]
     assert second["stats"]["exported"] == 0 and second["stats"]["loaded"] == first["stats"]["exported"]
     assert second["compiles"] == second["hits"], second  # every program came from the cache
-    assert not [t for t in second["traced"] if "solve" in t], second["traced"]
+    return first, second
+
+
+def test_second_process_compiles_and_traces_nothing(tmp_path):
+    first, second = _two_processes(tmp_path, _CHILD_NEWTON)
+    assert "export_test.newton_solve" in first["traced"], first["traced"]  # the first process traced it ...
+    assert "export_test.newton_solve" not in second["traced"], second["traced"]  # ... the second did not
+    assert second["x"] == first["x"]
+    rng = np.random.default_rng(0)
+    A, b = rng.normal(size=(8, 3)), rng.normal(size=8)
+    x = np.array(second["x"])
+    np.testing.assert_allclose(A.T @ (A @ x - b) + (x @ x) * x, 0.0, atol=1e-9)  # the minimiser's gradient
+
+
+@pytest.mark.slow
+def test_second_process_solves_without_tracing_the_solver(tmp_path):
+    first, second = _two_processes(tmp_path, _CHILD_SOLVER)
+    assert "export_geometry.solve_batch" in first["traced"], first["traced"]
+    assert not [t for t in second["traced"] if t.startswith("export_")], second["traced"]
     assert second["position"] == first["position"] and second["status"] == first["status"] == ["ok"] * 10
