@@ -54,8 +54,9 @@ def source_fingerprint() -> str:
 def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None):
     """Decorator: ``jax.jit(fn, static_argnames=...)`` with its traced programs stored on disk.
 
-    Static arguments (by position or keyword) must be hashable with a stable ``repr`` (NamedTuples,
-    numbers, strings). Outputs may be arrays, tuples, lists, dicts, NamedTuples or dataclasses
+    Static arguments (by position or keyword) must be hashable with a ``repr`` that identifies them
+    (NamedTuples, numbers, strings, equinox modules); one whose repr shows a lambda or an address
+    uses the plain ``jax.jit``. Outputs may be arrays, tuples, lists, dicts, NamedTuples or dataclasses
     (e.g. ``equinox.Module``) of arrays.
     """
     if fn is None:
@@ -71,15 +72,17 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
         dynamic = dict(bound.arguments)
         static = {k: dynamic.pop(k) for k in static_argnames}
         leaves, treedef = jax.tree_util.tree_flatten(dynamic)
-        if cache_dir() is None or not all(_concrete(x) for x in leaves):
+        static_text = repr(sorted(static.items()))
+        if cache_dir() is None or _UNSTABLE.search(static_text) or not all(_concrete(x) for x in leaves):
             STATS["fallback"] += 1
             return jitted(*args, **kwargs)
         leaves = [np.asarray(x) if not isinstance(x, jax.Array) else x for x in leaves]
         sig = tuple((np.shape(x), str(x.dtype)) for x in leaves)
-        key = (label, repr(sorted(static.items())), str(treedef), sig)
-        prog = _MEMORY.get(key)
+        key = (label, static_text, str(treedef), sig)
+        memory_key = (key, tuple(sorted(static.items())))  # in a process: the static values themselves
+        prog = _MEMORY.get(memory_key)
         if prog is None:
-            prog = _MEMORY[key] = _load_or_export(key, jitted, treedef, leaves, static)
+            prog = _MEMORY[memory_key] = _load_or_export(key, jitted, treedef, leaves, static)
         run, recipe = prog
         return _rebuild(recipe, iter(run(*leaves)))
 
@@ -93,6 +96,10 @@ _LAPACK_CHECKS = [
     for op in ("geqrf", "orgqr", "ungqr", "ormqr", "unmqr", "potrf", "getrf", "gesdd", "gesvd", "syevd", "heevd")
     + ("trsm", "gees", "geev", "gehrd", "sytrd", "hetrd", "geqp3", "gtsv")
 ]
+
+
+# a static argument whose repr does not identify it across processes (a lambda, an object address)
+_UNSTABLE = re.compile(r"<lambda>|<locals>| at 0x[0-9a-f]+")
 
 
 def _concrete(x) -> bool:
