@@ -173,3 +173,36 @@ def test_second_process_solves_without_tracing_the_solver(tmp_path):
     assert "export_geometry.solve_batch" in first["traced"], first["traced"]
     assert not [t for t in second["traced"] if t.startswith("export_")], second["traced"]
     assert second["position"] == first["position"] and second["status"] == first["status"] == ["ok"] * 10
+
+
+def test_problem_from_concrete_arrays_runs_no_jax_program():
+    """geometry.problem (the solver's inputs, on every solve of `fit` and `locate`) on NumPy inputs
+    builds NumPy leaves: no eager JAX op, each of which traces and compiles a small program in
+    every new process. Under jit (traced inputs) the same function gives the same numbers."""
+    from occjax.geometry.solve import problem
+
+    rng = np.random.default_rng(1)
+    F, N = 7, 5  # shapes no other test uses (eager ops are cached per shape within a process)
+    pts, world = rng.normal(300, 100, (F, N, 2)), rng.normal(size=(N, 3))
+    mask = rng.random((F, N)) > 0.2
+    pts[0, 0] = np.nan  # masked by the non-finite centre
+    kw = dict(imu_rp=rng.normal(0, 0.05, (F, 2)), focal_prior=(600.0, 30.0), pixel_sigma=np.full(F, 0.5), cx=400.0)
+    events = []
+
+    def listener(event, secs, **_):
+        if event in ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration"):
+            events.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        obs, cam, js = problem(pts, world, mask, **kw)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert events == []
+    leaves = jax.tree_util.tree_leaves((obs, cam))
+    assert leaves and all(isinstance(x, np.ndarray) for x in leaves)
+    assert not obs.mask[0, 0] and js.estimate_focal
+    traced = jax.jit(lambda p: problem(p, world, mask, **kw)[:2])(pts)
+    assert jax.tree_util.tree_structure(traced) == jax.tree_util.tree_structure((obs, cam))
+    for a, b in zip(jax.tree_util.tree_leaves(traced), leaves, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), b)

@@ -18,6 +18,7 @@ import abc
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from occjax.geometry.rotation import so3_exp
@@ -26,6 +27,8 @@ Z_MIN = 1e-9  # |depth| floor (m) in the perspective division: finite values and
 
 
 def _f64(x):
+    if not isinstance(x, jax.Array):  # numbers, NumPy: converted by NumPy (an eager op compiles once per process)
+        x = np.asarray(x, np.float64)
     return jnp.asarray(x, jnp.float64)
 
 

@@ -29,7 +29,6 @@ the check can and cannot see, and its measured false-alarm rate.
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import equinox as eqx
@@ -37,7 +36,9 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.special as jsp
 import numpy as np
+import scipy.special
 
+from occjax.compiled import exported_jit
 from occjax.geometry.padding import pad_axis0
 from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
 
@@ -289,7 +290,8 @@ def check_fix(
     )
 
 
-@functools.partial(jax.jit, static_argnames=("estimate_focal", "estimate_pp", "alpha"))
+# exported_jit: traced once per machine, not per process (occjax.compiled)
+@exported_jit(static_argnames=("estimate_focal", "estimate_pp", "alpha"), name="geometry.check_batch")
 def check_batch(pose: Pose, obs: FixObservations, estimate_focal=False, estimate_pp=False, alpha=ALPHA) -> FixCheck:
     """:func:`check_fix` over a leading batch axis of ``pose`` and ``obs``."""
     return jax.vmap(lambda p, o: check_fix(p, o, estimate_focal, estimate_pp, alpha))(pose, obs)
@@ -330,7 +332,7 @@ def attitude_given_position(C, focal_px, cx, cy, obs: FixObservations, steps: in
     return jax.lax.fori_loop(0, steps, body, R0)
 
 
-@jax.jit
+@exported_jit(name="geometry.check.attitudes")
 def _attitudes(C, f, cx, cy, obs):
     return jax.vmap(attitude_given_position)(C, f, cx, cy, obs)
 
@@ -403,7 +405,7 @@ def check_solutions(position, rvec, focal_px, cx, cy, obs: FixObservations, esti
         if rvec is None:
             R = _attitudes(C, f, x0, y0, o)
         else:
-            R = so3_exp(jnp.asarray(_chunk([rvec], s, e)[0]))
+            R = _rotations(_chunk([rvec], s, e)[0])
         chk = check_batch(Pose(R, C, f, x0, y0), o, estimate_focal=estimate_focal, alpha=alpha)
         outs.append(jax.tree_util.tree_map(lambda a, n=e - s: np.asarray(a)[:n], chk))
         Rs.append(np.asarray(R)[: e - s])
@@ -412,7 +414,12 @@ def check_solutions(position, rvec, focal_px, cx, cy, obs: FixObservations, esti
     return chk, np.concatenate(Rs)
 
 
-@jax.jit
+@exported_jit(name="geometry.check.rotations")
+def _rotations(rvec):
+    return so3_exp(rvec)
+
+
+@exported_jit(name="geometry.check.led_loglik_batch")
 def _led_loglik_batch(pose, obs):
     return jax.vmap(lambda p, o: log_density(p, o)[0])(pose, obs)
 
@@ -438,7 +445,7 @@ def chi2_median(dof):
     lo, hi = np.zeros_like(dof), dof + 10.0 * np.sqrt(2.0 * dof) + 10.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        above = np.asarray(chi2_sf(mid, dof)) > 0.5
+        above = scipy.special.gammaincc(dof / 2.0, mid / 2.0) > 0.5  # chi2_sf in NumPy (no eager JAX ops)
         lo, hi = np.where(above, mid, lo), np.where(above, hi, mid)
     return 0.5 * (lo + hi)
 
@@ -468,7 +475,7 @@ def variance_factor(chi2, dof, alpha=ALPHA):
     med = chi2_median(dof[ok])
     s2 = float(np.median(chi2[ok] / med))
     k = int(np.sum(chi2[ok] > med))
-    p = float(jsp.betainc(k, n - k + 1, 0.5)) if k > 0 else 1.0  # P(X >= k), X ~ Binomial(n, 1/2)
+    p = float(scipy.special.betainc(k, n - k + 1, 0.5)) if k > 0 else 1.0  # P(X >= k), X ~ Binomial(n, 1/2)
     if not (s2 > 1.0 and p < alpha):
         return 1.0, p
     return (s2 if s2 <= MAX_VARIANCE_FACTOR else -s2), p

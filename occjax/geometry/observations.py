@@ -16,7 +16,9 @@ it has one, ``sigma^2 I`` otherwise); residuals are whitened by its Cholesky fac
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float
 
 
@@ -69,12 +71,20 @@ def _inv(s):
     return jnp.where(finite, 1.0 / jnp.where(finite, s, 1.0), 0.0)
 
 
-def _sigma_xy(sigma_px, batch, n):
+def _sigma_xy(sigma_px, batch, n, xp=jnp):
     """Per-axis sigma (*batch, N, 2) from a scalar, (..., N) per LED or (..., N, 2) per axis."""
-    s = jnp.asarray(sigma_px, jnp.float64)
+    s = xp.asarray(sigma_px, xp.float64)
     if s.ndim >= 2 and s.shape[-2:] == (n, 2):
-        return jnp.broadcast_to(s, batch + (n, 2))
-    return jnp.broadcast_to(s, batch + (n,))[..., None] * jnp.ones(2)
+        return xp.broadcast_to(s, batch + (n, 2))
+    return xp.broadcast_to(s, batch + (n,))[..., None] * xp.ones(2)
+
+
+def array_module(*inputs):
+    """``jax.numpy`` when any input is traced (under jit, vmap, grad), else NumPy: concrete inputs
+    are prepared without eager JAX operations, each of which compiles a small program in a new
+    process (tens of ms apiece)."""
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(inputs))
+    return jnp if traced else np
 
 
 def make_observations(
@@ -94,38 +104,40 @@ def make_observations(
     Noise: ``cov_px`` (..., N, 2, 2), or ``sigma_px`` scalar / (..., N) / (..., N, 2) (per axis).
     imu_rp_rad (..., 2) with imu_sigma_rad (scalar or (...); inf or None = no IMU);
     focal_prior (mean px, sigma px) or None. LEDs with non-finite centres or positions are masked.
+    Leaves are NumPy arrays when every input is concrete, jax arrays when any is traced.
     """
-    uv = jnp.asarray(uv_px, jnp.float64)
+    xp = array_module(uv_px, leds_m, mask, sigma_px, cov_px, imu_rp_rad, imu_sigma_rad, focal_prior)
+    uv = xp.asarray(uv_px, xp.float64)
     if uv.ndim < 2 or uv.shape[-1] != 2:
         raise ValueError(f"observations: uv_px must be (..., N, 2) px, got shape {uv.shape}")
-    lw = jnp.asarray(leds_m, jnp.float64)
+    lw = xp.asarray(leds_m, xp.float64)
     if lw.ndim < 2 or lw.shape[-1] != 3 or lw.shape[-2] != uv.shape[-2]:
         raise ValueError(f"observations: leds_m must be (..., N, 3) with N = {uv.shape[-2]}, got {lw.shape}")
     batch, n = uv.shape[:-2], uv.shape[-2]
-    lw = jnp.broadcast_to(lw, batch + (n, 3))
-    m = jnp.ones(batch + (n,), bool) if mask is None else jnp.broadcast_to(jnp.asarray(mask, bool), batch + (n,))
-    m = m & jnp.all(jnp.isfinite(uv), -1) & jnp.all(jnp.isfinite(lw), -1)
+    lw = xp.broadcast_to(lw, batch + (n, 3))
+    m = xp.ones(batch + (n,), bool) if mask is None else xp.broadcast_to(xp.asarray(mask, bool), batch + (n,))
+    m = m & xp.all(xp.isfinite(uv), -1) & xp.all(xp.isfinite(lw), -1)
     if cov_px is None:
-        sxy = _sigma_xy(sigma_px, batch, n)
-        cov = sxy[..., :, None] * jnp.eye(2) * sxy[..., None, :]
+        sxy = _sigma_xy(sigma_px, batch, n, xp)
+        cov = sxy[..., :, None] * xp.eye(2) * sxy[..., None, :]
     else:
-        cov = jnp.broadcast_to(jnp.asarray(cov_px, jnp.float64), batch + (n, 2, 2))
-    eye = jnp.broadcast_to(jnp.eye(2), cov.shape)
-    cov = jnp.where(m[..., None, None], cov, eye)  # finite filler in masked slots
-    b = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float64), batch)
+        cov = xp.broadcast_to(xp.asarray(cov_px, xp.float64), batch + (n, 2, 2))
+    eye = xp.broadcast_to(xp.eye(2), cov.shape)
+    cov = xp.where(m[..., None, None], cov, eye)  # finite filler in masked slots
+    b = lambda x: xp.broadcast_to(xp.asarray(x, xp.float64), batch)
     if imu_rp_rad is None:
-        rp, isig = jnp.zeros(batch + (2,)), b(jnp.inf)
+        rp, isig = xp.zeros(batch + (2,)), b(xp.inf)
     else:
-        rp = jnp.broadcast_to(jnp.asarray(imu_rp_rad, jnp.float64), batch + (2,))
-        isig = b(jnp.inf if imu_sigma_rad is None else imu_sigma_rad)
+        rp = xp.broadcast_to(xp.asarray(imu_rp_rad, xp.float64), batch + (2,))
+        isig = b(xp.inf if imu_sigma_rad is None else imu_sigma_rad)
     if focal_prior is None:
-        fmean, fsig = b(0.0), b(jnp.inf)
+        fmean, fsig = b(0.0), b(xp.inf)
     else:
         fmean, fsig = b(focal_prior[0]), b(focal_prior[1])
     return Observations(
-        uv_px=jnp.where(m[..., None], uv, 0.0),
+        uv_px=xp.where(m[..., None], uv, 0.0),
         cov_px=cov,
-        leds_m=jnp.where(m[..., None], lw, 0.0),
+        leds_m=xp.where(m[..., None], lw, 0.0),
         mask=m,
         imu_rp_rad=rp,
         imu_sigma_rad=isig,

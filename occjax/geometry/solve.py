@@ -33,7 +33,7 @@ from occjax.compiled import exported_jit
 from occjax.geometry.camera import Camera, NoDistortion, pinhole, project_camera_points, undistort
 from occjax.geometry.crlb import inverse_information
 from occjax.geometry.marquardt import Marquardt, MarquardtState
-from occjax.geometry.observations import Observations, make_observations
+from occjax.geometry.observations import Observations, array_module, make_observations
 from occjax.geometry.padding import bucket
 from occjax.geometry.pose_init import homography_init, similarity_init
 from occjax.geometry.residual import camera_points, prior_residuals, reprojection_residuals
@@ -328,8 +328,10 @@ def problem(
 ) -> tuple[Observations, Camera, JointSolver]:
     """Observations, camera (leaves broadcast to the batch shape of ``image_points``) and solver
     from plain arrays; the arguments of :func:`solve_frame`."""
-    ip = jnp.asarray(image_points, jnp.float64)
-    ps = jnp.asarray(pixel_sigma, jnp.float64)
+    # NumPy for concrete inputs (no eager JAX ops, each a small compilation in a new process)
+    xp = array_module(image_points, led_world, mask, focal_px, focal_prior, imu_rp, pixel_sigma, cx, cy)
+    ip = xp.asarray(image_points, xp.float64)
+    ps = xp.asarray(pixel_sigma, xp.float64)
     if ps.ndim and ps.shape == ip.shape[:-2]:  # one sigma per frame
         ps = ps[..., None]
     obs = make_observations(
@@ -350,7 +352,7 @@ def problem(
     else:
         f, focal_init = focal_px, "given"
     cam = pinhole(f, cx, cy, distortion=NoDistortion() if distortion is None else distortion)
-    cam = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch), cam)
+    cam = jax.tree_util.tree_map(lambda x: xp.broadcast_to(xp.asarray(x, xp.float64), batch), cam)
     return obs, cam, JointSolver(estimate_focal=estimate, focal_init=focal_init, **solver_options)
 
 
