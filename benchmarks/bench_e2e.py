@@ -20,7 +20,10 @@ shared):
    recording, then the 600 frames (``occjax.fit.fit`` in-process, figures included).
 3. ``scaling``: time per frame vs frames per recording (``--sizes``; one recording whose frame list
    cycles over 150 simulated frames, so every frame is read and decoded from disk), warm cache,
-   fresh process; peak RSS of each process (``os.wait4``).
+   fresh process; peak RSS of each process (``os.wait4``). Sizes above ``--compare-max`` run the
+   current code only.
+
+Each program has its own JAX compilation cache and exported-program folder (``cold`` empties both).
 
 Writes the JSON (``--out``) and ``docs/figures/e2e_time_per_frame.png``.
 """
@@ -89,11 +92,19 @@ class Programs:
             d.mkdir()
             subprocess.run(["tar", "-x", "-C", str(d)], input=arch.stdout, check=True)
             self.trees["baseline"] = d
+        # each program its own compilation cache and exported programs (occjax.compiled): a cold
+        # run empties both
         self.caches = {name: tmp / f"cache-{name}" for name in self.trees}
+        self.exports = {name: tmp / f"export-{name}" for name in self.trees}
         self.n_out = 0
 
     def env(self, name: str, one_core: bool = False) -> dict:
-        env = {**os.environ, "OCCJAX_JAX_CACHE": str(self.caches[name]), "PYTHONPATH": str(self.trees[name])}
+        env = {
+            **os.environ,
+            "OCCJAX_JAX_CACHE": str(self.caches[name]),
+            "OCCJAX_EXPORT_CACHE": str(self.exports[name]),
+            "PYTHONPATH": str(self.trees[name]),
+        }
         if one_core:
             env.update(OMP_NUM_THREADS="1", XLA_FLAGS="--xla_cpu_multi_thread_eigen=false")
         return env
@@ -177,6 +188,9 @@ def main():
     ap.add_argument("--baseline", default="HEAD", help="git ref of the previous commit ('' to skip)")
     ap.add_argument("--sizes", default="1,10,100,1000,10000")
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument(
+        "--compare-max", type=int, default=1000, help="sizes above this are run for the current code only (memory)"
+    )
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "e2e.json"))
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "e2e_time_per_frame.png"))
     args = ap.parse_args()
@@ -217,6 +231,7 @@ def main():
         for rnd in range(args.rounds):
             for n in names:
                 shutil.rmtree(progs.caches[n], ignore_errors=True)
+                shutil.rmtree(progs.exports[n], ignore_errors=True)
                 job[f"{n}_cold"].append(progs.fit(n, recs))
                 job[f"{n}_warm"].append(progs.fit(n, recs))
                 job[f"{n}_jobs2"].append(progs.fit(n, recs, "--jobs", "2"))
@@ -236,9 +251,10 @@ def main():
         scaling: dict = {n: {} for n in [*names, "naive"]}
         for size in sizes:
             rec = cycled(recs[0], size)
-            for n in names:
+            for n in names if size <= args.compare_max else ["current"]:
                 scaling[n][str(size)] = progs.fit(n, [rec])
-            scaling["naive"][str(size)] = progs.naive([rec])
+            if size <= args.compare_max:
+                scaling["naive"][str(size)] = progs.naive([rec])
             print(size, {n: round(scaling[n][str(size)]["wall_s"], 2) for n in scaling}, flush=True)
         result["scaling"] = scaling
         result["memory"] = {
