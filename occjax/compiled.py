@@ -54,6 +54,7 @@ def source_fingerprint() -> str:
 def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None):
     """Decorator: ``jax.jit(fn, static_argnames=...)`` with its traced programs stored on disk.
 
+    Static fields of outputs (equinox ``field(static=True)``) may be numbers, strings or None.
     Static arguments (by position or keyword) must be hashable with a ``repr`` that identifies them
     (NamedTuples, numbers, strings, equinox modules); one whose repr shows a lambda or an address
     uses the plain ``jax.jit``. Outputs may be arrays, tuples, lists, dicts, NamedTuples or dataclasses
@@ -176,11 +177,24 @@ def _recipe(tree):
     if isinstance(tree, dict):
         return ("dict", [(k, _recipe(tree[k])) for k in sorted(tree)])
     if dataclasses.is_dataclass(tree):
-        fields = [f.name for f in dataclasses.fields(tree)]
-        return ("dataclass", _qualname(type(tree)), [(k, _recipe(getattr(tree, k))) for k in fields])
+        fields = [
+            (
+                f.name,
+                _static_value(getattr(tree, f.name)) if f.metadata.get("static") else _recipe(getattr(tree, f.name)),
+            )
+            for f in dataclasses.fields(tree)
+        ]
+        return ("dataclass", _qualname(type(tree)), fields)
     if tree is None:
         return "none"
     raise TypeError(f"exported_jit: unsupported output type {type(tree).__name__}")
+
+
+def _static_value(v):
+    """A static field of an output (equinox ``field(static=True)``: not a leaf) kept as its value."""
+    if v is None or isinstance(v, bool | int | float | str):
+        return ("const", v)
+    raise TypeError(f"exported_jit: unsupported static output field {type(v).__name__}")
 
 
 def _qualname(cls) -> str:
@@ -202,6 +216,8 @@ def _rebuild(recipe, leaves):
     if recipe == "none":
         return None
     kind = recipe[0]
+    if kind == "const":
+        return recipe[1]
     if kind == "namedtuple":
         return _resolve(recipe[1])(*[_rebuild(r, leaves) for r in recipe[2]])
     if kind in ("tuple", "list"):
@@ -227,6 +243,8 @@ def _parse_recipe(text: str):
         if isinstance(r, str):
             return r
         kind = r[0]
+        if kind == "const":
+            return (kind, r[1])
         if kind == "namedtuple":
             return (kind, r[1], [fix(v) for v in r[2]])
         if kind in ("tuple", "list"):

@@ -55,6 +55,23 @@ def test_exported_jit_equals_jit_and_reloads_from_disk(export_dir):
     assert len(list(export_dir.glob("*.jaxexport"))) == 3
 
 
+class _WithStatic(eqx.Module):
+    y: jax.Array
+    n: int = eqx.field(static=True)
+    label: str = eqx.field(static=True)
+
+
+def test_exported_jit_keeps_static_output_fields(export_dir):
+    f = exported_jit(lambda x: _WithStatic(jnp.cumsum(x), x.shape[0], "cumsum"), name="test.static_fields")
+    x = np.arange(4.0)
+    for _ in range(2):  # exported, then (new process) loaded from the file
+        out = f(x)
+        assert isinstance(out, _WithStatic) and (out.n, out.label) == (4, "cumsum")
+        np.testing.assert_array_equal(np.asarray(out.y), np.cumsum(x))
+        compiled._MEMORY.clear()
+    assert compiled.STATS["loaded"] >= 1
+
+
 def test_exported_jit_under_transformations_uses_plain_jit(export_dir):
     f = exported_jit(_f, static_argnames=("config",), name="test._f_grad")
     x, w = np.linspace(0, 1, 5), np.ones(3)
@@ -98,7 +115,9 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 from occjax import compiled
 """
 
-_CHILD_NEWTON = _MONITOR + r"""
+_CHILD_NEWTON = (
+    _MONITOR
+    + r"""
 import jax.numpy as jnp
 from occjax.compiled import exported_jit
 
@@ -117,8 +136,11 @@ counts["stats"] = dict(compiled.STATS)
 counts["x"] = np.asarray(x).tolist()
 print(json.dumps(counts))
 """
+)
 
-_CHILD_SOLVER = _MONITOR + r"""
+_CHILD_SOLVER = (
+    _MONITOR
+    + r"""
 from occjax.locate import Intrinsics, solve_frames
 rng = np.random.default_rng(0)
 leds = np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.5, 0.35, 3.0]])
@@ -134,6 +156,7 @@ counts["position"] = out["position"].tolist()
 counts["status"] = list(out["status"])
 print(json.dumps(counts))
 """
+)
 
 
 def _two_processes(tmp_path, script):

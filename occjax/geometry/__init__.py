@@ -30,7 +30,7 @@ from occjax.geometry.camera import (
     undistort,
     world_to_camera,
 )
-from occjax.geometry.observations import Observations, make_observations
+from occjax.geometry.observations import Observations, array_module, make_observations
 from occjax.geometry.padding import bucket, pad_axis0, pad_frames
 from occjax.geometry.residual import prior_residuals, reprojection_residuals, residuals, wrap_angle
 from occjax.geometry.rotation import (
@@ -57,6 +57,7 @@ __all__ = [
     "RadialTangential",
     "STATUS",
     "Status",
+    "array_module",
     "attitude_to_R_wc",
     "bucket",
     "camera_center",

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from occjax import geometry as geo
+from occjax.compiled import exported_jit
 from occjax.uncertainty.model import camera_points, depth_m
 
 
@@ -67,16 +68,19 @@ def derived(theta, data, pairs):
     }
 
 
-_derived_vmap = jax.jit(jax.vmap(derived, in_axes=(0, None, None)))
+@exported_jit(name="uncertainty.derived_batch")  # traced once per machine, not per process (occjax.compiled)
+def _derived_vmap(thetas, data, pairs):
+    return jax.vmap(derived, in_axes=(0, None, None))(thetas, data, pairs)
 
 
 def derived_batch(thetas, data, pairs, chunk: int = 4096):
     """:func:`derived` over samples ``thetas (M, 7)``; every leaf gains a leading M axis.
 
     Jitted, evaluated in fixed chunks (the last one padded) so any M reuses one compilation."""
-    thetas = jnp.asarray(thetas)
+    xp = geo.array_module(thetas, data, pairs)  # NumPy around the jitted call when not traced
+    thetas = xp.asarray(thetas)
     m = thetas.shape[0]
     n_chunks = max(1, -(-m // chunk))
-    pad = jnp.concatenate([thetas, jnp.broadcast_to(thetas[:1], (n_chunks * chunk - m, thetas.shape[1]))])
-    outs = [_derived_vmap(pad[i * chunk : (i + 1) * chunk], data, jnp.asarray(pairs)) for i in range(n_chunks)]
-    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a)[:m], *outs)
+    pad = xp.concatenate([thetas, xp.broadcast_to(thetas[:1], (n_chunks * chunk - m, thetas.shape[1]))])
+    outs = [_derived_vmap(pad[i * chunk : (i + 1) * chunk], data, xp.asarray(pairs)) for i in range(n_chunks)]
+    return jax.tree_util.tree_map(lambda *a: xp.concatenate([xp.asarray(x) for x in a])[:m], *outs)

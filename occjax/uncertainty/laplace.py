@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax.compiled import exported_jit
 from occjax.geometry import crlb as fisher
 from occjax.uncertainty.anchors import derived
 from occjax.uncertainty.model import Frame, residuals
@@ -77,7 +78,7 @@ class Gaussian(eqx.Module):
         return jnp.sqrt(jnp.diagonal(c, axis1=-2, axis2=-1))
 
 
-@eqx.filter_jit
+@exported_jit(name="uncertainty.gaussian_at")  # traced once per machine, not per process (occjax.compiled)
 def gaussian_at(theta, data: Frame, pairs) -> Gaussian:
     """Linearised Gaussian at ``theta`` (chart of ``data.R0_wc``): Laplace at the MAP, CRLB at the
     truth."""
