@@ -38,7 +38,6 @@ t0 = time.perf_counter()
 import numpy as np
 import cv2
 import occjax
-from occjax import geometry
 case = sys.argv[1]
 
 def frames(F, seed):
@@ -56,7 +55,8 @@ def frames(F, seed):
 def run(seed):
     if case == "solve":
         pts, world, mask = frames(64, seed)
-        s = geometry.solve_batch(pts, world, mask, focal_prior=(650.0, 65.0), pixel_sigma=0.3, cx=399.5, cy=299.5)
+        from occjax.geometry.solve import solve_batch
+        s = solve_batch(pts, world, mask, focal_prior=(650.0, 65.0), pixel_sigma=0.3, cx=399.5, cy=299.5)
         return float(np.asarray(s.position_m)[0, 2])
     if case == "emcee":
         from occjax.uncertainty import make_frame, sample_posterior
