@@ -191,6 +191,7 @@ def main():
     ap.add_argument(
         "--compare-max", type=int, default=1000, help="sizes above this are run for the current code only (memory)"
     )
+    ap.add_argument("--parts", default="job,steady,scaling", help="which measurements (comma separated)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "e2e.json"))
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "e2e_time_per_frame.png"))
     args = ap.parse_args()
@@ -223,50 +224,71 @@ def main():
         "baseline": base_rev,
         "recordings": f"4 x 150 frames paper-table3 600x800 PNG (seeds {SEEDS})",
     }
+    parts = set(args.parts.split(","))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save():  # after every part: a later failure keeps what was measured
+        result["machine"]["load_avg_end"] = os.getloadavg()
+        out.write_text(json.dumps(result, indent=1) + "\n")
+
     with tempfile.TemporaryDirectory(prefix="bench_e2e-") as tmp:
         progs = Programs(Path(tmp), args.baseline or None)
         names = list(progs.trees)
-        job: dict = {f"{n}_{k}": [] for n in names for k in ("cold", "warm", "jobs2")}
-        job["naive"] = []
-        for rnd in range(args.rounds):
-            for n in names:
-                shutil.rmtree(progs.caches[n], ignore_errors=True)
-                shutil.rmtree(progs.exports[n], ignore_errors=True)
-                job[f"{n}_cold"].append(progs.fit(n, recs))
-                job[f"{n}_warm"].append(progs.fit(n, recs))
-                job[f"{n}_jobs2"].append(progs.fit(n, recs, "--jobs", "2"))
-            job["naive"].append(progs.naive(recs))
-            print(f"round {rnd}:", {k: round(v[-1]["wall_s"], 2) for k, v in job.items()}, flush=True)
-        job = {k: best(v) for k, v in job.items()}
-        job["current_vs_naive"] = job["naive"]["wall_s"] / job["current_warm"]["wall_s"]
-        job["current_jobs2_vs_naive"] = job["naive"]["wall_s"] / job["current_jobs2"]["wall_s"]
-        job["current_jobs2_scaling"] = job["current_warm"]["wall_s"] / job["current_jobs2"]["wall_s"]
-        if "baseline" in progs.trees:
-            job["current_vs_baseline_warm"] = job["baseline_warm"]["wall_s"] / job["current_warm"]["wall_s"]
-            job["current_vs_baseline_cold"] = job["baseline_cold"]["wall_s"] / job["current_cold"]["wall_s"]
-        result["job"] = job
-        print(json.dumps(job, indent=1), flush=True)
-        result["steady_one_core"] = {n: steady(progs, n, warm_rec, recs) for n in names}
-        print(json.dumps(result["steady_one_core"], indent=1), flush=True)
-        scaling: dict = {n: {} for n in [*names, "naive"]}
-        for size in sizes:
-            rec = cycled(recs[0], size)
-            for n in names if size <= args.compare_max else ["current"]:
-                scaling[n][str(size)] = progs.fit(n, [rec])
-            if size <= args.compare_max:
-                scaling["naive"][str(size)] = progs.naive([rec])
-            print(size, {n: round(scaling[n][str(size)]["wall_s"], 2) for n in scaling}, flush=True)
-        result["scaling"] = scaling
-        result["memory"] = {
-            "frames": max(sizes),
-            "peak_rss_mib": scaling["current"][str(max(sizes))]["rss_mib"],
-            "limit_mib": 2048,
-        }
-    result["machine"]["load_avg_end"] = os.getloadavg()
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
-    figure(scaling, Path(args.figure))
-    print(f"wrote {args.out} and {args.figure}")
+        if "job" in parts:
+            result["job"] = job_part(progs, names, recs, args.rounds)
+            save()
+        if "steady" in parts:
+            result["steady_one_core"] = {n: steady(progs, n, warm_rec, recs) for n in names}
+            print(json.dumps(result["steady_one_core"], indent=1), flush=True)
+            save()
+        if "scaling" in parts:
+            scaling = result["scaling"] = {n: {} for n in [*names, "naive"]}
+            for size in sizes:
+                rec = cycled(recs[0], size)
+                compared = size <= args.compare_max
+                for n in names if compared else ["current"]:
+                    scaling[n][str(size)] = progs.fit(n, [rec])
+                if compared:
+                    scaling["naive"][str(size)] = progs.naive([rec])
+                print(
+                    size,
+                    {n: round(r[str(size)]["wall_s"], 2) for n, r in scaling.items() if str(size) in r},
+                    flush=True,
+                )
+                save()
+            result["memory"] = {
+                "frames": max(sizes),
+                "peak_rss_mib": scaling["current"][str(max(sizes))]["rss_mib"],
+                "limit_mib": 2048,
+            }
+            save()
+            figure(scaling, Path(args.figure))
+    print(f"wrote {out}" + (f" and {args.figure}" if "scaling" in parts else ""))
+
+
+def job_part(progs: Programs, names: list[str], recs: list[Path], rounds: int) -> dict:
+    """The 600-frame job: cold, warm and --jobs 2 per program, and the naive pipeline."""
+    job: dict = {f"{n}_{k}": [] for n in names for k in ("cold", "warm", "jobs2")}
+    job["naive"] = []
+    for rnd in range(rounds):
+        for n in names:
+            shutil.rmtree(progs.caches[n], ignore_errors=True)
+            shutil.rmtree(progs.exports[n], ignore_errors=True)
+            job[f"{n}_cold"].append(progs.fit(n, recs))
+            job[f"{n}_warm"].append(progs.fit(n, recs))
+            job[f"{n}_jobs2"].append(progs.fit(n, recs, "--jobs", "2"))
+        job["naive"].append(progs.naive(recs))
+        print(f"round {rnd}:", {k: round(v[-1]["wall_s"], 2) for k, v in job.items()}, flush=True)
+    job = {k: best(v) for k, v in job.items()}
+    job["current_vs_naive"] = job["naive"]["wall_s"] / job["current_warm"]["wall_s"]
+    job["current_jobs2_vs_naive"] = job["naive"]["wall_s"] / job["current_jobs2"]["wall_s"]
+    job["current_jobs2_scaling"] = job["current_warm"]["wall_s"] / job["current_jobs2"]["wall_s"]
+    if "baseline" in progs.trees:
+        job["current_vs_baseline_warm"] = job["baseline_warm"]["wall_s"] / job["current_warm"]["wall_s"]
+        job["current_vs_baseline_cold"] = job["baseline_cold"]["wall_s"] / job["current_cold"]["wall_s"]
+    print(json.dumps(job, indent=1), flush=True)
+    return job
 
 
 if __name__ == "__main__":
