@@ -2,7 +2,8 @@
 
     python benchmarks/bench_startup.py [--baseline REF] [--rounds 2] [--out benchmarks/results/startup.json]
 
-Each case runs in a fresh interpreter and reports its import time, the wall time of its first call
+Each case runs in a fresh interpreter and reports its import time (NumPy, OpenCV, JAX and the
+occjax modules of the three cases), the wall time of its first call
 (tracing, compilation or loading included) and of a second call with new data of the same shapes
 (steady state). ``cold``: empty JAX compilation cache and exported programs (``occjax.compiled``);
 ``warm``: both filled by the cold run. Measured in the same run for this checkout and for
@@ -37,7 +38,11 @@ import json, sys, time
 t0 = time.perf_counter()
 import numpy as np
 import cv2
+import jax
 import occjax
+from occjax.geometry import solve
+from occjax.uncertainty import mcmc
+from occjax.calibrate import focal
 case = sys.argv[1]
 
 def frames(F, seed):
