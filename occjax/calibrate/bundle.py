@@ -22,7 +22,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from occjax.compiled import exported_jit
 from occjax.geometry import skew as _hat
 from occjax.geometry import so3_exp, so3_log
 from occjax.geometry.crlb import schur_complement
@@ -218,7 +217,7 @@ def lm_solve(
     )
 
 
-@exported_jit(name="calibrate.bundle.lm")  # traced once per machine, not per process (occjax.compiled)
+@jax.jit
 def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_imu, w_imu):
     def cost_and_w(R, t, theta):
         r = residuals_R(R, t, theta, world, uv, sigma, mask)
@@ -283,7 +282,7 @@ def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w
     return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, jnp.asarray(free, jnp.float64), g_imu, w_imu)
 
 
-@exported_jit(name="calibrate.bundle.cov")
+@jax.jit
 def _cov(R, t, theta, world, uv, sigma, mask, free, g_imu, w_imu):
     w = mask.astype(jnp.float64)
     U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free, g_imu, w_imu)

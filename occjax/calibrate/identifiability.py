@@ -25,23 +25,22 @@ import numpy as np
 
 from occjax.calibrate.bundle import covariance
 from occjax.calibrate.errors import CalibrationError
-from occjax.compiled import exported_jit
 from occjax.geometry import R_wc_to_attitude, pinhole, pose_from_attitude, project, so3_exp
 from occjax.geometry.padding import frame_bucket, pad_axis0
 
-_so3_exp = exported_jit(so3_exp, name="calibrate.identifiability.so3_exp")  # traced once per machine
+_so3_exp = jax.jit(so3_exp)
 
 DEFAULT_MAX_REL_SIGMA_F = 0.02  # refuse a capture set whose CRLB on f exceeds 2 %
 
 
-@exported_jit(name="calibrate.identifiability.project_frames")
+@jax.jit
 def _project_frames(world, rvecs, tvecs, f, cx, cy):
     """(F, L, 3) or (L, 3) world, (F, 3) poses -> (F, L, 2) px (occjax.geometry.project per frame)."""
     world = jnp.broadcast_to(world, rvecs.shape[:1] + world.shape[-2:])
     return jax.vmap(lambda X, r, t: project(X, r, t, pinhole(f, cx, cy)))(world, rvecs, tvecs)
 
 
-_pose_from_attitude = exported_jit(pose_from_attitude, name="calibrate.identifiability.pose_from_attitude")
+_pose_from_attitude = jax.jit(pose_from_attitude)
 
 
 @dataclass

@@ -20,7 +20,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.compiled import exported_jit
 from occjax.geometry import so3_log
 
 
@@ -67,7 +66,7 @@ def _homography_one(p, uv, m):
     return H / jnp.linalg.norm(H), cond
 
 
-@exported_jit(name="calibrate.init.homographies")  # traced once per machine (occjax.compiled)
+@jax.jit
 def homographies(world, uv, mask):
     """Plane-to-image homographies per frame.
 
@@ -80,7 +79,7 @@ def homographies(world, uv, mask):
     return H, o, E, planarity, ok
 
 
-@exported_jit(name="calibrate.init.focal_from_homographies")  # traced once per machine (occjax.compiled)
+@jax.jit
 def focal_from_homographies(H, cx, cy, valid):
     """f from Zhang's constraints with known principal point: per frame the least-squares
     ``x = 1/f^2`` of each constraint, then their median over the valid frames (robust to a few
@@ -100,7 +99,7 @@ def focal_from_homographies(H, cx, cy, valid):
     return jnp.where(x > 0, 1.0 / jnp.sqrt(jnp.where(x > 0, x, 1.0)), jnp.nan), x
 
 
-@exported_jit(name="calibrate.init.poses_from_homographies")  # traced once per machine (occjax.compiled)
+@jax.jit
 def poses_from_homographies(H, o, E, f, cx, cy):
     """World-to-camera (rvec, tvec) per frame from plane homographies and K. (F, 3), (F, 3)."""
     Kinv = jnp.array([[1.0 / f, 0.0, -cx / f], [0.0, 1.0 / f, -cy / f], [0.0, 0.0, 1.0]])
