@@ -48,7 +48,7 @@ def test_study_smoke(tmp_path):
             quick=True,
             only=("propagation", "channel", "degeneracy"),
             counts={"mc": 16},
-            stage=lambda k, n, name: stages.append((k, n, name)),
+            stage=lambda name, i, n: stages.append((i, n, name)),
         )
         assert stages == [(1, 3, "propagation"), (2, 3, "channel"), (3, 3, "degeneracy")]
     finally:

@@ -310,6 +310,20 @@ def _solve_batch_jit(obs, camera, js):
 # ---------------------------------------------------------------- plain-array interface
 
 
+def _principal_point(cx, cy):
+    """cx, cy, or (0, 0) with a warning when they were not given (a silent image-corner principal
+    point biases every pose: the solvers do not know the image size)."""
+    if cx is None or cy is None:
+        import warnings
+
+        warnings.warn(
+            "solve: cx, cy not given: the principal point is taken as (0, 0), the image corner; pass the image "
+            "centre ((width - 1) / 2, (height - 1) / 2) or a calibrated principal point",
+            stacklevel=4,
+        )
+    return (0.0 if cx is None else cx), (0.0 if cy is None else cy)
+
+
 def problem(
     image_points,
     led_world,
@@ -320,14 +334,17 @@ def problem(
     imu_rp=None,
     imu_sigma_rad=np.deg2rad(1.0),
     pixel_sigma=1.0,
-    cx=0.0,
-    cy=0.0,
+    cx=None,
+    cy=None,
     distortion=None,
     focal_init_px=None,
     **solver_options,
 ) -> tuple[Observations, Camera, JointSolver]:
     """Observations, camera (leaves broadcast to the batch shape of ``image_points``) and solver
-    from plain arrays; the arguments of :func:`solve_frame`."""
+    from plain arrays; the arguments of :func:`solve_frame`. cx, cy: give the principal point
+    (the image centre ((w - 1) / 2, (h - 1) / 2) when nothing better is known): without it the
+    solvers use (0, 0), the image corner, and warn."""
+    cx, cy = _principal_point(cx, cy)
     # NumPy for concrete inputs (no eager JAX ops, each a small compilation in a new process)
     xp = array_module(image_points, led_world, mask, focal_px, focal_prior, imu_rp, pixel_sigma, cx, cy)
     ip = xp.asarray(image_points, xp.float64)

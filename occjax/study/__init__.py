@@ -3,12 +3,13 @@ paper's figures re-made, the f-depth degeneracy, posterior shape, coverage and t
 
 Entry point: :func:`occjax.study.run.run_study` (CLI ``occjax study --out DIR [--quick]``)."""
 
-# name -> what it makes (the CLI lists these without importing JAX)
 STUDIES = {
-    "propagation": "Monte Carlo vs first order vs CRLB over 8 sweeps (propagation.png)",
-    "paper": "the paper's Figs. 29, 32, 33 re-made (paper pipeline vs joint solver, emcee weights)",
-    "degeneracy": "the focal-length / depth degeneracy vs camera tilt (degeneracy.png)",
-    "shape": "emcee vs Laplace vs CRLB posterior shape (posterior_shape.png)",
-    "coverage": "coverage of the Laplace and emcee intervals (coverage.csv)",
-    "channel": "SNR / SINR / data rate, eq. 26-37 (Figs. 17, 18, 20) and the decoder's symbol error rate",
+    "propagation": "error propagation: Monte Carlo vs first order vs CRLB over noise, distance, tilt, ...",
+    "paper": "the paper's Figs. 29, 32 and 33 re-made (ranging and localisation errors)",
+    "degeneracy": "the focal length / depth degeneracy vs camera roll",
+    "shape": "emcee posterior vs Laplace vs CRLB (sigma ratio, skewness, kurtosis)",
+    "coverage": "coverage of the Laplace and emcee intervals",
+    "channel": "the optical channel and data rate (eq. 26-37, Figs. 17, 18, 20)",
 }
+"""The studies ``occjax study`` runs, in order, with what each makes (cheap to import: the CLI
+lists them in its help)."""
