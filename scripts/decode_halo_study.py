@@ -5,10 +5,9 @@ light spread by a long-tailed Moffat PSF before the line's modulation), a 5-tone
 (2/2.5/3/3.5/4 kHz, each tone off its nominal by N(0, 0.4 %)), the Lumia 1020's line time
 (21.035 us), exposure 1/10000 s, LED 1.5x full scale (clipped core), gamma 2.2, JPEG 90. The LED
 radius stands for the distance (r = f d / (2 D)); per radius and setting, ``--renders`` frames of
-5 LEDs. Decoded with ``decode_frame(scheme="tone")`` with ``whole_extent`` off and on; the error is
-against the LED's true tone; "IDs" are the frame assignment's (``occjax.decode.assign`` on the
-per-region tone likelihoods, confidence >= 0.99, records of >= 1 period as in the decoder),
-"wrong" the LEDs given another LED's ID.
+5 LEDs. Each render is a one-frame recording decoded by ``decode_recording`` with ``whole_extent``
+off and on; the error is against the LED's true tone; "IDs" are the decoder's own (the frame
+assignment at confidence >= 0.99), "wrong" the LEDs given another LED's ID.
 
 Usage: OMP_NUM_THREADS=1 python scripts/decode_halo_study.py [--renders 6]
 Writes benchmarks/results/decode_halo_study.json and docs/figures/decode_halo_freq_error.png.
@@ -19,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +30,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from _stripes import Led, render  # noqa: E402
 
-from occjax.decode import decode_frame  # noqa: E402
-from occjax.decode.assign import assign  # noqa: E402
-from occjax.decode.tone import tone_loglik  # noqa: E402
-from occjax.modulation.tone import MIN_PERIODS  # noqa: E402
+from occjax.decode import decode_recording  # noqa: E402
+from occjax.io import read_recording, write_recording  # noqa: E402
 
 TR = 21.035e-6
 TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]
@@ -41,7 +40,7 @@ RADII = [8, 10, 12, 14, 17, 20, 25, 30]
 GLARE = (0.3, 6.0, 150.0)
 
 
-def one(radius, seed):
+def one(radius, seed, tmp):
     rng = np.random.default_rng(seed)
     leds = [
         Led(c, radius, brightness=1.5, freq_hz=f * (1 + rng.normal(0, 0.004)), phase=rng.uniform())
@@ -49,34 +48,28 @@ def one(radius, seed):
     ]
     img = render((600, 1040), leds, row_time_s=TR, exposure_s=1e-4, glare=GLARE, background=0.01,
                  jpeg_quality=90, gamma=2.2, seed=seed)  # fmt: skip
+    meta = {
+        "camera": {"width": 1040, "height": 600, "row_time_s": TR, "exposure_s": 1e-4},
+        "modulation": {"scheme": "tone"},
+        "leds": [{"id": k, "position_m": [0.5 * k, 0.0, 2.0], "tone_hz": f} for k, f in enumerate(TONES)],
+    }
+    rec = read_recording(write_recording(Path(tmp) / f"r{radius}s{seed}", meta, [img]))
     out = {}
     for whole in (False, True):
-        dec = decode_frame(img, TR, TONES, scheme="tone", min_led_px=min(10, radius), whole_extent=whole)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            dec = decode_recording(rec, min_led_px=min(10, radius), whole_extent=whole).frames[0]["leds"]
         got = []
         for led in leds:
             d = [np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) for o in dec]
             got.append(dec[int(np.argmin(d))] if d and min(d) < 2.0 else None)
-        # (as the decoder's tone scheme: no ID for a record under MIN_PERIODS of its frequency)
-        got_id = [o if o is not None and o["band_lines"][2] * o["freq_hz"] * TR >= MIN_PERIODS else None for o in got]
-        found = [o for o in got_id if o is not None]
-        ids = [None] * 5
-        if found:
-            f = np.array([o["freq_hz"] for o in found])
-            s = np.array([o["freq_sigma_hz"] for o in found]) / f
-            ll, ll_none = tone_loglik(f, s, TONES)
-            a = assign(ll, ll_none, [o["level"] for o in found])
-            it = iter(range(len(found)))
-            for k, o in enumerate(got_id):
-                if o is not None:
-                    j = next(it)
-                    ids[k] = int(a.label[j]) if a.label[j] >= 0 and a.confidence[j] >= 0.99 else None
         out["whole" if whole else "core"] = {
             "rel_err": [
                 None if o is None else o["freq_hz"] / led.freq_hz - 1 for o, led in zip(got, leds, strict=True)
             ],
             "lines": [None if o is None else o["band_lines"][2] for o in got],
             "core_lines": [None if o is None else o["core_lines"][2] for o in got],
-            "ids": ids,
+            "ids": [None if o is None else o["id"] for o in got],
         }
     return out
 
@@ -88,8 +81,9 @@ def main():
     ap.add_argument("--fig", default=str(ROOT / "docs/figures/decode_halo_freq_error.png"))
     args = ap.parse_args()
     rows = []
+    tmp = tempfile.mkdtemp()
     for r in RADII:
-        res = [one(r, 1000 * r + i) for i in range(args.renders)]
+        res = [one(r, 1000 * r + i, tmp) for i in range(args.renders)]
         row = {"radius_px": r, "f0_periods_core": 2 * r * TONES[0] * TR}
         for m in ("core", "whole"):
             e = np.array([x for q in res for x in q[m]["rel_err"] if x is not None])

@@ -146,6 +146,7 @@ def decode_recording(
         readout_axis=rec.readout_axis,
         exposure_s=rec.exposure_s,
         min_led_px=min_led_px,
+        **({"drift": mod.drift} if hasattr(mod, "drift") else {}),
         **frame_kw,
     )
 
@@ -277,9 +278,13 @@ def _decode_tracks(frames, mod, ids, tr, fps, eps_max):
         for d in fr["leds"]:
             o = obs.setdefault(
                 d["track"],
-                {"t": [], "s": [], "f": [], "fs": [], "level": [], "lines": [], "n": 0, "f_sym": {0: [], 1: []}},
-            )
+                {"t": [], "s": [], "f": [], "fs": [], "level": [], "lines": [], "n": 0, "f_sym": {0: [], 1: []},
+                 "tone_ll": [], "tone_ll_peak": []},
+            )  # fmt: skip
             o["n"] += 1
+            if "_tone_ll" in d:  # (tones: the band profile's log-likelihoods, occjax.decode.tone.band_loglik)
+                o["tone_ll"].append(d.pop("_tone_ll"))
+                o["tone_ll_peak"].append(d.pop("_tone_ll_peak"))
             o["lines"].append(d["band_lines"][2])
             o["f"].append(d["freq_hz"])
             o["fs"].append(d["freq_sigma_hz"])

@@ -15,7 +15,7 @@ import numpy as np
 from occjax.modulation import SCHEMES
 from occjax.modulation.binary import BinaryScheme
 
-from . import frequency, halo, symbols
+from . import frequency, halo, symbols, tone
 from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_batch
 from .regions import detect_regions, prepare, region_masks
 
@@ -40,6 +40,7 @@ class FrameParams:
     min_confidence: float = 0.9
     detect_boundaries: bool = True
     whole_extent: bool = True  # measure over the LED's halo too (occjax.decode.halo)
+    drift: float = 0.01  # tones: the oscillators' relative drift (range of each tone hypothesis)
 
     def __post_init__(self):
         if not (self.row_time_s and self.row_time_s > 0 and math.isfinite(self.row_time_s)):
@@ -70,10 +71,10 @@ def _nu_range(p: FrameParams):
 
 @functools.lru_cache(maxsize=64)
 def _hypotheses(p: FrameParams):
-    """The symbol hypotheses' frequencies (cycles/row) evaluated with the spectrum, or None (tones)."""
-    if not p.binary:
-        return None
-    g = symbols.hypothesis_grid([f * p.row_time_s for f in p.freqs_hz])
+    """The hypotheses' frequencies (cycles/row) evaluated with the spectrum: the two symbols'
+    (binary schemes) or every tone's over its drift (:func:`occjax.decode.tone.hypothesis_grid`)."""
+    nus = [f * p.row_time_s for f in p.freqs_hz]
+    g = symbols.hypothesis_grid(nus) if p.binary else tone.hypothesis_grid(nus, p.drift)
     g.flags.writeable = False
     return g
 
@@ -272,6 +273,8 @@ class _Spectral:
     first: np.ndarray  # first and last measured line
     last: np.ndarray
     dec: symbols.SymbolDecisions | None
+    tone_ll: np.ndarray  # tones: (K, I, len(tone.DETUNE)) band log-likelihoods (tone.band_loglik); else (K, 0, 0)
+    tone_ll_peak: np.ndarray  # (K,) the same at the band peak
 
 
 def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
@@ -287,6 +290,13 @@ def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
     smooth = _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p) & modulated
     modulated &= ~smooth
     dec = None
+    tone_ll, tone_ll_peak = np.zeros((len(T), 0, 0)), np.zeros(len(T))
+    if not p.binary:
+        # tempering: the residual's correlation at the peak and at the best tone hypothesis
+        rss_h = res[5]
+        nu_h = _hypotheses(p)[np.argmin(rss_h, axis=1)]
+        rho = np.maximum(frequency.residual_lag1(T, Y, W, nu_pk), frequency.residual_lag1(T, Y, W, nu_h))
+        tone_ll, tone_ll_peak = tone.band_loglik(rss_h, rss_pk, n_rows, rho)
     if p.binary:
         nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)
         dec = symbols.decide(
@@ -307,7 +317,22 @@ def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
         modulated |= dec.boundary  # two subcarriers in one region: no single sinusoid fits, the split model does
     kk = np.arange(len(T))
     last = T[kk, np.maximum(n_rows - 1, 0)]
-    return _Spectral(nu_pk, rss_pk, rss0, amp_pk, n_rows, fstat, sigma_nu, smooth, modulated, T[:, 0], last, dec)
+    return _Spectral(
+        nu_pk,
+        rss_pk,
+        rss0,
+        amp_pk,
+        n_rows,
+        fstat,
+        sigma_nu,
+        smooth,
+        modulated,
+        T[:, 0],
+        last,
+        dec,
+        tone_ll,
+        tone_ll_peak,
+    )
 
 
 def _replace(a: _Spectral, idx, b: _Spectral) -> _Spectral:
@@ -429,6 +454,8 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             why = "a smooth brightness profile, " if sp.smooth[k] else ""
             rejected.append({**rec, "reason": f"no band modulation ({why}depth {sp.amp[k]:.3f}, F {sp.fstat[k]:.1f})"})
             continue
+        if not p.binary:
+            rec.update(_tone_ll=sp.tone_ll[k], _tone_ll_peak=float(sp.tone_ll_peak[k]))
         if p.binary:
             rec.update(
                 symbol=int(dec.symbol[k]),
@@ -470,6 +497,8 @@ def _public(rec: dict, readout_axis: str) -> dict:
         "core_lines": list(rec["core_lines"]),
         "sample_line": float(rec["cy"]),  # readout coordinate of the centre (time = line * row_time_s)
     }
+    if "_tone_ll" in rec:  # (for the track's tone likelihood; decode_recording removes them)
+        d.update(_tone_ll=rec["_tone_ll"], _tone_ll_peak=rec["_tone_ll_peak"])
     if "symbol" in rec:
         d.update(
             symbol=None if rec["symbol"] < 0 else int(rec["symbol"]),
@@ -514,7 +543,11 @@ def decode_frame(
         min_led_px=min_led_px,
         **kw,
     )
-    return decode_frame_p(image, p, return_rejected=return_rejected)
+    out = decode_frame_p(image, p, return_rejected=return_rejected)
+    for d in out[0] if return_rejected else out:
+        d.pop("_tone_ll", None)
+        d.pop("_tone_ll_peak", None)
+    return out
 
 
 def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = False):

@@ -209,6 +209,28 @@ def frequency_sigma(T, W, rss, amp, n_rows):
     return np.sqrt(s2 / np.maximum(2 * np.pi**2 * amp**2 * s_tt, 1e-300))
 
 
+def residual_lag1(T, Y, W, nu):
+    """Lag-1 autocorrelation of the residual of the ``a + b u + c cos + d sin`` weighted
+    least-squares fit at ``nu`` (K,) cycles/line, per region (K,).
+
+    Residuals are whitened by the line weights (``sqrt(w) (y - fit)``); only pairs of
+    consecutive lines count. A sinusoid fitted to a clipped, blurred square wave leaves a smooth
+    misfit (its harmonics, the clipped plateaus), strongly correlated along the lines; white
+    line noise gives about ``-1/n``."""
+    nu = np.asarray(nu, np.float64)
+    u = _centre_rows(T, W)
+    c, s = _cos_sin(nu[:, None] * T)
+    sw = np.sqrt(W)
+    B = np.stack([sw, sw * u, sw * c, sw * s], axis=-1)  # (K, L, 4)
+    N = np.einsum("kli,klj->kij", B, B)
+    N += (1e-9 * np.trace(N, axis1=1, axis2=2) + 1e-30)[:, None, None] * np.eye(4)
+    beta = np.linalg.solve(N, np.einsum("kli,kl->ki", B, sw * Y)[..., None])[..., 0]
+    e = sw * Y - np.einsum("kli,ki->kl", B, beta)
+    adj = (np.diff(T, axis=1) == 1) & (W[:, 1:] > 0) & (W[:, :-1] > 0)
+    num = (e[:, 1:] * e[:, :-1] * adj).sum(axis=1)
+    return num / np.maximum((e * e).sum(axis=1), 1e-300)
+
+
 def stripe_count_frequency(y_profile: np.ndarray) -> float:
     """Baseline estimator (the paper's stripe-width idea): mean spacing of rising mid-level crossings.
 

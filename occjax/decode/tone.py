@@ -7,6 +7,16 @@ nominal by about ``drift``, 1 %). A region fits tone i "within its own uncertain
 ``|ln(f / F_i)| <= gate * s``; the log-likelihood at the gate is the "unassigned" alternative, so
 the frame's joint assignment (:mod:`occjax.decode.assign`) takes a tone only where it explains the
 frequency better than a gate-level miss does.
+
+The decoder's tone IDs come from the band profile itself (:func:`band_loglik`,
+:func:`track_loglik`), as 2FSOOK symbols do: at each tone's frequency (detuned over the
+oscillators' drift) the residual sum of squares of the sinusoid fit, and the log-likelihood
+ratio between tones from the RSS difference. A sinusoid fitted to 1-2 periods of a clipped,
+blurred square wave leaves a smooth misfit, correlated along the lines, which biases the fitted
+frequency by far more than the white-noise sigma (up to 20-35 % on renders of 1.1-1.4 periods):
+the log-likelihood is tempered by the residual's integrated correlation time (the misfit counts
+as ``n (1 - rho) / (1 + rho)`` independent lines, ``rho`` its lag-1 autocorrelation), so a
+record too short to tell two tones apart gives them near-equal likelihoods.
 """
 
 from __future__ import annotations
@@ -17,6 +27,10 @@ import math
 import numpy as np
 
 GATE = 4.0  # |z| beyond which a frequency does not fit a tone (two-sided p = 6e-5)
+# detunings at which each tone hypothesis is evaluated, in units of the oscillators' drift (prior
+# N(0, 1) in these units); to the gate, so a tone whose oscillator is off by < GATE drifts still fits
+DETUNE = np.linspace(-GATE, GATE, 17)
+RHO_MAX = 0.98  # (a residual correlated beyond this counts as 1 / 99 of its lines)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,23 +105,90 @@ def tone_track(
     tolerance: float | None = None,
 ) -> ToneDecode:
     """ID of a track on its own (no other region of its frames considered) from its per-frame
-    frequency measurements (Hz). ``tolerance`` (relative), if given, also caps the gate."""
+    frequency measurements (Hz) in the log-frequency model. ``tolerance`` (relative), if given,
+    also caps the gate."""
     f = np.asarray(freqs_hz, np.float64)
     f = f[np.isfinite(f)]
+    ids = list(tones.keys())
     if f.size < min_frames or f.size == 0:
-        return ToneDecode("insufficient", None, 0.0, None, float("nan"), float("nan"), ())
+        return decision(None, None, ids)
     est, s_rel = combine_frequencies(freqs_hz, sigmas_hz)
-    ids = np.array(list(tones.keys()))
     fs = np.array(list(tones.values()), np.float64)
     ll, ll_none = tone_loglik([est], [s_rel], fs, drift=drift, gate=gate)
-    ll, ll_none = ll[0], float(ll_none[0])
+    ll = ll[0]
+    if tolerance is not None:
+        ll = np.where(np.abs(est / fs - 1) <= tolerance, ll, np.where(ll > ll_none[0], ll_none[0], ll))
+    return decision(ll, float(ll_none[0]), ids, min_confidence=min_confidence, freq_hz=est, sigma_hz=s_rel * est)
+
+
+def decision(ll, ll_none, ids, *, min_confidence: float = 0.99, freq_hz=math.nan, sigma_hz=math.nan) -> ToneDecode:
+    """A region's or track's tone ID from its log-likelihood per ID ``ll`` (I,) and of "none"
+    (``ll_none``): the best ID if it beats "none" and its posterior among the IDs reaches
+    ``min_confidence`` (``ok``), else ``unmatched`` / ``ambiguous``; ``ll`` None: ``insufficient``."""
+    if ll is None or len(ll) == 0:
+        return ToneDecode("insufficient", None, 0.0, None, float(freq_hz), float(sigma_hz), ())
+    ll = np.asarray(ll, np.float64)
+    ids = np.asarray(ids)
     post = np.exp(ll - np.logaddexp.reduce(ll))
-    order = np.argsort(-ll)
+    order = np.argsort(-ll, kind="stable")
     b = int(order[0])
     alts = tuple((int(ids[k]), float(ll[k] - ll[b])) for k in order[:4])
-    fits = ll[b] > ll_none and (tolerance is None or abs(est / fs[b] - 1) <= tolerance)
-    if not fits:
-        return ToneDecode("unmatched", None, float(post[b]), int(ids[b]), est, s_rel * est, alts)
+    best = int(ids[b])
+    if not ll[b] > ll_none:
+        return ToneDecode("unmatched", None, float(post[b]), best, float(freq_hz), float(sigma_hz), alts)
     if post[b] < min_confidence:
-        return ToneDecode("ambiguous", None, float(post[b]), int(ids[b]), est, s_rel * est, alts)
-    return ToneDecode("ok", int(ids[b]), float(post[b]), int(ids[b]), est, s_rel * est, alts)
+        return ToneDecode("ambiguous", None, float(post[b]), best, float(freq_hz), float(sigma_hz), alts)
+    return ToneDecode("ok", best, float(post[b]), best, float(freq_hz), float(sigma_hz), alts)
+
+
+def hypothesis_grid(nus, drift: float) -> np.ndarray:
+    """Frequencies (cycles/line) at which the tone hypotheses ``nus`` (I,) are evaluated, tone-major:
+    (I * len(DETUNE),), each tone times ``1 + drift * DETUNE``."""
+    return (np.asarray(nus, np.float64)[:, None] * (1.0 + drift * DETUNE)[None, :]).ravel()
+
+
+def band_loglik(rss_grid, rss_peak, n_rows, rho):
+    """Tempered log-likelihoods of K band profiles under I tone hypotheses (module docstring).
+
+    rss_grid (K, I * len(DETUNE)): RSS of the sinusoid fit at :func:`hypothesis_grid`; rss_peak (K,):
+    at the band peak; n_rows (K,) lines; rho (K,) lag-1 autocorrelation of the fit's residual.
+    With ``s^2 = RSS_min / (n - 5)`` (the best fit's residual variance, misfit included) and
+    ``tau = (1 + rho) / (1 - rho)``: ``ll = -(RSS - RSS_min) / (2 s^2 tau)``.
+    Returns ll (K, I, len(DETUNE)) (no drift prior yet) and ll_peak (K,), the same at the peak."""
+    K = len(rss_peak)
+    R = np.asarray(rss_grid, np.float64).reshape(K, -1, len(DETUNE))
+    rss_peak = np.asarray(rss_peak, np.float64)
+    ref = np.minimum(rss_peak, R.min(axis=(1, 2), initial=np.inf))
+    s2 = np.maximum(ref / np.maximum(np.asarray(n_rows, np.float64) - 5, 1), 1e-300)
+    r = np.clip(np.asarray(rho, np.float64), 0.0, RHO_MAX)
+    w = (1 - r) / ((1 + r) * 2 * s2)
+    return -(R - ref[:, None, None]) * w[:, None, None], -(rss_peak - ref) * w
+
+
+def track_loglik(ll_grid, ll_peak, peak_detune, *, max_detune: float | None = None, gate: float = GATE):
+    """A track's log-likelihood per tone from its F frames' :func:`band_loglik`: (ll (I,), ll_none).
+
+    ll_grid (F, I, D), ll_peak (F,), peak_detune (F, I): each frame's band peak's detune from each
+    tone (units of drift). The oscillator's detune is common to the frames: the frames'
+    log-likelihoods are summed at each detune (the grid, and each frame's own peak where it lies
+    in range; other frames interpolated), the N(0, 1) drift prior added once, and the best detune
+    kept. "None of the tones" is every frame at its own peak, less the gate (as the log-frequency
+    model's ``z = gate``). max_detune (units of drift) narrows the range (a relative tolerance)."""
+    ll_grid = np.asarray(ll_grid, np.float64)
+    F, n_tones, D = ll_grid.shape
+    ll_peak = np.asarray(ll_peak, np.float64)
+    peak_detune = np.asarray(peak_detune, np.float64).reshape(F, n_tones)
+    lim = DETUNE[-1] if max_detune is None else min(DETUNE[-1], max_detune)
+    x = np.concatenate([np.broadcast_to(DETUNE, (n_tones, D)), peak_detune.T], axis=1)  # (I, M)
+    ok = np.abs(x) <= lim + 1e-12
+    step = DETUNE[1] - DETUNE[0]
+    pos = (np.clip(x, DETUNE[0], DETUNE[-1]) - DETUNE[0]) / step
+    j = np.minimum(pos.astype(np.int64), D - 2)
+    frac = pos - j
+    i = np.arange(n_tones)[:, None]
+    val = (1 - frac) * ll_grid[:, i, j] + frac * ll_grid[:, i, j + 1]  # (F, I, M) interpolated
+    own = np.zeros((F, n_tones, x.shape[1]), bool)
+    own[np.arange(F)[:, None], np.arange(n_tones)[None, :], D + np.arange(F)[:, None]] = True
+    val = np.where(own, np.maximum(val, ll_peak[:, None, None]), val)
+    tot = np.where(ok, val.sum(axis=0) - 0.5 * x * x, -np.inf)
+    return tot.max(axis=1), float(ll_peak.sum()) - 0.5 * gate * gate

@@ -1,6 +1,7 @@
 """Tone beacons (Luxapose): each LED sends one constant square-wave frequency, its ID.
 
-The decoder's model (log-frequency likelihood with the oscillators' drift, the 4-sigma gate) is
+The decoder's model (each tone's likelihood from the band profiles' fits at its frequency over
+the oscillators' drift, tempered by the misfit's correlation along the lines; the 4-sigma gate) is
 :mod:`occjax.decode.tone`; per-frame IDs come from the frame's joint assignment."""
 
 from __future__ import annotations
@@ -10,10 +11,6 @@ import math
 import numpy as np
 
 from . import ModulationScheme, track_fields
-
-# periods of its frequency a region's band record needs for a tone ID (scripts/decode_halo_study.py:
-# confidently wrong tones on cores of <= 1.0 periods of 2 kHz, none from 1.18)
-MIN_PERIODS = 1.2
 
 
 class ToneScheme(ModulationScheme):
@@ -54,21 +51,25 @@ class ToneScheme(ModulationScheme):
         return tuple(sorted(set(self.tones.values())))
 
     def track_evidence(self, obs, ids, *, fps, row_time_s, eps_max):
-        from occjax.decode.tone import tone_loglik, tone_track
+        from occjax.decode.tone import combine_frequencies, decision, track_loglik
 
-        r = tone_track(obs["f"], self.tones, sigmas_hz=obs["fs"], tolerance=self.tolerance, drift=self.drift)
-        entry = track_fields(r)
-        entry.update(freq_hz=r.freq_hz, sigma_hz=r.sigma_hz)
-        periods = float(np.median(obs["lines"])) * r.freq_hz * row_time_s if obs.get("lines") else math.inf
-        entry["periods"] = periods
-        if periods < MIN_PERIODS:
-            # a partial cycle fits a range of frequencies with a small formal sigma: no ID
-            # (glare renders, cores of 0.7-1.0 periods: 16 of 60 LEDs got a wrong tone at >= 0.99)
-            entry.update(id=None, status="insufficient")
-        elif math.isfinite(r.freq_hz):
-            F = np.array([self.tones[i] for i in ids])
-            ll, ll_none = tone_loglik([r.freq_hz], [r.sigma_hz / r.freq_hz], F, drift=self.drift)
-            if self.tolerance is not None:  # (a hard cap on the relative distance)
-                ll[0, np.abs(r.freq_hz / F - 1) > self.tolerance] = -np.inf
-            entry["_evidence"] = (ll[0], float(ll_none[0]))
+        freq, s_rel = combine_frequencies(obs["f"], obs["fs"])
+        entry = {"freq_hz": freq, "sigma_hz": s_rel * freq}
+        if obs.get("lines"):
+            entry["periods"] = float(np.median(obs["lines"])) * freq * row_time_s
+        if not obs.get("tone_ll") or not math.isfinite(freq):
+            r = decision(None, None, ids)
+        else:
+            # the band profiles' likelihoods (occjax.decode.tone.band_loglik) are over the scheme's
+            # distinct frequencies, in the order of frequencies_hz
+            nus = np.asarray(self.frequencies_hz) * row_time_s
+            nu_pk = np.asarray(obs["f"], np.float64) * row_time_s
+            detune = (nu_pk[:, None] / nus[None, :] - 1.0) / self.drift
+            cap = None if self.tolerance is None else self.tolerance / self.drift
+            ll_f, ll_none = track_loglik(obs["tone_ll"], obs["tone_ll_peak"], detune, max_detune=cap)
+            col = {f: j for j, f in enumerate(self.frequencies_hz)}
+            ll = np.array([ll_f[col[self.tones[i]]] for i in ids])
+            r = decision(ll, ll_none, ids)
+            entry["_evidence"] = (ll, ll_none)
+        entry.update(track_fields(r))
         return entry

@@ -1,0 +1,121 @@
+"""Tone IDs on short band records: the band-profile likelihood (occjax.decode.tone.band_loglik)
+must not be confidently wrong where a record cannot tell two tones apart, and must keep its power
+where it can (tests/_stripes.py renders, a statistical check on pure sinusoids in white noise)."""
+
+import warnings
+
+import numpy as np
+import pytest
+from _stripes import Led, render
+
+from occjax.decode import decode_recording
+from occjax.decode.frequency import frequency_grid, ls_spectrum, peak_frequency, residual_lag1
+from occjax.decode.tone import DETUNE, band_loglik, hypothesis_grid, track_loglik
+from occjax.io import read_recording, write_recording
+
+TR = 21.035e-6  # Lumia 1020 line time
+TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]
+XY = [(200.0, 160.0), (520.0, 170.0), (840.0, 150.0), (330.0, 440.0), (700.0, 450.0)]
+
+
+def _frame_ids(tmp_path, radius, seed):
+    """One photo of the 5-tone rig (clipped 1.5x, gamma 2.2, JPEG 90, no glare): per LED (true
+    index, decoded ID or None)."""
+    rng = np.random.default_rng(seed)
+    leds = [
+        Led(c, radius, brightness=1.5, freq_hz=f * (1 + rng.normal(0, 0.004)), phase=rng.uniform())
+        for c, f in zip(XY, TONES, strict=True)
+    ]
+    img = render((600, 1040), leds, row_time_s=TR, exposure_s=1e-4, background=0.01, jpeg_quality=90, gamma=2.2,
+                 seed=seed)  # fmt: skip
+    meta = {
+        "camera": {"width": 1040, "height": 600, "row_time_s": TR},
+        "modulation": {"scheme": "tone"},
+        "leds": [{"id": k, "position_m": [0.5 * k, 0.0, 2.0], "tone_hz": f} for k, f in enumerate(TONES)],
+    }
+    rec = read_recording(write_recording(tmp_path / f"r{radius}s{seed}", meta, [img]))
+    with warnings.catch_warnings():  # (short records' band frequencies are off: the decoder may warn)
+        warnings.simplefilter("ignore")
+        res = decode_recording(rec)
+    out = []
+    for k, led in enumerate(leds):
+        d = [
+            np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1])
+            for o in res.frames[0]["leds"]
+        ]
+        assert d and min(d) < 2.0
+        o = res.frames[0]["leds"][int(np.argmin(d))]
+        assert o["id"] is None or o["confidence"] >= 0.99
+        out.append((k, o["id"]))
+    return out
+
+
+def test_short_cores_not_confidently_wrong(tmp_path):
+    """Cores of 24-29 lines (1.0-1.2 periods of 2 kHz), where the previous decoder (log-frequency
+    model with the white-noise Cramer-Rao sigma) gave 2000 -> 2500 and 2500 -> 3000 Hz at
+    confidence 0.999 (4 wrong of these 20 LEDs): no ID is wrong."""
+    got = [x for r, s in [(12, 3), (12, 8), (14, 1), (14, 7)] for x in _frame_ids(tmp_path, r, s)]
+    assert all(i is None or i == k for k, i in got), got
+    assert sum(i == k for k, i in got) >= 5, got  # (not by giving up: about half are decided)
+
+
+def test_longer_cores_all_right(tmp_path):
+    """Cores of 40 lines (1.7 periods of 2 kHz, the real Lumia rig's cores hold 1.6): every ID."""
+    for seed in (0, 1):
+        assert _frame_ids(tmp_path, 20, seed) == [(k, k) for k in range(5)]
+
+
+def test_residual_lag1():
+    """White line noise about a sinusoid: ~0; the misfit of a sinusoid to a square wave smoothed by
+    a 5-line exposure: high."""
+    rng = np.random.default_rng(0)
+    t = np.arange(200.0)[None, :]
+    w = np.ones_like(t)
+    y = 0.5 + 0.4 * np.cos(2 * np.pi * 0.05 * t + 0.3) + rng.normal(0, 0.05, t.shape)
+    assert abs(residual_lag1(t, y, w, np.array([0.05]))[0]) < 0.15
+    sq = np.convolve((np.cos(2 * np.pi * 0.05 * np.arange(-2.0, 202.0)) > 0) + 0.0, np.ones(5) / 5, "valid")[None, :]
+    assert residual_lag1(t, sq, w, np.array([0.05]))[0] > 0.5
+
+
+def test_band_loglik_calibrated_on_white_noise():
+    """Pure sinusoids in white noise (amplitude / noise 4 per line), two tones 10 % apart, 40 lines
+    (1.5 periods): the model is right, so the posterior is calibrated: of the decisions at >= 0.99
+    at most ~1 % are wrong, those at 0.9-0.99 are right >= 90 % of the time, and most are decided
+    (the tempering does not give up where nothing is correlated)."""
+    rng = np.random.default_rng(3)
+    n, nus = 40, np.array([0.0375, 0.0375 * 1.1])
+    K = 400
+    truth = rng.integers(0, 2, K)
+    T = np.tile(np.arange(n, dtype=np.float64), (K, 1))
+    W = np.ones_like(T)
+    Y = 0.5 + 0.4 * np.cos(2 * np.pi * nus[truth][:, None] * T + rng.uniform(0, 2 * np.pi, (K, 1)))
+    Y += rng.normal(0, 0.1, Y.shape)
+    drift = 0.005
+    rss_grid, _, _, _ = ls_spectrum(T, Y, W, hypothesis_grid(nus, drift))
+    nu_pk, rss_pk, _, _, _ = peak_frequency(T, Y, W, frequency_grid(0.01, 0.1, n))
+    ll, llp = band_loglik(rss_grid, rss_pk, np.full(K, n), residual_lag1(T, Y, W, nu_pk))
+    post = []
+    for k in range(K):
+        lk, _ = track_loglik(ll[k : k + 1], llp[k : k + 1], np.full((1, 2), np.inf))
+        post.append(np.exp(lk - np.logaddexp.reduce(lk)))
+    post = np.array(post)
+    best, top = post.argmax(1), post.max(1)
+    sure = top >= 0.99
+    assert sure.sum() >= 0.5 * K
+    assert (best[sure] != truth[sure]).mean() <= 0.01
+    mid = (top >= 0.9) & ~sure
+    assert mid.sum() >= 20 and (best[mid] == truth[mid]).mean() >= 0.9
+
+
+def test_track_loglik_common_detune():
+    """30 frames of one tone whose oscillator is 2 drifts off: the detune is common to the frames,
+    so its prior is paid once (the track fits), and summed frames beat one frame's evidence."""
+    D = len(DETUNE)
+    F = 30
+    curve = -0.5 * ((DETUNE - 2.0) / 0.5) ** 2  # each frame: peak at +2 drifts, width 0.5 drift
+    ll = np.zeros((F, 2, D))
+    ll[:, 0] = curve
+    ll[:, 1] = curve - 3.0  # the other tone fits 3 worse in every frame
+    tot, none = track_loglik(ll, np.zeros(F), np.tile([2.0, np.inf], (F, 1)))  # (the peak: off tone 1)
+    assert tot[0] == pytest.approx(-2.0) and tot[0] > none  # 0.5 * 2^2 once, not 30 times
+    assert tot[0] - tot[1] == pytest.approx(3.0 * F)
