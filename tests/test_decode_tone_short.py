@@ -9,7 +9,7 @@ import pytest
 from _stripes import Led, render
 
 from occjax.decode import decode_recording
-from occjax.decode.frequency import frequency_grid, ls_spectrum, peak_frequency, residual_lag1
+from occjax.decode.frequency import frequency_grid, frequency_sigma, ls_spectrum, peak_frequency, residual_lag1
 from occjax.decode.tone import DETUNE, band_loglik, hypothesis_grid, track_loglik
 from occjax.io import read_recording, write_recording
 
@@ -92,11 +92,13 @@ def test_band_loglik_calibrated_on_white_noise():
     Y += rng.normal(0, 0.1, Y.shape)
     drift = 0.005
     rss_grid, _, _, _ = ls_spectrum(T, Y, W, hypothesis_grid(nus, drift))
-    nu_pk, rss_pk, _, _, _ = peak_frequency(T, Y, W, frequency_grid(0.01, 0.1, n))
-    ll, llp = band_loglik(rss_grid, rss_pk, np.full(K, n), residual_lag1(T, Y, W, nu_pk))
+    nu_pk, rss_pk, _, amp, n_rows = peak_frequency(T, Y, W, frequency_grid(0.01, 0.1, n))
+    sigma = frequency_sigma(T, W, rss_pk, amp, n_rows)
+    ll, llp, s_t = band_loglik(rss_grid, rss_pk, n_rows, residual_lag1(T, Y, W, nu_pk), sigma)
     post = []
     for k in range(K):
-        lk, _ = track_loglik(ll[k : k + 1], llp[k : k + 1], np.full((1, 2), np.inf))
+        x = (nu_pk[k] / nus - 1) / drift
+        lk, _ = track_loglik(ll[k : k + 1], llp[k : k + 1], x[None], (s_t[k] / (nus * drift))[None])
         post.append(np.exp(lk - np.logaddexp.reduce(lk)))
     post = np.array(post)
     best, top = post.argmax(1), post.max(1)
@@ -116,6 +118,6 @@ def test_track_loglik_common_detune():
     ll = np.zeros((F, 2, D))
     ll[:, 0] = curve
     ll[:, 1] = curve - 3.0  # the other tone fits 3 worse in every frame
-    tot, none = track_loglik(ll, np.zeros(F), np.tile([2.0, np.inf], (F, 1)))  # (the peak: off tone 1)
-    assert tot[0] == pytest.approx(-2.0) and tot[0] > none  # 0.5 * 2^2 once, not 30 times
-    assert tot[0] - tot[1] == pytest.approx(3.0 * F)
+    tot, none = track_loglik(ll, np.zeros(F), np.tile([2.0, np.inf], (F, 1)), np.full((F, 2), 0.5))
+    assert tot[0] == pytest.approx(-2.0, abs=0.02) and tot[0] > none  # 0.5 * 2^2 once, not 30 times
+    assert tot[0] - tot[1] == pytest.approx(3.0 * F, abs=0.05)

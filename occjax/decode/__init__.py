@@ -279,12 +279,11 @@ def _decode_tracks(frames, mod, ids, tr, fps, eps_max):
             o = obs.setdefault(
                 d["track"],
                 {"t": [], "s": [], "f": [], "fs": [], "level": [], "lines": [], "n": 0, "f_sym": {0: [], 1: []},
-                 "tone_ll": [], "tone_ll_peak": []},
+                 "tone": []},
             )  # fmt: skip
             o["n"] += 1
-            if "_tone_ll" in d:  # (tones: the band profile's log-likelihoods, occjax.decode.tone.band_loglik)
-                o["tone_ll"].append(d.pop("_tone_ll"))
-                o["tone_ll_peak"].append(d.pop("_tone_ll_peak"))
+            if "_tone" in d:  # (tones: the band profile's log-likelihoods, occjax.decode.tone.band_loglik)
+                o["tone"].append(d.pop("_tone"))
             o["lines"].append(d["band_lines"][2])
             o["f"].append(d["freq_hz"])
             o["fs"].append(d["freq_sigma_hz"])

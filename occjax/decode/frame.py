@@ -275,6 +275,7 @@ class _Spectral:
     dec: symbols.SymbolDecisions | None
     tone_ll: np.ndarray  # tones: (K, I, len(tone.DETUNE)) band log-likelihoods (tone.band_loglik); else (K, 0, 0)
     tone_ll_peak: np.ndarray  # (K,) the same at the band peak
+    tone_sigma: np.ndarray  # (K,) the peak's tempered sigma (cycles/row)
 
 
 def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
@@ -290,13 +291,13 @@ def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
     smooth = _smooth_envelope(T, Y, W, n_rows, nu_pk, rss_pk, p) & modulated
     modulated &= ~smooth
     dec = None
-    tone_ll, tone_ll_peak = np.zeros((len(T), 0, 0)), np.zeros(len(T))
+    tone_ll, tone_ll_peak, tone_sigma = np.zeros((len(T), 0, 0)), np.zeros(len(T)), np.zeros(len(T))
     if not p.binary:
         # tempering: the residual's correlation at the peak and at the best tone hypothesis
         rss_h = res[5]
         nu_h = _hypotheses(p)[np.argmin(rss_h, axis=1)]
         rho = np.maximum(frequency.residual_lag1(T, Y, W, nu_pk), frequency.residual_lag1(T, Y, W, nu_h))
-        tone_ll, tone_ll_peak = tone.band_loglik(rss_h, rss_pk, n_rows, rho)
+        tone_ll, tone_ll_peak, tone_sigma = tone.band_loglik(rss_h, rss_pk, n_rows, rho, sigma_nu)
     if p.binary:
         nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)
         dec = symbols.decide(
@@ -332,6 +333,7 @@ def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
         dec,
         tone_ll,
         tone_ll_peak,
+        tone_sigma,
     )
 
 
@@ -455,7 +457,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             rejected.append({**rec, "reason": f"no band modulation ({why}depth {sp.amp[k]:.3f}, F {sp.fstat[k]:.1f})"})
             continue
         if not p.binary:
-            rec.update(_tone_ll=sp.tone_ll[k], _tone_ll_peak=float(sp.tone_ll_peak[k]))
+            rec.update(_tone=(sp.tone_ll[k], float(sp.tone_ll_peak[k]), float(sp.tone_sigma[k])))
         if p.binary:
             rec.update(
                 symbol=int(dec.symbol[k]),
@@ -497,8 +499,8 @@ def _public(rec: dict, readout_axis: str) -> dict:
         "core_lines": list(rec["core_lines"]),
         "sample_line": float(rec["cy"]),  # readout coordinate of the centre (time = line * row_time_s)
     }
-    if "_tone_ll" in rec:  # (for the track's tone likelihood; decode_recording removes them)
-        d.update(_tone_ll=rec["_tone_ll"], _tone_ll_peak=rec["_tone_ll_peak"])
+    if "_tone" in rec:  # (for the track's tone likelihood; decode_recording removes it)
+        d["_tone"] = rec["_tone"]
     if "symbol" in rec:
         d.update(
             symbol=None if rec["symbol"] < 0 else int(rec["symbol"]),
@@ -545,8 +547,7 @@ def decode_frame(
     )
     out = decode_frame_p(image, p, return_rejected=return_rejected)
     for d in out[0] if return_rejected else out:
-        d.pop("_tone_ll", None)
-        d.pop("_tone_ll_peak", None)
+        d.pop("_tone", None)
     return out
 
 

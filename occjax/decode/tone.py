@@ -147,39 +147,49 @@ def hypothesis_grid(nus, drift: float) -> np.ndarray:
     return (np.asarray(nus, np.float64)[:, None] * (1.0 + drift * DETUNE)[None, :]).ravel()
 
 
-def band_loglik(rss_grid, rss_peak, n_rows, rho):
+def band_loglik(rss_grid, rss_peak, n_rows, rho, sigma_peak):
     """Tempered log-likelihoods of K band profiles under I tone hypotheses (module docstring).
 
     rss_grid (K, I * len(DETUNE)): RSS of the sinusoid fit at :func:`hypothesis_grid`; rss_peak (K,):
-    at the band peak; n_rows (K,) lines; rho (K,) lag-1 autocorrelation of the fit's residual.
+    at the band peak; n_rows (K,) lines; rho (K,) lag-1 autocorrelation of the fit's residual;
+    sigma_peak (K,) the peak frequency's white-noise Cramer-Rao sigma (cycles/line).
     With ``s^2 = RSS_min / (n - 5)`` (the best fit's residual variance, misfit included) and
     ``tau = (1 + rho) / (1 - rho)``: ``ll = -(RSS - RSS_min) / (2 s^2 tau)``.
-    Returns ll (K, I, len(DETUNE)) (no drift prior yet) and ll_peak (K,), the same at the peak."""
+    Returns ll (K, I, len(DETUNE)) (no drift prior yet), ll_peak (K,) the same at the peak, and
+    the peak's tempered sigma ``sqrt(tau) sigma_peak`` (K,), the width of ll about the peak."""
     K = len(rss_peak)
     R = np.asarray(rss_grid, np.float64).reshape(K, -1, len(DETUNE))
     rss_peak = np.asarray(rss_peak, np.float64)
     ref = np.minimum(rss_peak, R.min(axis=(1, 2), initial=np.inf))
     s2 = np.maximum(ref / np.maximum(np.asarray(n_rows, np.float64) - 5, 1), 1e-300)
     r = np.clip(np.asarray(rho, np.float64), 0.0, RHO_MAX)
-    w = (1 - r) / ((1 + r) * 2 * s2)
-    return -(R - ref[:, None, None]) * w[:, None, None], -(rss_peak - ref) * w
+    tau = (1 + r) / (1 - r)
+    w = 1.0 / (2 * s2 * tau)
+    return -(R - ref[:, None, None]) * w[:, None, None], -(rss_peak - ref) * w, np.sqrt(tau) * sigma_peak
 
 
-def track_loglik(ll_grid, ll_peak, peak_detune, *, max_detune: float | None = None, gate: float = GATE):
+def track_loglik(ll_grid, ll_peak, peak_detune, peak_sigma, *, max_detune: float | None = None, gate: float = GATE):
     """A track's log-likelihood per tone from its F frames' :func:`band_loglik`: (ll (I,), ll_none).
 
-    ll_grid (F, I, D), ll_peak (F,), peak_detune (F, I): each frame's band peak's detune from each
-    tone (units of drift). The oscillator's detune is common to the frames: the frames'
-    log-likelihoods are summed at each detune (the grid, and each frame's own peak where it lies
-    in range; other frames interpolated), the N(0, 1) drift prior added once, and the best detune
-    kept. "None of the tones" is every frame at its own peak, less the gate (as the log-frequency
-    model's ``z = gate``). max_detune (units of drift) narrows the range (a relative tolerance)."""
+    ll_grid (F, I, D), ll_peak (F,); peak_detune, peak_sigma (F, I): each frame's band peak, its
+    detune from each tone and its tempered sigma (units of drift). A frame's log-likelihood at a
+    detune is the larger of the grid's (interpolated) and the quadratic about its peak
+    (``ll_peak - ((x - x_peak) / sigma)^2 / 2``; exact near the peak, where the grid is coarse for
+    long records). The oscillator's detune is common to the frames: their log-likelihoods are
+    summed at each detune (the grid, every frame's peak and the frames' combined peak), the N(0, 1)
+    drift prior is added once and the best detune kept. "None of the tones" is every frame at its
+    own peak, less the gate (as the log-frequency model's ``z = gate``). max_detune (units of
+    drift) narrows the range (a relative tolerance)."""
     ll_grid = np.asarray(ll_grid, np.float64)
     F, n_tones, D = ll_grid.shape
     ll_peak = np.asarray(ll_peak, np.float64)
-    peak_detune = np.asarray(peak_detune, np.float64).reshape(F, n_tones)
+    xp = np.asarray(peak_detune, np.float64).reshape(F, n_tones)
+    sp = np.maximum(np.asarray(peak_sigma, np.float64).reshape(F, n_tones), 1e-12)
     lim = DETUNE[-1] if max_detune is None else min(DETUNE[-1], max_detune)
-    x = np.concatenate([np.broadcast_to(DETUNE, (n_tones, D)), peak_detune.T], axis=1)  # (I, M)
+    near = np.abs(xp) <= DETUNE[-1] + 4 * sp  # (frames whose peak is out of range add no candidate)
+    prec = np.where(near, 1.0 / sp**2, 0.0)
+    combined = (prec * np.where(near, xp, 0.0)).sum(axis=0) / (prec.sum(axis=0) + 1.0)  # (I,) prior N(0, 1)
+    x = np.concatenate([np.broadcast_to(DETUNE, (n_tones, D)), np.where(near, xp, 0.0).T, combined[:, None]], axis=1)
     ok = np.abs(x) <= lim + 1e-12
     step = DETUNE[1] - DETUNE[0]
     pos = (np.clip(x, DETUNE[0], DETUNE[-1]) - DETUNE[0]) / step
@@ -187,8 +197,7 @@ def track_loglik(ll_grid, ll_peak, peak_detune, *, max_detune: float | None = No
     frac = pos - j
     i = np.arange(n_tones)[:, None]
     val = (1 - frac) * ll_grid[:, i, j] + frac * ll_grid[:, i, j + 1]  # (F, I, M) interpolated
-    own = np.zeros((F, n_tones, x.shape[1]), bool)
-    own[np.arange(F)[:, None], np.arange(n_tones)[None, :], D + np.arange(F)[:, None]] = True
-    val = np.where(own, np.maximum(val, ll_peak[:, None, None]), val)
+    quad = ll_peak[:, None, None] - 0.5 * ((x[None] - xp[:, :, None]) / sp[:, :, None]) ** 2
+    val = np.maximum(val, np.where(near[:, :, None], quad, -np.inf))
     tot = np.where(ok, val.sum(axis=0) - 0.5 * x * x, -np.inf)
     return tot.max(axis=1), float(ll_peak.sum()) - 0.5 * gate * gate

@@ -57,16 +57,19 @@ class ToneScheme(ModulationScheme):
         entry = {"freq_hz": freq, "sigma_hz": s_rel * freq}
         if obs.get("lines"):
             entry["periods"] = float(np.median(obs["lines"])) * freq * row_time_s
-        if not obs.get("tone_ll") or not math.isfinite(freq):
+        if not obs.get("tone") or not math.isfinite(freq):
             r = decision(None, None, ids)
         else:
             # the band profiles' likelihoods (occjax.decode.tone.band_loglik) are over the scheme's
             # distinct frequencies, in the order of frequencies_hz
+            ll_grid, ll_peak, sigma = (np.array(a) for a in zip(*obs["tone"], strict=True))
             nus = np.asarray(self.frequencies_hz) * row_time_s
             nu_pk = np.asarray(obs["f"], np.float64) * row_time_s
             detune = (nu_pk[:, None] / nus[None, :] - 1.0) / self.drift
             cap = None if self.tolerance is None else self.tolerance / self.drift
-            ll_f, ll_none = track_loglik(obs["tone_ll"], obs["tone_ll_peak"], detune, max_detune=cap)
+            ll_f, ll_none = track_loglik(
+                ll_grid, ll_peak, detune, sigma[:, None] / (nus[None, :] * self.drift), max_detune=cap
+            )
             col = {f: j for j, f in enumerate(self.frequencies_hz)}
             ll = np.array([ll_f[col[self.tones[i]]] for i in ids])
             r = decision(ll, ll_none, ids)
