@@ -68,11 +68,26 @@ CASES = {
         tones=(1500.0, 2000.0, 2500.0, 3000.0, 3500.0), row_time_s=1 / 24000, exposure_s=1 / 8000
     ),  # fmt: skip
 }
+# held out (--heldout): factors and seeds neither tone-likelihood session looked at before the
+# likelihood was fixed (git 095360a); the calibration claim is measured on these
+HELDOUT = {
+    "h-tr12-exp500us": dict(row_time_s=12e-6, exposure_s=5e-4),
+    "h-tr25-colour-jpeg75": dict(row_time_s=25e-6, colour=True, jpeg_quality=75),
+    "h-blur3": dict(blur_sigma=3.0),
+    "h-motion4": dict(motion_px=4.0),
+    "h-dim-noisy": dict(brightness=0.5, full_well=500.0, read_noise=0.01),
+    "h-bright-bg": dict(background=0.12, jpeg_quality=80),
+    "h-gamma1.8-clip2x-weakglare": dict(gamma=1.8, brightness=2.0, glare=(0.1, 4.0, 100.0)),
+    "h-tones-3-5.4k": dict(tones=(3000.0, 3600.0, 4200.0, 4800.0, 5400.0)),
+    "h-tones-10pct": dict(tones=(2000.0, 2200.0, 2420.0, 2662.0, 2928.2)),
+    "h-cols-tr18-jpeg50": dict(readout="cols", row_time_s=18e-6, jpeg_quality=50),
+}
+CONF_EDGES = (0.99, 0.999, 0.9999, 1.0 + 1e-12)  # calibration bins of the reported confidence
 SIM = ("tone", "tone-calibration", "phone-photo-tone")
 
 
 def _render(case, periods, seed, cache: Path):
-    kw = {**BASE, **CASES[case]}
+    kw = {**BASE, **CASES.get(case, HELDOUT.get(case, {}))}
     tones = kw.pop("tones", TONES5)
     readout = kw.get("readout", "rows")
     r = periods / (2 * min(tones) * kw["row_time_s"])
@@ -159,11 +174,31 @@ def _counts(rows):
     return {"right": right, "wrong": wrong, "unassigned": len(rows) - right - wrong, "n": len(rows)}
 
 
+def _calibration(rows):
+    """Reported IDs by confidence bin: n, wrong, expected wrong (sum of 1 - confidence), and for
+    each threshold c the error rate among IDs at confidence >= c against its bound 1 - c."""
+    given = [x for x in rows if x["id"] is not None]
+    conf = np.array([x["confidence"] for x in given], np.float64)
+    bad = np.array([x["id"] != x["true"] for x in given], bool)
+    bins = []
+    for lo, hi in zip(CONF_EDGES[:-1], CONF_EDGES[1:], strict=True):
+        m = (conf >= lo) & (conf < hi)
+        bins.append({"from": lo, "to": min(hi, 1.0), "n": int(m.sum()), "wrong": int(bad[m].sum()),
+                     "expected_wrong": float((1 - conf[m]).sum())})  # fmt: skip
+    below = int((conf < CONF_EDGES[0]).sum())
+    at = [{"c": c, "n": int((conf >= c).sum()), "wrong": int(bad[conf >= c].sum()),
+           "rate": float(bad[conf >= c].mean()) if (conf >= c).any() else None, "bound": 1 - c}
+          for c in CONF_EDGES[:-1]]  # fmt: skip
+    return {"bins": bins, "reported_below_first_bin": below, "at_least": at}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--renders", type=int, default=6)
     ap.add_argument("--only", default=None, help="comma-separated cases (render cases and sim:NAME)")
     ap.add_argument("--sim-seeds", default="1,2")
+    ap.add_argument("--heldout", action="store_true", help="the held-out cases (HELDOUT) at other seeds, no sim")
+    ap.add_argument("--seed", type=int, default=None, help="render seeds 100 s + SEED (default 7; --heldout: 53)")
     ap.add_argument("--cache", default=str(Path(tempfile.gettempdir()) / "occjax_tone_short_cache"))
     ap.add_argument("--code", default=None, help="decode with the occjax of this checkout (same renders)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/decode_tone_short_study.json"))
@@ -171,23 +206,24 @@ def main():
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
     only = None if args.only is None else set(args.only.split(","))
-    result = {"code": str(Path(occjax.__file__).parent.parent), "cases": {}, "sim": {}}
+    seed = args.seed if args.seed is not None else (53 if args.heldout else 7)
+    result = {"code": str(Path(occjax.__file__).parent.parent), "seed": seed, "cases": {}, "sim": {}}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for case in CASES:
+        for case in HELDOUT if args.heldout else CASES:
             if only is not None and case not in only:
                 continue
             per = {}
             for periods in PERIODS:
                 rows = []
                 for s in range(args.renders):
-                    path, leds, tones, kw, r = _render(case, periods, 100 * s + 7, cache)
+                    path, leds, tones, kw, r = _render(case, periods, 100 * s + seed, cache)
                     rows += _decode_one(path, leds, tones, kw, tmp)
                 per[f"{periods:.2f}"] = {"radius_px": r, **_counts(rows), "leds": rows}
             result["cases"][case] = per
             print(f"{case:22s} " + " ".join(f"{p}:{v['right']}/{v['wrong']}/{v['unassigned']}" for p, v in per.items()),
                   flush=True)  # fmt: skip
-        for name in SIM:
+        for name in () if args.heldout else SIM:
             if only is not None and f"sim:{name}" not in only:
                 continue
             rows, claimed = [], 0
@@ -204,6 +240,9 @@ def main():
     allrows += [x for v in result["sim"].values() for x in v["leds"]]
     tot = _counts(allrows)
     result["total"] = tot
+    result["calibration"] = cal = _calibration(allrows)
+    for a in cal["at_least"]:
+        print(f"confidence >= {a['c']}: {a['wrong']} wrong of {a['n']} (bound {a['bound']:.4f})")
     print(f"total right/wrong/unassigned {tot['right']}/{tot['wrong']}/{tot['unassigned']} of {tot['n']}; "
           f"wrong share of IDs given {tot['wrong'] / max(tot['right'] + tot['wrong'], 1):.4f}")  # fmt: skip
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

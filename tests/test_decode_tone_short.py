@@ -56,7 +56,17 @@ def test_short_cores_not_confidently_wrong(tmp_path):
     confidence 0.999 (4 wrong of these 20 LEDs): no ID is wrong."""
     got = [x for r, s in [(12, 3), (12, 8), (14, 1), (14, 7)] for x in _frame_ids(tmp_path, r, s)]
     assert all(i is None or i == k for k, i in got), got
-    assert sum(i == k for k, i in got) >= 5, got  # (not by giving up: about half are decided)
+    # not by giving up: 4 of 20 decided (5 before the residual correlation was taken relative to
+    # white noise's, which costs power on these 1.0-1.2-period records and removed 3 of 7 wrong IDs
+    # on the held-out renders of scripts/decode_tone_short_study.py --heldout)
+    assert sum(i == k for k, i in got) >= 4, got
+
+
+def test_sub_period_records_not_decided(tmp_path):
+    """Records of 17-19 lines, 0.7-0.8 periods of the lowest tone (2 kHz): a sinusoid with less
+    than a cycle in view is a smooth shape the envelope can make (tone.MIN_PERIODS): no ID."""
+    got = [x for r, s in [(8, 0), (9, 1), (9, 2)] for x in _frame_ids(tmp_path, r, s)]
+    assert all(i is None for _, i in got), got
 
 
 def test_longer_cores_all_right(tmp_path):
@@ -75,6 +85,25 @@ def test_residual_lag1():
     assert abs(residual_lag1(t, y, w, np.array([0.05]))[0]) < 0.15
     sq = np.convolve((np.cos(2 * np.pi * 0.05 * np.arange(-2.0, 202.0)) > 0) + 0.0, np.ones(5) / 5, "valid")[None, :]
     assert residual_lag1(t, sq, w, np.array([0.05]))[0] > 0.5
+
+
+def test_residual_lag1_white_noise_unbiased_on_short_records():
+    """The fit anti-correlates white noise's residuals (about -p / n: -0.25 on 16 lines before
+    the correction); relative to that, white noise reads 0 on short records too. (An AR(1) noise
+    of lag-1 correlation 0.6 reads only ~0.2 on 16 lines: the fit's trend and sinusoid absorb its
+    slow part, so on short records the tempering stays an underestimate.)"""
+    rng = np.random.default_rng(5)
+    K, n = 3000, 16
+    T = np.tile(np.arange(n, dtype=np.float64), (K, 1))
+    W = np.ones_like(T)
+    nu = np.full(K, 0.06)
+    white = rng.normal(size=T.shape)
+    assert abs(residual_lag1(T, white, W, nu).mean()) < 0.02
+    ar = np.zeros_like(T)
+    ar[:, 0] = rng.normal(size=K) / np.sqrt(1 - 0.36)
+    for t in range(1, n):
+        ar[:, t] = 0.6 * ar[:, t - 1] + rng.normal(size=K)
+    assert 0.1 < residual_lag1(T, ar, W, nu).mean() < 0.6
 
 
 def test_band_loglik_calibrated_on_white_noise():

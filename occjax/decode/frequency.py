@@ -211,12 +211,15 @@ def frequency_sigma(T, W, rss, amp, n_rows):
 
 def residual_lag1(T, Y, W, nu):
     """Lag-1 autocorrelation of the residual of the ``a + b u + c cos + d sin`` weighted
-    least-squares fit at ``nu`` (K,) cycles/line, per region (K,).
+    least-squares fit at ``nu`` (K,) cycles/line, per region (K,), relative to white noise's.
 
     Residuals are whitened by the line weights (``sqrt(w) (y - fit)``); only pairs of
     consecutive lines count. A sinusoid fitted to a clipped, blurred square wave leaves a smooth
-    misfit (its harmonics, the clipped plateaus), strongly correlated along the lines; white
-    line noise gives about ``-1/n``."""
+    misfit (its harmonics, the clipped plateaus), strongly correlated along the lines. The fit
+    itself anti-correlates the residuals of white noise: with the hat matrix ``H`` (p = 4
+    columns), ``E[sum e_t e_t+1] / E[sum e_t^2] = rho_0 = -sum_t H_t,t+1 / (n - p)`` (about
+    ``-p / n`` for a smooth design, -0.25 on 20 lines), so the raw estimate ``r`` is mapped to
+    ``(r - rho_0) / (1 - rho_0)``: 0 for white noise, 1 for a misfit smooth over the record."""
     nu = np.asarray(nu, np.float64)
     u = _centre_rows(T, W)
     c, s = _cos_sin(nu[:, None] * T)
@@ -228,7 +231,12 @@ def residual_lag1(T, Y, W, nu):
     e = sw * Y - np.einsum("kli,ki->kl", B, beta)
     adj = (np.diff(T, axis=1) == 1) & (W[:, 1:] > 0) & (W[:, :-1] > 0)
     num = (e[:, 1:] * e[:, :-1] * adj).sum(axis=1)
-    return num / np.maximum((e * e).sum(axis=1), 1e-300)
+    r = num / np.maximum((e * e).sum(axis=1), 1e-300)
+    NiB = np.linalg.solve(N, np.swapaxes(B[:, 1:], 1, 2))  # (K, 4, L-1): N^-1 B_t+1^T
+    h_adj = (np.einsum("kli,kil->kl", B[:, :-1], NiB) * adj).sum(axis=1)  # sum_t H_t,t+1
+    n = (W > 0).sum(axis=1)
+    rho0 = np.clip(-h_adj / np.maximum(n - 4, 1), -0.9, 0.0)
+    return (r - rho0) / (1 - rho0)
 
 
 def stripe_count_frequency(y_profile: np.ndarray) -> float:

@@ -51,13 +51,15 @@ class ToneScheme(ModulationScheme):
         return tuple(sorted(set(self.tones.values())))
 
     def track_evidence(self, obs, ids, *, fps, row_time_s, eps_max):
-        from occjax.decode.tone import combine_frequencies, decision, track_loglik
+        from occjax.decode.tone import MIN_PERIODS, combine_frequencies, decision, track_loglik
 
         freq, s_rel = combine_frequencies(obs["f"], obs["fs"])
         entry = {"freq_hz": freq, "sigma_hz": s_rel * freq}
+        lines = float(np.median(obs["lines"])) if obs.get("lines") else math.inf
         if obs.get("lines"):
-            entry["periods"] = float(np.median(obs["lines"])) * freq * row_time_s
-        if not obs.get("tone") or not math.isfinite(freq):
+            entry["periods"] = lines * freq * row_time_s
+        short = lines * min(self.frequencies_hz) * row_time_s < MIN_PERIODS
+        if not obs.get("tone") or not math.isfinite(freq) or short:
             r = decision(None, None, ids)
         else:
             # the band profiles' likelihoods (occjax.decode.tone.band_loglik) are over the scheme's
