@@ -296,7 +296,8 @@ def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
         # tempering: the residual's correlation at the peak and at the best tone hypothesis
         rss_h = res[5]
         nu_h = _hypotheses(p)[np.argmin(rss_h, axis=1)]
-        rho = np.maximum(frequency.residual_lag1(T, Y, W, nu_pk), frequency.residual_lag1(T, Y, W, nu_h))
+        TT, YY, WW = (np.concatenate([a, a]) for a in (T, Y, W))  # (one batched call for both)
+        rho = frequency.residual_lag1(TT, YY, WW, np.concatenate([nu_pk, nu_h])).reshape(2, -1).max(axis=0)
         tone_ll, tone_ll_peak, tone_sigma = tone.band_loglik(rss_h, rss_pk, n_rows, rho, sigma_nu)
     if p.binary:
         nu0, nu1 = (f * p.row_time_s for f in p.freqs_hz)
