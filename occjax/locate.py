@@ -77,9 +77,9 @@ class _CountingRecording:
 
 @dataclasses.dataclass
 class LocateResult:
-    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px",
+    frames: list[dict]  # one per frame, the fields of _frame_record (index, t_s, status, position_m, ...,
     # + the model check's "chi2", "dof", "p_value", "status_reason", "rejected_leds", "rejected_priors",
-    # "sigma_scale" (occjax.model_check)}
+    # "sigma_scale" (occjax.model_check))
     tracks: list[dict]
     intrinsics: dict
     method: str
@@ -108,30 +108,39 @@ class LocateResult:
         }
 
     def table_rows(self) -> list[dict]:
-        """Flat rows (one per frame) for CSV output."""
+        """Flat rows (one per frame) for CSV output (the columns of occjax.fit.store.FRAME_COLUMNS
+        but ``recording``): the frame record's vectors split into x/y/z columns, the off-diagonal
+        position covariance, the rejected LED IDs and priors as lists."""
         rows = []
         for f in self.frames:
-            p = f["position_m"] or [None] * 3
-            s = f["sigma_m"] or [None] * 3
+            p, s = f["position_m"] or [None] * 3, f["sigma_m"] or [None] * 3
+            att, rv, tv = (f.get(k) or [None] * 3 for k in ("attitude_rad", "rvec", "tvec"))
+            c = f.get("cov_position_m2")
             rows.append(
                 {
                     "frame": f["index"],
+                    "t_s": f.get("t_s"),
                     "status": f["status"],
-                    "x_m": p[0],
-                    "y_m": p[1],
-                    "z_m": p[2],
+                    **dict(zip(("x_m", "y_m", "z_m"), p, strict=True)),
                     "focal_px": f["focal_px"],
-                    "sigma_x_m": s[0],
-                    "sigma_y_m": s[1],
-                    "sigma_z_m": s[2],
+                    **dict(zip(("sigma_x_m", "sigma_y_m", "sigma_z_m"), s, strict=True)),
+                    "cov_xy_m2": c[0][1] if c else None,
+                    "cov_xz_m2": c[0][2] if c else None,
+                    "cov_yz_m2": c[1][2] if c else None,
+                    **dict(zip(("roll_rad", "pitch_rad", "yaw_rad"), att, strict=True)),
+                    **dict(zip(("rvec_x", "rvec_y", "rvec_z"), rv, strict=True)),
+                    **dict(zip(("tvec_x_m", "tvec_y_m", "tvec_z_m"), tv, strict=True)),
                     "n_leds": len(f["leds"]),
                     "leds": f["leds"],
                     "rms_px": f["rms_px"],
                     "error_m": f["error_m"],
+                    "chi2": f.get("chi2"),
+                    "dof": f.get("dof"),
                     "p_value": f.get("p_value"),
                     "sigma_scale": f.get("sigma_scale"),
                     "status_reason": f.get("status_reason"),
                     "rejected_leds": [r["id"] for r in f.get("rejected_leds") or []],
+                    "rejected_priors": list(f.get("rejected_priors") or []),
                 }
             )
         return rows
@@ -246,7 +255,10 @@ def solve_frames(
     weights="none",
 ):
     """Solve F frames in fixed chunks. Returns dict of arrays: position (F,3), sigma (F,3), focal (F,),
-    status (F,) str, rms_px (F,)."""
+    status (F,) str, rms_px (F,); joint method also rvec, tvec (F,3) (world -> camera, OpenCV) and
+    cov (F, 9, 9) over :data:`COV_PARAMS`, NaN in the rows and columns of parameters a frame's solve
+    did not estimate (focal length, principal point) and where not computed: one shape whatever
+    the solve, so the model check can swap in a hypothesis solved with another parameter set."""
     F = points.shape[0]
     out = {
         "position": np.full((F, 3), np.nan),
@@ -255,6 +267,8 @@ def solve_frames(
         "status": np.empty(F, dtype=object),
         "rms": np.full(F, np.nan),
         "rvec": np.full((F, 3), np.nan),  # world->camera (joint); NaN: position-only fix (paper)
+        "tvec": np.full((F, 3), np.nan),
+        "cov": None,
         "sigma_focal": np.full(F, np.nan),  # px (joint with the focal length estimated)
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),
@@ -287,6 +301,12 @@ def solve_frames(
             out["sigma_focal"][s:e] = np.asarray(sol.sigma_focal_px)[:n]
             out["cx"][s:e], out["cy"][s:e] = np.asarray(sol.cx)[:n], np.asarray(sol.cy)[:n]
             out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
+            out["tvec"][s:e] = np.asarray(sol.tvec)[:n]
+            cov = np.asarray(sol.cov)[:n]
+            if out["cov"] is None:
+                out["cov"] = np.full((F, len(COV_PARAMS), len(COV_PARAMS)), np.nan)
+            k = cov.shape[-1]
+            out["cov"][s:e, :k, :k] = cov
         else:
             from occjax.geometry.paper_pipeline import paper_pipeline_batch
 
@@ -467,6 +487,7 @@ def locate_recording(
             int(f): np.array([x, y, z])
             for f, x, y, z in zip(rec.truth["frame"], rec.truth["x_m"], rec.truth["y_m"], rec.truth["z_m"], strict=True)
         }
+    t_frames, _ = rec.frame_times()
     frames = []
     for k, i in enumerate(idx):
         status = sol["status"][k]
@@ -474,33 +495,32 @@ def locate_recording(
         has_fix = ok or status in ("inconsistent", "untestable")  # numbers shown, flagged
         pos = sol["position"][k]
         err = float(np.linalg.norm(pos - truth[int(i)])) if ok and int(i) in truth else None
-        frames.append(
-            {
-                "index": int(i),
-                "status": status,
-                "position_m": pos.tolist() if has_fix else None,
-                "focal_px": float(sol["focal"][k]) if has_fix else None,
-                "sigma_m": sol["sigma"][k].tolist() if has_fix and np.all(np.isfinite(sol["sigma"][k])) else None,
-                "leds": ids[k],
-                "error_m": err,
-                "rms_px": float(sol["rms"][k]) if has_fix and np.isfinite(sol["rms"][k]) else None,
-                **checks[k],
-            }
+        fr = _frame_record(int(i), status, t_frames)
+        fr.update(
+            position_m=pos.tolist() if has_fix else None,
+            focal_px=float(sol["focal"][k]) if has_fix else None,
+            sigma_m=sol["sigma"][k].tolist() if has_fix and np.all(np.isfinite(sol["sigma"][k])) else None,
+            leds=ids[k],
+            error_m=err,
+            rms_px=float(sol["rms"][k]) if has_fix and np.isfinite(sol["rms"][k]) else None,
+            **checks[k],
         )
+        if has_fix and np.all(np.isfinite(sol["rvec"][k])):
+            from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
+
+            R_wc = np.asarray(so3_exp(sol["rvec"][k])).T
+            fr.update(
+                attitude_rad=[float(a) for a in R_wc_to_attitude(R_wc)],
+                rvec=sol["rvec"][k].tolist(),
+                tvec=sol["tvec"][k].tolist(),
+            )
+            cov = _estimated_cov(sol["cov"][k]) if sol["cov"] is not None else None
+            if cov is not None:
+                fr.update(cov=cov, cov_position_m2=cov["matrix"][3:6, 3:6].tolist())
+                cov["matrix"] = cov["matrix"].tolist()
+        frames.append(fr)
     for sk in dec.skipped:
-        frames.append(
-            {
-                "index": sk["index"],
-                "status": f"skipped: {sk['reason']}",
-                "position_m": None,
-                "focal_px": None,
-                "sigma_m": None,
-                "leds": [],
-                "error_m": None,
-                "rms_px": None,
-                **NO_CHECK,
-            }
-        )
+        frames.append(_frame_record(sk["index"], f"skipped: {sk['reason']}", t_frames))
     frames.sort(key=lambda f: f["index"])
     intr_d = {
         "focal_px": intr.focal_px,
@@ -510,6 +530,47 @@ def locate_recording(
         "focal_prior": intr.focal_prior,
     }
     return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
+
+
+COV_PARAMS = ("rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px")
+"""The joint solver's covariance parameters (geometry.solve.FrameSolution.cov): a small rotation
+of the camera (rad; R_cw = exp([d]x) R_cw_hat), the camera centre (m, world), then the focal
+length and the principal point (px) when they were estimated."""
+
+
+def _estimated_cov(c) -> dict | None:
+    """{"params", "matrix"} of a frame's (9, 9) NaN-padded covariance over the parameters its solve
+    estimated (finite diagonal); None when the pose block is not finite."""
+    keep = np.isfinite(np.diagonal(c))
+    block = c[np.ix_(keep, keep)]
+    if not keep[:6].all() or not np.all(np.isfinite(block)):
+        return None
+    return {"params": [n for n, k in zip(COV_PARAMS, keep, strict=True) if k], "matrix": block}
+
+
+def _frame_record(index: int, status: str, t_frames) -> dict:
+    """One frame of the locate result with every field present (None until filled), the model
+    check's fields (occjax.model_check: chi2, dof, p_value, status_reason, rejected_*) included."""
+    t = None
+    if t_frames is not None and 0 <= index < len(t_frames) and np.isfinite(t_frames[index]):
+        t = float(t_frames[index])
+    return {
+        "index": index,
+        "t_s": t,
+        "status": status,
+        "position_m": None,
+        "focal_px": None,
+        "sigma_m": None,
+        "attitude_rad": None,  # [roll, pitch, yaw]: R_wc = Rz(yaw) Ry(pitch) Rx(roll)
+        "rvec": None,  # world -> camera (OpenCV)
+        "tvec": None,
+        "cov": None,  # {"params": the estimated COV_PARAMS (k), "matrix": k x k}
+        "cov_position_m2": None,  # 3 x 3, world axes
+        "leds": [],
+        "error_m": None,
+        "rms_px": None,
+        **NO_CHECK,
+    }
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

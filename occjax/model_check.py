@@ -154,6 +154,9 @@ def check_and_repair(
         ]
         return _merge(len(h), parts)
 
+    consensus = _consensus(
+        np.flatnonzero(todo), sol, pts, world, mask, imu_sigma, pixel_sigma, estimate_focal, image_area_px2, alpha
+    )
     found = hyp.search(
         np.flatnonzero(todo),
         mask,
@@ -165,6 +168,7 @@ def check_and_repair(
         alternatives=alternatives,
         alpha=alpha,
         focal_fixed=focal_fixed,
+        consensus=consensus,
     )
     level = alpha / 3
     out = []
@@ -182,6 +186,9 @@ def check_and_repair(
             sol["status"][k] = "inconsistent"
             fields["status_reason"] = conflict
         out.append(fields)
+    imu_note = imu_contradiction(chk, level, solved | todo)
+    if imu_note and msgs is not None:
+        msgs.append(imu_note)
     kept_mask, kept_world = mask & solved[:, None], world.copy()
     for k in np.flatnonzero(todo & found.passed):
         j = found.chosen[k]
@@ -196,6 +203,8 @@ def check_and_repair(
         return out
     scale = float(np.sqrt(s2))
     sol["sigma"] = sol["sigma"] * scale
+    if sol.get("cov") is not None:  # the covariance the locate result reports, scaled alike
+        sol["cov"] = sol["cov"] * s2
     note = (
         f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
         f"binomial p {p:.2g}): sigma scaled by {scale:.3g}"
@@ -206,6 +215,43 @@ def check_and_repair(
         f["sigma_scale"] = scale
         f["status_reason"] = f"{f['status_reason']}; {note}" if f["status_reason"] else note
     return out
+
+
+def imu_contradiction(chk, level, fixed) -> str | None:
+    """One line for the recording when the IMU's roll/pitch fail their own test (block statistic of
+    :func:`occjax.geometry.check.check_fix`, at ``level``) in some frames that have a fix
+    (``fixed`` (F,) bool): how many, and by how much (median over those frames). None when none do."""
+    testable = fixed & (np.asarray(chk.imu_dof) > 0)
+    bad = testable & (np.asarray(chk.imu_p) < level)
+    if not bad.any():
+        return None
+    d = np.rad2deg(np.median(np.asarray(chk.imu_residual_rad)[bad], 0))
+    return (
+        f"the IMU's roll/pitch contradict the vision fix beyond their sigma in {int(bad.sum())} of "
+        f"{int(testable.sum())} testable frames (fitted - IMU, median: roll {d[0]:.2f}, pitch {d[1]:.2f} deg): "
+        "check its units, axes and mounting"
+    )
+
+
+def _consensus(frames, sol, pts, world, mask, imu_sigma, pixel_sigma, estimate_focal, image_area_px2, alpha):
+    """Minimal-set consensus sets (:func:`occjax.geometry.minimal.consensus_sets`) of the frames
+    that could have three wrong LEDs and still be tested: (frame (K,), mask (K, N))."""
+    from occjax.geometry.minimal import consensus_sets
+
+    need = np.array([hyp.min_leds(estimate_focal, bool(h)) for h in np.isfinite(imu_sigma[frames])], int)
+    frames = frames[mask[frames].sum(1) >= need + hyp.MIN_CONSENSUS_OUTLIERS]
+    if not frames.size:
+        return None
+    f = np.asarray(sol["focal"], float)
+    ok = np.isfinite(f) & (f > 0)
+    start = float(np.median(f[ok])) if ok.any() else float(np.sqrt(image_area_px2))
+    f = np.where(ok, f, start)
+    F = len(pts)
+    o = observations(pts, world, mask, pixel_sigma, np.zeros((F, 2)), np.full(F, np.inf))
+    rows, masks, _ = consensus_sets(
+        o, frames, f, sol["cx"], sol["cy"], estimate_focal=estimate_focal, image_area_px2=image_area_px2, alpha=alpha
+    )
+    return rows, masks
 
 
 def _pixel_variance_factor(pts, world, mask, solve, check, pixel_sigma, estimate_focal, alpha):
@@ -316,8 +362,9 @@ def verdict(c, ids, level) -> str:
 def _take(sol, k, found, j):
     """Frame k of ``sol`` := hypothesis j's solution."""
     hs = found.sol
-    for key in ("position", "sigma", "focal", "rvec"):
-        sol[key][k] = hs[key][j]
+    for key in ("position", "sigma", "focal", "rvec", "tvec", "cov"):
+        if sol.get(key) is not None and hs.get(key) is not None:
+            sol[key][k] = hs[key][j]
     rms = hs["rms"][j]
     sol["rms"][k] = rms if np.isfinite(rms) else np.sqrt(np.mean(found.chk.led_residual_px[j][found.h.mask[j]] ** 2))
 
