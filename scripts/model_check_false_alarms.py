@@ -28,16 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from model_check_faults import recording  # noqa: E402
+from model_check_faults import SCENARIOS, recording  # noqa: E402
 
 OUT = ROOT / "docs" / "results" / "model_check_false_alarms.json"
-SCENARIOS = [
-    ("paper-table3", 36, 2019),
-    ("paper-walk", 120, 31),
-    ("calibration", 150, 32),
-    ("phone-1080p", 60, 33),
-    ("tone", 60, 34),
-]
 
 
 def centre_errors(rec, dec):
@@ -47,7 +40,7 @@ def centre_errors(rec, dec):
         for r in csv.DictReader(f):
             if r["kind"] != "reflection" and r["visible"] == "1":
                 truth.setdefault(int(r["frame"]), []).append((float(r["ellipse_u_px"]), float(r["ellipse_v_px"])))
-    out = []
+    out, cov = [], []
     for fr in dec.frames:
         t = np.array(truth.get(fr["index"], []))
         for d in fr["leds"]:
@@ -57,7 +50,24 @@ def centre_errors(rec, dec):
             j = np.argmin(np.linalg.norm(t - c, axis=1))
             if np.linalg.norm(t[j] - c) < 3.0:
                 out.append(c - t[j])
-    return np.array(out).reshape(-1, 2)
+                cov.append(np.asarray(d.get("center_cov_px2", np.full((2, 2), np.nan)), float))
+    return np.array(out).reshape(-1, 2), np.array(cov).reshape(-1, 2, 2)
+
+
+def decoder_covariance_fit(err, cov):
+    """Mean of ``e^T cov^-1 e / 2`` over the centres with a decoder covariance (1 when the decoder's
+    ``center_cov_px2`` is right; > 1: it is too small), its count, and the share above the 99.9 %
+    point of chi-square(2) (0.001 when right)."""
+    ok = np.all(np.isfinite(cov), (1, 2))
+    if not ok.any():
+        return {"n": 0, "mean_chi2_per_dof": None, "share_above_999": None}
+    e, c = err[ok], cov[ok]
+    q = np.einsum("ni,ni->n", e, np.linalg.solve(c, e[..., None])[..., 0])
+    return {
+        "n": int(ok.sum()),
+        "mean_chi2_per_dof": float(np.mean(q) / 2),
+        "share_above_999": float(np.mean(q > 13.8155)),
+    }
 
 
 def base_checks(rec, dec, pixel_sigma, imu_rp=None, imu_sigma_rad=None, use_imu=True):
@@ -101,9 +111,10 @@ def main():
     for name, frames, seed in SCENARIOS:
         rec = recording(name, frames, seed)
         dec = decode_recording(rec)
-        err = centre_errors(rec, dec)
+        err, cov = centre_errors(rec, dec)
         sigma = float(np.sqrt(np.mean(err**2))) if err.size else 0.3
         row = {"scenario": name, "centre_error_rms_px": sigma, "n_centres": len(err)}
+        row["decoder covariance"] = decoder_covariance_fit(err, cov)
         row["default"] = summary(*base_checks(rec, dec, 0.3))
         row["true px"] = summary(*base_checks(rec, dec, sigma))
         row["true px, no IMU"] = summary(*base_checks(rec, dec, sigma, use_imu=False))
@@ -122,10 +133,14 @@ def main():
 def table(results) -> str:
     keys = ["default", "true px", "true px, no IMU", "true px, unbiased IMU"]
     lines = [
-        "| scenario | centre rms px | " + " | ".join(f"{k}: flagged / p<0.05 / KS p" for k in keys) + " |",
-        "|---|---|" + "---|" * len(keys),
+        "| scenario | centre rms px | decoder cov: chi2/dof / > 99.9 % | "
+        + " | ".join(f"{k}: flagged / p<0.05 / KS p" for k in keys)
+        + " |",
+        "|---|---|---|" + "---|" * len(keys),
     ]
     for r in results:
+        dc = r.get("decoder covariance") or {}
+        dcs = "-" if not dc.get("n") else f"{dc['mean_chi2_per_dof']:.2f} / {100 * dc['share_above_999']:.1f} %"
         cells = []
         for k in keys:
             s = r.get(k)
@@ -134,7 +149,7 @@ def table(results) -> str:
                 if not s or not s["n_frames"]
                 else f"{100 * s['flagged_at_1e-3']:.1f} % / {100 * s['p_below_0.05']:.0f} % / {s['ks_uniform_p']:.2g}"
             )
-        lines.append(f"| {r['scenario']} | {r['centre_error_rms_px']:.3f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {r['scenario']} | {r['centre_error_rms_px']:.3f} | {dcs} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -36,6 +36,10 @@ SCENARIOS = [
     ("calibration", 150, 32),
     ("phone-1080p", 60, 33),
     ("tone", 60, 34),
+    # independent renders: 12 MP portrait colour JPEG, read-out along columns (15 us), glare, lens
+    # distortion, real specular reflections of the LEDs (docs/simulator.md)
+    ("phone-photo-2fsook", 20, 35),
+    ("phone-photo-tone", 12, 36),
 ]
 MIRROR_OFFSET_M = 0.25  # the reflecting wall is this far beside the LED: its image is 2x this away
 

@@ -32,11 +32,12 @@ import functools
 import math
 from itertools import combinations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from occjax.geometry.check import FixObservations, Pose, fix_residuals, perturb
+from occjax.geometry.check import Pose, fix_residuals, perturb
 from occjax.geometry.padding import pad_axis0
 from occjax.geometry.pose_init import homography_init
 
@@ -167,12 +168,13 @@ def bearings_of(uv, focal_px, cx, cy):
 # ---------------------------------------------------------------- consensus at a seed
 
 
-def consensus(pose: Pose, obs: FixObservations, sample, estimate_focal: bool, log_outlier):
+def consensus(pose: Pose, obs, sample, estimate_focal: bool, log_outlier):
     """Consensus set (N,) bool and MLESAC score () of a seed ``pose`` from the minimal set ``sample``
     (N,) bool of ``obs`` (its priors are ignored). An LED is in when its Gaussian log-density under
     ``cov_i + J_i Sigma J_i^T`` exceeds ``log_outlier`` (Sigma: the pose covariance of the sample's
     LEDs alone); the sample always is."""
-    vision = obs._replace(imu_sigma_rad=jnp.inf, focal_sigma_px=jnp.inf)
+    inf = jnp.full_like(obs.imu_sigma_rad, jnp.inf)
+    vision = eqx.tree_at(lambda o: (o.imu_sigma_rad, o.focal_sigma_px), obs, (inf, inf))
     k = 6 + int(estimate_focal)
     fn = lambda th: fix_residuals(perturb(pose, th, estimate_focal, False), vision)
     th0 = jnp.zeros(k)
@@ -197,7 +199,7 @@ def consensus(pose: Pose, obs: FixObservations, sample, estimate_focal: bool, lo
 
 
 @functools.partial(jax.jit, static_argnames=("estimate_focal",))
-def _seed_consensus(obs: FixObservations, sample, focal_px, cx, cy, log_outlier, estimate_focal: bool):
+def _seed_consensus(obs, sample, focal_px, cx, cy, log_outlier, estimate_focal: bool):
     """Seeds of B minimal sets (obs with leading B, sample (B, N) bool) and their consensus:
     (inliers (B, S, N), score (B, S), valid (B, S)) with S = 4 (P3P) or 1 (homography)."""
 
@@ -225,7 +227,7 @@ def _seed_consensus(obs: FixObservations, sample, focal_px, cx, cy, log_outlier,
 # ---------------------------------------------------------------- minimal sets of many frames
 
 
-def _evaluate(obs: FixObservations, rows, samples, focal_px, cx, cy, log_outlier, estimate_focal):
+def _evaluate(obs, rows, samples, focal_px, cx, cy, log_outlier, estimate_focal):
     """Seeds of minimal sets ``samples`` (K, N) bool of frames ``rows`` (K,) of ``obs`` (F, ...):
     (inliers (K, S, N), score (K, S)), evaluated in padded chunks of SEED_CHUNK."""
     K = len(rows)
@@ -233,7 +235,7 @@ def _evaluate(obs: FixObservations, rows, samples, focal_px, cx, cy, log_outlier
     for s in range(0, K, SEED_CHUNK):
         e = min(K, s + SEED_CHUNK)
         r = pad_axis0(rows[s:e], SEED_CHUNK, rows[0])
-        o = FixObservations(*(np.asarray(a)[r] for a in obs))
+        o = jax.tree_util.tree_map(lambda a, r=r: np.asarray(a)[r], obs)
         smp = pad_axis0(samples[s:e], SEED_CHUNK, False)
         smp[e - s :] = samples[0]
         i, c, _ = _seed_consensus(o, smp, focal_px[r], cx[r], cy[r], log_outlier, estimate_focal)
@@ -264,9 +266,10 @@ def well_posed(points) -> np.ndarray:
     return np.all(area2 > MIN_SHAPE * np.maximum(side2, 1e-300), 1)
 
 
-def consensus_sets(obs: FixObservations, frames, focal_px, cx, cy, *, estimate_focal: bool, image_area_px2: float,
+def consensus_sets(obs, frames, focal_px, cx, cy, *, estimate_focal: bool, image_area_px2: float,
                    alpha: float = 1e-3, seed: int = 0):  # fmt: skip
-    """Distinct consensus sets of the frames ``frames`` (indices into ``obs``, leading axis F).
+    """Distinct consensus sets of the frames ``frames`` (indices into ``obs``, the observations of
+    F frames from :func:`occjax.geometry.check.observations`; their priors are not used).
 
     focal_px, cx, cy (F,): the intrinsics (a known focal length, or the start of the estimated one).
     Returns (frame (K,) int, mask (K, N) bool, score (K,) the best seed's MLESAC score), at most
