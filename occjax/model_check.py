@@ -227,7 +227,7 @@ def imu_contradiction(chk, level, fixed) -> str | None:
     return (
         f"the IMU's roll/pitch contradict the vision fix beyond their sigma in {int(bad.sum())} of "
         f"{int(testable.sum())} testable frames (fitted - IMU, median: roll {d[0]:.2f}, pitch {d[1]:.2f} deg): "
-        "check its units, axes and mounting"
+        "an IMU bias or misalignment, wrong units or axes, or motion during the read-out the per-frame model leaves out"
     )
 
 

@@ -67,8 +67,8 @@ def test_a_block_without_redundancy_cannot_be_tested():
     assert got["focal_dof"] == 0 and got["dof"] == 2 * n - 1
 
 
-def _frames(rng, n_frames, n_leds=4):
-    """Random poses below a ceiling, LED centres with SIGMA_PX noise, IMU with SIGMA_IMU noise."""
+def _frames(rng, n_frames, n_leds=4, sigma_px=SIGMA_PX):
+    """Random poses below a ceiling, LED centres with ``sigma_px`` noise, IMU with SIGMA_IMU noise."""
     leds = np.stack(
         [
             rng.uniform(-1, 1, (n_frames, n_leds)),
@@ -83,7 +83,7 @@ def _frames(rng, n_frames, n_leds=4):
     roll, pitch, yaw = (rng.uniform(-a, a, n_frames) for a in (0.3, 0.3, 3.0))
     rv, tv = pose_from_attitude(C, roll, pitch, yaw)
     uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, pinhole(F, CX, CY)))(leds, rv, tv))
-    uv = uv + rng.normal(0, SIGMA_PX, uv.shape)
+    uv = uv + rng.normal(0, sigma_px, uv.shape)
     imu = np.stack([roll, pitch], -1) + rng.normal(0, SIGMA_IMU, (n_frames, 2))
     return uv, leds, np.ones((n_frames, n_leds), bool), imu, np.full(n_frames, SIGMA_IMU), C
 
@@ -157,3 +157,40 @@ def test_variance_factor_is_robust_and_applied_only_when_significant():
     spoilt[:60] *= 1e4  # 30 % faulty frames hardly move the median
     assert abs(variance_factor(spoilt, dof)[0] / s2 - 1) < 0.5
     assert variance_factor(good[:5] * 10, dof[:5])[0] == 1.0  # too few frames to say
+
+
+def test_p_values_are_uniform_with_per_led_covariances():
+    """Anisotropic per-LED centre covariances (sigma 0.1-1 px, random orientation, as the decoder's
+    ``center_cov_px2``): solved by the joint solver and checked with the same covariances, the
+    global p-values are uniform; checked with one scalar sigma instead (the rms of the same noise)
+    they are not."""
+    from occjax.geometry.observations import make_observations
+    from occjax.geometry.solve import JointSolver
+    from occjax.geometry.status import Status
+
+    rng = np.random.default_rng(11)
+    n = 256
+    uv, leds, mask, imu, isig, _ = _frames(rng, n, sigma_px=0.0)
+    s = rng.uniform(0.1, 1.0, (n, 4, 2))
+    a = rng.uniform(0, np.pi, (n, 4))
+    Rt = np.stack([np.stack([np.cos(a), -np.sin(a)], -1), np.stack([np.sin(a), np.cos(a)], -1)], -2)
+    cov = Rt @ (s[..., :, None] * np.eye(2) * s[..., None, :]) @ np.swapaxes(Rt, -1, -2)
+    uv = uv + np.einsum("fnij,fnj->fni", np.linalg.cholesky(cov), rng.normal(size=(n, 4, 2)))
+    obs = make_observations(uv, leds, mask, cov_px=cov, imu_rp_rad=imu, imu_sigma_rad=isig)
+    cam = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, (64,)), pinhole(F, CX, CY))
+    solver = JointSolver(estimate_focal=False, focal_init="given")
+    parts = [  # chunks of 64 frames: the shape locate compiles (and caches)
+        solver.solve_batch(jax.tree_util.tree_map(lambda x, k=k: x[k : k + 64], obs), cam) for k in range(0, n, 64)
+    ]
+    pos, rvec, status = (
+        np.concatenate([np.asarray(getattr(p, f)) for p in parts]) for f in ("position_m", "rvec", "status")
+    )
+    ok = status == Status.ok
+    assert ok.mean() > 0.98
+    args = (pos, rvec, np.full(n, F), np.full(n, CX), np.full(n, CY))
+    chk, _ = check_solutions(*args, observations(uv, leds, mask, cov, imu, isig))
+    assert np.all(chk.dof[ok] == 4)
+    assert stats.kstest(chk.p_value[ok], "uniform").pvalue > 1e-3
+    scalar = float(np.sqrt(np.mean(s**2)))
+    chk_s, _ = check_solutions(*args, observations(uv, leds, mask, scalar, imu, isig))
+    assert stats.kstest(chk_s.p_value[ok], "uniform").pvalue < 1e-3
