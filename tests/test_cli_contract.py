@@ -9,14 +9,12 @@ import os
 import pydoc
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import make_variant
 
 from occjax.cli import EXIT_NO_RESULT, build_parser, main
-
-# commands whose options belong to another work package for now (help there: issue 15)
-NOT_CHECKED = {"fit", "study"}
 
 
 def _actions(parser, path=()):
@@ -30,7 +28,7 @@ def _actions(parser, path=()):
 
 def test_every_argument_has_help_and_the_description_is_whole():
     parser = build_parser()
-    missing = [f"{' '.join(p)} {a.dest}" for p, a in _actions(parser) if not a.help and p[0] not in NOT_CHECKED]
+    missing = [f"{' '.join(p)} {a.dest}" for p, a in _actions(parser) if not a.help]
     assert not missing, missing
     text = parser.format_help()
     assert "attitude and focal length with uncertainties." in text and "exit status:" in text
@@ -125,7 +123,9 @@ def test_package_exports_and_recording_attributes_are_documented():
     from occjax.locate import locate_recording
 
     assert occjax.read_recording is read_recording and occjax.locate_recording is locate_recording
-    assert {"read_recording", "decode_recording", "locate_recording", "fit", "Simulation"} <= set(occjax.__all__)
+    assert {"read_recording", "decode_recording", "locate_recording", "fit_recordings", "Simulation"} <= set(
+        occjax.__all__
+    )
     assert set(occjax.__all__) <= set(dir(occjax))
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         occjax.nope  # noqa: B018
@@ -133,3 +133,61 @@ def test_package_exports_and_recording_attributes_are_documented():
     for attr in ("imu:", "truth:", "camera:", "row_time_s", "readout_axis", "leds:"):
         assert attr in doc, attr
     assert "jax_enable_x64" in occjax.__doc__ and "OCCJAX_JAX_CACHE" in occjax.__doc__
+
+
+def test_solvers_warn_when_the_principal_point_is_not_given():
+    import inspect
+    import warnings
+
+    from occjax.geometry import solve
+
+    assert inspect.signature(solve.problem).parameters["cx"].default is None
+    with pytest.warns(UserWarning, match=r"cx, cy not given: .* \(0, 0\), the image corner"):
+        assert solve._principal_point(None, None) == (0.0, 0.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert solve._principal_point(399.5, 299.5) == (399.5, 299.5)
+
+
+def test_no_export_is_shadowed_by_a_subpackage():
+    """Importing a subpackage sets the package attribute of that name: an export named like a
+    subpackage (occjax.fit) would turn into the module once anything imports it."""
+    import pkgutil
+
+    import occjax
+    import occjax.fit  # noqa: F401  (the clash this guards against)
+
+    subs = {m.name for m in pkgutil.iter_modules(occjax.__path__)}
+    assert not subs & set(occjax._EXPORTS), subs & set(occjax._EXPORTS)
+    assert callable(occjax.fit_recordings) and occjax.fit_recordings is occjax.fit.fit
+
+
+def test_study_lists_its_choices_and_reports_each_study_on_stderr(tmp_path, capsys):
+    from occjax.study import STUDIES
+
+    with pytest.raises(SystemExit) as e:
+        main(["study", "--out", str(tmp_path / "x"), "--only", "nonsense"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert all(name in err for name in STUDIES)  # the refusal lists the choices
+    assert main(["study", "--out", str(tmp_path / "s"), "--quick", "--only", "degeneracy"]) == 0
+    out = capsys.readouterr()
+    assert "study 1/1: degeneracy" in out.err and "study degeneracy:" in out.err  # start, and end with duration
+    assert "wrote" in out.out and (tmp_path / "s" / "degeneracy.png").is_file()
+
+
+def test_the_readme_quick_start_demo_runs_and_names_how_to_regenerate_its_recording(tmp_path, capsys):
+    """README's first command, `occjax demo`: the shipped recording is located (exit 0); without
+    it the error gives the README's regeneration command."""
+    from occjax.cli.demo import REGENERATE
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert "python3 -m pip install -e . && occjax demo" in readme and f"`{REGENERATE}`" in readme
+    assert main(["demo"]) == 0
+    out = capsys.readouterr().out
+    import re
+
+    n_ok = int(re.search(r"(\d+)/36 frames located", out).group(1))
+    assert n_ok >= 30 and "position error vs truth" in out
+    assert main(["demo", "--recording", str(tmp_path)]) == 1
+    assert REGENERATE in capsys.readouterr().err

@@ -5,6 +5,10 @@ from __future__ import annotations
 import sys
 
 FORMAT = "occjax-locate/1"  # the --json document: {"format", "frames", "summary"}
+METHOD_HELP = (
+    "joint: pose + focal by least squares on the image points (default); paper: Le & Jang's pairwise "
+    "ranging + trilateration (needs a known focal length)"
+)
 
 
 def register(sub):
@@ -22,8 +26,7 @@ def register(sub):
         "--method",
         choices=("joint", "paper"),
         default="joint",
-        help="joint: pose + focal by least squares on the image points (default); paper: Le & Jang's pairwise "
-        "ranging + trilateration (needs a known focal length)",
+        help=METHOD_HELP,
     )
     p.add_argument(
         "--paper-variant",
@@ -117,13 +120,16 @@ def run(args) -> int:
     rec = read_recording(args.recording)
     n = rec.n_frames if args.max_frames is None else min(rec.n_frames, args.max_frames)
     prog = Progress(not args.no_progress)
-    prog.stage(f"decoding {n} frames of {rec.path}", f"decoded {n} frames")
     seen = [0]
 
     def count(k):
         seen[0] += k
         prog.count(min(seen[0], n), n)
-        if seen[0] == n:
+
+    def stage(name):
+        if name == "decoding":
+            prog.stage(f"decoding {n} frames of {rec.path}", f"decoded {n} frames")
+        else:
             prog.stage(
                 f"solving {n} frames ({args.method}; the first run compiles the solver, later runs load it "
                 "from the cache)",
@@ -142,6 +148,7 @@ def run(args) -> int:
         pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
         max_frames=args.max_frames,
         progress=count,
+        stage=stage,
     )
     prog.done()
     failed = no_result_reason(res, rec)
