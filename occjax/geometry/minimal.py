@@ -38,7 +38,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax.geometry.check import Pose, fix_residuals, perturb
-from occjax.geometry.observations import Observations
 from occjax.geometry.padding import pad_axis0
 from occjax.geometry.pose_init import homography_init
 
@@ -169,12 +168,12 @@ def bearings_of(uv, focal_px, cx, cy):
 # ---------------------------------------------------------------- consensus at a seed
 
 
-def consensus(pose: Pose, obs: Observations, sample, estimate_focal: bool, log_outlier):
+def consensus(pose: Pose, obs, sample, estimate_focal: bool, log_outlier):
     """Consensus set (N,) bool and MLESAC score () of a seed ``pose`` from the minimal set ``sample``
     (N,) bool of ``obs`` (its priors are ignored). An LED is in when its Gaussian log-density under
     ``cov_i + J_i Sigma J_i^T`` exceeds ``log_outlier`` (Sigma: the pose covariance of the sample's
     LEDs alone); the sample always is."""
-    inf = jnp.asarray(jnp.inf, jnp.float64)
+    inf = jnp.full_like(obs.imu_sigma_rad, jnp.inf)
     vision = eqx.tree_at(lambda o: (o.imu_sigma_rad, o.focal_sigma_px), obs, (inf, inf))
     k = 6 + int(estimate_focal)
     fn = lambda th: fix_residuals(perturb(pose, th, estimate_focal, False), vision)
@@ -200,7 +199,7 @@ def consensus(pose: Pose, obs: Observations, sample, estimate_focal: bool, log_o
 
 
 @functools.partial(jax.jit, static_argnames=("estimate_focal",))
-def _seed_consensus(obs: Observations, sample, focal_px, cx, cy, log_outlier, estimate_focal: bool):
+def _seed_consensus(obs, sample, focal_px, cx, cy, log_outlier, estimate_focal: bool):
     """Seeds of B minimal sets (obs with leading B, sample (B, N) bool) and their consensus:
     (inliers (B, S, N), score (B, S), valid (B, S)) with S = 4 (P3P) or 1 (homography)."""
 
@@ -228,7 +227,7 @@ def _seed_consensus(obs: Observations, sample, focal_px, cx, cy, log_outlier, es
 # ---------------------------------------------------------------- minimal sets of many frames
 
 
-def _evaluate(obs: Observations, rows, samples, focal_px, cx, cy, log_outlier, estimate_focal):
+def _evaluate(obs, rows, samples, focal_px, cx, cy, log_outlier, estimate_focal):
     """Seeds of minimal sets ``samples`` (K, N) bool of frames ``rows`` (K,) of ``obs`` (F, ...):
     (inliers (K, S, N), score (K, S)), evaluated in padded chunks of SEED_CHUNK."""
     K = len(rows)
@@ -267,9 +266,10 @@ def well_posed(points) -> np.ndarray:
     return np.all(area2 > MIN_SHAPE * np.maximum(side2, 1e-300), 1)
 
 
-def consensus_sets(obs: Observations, frames, focal_px, cx, cy, *, estimate_focal: bool, image_area_px2: float,
+def consensus_sets(obs, frames, focal_px, cx, cy, *, estimate_focal: bool, image_area_px2: float,
                    alpha: float = 1e-3, seed: int = 0):  # fmt: skip
-    """Distinct consensus sets of the frames ``frames`` (indices into ``obs``, leading axis F).
+    """Distinct consensus sets of the frames ``frames`` (indices into ``obs``, the observations of
+    F frames from :func:`occjax.geometry.check.observations`; their priors are not used).
 
     focal_px, cx, cy (F,): the intrinsics (a known focal length, or the start of the estimated one).
     Returns (frame (K,) int, mask (K, N) bool, score (K,) the best seed's MLESAC score), at most
