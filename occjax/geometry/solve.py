@@ -22,7 +22,6 @@ init is stop-gradiented. :func:`solve_frame` / :func:`solve_batch` take plain ar
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import equinox as eqx
 import jax
@@ -30,10 +29,11 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from occjax.compiled import exported_jit
 from occjax.geometry.camera import Camera, NoDistortion, pinhole, project_camera_points, undistort
 from occjax.geometry.crlb import inverse_information
 from occjax.geometry.marquardt import Marquardt, MarquardtState
-from occjax.geometry.observations import Observations, make_observations
+from occjax.geometry.observations import Observations, array_module, make_observations
 from occjax.geometry.padding import bucket
 from occjax.geometry.pose_init import homography_init, similarity_init
 from occjax.geometry.residual import camera_points, prior_residuals, reprojection_residuals
@@ -295,12 +295,14 @@ def _solve_one(obs: Observations, camera: Camera, js: JointSolver, R0=None, C0=N
     )
 
 
-@functools.partial(jax.jit, static_argnums=2)
+# exported_jit: jax.jit whose traced program is kept on disk (occjax.compiled), so a new process
+# skips the 3-8 s trace of the LM solver
+@exported_jit(static_argnames=("js",), name="geometry.solve_frame")
 def _solve_frame_jit(obs, camera, js):
     return _solve_one(obs, camera, js)
 
 
-@functools.partial(jax.jit, static_argnums=2)
+@exported_jit(static_argnames=("js",), name="geometry.solve_batch")
 def _solve_batch_jit(obs, camera, js):
     return jax.vmap(lambda o, c: _solve_one(o, c, js))(obs, camera)
 
@@ -343,8 +345,10 @@ def problem(
     (the image centre ((w - 1) / 2, (h - 1) / 2) when nothing better is known): without it the
     solvers use (0, 0), the image corner, and warn."""
     cx, cy = _principal_point(cx, cy)
-    ip = jnp.asarray(image_points, jnp.float64)
-    ps = jnp.asarray(pixel_sigma, jnp.float64)
+    # NumPy for concrete inputs (no eager JAX ops, each a small compilation in a new process)
+    xp = array_module(image_points, led_world, mask, focal_px, focal_prior, imu_rp, pixel_sigma, cx, cy)
+    ip = xp.asarray(image_points, xp.float64)
+    ps = xp.asarray(pixel_sigma, xp.float64)
     if ps.ndim and ps.shape == ip.shape[:-2]:  # one sigma per frame
         ps = ps[..., None]
     obs = make_observations(
@@ -365,7 +369,7 @@ def problem(
     else:
         f, focal_init = focal_px, "given"
     cam = pinhole(f, cx, cy, distortion=NoDistortion() if distortion is None else distortion)
-    cam = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, batch), cam)
+    cam = jax.tree_util.tree_map(lambda x: xp.broadcast_to(xp.asarray(x, xp.float64), batch), cam)
     return obs, cam, JointSolver(estimate_focal=estimate, focal_init=focal_init, **solver_options)
 
 

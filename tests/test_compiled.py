@@ -1,0 +1,231 @@
+"""occjax.compiled: programs stored by jax.export; a second process traces and compiles nothing."""
+
+import json
+import os
+import subprocess
+import sys
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from occjax import compiled
+from occjax.compiled import exported_jit
+
+
+class _Cfg(NamedTuple):
+    scale: float = 2.0
+
+
+class _Out(eqx.Module):
+    y: jax.Array
+    parts: dict
+
+
+def _f(x, w, config):
+    return _Out(y=jnp.sin(x) * config.scale + w.sum(), parts={"b": x**2, "a": (w, jnp.cumsum(x))})
+
+
+@pytest.fixture
+def export_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("OCCJAX_EXPORT_CACHE", str(tmp_path / "export"))
+    compiled._MEMORY.clear()
+    return tmp_path / "export"
+
+
+def test_exported_jit_equals_jit_and_reloads_from_disk(export_dir):
+    f = exported_jit(_f, static_argnames=("config",), name="test._f")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    ref = jax.jit(_f, static_argnames=("config",))(x, w, config=_Cfg(3.0))
+    before = dict(compiled.STATS)
+    got = f(x, w, config=_Cfg(3.0))
+    assert compiled.STATS["exported"] == before["exported"] + 1 and len(list(export_dir.glob("*.jaxexport"))) == 1
+    compiled._MEMORY.clear()  # as in a new process: the program comes from the file
+    again = f(x, w, config=_Cfg(3.0))
+    assert compiled.STATS["loaded"] == before["loaded"] + 1
+    for out in (got, again):
+        assert isinstance(out, _Out) and sorted(out.parts) == ["a", "b"]
+        for a, b in zip(jax.tree_util.tree_leaves(out), jax.tree_util.tree_leaves(ref), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    f(x, w, config=_Cfg(4.0))  # another static value, another program
+    f(x[:4], w, config=_Cfg(3.0))  # another shape, another program
+    assert len(list(export_dir.glob("*.jaxexport"))) == 3
+
+
+class _WithStatic(eqx.Module):
+    y: jax.Array
+    n: int = eqx.field(static=True)
+    label: str = eqx.field(static=True)
+
+
+def test_exported_jit_keeps_static_output_fields(export_dir):
+    f = exported_jit(lambda x: _WithStatic(jnp.cumsum(x), x.shape[0], "cumsum"), name="test.static_fields")
+    x = np.arange(4.0)
+    for _ in range(2):  # exported, then (new process) loaded from the file
+        out = f(x)
+        assert isinstance(out, _WithStatic) and (out.n, out.label) == (4, "cumsum")
+        np.testing.assert_array_equal(np.asarray(out.y), np.cumsum(x))
+        compiled._MEMORY.clear()
+    assert compiled.STATS["loaded"] >= 1
+
+
+def test_exported_jit_under_transformations_uses_plain_jit(export_dir):
+    f = exported_jit(_f, static_argnames=("config",), name="test._f_grad")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    g = jax.grad(lambda x: f(x, w, config=_Cfg()).y.sum())(x)
+    np.testing.assert_allclose(g, 2.0 * np.cos(x))
+    assert not export_dir.exists()  # nothing was exported for a traced call
+
+
+def test_exported_jit_disabled_by_empty_env(monkeypatch):
+    monkeypatch.setenv("OCCJAX_EXPORT_CACHE", "")
+    f = exported_jit(_f, static_argnames=("config",), name="test._f_off")
+    before = compiled.STATS["fallback"]
+    f(np.ones(2), np.ones(2), config=_Cfg())
+    assert compiled.STATS["fallback"] == before + 1
+
+
+# The warm start: two fresh processes run the same exported program. Every XLA compilation goes to
+# the persistent cache (min compile time 0), so the second process must hit it for every program
+# and must not trace the exported function; counted with jax.monitoring events. The default suite
+# uses a small Newton loop (while_loop + LAPACK solve, the structure of the solvers, seconds to
+# compile); the slow variant runs the joint solver through locate.solve_frames (the path of
+# `occjax fit` and `occjax locate`; 1.5-3 min on a loaded 2-core machine).
+_MONITOR = r"""
+import json, sys
+import jax
+counts = {"compiles": 0, "hits": 0, "traced": []}
+def duration(event, secs, **kw):
+    if event == "/jax/core/compile/backend_compile_duration":
+        counts["compiles"] += 1
+    if event == "/jax/core/compile/jaxpr_trace_duration":
+        counts["traced"].append(kw.get("fun_name", "?"))
+def event(name, **kw):
+    if name == "/jax/compilation_cache/cache_hits":
+        counts["hits"] += 1
+jax.monitoring.register_event_duration_secs_listener(duration)
+jax.monitoring.register_event_listener(event)
+import numpy as np
+import occjax
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+from occjax import compiled
+"""
+
+_CHILD_NEWTON = (
+    _MONITOR
+    + r"""
+import jax.numpy as jnp
+from occjax.compiled import exported_jit
+
+@exported_jit(static_argnames=("steps",), name="test.newton_solve")
+def newton_solve(A, b, steps):  # x minimising |A x - b|^2 + |x|^4 / 4 by damped Newton steps
+    def body(_, x):
+        g = A.T @ (A @ x - b) + (x @ x) * x
+        H = A.T @ A + (x @ x) * jnp.eye(x.size) + 2 * jnp.outer(x, x)
+        return x - jnp.linalg.solve(H, g)
+    return jax.lax.fori_loop(0, steps, body, jnp.zeros(A.shape[1]))
+
+rng = np.random.default_rng(0)
+A, b = rng.normal(size=(8, 3)), rng.normal(size=8)
+x = newton_solve(A, b, steps=20)
+counts["stats"] = dict(compiled.STATS)
+counts["x"] = np.asarray(x).tolist()
+print(json.dumps(counts))
+"""
+)
+
+_CHILD_SOLVER = (
+    _MONITOR
+    + r"""
+from occjax.locate import Intrinsics, solve_frames
+rng = np.random.default_rng(0)
+leds = np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.5, 0.35, 3.0]])
+C = np.array([0.05, -0.03, 1.0])
+uv = 650 * (leds[:, :2] - C[:2]) / (leds[:, 2:] - C[2]) + [399.5, 299.5]
+F = 10
+pts = uv[None] + rng.normal(0, 0.3, (F, 4, 2))
+world = np.broadcast_to(leds, (F, 4, 3)).copy()
+out = solve_frames(pts, world, np.ones((F, 4), bool), Intrinsics(650.0, 399.5, 299.5, "test"),
+                   np.zeros((F, 2)), np.full(F, 0.01))
+counts["stats"] = dict(compiled.STATS)
+counts["position"] = out["position"].tolist()
+counts["status"] = list(out["status"])
+print(json.dumps(counts))
+"""
+)
+
+
+def _two_processes(tmp_path, script):
+    env = {
+        **os.environ,
+        "OCCJAX_JAX_CACHE": str(tmp_path / "xla"),
+        "OCCJAX_EXPORT_CACHE": str(tmp_path / "export"),
+        "PYTHONPATH": os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    }
+
+    def child():
+        r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
+        assert r.returncode == 0, r.stderr[-3000:]
+        return json.loads(r.stdout.strip().splitlines()[-1])
+
+    first, second = child(), child()
+    assert first["stats"]["exported"] >= 1 and first["compiles"] > first["hits"]
+    assert second["stats"]["exported"] == 0 and second["stats"]["loaded"] == first["stats"]["exported"]
+    assert second["compiles"] == second["hits"], second  # every program came from the cache
+    return first, second
+
+
+def test_second_process_compiles_and_traces_nothing(tmp_path):
+    first, second = _two_processes(tmp_path, _CHILD_NEWTON)
+    assert "export_test.newton_solve" in first["traced"], first["traced"]  # the first process traced it ...
+    assert "export_test.newton_solve" not in second["traced"], second["traced"]  # ... the second did not
+    assert second["x"] == first["x"]
+    rng = np.random.default_rng(0)
+    A, b = rng.normal(size=(8, 3)), rng.normal(size=8)
+    x = np.array(second["x"])
+    np.testing.assert_allclose(A.T @ (A @ x - b) + (x @ x) * x, 0.0, atol=1e-9)  # the minimiser's gradient
+
+
+@pytest.mark.slow
+def test_second_process_solves_without_tracing_the_solver(tmp_path):
+    first, second = _two_processes(tmp_path, _CHILD_SOLVER)
+    assert "export_geometry.solve_batch" in first["traced"], first["traced"]
+    assert not [t for t in second["traced"] if t.startswith("export_")], second["traced"]
+    assert second["position"] == first["position"] and second["status"] == first["status"] == ["ok"] * 10
+
+
+def test_problem_from_concrete_arrays_runs_no_jax_program():
+    """geometry.problem (the solver's inputs, on every solve of `fit` and `locate`) on NumPy inputs
+    builds NumPy leaves: no eager JAX op, each of which traces and compiles a small program in
+    every new process. Under jit (traced inputs) the same function gives the same numbers."""
+    from occjax.geometry.solve import problem
+
+    rng = np.random.default_rng(1)
+    F, N = 7, 5  # shapes no other test uses (eager ops are cached per shape within a process)
+    pts, world = rng.normal(300, 100, (F, N, 2)), rng.normal(size=(N, 3))
+    mask = rng.random((F, N)) > 0.2
+    pts[0, 0] = np.nan  # masked by the non-finite centre
+    kw = dict(imu_rp=rng.normal(0, 0.05, (F, 2)), focal_prior=(600.0, 30.0), pixel_sigma=np.full(F, 0.5), cx=400.0)
+    events = []
+
+    def listener(event, secs, **_):
+        if event in ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration"):
+            events.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        obs, cam, js = problem(pts, world, mask, **kw)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert events == []
+    leaves = jax.tree_util.tree_leaves((obs, cam))
+    assert leaves and all(isinstance(x, np.ndarray) for x in leaves)
+    assert not obs.mask[0, 0] and js.estimate_focal
+    traced = jax.jit(lambda p: problem(p, world, mask, **kw)[:2])(pts)
+    assert jax.tree_util.tree_structure(traced) == jax.tree_util.tree_structure((obs, cam))
+    for a, b in zip(jax.tree_util.tree_leaves(traced), leaves, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), b)
