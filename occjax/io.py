@@ -37,7 +37,7 @@ PNG_PARAMS: list[int] = (
     else []
 )
 SCHEMES = ("2fsook", "tone")
-IMU_COLUMNS = ("frame", "t_s", "roll_rad", "pitch_rad", "yaw_rad")
+IMU_COLUMNS = ("frame", "t_s", "roll_rad", "pitch_rad", "yaw_rad", "wx_rad_s", "wy_rad_s", "wz_rad_s")
 TRUTH_COLUMNS = ("frame", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
 _REQUIRED = {"imu.csv": 4, "truth.csv": 4}  # the first N columns of each are required
 
@@ -129,7 +129,7 @@ class Recording:
         leds: [{"id", "position_m" (3,) ndarray, "diameter_m", "tone_hz"}]; led_positions():
             {id: position_m}.
         imu: structured array (one row per frame with an IMU sample) with fields frame, t_s,
-            roll_rad, pitch_rad, yaw_rad (NaN where a column is absent), or None without
+            roll_rad, pitch_rad, yaw_rad, wx_rad_s, wy_rad_s, wz_rad_s (NaN where a column is absent), or None without
             ``imu.csv``. Attitude convention: R_wc = Rz(yaw) Ry(pitch) Rx(roll), see occjax.geometry.rotation.
         truth: structured array with fields frame, x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad
             (the camera's true pose, simulated recordings), or None without ``truth.csv``.

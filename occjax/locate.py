@@ -83,6 +83,7 @@ class LocateResult:
     method: str
     timing: dict
     warnings: list[str]
+    recording: dict | None = None  # the recording-level model's shared estimates (None: per-frame fixes)
 
     def summary(self) -> dict:
         st: dict[str, int] = {}
@@ -103,6 +104,7 @@ class LocateResult:
                 {k: t.get(k) for k in ("track", "id", "status", "frames", "freq_hz", "confidence")} for t in self.tracks
             ],
             "warnings": self.warnings,
+            "recording": self.recording,
         }
 
     def table_rows(self) -> list[dict]:
@@ -374,11 +376,13 @@ def locate_recording(
     shared_focal: bool = False,
     weights: str = "none",
     paper_variant: str = "paper",
-    pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
+    pixel_sigma: float | None = None,
     max_frames: int | None = None,
     progress=None,
     stage=None,
     decoded=None,
+    per_frame: bool = False,
+    motion: str = "auto",
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
@@ -389,6 +393,14 @@ def locate_recording(
     ``stage("decoding" | "solving")`` as the work moves on. decoded: a
     :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding it (fault-injection
     studies and tests).
+
+    A joint fix of a recording with several frames comes from the recording-level model
+    (:mod:`occjax.geometry.recording`: the IMU's offsets and noise, one focal length, the
+    rolling-shutter motion and the decoder's per-LED centre covariances, estimated with all
+    frames' poses); ``per_frame=True`` solves each frame on its own (as for a single photo).
+    motion: "auto", "rolling-shutter" or "static" (recording model only). pixel_sigma: the
+    LED-centre noise (px); None: the decoder's per-LED covariances (recording model) or
+    :data:`DEFAULT_PIXEL_SIGMA` (per frame).
     """
     from occjax.decode import decode_recording
 
@@ -414,15 +426,25 @@ def locate_recording(
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
     pts = _undistort(pts, mask, rec, intr, msgs)
     imu_rp, imu_sigma = _imu_for(rec, idx)
-    if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
-        intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)
+    recording_model = method == "joint" and not per_frame and len(idx) > 1
+    if shared_focal and method == "joint" and intr.focal_px is None and len(idx) and not recording_model:
+        intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
     if weights not in ("none", "emcee"):
         raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
     if weights == "emcee" and method != "paper":
         raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
     if stage:
         stage("solving")
-    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+    recording = None
+    if recording_model:
+        sol, chk_in, recording, intr = solve_recording_frames(
+            rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
+        )
+        pts, imu_rp, imu_sigma = chk_in["points"], chk_in["imu_rp"], chk_in["imu_sigma"]
+        pixel_sigma, mask, pixel_noise = chk_in["pixel_sigma"], chk_in["mask"], chk_in["pixel_cov"]
+    else:
+        pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
+        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
     checks = check_and_repair(
         sol,
         pts,
@@ -432,7 +454,7 @@ def locate_recording(
         imu_rp,
         imu_sigma,
         solve=lambda P, W, M, RP, SG: solve_frames(P, W, M, intr, RP, SG, method, pixel_sigma, paper_variant),
-        pixel_sigma=pixel_sigma,
+        pixel_sigma=pixel_noise,
         focal_prior=intr.focal_prior,
         estimate_focal=method == "joint" and intr.focal_px is None,
         position_only=method == "paper",
@@ -440,6 +462,8 @@ def locate_recording(
         alternatives=decoder_alternatives(dec, ids, led_map),
         conflict=focal_conflict(rec, intr, msgs),
     )
+    if recording_model:
+        note_rejected_leds(checks, chk_in["rejected"], ids)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -489,7 +513,7 @@ def locate_recording(
         "source": intr.source,
         "focal_prior": intr.focal_prior,
     }
-    return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
+    return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs, recording)
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
@@ -501,3 +525,184 @@ def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
     )
     msgs.append(f"shared focal length over the recording: {f:.1f} +- {sigma:.1f} px")
     return Intrinsics(float(f), intr.cx, intr.cy, f"shared over recording ({f:.1f} +- {sigma:.1f} px)")
+
+
+# ---------------------------------------------------------------- the recording-level model
+
+INIT_IMU_SIGMA_RAD = np.deg2rad(3.0)  # the per-frame start solves: the IMU only as a weak guide (it may be biased)
+
+
+def frame_times(rec, idx) -> tuple[np.ndarray, str]:
+    """Start time (s) of each frame ``idx`` and where it came from: imu.csv ``t_s`` (every frame),
+    the importer's frame_times.csv, or index / fps; (index, "frame index") when nothing says."""
+    idx = np.asarray(idx, int)
+    for table, name in ((rec.imu, "imu.csv t_s"), (_frame_times_csv(rec), "frame_times.csv")):
+        if table is not None and np.all(np.isfinite(table["t_s"])):
+            lookup = {int(f): float(t) for f, t in zip(table["frame"], table["t_s"], strict=True)}
+            if all(int(i) in lookup for i in idx):
+                return np.array([lookup[int(i)] for i in idx]), name
+    if rec.fps:
+        return idx / float(rec.fps), "frame index / fps"
+    return idx.astype(float), "frame index"
+
+
+def _frame_times_csv(rec):
+    path = rec.extra_path("frame_times.csv")
+    if not path.is_file():
+        return None
+    d = np.genfromtxt(path, delimiter=",", names=True)
+    return {"frame": np.atleast_1d(d["frame"]), "t_s": np.atleast_1d(d["t_s"])}
+
+
+def gyro_for(rec, idx) -> np.ndarray | None:
+    """(F, 3) angular velocity (rad/s, camera axes) of each frame from imu.csv's wx/wy/wz_rad_s
+    columns; NaN rows where a frame has none; None without a gyroscope."""
+    if rec.imu is None or "wx_rad_s" not in rec.imu.dtype.names:
+        return None
+    w = np.stack([rec.imu[c] for c in ("wx_rad_s", "wy_rad_s", "wz_rad_s")], -1)
+    if not np.isfinite(w).any():
+        return None
+    lookup = {int(f): k for k, f in enumerate(rec.imu["frame"])}
+    out = np.full((len(idx), 3), np.nan)
+    for j, i in enumerate(idx):
+        if int(i) in lookup:
+            out[j] = w[lookup[int(i)]]
+    return out
+
+
+def centre_covariances(decoded_frames, ids, n_slots, pixel_sigma=None) -> np.ndarray:
+    """(F, N, 2, 2) px^2 covariance of each LED centre in the slots of :func:`frames_to_arrays`:
+    the decoder's ``center_cov_px2``, or ``pixel_sigma^2 I`` (given, or where the decoder has none)."""
+    F = len(ids)
+    cov = np.broadcast_to(np.eye(2), (F, n_slots, 2, 2)).copy()
+    for k, (fr, keys) in enumerate(zip(decoded_frames, ids, strict=True)):
+        by_id = {led.get("id"): led for led in fr["leds"] if led.get("id") is not None}
+        for j, i in enumerate(keys):
+            c = by_id.get(i, {}).get("center_cov_px2")
+            if pixel_sigma is not None or c is None:
+                cov[k, j] = (pixel_sigma or DEFAULT_PIXEL_SIGMA) ** 2 * np.eye(2)
+            else:
+                cov[k, j] = c
+    return cov
+
+
+def solve_recording_frames(
+    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
+):
+    """All frames of a recording through :func:`occjax.geometry.recording.solve_recording`.
+
+    Returns (sol: the arrays of :func:`solve_frames`; check inputs: the LED centres moved to each
+    frame's start, the IMU with its estimated offsets removed and its estimated noise, the pixel
+    noise for the model check; the recording's shared estimates as a dict; the intrinsics with the
+    shared focal length)."""
+    from occjax.geometry.recording import solve_recording
+    from occjax.geometry.rotation import so3_exp
+
+    F = len(idx)
+    init = solve_frames(pts, world, mask, intr, imu_rp, np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf))
+    cov = centre_covariances(decoded_frames, ids, pts.shape[1], pixel_sigma)
+    has_rp = np.isfinite(imu_sigma)
+    imu = np.zeros((F, 3))
+    imu[:, :2] = imu_rp
+    has_yaw = np.zeros(F, bool)
+    if rec.imu is not None:
+        lookup = {int(f): k for k, f in enumerate(rec.imu["frame"])}
+        for j, i in enumerate(idx):
+            k = lookup.get(int(i))
+            if k is not None and np.isfinite(rec.imu["yaw_rad"][k]):
+                imu[j, 2], has_yaw[j] = rec.imu["yaw_rad"][k], True
+    t_s, t_source = frame_times(rec, idx)
+    ok = np.array([s == "ok" for s in init["status"]])
+    f_init = float(np.median(init["focal"][ok])) if intr.focal_px is None and ok.any() else None
+    if intr.focal_px is None and f_init is None:
+        f_init = intr.focal_prior[0] if intr.focal_prior else rec.camera.get("fx")
+    R0 = np.asarray(so3_exp(np.nan_to_num(init["rvec"])))
+    diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
+    radius = np.zeros(mask.shape)
+    for k, keys in enumerate(ids):
+        radius[k, : len(keys)] = [0.5 * (diam.get(i) or 0.0) for i in keys]
+    res = solve_recording(
+        pts, cov, world, mask, radius_m=radius,
+        R0=R0, C0=init["position"], t_s=t_s,
+        focal_px=intr.focal_px, focal_init_px=f_init, focal_prior=intr.focal_prior,
+        cx=intr.cx, cy=intr.cy,
+        imu=imu if has_rp.any() or has_yaw.any() else None,
+        imu_has=np.stack([has_rp, has_yaw], -1),
+        gyro=gyro_for(rec, idx),
+        readout_axis=rec.readout_axis, row_time_s=rec.row_time_s, exposure_s=rec.exposure_s,
+        motion=motion,
+    )  # fmt: skip
+    if intr.focal_px is None:
+        intr = Intrinsics(
+            res.focal_px, intr.cx, intr.cy,
+            f"shared over the recording ({res.focal_px:.1f} +- {res.sigma_focal_px:.1f} px)", intr.focal_prior,
+        )  # fmt: skip
+    from occjax.geometry.status import status_name as _names
+
+    sol = {  # writable copies: the model check updates them in place
+        "position": np.array(res.position_m),
+        "sigma": np.array(res.sigma_position_m),
+        "focal": np.full(F, res.focal_px),
+        "status": np.array(_names(res.status), dtype=object),
+        "rms": np.array(res.rms_px),
+        "rvec": np.array(res.rvec),
+        "cx": np.full(F, intr.cx),
+        "cy": np.full(F, intr.cy),
+    }
+    bias = np.nan_to_num(res.bias_rad)
+    deg = lambda a: [None if not np.isfinite(v) else float(np.rad2deg(v)) for v in np.atleast_1d(a)]
+    info = {
+        "model": "recording",
+        "motion": res.motion,
+        "frame_times": t_source,
+        "imu_bias_deg": deg(res.bias_rad),
+        "imu_bias_sigma_deg": deg(res.sigma_bias_rad),
+        "imu_sigma_deg": deg(res.sigma_imu_rad) if has_rp.any() else None,
+        "imu_sigma_se_deg": deg(res.sigma_imu_se_rad) if has_rp.any() else None,
+        "pixel_factor": res.pixel_factor,
+        "pixel_factor_se": res.pixel_factor_se,
+        "focal_px": res.focal_px,
+        "sigma_focal_px": res.sigma_focal_px,
+        "loglik": res.loglik,
+        "n_iter": res.n_iter,
+    }
+    if has_rp.any():
+        b, sb, s = np.rad2deg(bias[:2]), np.rad2deg(res.sigma_bias_rad[:2]), np.rad2deg(res.sigma_imu_rad[0])
+        msgs.append(
+            f"IMU estimated with the recording: roll/pitch offsets ({b[0]:.2f}, {b[1]:.2f}) +- ({sb[0]:.2f}, {sb[1]:.2f}) deg, "
+            f"noise {s:.2f} deg"
+        )
+    if res.pixel_factor > 1.0 + 2.0 * res.pixel_factor_se:
+        msgs.append(
+            f"the LED centres scatter {res.pixel_factor:.2f}x their decoder covariance over the recording: "
+            "the covariances (and every sigma) are scaled by it"
+        )
+    check_in = {
+        "mask": mask & ~res.rejected_leds,
+        "rejected": [
+            [(ids[k][j], float(res.led_residual_px[k, j])) for j in np.flatnonzero(res.rejected_leds[k])]
+            for k in range(F)
+        ],
+        "points": res.uv_at_start,
+        "imu_rp": imu_rp - bias[:2],
+        "imu_sigma": np.where(has_rp, res.sigma_imu_rad[0], np.inf),
+        "pixel_cov": cov * res.pixel_factor**2,
+        "pixel_sigma": float(np.sqrt(np.median(cov[mask][:, [0, 1], [0, 1]]))) * res.pixel_factor
+        if mask.any()
+        else DEFAULT_PIXEL_SIGMA,
+    }
+    return sol, check_in, info, intr
+
+
+def note_rejected_leds(checks, rejected, ids):
+    """Add the LEDs the recording model rejected (per frame: [(id, residual px)]) to each frame's
+    ``rejected_leds`` and ``status_reason``."""
+    for fields, rej in zip(checks, rejected, strict=True):
+        if not rej:
+            continue
+        fields["rejected_leds"] = fields.get("rejected_leds", []) + [
+            {"id": int(i), "reason": f"recording model: residual {px:.2f} px contradicts its covariance"}
+            for i, px in rej
+        ]
+        note = "LED " + ", ".join(str(i) for i, _ in rej) + " rejected by the recording model"
+        fields["status_reason"] = f"{fields['status_reason']}; {note}" if fields.get("status_reason") else note

@@ -94,15 +94,16 @@ def check_and_repair(
     sol: the solver's arrays (``position`` (F, 3), ``sigma``, ``focal``, ``cx``, ``cy``, ``rvec``
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
     hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
-    imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma) -> the
+    imu_rp (F, 2), imu_sigma (F,) (inf: none); pixel_sigma: px, or (F, N, 2, 2) per-LED centre
+    covariances px^2; solve(points, world, mask, imu_rp, imu_sigma) -> the
     same arrays for a batch of hypotheses. conflict: a reason that flags every fix (a focal
     length against the recording's). Returns per frame the check fields (:data:`NO_CHECK`)."""
     F = len(ids)
     if F == 0:
         return []
 
-    def check(points, w, m, rp, sg, s):
-        o = observations(points, w, m, pixel_sigma, rp, sg, focal_prior)
+    def check(points, w, m, rp, sg, s, noise=pixel_sigma):
+        o = observations(points, w, m, noise, rp, sg, focal_prior)
         rv = None if position_only else s["rvec"]
         return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal, alpha)
 
@@ -117,9 +118,10 @@ def check_and_repair(
     def solve_check(h):
         P, RP = pts[h.frame], imu_rp[h.frame]
         SG = np.where(h.use_imu, imu_sigma[h.frame], np.inf)
+        noise = pixel_sigma[h.frame] if np.ndim(pixel_sigma) else pixel_sigma  # per-LED covariances: the frames'
         s = solve(P, h.world, h.mask, RP, SG)
-        c, R = check(P, h.world, h.mask, RP, SG, s)
-        as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
+        c, R = check(P, h.world, h.mask, RP, SG, s, noise)
+        as_decoded = observations(P, world[h.frame], mask[h.frame], noise, RP, SG, focal_prior)
         return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
 
     found = hyp.search(

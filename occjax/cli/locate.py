@@ -41,7 +41,26 @@ def register(sub):
     p.add_argument("--calibration", default=None, help="occjax-calibration/1 file (from occjax calibrate)")
     p.add_argument("--estimate-focal", action="store_true", help="estimate focal per frame even if camera.fx is known")
     p.add_argument("--shared-focal", action="store_true", help="one focal length for the whole recording (bundle)")
-    p.add_argument("--pixel-sigma", type=float, default=None, help="LED-centre noise (px) for the covariance")
+    p.add_argument(
+        "--pixel-sigma",
+        type=float,
+        default=None,
+        help="LED-centre noise (px) for the covariance (default: the decoder's per-LED covariance with the recording "
+        "model, 0.3 px per frame)",
+    )
+    p.add_argument(
+        "--per-frame",
+        action="store_true",
+        help="solve each frame on its own (as for a single photo) instead of the recording model (IMU offsets and "
+        "noise, one focal length, rolling-shutter motion estimated with all frames; docs/recording-model.md)",
+    )
+    p.add_argument(
+        "--motion",
+        choices=("auto", "rolling-shutter", "static"),
+        default="auto",
+        help="recording model: image each LED at the pose of its own read-out time, interpolated between frames "
+        "(rolling-shutter), or frames as instants (static); auto fits both and keeps the likelier",
+    )
     p.add_argument("--max-frames", type=int, default=None, help="decode and solve at most the first N frames")
     p.add_argument("--no-progress", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
@@ -112,7 +131,7 @@ def run(args) -> int:
     from occjax.cli._progress import Progress
     from occjax.cli.decode import track_reason
     from occjax.io import read_recording
-    from occjax.locate import DEFAULT_PIXEL_SIGMA, locate_recording
+    from occjax.locate import locate_recording
 
     rec = read_recording(args.recording)
     n = rec.n_frames if args.max_frames is None else min(rec.n_frames, args.max_frames)
@@ -139,8 +158,10 @@ def run(args) -> int:
         shared_focal=args.shared_focal,
         paper_variant=args.paper_variant,
         weights=args.weights,
-        pixel_sigma=args.pixel_sigma or DEFAULT_PIXEL_SIGMA,
+        pixel_sigma=args.pixel_sigma,
         max_frames=args.max_frames,
+        per_frame=args.per_frame,
+        motion=args.motion,
         progress=count,
     )
     prog.done()

@@ -2,16 +2,18 @@
 
 A :class:`Trajectory` holds per-frame arrays: camera centre (world, m) and attitude roll, pitch,
 yaw (rad) in the convention of :mod:`occjax.geometry` (``R_wc = Rz(yaw) Ry(pitch) Rx(roll)``, zero
-= looking straight up). The pose is constant within a frame (no motion during readout).
+= looking straight up). Between the samples the camera moves at constant velocity and angular
+velocity (:meth:`Trajectory.pose_at`, for scenarios with motion during the read-out).
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 
-from occjax.sim.optics import Pose
+from occjax.sim.optics import Pose, attitude_R_wc
 
 
 @dataclasses.dataclass
@@ -35,15 +37,22 @@ class Trajectory:
         return Pose(tuple(self.position_m[i]), float(self.roll[i]), float(self.pitch[i]), float(self.yaw[i]))
 
     def pose_at(self, t: float, fps: float) -> Pose:
-        """Pose at camera time t, linearly interpolated between the frame samples at i / fps
-        (clamped at the ends)."""
-        x = min(max(float(t) * fps, 0.0), len(self) - 1.0)
+        """Pose at camera time t between the frame samples at i / fps: the position linearly, the
+        attitude along the geodesic (constant angular velocity between samples: a rigid body's
+        motion, not a straight line in roll/pitch/yaw). Before the first sample the camera is at
+        it; after the last one it goes on with the last interval's motion (the last frame's read-out
+        ends after its sample)."""
+        x = max(float(t) * fps, 0.0)
         i = min(int(np.floor(x)), len(self) - 2) if len(self) > 1 else 0
         a = x - i if len(self) > 1 else 0.0
         j = min(i + 1, len(self) - 1)
-        lerp = lambda v: float((1 - a) * v[i] + a * v[j])
         pos = tuple((1 - a) * self.position_m[i] + a * self.position_m[j])
-        return Pose(pos, lerp(self.roll), lerp(self.pitch), lerp(self.yaw))
+        Ri, Rj = (attitude_R_wc(self.roll[k], self.pitch[k], self.yaw[k]) for k in (i, j))
+        rvec, _ = cv2.Rodrigues(Ri.T @ Rj)
+        Ra, _ = cv2.Rodrigues(a * rvec)
+        R = Ri @ Ra
+        pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+        return Pose(pos, float(np.arctan2(R[2, 1], R[2, 2])), pitch, float(np.arctan2(R[1, 0], R[0, 0])))
 
 
 def _ar1(n: int, std: float, corr_frames: float, rng: np.random.Generator) -> np.ndarray:

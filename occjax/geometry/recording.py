@@ -1,0 +1,715 @@
+"""The recording-level model: every frame's pose, estimated together with what the frames share.
+
+Unknowns: per frame ``i`` a pose ``x_i = (delta_i, C_i)`` (``R_i = exp([delta_i]) R0_i``
+world->camera, camera centre C_i m, at the frame's start time); shared by the recording
+``theta = (b_roll, b_pitch, b_yaw, log f / f_ref)``: the IMU's constant attitude offsets (rad; a
+real phone's gravity estimate and IMU-to-camera mounting are off by a constant) and the focal
+length (when it is not known). Fixed parameters have zero Jacobian columns (``free``).
+
+Whitened residuals (so ``0.5 |r|^2`` is the negative log-posterior up to constants):
+
+- LED j of frame i, imaged at the pose of its own time (:mod:`occjax.geometry.rolling_shutter`;
+  the pose is interpolated towards the neighbouring frame ``n(i)``):
+  ``c L_ij^-1 (pi(R(tau_ij), C(tau_ij), L_j; f) - u_ij)`` with ``cov_ij = L_ij L_ij^T`` the
+  decoder's centre covariance and ``c = 1 / sigma_0`` a variance factor of the recording;
+- IMU of frame i: ``wrap(roll_i + b_roll - roll_imu) / sigma_rp`` (pitch the same),
+  ``wrap(yaw_i + b_yaw - yaw_imu) / sigma_yaw`` when the IMU gives yaw;
+- priors on theta: ``b / sigma_b`` (a phone's attitude offsets: :data:`BIAS_PRIOR_RAD`) and the
+  calibration's focal prior ``(f - mean) / sigma``.
+
+The noise levels ``sigma_rp``, ``sigma_yaw`` and ``sigma_0^2`` are variance components,
+estimated by Foerstner's iteration (the REML estimate at its fixed point): for each group g of
+residuals, ``sigma_g^2 <- (sigma_g^2 |r_g|^2 + nu0 s0_g^2) / (rho_g + nu0)``, ``rho_g`` the
+group's redundancy (``sum (1 - h_jj)`` over its rows, h the hat matrix of the whole recording),
+with a weak prior (``nu0`` = :data:`PRIOR_DOF` pseudo-observations at a typical phone's level
+``s0_g``) so that a group without redundancy keeps the typical level instead of collapsing.
+
+The normal equations are block-tridiagonal in the poses (a frame couples to its interpolation
+neighbour) with an arrow for theta, solved by :mod:`occjax.geometry.block_tridiagonal` inside a
+Levenberg-Marquardt loop (``lax.while_loop``, per-frame Jacobians by ``vmap(jacfwd)``); the
+covariance of each frame's pose is marginal over theta and the neighbours. Derivation, tests and
+measured numbers: docs/recording-model.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from occjax.geometry import block_tridiagonal as bt
+from occjax.geometry.padding import bucket, frame_bucket, pad_axis0
+from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
+from occjax.geometry.rotation import R_wc_to_attitude, so3_exp, so3_log
+from occjax.geometry.status import Status
+
+P = 6  # pose parameters per frame
+K = 4  # shared: roll, pitch, yaw offsets (rad), log focal
+DEG = np.pi / 180.0
+BIAS_PRIOR_RAD = np.array([2.0, 2.0, 30.0]) * DEG
+"""Prior sigma of the IMU's roll, pitch and yaw offsets: phone accelerometers' tilt is within
+~1-2 deg of the camera's (mounting, calibration); an indoor magnetometer's heading can be tens of
+degrees off (steel, wiring)."""
+TYPICAL_SIGMA_RAD = np.array([0.5, 2.0]) * DEG
+"""Typical phone IMU noise (roll/pitch, yaw): the variance components' prior level ``s0``."""
+PRIOR_DOF = 2.0
+"""Weight of that prior, in pseudo-observations (the data outweigh it from a few frames on)."""
+MAX_COND = 1e14
+Z_MIN = 1e-6
+
+
+class Data(NamedTuple):
+    """A padded recording (leading F frames, N LED slots), all arrays.
+
+    uv (F, N, 2) px; Linv (F, N, 2, 2) inverse Cholesky factors of the centre covariances; leds
+    (F, N, 3) m; radius (F, N) m (the LED discs: the model predicts their outline centres); mask (F, N); tau (F, N) s after the frame start; s_pos, s_rot (F, N) interpolation
+    fractions towards the neighbour nb (F,) int; omega (F, 3) rad/s gyroscope (0 without); imu
+    (F, 3) roll, pitch, yaw rad; imu_rp, imu_yaw (F,) bool; R0 (F, 3, 3) reference rotations;
+    anchor (F,) bool (frames that take no part: held at their start); cx, cy, f_ref () px;
+    focal_prior (2,) (mean px, 1/sigma; 0: none); bias_w (3,) 1/sigma of the offsets' prior;
+    free (K,) 1.0 where theta is estimated."""
+
+    uv: jnp.ndarray
+    Linv: jnp.ndarray
+    leds: jnp.ndarray
+    radius: jnp.ndarray
+    mask: jnp.ndarray
+    tau: jnp.ndarray
+    s_pos: jnp.ndarray
+    s_rot: jnp.ndarray
+    nb: jnp.ndarray
+    omega: jnp.ndarray
+    imu: jnp.ndarray
+    imu_rp: jnp.ndarray
+    imu_yaw: jnp.ndarray
+    R0: jnp.ndarray
+    anchor: jnp.ndarray
+    cx: jnp.ndarray
+    cy: jnp.ndarray
+    f_ref: jnp.ndarray
+    focal_prior: jnp.ndarray
+    bias_w: jnp.ndarray
+    free: jnp.ndarray
+
+
+class Weights(NamedTuple):
+    """1 / sigma of the variance components: pixel factor (1 / sigma_0), IMU roll/pitch, IMU yaw."""
+
+    pix: jnp.ndarray
+    rp: jnp.ndarray
+    yaw: jnp.ndarray
+
+
+def _wrap(a):
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def frame_pose(x, R0):
+    """(R world->camera, C) of pose parameters x (6,) on the reference rotation R0."""
+    return so3_exp(x[:3]) @ R0, x[3:]
+
+
+def led_poses(x_i, x_n, d, R0_n):
+    """Poses (R (N, 3, 3), C (N, 3)) at frame i's LED times; d is frame i's slice of :class:`Data`."""
+    R_i, C_i = frame_pose(x_i, d.R0)
+    R_n, C_n = frame_pose(x_n, R0_n)
+    return pose_at(R_i, C_i, R_n, C_n, d.s_pos, d.s_rot, d.tau, d.omega)
+
+
+def frame_residuals(x_i, x_n, theta, d, R0_n, w: Weights):
+    """Whitened residuals (2N + 3,) of one frame: LEDs (row-major), IMU roll, pitch, yaw."""
+    R, C = led_poses(x_i, x_n, d, R0_n)
+    f = d.f_ref * jnp.exp(theta[3])
+    uv, _ = project_at(R, C, d.leds, f, d.cx, d.cy, d.radius)
+    e = jnp.einsum("nij,nj->ni", d.Linv, uv - d.uv) * w.pix
+    e = jnp.where(d.mask[:, None], e, 0.0)
+    R_i, _ = frame_pose(x_i, d.R0)
+    roll, pitch, yaw = R_wc_to_attitude(R_i.T)
+    rp = _wrap(jnp.stack([roll + theta[0], pitch + theta[1]]) - d.imu[:2]) * w.rp
+    y = _wrap(yaw + theta[2] - d.imu[2]) * w.yaw
+    return jnp.concatenate([e.ravel(), jnp.where(d.imu_rp, rp, 0.0), jnp.where(d.imu_yaw, y, 0.0)[None]])
+
+
+def shared_residuals(theta, data: Data):
+    """Priors on theta (4,): the offsets' prior (3) and the focal prior (1)."""
+    b = theta[:3] * data.bias_w * data.free[:3]
+    f = data.f_ref * jnp.exp(theta[3])
+    fp = (f - data.focal_prior[0]) * data.focal_prior[1] * data.free[3]
+    return jnp.concatenate([b, fp[None]])
+
+
+def _frame_fields(data):
+    keys = ("uv", "Linv", "leds", "radius", "mask", "tau", "s_pos", "s_rot", "omega", "imu", "imu_rp", "imu_yaw", "R0")
+    return {k: getattr(data, k) for k in keys}
+
+
+class _Frame(NamedTuple):
+    uv: jnp.ndarray
+    Linv: jnp.ndarray
+    leds: jnp.ndarray
+    radius: jnp.ndarray
+    radius: jnp.ndarray
+    mask: jnp.ndarray
+    tau: jnp.ndarray
+    s_pos: jnp.ndarray
+    s_rot: jnp.ndarray
+    omega: jnp.ndarray
+    imu: jnp.ndarray
+    imu_rp: jnp.ndarray
+    imu_yaw: jnp.ndarray
+    R0: jnp.ndarray
+    cx: jnp.ndarray
+    cy: jnp.ndarray
+    f_ref: jnp.ndarray
+
+
+def _frames(data: Data) -> _Frame:
+    F = data.uv.shape[0]
+    bc = lambda a: jnp.broadcast_to(a, (F,))
+    return _Frame(**_frame_fields(data), cx=bc(data.cx), cy=bc(data.cy), f_ref=bc(data.f_ref))
+
+
+def all_residuals(X, theta, data: Data, w: Weights):
+    """(F, 2N + 3) per-frame residuals and the (4,) shared ones."""
+    fr = _frames(data)
+    r = jax.vmap(frame_residuals, in_axes=(0, 0, None, 0, 0, None))(X, X[data.nb], theta, fr, data.R0[data.nb], w)
+    return r, shared_residuals(theta, data)
+
+
+def cost(X, theta, data, w):
+    r, rs = all_residuals(X, theta, data, w)
+    return jnp.sum(r * r) + jnp.sum(rs * rs)
+
+
+class Blocks(NamedTuple):
+    D: jnp.ndarray  # (F, P, P)
+    B: jnp.ndarray  # (F, P, P) block (i, i + 1)
+    W: jnp.ndarray  # (F, P, K)
+    V: jnp.ndarray  # (K, K)
+    gx: jnp.ndarray  # (F, P)
+    gt: jnp.ndarray  # (K,)
+    r: jnp.ndarray  # (F, M)
+    J: jnp.ndarray  # (F, M, 2P + K) per-frame Jacobian [x_i, x_n, theta]
+    cost: jnp.ndarray
+
+
+def normal_equations(X, theta, data: Data, w: Weights) -> Blocks:
+    """J^T J and J^T r of the whole recording in blocks (see :mod:`occjax.geometry.block_tridiagonal`)."""
+    fr = _frames(data)
+    F = X.shape[0]
+
+    def one(x_i, x_n, d, R0_n):
+        z = jnp.concatenate([x_i, x_n, theta])
+        fn = lambda z: frame_residuals(z[:P], z[P : 2 * P], z[2 * P :], d, R0_n, w)
+        return fn(z), jax.jacfwd(fn)(z)
+
+    r, J = jax.vmap(one)(X, X[data.nb], fr, data.R0[data.nb])
+    J = J.at[..., 2 * P :].multiply(data.free)
+    Ji, Jn, Jt = J[..., :P], J[..., P : 2 * P], J[..., 2 * P :]
+    nb = data.nb
+    idx = jnp.arange(F)
+    D = jnp.einsum("fmi,fmj->fij", Ji, Ji)
+    D = D.at[nb].add(jnp.einsum("fmi,fmj->fij", Jn, Jn))
+    cross = jnp.einsum("fmi,fmj->fij", Ji, Jn)  # block (i, nb(i))
+    fwd = nb == idx + 1
+    bwd = nb == idx - 1
+    B = jnp.zeros((F, P, P)).at[idx].add(jnp.where(fwd[:, None, None], cross, 0.0))
+    B = B.at[jnp.maximum(idx - 1, 0)].add(jnp.where(bwd[:, None, None], jnp.swapaxes(cross, 1, 2), 0.0))
+    W = jnp.einsum("fmi,fmk->fik", Ji, Jt)
+    W = W.at[nb].add(jnp.einsum("fmi,fmk->fik", Jn, Jt))
+    gx = jnp.einsum("fmi,fm->fi", Ji, r)
+    gx = gx.at[nb].add(jnp.einsum("fmi,fm->fi", Jn, r))
+    rs = shared_residuals(theta, data)
+    Js = jax.jacfwd(shared_residuals)(theta, data) * data.free
+    V = jnp.einsum("fmk,fml->kl", Jt, Jt) + Js.T @ Js
+    gt = jnp.einsum("fmk,fm->k", Jt, r) + Js.T @ rs
+    anchor = data.anchor[:, None, None] * jnp.eye(P)
+    D = D + anchor + 1e-9 * jnp.eye(P)
+    V = V + jnp.diag(1.0 - data.free)
+    return Blocks(D, B, W, V, gx, gt, r, J, jnp.sum(r * r) + jnp.sum(rs * rs))
+
+
+class LMState(NamedTuple):
+    X: jnp.ndarray
+    theta: jnp.ndarray
+    cost: jnp.ndarray
+    lam: jnp.ndarray
+    it: jnp.ndarray
+    done: jnp.ndarray
+    converged: jnp.ndarray
+
+
+@functools.partial(jax.jit, static_argnames=("max_iter",))
+def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 50) -> LMState:
+    """Minimise the recording's cost over (X (F, 6), theta (K,)) from (X0, theta0)."""
+
+    def body(s: LMState):
+        b = normal_equations(s.X, s.theta, data, w)
+        eyeP, eyeK = jnp.eye(P), jnp.eye(K)
+        D = b.D + s.lam * b.D * eyeP
+        V = b.V + s.lam * b.V * eyeK
+        sol = bt.solve_arrow(D, b.B, b.W, V, -b.gx, -b.gt)
+        dx = jnp.where(data.anchor[:, None], 0.0, sol.dx)
+        X_new = s.X + dx
+        th_new = s.theta + sol.dtheta * data.free
+        c_new = cost(X_new, th_new, data, w)
+        acc = jnp.isfinite(c_new) & (c_new <= b.cost)
+        rel = (b.cost - c_new) / jnp.maximum(b.cost, 1e-300)
+        step = jnp.max(jnp.abs(dx)) + jnp.max(jnp.abs(sol.dtheta))
+        conv = acc & ((rel < 1e-12) | (step < 1e-11))
+        lam = jnp.clip(jnp.where(acc, s.lam * 0.2, s.lam * 5.0), 1e-9, 1e9)
+        return LMState(
+            jnp.where(acc, X_new, s.X),
+            jnp.where(acc, th_new, s.theta),
+            jnp.where(acc, c_new, b.cost),
+            lam,
+            s.it + 1,
+            conv | (s.lam >= 1e9),
+            conv,
+        )
+
+    c0 = cost(X0, theta0, data, w)
+    s0 = LMState(X0, theta0, c0, jnp.asarray(1e-4), jnp.asarray(0), jnp.asarray(False), jnp.asarray(False))
+    return jax.lax.while_loop(lambda s: (s.it < max_iter) & ~s.done, body, s0)
+
+
+class Stats(NamedTuple):
+    """At a solution: covariances (whitened model), redundancies and residual sums per group."""
+
+    cov_x: jnp.ndarray  # (F, P, P)
+    cov_theta: jnp.ndarray  # (K, K)
+    cov_x_theta: jnp.ndarray  # (F, P, K)
+    r: jnp.ndarray  # (F, M)
+    h: jnp.ndarray  # (F, M) hat-matrix diagonal
+    led_stat: jnp.ndarray  # (F, N) each LED's w-test statistic r_b^T (I - H)_bb^-1 r_b (chi-square 2 dof)
+    cond: jnp.ndarray  # (F,) condition of each frame's conditional information (correlation-scaled)
+    cond_theta: jnp.ndarray  # ()
+    cost: jnp.ndarray
+
+
+@jax.jit
+def statistics(X, theta, data: Data, w: Weights) -> Stats:
+    """Covariances and hat-matrix diagonal of the recording at (X, theta)."""
+    b = normal_equations(X, theta, data, w)
+    sol = bt.solve_arrow(b.D, b.B, b.W, b.V, jnp.zeros_like(b.gx), jnp.zeros_like(b.gt))
+    cov = bt.marginal_covariance(sol)
+    F = X.shape[0]
+    idx = jnp.arange(F)
+    nb = data.nb
+    # cov(x_i, x_nb(i)): the next frame's cross block, or the previous one's transposed
+    prev = jnp.swapaxes(cov.x_next[jnp.maximum(idx - 1, 0)], 1, 2)
+    c_in = jnp.where((nb == idx + 1)[:, None, None], cov.x_next, jnp.where((nb == idx - 1)[:, None, None], prev, 0.0))
+    top = jnp.concatenate([cov.x, c_in, cov.x_theta], -1)
+    mid = jnp.concatenate([jnp.swapaxes(c_in, 1, 2), cov.x[nb], cov.x_theta[nb]], -1)
+    bot = jnp.concatenate(
+        [jnp.swapaxes(cov.x_theta, 1, 2), jnp.swapaxes(cov.x_theta[nb], 1, 2), jnp.broadcast_to(cov.theta, (F, K, K))],
+        -1,
+    )
+    Cfull = jnp.concatenate([top, mid, bot], 1)  # (F, 2P + K, 2P + K)
+    h = jnp.einsum("fmi,fij,fmj->fm", b.J, Cfull, b.J)
+    N = data.mask.shape[1]
+    Jl = b.J[:, : 2 * N].reshape(F, N, 2, -1)
+    A = jnp.eye(2) - jnp.einsum("fnai,fij,fnbj->fnab", Jl, Cfull, Jl)  # redundancy blocks of the LEDs
+    A = jnp.where(data.mask[..., None, None], A, jnp.eye(2))
+    rl = b.r[:, : 2 * N].reshape(F, N, 2)
+    led_stat = jnp.where(
+        data.mask, jnp.einsum("fna,fnab,fnb->fn", rl, jnp.linalg.pinv(A, hermitian=True, rtol=1e-6), rl), 0.0
+    )
+    Lc = sol.factor.L
+    info = jnp.einsum("fij,fkj->fik", Lc, Lc)
+    S_free = sol.S * jnp.outer(data.free, data.free) + jnp.diag(1 - data.free)
+    return Stats(cov.x, cov.theta, cov.x_theta, b.r, h, led_stat, _cond(info), _cond(S_free), b.cost)
+
+
+def _cond(H):
+    d = jnp.sqrt(jnp.clip(jnp.diagonal(H, axis1=-2, axis2=-1), 1e-300))
+    Hn = H / d[..., :, None] / d[..., None, :]
+    ev = jnp.linalg.eigvalsh(Hn)
+    return ev[..., -1] / jnp.maximum(ev[..., 0], ev[..., -1] * 1e-300)
+
+
+# ---------------------------------------------------------------- the user-facing solve
+
+
+@dataclasses.dataclass
+class RecordingSolution:
+    """The recording's solution (numpy; F frames as given, not padded).
+
+    position_m (F, 3), rvec (F, 3) world->camera at each frame's start; cov_pose (F, 6, 6)
+    [rotation increment rad, position m] marginal over everything shared; sigma_position_m (F, 3);
+    focal_px, sigma_focal_px; bias_rad (3,) roll, pitch, yaw offsets of the IMU (reading - truth)
+    with sigma_bias_rad (3,) (nan where not estimated); sigma_imu_rad (2,) estimated noise of
+    roll/pitch and yaw with their standard errors sigma_imu_se_rad (2,); pixel_factor (sigma_0,
+    the factor on the decoder's centre covariances) and its standard error; status (F,) int
+    codes; rms_px (F,); motion: "rolling-shutter" or "static"; velocity_mps (F, 3),
+    angular_velocity_rad_s (F, 3) the motion used within each frame; uv_at_start (F, N, 2)
+    the measured centres moved to the frame's start time and from the outline centre to the LED
+    centre's image (so a per-frame pinhole model of the LED centres, as the model check's, fits
+    them as this model fits the measurements);
+    n_iter; loglik -2 log L of each motion model tried; redundancy of each variance group;
+    rejected_leds (F, N) the LEDs rejected by their w-test, led_residual_px (F, N)."""
+
+    position_m: np.ndarray
+    rvec: np.ndarray
+    cov_pose: np.ndarray
+    sigma_position_m: np.ndarray
+    focal_px: float
+    sigma_focal_px: float
+    bias_rad: np.ndarray
+    sigma_bias_rad: np.ndarray
+    sigma_imu_rad: np.ndarray
+    sigma_imu_se_rad: np.ndarray
+    pixel_factor: float
+    pixel_factor_se: float
+    status: np.ndarray
+    rms_px: np.ndarray
+    motion: str
+    velocity_mps: np.ndarray
+    angular_velocity_rad_s: np.ndarray
+    uv_at_start: np.ndarray
+    n_iter: int
+    loglik: dict
+    redundancy: dict
+    rejected_leds: np.ndarray  # (F, N) bool: LEDs left out as contradicting the model
+    led_residual_px: np.ndarray  # (F, N) |model - measurement| px
+
+
+def _inv_sqrt_cov(cov):
+    """Inverse Cholesky factors (..., 2, 2) of 2x2 covariances."""
+    L = np.linalg.cholesky(cov)
+    return np.linalg.inv(L)
+
+
+def _attitude(R_cw):
+    r, p, y = R_wc_to_attitude(jnp.swapaxes(jnp.asarray(R_cw), -1, -2))
+    return np.stack([np.asarray(r), np.asarray(p), np.asarray(y)], -1)
+
+
+def _wrap_np(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def solve_recording(
+    uv_px,
+    cov_px,
+    leds_m,
+    mask,
+    *,
+    radius_m=None,
+    R0,
+    C0,
+    t_s,
+    focal_px=None,
+    focal_init_px=None,
+    focal_prior=None,
+    cx,
+    cy,
+    imu=None,
+    imu_has=None,
+    gyro=None,
+    readout_axis="rows",
+    row_time_s=None,
+    exposure_s=None,
+    max_gap_s=None,
+    motion="auto",
+    estimate_variances=True,
+    max_vce_iter=12,
+    bias_prior_rad=BIAS_PRIOR_RAD,
+    typical_sigma_rad=TYPICAL_SIGMA_RAD,
+) -> RecordingSolution:
+    """Solve a recording's frames together (see the module docstring).
+
+    uv_px (F, N, 2) px (undistorted outline centres); cov_px (F, N, 2, 2) px^2; leds_m (F, N, 3);
+    mask (F, N); radius_m (F, N) LED disc radii (m; None or 0: the centres are the LEDs' images);
+    R0 (F, 3, 3), C0 (F, 3): start poses (per-frame solutions; frames without one: any finite
+    value); t_s (F,) frame start times (sorted); focal_px: known focal, or None to estimate one
+    shared focal (from ``focal_init_px``, with ``focal_prior`` (mean, sigma) if given); cx, cy px;
+    imu (F, 3) roll, pitch, yaw rad and imu_has (F, 2) bool (roll/pitch, yaw present) or None;
+    gyro (F, 3) rad/s camera axes (NaN rows: none) or None; readout_axis, row_time_s,
+    exposure_s: the rolling shutter (row_time_s None: frames are instants); max_gap_s: frames
+    further apart are not interpolated (None: 2.5 x the median spacing); motion: "auto" (the
+    rolling-shutter model and the static one are both fitted, the likelier kept), "rolling-shutter"
+    or "static"."""
+    uv = np.asarray(uv_px, float)
+    F0, N0 = uv.shape[:2]
+    mask = np.asarray(mask, bool)
+    n_led = mask.sum(1)
+    has_imu = imu is not None
+    imu = np.zeros((F0, 3)) if imu is None else np.asarray(imu, float)
+    imu_has = np.zeros((F0, 2), bool) if imu_has is None else np.asarray(imu_has, bool)
+    focal_known = focal_px is not None
+    usable = (n_led >= 3) | ((n_led == 2) & imu_has[:, 0] & focal_known)
+    t = np.asarray(t_s, float)
+    if motion not in ("auto", "rolling-shutter", "static"):
+        raise ValueError(f"motion must be 'auto', 'rolling-shutter' or 'static', got {motion!r}")
+    rs_possible = row_time_s is not None and F0 > 1
+    if not rs_possible:
+        motion = "static"
+    gap = max_gap_s
+    if gap is None and F0 > 1:
+        gap = 2.5 * float(np.median(np.diff(t)))
+    nb, dt = neighbours(t, usable, gap if gap is not None else 0.0)
+    tau = np.zeros((F0, N0))
+    if rs_possible:
+        from occjax.geometry.rolling_shutter import led_times
+
+        tau = led_times(uv, readout_axis, row_time_s, exposure_s)
+    gyro_on = np.zeros(F0, bool) if gyro is None else np.all(np.isfinite(gyro), 1)
+    omega = np.where(gyro_on[:, None], np.nan_to_num(gyro) if gyro is not None else 0.0, 0.0)
+
+    # padding to shape buckets
+    Fp, Np = frame_bucket(F0), bucket(max(N0, 1))
+    padF = lambda a, v=0: pad_axis0(a, Fp, v)
+    padN = lambda a, v=0: (
+        np.concatenate([a, np.full(a.shape[:1] + (Np - a.shape[1],) + a.shape[2:], v, a.dtype)], 1)
+        if a.shape[1] < Np
+        else a
+    )
+    cov = np.asarray(cov_px, float)
+    cov = np.where(mask[..., None, None], cov, np.eye(2))
+    Linv = _inv_sqrt_cov(cov)
+    f_ref = float(focal_px if focal_known else (focal_init_px or 1000.0))
+    free = np.array([imu_has[:, 0].any(), imu_has[:, 0].any(), imu_has[:, 1].any(), not focal_known], float)
+    fp = np.zeros(2) if focal_prior is None or focal_known else np.array([focal_prior[0], 1.0 / focal_prior[1]])
+    anchor = ~usable
+    radius = np.zeros((F0, N0)) if radius_m is None else np.where(mask, np.nan_to_num(np.asarray(radius_m, float)), 0.0)
+    R0 = np.where(np.all(np.isfinite(R0), (1, 2))[:, None, None], R0, np.eye(3))
+    C0 = np.where(np.all(np.isfinite(C0), 1)[:, None], C0, 0.0)
+
+    def data_for(plan):
+        if plan == "static":
+            s = np.zeros((F0, N0))
+            nbp = np.arange(F0)
+        else:
+            s = np.where(np.isfinite(dt)[:, None], tau / np.where(np.isfinite(dt), dt, 1.0)[:, None], 0.0)
+            nbp = nb
+        s_rot = np.where(gyro_on[:, None], 0.0, s)
+        om = omega if plan != "static" else np.zeros_like(omega)
+        idx_pad = np.concatenate([nbp, np.arange(F0, Fp)])
+        return Data(
+            uv=jnp.asarray(padF(padN(uv))),
+            Linv=jnp.asarray(padF(padN(Linv, 0.0), 0.0) + _eye_pad(F0, Fp, N0, Np)),
+            leds=jnp.asarray(padF(padN(np.asarray(leds_m, float)))),
+            radius=jnp.asarray(padF(padN(radius))),
+            mask=jnp.asarray(padF(padN(mask & usable[:, None], False), False)),
+            tau=jnp.asarray(padF(padN(tau))),
+            s_pos=jnp.asarray(padF(padN(s))),
+            s_rot=jnp.asarray(padF(padN(s_rot))),
+            nb=jnp.asarray(idx_pad),
+            omega=jnp.asarray(padF(om)),
+            imu=jnp.asarray(padF(imu)),
+            imu_rp=jnp.asarray(padF(imu_has[:, 0] & usable, False)),
+            imu_yaw=jnp.asarray(padF(imu_has[:, 1] & usable, False)),
+            R0=jnp.asarray(np.concatenate([R0, np.broadcast_to(np.eye(3), (Fp - F0, 3, 3))])),
+            anchor=jnp.asarray(padF(anchor, True)),
+            cx=jnp.asarray(float(cx)),
+            cy=jnp.asarray(float(cy)),
+            f_ref=jnp.asarray(f_ref),
+            focal_prior=jnp.asarray(fp),
+            bias_w=jnp.asarray(1.0 / np.asarray(bias_prior_rad, float)),
+            free=jnp.asarray(free),
+        )
+
+    X0 = np.zeros((Fp, P))
+    X0[:F0, 3:] = C0
+    att = _attitude(R0)
+    d_att = _wrap_np(imu - att)
+    good = usable & (n_led >= 4)
+    theta0 = np.zeros(K)
+    for j, col in ((0, 0), (1, 1), (2, 2)):
+        on = imu_has[:, 0 if j < 2 else 1] & (good if good.any() else usable)
+        if free[j] and on.any():
+            theta0[j] = float(np.median(d_att[on, col]))
+    s0 = np.asarray(typical_sigma_rad, float)
+
+    # an LED is rejected only while its frame stays determined: 3 LEDs, or 2 with the IMU and a known focal
+    min_leds = padF(np.where(imu_has[:, 0] & focal_known, 2, 3), 3)
+    fits = {}
+    plans = ["static", "rolling-shutter"] if motion == "auto" else [motion]
+    start = (jnp.asarray(X0), jnp.asarray(theta0))
+    for plan in plans:
+        data = data_for(plan)
+        res = _fit_variances(
+            start, data, s0, estimate_variances and has_imu, estimate_variances, max_vce_iter, min_leds
+        )
+        fits[plan] = (data, res)
+        start = (res["X"], res["theta"])
+    loglik = {k: float(v[1]["m2loglik"]) for k, v in fits.items()}
+    chosen = min(loglik, key=loglik.get)
+    _, res = fits[chosen]
+    data = res["data"]
+    return _solution(data, res, chosen, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega)
+
+
+def _eye_pad(F0, Fp, N0, Np):
+    """Identity whitening in padded LED slots / frames (finite filler)."""
+    out = np.zeros((Fp, Np, 2, 2))
+    out[:F0, N0:] = np.eye(2)
+    out[F0:] = np.eye(2)
+    return out
+
+
+LED_TEST_CHI2 = 13.8155  # chi-square(2) quantile at 1 - 1e-3: an LED whose residual exceeds it is rejected
+CHI2_2_MEDIAN = 2.0 * np.log(2.0)
+
+
+def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, min_leds):
+    """LM, Foerstner's variance-component updates and the rejection of LEDs that contradict the
+    model (the largest w-test per frame above :data:`LED_TEST_CHI2`, on a robust pixel scale, while
+    the frame keeps ``min_leds`` (F,)), alternated until nothing changes."""
+    sig = np.array(s0, float)  # roll/pitch, yaw
+    s2_pix = 1.0
+    X, theta = start
+    mask0 = np.asarray(data.mask)
+    mask = mask0.copy()
+    F, N = mask.shape
+    rows_rp = np.zeros((F, 2 * N + 3), bool)
+    rows_rp[:, 2 * N : 2 * N + 2] = np.asarray(data.imu_rp)[:, None]
+    rows_y = np.zeros((F, 2 * N + 3), bool)
+    rows_y[:, 2 * N + 2] = np.asarray(data.imu_yaw)
+    n_iter = 0
+    for _ in range(max_iter):
+        rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, 3), bool)], 1)
+        w = Weights(jnp.asarray(1 / np.sqrt(s2_pix)), jnp.asarray(1 / sig[0]), jnp.asarray(1 / sig[1]))
+        st = levenberg_marquardt(X, theta, data, w)
+        X, theta = st.X, st.theta
+        n_iter += int(st.it)
+        stats = statistics(X, theta, data, w)
+        r2 = np.asarray(stats.r) ** 2
+        red = 1.0 - np.asarray(stats.h)
+        new_sig, new_pix = sig.copy(), s2_pix
+        groups = {}
+        for g, rows, s_old, prior in (
+            ("imu_rp", rows_rp, sig[0] ** 2, s0[0] ** 2),
+            ("imu_yaw", rows_y, sig[1] ** 2, s0[1] ** 2),
+            ("pixels", rows_pix, s2_pix, 1.0),
+        ):
+            ssq, rho, n = float(r2[rows].sum()) * s_old, float(red[rows].sum()), int(rows.sum())
+            groups[g] = {"n": n, "redundancy": rho, "ssq": ssq}
+            if n == 0:
+                continue
+            est = (ssq + PRIOR_DOF * prior) / (max(rho, 0.0) + PRIOR_DOF)
+            if g == "imu_rp" and estimate_imu:
+                new_sig[0] = np.sqrt(est)
+            elif g == "imu_yaw" and estimate_imu:
+                new_sig[1] = np.sqrt(est)
+            elif g == "pixels" and estimate_pix:
+                new_pix = est
+        # LEDs that contradict the model, on a scale the outliers themselves cannot inflate
+        T = np.asarray(stats.led_stat) * s2_pix  # at sigma_0 = 1
+        robust_s2 = float(np.median(T[mask])) / CHI2_2_MEDIAN if mask.any() else 1.0
+        Tr = np.where(mask, T / max(robust_s2, 1e-12), 0.0)
+        worst = np.argmax(Tr, 1)
+        drop = (Tr[np.arange(F), worst] > LED_TEST_CHI2) & (mask.sum(1) > min_leds)
+        change = max(np.max(np.abs(new_sig / sig - 1)), abs(np.sqrt(new_pix / s2_pix) - 1))
+        sig, s2_pix = new_sig, new_pix
+        if drop.any():
+            mask[np.flatnonzero(drop), worst[drop]] = False
+            data = data._replace(mask=jnp.asarray(mask))
+        elif change < 1e-3:
+            break
+    w = Weights(jnp.asarray(1 / np.sqrt(s2_pix)), jnp.asarray(1 / sig[0]), jnp.asarray(1 / sig[1]))
+    st = levenberg_marquardt(X, theta, data, w)
+    stats = statistics(st.X, st.theta, data, w)
+    # -2 log-likelihood with the variance components (the motion models are compared on it)
+    m2 = float(stats.cost)
+    for g, s2 in (("imu_rp", sig[0] ** 2), ("imu_yaw", sig[1] ** 2), ("pixels", s2_pix)):
+        m2 += groups[g]["n"] * np.log(s2)
+    return dict(
+        X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter + int(st.it), stats=stats,
+        sigma_imu=sig, s2_pix=s2_pix, groups=groups, m2loglik=m2, weights=w, data=data,
+        rejected=mask0 & ~mask,
+    )  # fmt: skip
+
+
+def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega):
+    st: Stats = res["stats"]
+    X = np.asarray(res["X"])[:F0]
+    theta = np.asarray(res["theta"])
+    R = np.asarray(so3_exp(jnp.asarray(X[:, :3])) @ data.R0[:F0])
+    C = X[:, 3:]
+    cov_x = np.asarray(st.cov_x)[:F0]
+    cov_t = np.asarray(st.cov_theta)
+    f = float(data.f_ref) * float(np.exp(theta[3]))
+    sig_t = np.sqrt(np.clip(np.diag(cov_t), 0, None))
+    sigma_bias = np.where(free[:3] > 0, sig_t[:3], np.nan)
+    sigma_f = f * sig_t[3] if not focal_known else 0.0
+    # residuals in px (unwhitened) and LED centres moved to the frame start
+    fr = _frames(data)
+    Xall = res["X"]
+
+    def per_frame(x_i, x_n, d, R0_n):
+        Rj, Cj = led_poses(x_i, x_n, d, R0_n)
+        fx = d.f_ref * jnp.exp(res["theta"][3])
+        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius)
+        R_i, C_i = frame_pose(x_i, d.R0)
+        N = d.leds.shape[0]
+        uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
+        return uv_t, uv_0, z  # model (own time, outline centre); LED centre at the frame start
+
+    uv_t, uv_0, z = jax.jit(jax.vmap(per_frame))(Xall, Xall[data.nb], fr, data.R0[data.nb])
+    uv_t, uv_0, z = (np.asarray(a)[:F0, :N0] for a in (uv_t, uv_0, z))
+    m = np.asarray(data.mask)[:F0, :N0]
+    uv_obs = np.asarray(data.uv)[:F0, :N0]
+    err = np.where(m[..., None], uv_t - uv_obs, 0.0)
+    rms = np.sqrt(np.sum(err**2, (1, 2)) / np.maximum(m.sum(1), 1))
+    uv_start = uv_obs - (uv_t - uv_0)
+    finite = np.all(np.isfinite(C), 1) & np.all(np.isfinite(cov_x), (1, 2))
+    cond = np.asarray(st.cond)[:F0]
+    status = np.full(F0, int(Status.ok))
+    status = np.where(~(cond < MAX_COND), int(Status.ill_conditioned), status)
+    if not float(st.cond_theta) < MAX_COND:
+        status[:] = int(Status.ill_conditioned)
+    status = np.where(np.any(m & (z <= Z_MIN), 1), int(Status.behind_camera), status)
+    status = np.where(~res["converged"] & usable, int(Status.not_converged), status)
+    status = np.where(~finite, int(Status.nonfinite), status)
+    status = np.where(~usable, int(Status.too_few_leds), status)
+    # velocities used within each frame (for the report)
+    nbv = np.asarray(data.nb)[:F0]
+    has_nb = (nbv != np.arange(F0)) & np.isfinite(dt)
+    dts = np.where(has_nb, dt, 1.0)
+    Rn = R[np.minimum(nbv, F0 - 1)]
+    vel = np.where(has_nb[:, None], (C[np.minimum(nbv, F0 - 1)] - C) / dts[:, None], 0.0)
+    phi = np.asarray(so3_log(jnp.asarray(R @ np.swapaxes(Rn, 1, 2))))
+    ang = np.where(gyro_on[:, None], omega, np.where(has_nb[:, None], phi / dts[:, None], 0.0))
+    if motion == "static":
+        vel, ang = np.zeros_like(vel), np.zeros_like(ang)
+    sig_imu = res["sigma_imu"]
+    g = res["groups"]
+    se = lambda s, rho: s / np.sqrt(2 * max(rho + PRIOR_DOF, 1e-9))
+    return RecordingSolution(
+        position_m=C,
+        rvec=np.asarray(so3_log(jnp.asarray(R))),
+        cov_pose=cov_x,
+        sigma_position_m=np.sqrt(np.clip(np.diagonal(cov_x[:, 3:, 3:], axis1=1, axis2=2), 0, None)),
+        focal_px=f,
+        sigma_focal_px=float(sigma_f),
+        bias_rad=np.where(free[:3] > 0, theta[:3], np.nan),
+        sigma_bias_rad=sigma_bias,
+        sigma_imu_rad=np.asarray(sig_imu),
+        sigma_imu_se_rad=np.array(
+            [se(sig_imu[0], g["imu_rp"]["redundancy"]), se(sig_imu[1], g["imu_yaw"]["redundancy"])]
+        ),
+        pixel_factor=float(np.sqrt(res["s2_pix"])),
+        pixel_factor_se=float(se(np.sqrt(res["s2_pix"]), g["pixels"]["redundancy"])),
+        status=status,
+        rms_px=rms,
+        motion=motion,
+        velocity_mps=vel,
+        angular_velocity_rad_s=ang,
+        uv_at_start=uv_start,
+        n_iter=res["n_iter"],
+        loglik=loglik,
+        redundancy={k: v["redundancy"] for k, v in g.items()},
+        rejected_leds=np.asarray(res["rejected"])[:F0, :N0],
+        led_residual_px=np.linalg.norm(
+            np.where(
+                np.asarray(data.mask)[:F0, :N0, None] | np.asarray(res["rejected"])[:F0, :N0, None], uv_t - uv_obs, 0.0
+            ),
+            axis=-1,
+        ),
+    )

@@ -1,0 +1,101 @@
+"""The recording-level model (occjax.geometry.recording) on a synthetic recording with known truth:
+the simulator's paper-walk camera (rolling-shutter motion) and LED map, the LED outline centres it
+images plus Gaussian noise of a known covariance, and an IMU with a constant bias and white noise."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from occjax.geometry.recording import solve_recording
+from occjax.geometry.rotation import so3_exp
+from occjax.geometry.solve import solve_batch
+
+DEG = np.pi / 180
+BIAS = np.array([0.6, -0.8, 3.0]) * DEG  # roll, pitch, yaw offsets of the IMU
+NOISE = np.array([0.4, 1.0]) * DEG  # roll/pitch, yaw
+PIXEL_SIGMA = 0.05
+
+
+@pytest.fixture(scope="module")
+def walk():
+    from occjax.sim.render import led_truth
+    from occjax.sim.simulation import Simulation
+
+    n = 40
+    sim = Simulation("paper-walk", n_frames=n, seed=3)
+    cam = sim.camera
+    rng = np.random.default_rng(3)
+    leds = [led for led in sim.scene.leds if led.kind == "occ"]
+    N = 8
+    uv, world, mask, radius = np.zeros((n, N, 2)), np.zeros((n, N, 3)), np.zeros((n, N), bool), np.zeros((n, N))
+    for i in range(n):
+        k = 0
+        for led in leds:
+            t = led_truth(led, cam, sim.pose_arg(i), sim.t_frame(i), i)
+            if t["visible"] and not t["cut_by_border"] and k < N:
+                uv[i, k] = np.array([t["ellipse_u_px"], t["ellipse_v_px"]])
+                world[i, k], mask[i, k], radius[i, k] = led.position_m, True, led.diameter_m / 2
+                k += 1
+    unit_noise = rng.normal(0, 1, uv.shape)
+    tr = sim.trajectory
+    truth_att = np.stack([tr.roll, tr.pitch, tr.yaw], -1)
+    imu = truth_att + BIAS + rng.normal(0, 1, (n, 3)) * NOISE[[0, 0, 1]]
+    init = solve_batch(uv, world, mask, focal_px=cam.fx, pixel_sigma=PIXEL_SIGMA, cx=cam.cx, cy=cam.cy)
+    R0 = np.asarray(so3_exp(jnp.asarray(init.rvec)))
+    common = dict(
+        radius_m=radius, R0=R0, C0=np.asarray(init.position_m), t_s=sim.t_frames, focal_px=cam.fx, cx=cam.cx,
+        cy=cam.cy, readout_axis=cam.readout_axis, row_time_s=cam.row_time_s, exposure_s=cam.exposure_s,
+    )  # fmt: skip
+    with_imu = dict(imu=imu, imu_has=np.ones((n, 2), bool))
+
+    def solve(sigma_px, **kw):
+        cov = np.broadcast_to(sigma_px**2 * np.eye(2), (n, N, 2, 2))
+        return solve_recording(uv + sigma_px * unit_noise, cov, world, mask, **common, **kw)
+
+    sols = {
+        "auto": solve(PIXEL_SIGMA, **with_imu),
+        "static": solve(PIXEL_SIGMA, **with_imu, motion="static"),
+        "no_imu": solve(PIXEL_SIGMA, motion="rolling-shutter"),
+        "noisy": solve(10 * PIXEL_SIGMA, **with_imu, motion="rolling-shutter"),
+        "noisy_no_imu": solve(10 * PIXEL_SIGMA, motion="rolling-shutter"),
+    }
+    return sim, mask, sols
+
+
+def _err(sim, sol):
+    return np.linalg.norm(sol.position_m - sim.trajectory.position_m, axis=1)
+
+
+def test_imu_bias_and_noise_are_estimated(walk):
+    sim, mask, sols = walk
+    s = sols["auto"]
+    assert s.motion == "rolling-shutter" and np.all(s.status == 0)
+    z = (s.bias_rad - BIAS) / s.sigma_bias_rad
+    assert np.all(np.abs(z) < 2.0), z  # the acceptance: within 2 sigma of the simulator's
+    assert np.all(s.sigma_bias_rad < np.array([0.15, 0.15, 0.4]) * DEG)
+    np.testing.assert_allclose(s.sigma_imu_rad, NOISE, rtol=0.3)
+    assert 0.8 < s.pixel_factor < 1.25
+
+
+def test_rolling_shutter_model_and_its_covariance(walk):
+    """Several px of read-out skew: the frame-as-an-instant model is cm off and calls the pixels
+    tens of times noisier than they are; the rolling-shutter model is mm off, and its 95 %
+    intervals cover the truth."""
+    sim, mask, sols = walk
+    rs, st = sols["auto"], sols["static"]
+    assert np.median(_err(sim, rs)) < 0.2 * np.median(_err(sim, st))
+    assert st.pixel_factor > 5 and rs.loglik["rolling-shutter"] < rs.loglik["static"]
+    z = (rs.position_m - sim.trajectory.position_m) / rs.sigma_position_m
+    assert np.mean(np.abs(z) < 1.96) > 0.88
+    assert np.median(np.abs(z)) < 1.0
+
+
+def test_imu_helps_and_does_not_drag(walk):
+    """3-5 LEDs per frame. With 0.05 px centres vision fixes the tilt to ~0.05 deg, 8x better than
+    the IMU: the biased IMU, its offsets estimated, does not pull the fixes off (RMS within 5 %).
+    With 0.5 px centres the IMU carries about as much tilt information as vision, and helps."""
+    sim, mask, sols = walk
+    rms = lambda k: np.sqrt(np.mean(_err(sim, sols[k]) ** 2))
+    assert rms("auto") <= 1.05 * rms("no_imu")
+    assert rms("noisy") < 0.85 * rms("noisy_no_imu")
+    assert np.all(np.isnan(sols["no_imu"].bias_rad))
