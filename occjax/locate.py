@@ -77,7 +77,9 @@ class _CountingRecording:
 
 @dataclasses.dataclass
 class LocateResult:
-    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px"}
+    frames: list[dict]  # {"index", "status", "position_m", "focal_px", "sigma_m", "leds", "error_m", "rms_px",
+    # + the model check's "chi2", "dof", "p_value", "status_reason", "rejected_leds", "rejected_priors",
+    # "sigma_scale" (occjax.model_check)}
     tracks: list[dict]
     intrinsics: dict
     method: str
@@ -128,6 +130,10 @@ class LocateResult:
                     "leds": f["leds"],
                     "rms_px": f["rms_px"],
                     "error_m": f["error_m"],
+                    "p_value": f.get("p_value"),
+                    "sigma_scale": f.get("sigma_scale"),
+                    "status_reason": f.get("status_reason"),
+                    "rejected_leds": [r["id"] for r in f.get("rejected_leds") or []],
                 }
             )
         return rows
@@ -251,13 +257,22 @@ def solve_frames(
         "status": np.empty(F, dtype=object),
         "rms": np.full(F, np.nan),
         "rvec": np.full((F, 3), np.nan),  # world->camera (joint); NaN: position-only fix (paper)
+        "sigma_focal": np.full(F, np.nan),  # px (joint with the focal length estimated)
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),
     }
+    per_led = np.ndim(pixel_sigma) == 4  # (F, N, 2, 2) per-LED centre covariances, px^2
     for s, e in _chunks(F, CHUNK_FRAMES):
         P, W, M = (pad_axis0(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
         RP, SG = pad_axis0(imu_rp[s:e], CHUNK_FRAMES), pad_axis0(imu_sigma[s:e], CHUNK_FRAMES)
         SG[e - s :] = np.inf
+        if per_led:
+            C = pad_axis0(np.asarray(pixel_sigma, float)[s:e], CHUNK_FRAMES)
+            C[e - s :] = np.eye(2)
+            noise = {"pixel_cov": C}
+            sigma_frame = _frame_sigma(C, M)  # the paper pipeline's one sigma per frame
+        else:
+            noise, sigma_frame = {"pixel_sigma": pixel_sigma}, pixel_sigma
         if method == "joint":
             from occjax.geometry.solve import solve_batch
 
@@ -269,7 +284,7 @@ def solve_frames(
                 focal_prior=intr.focal_prior,
                 imu_rp=RP,
                 imu_sigma_rad=SG,
-                pixel_sigma=pixel_sigma,
+                **noise,
                 cx=intr.cx,
                 cy=intr.cy,
             )
@@ -279,6 +294,7 @@ def solve_frames(
             out["focal"][s:e] = np.asarray(sol.focal_px)[:n]
             out["rms"][s:e] = np.asarray(sol.rms_px)[:n]
             out["rvec"][s:e] = np.asarray(sol.rvec)[:n]
+            out["sigma_focal"][s:e] = np.asarray(sol.sigma_focal_px)[:n]
             out["cx"][s:e], out["cy"][s:e] = np.asarray(sol.cx)[:n], np.asarray(sol.cy)[:n]
             out["status"][s:e] = status_name(np.asarray(sol.status)[:n])
         else:
@@ -288,7 +304,7 @@ def solve_frames(
                 raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
             n = e - s
             if weights == "emcee":
-                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], pixel_sigma, paper_variant)
+                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], sigma_frame, paper_variant)
                 out["sigma"][s:e] = res.sigma_position_m
             else:
                 res = paper_pipeline_batch(
@@ -300,13 +316,22 @@ def solve_frames(
                     RP[:, 1],
                     intr.cx,
                     intr.cy,
-                    pixel_sigma=pixel_sigma,
+                    pixel_sigma=sigma_frame,
                     variant=paper_variant,
                 )
             out["position"][s:e] = np.asarray(res.position_m)[:n]
             out["focal"][s:e] = intr.focal_px
             out["status"][s:e] = status_name(np.asarray(res.status)[:n])
     return out
+
+
+def _frame_sigma(cov, mask):
+    """(B,) one LED-centre sigma (px) per frame from per-LED covariances (B, N, 2, 2): the rms of
+    the kept LEDs' per-axis sigmas (the default where a frame has none)."""
+    v = 0.5 * (cov[..., 0, 0] + cov[..., 1, 1])
+    n = mask.sum(1)
+    mean = np.where(n > 0, np.sum(np.where(mask, v, 0.0), 1) / np.maximum(n, 1), DEFAULT_PIXEL_SIGMA**2)
+    return np.sqrt(mean)
 
 
 class _Weighted:
@@ -338,7 +363,7 @@ def _paper_emcee_weighted(P, W, M, intr, RP, SG, pixel_sigma, variant):
             data = make_frame(
                 P[k, :n],
                 W[k, :n],
-                sigma_px=pixel_sigma,
+                sigma_px=float(np.broadcast_to(pixel_sigma, (F,))[k]),
                 principal_px=(intr.cx, intr.cy),
                 gyro_rad=RP[k],
                 sigma_gyro_rad=float(SG[k]),
@@ -453,7 +478,17 @@ def locate_recording(
         ids,
         imu_rp,
         imu_sigma,
-        solve=lambda P, W, M, RP, SG: solve_frames(P, W, M, intr, RP, SG, method, pixel_sigma, paper_variant),
+        solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
+            P,
+            W,
+            M,
+            dataclasses.replace(intr, focal_px=None) if free_focal else intr,
+            RP,
+            SG,
+            method,
+            sigma,
+            paper_variant,
+        ),
         pixel_sigma=pixel_noise,
         focal_prior=intr.focal_prior,
         estimate_focal=method == "joint" and intr.focal_px is None,
@@ -461,6 +496,8 @@ def locate_recording(
         image_area_px2=float(rec.width * rec.height),
         alternatives=decoder_alternatives(dec, ids, led_map),
         conflict=focal_conflict(rec, intr, msgs),
+        msgs=msgs,
+        focal_fixed=intr.focal_px if method == "joint" else None,
     )
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
