@@ -14,7 +14,8 @@
    relative frequency error and symbol decision errors.
 
 Run single-threaded: ``python benchmarks/bench_decode.py`` (sets the thread env vars itself).
-Writes benchmarks/results/bench_decode.json.
+Writes benchmarks/results/bench_decode.json. ``--recording-only`` stops after part 1 and writes
+benchmarks/results/bench_decode_recording.json; ``--refs=REF,REF`` picks the baselines.
 """
 
 from __future__ import annotations
@@ -306,8 +307,12 @@ def main():
         f"(90th pct {r['cpu_p90_ms']:.2f}; per-frame medians {r['per_frame_median_ms_min']:.2f}-"
         f"{r['per_frame_median_ms_max']:.2f} ms), target 2 ms"
     )
+    refs = tuple(BASELINES)
+    for a in sys.argv:
+        if a.startswith("--refs="):
+            refs = tuple(a.split("=", 1)[1].split(","))
     if "--no-baseline" not in sys.argv:
-        cmp = bench_vs_baselines(frames, trd, rounds=2 if quick else 5, passes=2 if quick else 5)
+        cmp = bench_vs_baselines(frames, trd, refs=refs, rounds=2 if quick else 5, passes=2 if quick else 5)
         res["default_recording"]["vs_baselines"] = cmp
         for ref, b in cmp["baselines"].items():
             print(
@@ -315,6 +320,10 @@ def main():
                 f"{b['cpu_median_ms']:.2f} ms vs current {cmp['current_cpu_median_ms']:.2f} ms -> x{b['speedup']:.2f} "
                 f"(best process: {b['cpu_best_ms']:.2f} vs {cmp['current_cpu_best_ms']:.2f} ms, x{b['speedup_best']:.2f})"
             )
+    if "--recording-only" in sys.argv:  # the 600x800 numbers alone, in their own file
+        out = ROOT / "benchmarks" / "results" / "bench_decode_recording.json"
+        out.write_text(json.dumps(res, indent=1) + "\n")
+        return
     # 7712 x 4352 JPEG
     h, w = 4352, 7712
     leds, trh = scaled_scene(h, w)

@@ -54,6 +54,8 @@ import numpy as np
 E0_PX = 0.01  # sampling term of the pixel-scale floor (px rms per edge point), part 4
 INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / sigma_e^2 px rms
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
+_PAIR = np.arange(2)[:, None, None]  # the two samples around a crossing
+_TRIPLE = np.arange(-1, 2)[:, None, None]  # three pixels centred on a sample position
 
 
 @functools.lru_cache(maxsize=64)
@@ -65,12 +67,13 @@ def _pdf_at_quantile(frac: float) -> float:
 
 
 def _outline_params(outlines):
-    """(K, 5) cx, cy, a, b, angle (a unit circle where None), (K,) ellipse, (K,) usable."""
-    unit = (0.0, 0.0, 1.0, 1.0, 0.0)
-    P = np.array([unit if o is None else (o.cx, o.cy, o.a, o.b, o.angle_rad) for o in outlines], np.float64)
+    """(K, 5) cx, cy, a, b, angle (a unit circle where None), (K,) residual rms px, (K,) ellipse,
+    (K,) usable."""
+    unit = (0.0, 0.0, 1.0, 1.0, 0.0, 1.0)
+    Q = np.array([unit if o is None else (o.cx, o.cy, o.a, o.b, o.angle_rad, o.rms_px) for o in outlines], np.float64)
     ell = np.array([o is not None and o.kind == "ellipse" for o in outlines])
-    ok = np.array([o is not None for o in outlines]) & np.isfinite(P).all(1)
-    return P, ell, ok
+    ok = np.array([o is not None for o in outlines]) & np.isfinite(Q).all(1)
+    return Q[:, :5], Q[:, 5], ell, ok
 
 
 def outline_geometry(X, Y, P):
@@ -91,13 +94,6 @@ def outline_geometry(X, Y, P):
     return (rho - 1.0) / g, nx, ny, da, db, dth
 
 
-def _masked_median(A, valid):
-    """Median of A over valid entries per row: (K, M) -> (K,) (inf-padded sort)."""
-    S = np.sort(np.where(valid, A, np.inf), axis=1)
-    n = valid.sum(1)
-    return np.where(n > 0, S[np.arange(len(A)), np.clip((n - 1) // 2, 0, A.shape[1] - 1)], np.inf)
-
-
 def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
     outline centres of K regions; NaN where there is no outline or fewer lines than parameters.
@@ -106,120 +102,125 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     features [x, y, 1, x^2 + y^2] (x, y: crop column and line), left edges then right, He lines;
     Wt (K, 2 He) their fit weights (0: no point); outlines: K :class:`~occjax.decode.centre.Outline`
     or None; level (K, H) the level of every crop line above bg; lsb: the quantisation step in gray
-    units (0: none).
-    ``parts``: also return a dict of the parts (diagnostics).
+    units (0: none). ``parts``: also return a dict of the parts (diagnostics).
+
+    Every sum over points is one product of per-point feature stacks: the fit's normal matrix
+    A = sum w J J^T, the floor's sum w^2 J J^T, the local-level noise's sum w^2 n_x^2 J J^T and
+    sum w J [d, q, eps] (K, p, 3); the influences a_i = -(A^-1 J_i w_i)[:2] never appear per point.
     """
     K, M = Wt.shape
     He = M // 2
-    P, ell, ok = _outline_params(outlines)
-    X, Y = Fe[..., 0], Fe[..., 1]
-    kcol = np.arange(K)[:, None]
+    P, rms, ell, ok = _outline_params(outlines)
+    X = Fe[..., 0]
+    yi = Fe[..., 1].astype(np.int64)
     if ell.any():
-        d, nx, ny, da, db, dth = outline_geometry(X, Y, P)
+        d, nx, ny, da, db, dth = outline_geometry(X, Fe[..., 1], P)
         e = ell[:, None]
-        Jshape = [np.where(e, da, da + db), np.where(e, db, 0.0), np.where(e, dth, 0.0)]
+        shape = [np.where(e, da, da + db), np.where(e, db, 0.0), np.where(e, dth, 0.0)]
     else:  # circles only (the common case): the same numbers, fewer operations
-        dx, dy = X - P[:, :1], Y - P[:, 1:2]
-        rr = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-9)
-        d, nx, ny = rr - P[:, 2:3], dx / rr, dy / rr
-        Jshape = [np.full_like(d, -1.0)]
-    ns = len(Jshape)
-    valid = Wt > 0
-    # the points the fit kept (the decoder's trimming rule, on the final outline)
-    s = np.maximum(1.4826 * _masked_median(np.abs(d), valid), 0.15)[:, None]
-    keep = valid & (d > -3 * s) & (d < 4 * s)
+        dxy = Fe[..., :2] - P[:, None, :2]
+        rr = np.sqrt((dxy * dxy).sum(-1)) + 1e-12
+        d = rr - P[:, 2:3]
+        nxy = dxy / rr[..., None]
+        nx, ny = nxy[..., 0], nxy[..., 1]
+        shape = [np.full_like(d, -1.0)]
+    # the points the fit kept: the decoder's trimming rule (-3 s, 4 s) with s its residual rms
+    s = np.maximum(rms, 0.15)[:, None]
+    keep = (Wt > 0) & (d > -3 * s) & (d < 4 * s)
     w = np.where(ell[:, None], keep, Wt * keep)  # cv2.fitEllipseDirect is unweighted
-    nk = np.maximum(keep.sum(1), 1)
-    lv = level.astype(np.float64)
-    li = np.minimum(np.maximum(Y.astype(np.int64), 0), lv.shape[1] - 1)
-    lvl = lv[kcol, li]  # (K, M) the line's level
-    # --- part 3: the two samples around each crossing, and 3 pixels ~2.5 sigma_e inside it
-    Hs, Ws = V.shape[1:]
-    base = (kcol * Hs + Y.astype(np.int64)) * Ws
-    xf = np.floor(X).astype(np.int64)
-    i0 = base + np.minimum(np.maximum(xf, 0), Ws - 2)
-    v0, v1 = V.reshape(-1)[i0], V.reshape(-1)[i0 + 1]
-    dv = (v1 - v0).astype(np.float64)
-    slope = np.maximum(np.abs(dv), 1e-12)
-    # frac: the crossing is at bg + frac * level, the same on every point of a region
-    frac = (((v0 - bg) + dv * (X - xf)) / np.maximum(lvl, 1e-12) * keep).sum(1) / nk
-    frac = np.minimum(np.maximum(frac, 0.05), 0.95)
+    rows = np.arange(K)[:, None]
+    lvl = level[rows, yi].astype(np.float64)  # (K, M) the point's line level
+    # --- part 3: the two samples around each crossing give the crossing's fraction of the line
+    # level (0.5, or 0.2 for the rim refit; one value per region) and the edge width sigma_e =
+    # level pdf(quantile of frac) / slope; then the mean of 3 pixels ~2.5 sigma_e inside
+    Ws = V.shape[2]
+    Vf = V.reshape(-1)
+    base = yi * Ws + (np.arange(K) * (V.shape[1] * Ws))[:, None]
+    xf = X.astype(np.int64)  # x >= 0: floor
+    v0, v1 = Vf[(base + np.minimum(xf, Ws - 2))[None] + _PAIR]
+    slope = np.abs(v1 - v0) + 1e-12
+    j = np.argmax(keep, axis=1)  # one kept point per region
+    k1 = rows[:, 0]
+    fr = (v0[k1, j] - bg + (v1[k1, j] - v0[k1, j]) * (X[k1, j] - xf[k1, j])) / (lvl[k1, j] + 1e-12)
+    frac = np.minimum(np.maximum(fr, 0.05), 0.95)
     pdf = np.array([_pdf_at_quantile(f) for f in np.round(frac, 3).tolist()])
-    sig_e = np.minimum(np.maximum(pdf * (lvl * keep).sum(1) / np.maximum((slope * keep).sum(1), 1e-12), 0.3), 20.0)
-    inward = np.where(np.arange(M) < He, 1, -1)
+    sig_e = np.minimum(np.maximum(pdf * (lvl * keep).sum(1) / ((slope * keep).sum(1) + 1e-12), 0.3), 20.0)
     off = np.ceil(LOCAL_OFFSET * sig_e).astype(np.int64)[:, None]
-    cxi = np.floor(P[:, :1]).astype(np.int64)
-    xin = np.where(inward > 0, np.minimum(xf + 1 + off, cxi - 3), np.maximum(xf - off, cxi + 4))
-    iin = base + np.minimum(np.maximum(xin, 1), Ws - 2)  # the 3 pixels xin - 1 .. xin + 1
-    loc = (V.reshape(-1)[iin - 1] + V.reshape(-1)[iin] + V.reshape(-1)[iin + 1]) * (1 / 3) - bg
+    cxi = P[:, :1].astype(np.int64)
+    xin = np.empty_like(xf)
+    np.minimum(xf[:, :He] + (1 + off), cxi - 3, out=xin[:, :He])
+    np.maximum(xf[:, He:] - off, cxi + 4, out=xin[:, He:])
+    loc = Vf[(base + np.minimum(np.maximum(xin, 1), Ws - 2))[None] + _TRIPLE].mean(0) - bg
     lim = 3 * sig_e[:, None]
-    delta = np.minimum(np.maximum(frac[:, None] * (lvl - loc) / slope, -lim), lim) * keep
-    eps_g = -delta * np.abs(nx)  # inward along x -> negative normal distance
+    delta = np.minimum(np.maximum((frac[:, None] * (lvl - loc)) / slope, -lim), lim) * keep
+    anx = np.abs(nx)
+    eps_g = -delta * anx  # inward along x -> negative normal distance
     # --- part 2: band pattern q = -n_y d ln(level) / d line
-    ln = np.log(np.maximum(lv, 0.05 * np.maximum(lv.max(1, keepdims=True), 1e-12)))
-    sl = np.zeros_like(ln)
+    ln = np.log(np.maximum(level, 0.05 * level.max(1, keepdims=True) + 1e-12))
+    sl = np.zeros(ln.shape)
     sl[:, 1:-1] = 0.5 * (ln[:, 2:] - ln[:, :-2])
-    q = -ny * sl[kcol, li]
+    q = -ny * sl[rows, yi]
     # --- design (K, M, p): centre, shape (circle: radius; ellipse: a, b, angle), band
-    J = np.stack([-nx, -ny, *Jshape, -q], -1)
+    J = np.stack([-nx, -ny, *shape, -q], -1)
     p = J.shape[-1]
-    Jw = J * w[..., None]
-    A = np.matmul(Jw.transpose(0, 2, 1), J)
-    if ns > 1:  # circles in a batch with ellipses: their unused shape columns
+    Z = J * w[..., None]
+    Zt = Z.transpose(0, 2, 1)
+    A = np.matmul(Zt, J)
+    if p > 4:  # circles in a batch with ellipses: their unused shape columns
         A[:, 3, 3] += ~ell
         A[:, 4, 4] += ~ell
     A += 1e-9 * np.eye(p)
     Ap = A.copy()  # the plain fit: no band column
     Ap[:, -1, :-1] = Ap[:, :-1, -1] = 0.0
     Ai, Api = np.linalg.inv(np.stack([A, Ap]))
-    dc = d - eps_g
-    beta = np.matmul(Ai, np.matmul(Jw.transpose(0, 2, 1), dc[..., None]))  # (K, p, 1)
-    res = (dc - np.matmul(J, beta)[..., 0]) * keep
-    # influence of each point on the plain fit's centre, a_i = -(Ap^-1 J_i w_i)[:2], and on the
-    # band amplitude (the augmented fit's last parameter), one product: (K, M, 3)
-    h = -np.matmul(Jw, np.concatenate([Api[:, :2], Ai[:, -1:]], 1).transpose(0, 2, 1))
-    a = h[..., :2]
-    anx = np.abs(nx)
-    # a^T [a, a n_x^2, q, eps_g, d]: the floor's sum a a^T, the local-level noise's, u_band, b_grad
-    # and the step to the geometric least-squares optimum of these points (b_fit = -step: the
-    # algebraic ellipse fit, cv2.fitEllipseDirect, is biased by up to ~0.2 px on a row-sampled
-    # outline; the circle fits sit at the optimum)
-    T = np.matmul(
-        a.transpose(0, 2, 1),
-        np.stack([*a.transpose(2, 0, 1), *(a * (anx * anx)[..., None]).transpose(2, 0, 1), q, eps_g, d * keep], -1),
-    )
-    aa, aga, u_band, b_grad, b_fit = T[..., :2], T[..., 2:4], T[..., 4], T[..., 5], -T[..., 6]
+    dqe = np.stack([d * keep, q, eps_g], -1)
+    sums = np.matmul(Zt, np.concatenate([Z, dqe], -1))  # (K, p, p + 3)
+    M2, v = sums[..., :p], sums[..., p:]
+    Zn = Z * anx[..., None]
+    M3 = np.matmul(Zn.transpose(0, 2, 1), Zn)  # sum w^2 n_x^2 J J^T
+    vdc = v[..., 0] - v[..., 2]  # sum w J (d - eps_g)
+    beta = np.matmul(Ai, vdc[..., None])  # the augmented fit of the corrected residuals
+    res = (d - eps_g - np.matmul(J, beta)[..., 0]) * keep
     # --- part 1: line-clustered sandwich (the two edges of a line are one cluster); the same
     # clusters give the noise of kappa
+    g = Z * res[..., None]
+    G = g[:, :He] + g[:, He:]
+    Bs = np.matmul(G.transpose(0, 2, 1), G)  # (K, p, p)
     nl = (keep[:, :He] | keep[:, He:]).sum(1)
     npar = np.where(ell, 6, 4)
     corr = nl / np.maximum(nl - npar, 1)
-    g = h * res[..., None]
-    G = g[:, :He] + g[:, He:]
-    B = np.matmul(G.transpose(0, 2, 1), G) * corr[:, None, None]  # (K, 3, 3)
-    Sn, var_kappa = B[:, :2, :2], B[:, 2, 2]
+    L2 = np.concatenate([Api[:, :2], Ai[:, -1:]], 1)  # rows: the plain fit's centre, kappa
+    Bq = np.matmul(np.matmul(L2, Bs), L2.transpose(0, 2, 1)) * corr[:, None, None]
+    Sn, var_kappa = Bq[:, :2, :2], Bq[:, 2, 2] + 1e-30
+    Pc = Api[:, :2]
+    Pct = Pc.transpose(0, 2, 1)
+    aa = np.matmul(np.matmul(Pc, M2), Pct)  # sum a a^T
+    tr_aga = np.einsum("kij,kjl,kil->k", Pc, M3, Pc)  # trace sum a a^T n_x^2
+    uv = -np.matmul(Pc, v)  # (K, 2, 3): -sum a d (the step), u_band, b_grad
+    u_band, b_grad, b_fit = uv[..., 1], uv[..., 2], -uv[..., 0]
     # noise of the local-level prediction: its line-to-line scatter (the pattern is smooth)
-    dd = delta.reshape(K, 2, He)
-    kd = keep.reshape(K, 2, He)
-    kd = kd[..., 1:] & kd[..., :-1]
-    var_delta = 0.5 * ((dd[..., 1:] - dd[..., :-1]) ** 2 * kd).sum((1, 2)) / np.maximum(kd.sum((1, 2)), 1)
+    dd = delta.reshape(2 * K, He)
+    kd = keep.reshape(2 * K, He)
+    kd = kd[:, 1:] & kd[:, :-1]
+    ddd = (dd[:, 1:] - dd[:, :-1]) * kd
+    var_delta = 0.5 * (ddd * ddd).reshape(K, -1).sum(1) / np.maximum(kd.reshape(K, -1).sum(1), 1)
     # kappa: the regression where the band pattern is not a translation of the outline, else the
     # optics (kappa ~ sigma_v^2 ~ sigma_e^2, isotropic blur; relative sd 1 for motion, tone
     # curves): inverse-variance combination, kept >= 0
-    k0 = sig_e**2
-    v_post = 1.0 / (1.0 / np.maximum(var_kappa, 1e-30) + 1.0 / k0**2)
-    kappa = np.maximum(v_post * (-beta[:, -1, 0] / np.maximum(var_kappa, 1e-30) + 1.0 / k0), 0.0)
+    k0 = sig_e * sig_e
+    v_post = 1.0 / (1.0 / var_kappa + 1.0 / (k0 * k0))
+    kappa = np.maximum(v_post * (-beta[:, -1, 0] / var_kappa + 1.0 / k0), 0.0)
     b = kappa[:, None] * u_band + b_grad + b_fit
     # squared bias, with the noise of the local-level estimate taken out (scalar shrinkage by its
     # share of the trace, which keeps the matrix positive semidefinite)
     Sb = b[:, :, None] * b[:, None, :] + v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :]
-    tb = Sb[:, 0, 0] + Sb[:, 1, 1]
-    Sb *= np.maximum(1.0 - var_delta * (aga[:, 0, 0] + aga[:, 1, 1]) / np.maximum(tb, 1e-300), 0.0)[:, None, None]
+    Sb *= np.maximum(1.0 - var_delta * tr_aga / (Sb[:, 0, 0] + Sb[:, 1, 1] + 1e-300), 0.0)[:, None, None]
     # --- part 4: pixel-scale floor, coherent over n_z = 2 sqrt(r) lines
-    e_pt2 = E0_PX**2 + (INTERP_PX / sig_e**2) ** 2 + (lsb * lsb / 12) * ((keep / (slope * slope)).sum(1) / nk)
-    Fl = (e_pt2 * 2 * np.sqrt(np.sqrt(P[:, 2] * P[:, 3])))[:, None, None] * aa
-    S = Sn + Sb + Fl
+    e_pt2 = E0_PX**2 + (INTERP_PX / (sig_e * sig_e)) ** 2
+    if lsb:
+        e_pt2 = e_pt2 + (lsb * lsb / 12) * (keep / (slope * slope)).sum(1) / np.maximum(keep.sum(1), 1)
+    S = Sn + Sb + (e_pt2 * 2 * np.sqrt(np.sqrt(P[:, 2] * P[:, 3])))[:, None, None] * aa
     S[~(ok & (nl > npar))] = np.nan
     if parts:
-        return S, dict(Sn=Sn, Sb=Sb, F=Fl, b=b, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep)
+        return S, dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep)
     return S
