@@ -23,16 +23,23 @@ d(cx, cy, shape)). The covariance has four parts, each for a physically differen
    directions: the pattern's periodic part is visible in the residuals but mostly cancels in the
    centre (large LEDs), while its mean over the disc is a translation the residuals cannot show
    (small LEDs: the centre error). So the pattern q_i = -n_y,i s(y_i) is fitted as one more
-   regressor (its amplitude kappa ~ sigma_v^2, measured: ~1.3 sigma^2 for a Gaussian blur sigma,
-   the tone curve and pixel integration included), and the bias it puts into the plain fit,
-   b_band = kappa * sum_i a_i q_i, enters the covariance as b b^T (minus its own noise variance).
+   regressor (its amplitude kappa ~ sigma_v^2, measured 1.0-1.4 sigma^2 for a Gaussian blur
+   sigma, the pixel aperture and tone curve included). Where the pattern is nearly a translation
+   (an LED shorter than a band period) the regression cannot see kappa: it is combined by inverse
+   variance with the optics' kappa_0 = sigma_e^2 (isotropic blur; relative sd 1 for motion blur
+   and tone curves). The bias in the plain fit, b_band = kappa u, u = sum_i a_i q_i, enters as
+   b b^T + var(kappa) u u^T (the posterior mean square).
 3. **Local level** (systematic, both axes). The crossing is at ``frac`` x the line's *maximum*;
    where the disc next to an edge is dimmer than that maximum (vignetting, the cos^4 falloff, an
    emission profile, a hot spot), the crossing lies inside the rim by frac (level - local) / slope
    (local: the mean of 3 pixels ~2.5 sigma_e inside the edge; slope: the two samples around the
    crossing). A brightness gradient across the disc thus shifts the centre towards the bright
    side by ~ g sigma_e r, which the residuals cannot show (it is a translation plus a radius
-   change). Its effect b_grad = sum_i a_i eps_i enters like b_band.
+   change). Its effect b_grad = sum_i a_i eps_i adds to b; b b^T is shrunk by the share of its
+   trace that the noise of the local samples explains (their line-to-line scatter). b also holds
+   the step from the decoder's outline to the geometric least-squares optimum of the same points,
+   -sum_i a_i d_i: zero for the circle fits, up to ~0.2 px for ``cv2.fitEllipseDirect`` (algebraic)
+   on a row-sampled tilted disc.
 4. **Pixel-scale floor** (what the fit cannot see). Deterministic sub-pixel errors of each edge
    point: linear interpolation of the sampled edge (0.011 / sigma_e^2 px rms for a Gaussian edge
    of sigma_e px, sigma_e including the pixel aperture), quantisation (LSB / sqrt(12) / slope)
