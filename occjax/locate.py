@@ -452,8 +452,6 @@ def locate_recording(
     pts = _undistort(pts, mask, rec, intr, msgs)
     imu_rp, imu_sigma = _imu_for(rec, idx)
     recording_model = method == "joint" and not per_frame and len(idx) > 1
-    if shared_focal and method == "joint" and intr.focal_px is None and len(idx) and not recording_model:
-        intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
     if weights not in ("none", "emcee"):
         raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
     if weights == "emcee" and method != "paper":
@@ -462,12 +460,22 @@ def locate_recording(
         stage("solving")
     recording = None
     if recording_model:
-        sol, chk_in, recording, intr = solve_recording_frames(
+        sol, chk_in, recording, rec_intr = solve_recording_frames(
             rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
         )
-        pts, imu_rp, imu_sigma = chk_in["points"], chk_in["imu_rp"], chk_in["imu_sigma"]
-        pixel_sigma, mask, pixel_noise = chk_in["pixel_sigma"], chk_in["mask"], chk_in["pixel_cov"]
-    else:
+        gross = gross_fault(recording)
+        if gross:
+            msgs.append(f"{gross}: the recording model is set aside, every frame is solved on its own")
+            recording["set_aside"] = gross
+            recording_model = False
+        else:
+            msgs.extend(recording_notes(recording))
+            intr = rec_intr
+            pts, imu_rp, imu_sigma = chk_in["points"], chk_in["imu_rp"], chk_in["imu_sigma"]
+            mask, pixel_noise = chk_in["mask"], chk_in["pixel_cov"]
+    if not recording_model:
+        if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
+            intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
         pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
     checks = check_and_repair(
@@ -501,6 +509,7 @@ def locate_recording(
     )
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
+        note_pixel_factor(checks, sol, recording)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -567,6 +576,15 @@ def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
 # ---------------------------------------------------------------- the recording-level model
 
 INIT_IMU_SIGMA_RAD = np.deg2rad(3.0)  # the per-frame start solves: the IMU only as a weak guide (it may be biased)
+DEFAULT_FOCAL_START_PX = 1000.0  # the shared focal's start when nothing else gives one
+GROSS_PIXEL_FACTOR = 3.0
+"""The recording model is set aside (frames solved one by one, with the model check's hypothesis
+search) when its LED centres scatter more than this times their decoder covariances: 9x the chi2,
+a fault the frames share (LED map, IDs, focal length), not a noise level."""
+GROSS_IMU_SIGMA_RAD = np.deg2rad(10.0)
+"""... or when the IMU's estimated noise exceeds this (an IMU in other units or axes)."""
+GROSS_BIAS_PRIOR_SIGMAS = 4.0
+"""... or when an estimated IMU offset is this many of its prior sigmas off (BIAS_PRIOR_RAD)."""
 
 
 def frame_times(rec, idx) -> tuple[np.ndarray, str]:
@@ -636,7 +654,17 @@ def solve_recording_frames(
     from occjax.geometry.rotation import so3_exp
 
     F = len(idx)
-    init = solve_frames(pts, world, mask, intr, imu_rp, np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf))
+    init_sigma = np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf)
+    init = solve_frames(pts, world, mask, intr, imu_rp, init_sigma)
+    f_init = None
+    if intr.focal_px is None:
+        # one start for the shared focal (the prior's mean, the nominal camera.fx, else the frames'
+        # median: near-level frames alone leave f and depth free), and the start poses at it
+        ok = np.array([s == "ok" for s in init["status"]])
+        f_init = intr.focal_prior[0] if intr.focal_prior else rec.camera.get("fx")
+        if f_init is None:
+            f_init = float(np.median(init["focal"][ok])) if ok.any() else DEFAULT_FOCAL_START_PX
+        init = solve_frames(pts, world, mask, dataclasses.replace(intr, focal_px=float(f_init)), imu_rp, init_sigma)
     cov = centre_covariances(decoded_frames, ids, pts.shape[1], pixel_sigma)
     has_rp = np.isfinite(imu_sigma)
     imu = np.zeros((F, 3))
@@ -649,10 +677,6 @@ def solve_recording_frames(
             if k is not None and np.isfinite(rec.imu["yaw_rad"][k]):
                 imu[j, 2], has_yaw[j] = rec.imu["yaw_rad"][k], True
     t_s, t_source = frame_times(rec, idx)
-    ok = np.array([s == "ok" for s in init["status"]])
-    f_init = float(np.median(init["focal"][ok])) if intr.focal_px is None and ok.any() else None
-    if intr.focal_px is None and f_init is None:
-        f_init = intr.focal_prior[0] if intr.focal_prior else rec.camera.get("fx")
     R0 = np.asarray(so3_exp(np.nan_to_num(init["rvec"])))
     diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
     radius = np.zeros(mask.shape)
@@ -702,18 +726,8 @@ def solve_recording_frames(
         "sigma_focal_px": res.sigma_focal_px,
         "loglik": res.loglik,
         "n_iter": res.n_iter,
+        "converged": bool(np.all(res.status != int(Status.not_converged))),
     }
-    if has_rp.any():
-        b, sb, s = np.rad2deg(bias[:2]), np.rad2deg(res.sigma_bias_rad[:2]), np.rad2deg(res.sigma_imu_rad[0])
-        msgs.append(
-            f"IMU estimated with the recording: roll/pitch offsets ({b[0]:.2f}, {b[1]:.2f}) +- ({sb[0]:.2f}, {sb[1]:.2f}) deg, "
-            f"noise {s:.2f} deg"
-        )
-    if res.pixel_factor > 1.0 + 2.0 * res.pixel_factor_se:
-        msgs.append(
-            f"the LED centres scatter {res.pixel_factor:.2f}x their decoder covariance over the recording: "
-            "the covariances (and every sigma) are scaled by it"
-        )
     check_in = {
         "mask": mask & ~res.rejected_leds,
         "rejected": [
@@ -729,6 +743,67 @@ def solve_recording_frames(
         else DEFAULT_PIXEL_SIGMA,
     }
     return sol, check_in, info, intr
+
+
+def gross_fault(info) -> str | None:
+    """Why the recording model's fit is not a noise level (None: it is): its LED centres scatter
+    over :data:`GROSS_PIXEL_FACTOR` times their covariances, its IMU noise exceeds
+    :data:`GROSS_IMU_SIGMA_RAD`, or an IMU offset is :data:`GROSS_BIAS_PRIOR_SIGMAS` prior sigmas
+    off; or the fit did not converge. Such a fault (LED map, IDs, focal length, IMU units) is for
+    the per-frame model check."""
+    from occjax.geometry.recording import BIAS_PRIOR_RAD
+
+    if not info["converged"]:
+        return "the recording model's fit did not converge"
+    if info["pixel_factor"] > GROSS_PIXEL_FACTOR:
+        return f"the LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance over the recording"
+    sig = info["imu_sigma_deg"]
+    if sig and sig[0] is not None and sig[0] > np.rad2deg(GROSS_IMU_SIGMA_RAD):
+        return f"the IMU's roll/pitch scatter {sig[0]:.3g} deg about the vision fixes"
+    for name, b, prior in zip(("roll", "pitch", "yaw"), info["imu_bias_deg"], np.rad2deg(BIAS_PRIOR_RAD), strict=True):
+        if b is not None and abs(b) > GROSS_BIAS_PRIOR_SIGMAS * prior:
+            return f"the IMU's {name} offset comes out {b:.3g} deg (a phone's is within {prior:.3g} deg)"
+    return None
+
+
+def recording_notes(info) -> list[str]:
+    """The recording model's shared estimates in words (for the result's warnings)."""
+    out = []
+    if info["imu_sigma_deg"] is not None:
+        (b0, b1), (s0, s1) = info["imu_bias_deg"][:2], info["imu_bias_sigma_deg"][:2]
+        out.append(
+            f"IMU estimated with the recording: roll/pitch offsets ({b0:.2f}, {b1:.2f}) +- ({s0:.2f}, {s1:.2f}) deg, "
+            f"noise {info['imu_sigma_deg'][0]:.2f} deg"
+        )
+    if pixel_factor_applies(info):
+        out.append(pixel_factor_note(info))
+    return out
+
+
+def pixel_factor_applies(info) -> bool:
+    """The recording's LED centres scatter significantly (2 standard errors) more than their
+    covariances: the recording model's sigma is scaled by the factor."""
+    return info["pixel_factor"] > 1.0 + 2.0 * info["pixel_factor_se"]
+
+
+def pixel_factor_note(info) -> str:
+    return (
+        f"the recording's LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance "
+        f"(+- {info['pixel_factor_se']:.2g}): sigma scaled by {info['pixel_factor']:.3g}"
+    )
+
+
+def note_pixel_factor(checks, sol, info):
+    """Every frame says when its sigma carries the recording's pixel variance factor
+    (``sigma_scale`` multiplied by it, ``status_reason`` extended)."""
+    if not pixel_factor_applies(info):
+        return
+    note = pixel_factor_note(info)
+    for fields in checks:
+        if fields.get("sigma_scale") is None:  # no fix checked
+            continue
+        fields["sigma_scale"] = fields["sigma_scale"] * info["pixel_factor"]
+        fields["status_reason"] = f"{fields['status_reason']}; {note}" if fields.get("status_reason") else note
 
 
 def note_rejected_leds(checks, rejected, ids):

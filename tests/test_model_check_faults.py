@@ -41,7 +41,9 @@ def _moved(rec, k, offset):
 def test_clean_recording_passes_unchanged(rec, decoded):
     res = locate_recording(rec, decoded=decoded)
     assert _statuses(res) == ["ok"] * 36
-    assert all(f["rejected_leds"] == [] and f["status_reason"] is None for f in res.frames)
+    # nothing rejected or repaired; the recording model may scale sigma by its pixel variance factor, and says so
+    plain = lambda r: r is None or r.startswith("the recording's LED centres scatter")
+    assert all(f["rejected_leds"] == [] and plain(f["status_reason"]) for f in res.frames)
     assert all(f["p_value"] > 1e-3 and f["dof"] == 4 and f["rms_px"] < 0.5 for f in res.frames)
 
 
@@ -170,4 +172,6 @@ def test_residuals_above_the_noise_model_scale_the_reported_sigma(rec, decoded):
     base = locate_recording(rec, decoded=decoded, pixel_sigma=0.02)
     assert all(f["sigma_scale"] and f["sigma_scale"] > 1.05 for f in base.frames)
     assert "sigma scaled" in base.frames[0]["status_reason"] and any("sigma scaled" in w for w in base.warnings)
-    assert all(f["sigma_scale"] == 1.0 for f in locate_recording(rec, decoded=decoded).frames)
+    assert all(
+        f["sigma_scale"] == 1.0 for f in locate_recording(rec, decoded=decoded, pixel_sigma=0.3, per_frame=True).frames
+    )

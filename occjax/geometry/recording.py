@@ -244,7 +244,7 @@ class LMState(NamedTuple):
 
 
 @functools.partial(jax.jit, static_argnames=("max_iter",))
-def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 50) -> LMState:
+def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 400) -> LMState:
     """Minimise the recording's cost over (X (F, 6), theta (K,)) from (X0, theta0)."""
 
     def body(s: LMState):
@@ -260,7 +260,10 @@ def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 50) 
         acc = jnp.isfinite(c_new) & (c_new <= b.cost)
         rel = (b.cost - c_new) / jnp.maximum(b.cost, 1e-300)
         step = jnp.max(jnp.abs(dx)) + jnp.max(jnp.abs(sol.dtheta))
-        conv = acc & ((rel < 1e-12) | (step < 1e-11))
+        # a near-Gauss-Newton step (small lam) that lowers chi2 by < 1e-6 leaves < 1e-6 to gain:
+        # converged, however slowly a flat valley (focal vs depth on near-level frames) is crossed
+        gn_done = (s.lam < 1e-2) & (b.cost - c_new < 1e-6)
+        conv = acc & ((rel < 1e-12) | (step < 1e-11) | gn_done)
         lam = jnp.clip(jnp.where(acc, s.lam * 0.2, s.lam * 5.0), 1e-9, 1e9)
         return LMState(
             jnp.where(acc, X_new, s.X),
