@@ -206,6 +206,8 @@ def check_and_repair(
         return out
     scale = float(np.sqrt(s2))
     sol["sigma"] = sol["sigma"] * scale
+    if sol.get("cov") is not None:  # the covariance the locate result reports, scaled alike
+        sol["cov"] = sol["cov"] * s2
     note = (
         f"the recording's residuals exceed the noise model (median chi2 / its median {s2:.3g}, "
         f"binomial p {p:.2g}): sigma scaled by {scale:.3g}"
@@ -370,8 +372,9 @@ def verdict(c, ids, level) -> str:
 def _take(sol, k, found, j):
     """Frame k of ``sol`` := hypothesis j's solution."""
     hs = found.sol
-    for key in ("position", "sigma", "focal", "rvec"):
-        sol[key][k] = hs[key][j]
+    for key in ("position", "sigma", "focal", "rvec", "tvec", "cov"):
+        if sol.get(key) is not None and hs.get(key) is not None:
+            sol[key][k] = hs[key][j]
     rms = hs["rms"][j]
     sol["rms"][k] = rms if np.isfinite(rms) else np.sqrt(np.mean(found.chk.led_residual_px[j][found.h.mask[j]] ** 2))
 

@@ -308,6 +308,20 @@ def _solve_batch_jit(obs, camera, js):
 # ---------------------------------------------------------------- plain-array interface
 
 
+def _principal_point(cx, cy):
+    """cx, cy, or (0, 0) with a warning when they were not given (a silent image-corner principal
+    point biases every pose: the solvers do not know the image size)."""
+    if cx is None or cy is None:
+        import warnings
+
+        warnings.warn(
+            "solve: cx, cy not given: the principal point is taken as (0, 0), the image corner; pass the image "
+            "centre ((width - 1) / 2, (height - 1) / 2) or a calibrated principal point",
+            stacklevel=4,
+        )
+    return (0.0 if cx is None else cx), (0.0 if cy is None else cy)
+
+
 def problem(
     image_points,
     led_world,
@@ -319,14 +333,17 @@ def problem(
     imu_sigma_rad=np.deg2rad(1.0),
     pixel_sigma=1.0,
     pixel_cov=None,
-    cx=0.0,
-    cy=0.0,
+    cx=None,
+    cy=None,
     distortion=None,
     focal_init_px=None,
     **solver_options,
 ) -> tuple[Observations, Camera, JointSolver]:
     """Observations, camera (leaves broadcast to the batch shape of ``image_points``) and solver
-    from plain arrays; the arguments of :func:`solve_frame`."""
+    from plain arrays; the arguments of :func:`solve_frame`. cx, cy: give the principal point
+    (the image centre ((w - 1) / 2, (h - 1) / 2) when nothing better is known): without it the
+    solvers use (0, 0), the image corner, and warn."""
+    cx, cy = _principal_point(cx, cy)
     ip = jnp.asarray(image_points, jnp.float64)
     ps = jnp.asarray(pixel_sigma, jnp.float64)
     if ps.ndim and ps.shape == ip.shape[:-2]:  # one sigma per frame
