@@ -815,6 +815,8 @@ def gross_fault(info) -> str | None:
 
     if not info["converged"]:
         return "the recording model's fit did not converge"
+    if not np.isfinite(info["pixel_factor"]):
+        return "the recording model's fit is not finite"
     if info["pixel_factor"] > GROSS_PIXEL_FACTOR:
         return f"the LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance over the recording"
     sig = info["imu_sigma_deg"]

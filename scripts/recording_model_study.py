@@ -148,16 +148,87 @@ def run_case(rec, dec, case, per_frame, **kw):
     return out
 
 
+def motion_study(rec, dec):
+    """A moving camera: the per-frame solve, the recording model with every LED at its frame's
+    start ("static") and with each LED at its own line time ("rolling-shutter"), imu.csv as
+    simulated. Per model: median and per-axis RMS error (mm) and the median reported sigma per
+    axis (mm): the recording model's sigma is its Laplace covariance, the Cramer-Rao bound of the
+    model that knows the motion (at the estimate, with the estimated noise levels)."""
+    from occjax.locate import locate_recording
+
+    tr = rec.truth
+    truth = {
+        int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"], strict=True)
+    }
+    out = {}
+    for name, kw in (
+        ("per_frame", dict(per_frame=True)),
+        ("static", dict(motion="static")),
+        ("rolling_shutter", dict(motion="rolling-shutter")),
+    ):
+        res = locate_recording(rec, decoded=dec, **kw)
+        e, s = [], []
+        for f in res.frames:
+            if f["status"] in ("ok", "untestable") and f["position_m"] is not None and f["sigma_m"] is not None:
+                e.append(np.array(f["position_m"]) - truth[f["index"]])
+                s.append(f["sigma_m"])
+        e, s = np.array(e).reshape(-1, 3) * 1e3, np.array(s).reshape(-1, 3) * 1e3
+        out[name] = {
+            "n_fixes": int(len(e)),
+            "median_error_mm": float(np.median(np.linalg.norm(e, axis=1))) if len(e) else None,
+            "rms_error_mm": np.sqrt(np.mean(e**2, 0)).round(3).tolist() if len(e) else None,
+            "median_sigma_mm": np.median(s, 0).round(3).tolist() if len(e) else None,
+            "pixel_factor": res.recording["pixel_factor"] if res.recording else None,
+            "set_aside": res.recording.get("set_aside") if res.recording else None,
+        }
+        print(f"  motion {name:16s} {out[name]}", file=sys.stderr, flush=True)
+    return out
+
+
+def table(results) -> str:
+    """Markdown: per scenario and IMU case, median error (mm) and per-axis coverage, before/after."""
+    cov = lambda c: "/".join(f"{v:.2f}" for v in c) if c else "-"
+    mm = lambda v: f"{v:.2f}" if v is not None else "-"
+    lines = [
+        "| scenario | imu.csv | per frame: median mm | coverage x/y/z | recording: median mm | coverage x/y/z | ok frames (per frame / recording) | bias z (roll, pitch, yaw) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in SCENARIOS:
+        for case, row in results.get(name, {}).items():
+            if case == "motion":
+                continue
+            p, r = row["per_frame"], row["recording"]
+            bz = r.get("recording", {}).get("bias_z") if r.get("recording") else None
+            lines.append(
+                f"| {name} | {case} | {mm(p.get('median_error_mm'))} | {cov(p.get('coverage95'))} | "
+                f"{mm(r.get('median_error_mm'))} | {cov(r.get('coverage95'))} | {p['n_ok']} / {r['n_ok']} of {r['n_frames']} | "
+                f"{bz if bz else '-'} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", required=True, type=Path)
+    ap.add_argument("--data", type=Path)
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--cases", nargs="*", default=list(IMU_CASES))
+    ap.add_argument(
+        "--motion", nargs="*", default=["paper-walk-1mps", "paper-walk"], help="scenarios of the motion study"
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "recording_model.json")
+    ap.add_argument("--table", action="store_true", help="print the stored results as a markdown table and stop")
     a = ap.parse_args(argv)
     from occjax.io import read_recording
 
     results = json.loads(a.out.read_text()) if a.out.is_file() else {}
+    if a.table:
+        print(table(results))
+        for name in SCENARIOS:
+            if "motion" in results.get(name, {}):
+                print(name, json.dumps(results[name]["motion"]))
+        return
+    if a.data is None:
+        ap.error("--data is required (or --table)")
     for name in SCENARIOS:
         if a.only and name not in a.only:
             continue
@@ -183,6 +254,9 @@ def main(argv=None):
             )
             a.out.parent.mkdir(parents=True, exist_ok=True)
             a.out.write_text(json.dumps(results, indent=1))
+        if name in a.motion:
+            results[name]["motion"] = motion_study(rec, dec)
+            a.out.write_text(json.dumps(results, indent=1))
     figure(results, ROOT / "docs" / "figures" / "recording_model_coverage.png")
 
 
@@ -192,7 +266,11 @@ def figure(results, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [n for n in SCENARIOS if n in results and "simulated" in results[n]]
+    names = [
+        n
+        for n in SCENARIOS
+        if n in results and "simulated" in results[n] and "coverage95" in results[n]["simulated"]["recording"]
+    ]
     if not names:
         return
     fig, ax = plt.subplots(figsize=(9, 4))

@@ -25,7 +25,20 @@ def tilted(tmp_path_factory):
 
 
 def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
+    """The default: the recording model (its rms_px is its own model's: the disc outline centres
+    at their read-out times, below the pinhole reprojection's)."""
     rec, res, dec = tilted
+    assert res.recording is not None and not res.recording.get("set_aside")
+    _check_frames(rec, res, dec, exact_rms=False)
+
+
+def test_the_same_outputs_per_frame(tilted):
+    """Per frame (as a single photo): rms_px is the pinhole reprojection of the LED centres."""
+    rec, _, dec = tilted
+    _check_frames(rec, locate_recording(rec, decoded=dec, per_frame=True), dec, exact_rms=True)
+
+
+def _check_frames(rec, res, dec, exact_rms):
     truth = {int(r["frame"]): r for r in rec.truth}
     ok = [f for f in res.frames if f["status"] == "ok"]
     assert len(ok) >= 10  # of 14 (the model check flags the worst)
@@ -46,7 +59,11 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
             np.array([led[i] for i in ids]), np.asarray(f["rvec"]), np.asarray(f["tvec"]), K, None
         )
         resid = uv[:, 0] - np.array([centres[f["index"]][i] for i in ids])
-        assert np.sqrt(np.mean(np.sum(resid**2, 1))) == pytest.approx(f["rms_px"], rel=1e-6, abs=1e-9)
+        pinhole_rms = np.sqrt(np.mean(np.sum(resid**2, 1)))
+        if exact_rms:
+            assert pinhole_rms == pytest.approx(f["rms_px"], rel=1e-6, abs=1e-9)
+        else:
+            assert f["rms_px"] <= pinhole_rms
         c = np.asarray(f["cov"]["matrix"])
         assert f["cov"]["params"] == list(COV_PARAMS[: c.shape[0]]) and np.allclose(c, c.T)
         assert np.all(np.linalg.eigvalsh(c) > -1e-12 * np.abs(c).max())
