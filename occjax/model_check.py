@@ -115,18 +115,20 @@ def check_and_repair(
     sol: the solver's arrays (``position`` (F, 3), ``sigma``, ``focal``, ``cx``, ``cy``, ``rvec``
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
     hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
-    imu_rp (F, 2), imu_sigma (F,) (inf: none); solve(points, world, mask, imu_rp, imu_sigma,
-    pixel_sigma, free_focal) -> the same arrays for a batch (free_focal: estimate the focal length,
-    with ``sigma_focal``). conflict: a reason that flags every fix (a focal length against the
-    recording's). focal_fixed: the fixed focal length (px) a ``free_focal`` hypothesis may reject.
-    Returns per frame the check fields (:data:`NO_CHECK`)."""
+    imu_rp (F, 2), imu_sigma (F,) (inf: none); pixel_sigma: px, or (F, N, 2, 2) per-LED centre
+    covariances px^2; solve(points, world, mask, imu_rp, imu_sigma, pixel_sigma, free_focal) -> the
+    same arrays for a batch (pixel_sigma as given, the batch's rows of it when per LED; free_focal:
+    estimate the focal length, with ``sigma_focal``). conflict: a reason that flags every fix (a
+    focal length against the recording's). focal_fixed: the fixed focal length (px) a
+    ``free_focal`` hypothesis may reject. Returns per frame the check fields (:data:`NO_CHECK`)."""
     F = len(ids)
     if F == 0:
         return []
 
-    def check(points, w, m, rp, sg, s, free=False):
-        """Check solutions ``s`` of frames (points, w, m, rp, sg); free: the focal was estimated."""
-        o = observations(points, w, m, pixel_sigma, rp, sg, None if free else focal_prior)
+    def check(points, w, m, rp, sg, s, free=False, noise=pixel_sigma):
+        """Check solutions ``s`` of frames (points, w, m, rp, sg) with their pixel ``noise``; free:
+        the focal was estimated."""
+        o = observations(points, w, m, noise, rp, sg, None if free else focal_prior)
         rv = None if position_only else s["rvec"]
         return check_solutions(s["position"], rv, s["focal"], s["cx"], s["cy"], o, estimate_focal or free, alpha)
 
@@ -141,9 +143,10 @@ def check_and_repair(
     def solve_check_part(h, free):
         P, RP = pts[h.frame], imu_rp[h.frame]
         SG = np.where(h.use_imu, imu_sigma[h.frame], np.inf)
-        s = solve(P, h.world, h.mask, RP, SG, pixel_sigma, free)
-        c, R = check(P, h.world, h.mask, RP, SG, s, free)
-        as_decoded = observations(P, world[h.frame], mask[h.frame], pixel_sigma, RP, SG, focal_prior)
+        noise = _rows(pixel_sigma, h.frame)
+        s = solve(P, h.world, h.mask, RP, SG, noise, free)
+        c, R = check(P, h.world, h.mask, RP, SG, s, free, noise)
+        as_decoded = observations(P, world[h.frame], mask[h.frame], noise, RP, SG, focal_prior)
         return s, c, R, led_loglik_at(s["position"], R, s["focal"], s["cx"], s["cy"], as_decoded)
 
     def solve_check(h):
@@ -229,7 +232,7 @@ def imu_contradiction(chk, level, fixed) -> str | None:
     return (
         f"the IMU's roll/pitch contradict the vision fix beyond their sigma in {int(bad.sum())} of "
         f"{int(testable.sum())} testable frames (fitted - IMU, median: roll {d[0]:.2f}, pitch {d[1]:.2f} deg): "
-        "check its units, axes and mounting"
+        "an IMU bias or misalignment, wrong units or axes, or motion during the read-out the per-frame model leaves out"
     )
 
 
@@ -263,12 +266,19 @@ def _pixel_variance_factor(pts, world, mask, solve, check, pixel_sigma, estimate
         return 1.0, 1.0
     none = np.full(int(use.sum()), np.inf)
     rp = np.zeros((int(use.sum()), 2))
-    s = solve(pts[use], world[use], mask[use], rp, none, pixel_sigma, False)
-    c, _ = check(pts[use], world[use], mask[use], rp, none, s)
+    noise = _rows(pixel_sigma, use)
+    s = solve(pts[use], world[use], mask[use], rp, none, noise, False)
+    c, _ = check(pts[use], world[use], mask[use], rp, none, s, False, noise)
     solved = np.asarray(s["status"]) == "ok"
     chi2, dof = np.full(F, np.nan), np.zeros(F)
     chi2[np.flatnonzero(use)[solved]], dof[np.flatnonzero(use)[solved]] = c.chi2[solved], c.dof[solved]
     return variance_factor(chi2, dof, alpha)
+
+
+def _rows(pixel_sigma, frames):
+    """The pixel noise of some frames: a scalar sigma as it is, per-LED covariances (F, N, 2, 2) at
+    rows ``frames`` (indices or a mask)."""
+    return pixel_sigma[frames] if np.ndim(pixel_sigma) else pixel_sigma
 
 
 def _resolve(k, sol, fields, found, pts, world, mask, ids, before, solved, level):

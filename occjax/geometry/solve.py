@@ -334,6 +334,7 @@ def problem(
     imu_rp=None,
     imu_sigma_rad=np.deg2rad(1.0),
     pixel_sigma=1.0,
+    pixel_cov=None,
     cx=None,
     cy=None,
     distortion=None,
@@ -356,6 +357,7 @@ def problem(
         led_world,
         mask,
         sigma_px=ps,
+        cov_px=pixel_cov,
         imu_rp_rad=imu_rp,
         imu_sigma_rad=imu_sigma_rad if imu_rp is not None else None,
         focal_prior=focal_prior,
@@ -379,7 +381,8 @@ def solve_frame(image_points, led_world, mask=None, **kw) -> FrameSolution:
     focal_px: known focal (px) or None to estimate it (start: ``focal_init_px``, the prior mean, the
     homography, or :data:`DEFAULT_FOCAL_PX`); focal_prior: (mean, sigma) px or None; imu_rp:
     gyroscope (roll, pitch) rad or None, with ``imu_sigma_rad``; pixel_sigma: px noise of the LED
-    centres (scalar, (N,) or (N, 2)); cx, cy: principal point; distortion: the lens
+    centres (scalar, (N,) or (N, 2)), or ``pixel_cov`` (N, 2, 2) px^2 per-LED covariances (the
+    decoder's) in its place; cx, cy: principal point; distortion: the lens
     (:mod:`occjax.geometry.camera`, known); and the :class:`JointSolver` fields (solver, robust,
     robust_scale_px, estimate_pp, max_steps). Differentiable (implicit adjoint) w.r.t.
     image_points, led_world, imu_rp, focal_px.
