@@ -14,6 +14,7 @@ DEFAULT_PIXEL_SIGMA = 0.3  # px, 1-sigma LED-centre noise assumed for the covari
 METHODS = ("joint", "paper")
 PAPER_VARIANTS = ("paper", "derived", "rectified")
 WEIGHTS = ("none", "emcee")
+MOTIONS = ("auto", "rolling-shutter", "static")
 
 
 def _opt(help: str, **cli):
@@ -47,11 +48,23 @@ class LocateSettings:
     )
     estimate_focal: bool = _opt("estimate focal per frame even if camera.fx is known", default=False)
     shared_focal: bool = _opt("one focal length for the whole recording (bundle)", default=False)
-    pixel_sigma: float = _opt(
-        f"LED-centre noise (px) for the covariance (default {DEFAULT_PIXEL_SIGMA})",
-        default=DEFAULT_PIXEL_SIGMA,
+    pixel_sigma: float | None = _opt(
+        "LED-centre noise (px) for the covariance (default: the decoder's per-LED covariance with the recording "
+        f"model, {DEFAULT_PIXEL_SIGMA} px per frame)",
+        default=None,
         type=float,
         metavar="PX",
+    )
+    per_frame: bool = _opt(
+        "solve each frame on its own (as for a single photo) instead of the recording model (IMU offsets and "
+        "noise, one focal length, rolling-shutter motion estimated with all frames; docs/recording-model.md)",
+        default=False,
+    )
+    motion: str = _opt(
+        "recording model: image each LED at the pose of its own read-out time, interpolated between frames "
+        "(rolling-shutter), or frames as instants (static); auto fits both and keeps the likelier",
+        default="auto",
+        choices=MOTIONS,
     )
     max_frames: int | None = _opt("decode and solve at most the first N frames", default=None, type=int, metavar="N")
 
@@ -59,12 +72,17 @@ class LocateSettings:
         def bad(name, msg):
             raise ValueError(f"--{name.replace('_', '-')}: {msg}")
 
-        for name, choices in (("method", METHODS), ("paper_variant", PAPER_VARIANTS), ("weights", WEIGHTS)):
+        for name, choices in (
+            ("method", METHODS),
+            ("paper_variant", PAPER_VARIANTS),
+            ("weights", WEIGHTS),
+            ("motion", MOTIONS),
+        ):
             if getattr(self, name) not in choices:
                 bad(name, f"must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
         if self.focal_px is not None and not (_finite(self.focal_px) and self.focal_px > 0):
             bad("focal_px", f"must be a finite focal length > 0 px, got {self.focal_px!r}")
-        if not (_finite(self.pixel_sigma) and self.pixel_sigma > 0):
+        if self.pixel_sigma is not None and not (_finite(self.pixel_sigma) and self.pixel_sigma > 0):
             bad("pixel_sigma", f"must be a finite noise level > 0 px, got {self.pixel_sigma!r}")
         if self.max_frames is not None and (isinstance(self.max_frames, bool) or int(self.max_frames) != self.max_frames or self.max_frames < 1):
             bad("max_frames", f"must be an integer >= 1, got {self.max_frames!r}")
