@@ -8,7 +8,7 @@ import pytest
 
 from occjax.cli import main
 from occjax.fit.runner import FitSettings
-from occjax.locate_settings import DEFAULT_PIXEL_SIGMA, LocateSettings, add_arguments
+from occjax.locate_settings import LocateSettings, add_arguments
 
 
 def _parse(argv):
@@ -20,7 +20,9 @@ def _parse(argv):
 def test_cli_options_are_the_settings_fields():
     s = _parse(["--method", "paper", "--focal-px", "812.5", "--estimate-focal", "--pixel-sigma", "0.1", "--max-frames", "3"])
     assert s == LocateSettings(method="paper", focal_px=812.5, estimate_focal=True, pixel_sigma=0.1, max_frames=3)
-    assert _parse([]) == LocateSettings() and LocateSettings().pixel_sigma == DEFAULT_PIXEL_SIGMA
+    # no --pixel-sigma: the decoder's per-LED covariances (recording model), DEFAULT_PIXEL_SIGMA per frame
+    assert _parse([]) == LocateSettings() and LocateSettings().pixel_sigma is None
+    assert _parse(["--per-frame", "--motion", "static"]) == LocateSettings(per_frame=True, motion="static")
     # fit takes the same options (it lacked --estimate-focal and --pixel-sigma before)
     fp = argparse.ArgumentParser()
     add_arguments(fp)
@@ -42,7 +44,8 @@ def test_cli_options_are_the_settings_fields():
         (dict(max_frames=-2), "--max-frames"),
         (dict(method="pnp"), "--method"),
         (dict(paper_variant="exact"), "--paper-variant"),
-        (dict(weights="emcee"), "--weights"),  # emcee weights need the paper method
+        (dict(weights="emcee"), "--weights"),
+        (dict(motion="wobble"), "--motion"),  # emcee weights need the paper method
     ],
 )
 def test_bad_settings_are_refused_naming_the_option(kw, field):
