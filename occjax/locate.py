@@ -85,6 +85,7 @@ class LocateResult:
     method: str
     timing: dict
     warnings: list[str]
+    recording: dict | None = None  # the recording-level model's shared estimates (None: per-frame fixes)
 
     def summary(self) -> dict:
         st: dict[str, int] = {}
@@ -105,6 +106,7 @@ class LocateResult:
                 {k: t.get(k) for k in ("track", "id", "status", "frames", "freq_hz", "confidence")} for t in self.tracks
             ],
             "warnings": self.warnings,
+            "recording": self.recording,
         }
 
     def table_rows(self) -> list[dict]:
@@ -273,10 +275,18 @@ def solve_frames(
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),
     }
+    per_led = np.ndim(pixel_sigma) == 4  # (F, N, 2, 2) per-LED centre covariances, px^2
     for s, e in _chunks(F, CHUNK_FRAMES):
         P, W, M = (pad_axis0(a[s:e], CHUNK_FRAMES) for a in (points, world, mask))
         RP, SG = pad_axis0(imu_rp[s:e], CHUNK_FRAMES), pad_axis0(imu_sigma[s:e], CHUNK_FRAMES)
         SG[e - s :] = np.inf
+        if per_led:
+            C = pad_axis0(np.asarray(pixel_sigma, float)[s:e], CHUNK_FRAMES)
+            C[e - s :] = np.eye(2)
+            noise = {"pixel_cov": C}
+            sigma_frame = _frame_sigma(C, M)  # the paper pipeline's one sigma per frame
+        else:
+            noise, sigma_frame = {"pixel_sigma": pixel_sigma}, pixel_sigma
         if method == "joint":
             from occjax.geometry.solve import solve_batch
 
@@ -288,7 +298,7 @@ def solve_frames(
                 focal_prior=intr.focal_prior,
                 imu_rp=RP,
                 imu_sigma_rad=SG,
-                pixel_sigma=pixel_sigma,
+                **noise,
                 cx=intr.cx,
                 cy=intr.cy,
             )
@@ -314,7 +324,7 @@ def solve_frames(
                 raise ValueError("the paper method needs a known focal length (--focal-px, --calibration or camera.fx)")
             n = e - s
             if weights == "emcee":
-                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], pixel_sigma, paper_variant)
+                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], sigma_frame, paper_variant)
                 out["sigma"][s:e] = res.sigma_position_m
             else:
                 res = paper_pipeline_batch(
@@ -326,13 +336,22 @@ def solve_frames(
                     RP[:, 1],
                     intr.cx,
                     intr.cy,
-                    pixel_sigma=pixel_sigma,
+                    pixel_sigma=sigma_frame,
                     variant=paper_variant,
                 )
             out["position"][s:e] = np.asarray(res.position_m)[:n]
             out["focal"][s:e] = intr.focal_px
             out["status"][s:e] = status_name(np.asarray(res.status)[:n])
     return out
+
+
+def _frame_sigma(cov, mask):
+    """(B,) one LED-centre sigma (px) per frame from per-LED covariances (B, N, 2, 2): the rms of
+    the kept LEDs' per-axis sigmas (the default where a frame has none)."""
+    v = 0.5 * (cov[..., 0, 0] + cov[..., 1, 1])
+    n = mask.sum(1)
+    mean = np.where(n > 0, np.sum(np.where(mask, v, 0.0), 1) / np.maximum(n, 1), DEFAULT_PIXEL_SIGMA**2)
+    return np.sqrt(mean)
 
 
 class _Weighted:
@@ -364,7 +383,7 @@ def _paper_emcee_weighted(P, W, M, intr, RP, SG, pixel_sigma, variant):
             data = make_frame(
                 P[k, :n],
                 W[k, :n],
-                sigma_px=pixel_sigma,
+                sigma_px=float(np.broadcast_to(pixel_sigma, (F,))[k]),
                 principal_px=(intr.cx, intr.cy),
                 gyro_rad=RP[k],
                 sigma_gyro_rad=float(SG[k]),
@@ -402,11 +421,13 @@ def locate_recording(
     shared_focal: bool = False,
     weights: str = "none",
     paper_variant: str = "paper",
-    pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
+    pixel_sigma: float | None = None,
     max_frames: int | None = None,
     progress=None,
     stage=None,
     decoded=None,
+    per_frame: bool = False,
+    motion: str = "auto",
 ) -> LocateResult:
     """Decode ``rec`` (an :class:`occjax.io.Recording`) and solve every frame.
 
@@ -417,6 +438,14 @@ def locate_recording(
     ``stage("decoding" | "solving")`` as the work moves on. decoded: a
     :class:`occjax.decode.DecodeResult` of ``rec`` to use instead of decoding it (fault-injection
     studies and tests).
+
+    A joint fix of a recording with several frames comes from the recording-level model
+    (:mod:`occjax.geometry.recording`: the IMU's offsets and noise, one focal length, the
+    rolling-shutter motion and the decoder's per-LED centre covariances, estimated with all
+    frames' poses); ``per_frame=True`` solves each frame on its own (as for a single photo).
+    motion: "auto", "rolling-shutter" or "static" (recording model only). pixel_sigma: the
+    LED-centre noise (px); None: the decoder's per-LED covariances (recording model) or
+    :data:`DEFAULT_PIXEL_SIGMA` (per frame).
     """
     from occjax.decode import decode_recording
 
@@ -442,15 +471,33 @@ def locate_recording(
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
     pts = _undistort(pts, mask, rec, intr, msgs)
     imu_rp, imu_sigma = _imu_for(rec, idx)
-    if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
-        intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs)
+    recording_model = method == "joint" and not per_frame and len(idx) > 1
     if weights not in ("none", "emcee"):
         raise ValueError(f"weights must be 'none' or 'emcee', got {weights!r}")
     if weights == "emcee" and method != "paper":
         raise ValueError("weights='emcee' weights the paper pipeline's trilateration (eq. 19): use method='paper'")
     if stage:
         stage("solving")
-    sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+    recording = None
+    if recording_model:
+        sol, chk_in, recording, rec_intr = solve_recording_frames(
+            rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
+        )
+        gross = gross_fault(recording)
+        if gross:
+            msgs.append(f"{gross}: the recording model is set aside, every frame is solved on its own")
+            recording["set_aside"] = gross
+            recording_model = False
+        else:
+            msgs.extend(recording_notes(recording))
+            intr = rec_intr
+            pts, imu_rp, imu_sigma = chk_in["points"], chk_in["imu_rp"], chk_in["imu_sigma"]
+            mask, pixel_noise = chk_in["mask"], chk_in["pixel_cov"]
+    if not recording_model:
+        if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
+            intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
+        pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
+        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
     checks = check_and_repair(
         sol,
         pts,
@@ -470,7 +517,7 @@ def locate_recording(
             sigma,
             paper_variant,
         ),
-        pixel_sigma=pixel_sigma,
+        pixel_sigma=pixel_noise,
         focal_prior=intr.focal_prior,
         estimate_focal=method == "joint" and intr.focal_px is None,
         position_only=method == "paper",
@@ -480,6 +527,9 @@ def locate_recording(
         msgs=msgs,
         focal_fixed=intr.focal_px if method == "joint" else None,
     )
+    if recording_model:
+        note_rejected_leds(checks, chk_in["rejected"], ids)
+        note_pixel_factor(checks, sol, recording)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -529,7 +579,7 @@ def locate_recording(
         "source": intr.source,
         "focal_prior": intr.focal_prior,
     }
-    return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs)
+    return LocateResult(frames, dec.tracks, intr_d, method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs, recording)
 
 
 COV_PARAMS = ("rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px")
@@ -582,3 +632,251 @@ def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
     )
     msgs.append(f"shared focal length over the recording: {f:.1f} +- {sigma:.1f} px")
     return Intrinsics(float(f), intr.cx, intr.cy, f"shared over recording ({f:.1f} +- {sigma:.1f} px)")
+
+
+# ---------------------------------------------------------------- the recording-level model
+
+INIT_IMU_SIGMA_RAD = np.deg2rad(3.0)  # the per-frame start solves: the IMU only as a weak guide (it may be biased)
+DEFAULT_FOCAL_START_PX = 1000.0  # the shared focal's start when nothing else gives one
+GROSS_PIXEL_FACTOR = 3.0
+"""The recording model is set aside (frames solved one by one, with the model check's hypothesis
+search) when its LED centres scatter more than this times their decoder covariances: 9x the chi2,
+a fault the frames share (LED map, IDs, focal length), not a noise level."""
+GROSS_IMU_SIGMA_RAD = np.deg2rad(10.0)
+"""... or when the IMU's estimated noise exceeds this (an IMU in other units or axes)."""
+GROSS_BIAS_PRIOR_SIGMAS = 4.0
+"""... or when an estimated IMU offset is this many of its prior sigmas off (BIAS_PRIOR_RAD)."""
+
+
+def frame_times(rec, idx) -> tuple[np.ndarray, str]:
+    """Start time (s) of each frame ``idx`` and where it came from (:meth:`occjax.io.Recording.frame_times`);
+    (index, "frame index") when they are not known for every frame."""
+    idx = np.asarray(idx, int)
+    t, source = rec.frame_times()
+    if t is None or not np.all(np.isfinite(t[idx])):
+        return idx.astype(float), "frame index"
+    return t[idx], source
+
+
+def gyro_for(rec, idx) -> np.ndarray | None:
+    """(F, 3) angular velocity (rad/s, camera axes) of each frame from imu.csv's wx/wy/wz_rad_s
+    columns; NaN rows where a frame has none; None without a gyroscope."""
+    if rec.imu is None or "wx_rad_s" not in rec.imu.dtype.names:
+        return None
+    w = np.stack([rec.imu[c] for c in ("wx_rad_s", "wy_rad_s", "wz_rad_s")], -1)
+    if not np.isfinite(w).any():
+        return None
+    lookup = {int(f): k for k, f in enumerate(rec.imu["frame"])}
+    out = np.full((len(idx), 3), np.nan)
+    for j, i in enumerate(idx):
+        if int(i) in lookup:
+            out[j] = w[lookup[int(i)]]
+    return out
+
+
+def centre_covariances(decoded_frames, ids, n_slots, pixel_sigma=None) -> np.ndarray:
+    """(F, N, 2, 2) px^2 covariance of each LED centre in the slots of :func:`frames_to_arrays`:
+    the decoder's ``center_cov_px2``, or ``pixel_sigma^2 I`` (given, or where the decoder has none)."""
+    F = len(ids)
+    cov = np.broadcast_to(np.eye(2), (F, n_slots, 2, 2)).copy()
+    for k, (fr, keys) in enumerate(zip(decoded_frames, ids, strict=True)):
+        by_id = {led.get("id"): led for led in fr["leds"] if led.get("id") is not None}
+        for j, i in enumerate(keys):
+            c = by_id.get(i, {}).get("center_cov_px2")
+            if pixel_sigma is not None or c is None:
+                cov[k, j] = (pixel_sigma or DEFAULT_PIXEL_SIGMA) ** 2 * np.eye(2)
+            else:
+                cov[k, j] = c
+    return cov
+
+
+def solve_recording_frames(
+    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
+):
+    """All frames of a recording through :func:`occjax.geometry.recording.solve_recording`.
+
+    Returns (sol: the arrays of :func:`solve_frames`; check inputs: the LED centres moved to each
+    frame's start, the IMU with its estimated offsets removed and its estimated noise, the pixel
+    noise for the model check; the recording's shared estimates as a dict; the intrinsics with the
+    shared focal length)."""
+    from occjax.geometry.recording import solve_recording
+    from occjax.geometry.rotation import so3_exp
+
+    F = len(idx)
+    init_sigma = np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf)
+    init = solve_frames(pts, world, mask, intr, imu_rp, init_sigma)
+    f_init = None
+    if intr.focal_px is None:
+        # one start for the shared focal (the prior's mean, the nominal camera.fx, else the frames'
+        # median: near-level frames alone leave f and depth free), and the start poses at it
+        ok = np.array([s == "ok" for s in init["status"]])
+        f_init = intr.focal_prior[0] if intr.focal_prior else rec.camera.get("fx")
+        if f_init is None:
+            f_init = float(np.median(init["focal"][ok])) if ok.any() else DEFAULT_FOCAL_START_PX
+        init = solve_frames(pts, world, mask, dataclasses.replace(intr, focal_px=float(f_init)), imu_rp, init_sigma)
+    cov = centre_covariances(decoded_frames, ids, pts.shape[1], pixel_sigma)
+    has_rp = np.isfinite(imu_sigma)
+    imu = np.zeros((F, 3))
+    imu[:, :2] = imu_rp
+    has_yaw = np.zeros(F, bool)
+    if rec.imu is not None:
+        lookup = {int(f): k for k, f in enumerate(rec.imu["frame"])}
+        for j, i in enumerate(idx):
+            k = lookup.get(int(i))
+            if k is not None and np.isfinite(rec.imu["yaw_rad"][k]):
+                imu[j, 2], has_yaw[j] = rec.imu["yaw_rad"][k], True
+    t_s, t_source = frame_times(rec, idx)
+    R0 = np.asarray(so3_exp(np.nan_to_num(init["rvec"])))
+    diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
+    radius = np.zeros(mask.shape)
+    for k, keys in enumerate(ids):
+        radius[k, : len(keys)] = [0.5 * (diam.get(i) or 0.0) for i in keys]
+    res = solve_recording(
+        pts, cov, world, mask, radius_m=radius,
+        R0=R0, C0=init["position"], t_s=t_s,
+        focal_px=intr.focal_px, focal_init_px=f_init, focal_prior=intr.focal_prior,
+        cx=intr.cx, cy=intr.cy,
+        imu=imu if has_rp.any() or has_yaw.any() else None,
+        imu_has=np.stack([has_rp, has_yaw], -1),
+        gyro=gyro_for(rec, idx),
+        readout_axis=rec.readout_axis, row_time_s=rec.row_time_s, exposure_s=rec.exposure_s,
+        motion=motion,
+    )  # fmt: skip
+    if intr.focal_px is None:
+        intr = Intrinsics(
+            res.focal_px, intr.cx, intr.cy,
+            f"shared over the recording ({res.focal_px:.1f} +- {res.sigma_focal_px:.1f} px)", intr.focal_prior,
+        )  # fmt: skip
+    from occjax.geometry.status import status_name as _names
+
+    sol = {  # writable copies: the model check updates them in place
+        "position": np.array(res.position_m),
+        "sigma": np.array(res.sigma_position_m),
+        "focal": np.full(F, res.focal_px),
+        "status": np.array(_names(res.status), dtype=object),
+        "rms": np.array(res.rms_px),
+        "rvec": np.array(res.rvec),
+        "tvec": -np.einsum("fij,fj->fi", np.asarray(so3_exp(res.rvec)), res.position_m),
+        "cov": _pose_cov(res.cov_pose),
+        "cx": np.full(F, intr.cx),
+        "cy": np.full(F, intr.cy),
+    }
+    bias = np.nan_to_num(res.bias_rad)
+    deg = lambda a: [None if not np.isfinite(v) else float(np.rad2deg(v)) for v in np.atleast_1d(a)]
+    info = {
+        "model": "recording",
+        "motion": res.motion,
+        "frame_times": t_source,
+        "imu_bias_deg": deg(res.bias_rad),
+        "imu_bias_sigma_deg": deg(res.sigma_bias_rad),
+        "imu_sigma_deg": deg(res.sigma_imu_rad) if has_rp.any() else None,
+        "imu_sigma_se_deg": deg(res.sigma_imu_se_rad) if has_rp.any() else None,
+        "pixel_factor": res.pixel_factor,
+        "pixel_factor_se": res.pixel_factor_se,
+        "focal_px": res.focal_px,
+        "sigma_focal_px": res.sigma_focal_px,
+        "loglik": res.loglik,
+        "n_iter": res.n_iter,
+        "converged": bool(np.all(res.status != int(Status.not_converged))),
+    }
+    check_in = {
+        "mask": mask & ~res.rejected_leds,
+        "rejected": [
+            [(ids[k][j], float(res.led_residual_px[k, j])) for j in np.flatnonzero(res.rejected_leds[k])]
+            for k in range(F)
+        ],
+        "points": res.uv_at_start,
+        "imu_rp": imu_rp - bias[:2],
+        "imu_sigma": np.where(has_rp, res.sigma_imu_rad[0], np.inf),
+        "pixel_cov": cov * res.pixel_factor**2,
+        "pixel_sigma": float(np.sqrt(np.median(cov[mask][:, [0, 1], [0, 1]]))) * res.pixel_factor
+        if mask.any()
+        else DEFAULT_PIXEL_SIGMA,
+    }
+    return sol, check_in, info, intr
+
+
+def _pose_cov(cov_pose):
+    """(F, 9, 9) over :data:`COV_PARAMS` from the recording model's (F, 6, 6) pose covariances
+    (rotation increment of world->camera, camera centre; marginal over the shared parameters),
+    NaN for the focal length and principal point (shared or known: ``recording.sigma_focal_px``)."""
+    out = np.full((len(cov_pose), len(COV_PARAMS), len(COV_PARAMS)), np.nan)
+    out[:, :6, :6] = cov_pose
+    return out
+
+
+def gross_fault(info) -> str | None:
+    """Why the recording model's fit is not a noise level (None: it is): its LED centres scatter
+    over :data:`GROSS_PIXEL_FACTOR` times their covariances, its IMU noise exceeds
+    :data:`GROSS_IMU_SIGMA_RAD`, or an IMU offset is :data:`GROSS_BIAS_PRIOR_SIGMAS` prior sigmas
+    off; or the fit did not converge. Such a fault (LED map, IDs, focal length, IMU units) is for
+    the per-frame model check."""
+    from occjax.geometry.recording import BIAS_PRIOR_RAD
+
+    if not info["converged"]:
+        return "the recording model's fit did not converge"
+    if not np.isfinite(info["pixel_factor"]):
+        return "the recording model's fit is not finite"
+    if info["pixel_factor"] > GROSS_PIXEL_FACTOR:
+        return f"the LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance over the recording"
+    sig = info["imu_sigma_deg"]
+    if sig and sig[0] is not None and sig[0] > np.rad2deg(GROSS_IMU_SIGMA_RAD):
+        return f"the IMU's roll/pitch scatter {sig[0]:.3g} deg about the vision fixes"
+    for name, b, prior in zip(("roll", "pitch", "yaw"), info["imu_bias_deg"], np.rad2deg(BIAS_PRIOR_RAD), strict=True):
+        if b is not None and abs(b) > GROSS_BIAS_PRIOR_SIGMAS * prior:
+            return f"the IMU's {name} offset comes out {b:.3g} deg (a phone's is within {prior:.3g} deg)"
+    return None
+
+
+def recording_notes(info) -> list[str]:
+    """The recording model's shared estimates in words (for the result's warnings)."""
+    out = []
+    if info["imu_sigma_deg"] is not None:
+        (b0, b1), (s0, s1) = info["imu_bias_deg"][:2], info["imu_bias_sigma_deg"][:2]
+        out.append(
+            f"IMU estimated with the recording: roll/pitch offsets ({b0:.2f}, {b1:.2f}) +- ({s0:.2f}, {s1:.2f}) deg, "
+            f"noise {info['imu_sigma_deg'][0]:.2f} deg"
+        )
+    if pixel_factor_applies(info):
+        out.append(pixel_factor_note(info))
+    return out
+
+
+def pixel_factor_applies(info) -> bool:
+    """The recording's LED centres scatter significantly (2 standard errors) more than their
+    covariances: the recording model's sigma is scaled by the factor."""
+    return info["pixel_factor"] > 1.0 + 2.0 * info["pixel_factor_se"]
+
+
+def pixel_factor_note(info) -> str:
+    return (
+        f"the recording's LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance "
+        f"(+- {info['pixel_factor_se']:.2g}): sigma scaled by {info['pixel_factor']:.3g}"
+    )
+
+
+def note_pixel_factor(checks, sol, info):
+    """Every frame says when its sigma carries the recording's pixel variance factor
+    (``sigma_scale`` multiplied by it, ``status_reason`` extended)."""
+    if not pixel_factor_applies(info):
+        return
+    note = pixel_factor_note(info)
+    for fields in checks:
+        if fields.get("sigma_scale") is None:  # no fix checked
+            continue
+        fields["sigma_scale"] = fields["sigma_scale"] * info["pixel_factor"]
+        fields["status_reason"] = f"{fields['status_reason']}; {note}" if fields.get("status_reason") else note
+
+
+def note_rejected_leds(checks, rejected, ids):
+    """Add the LEDs the recording model rejected (per frame: [(id, residual px)]) to each frame's
+    ``rejected_leds`` and ``status_reason``."""
+    for fields, rej in zip(checks, rejected, strict=True):
+        if not rej:
+            continue
+        fields["rejected_leds"] = fields.get("rejected_leds", []) + [
+            {"id": int(i), "reason": f"recording model: residual {px:.2f} px contradicts its covariance"}
+            for i, px in rej
+        ]
+        note = "LED " + ", ".join(str(i) for i, _ in rej) + " rejected by the recording model"
+        fields["status_reason"] = f"{fields['status_reason']}; {note}" if fields.get("status_reason") else note
