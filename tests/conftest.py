@@ -14,6 +14,22 @@ def default_rec():
     return DEFAULT_REC
 
 
+@pytest.fixture(scope="module")
+def rec(default_rec):
+    """The shipped default recording, read (occjax.io.Recording); one per test module."""
+    from occjax.io import read_recording
+
+    return read_recording(default_rec)
+
+
+@pytest.fixture(scope="module")
+def decoded(rec):
+    """decode_recording of :func:`rec`; one per test module (a module may define its own)."""
+    from occjax.decode import decode_recording
+
+    return decode_recording(rec)
+
+
 def make_variant(src: Path, dst: Path, n_frames: int | None = None, **meta_over) -> Path:
     """A recording sharing ``src``'s frame files (absolute paths), optionally truncated/edited."""
     meta = json.loads((src / "meta.json").read_text())

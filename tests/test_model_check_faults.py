@@ -7,19 +7,7 @@ import numpy as np
 import pytest
 
 from occjax.cli.locate import format_table
-from occjax.decode import decode_recording
-from occjax.io import read_recording
 from occjax.locate import locate_recording
-
-
-@pytest.fixture(scope="module")
-def rec(default_rec):
-    return read_recording(default_rec)
-
-
-@pytest.fixture(scope="module")
-def decoded(rec):
-    return decode_recording(rec)
 
 
 def _statuses(res):
