@@ -438,9 +438,8 @@ def locate_recording(
     A joint fix of a recording with several frames comes from the recording-level model
     (:mod:`occjax.geometry.recording`: the IMU's offsets and noise, one focal length, the
     rolling-shutter motion and the decoder's per-LED centre covariances, estimated with all
-    frames' poses); ``per_frame=True`` solves each frame on its own (as for a single photo), and so
-    does a recording whose lens has distortion (the recording model is pinhole; the per-frame
-    solvers model the lens). motion: "auto", "rolling-shutter" or "static" (recording model only).
+    frames' poses, the lens' distortion modelled); ``per_frame=True`` solves each frame on its own
+    (as for a single photo). motion: "auto", "rolling-shutter" or "static" (recording model only).
     pixel_sigma: the LED-centre noise (px); None: the decoder's per-LED covariances (recording
     model) or :data:`DEFAULT_PIXEL_SIGMA` (per frame).
     """
@@ -469,9 +468,6 @@ def locate_recording(
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
     imu_rp, imu_sigma = imu_priors(rec, idx)
     recording_model = method == "joint" and not per_frame and len(idx) > 1
-    if recording_model and any(intr.distortion):
-        msgs.append("the recording model is pinhole: this recording's lens distortion is modelled frame by frame")
-        recording_model = False
     if stage:
         stage("solving")
     recording = None
@@ -736,7 +732,7 @@ def solve_recording_frames(
         pts, cov, world, mask, radius_m=radius,
         R0=R0, C0=init["position"], t_s=t_s,
         focal_px=intr.focal_px, focal_init_px=f_init, focal_prior=intr.focal_prior,
-        cx=intr.cx, cy=intr.cy,
+        cx=intr.cx, cy=intr.cy, distortion=intr.distortion if any(intr.distortion) else None,
         imu=imu if has_rp.any() or has_yaw.any() else None,
         imu_has=np.stack([has_rp, has_yaw], -1),
         gyro=gyro_for(rec, idx),

@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax.geometry import block_tridiagonal as bt
+from occjax.geometry.camera import NoDistortion, RadialTangential
 from occjax.geometry.padding import bucket, frame_bucket, pad_axis0
 from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
 from occjax.geometry.rotation import R_wc_to_attitude, so3_exp, so3_log
@@ -71,7 +72,8 @@ class Data(NamedTuple):
     (F, 3) roll, pitch, yaw rad; imu_rp, imu_yaw (F,) bool; R0 (F, 3, 3) reference rotations;
     anchor (F,) bool (frames that take no part: held at their start); cx, cy, f_ref () px;
     focal_prior (2,) (mean px, 1/sigma; 0: none); bias_w (3,) 1/sigma of the offsets' prior;
-    free (K,) 1.0 where theta is estimated."""
+    free (K,) 1.0 where theta is estimated; dist (5,) the lens, OpenCV's (k1, k2, p1, p2, k3),
+    or (0,): pinhole."""
 
     uv: jnp.ndarray
     Linv: jnp.ndarray
@@ -94,6 +96,7 @@ class Data(NamedTuple):
     focal_prior: jnp.ndarray
     bias_w: jnp.ndarray
     free: jnp.ndarray
+    dist: jnp.ndarray
 
 
 class Weights(NamedTuple):
@@ -106,6 +109,14 @@ class Weights(NamedTuple):
 
 def _wrap(a):
     return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def lens(dist):
+    """The lens of distortion coefficients (5,) (OpenCV order) as a camera-model distortion; (0,):
+    none (a static shape, so a pinhole recording compiles without the lens' terms)."""
+    if dist.shape[-1] == 0:
+        return NoDistortion()
+    return RadialTangential(*(dist[k] for k in range(5)))
 
 
 def frame_pose(x, R0):
@@ -124,7 +135,7 @@ def frame_residuals(x_i, x_n, theta, d, R0_n, w: Weights):
     """Whitened residuals (2N + 3,) of one frame: LEDs (row-major), IMU roll, pitch, yaw."""
     R, C = led_poses(x_i, x_n, d, R0_n)
     f = d.f_ref * jnp.exp(theta[3])
-    uv, _ = project_at(R, C, d.leds, f, d.cx, d.cy, d.radius)
+    uv, _ = project_at(R, C, d.leds, f, d.cx, d.cy, d.radius, lens(d.dist))
     e = jnp.einsum("nij,nj->ni", d.Linv, uv - d.uv) * w.pix
     e = jnp.where(d.mask[:, None], e, 0.0)
     R_i, _ = frame_pose(x_i, d.R0)
@@ -152,7 +163,6 @@ class _Frame(NamedTuple):
     Linv: jnp.ndarray
     leds: jnp.ndarray
     radius: jnp.ndarray
-    radius: jnp.ndarray
     mask: jnp.ndarray
     tau: jnp.ndarray
     s_pos: jnp.ndarray
@@ -165,12 +175,16 @@ class _Frame(NamedTuple):
     cx: jnp.ndarray
     cy: jnp.ndarray
     f_ref: jnp.ndarray
+    dist: jnp.ndarray
 
 
 def _frames(data: Data) -> _Frame:
     F = data.uv.shape[0]
     bc = lambda a: jnp.broadcast_to(a, (F,))
-    return _Frame(**_frame_fields(data), cx=bc(data.cx), cy=bc(data.cy), f_ref=bc(data.f_ref))
+    return _Frame(
+        **_frame_fields(data), cx=bc(data.cx), cy=bc(data.cy), f_ref=bc(data.f_ref),
+        dist=jnp.broadcast_to(data.dist, (F,) + data.dist.shape),
+    )  # fmt: skip
 
 
 def all_residuals(X, theta, data: Data, w: Weights):
@@ -411,6 +425,7 @@ def solve_recording(
     focal_prior=None,
     cx,
     cy,
+    distortion=None,
     imu=None,
     imu_has=None,
     gyro=None,
@@ -426,11 +441,13 @@ def solve_recording(
 ) -> RecordingSolution:
     """Solve a recording's frames together (see the module docstring).
 
-    uv_px (F, N, 2) px (undistorted outline centres); cov_px (F, N, 2, 2) px^2; leds_m (F, N, 3);
+    uv_px (F, N, 2) px (measured outline centres); cov_px (F, N, 2, 2) px^2; leds_m (F, N, 3);
     mask (F, N); radius_m (F, N) LED disc radii (m; None or 0: the centres are the LEDs' images);
     R0 (F, 3, 3), C0 (F, 3): start poses (per-frame solutions; frames without one: any finite
     value); t_s (F,) frame start times (sorted); focal_px: known focal, or None to estimate one
     shared focal (from ``focal_init_px``, with ``focal_prior`` (mean, sigma) if given); cx, cy px;
+    distortion: the lens, OpenCV's (k1, k2, p1, p2, k3) (None: pinhole; uv_px are then the
+    measured, distorted centres, and uv_at_start is in the same pixels);
     imu (F, 3) roll, pitch, yaw rad and imu_has (F, 2) bool (roll/pitch, yaw present) or None;
     gyro (F, 3) rad/s camera axes (NaN rows: none) or None; readout_axis, row_time_s,
     exposure_s: the rolling shutter (row_time_s None: frames are instants); max_gap_s: frames
@@ -480,6 +497,13 @@ def solve_recording(
     fp = np.zeros(2) if focal_prior is None or focal_known else np.array([focal_prior[0], 1.0 / focal_prior[1]])
     anchor = ~usable
     radius = np.zeros((F0, N0)) if radius_m is None else np.where(mask, np.nan_to_num(np.asarray(radius_m, float)), 0.0)
+    dist = np.zeros(0)  # pinhole
+    if distortion is not None and np.any(np.asarray(distortion, float)):
+        d = np.asarray(distortion, float).ravel()
+        if d.size > 5:
+            raise ValueError(f"distortion: only (k1, k2, p1, p2, k3) are modelled, got {d.size} coefficients")
+        dist = np.zeros(5)
+        dist[: d.size] = d
     R0 = np.where(np.all(np.isfinite(R0), (1, 2))[:, None, None], R0, np.eye(3))
     C0 = np.where(np.all(np.isfinite(C0), 1)[:, None], C0, 0.0)
 
@@ -515,6 +539,7 @@ def solve_recording(
             focal_prior=jnp.asarray(fp),
             bias_w=jnp.asarray(1.0 / np.asarray(bias_prior_rad, float)),
             free=jnp.asarray(free),
+            dist=jnp.asarray(dist),
         )
 
     X0 = np.zeros((Fp, P))
@@ -648,10 +673,11 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     def per_frame(x_i, x_n, d, R0_n):
         Rj, Cj = led_poses(x_i, x_n, d, R0_n)
         fx = d.f_ref * jnp.exp(res["theta"][3])
-        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius)
+        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius, lens(d.dist))
         R_i, C_i = frame_pose(x_i, d.R0)
         N = d.leds.shape[0]
-        uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
+        Rb, Cb = jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3))
+        uv_0, _ = project_at(Rb, Cb, d.leds, fx, d.cx, d.cy, distortion=lens(d.dist))
         return uv_t, uv_0, z  # model (own time, outline centre); LED centre at the frame start
 
     uv_t, uv_0, z = jax.jit(jax.vmap(per_frame))(Xall, Xall[data.nb], fr, data.R0[data.nb])

@@ -26,6 +26,7 @@ centres). Derivation and measured effect: docs/recording-model.md.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -113,13 +114,70 @@ def outline_centre_points(Xc, R, radius_m, normal_w=(0.0, 0.0, -1.0)):
     return Xc - (radius_m**2 / zs)[:, None] * (ez - n * n[:, 2:3])
 
 
-def project_at(R, C, leds_m, focal_px, cx, cy, radius_m=None):
-    """Pinhole projection (N, 2) px and depth (N,) m of LED j with its own pose (R[j], C[j]); with
-    ``radius_m`` (N,) the centre of the disc's image outline (:func:`outline_centre_points`; discs
-    facing down), else the image of the LED centre."""
+def _disc_image_conic(Xc, n, r):
+    """Centre x0 (2,) and shape S (2, 2) of a disc's image ellipse in normalised coordinates,
+    ``{x0 + E (cos t, sin t)}``, ``E E^T = S``: disc centre Xc (3,) camera frame m, unit normal n
+    (3,), radius r m. The plane's homography ``H = [r e1, r e2, Xc]`` (e1, e2 orthonormal, normal
+    to n) maps the unit circle ``diag(1, 1, -1)`` to the conic ``H^-T diag(1, 1, -1) H^-1``."""
+    a = jnp.where(jnp.abs(n[0]) < 0.9, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]))
+    e1 = jnp.cross(n, a)
+    e1 = e1 / jnp.linalg.norm(e1)
+    e2 = jnp.cross(n, e1)
+    H = jnp.stack([r * e1, r * e2, Xc], -1)
+    Hi = jnp.linalg.inv(H)
+    Ci = Hi.T @ jnp.diag(jnp.array([1.0, 1.0, -1.0])) @ Hi
+    M, m, c = Ci[:2, :2], Ci[:2, 2], Ci[2, 2]
+    x0 = -jnp.linalg.solve(M, m)
+    k = m @ jnp.linalg.solve(M, m) - c
+    return x0, k * jnp.linalg.inv(M)
+
+
+def distorted_outline_centre(Xc, n, r, distortion):
+    """Normalised distorted coordinates (2,) of the centre of a disc's image outline through a lens
+    (one LED: Xc (3,), unit normal n (3,) camera frame, radius r m).
+
+    The lens maps the undistorted outline ellipse ``x0 + E (cos t, sin t)`` to a curve that is not
+    an ellipse: ``D(x0) + J E u(t) + 1/2 D''[E u, E u] + O(r^3)``. An ellipse fitted to it (the
+    decoder's outline, the simulator's rim conic) takes the first harmonic of the displacement
+    normal to the affine ellipse; with ``A = (J E)^-1`` and the second-order term
+    ``A delta = c0 + c1 cos 2t + s1 sin 2t`` (``c0 = A (Daa + Dbb) / 4``, ``c1 = A (Daa - Dbb) /
+    4``, ``s1 = A Dab / 2``; ``a, b`` the columns of E) its centre moves by ``J E (c0x + c1x / 2 +
+    s1y / 2, c0y - c1y / 2 + s1x / 2)`` from ``D(x0)``. Tested against the simulator's rim conics."""
+    x0, S = _disc_image_conic(Xc, n, r)
+    E = jnp.linalg.cholesky(S)
+    J = jax.jacfwd(distortion.distort)(x0)
+    D2 = jax.hessian(distortion.distort)(x0)  # (2, 2, 2): d^2 D_i / dx_j dx_k
+    a, b = E[:, 0], E[:, 1]
+    q = lambda u, v: jnp.einsum("ijk,j,k->i", D2, u, v)
+    JE = J @ E
+    A = jnp.linalg.inv(JE)
+    c0 = A @ (q(a, a) + q(b, b)) / 4
+    c1 = A @ (q(a, a) - q(b, b)) / 4
+    s1 = A @ q(a, b) / 2
+    shift = jnp.stack([c0[0] + c1[0] / 2 + s1[1] / 2, c0[1] - c1[1] / 2 + s1[0] / 2])
+    return distortion.distort(x0) + JE @ shift
+
+
+def project_at(R, C, leds_m, focal_px, cx, cy, radius_m=None, distortion=None, normal_w=(0.0, 0.0, -1.0)):
+    """Projection (N, 2) px and depth (N,) m of LED j with its own pose (R[j], C[j]) through the
+    camera model of :mod:`occjax.geometry.camera` (pinhole focal_px, cx, cy and the lens
+    ``distortion``, an :class:`~occjax.geometry.camera.AbstractDistortion`; None: none; OpenCV's
+    model: equals ``cv2.projectPoints``); with ``radius_m`` (N,) the centre of the disc's image
+    outline (discs facing ``normal_w``: :func:`outline_centre_points`, through a lens
+    :func:`distorted_outline_centre`), else the image of the LED centre."""
+    from occjax.geometry.camera import NoDistortion, pinhole, project_camera_points
+
     Xc = jnp.einsum("nij,nj->ni", R, leds_m - C)
     z = Xc[:, 2]
-    Q = Xc if radius_m is None else outline_centre_points(Xc, R, radius_m)
-    qz = jnp.where(jnp.abs(Q[:, 2]) < 1e-9, 1e-9, Q[:, 2])
-    uv = focal_px * Q[:, :2] / qz[:, None] + jnp.stack([cx, cy])
-    return uv, z
+    lens = NoDistortion() if distortion is None else distortion
+    cam = pinhole(focal_px, cx, cy, distortion=lens)
+    if radius_m is None:
+        return project_camera_points(Xc, cam), z
+    Q = outline_centre_points(Xc, R, radius_m, normal_w)
+    if isinstance(lens, NoDistortion):
+        return project_camera_points(Q, cam), z
+    n = jnp.einsum("nij,j->ni", R, jnp.asarray(normal_w, jnp.float64))
+    Xs = Xc.at[:, 2].set(jnp.where(jnp.abs(z) < 1e-9, 1e-9, z))
+    r = jnp.where(radius_m > 0, radius_m, 1e-6 * jnp.abs(Xs[:, 2]))  # a point: the limit r -> 0
+    xd = jax.vmap(distorted_outline_centre, in_axes=(0, 0, 0, None))(Xs, n, r, lens)
+    return cam.intrinsics.to_pixels(xd), z
