@@ -20,6 +20,7 @@ from occjax.geometry.camera import distortion_coefficients
 from occjax.geometry.padding import pad_axis0, stack_by_id
 from occjax.geometry.status import Status, status_name
 from occjax.locate_settings import DEFAULT_PIXEL_SIGMA, LocateSettings
+from occjax.focal_check import untested_focal
 from occjax.model_check import NO_CHECK, check_and_repair, decoder_alternatives, focal_conflict
 
 CHUNK_FRAMES = 64
@@ -494,6 +495,7 @@ def locate_recording(
             intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
         pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+    conflict = focal_conflict(rec, intr, msgs)
     checks = check_and_repair(
         sol,
         pts,
@@ -519,7 +521,7 @@ def locate_recording(
         position_only=method == "paper",
         image_area_px2=float(rec.width * rec.height),
         alternatives=decoder_alternatives(dec, ids, led_map),
-        conflict=focal_conflict(rec, intr, msgs),
+        conflict=conflict,
         msgs=msgs,
         focal_fixed=intr.focal_px if method == "joint" else None,
         distortion=intr.lens,
@@ -527,6 +529,9 @@ def locate_recording(
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
+    prior = None if conflict else untested_focal(rec, intr)
+    if prior is not None and len(idx):
+        _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -539,7 +544,7 @@ def locate_recording(
     for k, i in enumerate(idx):
         status = sol["status"][k]
         ok = status == "ok"
-        has_fix = ok or status in ("inconsistent", "untestable")  # numbers shown, flagged
+        has_fix = ok or status in ("inconsistent", "untestable", "unverified")  # numbers shown, flagged
         pos = sol["position"][k]
         err = float(np.linalg.norm(pos - truth[int(i)])) if ok and int(i) in truth else None
         fr = _frame_record(int(i), status, t_frames)
@@ -612,7 +617,29 @@ def _frame_record(index: int, status: str, t_frames) -> dict:
         "error_m": None,
         "rms_px": None,
         **NO_CHECK,
+        "focal_prior_px": None,  # sigma of a fixed focal nothing in the recording confirms (occjax.focal_check)
+        "focal_image_sigma_px": None,  # that frame's own free-focal sigma (None: the image does not measure f)
     }
+
+
+def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noise, intr, method, paper_variant, msgs):
+    """A fixed focal length nothing in the recording confirms (:mod:`occjax.focal_check`): each
+    fix's dependence on it (re-solved frame by frame with the LEDs and IMU the fix kept), the
+    frame's own measurement of it, then the sigma and status that say so."""
+    from occjax import focal_check
+
+    kept = sol.get("kept") or {"mask": mask, "world": world, "imu_sigma": imu_sigma}
+    use = np.where(kept["mask"].any(1)[:, None], kept["mask"], mask)
+
+    def solve(P, W, M, RP, SG, sigma, focal):
+        if focal is None:
+            return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=None), RP, SG, "joint", sigma)
+        return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=float(focal)), RP, SG, method, sigma, paper_variant)
+
+    g, s_image = focal_check.focal_dependence(
+        solve, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"]
+    )
+    focal_check.apply(sol, checks, prior, g, s_image, msgs)
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

@@ -116,7 +116,7 @@ def check_and_repair(
 
     sol: the solver's arrays (``position`` (F, 3), ``sigma``, ``focal``, ``cx``, ``cy``, ``rvec``
     (NaN for position-only fixes), ``rms``, ``status`` names), updated in place to the kept
-    hypothesis; pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
+    hypothesis (and ``sol["kept"]``: the ``mask``, ``world`` and ``imu_sigma`` each kept fix uses); pts (F, N, 2), world (F, N, 3), mask (F, N), ids (per frame, per slot),
     imu_rp (F, 2), imu_sigma (F,) (inf: none); pixel_sigma: px, or (F, N, 2, 2) per-LED centre
     covariances px^2; solve(points, world, mask, imu_rp, imu_sigma, pixel_sigma, free_focal) -> the
     same arrays for a batch (pixel_sigma as given, the batch's rows of it when per LED; free_focal:
@@ -196,10 +196,12 @@ def check_and_repair(
     imu_note = imu_contradiction(chk, level, solved | todo)
     if imu_note and msgs is not None:
         msgs.append(imu_note)
-    kept_mask, kept_world = mask & solved[:, None], world.copy()
+    kept_mask, kept_world, kept_imu = mask & solved[:, None], world.copy(), np.asarray(imu_sigma, float).copy()
     for k in np.flatnonzero(todo & found.passed):
         j = found.chosen[k]
         kept_mask[k], kept_world[k] = found.h.mask[j], found.h.world[j]
+        kept_imu[k] = kept_imu[k] if found.h.use_imu[j] else np.inf
+    sol["kept"] = {"mask": kept_mask, "world": kept_world, "imu_sigma": kept_imu}  # the LEDs and IMU each fix uses
     s2, p = _pixel_variance_factor(pts, kept_world, kept_mask, solve, check, pixel_sigma, estimate_focal, alpha)
     if s2 < 0 and msgs is not None:
         msgs.append(

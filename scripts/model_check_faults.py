@@ -9,6 +9,10 @@ with an error above max(5 sigma, 2 cm) (``bad_ok``), clean data ``ok``.
 
     python scripts/model_check_faults.py                 # all scenarios, JSON + markdown table
     python scripts/model_check_faults.py --quick         # the shipped default recording only
+    python scripts/model_check_faults.py --per-frame     # every frame solved on its own (locate --per-frame)
+
+Renders are cached in benchmarks/data/model_check/, decodes there too (keyed by a hash of the
+decoder's source, so a decoder change decodes again).
 
 Writes docs/results/model_check_faults.json and prints the table of docs/model-check.md.
 """
@@ -58,6 +62,31 @@ def recording(name, frames, seed):
         Simulation(get_scenario(name), frames, seed).write(path, overwrite=True)
         print(f"rendered {path.name} in {time.perf_counter() - t0:.0f} s", flush=True)
     return read_recording(path)
+
+
+def _decoder_hash():
+    import hashlib
+
+    h = hashlib.sha256()
+    files = sorted((ROOT / "occjax").glob("decode/**/*.py")) + sorted((ROOT / "occjax").glob("modulation/**/*.py"))
+    for f in files + [ROOT / "occjax" / "protocol.py", ROOT / "occjax" / "io.py"]:
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def decoded(rec, name, frames, seed):
+    """decode_recording(rec), cached under DATA by scenario and decoder source hash."""
+    import pickle
+
+    from occjax.decode import decode_recording
+
+    path = DATA / f"decoded-{name}-{frames}-{seed}-{_decoder_hash()}.pkl"
+    if path.is_file():
+        return pickle.loads(path.read_bytes())
+    dec = decode_recording(rec)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(pickle.dumps(dec))
+    return dec
 
 
 def _seen(dec):
@@ -205,19 +234,20 @@ def summarise(rows):
     }
 
 
-def run(scenarios):
-    from occjax.decode import decode_recording
+def run(scenarios, per_frame=False, only=None):
     from occjax.locate import locate_recording
 
     results = []
     for name, frames, seed in scenarios:
         rec = recording(name, frames, seed)
         t0 = time.perf_counter()
-        dec = decode_recording(rec)
+        dec = decoded(rec, name, frames, seed)
         print(f"{name}: decoded {len(dec.frames)} frames in {time.perf_counter() - t0:.1f} s", flush=True)
         for fault, (r, d, kw) in faults(rec, dec).items():
+            if only and fault not in only:
+                continue
             t0 = time.perf_counter()
-            res = locate_recording(r, decoded=d, **kw)
+            res = locate_recording(r, decoded=d, per_frame=per_frame, **kw)
             s = summarise(frame_rows(res, rec))
             s.update(scenario=name, fault=fault, seconds=time.perf_counter() - t0)
             results.append(s)
@@ -244,9 +274,13 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the shipped default recording only")
     ap.add_argument("--scenario", action="append", help="only these scenario names")
-    ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--fault", action="append", help="only these faults (names as in the table)")
+    ap.add_argument("--per-frame", action="store_true", help="solve every frame on its own (locate --per-frame)")
+    ap.add_argument("--out", default=None, help="JSON path (default docs/results/model_check_faults[_per_frame].json)")
     ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
     args = ap.parse_args()
+    if args.out is None:
+        args.out = str(OUT.with_name(OUT.stem + "_per_frame.json") if args.per_frame else OUT)
     if args.table:
         print(table(json.loads(Path(args.out).read_text())["results"]))
         return
@@ -256,9 +290,10 @@ def main():
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
     ).stdout.strip()
-    results = run(sc)
+    results = run(sc, args.per_frame, args.fault)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"commit": commit, "scenarios": sc, "results": results}, indent=1) + "\n")
+    doc = {"commit": commit, "per_frame": args.per_frame, "scenarios": sc, "results": results}
+    Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
     print(table(results))
 
 

@@ -152,8 +152,10 @@ def test_a_focal_length_no_phone_has_is_flagged_without_camera_fx(rec, decoded):
     r.camera = {k: v for k, v in r.camera.items() if k not in ("fx", "fy")}
     res = locate_recording(r, decoded=decoded, focal_px=1e6)
     assert _statuses(res) == ["inconsistent"] * 36 and "field of view" in res.frames[0]["status_reason"]
-    ok = locate_recording(r, decoded=decoded, focal_px=650.0)  # a plausible focal passes
-    assert _statuses(ok) == ["ok"] * 36
+    # a plausible focal passes the check, but nothing in this level recording tests it (tests/test_focal_check.py)
+    plausible = locate_recording(r, decoded=decoded, focal_px=650.0)
+    assert _statuses(plausible) == ["unverified"] * 36
+    assert plausible.frames[0]["status_reason"].startswith("focal length untested")
 
 
 def test_residuals_above_the_noise_model_scale_the_reported_sigma(rec, decoded):
@@ -180,8 +182,8 @@ def _fault_script():
 
 def test_no_fault_of_the_fault_table_comes_back_ok_far_off(rec, decoded):
     """The fault table's own faults and summary (scripts/model_check_faults.py) on 12 frames of the
-    shipped recording: no ``ok`` frame off by more than max(5 sigma, 2 cm), except the documented
-    limit (a plausible wrong focal with no camera.fx to contradict it, near-level camera)."""
+    shipped recording: no ``ok`` frame off by more than max(5 sigma, 2 cm) (a plausible wrong focal
+    with no camera.fx to contradict it, near-level camera: ``unverified``, occjax.focal_check)."""
     script = _fault_script()
     dec = copy.copy(decoded)
     dec.frames = decoded.frames[:12]
@@ -189,7 +191,8 @@ def test_no_fault_of_the_fault_table_comes_back_ok_far_off(rec, decoded):
     assert len(table) == 12
     for name, (r, d, kw) in table.items():
         s = script.summarise(script.frame_rows(locate_recording(r, decoded=d, **kw), rec))
-        if name != "focal 3x, no camera.fx":
-            assert s["bad_ok"] == 0, (name, s)
+        assert s["bad_ok"] == 0, (name, s)
+        if name == "focal 3x, no camera.fx":
+            assert s["status_counts"] == {"unverified": 12}, s
         if name == "clean":
             assert s["flagged"] == 0 and s["repaired"] == 0

@@ -57,6 +57,9 @@ def format_summary(res) -> str:
         f"method {s['method']}: {s['n_ok']}/{s['n_frames']} frames located "
         f"(focal: {s['intrinsics']['source']}); decode {s['timing']['decode_s']:.2f} s, solve {s['timing']['solve_s']:.2f} s"
     ]
+    n_unv = s["status_counts"].get("unverified", 0)
+    if n_unv:
+        out.append(f"{n_unv} more frame(s) unverified: a position that hangs on an untested input (reason under each frame)")
     e = s["error_m"]
     if e:
         out.append(
@@ -71,7 +74,7 @@ def no_result_reason(res, rec) -> str | None:
     """None when some frame was located; else why not, in words."""
     from occjax.cli.decode import track_reason
 
-    if any(f["status"] == "ok" for f in res.frames):
+    if any(f["status"] in ("ok", "unverified") for f in res.frames):  # unverified: a position, with its caveat
         return None
     skipped = [f for f in res.frames if f["status"].startswith("skipped")]
     if len(skipped) == len(res.frames):

@@ -28,6 +28,7 @@ class Status(enum.IntEnum):
     inconsistent = 8  # the fix fails its model check (occjax.geometry.check): data contradict the noise model
     untestable = 9  # no redundancy (observations = parameters): nothing can test the fix against the model
     ambiguous = 10  # two hypotheses about the data (occjax.geometry.hypotheses) fit equally well, far apart
+    unverified = 11  # the fix hangs on an input nothing tested (a given focal the recording and image do not confirm)
 
 
 STATUS = {s.value: s.name for s in Status}
