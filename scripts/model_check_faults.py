@@ -4,7 +4,7 @@ of frames flagged or repaired, and the error of the frames still ``ok``.
 For each scenario (rendered once into benchmarks/data/model_check/, decoded once) and each fault,
 ``locate_recording`` runs on the faulty map / IMU / intrinsics / decoded output. A frame is
 *flagged* when its status is not ``ok`` although it has a fix (inconsistent, ambiguous,
-untestable), *repaired* when it is ``ok`` with rejected LEDs or priors. Acceptance: no ``ok`` frame
+untestable, unverified), *repaired* when it is ``ok`` with rejected LEDs or priors. Acceptance: no ``ok`` frame
 with an error above max(5 sigma, 2 cm) (``bad_ok``), clean data ``ok``.
 
     python scripts/model_check_faults.py                 # all scenarios, JSON + markdown table
@@ -259,12 +259,14 @@ def table(results) -> str:
     pct = lambda x: "-" if x is None else f"{100 * x:.0f} %"
     cm = lambda x: "-" if x is None else f"{100 * x:.2f}"
     lines = [
-        "| scenario | fault | frames | flagged | repaired | ok as is | ok error median / max (cm) | ok > max(5 sigma, 2 cm) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| scenario | fault | frames | flagged | of which unverified | repaired | ok as is | ok error median / max (cm) "
+        "| ok > max(5 sigma, 2 cm) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in results:
+        unv = s["status_counts"].get("unverified", 0) / s["n_frames"] if s["n_frames"] else None
         lines.append(
-            f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(s['repaired'])} | "
+            f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(s['repaired'])} | "
             f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} |"
         )
     return "\n".join(lines)
