@@ -535,6 +535,10 @@ def locate_recording(
             for f, x, y, z in zip(rec.truth["frame"], rec.truth["x_m"], rec.truth["y_m"], rec.truth["z_m"], strict=True)
         }
     t_frames, _ = rec.frame_times()
+    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
+
+    rv = sol["rvec"]
+    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(np.nan_to_num(rv)), -1, -2)), -1)  # (F, 3)
     frames = []
     for k, i in enumerate(idx):
         status = sol["status"][k]
@@ -553,11 +557,8 @@ def locate_recording(
             **checks[k],
         )
         if has_fix and np.all(np.isfinite(sol["rvec"][k])):
-            from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
-
-            R_wc = np.asarray(so3_exp(sol["rvec"][k])).T
             fr.update(
-                attitude_rad=[float(a) for a in R_wc_to_attitude(R_wc)],
+                attitude_rad=att[k].tolist(),
                 rvec=sol["rvec"][k].tolist(),
                 tvec=sol["tvec"][k].tolist(),
             )
@@ -701,7 +702,7 @@ def solve_recording_frames(
     noise for the model check; the recording's shared estimates as a dict; the intrinsics with the
     shared focal length)."""
     from occjax.geometry.recording import solve_recording
-    from occjax.geometry.rotation import so3_exp
+    from occjax.geometry.rotation import so3_exp_np
 
     F = len(idx)
     init_sigma = np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf)
@@ -727,7 +728,7 @@ def solve_recording_frames(
             if k is not None and np.isfinite(rec.imu["yaw_rad"][k]):
                 imu[j, 2], has_yaw[j] = rec.imu["yaw_rad"][k], True
     t_s, t_source = frame_times(rec, idx)
-    R0 = np.asarray(so3_exp(np.nan_to_num(init["rvec"])))
+    R0 = so3_exp_np(np.nan_to_num(init["rvec"]))
     diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
     radius = np.zeros(mask.shape)
     for k, keys in enumerate(ids):
@@ -757,7 +758,7 @@ def solve_recording_frames(
         "status": np.array(_names(res.status), dtype=object),
         "rms": np.array(res.rms_px),
         "rvec": np.array(res.rvec),
-        "tvec": -np.einsum("fij,fj->fi", np.asarray(so3_exp(res.rvec)), res.position_m),
+        "tvec": -np.einsum("fij,fj->fi", so3_exp_np(res.rvec), res.position_m),
         "cov": _pose_cov(res.cov_pose),
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),

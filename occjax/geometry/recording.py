@@ -44,7 +44,7 @@ import numpy as np
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.padding import bucket, frame_bucket, pad_axis0
 from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
-from occjax.geometry.rotation import R_wc_to_attitude, so3_exp, so3_log
+from occjax.geometry.rotation import R_wc_to_attitude, R_wc_to_attitude_np, so3_exp, so3_exp_np, so3_log_np
 from occjax.geometry.status import Status
 
 P = 6  # pose parameters per frame
@@ -388,8 +388,7 @@ def _inv_sqrt_cov(cov):
 
 
 def _attitude(R_cw):
-    r, p, y = R_wc_to_attitude(jnp.swapaxes(jnp.asarray(R_cw), -1, -2))
-    return np.stack([np.asarray(r), np.asarray(p), np.asarray(y)], -1)
+    return np.stack(R_wc_to_attitude_np(np.swapaxes(np.asarray(R_cw), -1, -2)), -1)
 
 
 def _wrap_np(a):
@@ -629,11 +628,29 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     )  # fmt: skip
 
 
+@jax.jit
+def _model_points(X, theta, data: Data):
+    """(F, N, 2) the model's outline centres at each LED's own time, (F, N, 2) the LED centres'
+    images at the frame start, (F, N) depths, at the solution (X, theta)."""
+    fr = _frames(data)
+
+    def per_frame(x_i, x_n, d, R0_n):
+        Rj, Cj = led_poses(x_i, x_n, d, R0_n)
+        fx = d.f_ref * jnp.exp(theta[3])
+        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius)
+        R_i, C_i = frame_pose(x_i, d.R0)
+        N = d.leds.shape[0]
+        uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
+        return uv_t, uv_0, z  # model (own time, outline centre); LED centre at the frame start
+
+    return jax.vmap(per_frame)(X, X[data.nb], fr, data.R0[data.nb])
+
+
 def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega):
     st: Stats = res["stats"]
     X = np.asarray(res["X"])[:F0]
     theta = np.asarray(res["theta"])
-    R = np.asarray(so3_exp(jnp.asarray(X[:, :3])) @ data.R0[:F0])
+    R = so3_exp_np(X[:, :3]) @ np.asarray(data.R0)[:F0]
     C = X[:, 3:]
     cov_x = np.asarray(st.cov_x)[:F0]
     cov_t = np.asarray(st.cov_theta)
@@ -642,20 +659,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     sigma_bias = np.where(free[:3] > 0, sig_t[:3], np.nan)
     sigma_f = f * sig_t[3] if not focal_known else 0.0
     # residuals in px (unwhitened) and LED centres moved to the frame start
-    fr = _frames(data)
-    Xall = res["X"]
-
-    def per_frame(x_i, x_n, d, R0_n):
-        Rj, Cj = led_poses(x_i, x_n, d, R0_n)
-        fx = d.f_ref * jnp.exp(res["theta"][3])
-        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius)
-        R_i, C_i = frame_pose(x_i, d.R0)
-        N = d.leds.shape[0]
-        uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
-        return uv_t, uv_0, z  # model (own time, outline centre); LED centre at the frame start
-
-    uv_t, uv_0, z = jax.jit(jax.vmap(per_frame))(Xall, Xall[data.nb], fr, data.R0[data.nb])
-    uv_t, uv_0, z = (np.asarray(a)[:F0, :N0] for a in (uv_t, uv_0, z))
+    uv_t, uv_0, z = (np.asarray(a)[:F0, :N0] for a in _model_points(res["X"], res["theta"], data))
     m = np.asarray(data.mask)[:F0, :N0]
     uv_obs = np.asarray(data.uv)[:F0, :N0]
     err = np.where(m[..., None], uv_t - uv_obs, 0.0)
@@ -677,7 +681,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     dts = np.where(has_nb, dt, 1.0)
     Rn = R[np.minimum(nbv, F0 - 1)]
     vel = np.where(has_nb[:, None], (C[np.minimum(nbv, F0 - 1)] - C) / dts[:, None], 0.0)
-    phi = np.asarray(so3_log(jnp.asarray(R @ np.swapaxes(Rn, 1, 2))))
+    phi = so3_log_np(R @ np.swapaxes(Rn, 1, 2))
     ang = np.where(gyro_on[:, None], omega, np.where(has_nb[:, None], phi / dts[:, None], 0.0))
     if motion == "static":
         vel, ang = np.zeros_like(vel), np.zeros_like(ang)
@@ -686,7 +690,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     se = lambda s, rho: s / np.sqrt(2 * max(rho + PRIOR_DOF, 1e-9))
     return RecordingSolution(
         position_m=C,
-        rvec=np.asarray(so3_log(jnp.asarray(R))),
+        rvec=so3_log_np(R),
         cov_pose=cov_x,
         sigma_position_m=np.sqrt(np.clip(np.diagonal(cov_x[:, 3:, 3:], axis1=1, axis2=2), 0, None)),
         focal_px=f,

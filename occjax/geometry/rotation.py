@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
@@ -107,3 +108,53 @@ def camera_center(rvec, tvec):
     """World position of the camera centre, C = -R^T t. (..., 3), (..., 3) -> (..., 3) m."""
     R = so3_exp(rvec)
     return -(jnp.swapaxes(R, -1, -2) @ jnp.asarray(tvec)[..., None])[..., 0]
+
+
+# ---------------------------------------------------------------- NumPy twins (host-side bookkeeping)
+# The same formulas in NumPy, for concrete arrays outside jit: each eager ``jax.numpy`` call
+# dispatches (and in a new process compiles) a small program, ~20 ms for one so3_exp of a frame.
+
+
+def skew_np(w):
+    """NumPy :func:`skew`: (..., 3) -> (..., 3, 3)."""
+    w = np.asarray(w, dtype=np.float64)
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2] = -w[..., 2], w[..., 1]
+    K[..., 1, 0], K[..., 1, 2] = w[..., 2], -w[..., 0]
+    K[..., 2, 0], K[..., 2, 1] = -w[..., 1], w[..., 0]
+    return K
+
+
+def so3_exp_np(rvec):
+    """NumPy :func:`so3_exp` (same series below 1e-4 rad): (..., 3) rad -> (..., 3, 3)."""
+    rvec = np.asarray(rvec, dtype=np.float64)
+    theta2 = np.sum(rvec * rvec, -1)
+    small = theta2 < 1e-8
+    safe2 = np.where(small, 1.0, theta2)
+    theta = np.sqrt(safe2)
+    a = np.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, np.sin(theta) / theta)
+    b = np.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - np.cos(theta)) / safe2)
+    K = skew_np(rvec)
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def so3_log_np(R):
+    """NumPy :func:`so3_log`: (..., 3, 3) -> (..., 3)."""
+    R = np.asarray(R, dtype=np.float64)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    cos = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    small = cos > 1.0 - 1e-10
+    theta = np.arccos(np.where(small, 0.0, cos))
+    sin = np.sin(theta)
+    factor = np.where(small, 0.5 + (1.0 - cos) / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
+    return factor[..., None] * w
+
+
+def R_wc_to_attitude_np(R_wc):
+    """NumPy :func:`R_wc_to_attitude`: (..., 3, 3) -> roll, pitch, yaw (rad)."""
+    R_wc = np.asarray(R_wc, dtype=np.float64)
+    pitch = np.arcsin(np.clip(-R_wc[..., 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R_wc[..., 2, 1], R_wc[..., 2, 2])
+    yaw = np.arctan2(R_wc[..., 1, 0], R_wc[..., 0, 0])
+    return roll, pitch, yaw
