@@ -26,6 +26,18 @@ def frame_bucket(n: int) -> int:
     return bucket(n, 16, 256)
 
 
+def recording_bucket(n: int) -> int:
+    """Padded frame-axis size of the recording model (:mod:`occjax.geometry.recording`): 16, 32,
+    then four sizes per octave (40, 48, 56, 64, 80, ..., 128, 160, 192, 224, 256, 320, ...), so at
+    most 25 % of the frames are padding (a power-of-two bucket padded 150 frames to 256: 70 % more work
+    in every Levenberg-Marquardt iteration) for about four compiled programs per doubling."""
+    n = max(int(n), 1)
+    if n <= 32:
+        return 16 if n <= 16 else 32
+    step = 1 << max((n - 1).bit_length() - 3, 0)  # a quarter of the octave [2^k, 2^(k+1)) holding n - 1
+    return step * -(-n // step)
+
+
 def pad_axis0(a, n: int, value=0):
     """``a`` padded along axis 0 to length ``n`` with ``value`` (same dtype; unchanged if already n)."""
     a = np.asarray(a)

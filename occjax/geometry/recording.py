@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from occjax.geometry import block_tridiagonal as bt
-from occjax.geometry.padding import bucket, frame_bucket, pad_axis0
+from occjax.geometry.padding import bucket, pad_axis0, recording_bucket
 from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
 from occjax.geometry.rotation import R_wc_to_attitude, R_wc_to_attitude_np, so3_exp, so3_exp_np, so3_log_np
 from occjax.geometry.status import Status
@@ -464,7 +464,7 @@ def solve_recording(
     omega = np.where(gyro_on[:, None], np.nan_to_num(gyro) if gyro is not None else 0.0, 0.0)
 
     # padding to shape buckets
-    Fp, Np = frame_bucket(F0), bucket(max(N0, 1))
+    Fp, Np = recording_bucket(F0), bucket(max(N0, 1))
     padF = lambda a, v=0: pad_axis0(a, Fp, v)
     padN = lambda a, v=0: (
         np.concatenate([a, np.full(a.shape[:1] + (Np - a.shape[1],) + a.shape[2:], v, a.dtype)], 1)
