@@ -199,3 +199,12 @@ def test_parquet_next_to_csv(recs, tmp_path):
         assert all(abs(t["x_m"] - float(r["x_m"])) < 1e-8 for t, r in zip(table, rows, strict=True))
         assert list(table[0]) == list(rows[0])  # every column, typed: times float, reasons text
         assert all(isinstance(t["t_s"], float) and isinstance(t["status"], str) for t in table)
+
+
+def test_worker_cores_one_core_each_or_none(monkeypatch):
+    from occjax.fit import runner
+
+    monkeypatch.setattr(runner.os, "sched_getaffinity", lambda pid: {0, 2, 5}, raising=False)
+    assert runner.worker_cores(2) == [{0}, {2}]
+    assert runner.worker_cores(3) == [{0}, {2}, {5}]
+    assert runner.worker_cores(4) == [None] * 4  # more workers than cores: the OS schedules

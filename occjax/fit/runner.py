@@ -14,6 +14,7 @@ import glob
 import hashlib
 import json
 import multiprocessing as mp
+import os
 import platform
 import time
 import traceback
@@ -256,7 +257,13 @@ def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> d
                 run_recording(str(p), str(out), sdict, *bar.for_recording(p))
         else:
             ctx = mp.get_context("spawn")  # JAX is not fork-safe
-            with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            cores = worker_cores(jobs)
+            queue = ctx.Queue()
+            for c in cores:
+                queue.put(c)
+            with cf.ProcessPoolExecutor(
+                max_workers=jobs, mp_context=ctx, initializer=_pin_worker, initargs=(queue,)
+            ) as pool:
                 futs = {pool.submit(run_recording, str(p), str(out), sdict): p for p in todo}
                 bar.stage(f"{len(todo)} recording(s)", f"decoding and solving in {min(jobs, len(todo))} processes")
                 for f in cf.as_completed(futs):
@@ -270,6 +277,33 @@ def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> d
     manifest["wall_s"] = manifest["finished_unix"] - started
     write_json_atomic(out / "manifest.json", manifest)
     return summary
+
+
+def worker_cores(jobs: int) -> list[set[int] | None]:
+    """The CPU set of each of ``jobs`` worker processes: one usable core each while there are
+    enough (a worker then runs its decoder, reader and XLA on that core, so ``jobs`` workers do
+    not contend for the same cores: XLA sizes its thread pool by the cores it may use); None
+    (the OS schedules) when there are fewer cores than workers or affinity is not supported."""
+    if not hasattr(os, "sched_getaffinity"):
+        return [None] * jobs
+    usable = sorted(os.sched_getaffinity(0))
+    if len(usable) < jobs:
+        return [None] * jobs
+    return [{usable[k]} for k in range(jobs)]
+
+
+def _pin_worker(queue) -> None:
+    """Process-pool initializer (before JAX is imported): take a CPU set from ``queue`` and run on
+    it, with OpenMP / BLAS single-threaded when it is one core."""
+    try:
+        cores = queue.get(timeout=10)
+    except Exception:  # no core for this worker: leave it to the OS
+        return
+    if cores:
+        os.sched_setaffinity(0, cores)
+        if len(cores) == 1:
+            for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+                os.environ.setdefault(var, "1")
 
 
 def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
