@@ -24,8 +24,10 @@ def _figure(w, h, ncols=1, margins=(0.75, 0.6, 0.25, 0.45), **kw):
 
 
 def _png(fig) -> bytes:
+    """PNG bytes at 110 dpi, zlib level 1: the same pixels as the default level 6, files ~10 %
+    larger, a quarter less CPU per figure (the encoder was ~30 % of it)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None}, pil_kwargs={"compress_level": 1})
     return buf.getvalue()
 
 
