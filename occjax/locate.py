@@ -20,6 +20,7 @@ from occjax.geometry.camera import distortion_coefficients
 from occjax.geometry.padding import pad_axis0, stack_by_id
 from occjax.geometry.status import Status, status_name
 from occjax.locate_settings import DEFAULT_PIXEL_SIGMA, LocateSettings
+from occjax.focal_check import untested_focal
 from occjax.model_check import NO_CHECK, check_and_repair, decoder_alternatives, focal_conflict
 
 CHUNK_FRAMES = 64
@@ -490,6 +491,7 @@ def locate_recording(
             intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
         pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+    conflict = focal_conflict(rec, intr, msgs)
     checks = check_and_repair(
         sol,
         pts,
@@ -515,7 +517,7 @@ def locate_recording(
         position_only=method == "paper",
         image_area_px2=float(rec.width * rec.height),
         alternatives=decoder_alternatives(dec, ids, led_map),
-        conflict=focal_conflict(rec, intr, msgs),
+        conflict=conflict,
         msgs=msgs,
         focal_fixed=intr.focal_px if method == "joint" else None,
         distortion=intr.lens,
@@ -523,6 +525,9 @@ def locate_recording(
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
+    prior = None if conflict else untested_focal(rec, intr)
+    if prior is not None and len(idx):
+        _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs)
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -531,11 +536,15 @@ def locate_recording(
             for f, x, y, z in zip(rec.truth["frame"], rec.truth["x_m"], rec.truth["y_m"], rec.truth["z_m"], strict=True)
         }
     t_frames, _ = rec.frame_times()
+    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
+
+    rv = sol["rvec"]
+    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(np.nan_to_num(rv)), -1, -2)), -1)  # (F, 3)
     frames = []
     for k, i in enumerate(idx):
         status = sol["status"][k]
         ok = status == "ok"
-        has_fix = ok or status in ("inconsistent", "untestable")  # numbers shown, flagged
+        has_fix = ok or status in ("inconsistent", "untestable", "unverified")  # numbers shown, flagged
         pos = sol["position"][k]
         err = float(np.linalg.norm(pos - truth[int(i)])) if ok and int(i) in truth else None
         fr = _frame_record(int(i), status, t_frames)
@@ -549,11 +558,8 @@ def locate_recording(
             **checks[k],
         )
         if has_fix and np.all(np.isfinite(sol["rvec"][k])):
-            from occjax.geometry.rotation import R_wc_to_attitude, so3_exp
-
-            R_wc = np.asarray(so3_exp(sol["rvec"][k])).T
             fr.update(
-                attitude_rad=[float(a) for a in R_wc_to_attitude(R_wc)],
+                attitude_rad=att[k].tolist(),
                 rvec=sol["rvec"][k].tolist(),
                 tvec=sol["tvec"][k].tolist(),
             )
@@ -608,7 +614,29 @@ def _frame_record(index: int, status: str, t_frames) -> dict:
         "error_m": None,
         "rms_px": None,
         **NO_CHECK,
+        "focal_prior_px": None,  # sigma of a fixed focal nothing in the recording confirms (occjax.focal_check)
+        "focal_image_sigma_px": None,  # that frame's own free-focal sigma (None: the image does not measure f)
     }
+
+
+def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noise, intr, method, paper_variant, msgs):
+    """A fixed focal length nothing in the recording confirms (:mod:`occjax.focal_check`): each
+    fix's dependence on it (re-solved frame by frame with the LEDs and IMU the fix kept), the
+    frame's own measurement of it, then the sigma and status that say so."""
+    from occjax import focal_check
+
+    kept = sol.get("kept") or {"mask": mask, "world": world, "imu_sigma": imu_sigma}
+    use = np.where(kept["mask"].any(1)[:, None], kept["mask"], mask)
+
+    def solve(P, W, M, RP, SG, sigma, focal):
+        if focal is None:
+            return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=None), RP, SG, "joint", sigma)
+        return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=float(focal)), RP, SG, method, sigma, paper_variant)
+
+    g, s_image = focal_check.focal_dependence(
+        solve, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"]
+    )
+    focal_check.apply(sol, checks, prior, g, s_image, msgs)
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):
@@ -697,7 +725,7 @@ def solve_recording_frames(
     noise for the model check; the recording's shared estimates as a dict; the intrinsics with the
     shared focal length)."""
     from occjax.geometry.recording import solve_recording
-    from occjax.geometry.rotation import so3_exp
+    from occjax.geometry.rotation import so3_exp_np
 
     F = len(idx)
     init_sigma = np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf)
@@ -723,7 +751,7 @@ def solve_recording_frames(
             if k is not None and np.isfinite(rec.imu["yaw_rad"][k]):
                 imu[j, 2], has_yaw[j] = rec.imu["yaw_rad"][k], True
     t_s, t_source = frame_times(rec, idx)
-    R0 = np.asarray(so3_exp(np.nan_to_num(init["rvec"])))
+    R0 = so3_exp_np(np.nan_to_num(init["rvec"]))
     diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
     radius = np.zeros(mask.shape)
     for k, keys in enumerate(ids):
@@ -753,7 +781,7 @@ def solve_recording_frames(
         "status": np.array(_names(res.status), dtype=object),
         "rms": np.array(res.rms_px),
         "rvec": np.array(res.rvec),
-        "tvec": -np.einsum("fij,fj->fi", np.asarray(so3_exp(res.rvec)), res.position_m),
+        "tvec": -np.einsum("fij,fj->fi", so3_exp_np(res.rvec), res.position_m),
         "cov": _pose_cov(res.cov_pose),
         "cx": np.full(F, intr.cx),
         "cy": np.full(F, intr.cy),
