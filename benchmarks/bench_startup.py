@@ -1,6 +1,7 @@
 """Start-up: the first solve, emcee posterior and calibration of a fresh process, cold and warm.
 
-    python benchmarks/bench_startup.py [--baseline REF] [--rounds 2] [--out benchmarks/results/startup.json]
+    python benchmarks/bench_startup.py [--baseline REF] [--rounds 2] [--cases solve,emcee,calibration,locate]
+                                       [--out benchmarks/results/startup.json]
 
 Each case runs in a fresh interpreter and reports its import time (NumPy, OpenCV, JAX and the
 occjax modules of the three cases), the wall time of its first call
@@ -13,7 +14,10 @@ Cases (synthetic frames, 4 LEDs on a 1 x 0.7 m grid at 3 m, camera 1-2 m below, 
 
 - ``solve``: ``geometry.solve_batch`` of 64 frames with a focal prior (what ``fit``/``locate`` run);
 - ``emcee``: ``uncertainty.sample_posterior`` of one frame (32 walkers, 400 steps);
-- ``calibration``: ``calibrate.estimate_shared_focal`` over 24 frames.
+- ``calibration``: ``calibrate.estimate_shared_focal`` over 24 frames;
+- ``locate``: ``locate.locate_recording`` of the shipped default recording (36 frames, decoded
+  before the clock starts; the recording-level model, its model check and the per-frame solves
+  that start it); the second call solves the same recording again.
 
 Issue 15's goal: each first call <= 1 s warm and <= 10 s cold.
 """
@@ -31,7 +35,7 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CASES = ("solve", "emcee", "calibration")
+CASES = ("solve", "emcee", "calibration", "locate")
 
 CHILD = r"""
 import json, sys, time
@@ -43,7 +47,14 @@ import occjax
 from occjax.geometry import solve
 from occjax.uncertainty import mcmc
 from occjax.calibrate import focal
+from occjax import locate
 case = sys.argv[1]
+t_import = time.perf_counter() - t0
+if case == "locate":
+    from occjax.decode import decode_recording
+    from occjax.io import read_recording
+    rec = read_recording(sys.argv[2])
+    dec = decode_recording(rec)
 
 def frames(F, seed):
     rng = np.random.default_rng(seed)
@@ -58,6 +69,9 @@ def frames(F, seed):
     return pts, np.broadcast_to(leds, (F, 4, 3)).copy(), np.ones((F, 4), bool)
 
 def run(seed):
+    if case == "locate":
+        res = locate.locate_recording(rec, decoded=dec)
+        return float(res.to_json()["frames"][0]["position_m"][2])
     if case == "solve":
         pts, world, mask = frames(64, seed)
         from occjax.geometry.solve import solve_batch
@@ -74,10 +88,10 @@ def run(seed):
     f, _ = estimate_shared_focal(pts, world, mask, cx=399.5, cy=299.5)
     return float(f)
 
-t_import = time.perf_counter() - t0
+t_prepare = time.perf_counter() - t0 - t_import
 t1 = time.perf_counter(); v1 = run(1); t_first = time.perf_counter() - t1
 t2 = time.perf_counter(); v2 = run(2); t_second = time.perf_counter() - t2
-print(json.dumps({"import_s": t_import, "first_s": t_first, "second_s": t_second, "value": v1,
+print(json.dumps({"import_s": t_import, "prepare_s": t_prepare, "first_s": t_first, "second_s": t_second, "value": v1,
                   "process_s": time.perf_counter() - t0}))
 """
 
@@ -86,8 +100,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", default="HEAD~1", help="git ref of the previous commit ('' to skip)")
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of " + ",".join(CASES))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "startup.json"))
     args = ap.parse_args()
+    cases = tuple(c for c in args.cases.split(",") if c)
+    if unknown := set(cases) - set(CASES):
+        raise SystemExit(f"unknown cases: {sorted(unknown)}")
     rev = lambda ref: subprocess.run(
         ["git", "-C", str(ROOT), "rev-parse", "--short", ref], capture_output=True, text=True, check=True
     ).stdout.strip()
@@ -105,9 +123,9 @@ def main():
             (tmp / "baseline").mkdir()
             subprocess.run(["tar", "-x", "-C", str(tmp / "baseline")], input=arch.stdout, check=True)
             trees["baseline"] = tmp / "baseline"
-        runs: dict = {n: {c: {"cold": [], "warm": []} for c in CASES} for n in trees}
+        runs: dict = {n: {c: {"cold": [], "warm": []} for c in cases} for n in trees}
         for rnd in range(args.rounds):
-            for case in CASES:
+            for case in cases:
                 for name, tree in trees.items():
                     jax_cache, export = tmp / f"jax-{name}-{case}", tmp / f"export-{name}-{case}"
                     shutil.rmtree(jax_cache, ignore_errors=True)
@@ -120,7 +138,11 @@ def main():
                     }
                     for mode in ("cold", "warm"):
                         r = subprocess.run(
-                            [sys.executable, "-c", CHILD, case], cwd=tree, env=env, capture_output=True, text=True
+                            [sys.executable, "-c", CHILD, case, str(ROOT / "datasets" / "default")],
+                            cwd=tree,
+                            env=env,
+                            capture_output=True,
+                            text=True,
                         )
                         if r.returncode != 0:
                             raise RuntimeError(f"{name} {case} {mode}: {r.stderr[-2000:]}")
@@ -129,11 +151,13 @@ def main():
         summary: dict = {}
         for name in trees:
             summary[name] = {}
-            for case in CASES:
+            for case in cases:
                 s = summary[name][case] = {}
                 for mode in ("cold", "warm"):
                     rs = runs[name][case][mode]
-                    s[mode] = {k: min(r[k] for r in rs) for k in ("import_s", "first_s", "second_s", "process_s")}
+                    s[mode] = {
+                        k: min(r[k] for r in rs) for k in ("import_s", "prepare_s", "first_s", "second_s", "process_s")
+                    }
                 s["meets_goal"] = s["warm"]["first_s"] <= 1.0 and s["cold"]["first_s"] <= 10.0
         if "baseline" in trees:
             summary["first_call_speedup_vs_baseline"] = {
@@ -141,7 +165,7 @@ def main():
                     m: summary["baseline"][c][m]["first_s"] / summary["current"][c][m]["first_s"]
                     for m in ("cold", "warm")
                 }
-                for c in CASES
+                for c in cases
             }
         result["summary"] = summary
         result["runs"] = runs

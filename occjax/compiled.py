@@ -32,6 +32,32 @@ import jax
 import numpy as np
 
 _MEMORY: dict = {}  # key -> (callable on flat leaves, output recipe)
+
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options of occjax's compiled programs: XLA:CPU's LLVM-IR fusion emitters instead of the
+MLIR ones (default in jaxlib 0.10) compile the joint solver in 0.65x the CPU time with bit-identical
+outputs (docs/performance.md); a GPU backend ignores ``xla_cpu_*`` options."""
+
+
+def jit(fn=None, **kw):
+    """``jax.jit`` with :data:`COMPILER_OPTIONS` (usable as ``@jit`` or ``@jit(static_argnames=...)``).
+
+    JAX takes compiler options only on a top-level jit: a call with traced inputs (inside another
+    ``jit``, ``vmap`` or ``grad``) runs the same function through a plain ``jax.jit``."""
+    if fn is None:
+        return functools.partial(jit, **kw)
+    top = jax.jit(fn, compiler_options=COMPILER_OPTIONS, **kw)
+    plain = jax.jit(fn, **kw)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, kwargs)))
+        return (plain if traced else top)(*args, **kwargs)
+
+    call.jitted, call.lower = top, top.lower
+    return call
+
+
 STATS = {"exported": 0, "loaded": 0, "fallback": 0}  # counters (tests, benchmarks)
 
 
@@ -62,7 +88,8 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
     """
     if fn is None:
         return functools.partial(exported_jit, static_argnames=static_argnames, name=name)
-    jitted = jax.jit(fn, static_argnames=static_argnames)
+    jitted = jit(fn, static_argnames=static_argnames)
+    plain = jax.jit(fn, static_argnames=static_argnames)  # for tracing inside the exported program
     label = name or f"{fn.__module__}.{fn.__qualname__}"
     signature = inspect.signature(fn)
 
@@ -83,7 +110,7 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
         memory_key = (key, tuple(sorted(static.items())))  # in a process: the static values themselves
         prog = _MEMORY.get(memory_key)
         if prog is None:
-            prog = _MEMORY[memory_key] = _load_or_export(key, jitted, treedef, leaves, static)
+            prog = _MEMORY[memory_key] = _load_or_export(key, plain, treedef, leaves, static)
         run, recipe = prog
         return _rebuild(recipe, iter(run(*leaves)))
 
@@ -128,7 +155,7 @@ def _load_or_export(key, jitted, treedef, leaves, static):
             recipe_text, blob = path.read_bytes().split(b"\n", 1)
             exp = jax.export.deserialize(bytearray(blob))
             STATS["loaded"] += 1
-            return jax.jit(exp.call), _parse_recipe(recipe_text.decode())
+            return jit(exp.call), _parse_recipe(recipe_text.decode())
         except Exception:  # unreadable or from an incompatible jax: make it again
             path.unlink(missing_ok=True)
 
@@ -141,7 +168,7 @@ def _load_or_export(key, jitted, treedef, leaves, static):
 
     flat.__name__ = flat.__qualname__ = f"export_{_file_name(label)}"  # the name jax's trace events report
     specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
-    flat_jit = jax.jit(flat)
+    flat_jit = jax.jit(flat)  # only lowered, never compiled
     # a local cache tied to this jax version: LAPACK custom calls need no cross-version guarantee
     try:
         exp = jax.export.export(flat_jit, disabled_checks=_LAPACK_CHECKS)(*specs)
@@ -163,7 +190,7 @@ def _load_or_export(key, jitted, treedef, leaves, static):
         os.replace(tmp, path)
     except OSError:  # a read-only or full disk: keep going without storing
         pass
-    return jax.jit(exp.call), recipe
+    return jit(exp.call), recipe
 
 
 # -- output structure: a small recipe (JSON-like) instead of a pickled treedef -------------------

@@ -80,6 +80,44 @@ def test_exported_jit_under_transformations_uses_plain_jit(export_dir):
     assert not export_dir.exists()  # nothing was exported for a traced call
 
 
+def _ops(x, A):  # the operations of the solvers: transcendentals, reductions, a LAPACK solve, a while loop
+    y = jnp.sin(x) * jnp.exp(-x) + jnp.log1p(x * x) + jnp.arctan2(x, 1.0 + x) + jnp.arcsin(jnp.tanh(x))
+    z = jnp.linalg.solve(A @ A.T + jnp.eye(A.shape[0]), y[: A.shape[0]])
+    w = jax.lax.while_loop(lambda c: c[1] < 7, lambda c: (jnp.sqrt(c[0] * c[0] + 1.0) / 1.3, c[1] + 1), (y, 0))[0]
+    return y, z, w, jnp.sum(y * w) / jnp.linalg.norm(z)
+
+
+def test_compiler_options_give_the_same_bits_as_xla_defaults():
+    """compiled.COMPILER_OPTIONS (XLA:CPU's LLVM-IR fusion emitters: the solvers compile in ~0.65x the
+    CPU time) leave the numbers as XLA's defaults make them: bit for bit on the solvers' operations."""
+    assert compiled.COMPILER_OPTIONS
+    x = np.linspace(-3.0, 3.0, 97)
+    A = np.random.default_rng(0).normal(size=(5, 5))
+    compiles = []
+
+    def listener(event, secs, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        got = compiled.jit(_ops)(x, A)
+        ref = jax.jit(_ops)(x, A)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert len(compiles) == 2  # two executables: the options took part in the compilation
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_compiled_jit_under_transformations_uses_plain_jit():
+    """JAX takes compiler options only on a top-level jit: inside jit, vmap and grad the plain one runs."""
+    f = compiled.jit(lambda x: jnp.sum(jnp.sin(x) ** 2))
+    x = np.linspace(0.0, 1.0, 4)
+    np.testing.assert_allclose(jax.jit(jax.grad(f))(x), 2 * np.sin(x) * np.cos(x), rtol=1e-14)
+    np.testing.assert_allclose(jax.vmap(f)(x[:, None]), np.sin(x) ** 2, rtol=1e-14)
+
+
 def test_exported_jit_disabled_by_empty_env(monkeypatch):
     monkeypatch.setenv("OCCJAX_EXPORT_CACHE", "")
     f = exported_jit(_f, static_argnames=("config",), name="test._f_off")
@@ -159,7 +197,24 @@ print(json.dumps(counts))
 )
 
 
-def _two_processes(tmp_path, script):
+_CHILD_RECORDING = (
+    _MONITOR
+    + r"""
+from occjax.decode import decode_recording
+from occjax.io import read_recording
+from occjax.locate import locate_recording
+rec = read_recording(sys.argv[1])
+dec = decode_recording(rec)
+counts.update(compiles=0, hits=0, traced=[])  # the locate call only
+res = locate_recording(rec, decoded=dec).to_json()
+counts["stats"] = dict(compiled.STATS)
+counts["frames"] = res["frames"]
+print(json.dumps(counts))
+"""
+)
+
+
+def _two_processes(tmp_path, script, *args):
     env = {
         **os.environ,
         "OCCJAX_JAX_CACHE": str(tmp_path / "xla"),
@@ -168,7 +223,7 @@ def _two_processes(tmp_path, script):
     }
 
     def child():
-        r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=900)
+        r = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, env=env, timeout=900)
         assert r.returncode == 0, r.stderr[-3000:]
         return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -196,6 +251,38 @@ def test_second_process_solves_without_tracing_the_solver(tmp_path):
     assert "export_geometry.solve_batch" in first["traced"], first["traced"]
     assert not [t for t in second["traced"] if t.startswith("export_")], second["traced"]
     assert second["position"] == first["position"] and second["status"] == first["status"] == ["ok"] * 10
+
+
+@pytest.mark.slow
+def test_second_process_locates_a_recording_without_tracing(tmp_path, default_rec):
+    """The recording-level model (locate's default): its LM, statistics and model points are
+    exported too, so a second process's locate traces no occjax program."""
+    first, second = _two_processes(tmp_path, _CHILD_RECORDING, str(default_rec))
+    for name in ("levenberg_marquardt", "statistics", "model_points"):
+        assert f"export_geometry.recording.{name}" in first["traced"], first["traced"]
+    assert not [t for t in second["traced"] if t.startswith("export_")], second["traced"]
+    assert second["frames"] == first["frames"]
+
+
+@pytest.mark.slow
+def test_solver_gives_the_same_bits_under_the_compiler_options():
+    """The joint solver (optimistix LM under vmap) compiled with compiled.COMPILER_OPTIONS and with
+    XLA's defaults: every output identical."""
+    from occjax.geometry.solve import _solve_one, problem
+
+    rng = np.random.default_rng(3)
+    leds = np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.5, 0.35, 3.0]])
+    C = np.array([0.05, -0.03, 1.0])
+    uv = 650 * (leds[:, :2] - C[:2]) / (leds[:, 2:] - C[2]) + [399.5, 299.5]
+    pts = uv[None] + rng.normal(0, 0.3, (8, 4, 2))
+    obs, cam, js = problem(
+        pts, leds, np.ones((8, 4), bool), focal_prior=(650.0, 65.0), pixel_sigma=0.3, cx=399.5, cy=299.5
+    )
+    batch = lambda o, c: jax.vmap(lambda o, c: _solve_one(o, c, js))(o, c)
+    got, ref = compiled.jit(batch)(obs, cam), jax.jit(batch)(obs, cam)
+    assert np.all(np.asarray(ref.status) == 0)
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_problem_from_concrete_arrays_runs_no_jax_program():

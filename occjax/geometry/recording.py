@@ -34,13 +34,13 @@ measured numbers: docs/recording-model.md.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.padding import bucket, frame_bucket, pad_axis0
 from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
@@ -243,7 +243,8 @@ class LMState(NamedTuple):
     converged: jnp.ndarray
 
 
-@functools.partial(jax.jit, static_argnames=("max_iter",))
+# exported_jit: traced once per machine, not per process (occjax.compiled)
+@exported_jit(static_argnames=("max_iter",), name="geometry.recording.levenberg_marquardt")
 def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 400) -> LMState:
     """Minimise the recording's cost over (X (F, 6), theta (K,)) from (X0, theta0)."""
 
@@ -294,7 +295,7 @@ class Stats(NamedTuple):
     cost: jnp.ndarray
 
 
-@jax.jit
+@exported_jit(name="geometry.recording.statistics")
 def statistics(X, theta, data: Data, w: Weights) -> Stats:
     """Covariances and hat-matrix diagonal of the recording at (X, theta)."""
     b = normal_equations(X, theta, data, w)
@@ -387,9 +388,14 @@ def _inv_sqrt_cov(cov):
     return np.linalg.inv(L)
 
 
+@exported_jit(name="geometry.recording.attitudes")
+def _attitudes(R_cw):
+    """(F, 3) roll, pitch, yaw (rad) of world->camera rotations (F, 3, 3)."""
+    return jnp.stack(R_wc_to_attitude(jnp.swapaxes(R_cw, -1, -2)), -1)
+
+
 def _attitude(R_cw):
-    r, p, y = R_wc_to_attitude(jnp.swapaxes(jnp.asarray(R_cw), -1, -2))
-    return np.stack([np.asarray(r), np.asarray(p), np.asarray(y)], -1)
+    return np.asarray(_attitudes(np.asarray(R_cw, float)))
 
 
 def _wrap_np(a):
@@ -494,27 +500,27 @@ def solve_recording(
         om = omega if plan != "static" else np.zeros_like(omega)
         idx_pad = np.concatenate([nbp, np.arange(F0, Fp)])
         return Data(
-            uv=jnp.asarray(padF(padN(uv))),
-            Linv=jnp.asarray(padF(padN(Linv, 0.0), 0.0) + _eye_pad(F0, Fp, N0, Np)),
-            leds=jnp.asarray(padF(padN(np.asarray(leds_m, float)))),
-            radius=jnp.asarray(padF(padN(radius))),
-            mask=jnp.asarray(padF(padN(mask & usable[:, None], False), False)),
-            tau=jnp.asarray(padF(padN(tau))),
-            s_pos=jnp.asarray(padF(padN(s))),
-            s_rot=jnp.asarray(padF(padN(s_rot))),
-            nb=jnp.asarray(idx_pad),
-            omega=jnp.asarray(padF(om)),
-            imu=jnp.asarray(padF(imu)),
-            imu_rp=jnp.asarray(padF(imu_has[:, 0] & usable, False)),
-            imu_yaw=jnp.asarray(padF(imu_has[:, 1] & usable, False)),
-            R0=jnp.asarray(np.concatenate([R0, np.broadcast_to(np.eye(3), (Fp - F0, 3, 3))])),
-            anchor=jnp.asarray(padF(anchor, True)),
-            cx=jnp.asarray(float(cx)),
-            cy=jnp.asarray(float(cy)),
-            f_ref=jnp.asarray(f_ref),
-            focal_prior=jnp.asarray(fp),
-            bias_w=jnp.asarray(1.0 / np.asarray(bias_prior_rad, float)),
-            free=jnp.asarray(free),
+            uv=np.asarray(padF(padN(uv))),
+            Linv=np.asarray(padF(padN(Linv, 0.0), 0.0) + _eye_pad(F0, Fp, N0, Np)),
+            leds=np.asarray(padF(padN(np.asarray(leds_m, float)))),
+            radius=np.asarray(padF(padN(radius))),
+            mask=np.asarray(padF(padN(mask & usable[:, None], False), False)),
+            tau=np.asarray(padF(padN(tau))),
+            s_pos=np.asarray(padF(padN(s))),
+            s_rot=np.asarray(padF(padN(s_rot))),
+            nb=np.asarray(idx_pad),
+            omega=np.asarray(padF(om)),
+            imu=np.asarray(padF(imu)),
+            imu_rp=np.asarray(padF(imu_has[:, 0] & usable, False)),
+            imu_yaw=np.asarray(padF(imu_has[:, 1] & usable, False)),
+            R0=np.asarray(np.concatenate([R0, np.broadcast_to(np.eye(3), (Fp - F0, 3, 3))])),
+            anchor=np.asarray(padF(anchor, True)),
+            cx=np.asarray(float(cx)),
+            cy=np.asarray(float(cy)),
+            f_ref=np.asarray(f_ref),
+            focal_prior=np.asarray(fp),
+            bias_w=np.asarray(1.0 / np.asarray(bias_prior_rad, float)),
+            free=np.asarray(free),
         )
 
     X0 = np.zeros((Fp, P))
@@ -533,7 +539,7 @@ def solve_recording(
     min_leds = padF(np.where(imu_has[:, 0] & focal_known, 2, 3), 3)
     fits = {}
     plans = ["static", "rolling-shutter"] if motion == "auto" else [motion]
-    start = (jnp.asarray(X0), jnp.asarray(theta0))
+    start = (X0, theta0)
     for plan in plans:
         data = data_for(plan)
         res = _fit_variances(
@@ -577,7 +583,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     n_iter = 0
     for _ in range(max_iter):
         rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, 3), bool)], 1)
-        w = Weights(jnp.asarray(1 / np.sqrt(s2_pix)), jnp.asarray(1 / sig[0]), jnp.asarray(1 / sig[1]))
+        w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
         st = levenberg_marquardt(X, theta, data, w)
         X, theta = st.X, st.theta
         n_iter += int(st.it)
@@ -612,10 +618,10 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         sig, s2_pix = new_sig, new_pix
         if drop.any():
             mask[np.flatnonzero(drop), worst[drop]] = False
-            data = data._replace(mask=jnp.asarray(mask))
+            data = data._replace(mask=mask.copy())
         elif change < 1e-3:
             break
-    w = Weights(jnp.asarray(1 / np.sqrt(s2_pix)), jnp.asarray(1 / sig[0]), jnp.asarray(1 / sig[1]))
+    w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
     st = levenberg_marquardt(X, theta, data, w)
     stats = statistics(st.X, st.theta, data, w)
     # -2 log-likelihood with the variance components (the motion models are compared on it)
@@ -629,11 +635,32 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     )  # fmt: skip
 
 
+@exported_jit(name="geometry.recording.model_points")
+def model_points(X, theta, data: Data):
+    """Per frame: the model's LED outline centres at their own times (F, N, 2) px, the LED centres
+    at the frame start (F, N, 2) px, the LEDs' depths (F, N) m, the rotation vectors (F, 3) of the
+    rotations R_i world->camera at the frame starts and those (F, 3) of ``R_i R_nb(i)^T`` (rad)."""
+
+    def per_frame(x_i, x_n, d, R0_n):
+        Rj, Cj = led_poses(x_i, x_n, d, R0_n)
+        fx = d.f_ref * jnp.exp(theta[3])
+        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius)
+        R_i, C_i = frame_pose(x_i, d.R0)
+        N = d.leds.shape[0]
+        uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
+        return uv_t, uv_0, z
+
+    uv_t, uv_0, z = jax.vmap(per_frame)(X, X[data.nb], _frames(data), data.R0[data.nb])
+    R = so3_exp(X[:, :3]) @ data.R0
+    return uv_t, uv_0, z, so3_log(R), so3_log(R @ jnp.swapaxes(R[data.nb], 1, 2))
+
+
 def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega):
     st: Stats = res["stats"]
     X = np.asarray(res["X"])[:F0]
     theta = np.asarray(res["theta"])
-    R = np.asarray(so3_exp(jnp.asarray(X[:, :3])) @ data.R0[:F0])
+    uv_t, uv_0, z, rvec, phi = model_points(res["X"], res["theta"], data)
+    rvec, phi = np.asarray(rvec)[:F0], np.asarray(phi)[:F0]
     C = X[:, 3:]
     cov_x = np.asarray(st.cov_x)[:F0]
     cov_t = np.asarray(st.cov_theta)
@@ -642,19 +669,6 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     sigma_bias = np.where(free[:3] > 0, sig_t[:3], np.nan)
     sigma_f = f * sig_t[3] if not focal_known else 0.0
     # residuals in px (unwhitened) and LED centres moved to the frame start
-    fr = _frames(data)
-    Xall = res["X"]
-
-    def per_frame(x_i, x_n, d, R0_n):
-        Rj, Cj = led_poses(x_i, x_n, d, R0_n)
-        fx = d.f_ref * jnp.exp(res["theta"][3])
-        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius)
-        R_i, C_i = frame_pose(x_i, d.R0)
-        N = d.leds.shape[0]
-        uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
-        return uv_t, uv_0, z  # model (own time, outline centre); LED centre at the frame start
-
-    uv_t, uv_0, z = jax.jit(jax.vmap(per_frame))(Xall, Xall[data.nb], fr, data.R0[data.nb])
     uv_t, uv_0, z = (np.asarray(a)[:F0, :N0] for a in (uv_t, uv_0, z))
     m = np.asarray(data.mask)[:F0, :N0]
     uv_obs = np.asarray(data.uv)[:F0, :N0]
@@ -675,9 +689,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     nbv = np.asarray(data.nb)[:F0]
     has_nb = (nbv != np.arange(F0)) & np.isfinite(dt)
     dts = np.where(has_nb, dt, 1.0)
-    Rn = R[np.minimum(nbv, F0 - 1)]
     vel = np.where(has_nb[:, None], (C[np.minimum(nbv, F0 - 1)] - C) / dts[:, None], 0.0)
-    phi = np.asarray(so3_log(jnp.asarray(R @ np.swapaxes(Rn, 1, 2))))
     ang = np.where(gyro_on[:, None], omega, np.where(has_nb[:, None], phi / dts[:, None], 0.0))
     if motion == "static":
         vel, ang = np.zeros_like(vel), np.zeros_like(ang)
@@ -686,7 +698,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     se = lambda s, rho: s / np.sqrt(2 * max(rho + PRIOR_DOF, 1e-9))
     return RecordingSolution(
         position_m=C,
-        rvec=np.asarray(so3_log(jnp.asarray(R))),
+        rvec=rvec,
         cov_pose=cov_x,
         sigma_position_m=np.sqrt(np.clip(np.diagonal(cov_x[:, 3:, 3:], axis1=1, axis2=2), 0, None)),
         focal_px=f,
