@@ -42,9 +42,9 @@ import numpy as np
 
 from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
-from occjax.geometry.padding import bucket, frame_bucket, pad_axis0
+from occjax.geometry.padding import bucket, pad_axis0, recording_bucket
 from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
-from occjax.geometry.rotation import R_wc_to_attitude, so3_exp, so3_log
+from occjax.geometry.rotation import R_wc_to_attitude, R_wc_to_attitude_np, so3_exp, so3_exp_np, so3_log_np
 from occjax.geometry.status import Status
 
 P = 6  # pose parameters per frame
@@ -388,14 +388,8 @@ def _inv_sqrt_cov(cov):
     return np.linalg.inv(L)
 
 
-@exported_jit(name="geometry.recording.attitudes")
-def _attitudes(R_cw):
-    """(F, 3) roll, pitch, yaw (rad) of world->camera rotations (F, 3, 3)."""
-    return jnp.stack(R_wc_to_attitude(jnp.swapaxes(R_cw, -1, -2)), -1)
-
-
 def _attitude(R_cw):
-    return np.asarray(_attitudes(np.asarray(R_cw, float)))
+    return np.stack(R_wc_to_attitude_np(np.swapaxes(np.asarray(R_cw), -1, -2)), -1)
 
 
 def _wrap_np(a):
@@ -471,7 +465,7 @@ def solve_recording(
     omega = np.where(gyro_on[:, None], np.nan_to_num(gyro) if gyro is not None else 0.0, 0.0)
 
     # padding to shape buckets
-    Fp, Np = frame_bucket(F0), bucket(max(N0, 1))
+    Fp, Np = recording_bucket(F0), bucket(max(N0, 1))
     padF = lambda a, v=0: pad_axis0(a, Fp, v)
     padN = lambda a, v=0: (
         np.concatenate([a, np.full(a.shape[:1] + (Np - a.shape[1],) + a.shape[2:], v, a.dtype)], 1)
@@ -635,11 +629,12 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     )  # fmt: skip
 
 
+# exported_jit: traced once per machine, not per process (occjax.compiled)
 @exported_jit(name="geometry.recording.model_points")
-def model_points(X, theta, data: Data):
-    """Per frame: the model's LED outline centres at their own times (F, N, 2) px, the LED centres
-    at the frame start (F, N, 2) px, the LEDs' depths (F, N) m, the rotation vectors (F, 3) of the
-    rotations R_i world->camera at the frame starts and those (F, 3) of ``R_i R_nb(i)^T`` (rad)."""
+def _model_points(X, theta, data: Data):
+    """(F, N, 2) the model's outline centres at each LED's own time, (F, N, 2) the LED centres'
+    images at the frame start, (F, N) depths, at the solution (X, theta)."""
+    fr = _frames(data)
 
     def per_frame(x_i, x_n, d, R0_n):
         Rj, Cj = led_poses(x_i, x_n, d, R0_n)
@@ -648,19 +643,16 @@ def model_points(X, theta, data: Data):
         R_i, C_i = frame_pose(x_i, d.R0)
         N = d.leds.shape[0]
         uv_0, _ = project_at(jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3)), d.leds, fx, d.cx, d.cy)
-        return uv_t, uv_0, z
+        return uv_t, uv_0, z  # model (own time, outline centre); LED centre at the frame start
 
-    uv_t, uv_0, z = jax.vmap(per_frame)(X, X[data.nb], _frames(data), data.R0[data.nb])
-    R = so3_exp(X[:, :3]) @ data.R0
-    return uv_t, uv_0, z, so3_log(R), so3_log(R @ jnp.swapaxes(R[data.nb], 1, 2))
+    return jax.vmap(per_frame)(X, X[data.nb], fr, data.R0[data.nb])
 
 
 def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega):
     st: Stats = res["stats"]
     X = np.asarray(res["X"])[:F0]
     theta = np.asarray(res["theta"])
-    uv_t, uv_0, z, rvec, phi = model_points(res["X"], res["theta"], data)
-    rvec, phi = np.asarray(rvec)[:F0], np.asarray(phi)[:F0]
+    R = so3_exp_np(X[:, :3]) @ np.asarray(data.R0)[:F0]
     C = X[:, 3:]
     cov_x = np.asarray(st.cov_x)[:F0]
     cov_t = np.asarray(st.cov_theta)
@@ -669,7 +661,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     sigma_bias = np.where(free[:3] > 0, sig_t[:3], np.nan)
     sigma_f = f * sig_t[3] if not focal_known else 0.0
     # residuals in px (unwhitened) and LED centres moved to the frame start
-    uv_t, uv_0, z = (np.asarray(a)[:F0, :N0] for a in (uv_t, uv_0, z))
+    uv_t, uv_0, z = (np.asarray(a)[:F0, :N0] for a in _model_points(res["X"], res["theta"], data))
     m = np.asarray(data.mask)[:F0, :N0]
     uv_obs = np.asarray(data.uv)[:F0, :N0]
     err = np.where(m[..., None], uv_t - uv_obs, 0.0)
@@ -689,7 +681,9 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     nbv = np.asarray(data.nb)[:F0]
     has_nb = (nbv != np.arange(F0)) & np.isfinite(dt)
     dts = np.where(has_nb, dt, 1.0)
+    Rn = R[np.minimum(nbv, F0 - 1)]
     vel = np.where(has_nb[:, None], (C[np.minimum(nbv, F0 - 1)] - C) / dts[:, None], 0.0)
+    phi = so3_log_np(R @ np.swapaxes(Rn, 1, 2))
     ang = np.where(gyro_on[:, None], omega, np.where(has_nb[:, None], phi / dts[:, None], 0.0))
     if motion == "static":
         vel, ang = np.zeros_like(vel), np.zeros_like(ang)
@@ -698,7 +692,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     se = lambda s, rho: s / np.sqrt(2 * max(rho + PRIOR_DOF, 1e-9))
     return RecordingSolution(
         position_m=C,
-        rvec=rvec,
+        rvec=so3_log_np(R),
         cov_pose=cov_x,
         sigma_position_m=np.sqrt(np.clip(np.diagonal(cov_x[:, 3:, 3:], axis1=1, axis2=2), 0, None)),
         focal_px=f,
