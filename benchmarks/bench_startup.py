@@ -71,7 +71,7 @@ def frames(F, seed):
 def run(seed):
     if case == "locate":
         res = locate.locate_recording(rec, decoded=dec)
-        return float(res.to_json()["frames"][0]["position_m"][2])
+        return float(json.loads(res.to_json())["frames"][0]["position_m"][2])
     if case == "solve":
         pts, world, mask = frames(64, seed)
         from occjax.geometry.solve import solve_batch

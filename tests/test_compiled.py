@@ -206,7 +206,7 @@ from occjax.locate import locate_recording
 rec = read_recording(sys.argv[1])
 dec = decode_recording(rec)
 counts.update(compiles=0, hits=0, traced=[])  # the locate call only
-res = locate_recording(rec, decoded=dec).to_json()
+res = json.loads(locate_recording(rec, decoded=dec).to_json())
 counts["stats"] = dict(compiled.STATS)
 counts["frames"] = res["frames"]
 print(json.dumps(counts))

@@ -100,6 +100,12 @@ def map_estimate(data: Frame, theta0=None, R0_wc=None, max_steps: int = 200) -> 
     return MapResult(theta=theta, R_wc=R, cost=0.5 * jnp.sum(r * r), ok=ok, steps=sol.stats["num_steps"])
 
 
+@exported_jit(name="uncertainty.map.start_at")
+def _start_at(rvec, position_m, focal_px):
+    """(R_wc (3, 3), theta (7,)) of a solver's pose: the chart's origin and its start."""
+    return geo.so3_exp(rvec).T, jnp.concatenate([position_m, jnp.zeros(3), jnp.asarray(focal_px)[None]])
+
+
 def map_from_solve(data: Frame) -> MapResult:
     """MAP started from the project's joint solver :class:`occjax.geometry.solve.JointSolver` (the
     same observations and camera, focal started at the prior mean), polished here in the chart
@@ -110,7 +116,6 @@ def map_from_solve(data: Frame) -> MapResult:
     sol = JointSolver(estimate_focal=True, focal_init="given").solve(data.obs, start)
     if int(sol.status) != geo.Status.ok:
         return map_estimate(data)
-    R_wc = geo.so3_exp(sol.rvec).T
-    theta0 = jnp.concatenate([sol.position_m, jnp.zeros(3), jnp.asarray(sol.focal_px)[None]])
+    R_wc, theta0 = _start_at(sol.rvec, sol.position_m, sol.focal_px)
     polished = map_estimate(data, theta0, R_wc)
     return polished if bool(polished.ok) else map_estimate(data)

@@ -170,7 +170,9 @@ def sample_posterior(
     rng = np.random.default_rng(seed)
     p0 = _initial_walkers(rng, lap, n_walkers)
 
-    leaves, treedef = jax.tree_util.tree_flatten(dc)
+    # plain jit, not exported_jit: emcee calls it on every step (jax.jit's C++ dispatch is faster);
+    # the frame goes to the device once, not on every call
+    leaves, treedef = jax.tree_util.tree_flatten(jax.device_put(dc))
 
     def logp(x):
         return np.asarray(_logp_leaves(jnp.asarray(x), treedef, *leaves))

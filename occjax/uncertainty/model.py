@@ -29,8 +29,9 @@ import jax
 import jax.numpy as jnp
 
 from occjax import geometry as geo
+from occjax.compiled import exported_jit
 from occjax.geometry.camera import Camera
-from occjax.geometry.observations import Observations
+from occjax.geometry.observations import Observations, array_module
 
 NDIM = 7
 
@@ -71,26 +72,28 @@ def make_frame(
     ``R0_wc`` defaults to the gyroscope attitude with yaw 0 (only a chart origin; the MAP search
     scans yaw).
     """
-    uv = jnp.asarray(uv_px, dtype=jnp.float64)
-    leds = jnp.asarray(leds_m, dtype=jnp.float64)
+    # NumPy for concrete inputs (no eager JAX ops, each a small compilation in a new process)
+    xp = array_module(uv_px, leds_m, sigma_px, principal_px, gyro_rad, f_prior_px, mask, R0_wc, cov_px)
+    uv = xp.asarray(uv_px, dtype=xp.float64)
+    leds = xp.asarray(leds_m, dtype=xp.float64)
     if uv.ndim != 2 or uv.shape[1] != 2:
         raise ValueError(f"uv_px must have shape (N, 2), got {uv.shape}")
     n = uv.shape[0]
     if leds.shape != (n, 3):
         raise ValueError(f"leds_m must have shape ({n}, 3) to match uv_px, got {leds.shape}")
-    s = jnp.asarray(sigma_px, dtype=jnp.float64)
+    s = xp.asarray(sigma_px, dtype=xp.float64)
     if s.shape not in ((), (n,), (n, 2)):
         raise ValueError(f"sigma_px must be scalar, ({n},) or ({n}, 2), got {s.shape}")
-    if cov_px is None and not bool(jnp.all(s > 0)):
+    if cov_px is None and not bool(xp.all(s > 0)):
         raise ValueError("sigma_px must be positive")
-    m = jnp.ones(n, bool) if mask is None else jnp.asarray(mask)
+    m = xp.ones(n, bool) if mask is None else xp.asarray(mask)
     if m.shape != (n,):
         raise ValueError(f"mask must have shape ({n},), got {m.shape}")
-    g = jnp.asarray(gyro_rad, dtype=jnp.float64)
+    g = xp.asarray(gyro_rad, dtype=xp.float64)
     if g.shape != (2,):
         raise ValueError(f"gyro_rad must be (roll, pitch), got shape {g.shape}")
     if R0_wc is None:
-        R0_wc = geo.attitude_to_R_wc(g[0], g[1], 0.0)
+        R0_wc = geo.attitude_to_R_wc(g[0], g[1], 0.0) if xp is jnp else _attitude_to_R_wc(g[0], g[1])
     obs = geo.make_observations(
         uv,
         leds,
@@ -101,9 +104,14 @@ def make_frame(
         imu_sigma_rad=sigma_gyro_rad,
         focal_prior=(f_prior_px, sigma_f_px),
     )
-    pp = jnp.asarray(principal_px, dtype=jnp.float64)
+    pp = xp.asarray(principal_px, dtype=xp.float64)
     camera = geo.pinhole(f_prior_px, pp[0], pp[1], distortion=distortion)
-    return Frame(obs=obs, camera=camera, R0_wc=jnp.asarray(R0_wc, dtype=jnp.float64))
+    return Frame(obs=obs, camera=camera, R0_wc=xp.asarray(R0_wc, dtype=xp.float64))
+
+
+@exported_jit(name="uncertainty.model.attitude_to_R_wc")
+def _attitude_to_R_wc(roll, pitch):
+    return geo.attitude_to_R_wc(roll, pitch, 0.0)
 
 
 def rotation_wc(theta, R0_wc):
