@@ -42,6 +42,7 @@ import numpy as np  # noqa: E402
 # the renderer of this tree, by file (with --code, ``occjax`` is the other checkout's package)
 _spec = importlib.util.spec_from_file_location("_stripes", ROOT / "occjax" / "testing" / "stripes.py")
 _stripes = importlib.util.module_from_spec(_spec)
+sys.modules["_stripes"] = _stripes  # (dataclasses look their module up while it executes)
 _spec.loader.exec_module(_stripes)
 Led, render = _stripes.Led, _stripes.render
 
@@ -87,7 +88,7 @@ HELDOUT = {
     "h-tones-10pct": dict(tones=(2000.0, 2200.0, 2420.0, 2662.0, 2928.2)),
     "h-cols-tr18-jpeg50": dict(readout="cols", row_time_s=18e-6, jpeg_quality=50),
 }
-CONF_EDGES = (0.99, 0.999, 0.9999, 1.0 + 1e-12)  # calibration bins of the reported confidence
+CONF_EDGES = (0.9, 0.99, 0.999, 0.9999, 1.0 + 1e-12)  # calibration bins of the reported confidence
 SIM = ("tone", "tone-calibration", "phone-photo-tone")
 
 
@@ -116,6 +117,14 @@ def _render(case, periods, seed, cache: Path):
     return path, leds, tones, kw, r
 
 
+def _label(o):
+    """A region's label in the frame assignment (its best option: an ID or None), whatever its
+    confidence (the reported ``id`` is the label where the confidence reaches 0.99)."""
+    if o is None or not o.get("alternatives"):
+        return None if o is None else o["id"]
+    return o["alternatives"][0][0]
+
+
 def _decode_one(path, leds, tones, kw, tmp: Path):
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     meta = {
@@ -137,7 +146,7 @@ def _decode_one(path, leds, tones, kw, tmp: Path):
         ]
         o = res.frames[0]["leds"][int(np.argmin(d))] if d and min(d) < 2.0 else None
         out.append({"true": k, "id": None if o is None else o["id"], "found": o is not None,
-                    "confidence": None if o is None else o.get("confidence"),
+                    "confidence": None if o is None else o.get("confidence"), "label": _label(o),
                     "freq_hz": None if o is None else o["freq_hz"], "true_hz": led.freq_hz,
                     "lines": None if o is None else o["band_lines"][2]})  # fmt: skip
     return out
@@ -166,7 +175,7 @@ def _sim_case(name, seed, cache: Path, tmp: Path):
         d = [np.hypot(o["center_px"][0] - u, o["center_px"][1] - v) for o in leds]
         o = leds[int(np.argmin(d))] if d and min(d) < 5.0 else None
         out.append({"true": int(r["led_id"]), "id": None if o is None else o["id"], "found": o is not None,
-                    "confidence": None if o is None else o.get("confidence"),
+                    "confidence": None if o is None else o.get("confidence"), "label": _label(o),
                     "lines": None if o is None else o["band_lines"][2]})  # fmt: skip
     # every other region that claims an ID is wrong (a reflection, a wall light)
     claimed = sum(1 for fr in res.frames for o in fr["leds"] if o["id"] is not None)
@@ -180,11 +189,14 @@ def _counts(rows):
 
 
 def _calibration(rows):
-    """Reported IDs by confidence bin: n, wrong, expected wrong (sum of 1 - confidence), and for
-    each threshold c the error rate among IDs at confidence >= c against its bound 1 - c."""
-    given = [x for x in rows if x["id"] is not None]
+    """Labels (the frame assignment's best option where it is an ID, reported or not) by
+    confidence bin: n, wrong, expected wrong (sum of 1 - confidence), and for each threshold c the
+    error rate among labels at confidence >= c against its bound 1 - c (c >= 0.99: the reported IDs)."""
+    given = [x for x in rows if x.get("label", x["id"]) is not None and x["confidence"] is not None]
+    for x in given:
+        x.setdefault("label", x["id"])
     conf = np.array([x["confidence"] for x in given], np.float64)
-    bad = np.array([x["id"] != x["true"] for x in given], bool)
+    bad = np.array([x["label"] != x["true"] for x in given], bool)
     bins = []
     for lo, hi in zip(CONF_EDGES[:-1], CONF_EDGES[1:], strict=True):
         m = (conf >= lo) & (conf < hi)
