@@ -18,6 +18,57 @@ TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]
 XY = [(200.0, 160.0), (520.0, 170.0), (840.0, 150.0), (330.0, 440.0), (700.0, 450.0)]
 
 
+def _labels(tmp_path, radius, seed, **kw):
+    """One photo of the 5-tone rig with render options ``kw`` (default: as :func:`_frame_ids`): per LED
+    (true index, the frame assignment's label (an ID or None, reported or not), its confidence)."""
+    rng = np.random.default_rng(seed)
+    leds = [
+        Led(c, radius, brightness=1.5, freq_hz=f * (1 + rng.normal(0, 0.004)), phase=rng.uniform())
+        for c, f in zip(XY, TONES, strict=True)
+    ]
+    opts = dict(row_time_s=TR, exposure_s=1e-4, background=0.01, jpeg_quality=90, gamma=2.2, seed=seed) | kw
+    img = render((600, 1040), leds, **opts)
+    meta = {
+        "camera": {"width": 1040, "height": 600, "row_time_s": TR},
+        "modulation": {"scheme": "tone"},
+        "leds": [{"id": k, "position_m": [0.5 * k, 0.0, 2.0], "tone_hz": f} for k, f in enumerate(TONES)],
+    }
+    rec = read_recording(write_recording(tmp_path / f"l{radius}s{seed}", meta, [img]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = decode_recording(rec, min_led_px=10)
+    out = []
+    for k, led in enumerate(leds):
+        d = [np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) for o in res.frames[0]["leds"]]
+        o = res.frames[0]["leds"][int(np.argmin(d))] if d and min(d) < 2.0 else None
+        if o is None or not o.get("alternatives"):
+            out.append((k, None, 1.0))
+            continue
+        assert o["id"] is None or o["id"] == o["alternatives"][0][0]
+        out.append((k, o["alternatives"][0][0], o["confidence"]))
+    return out
+
+
+def test_blurred_small_discs_confidence_calibrated(tmp_path):
+    """Small discs (0.85-1.45 periods of 2 kHz across, 10-17 px) under 3 px of lens blur, where the
+    blurred rim is a bump over the whole record that a wrong tone's sinusoid fits (the previous
+    decoder: 6 wrong of 80 such LEDs at confidence >= 0.99 on the study's held-out renders):
+    among the labels at confidence >= c the wrong ones are within the binomial bound of the
+    promised rate 1 - c (99.9 % quantile), c = 0.9, 0.99; on 2.1-period discs the IDs are given."""
+    from scipy.stats import binom
+
+    rows = []
+    for i, periods in enumerate((0.85, 1.0, 1.2, 1.45)):
+        for seed in range(3):
+            rows += _labels(tmp_path, periods / (2 * 2000.0 * TR), 1000 + 10 * i + seed, blur_sigma=3.0)
+    for c in (0.9, 0.99):
+        sel = [(k, lab) for k, lab, conf in rows if lab is not None and conf >= c]
+        wrong = sum(lab != k for k, lab in sel)
+        assert wrong <= binom.ppf(0.999, max(len(sel), 1), 1 - c), (c, wrong, len(sel), rows)
+    long_ = [x for seed in range(2) for x in _labels(tmp_path, 2.1 / (2 * 2000.0 * TR), 1100 + seed, blur_sigma=3.0)]
+    assert sum(lab == k and conf >= 0.99 for k, lab, conf in long_) >= 6, long_
+
+
 def _frame_ids(tmp_path, radius, seed):
     """One photo of the 5-tone rig (clipped 1.5x, gamma 2.2, JPEG 90, no glare): per LED (true
     index, decoded ID or None)."""
@@ -150,3 +201,23 @@ def test_track_loglik_common_detune():
     tot, none = track_loglik(ll, np.zeros(F), np.tile([2.0, np.inf], (F, 1)), np.full((F, 2), 0.5))
     assert tot[0] == pytest.approx(-2.0, abs=0.02) and tot[0] > none  # 0.5 * 2^2 once, not 30 times
     assert tot[0] - tot[1] == pytest.approx(3.0 * F, abs=0.05)
+
+
+def test_edge_sigma_measures_lens_blur():
+    """The lens blur measured from the discs' edges along the lines (measure._edge_sigma, which
+    sets the rim lines a tone record loses) against the renderer's Gaussian blur: within 15 % on
+    linear unclipped discs of 10 and 25 px, within 25 % through a gamma 2.2 curve and 1.5x clipping
+    (which read it wide, by 8-21 % at 1 px)."""
+    from occjax.decode import frame
+
+    for gamma, bright, tol in ((None, 0.8, 0.15), (2.2, 1.5, 0.25)):
+        for blur in (1.0, 2.0, 3.0):
+            for r in (10.0, 25.0):
+                leds = [Led((200.0, 160.0), r, brightness=bright, freq_hz=2000.0, phase=0.3),
+                        Led((520.0, 170.0), r, brightness=bright, freq_hz=3500.0, phase=0.1)]  # fmt: skip
+                img = render((400, 800), leds, row_time_s=TR, exposure_s=1e-4, background=0.01, gamma=gamma,
+                             jpeg_quality=None if gamma is None else 90, seed=1, blur_sigma=blur)  # fmt: skip
+                gray, scale = frame.prepare(img, "rows")
+                _, recs, _ = frame.measure_regions_batch(gray, 1 / (2 * 2000.0 * TR), 10, scale)
+                got = [x["edge_sigma"] for x in recs]
+                assert len(got) == 2 and all(abs(g / blur - 1) < tol for g in got), (gamma, blur, r, got)

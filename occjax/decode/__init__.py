@@ -231,8 +231,12 @@ def assign_frames(frames, tracks, ids, *, min_confidence=None):
             lab = int(a.label[k])
             conf = float(a.confidence[k])
             own = t["id"] if min_confidence is None else (ids[lab] if lab >= 0 and conf >= min_confidence else None)
-            d["id"] = own if lab >= 0 and own == ids[lab] else None
-            if min_confidence is not None:
+            # a record too short for an ID (``_no_id``) takes part as the LED it may be (its rivals'
+            # confidence counts it) and can be a reflection, but is given no ID nor a confidence
+            d["id"] = own if lab >= 0 and own == ids[lab] and not t.get("_no_id") else None
+            if t.get("_no_id"):
+                pass
+            elif min_confidence is not None:
                 d["alternatives"] = [[None if j < 0 else ids[j], s] for j, s in a.options[k]]
                 d["confidence"] = conf
             else:
@@ -243,6 +247,7 @@ def assign_frames(frames, tracks, ids, *, min_confidence=None):
                 lost.setdefault(t["track"], []).append(d.get("reflection_of"))
     for t in tracks:
         ev = t.pop("_evidence", None)
+        t.pop("_no_id", None)
         if ev is None:
             continue
         if min_confidence is not None:  # tones: the track's ID is its frames' common one

@@ -125,6 +125,7 @@ def _measure_by_size(gray, scale, regs, kh, max_ratio: float = 2.0):
         cat("weight"),
         np.concatenate([m.n_rows for m in parts])[back],
         np.concatenate([m.center_cov for m in parts])[back],
+        np.concatenate([m.edge_sigma for m in parts])[back],
     )
 
 
@@ -165,6 +166,7 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
         keep.append(k)
         recs.append({**rec, "cx": cx, "cy": cy, "outline": out, "level": meas.amp[k], "background": regs.background})
         recs[-1]["center_cov"] = meas.center_cov[k]
+        recs[-1]["edge_sigma"] = float(meas.edge_sigma[k])
     lens = meas.n_rows[keep]
     L = max(int(lens.max()) if len(keep) else 0, 1)
     return (meas.rows[keep, :L], meas.profile[keep, :L], meas.weight[keep, :L], lens), recs, rejected
@@ -458,7 +460,7 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             rejected.append({**rec, "reason": f"no band modulation ({why}depth {sp.amp[k]:.3f}, F {sp.fstat[k]:.1f})"})
             continue
         if not p.binary:
-            rec.update(_tone=(sp.tone_ll[k], float(sp.tone_ll_peak[k]), float(sp.tone_sigma[k])))
+            rec.update(_tone=(sp.tone_ll[k], float(sp.tone_ll_peak[k]), float(sp.tone_sigma[k]), _tone_lines(rec)))
         if p.binary:
             rec.update(
                 symbol=int(dec.symbol[k]),
@@ -473,6 +475,22 @@ def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
             )
         accepted.append(rec)
     return accepted, rejected
+
+
+RIM_SIGMAS = 1.0  # a disc record's lines within this many blur sigmas of its ends: the rim's (_tone_lines)
+
+
+def _tone_lines(rec) -> float:
+    """The lines of a region's band record that measure its modulation (for ``tone.MIN_PERIODS``):
+    a whole-extent record all of its lines; a disc's core less ``RIM_SIGMAS`` sigmas of lens blur
+    (``edge_sigma``) at each end. The record starts and ends at the disc's outline (its half-level
+    contour); within a blur sigma of it a line holds less than 84 % of the disc's light and the
+    rest is the rim's blurred edge, which over a short record is a bump the tone fit takes for
+    part of a cycle (3 px of blur on 10-17 px discs: 6 of 80 IDs wrong at confidence >= 0.99)."""
+    n = rec["band_lines"][2]
+    if rec["band_lines"] != rec["core_lines"] or not math.isfinite(rec.get("edge_sigma", math.nan)):
+        return float(n)
+    return max(float(n) - 2.0 * RIM_SIGMAS * rec["edge_sigma"], 0.0)
 
 
 def _public(rec: dict, readout_axis: str) -> dict:

@@ -102,6 +102,27 @@ def _edge_points(V, e0, e1, level, lit, amp, bg, frac):
     return Fe, np.concatenate([wt, wt], 1)
 
 
+def _edge_sigma(V, e0, e1, level, lit, amp, bg, p) -> np.ndarray:
+    """(K,) lens blur (px, Gaussian sigma) of each region from its disc's edges along the lines:
+    the median distance between the 25 % and 75 % crossings of the lines' own levels, on the lines
+    within half a radius of the centre line (where the rim crosses them steeply; each distance
+    times the cosine of the crossing angle), is 1.349 sigma for a blurred step (less the pixel's
+    own 1/12 px^2). Along a line the bands do not vary, so
+    this measures the blur independently of the modulation. NaN without such lines."""
+    F25, W25 = _edge_points(V, e0, e1, level, lit, amp, bg, 0.25)
+    F75, W75 = _edge_points(V, e0, e1, level, lit, amp, bg, 0.75)
+    He = e1 - e0
+    wl = np.concatenate([F75[:, :He, 0] - F25[:, :He, 0], F25[:, He:, 0] - F75[:, He:, 0]], 1)  # (K, 2 He)
+    y = F25[..., 1]
+    s = (y - p[:, 1:2]) / np.maximum(p[:, 2:3], 1e-9)  # sine of the rim's angle to the read-out axis
+    near = np.abs(s) <= 0.5
+    wl = wl * np.sqrt(np.maximum(1.0 - s * s, 0.0))  # (the rim crosses the line obliquely)
+    ok = (W25 > 0) & (W75 > 0) & near & (wl >= 0)
+    med = _masked_median(np.where(ok, wl, np.inf), ok)
+    s2 = (med / 1.349) ** 2 - 1.0 / 12.0
+    return np.where(np.isfinite(med), np.sqrt(np.maximum(s2, 0.0)), np.nan)
+
+
 class _CircleFits(NamedTuple):
     """:func:`_trimmed_circle` of K regions: p (K, 3) cx, cy, r; rms, explained (K,); npts, nkeep (K,)."""
 
@@ -151,7 +172,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     K = len(boxes)
     if K == 0:
         z = np.zeros((0, 1))
-        return Measurements([], [], z, z, z, np.zeros(0, np.int64), np.zeros((0, 2, 2)))
+        return Measurements([], [], z, z, z, np.zeros(0, np.int64), np.zeros((0, 2, 2)), np.zeros(0))
     bl = boxes.tolist()
     hs = [y1 - y0 for _, y0, _, y1 in bl]
     H, Wd = max(hs), max(x1 - x0 for x0, _, x1, _ in bl) + 2
@@ -194,6 +215,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         if better.any():
             Fe[cand[better]], Wt[cand[better]] = Fe2[better], Wt2[better]
             fit = fit.replace(cand[better], fit2, better)
+    blur = _edge_sigma(V, e0, e1, level, lit, amp, bg, fit.p)
     X, Y = Fe[..., 0], Fe[..., 1]
     valid = Wt > 0
     outlines = []
@@ -272,6 +294,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         np.where(pad, 0.0, n.reshape(-1)[flat]),
         cnt,
         cov,
+        blur,
     )
 
 
@@ -289,6 +312,7 @@ class Measurements(NamedTuple):
     weight: np.ndarray
     n_rows: np.ndarray
     center_cov: np.ndarray
+    edge_sigma: np.ndarray | None = None  # (K,) lens blur from the disc's edges along the lines (px)
 
 
 def _interior_conic(o: Outline | None) -> tuple:

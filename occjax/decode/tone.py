@@ -30,10 +30,12 @@ GATE = 4.0  # |z| beyond which a frequency does not fit a tone (two-sided p = 6e
 # detunings at which each tone hypothesis is evaluated, in units of the oscillators' drift (prior
 # N(0, 1) in these units); to the gate, so a tone whose oscillator is off by < GATE drifts still fits
 DETUNE = np.linspace(-GATE, GATE, 17)
-# a record (the lines a region's bands were measured over) holding less than one period of the
-# map's lowest tone is not decided: a sinusoid with less than a cycle in view is a smooth shape,
+# a record (the lines a region's bands were measured over; of a disc's core, those that measure
+# the modulation: without the blurred rim, frame._tone_lines) holding less than one period of the
+# map's lowest tone is given no ID: a sinusoid with less than a cycle in view is a smooth shape,
 # which the disc's envelope, blur and the fit's trend also make (held-out renders: 3 of 14 IDs
-# from such records were wrong at confidence >= 0.99)
+# from such records were wrong at confidence >= 0.99). Such a region still takes part in its
+# frame's assignment as the LED it may be, so that its rivals' confidence counts it.
 MIN_PERIODS = 1.0
 RHO_MAX = 0.98  # (a residual correlated beyond this counts as 1 / 99 of its lines)
 

@@ -58,13 +58,15 @@ class ToneScheme(ModulationScheme):
         lines = float(np.median(obs["lines"])) if obs.get("lines") else math.inf
         if obs.get("lines"):
             entry["periods"] = lines * freq * row_time_s
-        short = lines * min(self.frequencies_hz) * row_time_s < MIN_PERIODS
-        if not obs.get("tone") or not math.isfinite(freq) or short:
+        # the lines that measure the modulation (a blurred disc's rim lines do not: frame._tone_lines)
+        clean = float(np.median([t[3] for t in obs["tone"]])) if obs.get("tone") else lines
+        short = min(lines, clean) * min(self.frequencies_hz) * row_time_s < MIN_PERIODS
+        if not obs.get("tone") or not math.isfinite(freq):
             r = decision(None, None, ids)
         else:
             # the band profiles' likelihoods (occjax.decode.tone.band_loglik) are over the scheme's
             # distinct frequencies, in the order of frequencies_hz
-            ll_grid, ll_peak, sigma = (np.array(a) for a in zip(*obs["tone"], strict=True))
+            ll_grid, ll_peak, sigma, _ = (np.array(a) for a in zip(*obs["tone"], strict=True))
             nus = np.asarray(self.frequencies_hz) * row_time_s
             nu_pk = np.asarray(obs["f"], np.float64) * row_time_s
             detune = (nu_pk[:, None] / nus[None, :] - 1.0) / self.drift
@@ -74,7 +76,9 @@ class ToneScheme(ModulationScheme):
             )
             col = {f: j for j, f in enumerate(self.frequencies_hz)}
             ll = np.array([ll_f[col[self.tones[i]]] for i in ids])
-            r = decision(ll, ll_none, ids)
+            r = decision(None, None, ids) if short else decision(ll, ll_none, ids)
             entry["_evidence"] = (ll, ll_none)
+            if short:  # (in the frame's assignment as the LED it may be, never given an ID)
+                entry["_no_id"] = True
         entry.update(track_fields(r))
         return entry
