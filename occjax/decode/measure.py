@@ -72,7 +72,7 @@ EDGE_FRACTION = 0.5  # a line's edges: where it crosses this fraction of its own
 RIM_EDGE_FRACTION = 0.2  # ... for discs whose half-level contour is not their rim (see measure_batch)
 
 
-def _edge_points(V, e0, e1, level, lit, amp, bg, frac):
+def _edge_points(V, e0, e1, level, lit, amp, bg, frac, index=False):
     """Left and right edge of every line e0..e1 of every region at ``bg + frac * level``, sub-pixel
     (linear interpolation), as circle-fit features [x, y, 1, x^2 + y^2] (K, 2 He, 4), left edges
     then right, and weights (K, 2 He): the line's level / amp, 0 where the line is unlit or its
@@ -99,26 +99,49 @@ def _edge_points(V, e0, e1, level, lit, amp, bg, frac):
     Fe[..., 2] = 1.0
     X, Y = Fe[..., 0], Fe[..., 1]
     Fe[..., 3] = X * X + Y * Y
+    if index:  # (also the first pixels above the level from either side, and the lines where both are)
+        return Fe, np.concatenate([wt, wt], 1), (left, right, ok)
     return Fe, np.concatenate([wt, wt], 1)
 
 
-def _edge_sigma(V, e0, e1, level, lit, amp, bg, p) -> np.ndarray:
+_WIN = np.arange(-12, 13)  # pixels about a line's half-level edge searched for its 25 % / 75 % crossings
+
+
+def _edge_sigma(V, e0, e1, level, lit, amp, bg, p, edges) -> np.ndarray:
     """(K,) lens blur (px, Gaussian sigma) of each region from its disc's edges along the lines:
     the median distance between the 25 % and 75 % crossings of the lines' own levels, on the lines
     within half a radius of the centre line (where the rim crosses them steeply; each distance
     times the cosine of the crossing angle), is 1.349 sigma for a blurred step (less the pixel's
-    own 1/12 px^2). Along a line the bands do not vary, so
-    this measures the blur independently of the modulation. NaN without such lines."""
-    F25, W25 = _edge_points(V, e0, e1, level, lit, amp, bg, 0.25)
-    F75, W75 = _edge_points(V, e0, e1, level, lit, amp, bg, 0.75)
+    own 1/12 px^2). Along a line the bands do not vary, so this measures the blur independently of
+    the modulation. The crossings are searched within 12 px of the half-level edges (``edges``:
+    :func:`_edge_points`' left, right, ok). NaN without such lines."""
+    K, H, Wd = V.shape
+    left, right, ok = edges
     He = e1 - e0
-    wl = np.concatenate([F75[:, :He, 0] - F25[:, :He, 0], F25[:, He:, 0] - F75[:, He:, 0]], 1)  # (K, 2 He)
-    y = F25[..., 1]
-    s = (y - p[:, 1:2]) / np.maximum(p[:, 2:3], 1e-9)  # sine of the rim's angle to the read-out axis
-    near = np.abs(s) <= 0.5
-    wl = wl * np.sqrt(np.maximum(1.0 - s * s, 0.0))  # (the rim crosses the line obliquely)
-    ok = (W25 > 0) & (W75 > 0) & near & (wl >= 0)
-    med = _masked_median(np.where(ok, wl, np.inf), ok)
+    lines = np.arange(e0, e1, dtype=np.float64)
+    s = (lines[None, :] - p[:, 1:2]) / np.maximum(p[:, 2:3], 1e-9)  # sine of the rim's angle to the lines
+    use = ok & lit & (np.abs(s) <= 0.5)
+    line0 = ((np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd)[..., None]
+    lo = bg + 0.25 * level[..., None]
+    hi = bg + 0.75 * level[..., None]
+    widths = []
+    for start, sign in ((left, 1), (right, -1)):
+        x = np.clip(start[..., None] + sign * _WIN, 0, Wd - 1)  # (K, He, 25), outwards -> inwards
+        v = np.take(V, line0 + x, mode="clip")
+        xs = []
+        for thr in (lo, hi):
+            above = v > thr
+            j = np.argmax(above, axis=2)  # first sample above, from outside
+            jj = np.maximum(j, 1)
+            a0 = np.take_along_axis(v, (jj - 1)[..., None], 2)[..., 0]
+            a1 = np.take_along_axis(v, jj[..., None], 2)[..., 0]
+            f = np.clip((thr[..., 0] - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
+            xs.append(np.where(above.any(axis=2) & (j > 0), jj - 1 + f, np.nan))
+        widths.append(xs[1] - xs[0])
+    cos = np.sqrt(np.maximum(1.0 - s * s, 0.0))  # (the rim crosses the line obliquely)
+    w = np.concatenate(widths, 1) * np.concatenate([cos, cos], 1)
+    good = np.concatenate([use, use], 1) & np.isfinite(w) & (w >= 0)
+    med = _masked_median(np.where(good, w, np.inf), good)
     s2 = (med / 1.349) ** 2 - 1.0 / 12.0
     return np.where(np.isfinite(med), np.sqrt(np.maximum(s2, 0.0)), np.nan)
 
@@ -199,7 +222,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     lit_lines = np.flatnonzero(lit.any(axis=0))
     e0, e1 = (int(lit_lines[0]), int(lit_lines[-1]) + 1) if lit_lines.size else (0, H)
     level, lit = level[:, e0:e1], lit[:, e0:e1]
-    Fe, Wt = _edge_points(V, e0, e1, level, lit, amp, bg, EDGE_FRACTION)
+    Fe, Wt, edges = _edge_points(V, e0, e1, level, lit, amp, bg, EDGE_FRACTION, index=True)
     fit = _trimmed_circle(Fe, Wt)
     # a disc brighter in the middle than at its rim (diffuser hot spot, dome) has half-level
     # contours that are not circles, and the bands decide which lines are measured: the circle
@@ -215,7 +238,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         if better.any():
             Fe[cand[better]], Wt[cand[better]] = Fe2[better], Wt2[better]
             fit = fit.replace(cand[better], fit2, better)
-    blur = _edge_sigma(V, e0, e1, level, lit, amp, bg, fit.p)
+    blur = _edge_sigma(V, e0, e1, level, lit, amp, bg, fit.p, edges)
     X, Y = Fe[..., 0], Fe[..., 1]
     valid = Wt > 0
     outlines = []
