@@ -39,7 +39,10 @@ def _labels(tmp_path, radius, seed, **kw):
         res = decode_recording(rec, min_led_px=10)
     out = []
     for k, led in enumerate(leds):
-        d = [np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1]) for o in res.frames[0]["leds"]]
+        d = [
+            np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1])
+            for o in res.frames[0]["leds"]
+        ]
         o = res.frames[0]["leds"][int(np.argmin(d))] if d and min(d) < 2.0 else None
         if o is None or not o.get("alternatives"):
             out.append((k, None, 1.0))

@@ -117,7 +117,6 @@ def _edge_sigma(V, e0, e1, level, lit, amp, bg, p, edges) -> np.ndarray:
     :func:`_edge_points`' left, right, ok). NaN without such lines."""
     K, H, Wd = V.shape
     left, right, ok = edges
-    He = e1 - e0
     lines = np.arange(e0, e1, dtype=np.float64)
     s = (lines[None, :] - p[:, 1:2]) / np.maximum(p[:, 2:3], 1e-9)  # sine of the rim's angle to the lines
     use = ok & lit & (np.abs(s) <= 0.5)
