@@ -154,8 +154,9 @@ def main():
         ["git", "-C", str(ROOT), "rev-parse", "--short", ref], capture_output=True, text=True
     ).stdout.strip()
     dirty = bool(
-        subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "occjax"], capture_output=True, text=True)
-        .stdout.strip()
+        subprocess.run(
+            ["git", "-C", str(ROOT), "status", "--porcelain", "occjax"], capture_output=True, text=True
+        ).stdout.strip()
     )
     result = {
         "machine": {"python": platform.python_version(), "cores": os.cpu_count(), "load_avg_start": os.getloadavg()},
@@ -175,10 +176,14 @@ def main():
                 r = run_child(progs, name, warm, recs, out, args.own_cache)
                 runs.setdefault(name, []).append(r)
                 outs.setdefault(name, out)
-                print(rnd, name, round(r["cpu_s"], 2), {k: round(v, 2) for k, v in r["cpu_stage_s"].items()}, flush=True)
+                print(
+                    rnd, name, round(r["cpu_s"], 2), {k: round(v, 2) for k, v in r["cpu_stage_s"].items()}, flush=True
+                )
             runs.setdefault("naive", []).append(run_naive(recs))
             print(rnd, "naive", round(runs["naive"][-1]["cpu_s"], 2), flush=True)
-        best = {k: dict(min(v, key=lambda r: r["cpu_s"]), cpu_s_rounds=[r["cpu_s"] for r in v]) for k, v in runs.items()}
+        best = {
+            k: dict(min(v, key=lambda r: r["cpu_s"]), cpu_s_rounds=[r["cpu_s"] for r in v]) for k, v in runs.items()
+        }
         for b in best.values():
             b["cpu_ms_per_frame"] = 1e3 * b["cpu_s"] / b["frames"]
             b["frames_per_cpu_s"] = b["frames"] / b["cpu_s"]

@@ -6,7 +6,7 @@ from occjax.geometry.padding import bucket, frame_bucket, recording_bucket
 def test_recording_bucket_fits_with_at_most_a_quarter_padding():
     sizes = [recording_bucket(n) for n in range(1, 5001)]
     assert all(b >= n for n, b in zip(range(1, 5001), sizes, strict=True))
-    assert all(b1 >= b0 for b0, b1 in zip(sizes, sizes[1:]))  # monotone
+    assert all(b1 >= b0 for b0, b1 in zip(sizes[:-1], sizes[1:], strict=True))  # monotone
     assert all(b <= 1.25 * n for n, b in zip(range(33, 5001), sizes[32:], strict=True))
     assert all(b % 8 == 0 for b in sizes)
     octave = {b for b in sizes if 256 < b <= 512}

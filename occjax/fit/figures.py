@@ -14,7 +14,9 @@ N_ELLIPSES = 12  # error ellipses drawn along a trajectory (every k-th located f
 
 def _figure(w, h, ncols=1, margins=(0.75, 0.6, 0.25, 0.45), **kw):
     """A Figure with fixed margins (left, bottom, right, top in inches): no layout engine, which
-    measured every text box and cost more than drawing (0.2-0.4 s per figure)."""
+    measured every text box and cost more than drawing (0.2-0.4 s per figure). Titles are set at
+    ``y=1.0``: where matplotlib would put them anyway (no ticks on top), without its search for
+    overlapping tick labels at every draw (pixel-identical, ~7 % of a figure's CPU)."""
     from matplotlib.figure import Figure
 
     left, bottom, right, top = margins
@@ -113,7 +115,7 @@ def recording_figures(rec, rows: list[dict]) -> dict[str, bytes]:
     ax.set_ylabel("y (m)")
     ax.legend(fontsize=8, loc="best")
     fig.colorbar(sc, ax=ax, label=t_label, shrink=0.8, pad=0.02)
-    ax.set_title("top view")
+    ax.set_title("top view", y=1.0)
     axz.plot(t[ok], z[ok], ".-", ms=3, lw=0.6, c="C0", label="estimate")
     band = ok & np.isfinite(sz)
     if band.any():
@@ -122,7 +124,7 @@ def recording_figures(rec, rows: list[dict]) -> dict[str, bytes]:
     axz.set_ylabel("height z (m)")
     axz.grid(alpha=0.3)
     axz.legend(fontsize=8)
-    axz.set_title("height")
+    axz.set_title("height", y=1.0)
     fig.suptitle(f"{rec.path.name}: {ok.sum()}/{len(rows)} frames located")
     out["trajectory.png"] = _png(fig)
     err = _col(rows, "error_m")
@@ -131,7 +133,7 @@ def recording_figures(rec, rows: list[dict]) -> dict[str, bytes]:
         _cdf(ax, err, "position error")
         ax.set_xlabel("position error (cm)")
         ax.set_ylabel("fraction of frames")
-        ax.set_title(f"{rec.path.name}: position error vs truth")
+        ax.set_title(f"{rec.path.name}: position error vs truth", y=1.0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         out["error_cdf.png"] = _png(fig)
@@ -154,7 +156,8 @@ def run_figures(rows: list[dict], out_dir) -> dict[str, bytes]:
         ax.set_xlabel("position error (cm)")
         ax.set_ylabel("fraction of frames")
         ax.set_title(
-            f"position error vs truth, {len(names)} recording(s)" + (" (first 12 shown)" if len(names) > 12 else "")
+            f"position error vs truth, {len(names)} recording(s)" + (" (first 12 shown)" if len(names) > 12 else ""),
+            y=1.0,
         )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -166,7 +169,7 @@ def run_figures(rows: list[dict], out_dir) -> dict[str, bytes]:
         ax.hist(v, bins=50)
         ax.set_xlabel("reprojection RMS per frame (px)")
         ax.set_ylabel("frames")
-        ax.set_title(f"reprojection residuals: {v.size} frames, median {np.median(v):.2f} px")
+        ax.set_title(f"reprojection residuals: {v.size} frames, median {np.median(v):.2f} px", y=1.0)
         ax.grid(alpha=0.3)
         out["residuals.png"] = _png(fig)
     return out
