@@ -179,7 +179,7 @@ print(json.dumps(counts))
 _CHILD_SOLVER = (
     _MONITOR
     + r"""
-from occjax.locate import Intrinsics, solve_frames
+from occjax.locate import CameraSetup, solve_frames
 rng = np.random.default_rng(0)
 leds = np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.5, 0.35, 3.0]])
 C = np.array([0.05, -0.03, 1.0])
@@ -187,7 +187,7 @@ uv = 650 * (leds[:, :2] - C[:2]) / (leds[:, 2:] - C[2]) + [399.5, 299.5]
 F = 10
 pts = uv[None] + rng.normal(0, 0.3, (F, 4, 2))
 world = np.broadcast_to(leds, (F, 4, 3)).copy()
-out = solve_frames(pts, world, np.ones((F, 4), bool), Intrinsics(650.0, 399.5, 299.5, "test"),
+out = solve_frames(pts, world, np.ones((F, 4), bool), CameraSetup(650.0, 399.5, 299.5, "test"),
                    np.zeros((F, 2)), np.full(F, 0.01))
 counts["stats"] = dict(compiled.STATS)
 counts["position"] = out["position"].tolist()
