@@ -58,6 +58,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+LOCAL_LEVEL_CORRECTION = True  # subtract the local-level bias b_grad from the centre (part 3)
 E0_PX = 0.01  # sampling term of the pixel-scale floor (px rms per edge point), part 4
 INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / sigma_e^2 px rms
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
@@ -101,9 +102,13 @@ def outline_geometry(X, Y, P):
     return (rho - 1.0) / g, nx, ny, da, db, dth
 
 
-def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
+def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, correct=None):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
-    outline centres of K regions; NaN where there is no outline or fewer lines than parameters.
+    outline centres of K regions; NaN where there is no outline or fewer lines than parameters;
+    and the (K, 2) shift (px) to add to those centres: -b_grad, the local-level bias of part 3,
+    when ``correct`` (default :data:`LOCAL_LEVEL_CORRECTION`), else zeros. With the correction the
+    covariance is that of the corrected centre: b_grad leaves the bias term, and the noise of the
+    local samples is already in part 1 (its residuals are those of the corrected edge points).
 
     V: (K, H, W) the regions' stack (gray units, background ``bg`` outside); Fe (K, 2 He, 4) edge
     features [x, y, 1, x^2 + y^2] (x, y: crop column and line), left edges then right, He lines;
@@ -157,12 +162,31 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     xin = np.empty_like(xf)
     np.minimum(xf[:, :He] + (1 + off), cxi - 3, out=xin[:, :He])
     np.maximum(xf[:, He:] - off, cxi + 4, out=xin[:, He:])
-    loc = Vf[(base + np.minimum(np.maximum(xin, 1), Ws - 2))[None] + _TRIPLE].mean(0) - bg
+    xin = np.minimum(np.maximum(xin, 1), Ws - 2)
+    loc = Vf[(base + xin)[None] + _TRIPLE].mean(0) - bg
     lim = 3 * sig_e[:, None]
     delta = np.minimum(np.maximum((frac[:, None] * (lvl - loc)) / slope, -lim), lim) * keep
     anx = np.abs(nx)
     eps_g = -delta * anx  # inward along x -> negative normal distance
-    # --- part 2: band pattern q = -n_y d ln(level) / d line
+    # the correction (LOCAL_LEVEL_CORRECTION): the part of the local levels that moves the centre
+    # is their left-right difference on every line, (loc_R - loc_L) / level = g (x_R - x_L) for
+    # a brightness gradient g along the lines (cos^4, emission angle, vignetting). One g per
+    # region by least squares over its lines (the per-edge levels and slopes are too noisy on
+    # domed and hot-spot discs); the crossings then sit c g (x_R - x_L) / 2 inside (dim side) and
+    # outside (bright side) their rim, c = frac sigma_e / pdf (the edge's width at the crossing)
+    sep = (xin[:, He:] - xin[:, :He]).astype(np.float64)
+    both = keep[:, :He] & keep[:, He:] & (sep >= 4)
+    rel = (loc[:, He:] - loc[:, :He]) / (lvl[:, :He] + 1e-12)
+    ss = (both * sep * sep).sum(1) + 1e-12
+    g_rel = (both * rel * sep).sum(1) / ss
+    n_b = both.sum(1)
+    var_g = (both * (rel - g_rel[:, None] * sep) ** 2).sum(1) / np.maximum(n_b - 1, 1) / ss
+    gmax = 0.5 / (sep.max(1) + 1)
+    g_rel = np.minimum(np.maximum(g_rel, -gmax), gmax)
+    chord = np.concatenate([X[:, He:] - X[:, :He]] * 2, 1)
+    side = np.concatenate([np.full(He, 1.0), np.full(He, -1.0)])  # left edges: inside when g > 0
+    pat = (frac * sig_e / pdf)[:, None] * 0.5 * chord * side * anx * keep  # d(inward shift) / d g
+    # --- part 2: band pattern    # --- part 2: band pattern q = -n_y d ln(level) / d line
     ln = np.log(np.maximum(level, 0.05 * level.max(1, keepdims=True) + 1e-12))
     sl = np.zeros(ln.shape)
     sl[:, 1:-1] = 0.5 * (ln[:, 2:] - ln[:, :-2])
@@ -180,8 +204,11 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     Ap = A.copy()  # the plain fit: no band column
     Ap[:, -1, :-1] = Ap[:, :-1, -1] = 0.0
     Ai, Api = np.linalg.inv(np.stack([A, Ap]))
-    dqe = np.stack([d * keep, q, eps_g], -1)
-    sums = np.matmul(Zt, np.concatenate([Z, dqe], -1))  # (K, p, p + 3)
+    correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
+    if correct:
+        eps_g = -g_rel[:, None] * pat
+    dqe = np.stack([d * keep, q, eps_g, pat], -1)
+    sums = np.matmul(Zt, np.concatenate([Z, dqe], -1))  # (K, p, p + 4)
     M2, v = sums[..., :p], sums[..., p:]
     Zn = Z * anx[..., None]
     M3 = np.matmul(Zn.transpose(0, 2, 1), Zn)  # sum w^2 n_x^2 J J^T
@@ -203,8 +230,8 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     Pct = Pc.transpose(0, 2, 1)
     aa = np.matmul(np.matmul(Pc, M2), Pct)  # sum a a^T
     tr_aga = np.einsum("kij,kjl,kil->k", Pc, M3, Pc)  # trace sum a a^T n_x^2
-    uv = -np.matmul(Pc, v)  # (K, 2, 3): -sum a d (the step), u_band, b_grad
-    u_band, b_grad, b_fit = uv[..., 1], uv[..., 2], -uv[..., 0]
+    uv = -np.matmul(Pc, v)  # (K, 2, 4): -sum a d (the step), u_band, b_grad, -d b_grad / d g
+    u_band, b_grad, b_fit, u_g = uv[..., 1], uv[..., 2], -uv[..., 0], uv[..., 3]
     # noise of the local-level prediction: its line-to-line scatter (the pattern is smooth)
     dd = delta.reshape(2 * K, He)
     kd = keep.reshape(2 * K, He)
@@ -217,11 +244,16 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     k0 = sig_e * sig_e
     v_post = 1.0 / (1.0 / var_kappa + 1.0 / (k0 * k0))
     kappa = np.maximum(v_post * (-beta[:, -1, 0] / var_kappa + 1.0 / k0), 0.0)
-    b = kappa[:, None] * u_band + b_grad + b_fit
-    # squared bias, with the noise of the local-level estimate taken out (scalar shrinkage by its
-    # share of the trace, which keeps the matrix positive semidefinite)
+    usable = ok & (nl > npar) & np.isfinite(b_grad).all(1)
+    shift = np.where(usable[:, None], -b_grad, 0.0) if correct else np.zeros((K, 2))
+    b = kappa[:, None] * u_band + b_fit + (0.0 if correct else b_grad)
     Sb = b[:, :, None] * b[:, None, :] + v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :]
-    Sb *= np.maximum(1.0 - var_delta * tr_aga / (Sb[:, 0, 0] + Sb[:, 1, 1] + 1e-300), 0.0)[:, None, None]
+    if correct:  # the noise of the estimated gradient
+        Sb += var_g[:, None, None] * u_g[:, :, None] * u_g[:, None, :]
+    else:
+        # squared bias, with the noise of the local-level estimate taken out (scalar shrinkage by
+        # its share of the trace, which keeps the matrix positive semidefinite)
+        Sb *= np.maximum(1.0 - var_delta * tr_aga / (Sb[:, 0, 0] + Sb[:, 1, 1] + 1e-300), 0.0)[:, None, None]
     # --- part 4: pixel-scale floor, coherent over n_z = 2 sqrt(r) lines
     e_pt2 = E0_PX**2 + (INTERP_PX / (sig_e * sig_e)) ** 2
     if lsb:
@@ -229,5 +261,5 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False):
     S = Sn + Sb + (e_pt2 * 2 * np.sqrt(np.sqrt(P[:, 2] * P[:, 3])))[:, None, None] * aa
     S[~(ok & (nl > npar))] = np.nan
     if parts:
-        return S, dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep)
-    return S
+        return S, shift, dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, b_grad=b_grad, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep)
+    return S, shift

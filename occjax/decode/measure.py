@@ -11,6 +11,7 @@ cost does not grow with per-region Python overhead. Regions whose circle fit lea
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -209,7 +210,12 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
             continue
         cx, cy, r = pl[k]
         outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle"))
-    cov = covariance.centre_covariance(V, bg, Fe, Wt, outlines, rowmax - bg, scale if gray.dtype.kind in "ui" else 0.0)
+    cov, shift = covariance.centre_covariance(V, bg, Fe, Wt, outlines, rowmax - bg, scale if gray.dtype.kind in "ui" else 0.0)
+    # the edges sit at a fraction of each line's maximum, inside the rim where the disc is dimmer
+    # next to them (cos^4, emission angle, vignetting): the centre moved back by that bias
+    for k in np.flatnonzero(np.any(shift != 0.0, axis=1)).tolist():
+        o = outlines[k]
+        outlines[k] = dataclasses.replace(o, cx=o.cx + float(shift[k, 0]), cy=o.cy + float(shift[k, 1]))
     # --- band profiles (all regions) ---
     # interior: the outline shrunk by the blurred rim. Along a line the rim is left out in full
     # (h_shrink); the first and last lines, which carry band information, lose only VERT_SHRINK
