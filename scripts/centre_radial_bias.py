@@ -9,6 +9,11 @@ of the distance from the principal point, the decoder's median sigma (sqrt(tr S 
 covariance check: mean of e^T S^-1 e / 2 (1 when S is right) and the share above the 99.9 % point
 of chi-square(2).
 
+With lens distortion the rim's image is not a conic, and "its centre" depends on how it is
+sampled: for those scenarios the errors are also given against the conic fitted
+(``cv2.fitEllipseDirect``) to the exact distorted rim (4000 projected points) sampled the way the
+decoder samples it, at its crossings of every read-out line (``vs_line_sampled``).
+
 Each recording is decoded twice in the same run, with and without the decoder's local-level
 correction of the centre (``occjax.decode.covariance.LOCAL_LEVEL_CORRECTION``), so before/after
 numbers are same-run. Recordings are simulated into ``--cache`` when missing (seed 1).
@@ -76,6 +81,45 @@ def errors(rec, res, truth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.array(E).reshape(-1, 2), np.array(T).reshape(-1, 2), np.array(S, float).reshape(-1, 2, 2)
 
 
+def line_sampled_centres(name: str, frames: int, res) -> dict:
+    """{(frame, rounded decoded centre): centre of the conic through the exact distorted rim's
+    crossings of every read-out line} for the decoded LEDs (simulator geometry, seed 1)."""
+    import cv2
+
+    from occjax.sim.optics import led_geometry, project_points
+    from occjax.sim.render import led_pose
+    from occjax.sim.simulation import Simulation
+
+    sim = Simulation(name, n_frames=frames, seed=1)
+    cam = sim.camera
+    ax = 0 if cam.readout_axis == "cols" else 1  # a read-out line is constant in this image axis
+    out = {}
+    for fr in res.frames:
+        i = fr["index"]
+        for led in sim.scene.leds:
+            if led.kind == "reflection" or led.kind == "illumination":
+                continue
+            p, _ = led_pose(led, cam, sim.pose_arg(i), sim.t_frame(i))
+            g = led_geometry(led, cam, p)
+            if not g.renderable:
+                continue
+            rim, _ = project_points(led.rim(4000), cam, p)
+            pts = []
+            for x in np.arange(np.ceil(rim[:, ax].min()), np.floor(rim[:, ax].max()) + 1):
+                a = rim[:, ax] - x
+                idx = np.nonzero(np.sign(a) != np.sign(np.roll(a, -1)))[0]
+                for k in idx:
+                    k2 = (k + 1) % len(rim)
+                    pts.append(rim[k] + a[k] / (a[k] - a[k2]) * (rim[k2] - rim[k]))
+            if len(pts) < 6:
+                continue
+            (ex, ey), _, _ = cv2.fitEllipseDirect(np.array(pts, np.float32))
+            for o in fr["leds"]:
+                if math.hypot(o["center_px"][0] - g.ellipse[0], o["center_px"][1] - g.ellipse[1]) < MATCH_PX:
+                    out[(i, *np.round(o["center_px"], 3))] = (ex, ey)
+    return out
+
+
 def summary(E, T, S, pp) -> dict:
     d = T - pp
     r = np.hypot(d[:, 0], d[:, 1])
@@ -128,6 +172,22 @@ def main(argv=None):
                 warnings.simplefilter("ignore")
                 res = decode_recording(rec)
             s = summary(*errors(rec, res, truth), pp)
+            if any(float(cam.get(k, 0.0) or 0.0) for k in ("k1", "k2", "p1", "p2", "k3")):
+                ls = line_sampled_centres(name, int(frames), res)
+                E2, S2 = [], []
+                for fr in res.frames:
+                    for o in fr["leds"]:
+                        c = ls.get((fr["index"], *np.round(o["center_px"], 3)))
+                        if c is not None:
+                            E2.append(np.subtract(o["center_px"], c))
+                            S2.append(o["center_cov_px2"])
+                E2, S2 = np.array(E2).reshape(-1, 2), np.array(S2, float).reshape(-1, 2, 2)
+                d2 = np.einsum("ki,kij,kj->k", E2, np.linalg.inv(S2), E2)
+                s["vs_line_sampled"] = {
+                    "n": len(E2), "rms_px": float(np.sqrt((E2**2).sum(1).mean())), "chi2_per_dof": float(d2.mean() / 2),
+                    "share_above_999": float(np.mean(d2 > CHI2_999)),
+                }  # fmt: skip
+                print(f"   vs line-sampled conic of the distorted rim: {s['vs_line_sampled']}")
             out[name][label] = s
             bins = " ".join(f"{b['r_px'][0]}+:{b['radial_px']:+.3f}" for b in s["bins"])
             print(

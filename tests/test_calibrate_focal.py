@@ -207,3 +207,28 @@ def test_imu_prior_tightens_and_is_consistent():
         uv, world, cs["mask"], cx=0.0, cy=0.0, imu_rp=rp, imu_sigma=np.full(20, s), pixel_sigma=0.3
     )
     assert f == pytest.approx(pri.focal_px, rel=1e-6) and sf == pytest.approx(pri.sigma_focal_px, rel=1e-6)
+
+
+def test_outline_centres_of_tilted_discs_need_the_outline_model():
+    """The decoder measures the centre of each disc's image outline, which on a tilted view is not
+    the image of the LED centre (perspective offset). Noise-free outline centres from the closed
+    form (the pole of the line at infinity of the projected circle's conic, not the bundle's own
+    formula): with ``radius_m`` the focal length is exact, without it biased."""
+    rng = np.random.default_rng(3)
+    cs = random_capture_set(rng, 12, 25, focal_px=F_TRUE)
+    r_m = 0.085
+    K = np.array([[F_TRUE, 0.0, 0.0], [0.0, F_TRUE, 0.0], [0.0, 0.0, 1.0]])
+    uv = np.zeros(cs["uv"].shape)
+    for i in range(len(cs["rvecs"])):
+        R = np.asarray(so3_exp(cs["rvecs"][i]))
+        for j, X in enumerate(cs["world"]):
+            H = K @ np.stack([R[:, 0], R[:, 1], R @ X + cs["tvecs"][i]], 1)  # plane axes: world x, y
+            Hi = np.linalg.inv(H)
+            c = np.linalg.solve(Hi.T @ np.diag([1.0, 1.0, -r_m * r_m]) @ Hi, [0.0, 0.0, 1.0])
+            uv[i, j] = c[:2] / c[2]
+    off = np.hypot(*(uv - cs["uv"])[cs["mask"]].T)
+    assert off.max() > 0.1  # the offset is real at these tilts
+    r = calibrate_focal(cs["world"], uv, cs["mask"], 0.3, cx=0.0, cy=0.0, radius_m=r_m)
+    assert r.focal_px == pytest.approx(F_TRUE, abs=1e-4)
+    plain = calibrate_focal(cs["world"], uv, cs["mask"], 0.3, cx=0.0, cy=0.0)
+    assert abs(plain.focal_px - F_TRUE) > 100 * abs(r.focal_px - F_TRUE)

@@ -104,3 +104,30 @@ def test_decoded_centres_have_no_radial_bias(correct):
         assert abs(rad.mean()) < 0.01 + 2 * se
     else:  # the test can fail: the uncorrected decoder is biased inwards
         assert rad.mean() < -0.02
+
+
+def test_distorted_outline_centre_matches_the_rim_conic():
+    """Through the phone lens (k1..k3, p1, p2) the centre of the rim's image is D(c0) plus the
+    second-order term of occjax.geometry.outline (up to 0.5 px here), not D(c0)."""
+    import dataclasses
+
+    from occjax.geometry.outline import distorted_outline_centre, ellipse_shape
+
+    sim = Simulation("phone-photo-2fsook", n_frames=1, seed=1)
+    cam = sim.camera
+    cam0 = dataclasses.replace(cam, k1=0.0, k2=0.0, p1=0.0, p2=0.0, k3=0.0)
+    pose = sim.trajectory.pose(0)
+    worst_plain, worst = 0.0, 0.0
+    for led in sim.scene.leds:
+        if led.kind != "occ":
+            continue
+        g, g0 = led_geometry(led, cam, pose), led_geometry(led, cam0, pose)
+        if not g.renderable:
+            continue
+        cu, cv, a, b, th = g0.ellipse
+        c = distorted_outline_centre([[cu, cv]], ellipse_shape(a, b, th), cam.fx, cam.fy, cam.cx, cam.cy, cam.distortion)
+        plain = distorted_outline_centre([[cu, cv]], np.zeros((2, 2)), cam.fx, cam.fy, cam.cx, cam.cy, cam.distortion)
+        worst = max(worst, float(np.hypot(*(c[0] - g.ellipse[:2]))))
+        worst_plain = max(worst_plain, float(np.hypot(*(plain[0] - g.ellipse[:2]))))
+    assert worst < 0.02
+    assert worst_plain > 0.3

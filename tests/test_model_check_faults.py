@@ -157,9 +157,10 @@ def test_a_focal_length_no_phone_has_is_flagged_without_camera_fx(rec, decoded):
 
 
 def test_residuals_above_the_noise_model_scale_the_reported_sigma(rec, decoded):
-    """At 0.02 px (the decoder's centres are ~0.03 px here) the recording's chi2 exceeds the model:
-    every frame's sigma is scaled by the variance factor and says so; at 0.3 px nothing is scaled."""
-    base = locate_recording(rec, decoded=decoded, pixel_sigma=0.02)
+    """At 0.01 px (the decoder's centres are ~0.025 px here since the local-level correction) the
+    recording's chi2 exceeds the model: every frame's sigma is scaled by the variance factor and
+    says so; at 0.3 px nothing is scaled."""
+    base = locate_recording(rec, decoded=decoded, pixel_sigma=0.01)
     assert all(f["sigma_scale"] and f["sigma_scale"] > 1.05 for f in base.frames)
     assert "sigma scaled" in base.frames[0]["status_reason"] and any("sigma scaled" in w for w in base.warnings)
     assert all(

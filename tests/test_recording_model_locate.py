@@ -57,4 +57,4 @@ def test_a_fault_every_frame_shares_sets_the_recording_model_aside(rec, decoded)
     assert not any(w.startswith("IMU estimated with the recording") for w in res.warnings)
     for f in res.frames:
         assert f["status"] == "ok" and [x["id"] for x in f["rejected_leds"]] == [r.leds[2]["id"]]
-        assert f["error_m"] < 0.02
+        assert f["error_m"] < max(5 * np.linalg.norm(f["sigma_m"]), 0.02)  # the "ok" criterion

@@ -57,35 +57,56 @@ def free_mask(fit_principal_point=False, fit_distortion=()):
     )
 
 
-def _point_residual(d6, theta, P, t, uv, s):
+def outline_point(Xc, n, r):
+    """Camera-frame point whose image is the centre of the image outline of a disc of radius r (m)
+    at X_c with unit normal n (camera frame): X_c - (r^2 / Z) (e_z - n n_z), the perspective
+    offset of :func:`occjax.geometry.rolling_shutter.outline_centre_points` (r = 0: X_c). The
+    decoder measures the outline's centre; on a tilted view it is ~(r^2 / f) sin a cos a px from
+    the image of the LED centre (0.27 px median on the calibration scenario)."""
+    z = jnp.where(jnp.abs(Xc[..., 2:3]) < 1e-9, 1e-9, Xc[..., 2:3])
+    ez = jnp.zeros_like(Xc).at[..., 2].set(1.0)
+    return Xc - (r[..., None] ** 2 / z) * (ez - n * n[..., 2:3])
+
+
+def _point_residual(d6, theta, P, t, uv, s, n, r):
     """Normalised residual (2,) of one point; pose perturbation d6 = (d_rot, d_t), left-multiplicative:
-    ``X_c = exp(d_rot) P + t + d_t`` with ``P = R X``."""
-    Xc = so3_exp(d6[:3]) @ P + t + d6[3:]
-    return (project_camera_points(Xc, camera_of(theta)) - uv) / s
+    ``X_c = exp(d_rot) P + t + d_t`` with ``P = R X``; n = R n_w the LED's normal, r its radius
+    (the outline centre is projected, :func:`outline_point`)."""
+    dR = so3_exp(d6[:3])
+    Xc = dR @ P + t + d6[3:]
+    return (project_camera_points(outline_point(Xc, dR @ n, r), camera_of(theta)) - uv) / s
 
 
 _point_terms = jax.vmap(  # over frames, then points
     jax.vmap(
-        lambda P, t, uv, s, theta: (
-            _point_residual(jnp.zeros(6), theta, P, t, uv, s),
-            jax.jacfwd(_point_residual, 0)(jnp.zeros(6), theta, P, t, uv, s),
-            jax.jacfwd(_point_residual, 1)(jnp.zeros(6), theta, P, t, uv, s),
+        lambda P, t, uv, s, theta, n, r: (
+            _point_residual(jnp.zeros(6), theta, P, t, uv, s, n, r),
+            jax.jacfwd(_point_residual, 0)(jnp.zeros(6), theta, P, t, uv, s, n, r),
+            jax.jacfwd(_point_residual, 1)(jnp.zeros(6), theta, P, t, uv, s, n, r),
         ),
-        in_axes=(0, None, 0, 0, None),
+        in_axes=(0, None, 0, 0, None, None, 0),
     ),
-    in_axes=(0, 0, 0, 0, None),
+    in_axes=(0, 0, 0, 0, None, 0, 0),
 )
 
+NORMAL_W = (0.0, 0.0, -1.0)  # the LEDs face down (ceiling), as in the geometry package
 
-def terms(R, t, theta, world, uv, sigma):
+
+def _radius(radius, uv):
+    return jnp.zeros(uv.shape[:2]) if radius is None else jnp.broadcast_to(jnp.asarray(radius, jnp.float64), uv.shape[:2])
+
+
+def terms(R, t, theta, world, uv, sigma, radius=None):
     """Normalised residuals and Jacobians for all points.
 
-    R (F, 3, 3), t (F, 3) world-to-camera; theta (8,); world (F, L, 3); uv (F, L, 2); sigma (F, L).
+    R (F, 3, 3), t (F, 3) world-to-camera; theta (8,); world (F, L, 3); uv (F, L, 2); sigma (F, L);
+    radius (F, L) m the LED discs' radii (None: 0, the LED centres are projected).
     The pose perturbation is left-multiplicative, ``R <- exp(d) R``, ``t <- t + dt``. Returns
     r (F, L, 2), Jp (F, L, 2, 6), Jt (F, L, 2, 8).
     """
     P = jnp.einsum("fij,flj->fli", R, world)
-    return _point_terms(P, t, uv, sigma, theta)
+    n = R @ jnp.asarray(NORMAL_W, jnp.float64)
+    return _point_terms(P, t, uv, sigma, theta, n, _radius(radius, uv))
 
 
 def project_point(pose, theta, X):
@@ -93,17 +114,19 @@ def project_point(pose, theta, X):
     return project_camera_points(so3_exp(pose[:3]) @ X + pose[3:], camera_of(theta))
 
 
-def residuals_R(R, t, theta, world, uv, sigma, mask):
+def residuals_R(R, t, theta, world, uv, sigma, mask, radius=None):
     """Normalised residuals (F, L, 2) for rotation-matrix poses, zero where not observed."""
     Xc = jnp.einsum("fij,flj->fli", R, world) + t[:, None]
-    r = (project_camera_points(Xc, camera_of(theta)) - uv) / sigma[..., None]
+    n = (R @ jnp.asarray(NORMAL_W, jnp.float64))[:, None, :]
+    Q = outline_point(Xc, jnp.broadcast_to(n, Xc.shape), _radius(radius, uv))
+    r = (project_camera_points(Q, camera_of(theta)) - uv) / sigma[..., None]
     return jnp.where(mask[..., None], r, 0.0)
 
 
-def residuals(poses, theta, world, uv, sigma, mask):
+def residuals(poses, theta, world, uv, sigma, mask, radius=None):
     """Normalised residuals (F, L, 2) for poses (F, 6) = (rvec, tvec), zero where not observed."""
     world = jnp.broadcast_to(world, uv.shape[:2] + (3,))
-    return residuals_R(so3_exp(poses[:, :3]), poses[:, 3:], theta, world, uv, sigma, mask)
+    return residuals_R(so3_exp(poses[:, :3]), poses[:, 3:], theta, world, uv, sigma, mask, radius)
 
 
 def robust_weight(e, loss: str, k: float):
@@ -138,14 +161,14 @@ def gravity_prior_terms(R, g_imu, w_imu):
     return (g - g_imu) * sw, -_hat(g) * sw[..., None]
 
 
-def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None, w_imu=None):
+def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None, w_imu=None, radius=None):
     """Blocks of the (weighted) normal equations J^T W J, J^T W r.
 
     Returns U (F, 6, 6), W (F, 6, 8), V (8, 8), g_pose (F, 6), g_theta (8,), r (F, L, 2).
     ``weights`` (F, L) are the IRLS weights (0 where unobserved); ``free`` (8,) marks the free
     intrinsics (fixed ones get zero Jacobian columns).
     """
-    r, Jp, Jt = terms(R, t, theta, world, uv, sigma)
+    r, Jp, Jt = terms(R, t, theta, world, uv, sigma, radius)
     w = jnp.where(mask, weights, 0.0)
     r = jnp.where(mask[..., None], r, 0.0)
     Jt = Jt * free
@@ -215,8 +238,10 @@ def lm_solve(
     tol=1e-10,
     g_imu=None,
     w_imu=None,
+    radius=None,
 ):
-    """Levenberg-Marquardt over (poses, theta). poses0 (F, 6) = (rvec, tvec).
+    """Levenberg-Marquardt over (poses, theta). poses0 (F, 6) = (rvec, tvec); radius (F, L) m: the
+    LED discs' radii (their outline centres are projected, :func:`outline_point`; None: 0).
 
     Optional IMU prior: g_imu (F, 3) camera-frame up vectors, w_imu (F,) = 1/sigma^2 (rad^-2),
     see :func:`gravity_prior_terms` (kept quadratic whatever the loss).
@@ -242,13 +267,14 @@ def lm_solve(
         tol,
         g_imu,
         w_imu,
+        _radius(radius, uv),
     )
 
 
 @jax.jit
-def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_imu, w_imu):
+def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_imu, w_imu, radius):
     def cost_and_w(R, t, theta):
-        r = residuals_R(R, t, theta, world, uv, sigma, mask)
+        r = residuals_R(R, t, theta, world, uv, sigma, mask, radius)
         e = jnp.sqrt(jnp.sum(r**2, -1))
         rho, w = _rho_w(e, code, k)
         prior = jnp.sum(gravity_prior_terms(R, g_imu, w_imu)[0] ** 2)
@@ -262,7 +288,7 @@ def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_
 
     def body(s):
         U, W, V, gp, gt, _ = normal_blocks(
-            s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free, g_imu, w_imu
+            s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free, g_imu, w_imu, radius
         )
         dpose, dtheta = schur_solve(U, W, V, gp, gt, free, s["lam"])
         R_n = so3_exp(dpose[:, :3]) @ s["R"]
@@ -286,14 +312,14 @@ def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_
 
     s0 = dict(R=R0, t=t0, theta=theta0, cost=c0, w=w0, lam=jnp.asarray(1e-3), it=0, done=False, conv=False)
     s = jax.lax.while_loop(cond, body, s0)
-    r = residuals_R(s["R"], s["t"], s["theta"], world, uv, sigma, mask)
+    r = residuals_R(s["R"], s["t"], s["theta"], world, uv, sigma, mask, radius)
     poses = jnp.concatenate([so3_log(s["R"]), s["t"]], 1)
     return dict(
         poses=poses, R=s["R"], theta=s["theta"], cost=s["cost"], n_iter=s["it"], converged=s["conv"], w=s["w"], r=r
     )
 
 
-def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w_imu=None):
+def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w_imu=None, radius=None):
     """Fisher-information covariance at a solution (unit weights on the observed points).
 
     poses (F, 6) = (rvec, tvec) (or give ``R`` (F, 3, 3) to avoid so3_exp/log round trips).
@@ -307,13 +333,14 @@ def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w
     F = uv.shape[0]
     g_imu = jnp.zeros((F, 3)) if g_imu is None else jnp.asarray(g_imu, jnp.float64)
     w_imu = jnp.zeros(F) if w_imu is None else jnp.asarray(w_imu, jnp.float64)
-    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, jnp.asarray(free, jnp.float64), g_imu, w_imu)
+    free = jnp.asarray(free, jnp.float64)
+    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, free, g_imu, w_imu, _radius(radius, uv))
 
 
 @jax.jit
-def _cov(R, t, theta, world, uv, sigma, mask, free, g_imu, w_imu):
+def _cov(R, t, theta, world, uv, sigma, mask, free, g_imu, w_imu, radius):
     w = mask.astype(jnp.float64)
-    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free, g_imu, w_imu)
+    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free, g_imu, w_imu, radius)
     cov_t, S = marginal_cov_theta(U, W, V, free)
     P = jnp.einsum("fij,flj->fli", R, world)
     m = w / jnp.maximum(jnp.sum(w, 1, keepdims=True), 1.0)

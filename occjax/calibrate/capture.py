@@ -28,6 +28,7 @@ class CaptureArrays:
     poses: list[dict]  # per bundle frame: recording, start, stop (frames of the recording)
     n_frames_total: int
     sigma_detection_px: float | None
+    radius: np.ndarray | None = None  # (F, L) m the LED discs' radii (0: unknown), or None
 
 
 def detections_from_decode(result, tones: dict | None = None, tone_tolerance: float = 0.03):
@@ -102,7 +103,8 @@ def poses_from_detections(dets, imu=None, *, segment=True, min_frames=3, max_deg
 
 def build_arrays(per_rec) -> CaptureArrays:
     """per_rec: list of dicts with keys points (per pose lists of (id, u, v, sigma)), segments,
-    leds (id -> (3,)), resolution, name, n_frames. Concatenates poses of all recordings."""
+    leds (id -> (3,)), resolution, name, n_frames, optionally radii (id -> disc radius, m).
+    Concatenates poses of all recordings."""
     from occjax.calibrate.focal import arrays_from_points
 
     res = {tuple(r["resolution"]) for r in per_rec}
@@ -110,18 +112,21 @@ def build_arrays(per_rec) -> CaptureArrays:
         raise ValueError(f"recordings have different resolutions {sorted(res)}: calibrate each separately")
     parts, poses = [], []
     for r in per_rec:
-        world, uv, mask, sigma, _ = arrays_from_points(r["points"], r["leds"])
-        parts.append((world, uv, mask, sigma))
+        world, uv, mask, sigma, ids = arrays_from_points(r["points"], r["leds"])
+        radii = r.get("radii") or {}
+        rad = np.array([float(radii.get(int(i)) or 0.0) for i in ids])
+        parts.append((world, uv, mask, sigma, rad))
         poses += [dict(recording=r["name"], start=a, stop=b) for a, b in r["segments"]]
     L = max(p[1].shape[1] for p in parts)
-    W, U, M, S = [], [], [], []
-    for world, uv, mask, sigma in parts:
+    W, U, M, S, Rd = [], [], [], [], []
+    for world, uv, mask, sigma, rad in parts:
         F, l = mask.shape
         pad = L - l
         W.append(np.broadcast_to(np.pad(world, ((0, pad), (0, 0))), (F, L, 3)))
         U.append(np.pad(uv, ((0, 0), (0, pad), (0, 0))))
         M.append(np.pad(mask, ((0, 0), (0, pad))))
         S.append(np.pad(sigma, ((0, 0), (0, pad)), constant_values=np.nan))
+        Rd.append(np.broadcast_to(np.pad(rad, (0, pad)), (F, L)))
     sd = [r.get("sigma_det") for r in per_rec if r.get("sigma_det") is not None]
     return CaptureArrays(
         world=np.concatenate(W),
@@ -132,4 +137,5 @@ def build_arrays(per_rec) -> CaptureArrays:
         poses=poses,
         n_frames_total=sum(r["n_frames"] for r in per_rec),
         sigma_detection_px=float(np.median(sd)) if sd else None,
+        radius=np.concatenate(Rd),
     )

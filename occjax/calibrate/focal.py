@@ -229,6 +229,7 @@ def calibrate_focal(
     distortion=None,
     fit_distortion=(),
     max_sigma_corner_px=DEFAULT_MAX_SIGMA_CORNER_PX,
+    radius_m=None,
 ) -> FocalResult:
     """Shared intrinsics from frames of a known LED map (see the module docstring).
 
@@ -244,6 +245,9 @@ def calibrate_focal(
     ones); ``fit_distortion``: names of the coefficients to estimate (e.g. ``("k1", "k2")``); the
     CRLB check then also refuses a capture set that leaves the distortion at the image corner
     uncertain by more than ``max_sigma_corner_px`` (1 sigma).
+    ``radius_m``: scalar, (L,) or (F, L) m, the LED discs' radii: the model then predicts the centre
+    of each disc's image outline (what the decoder measures; :func:`occjax.calibrate.bundle.outline_point`)
+    instead of the image of the LED centre (None: 0).
     """
     uv = np.asarray(uv, np.float64)
     mask = np.asarray(mask, bool).copy()
@@ -285,7 +289,8 @@ def calibrate_focal(
     W, UV, S, M = (jnp.asarray(pad_axis0(a, Fp, v)) for a, v in ((world, 0.0), (uv, 0.0), (sig, 1.0), (mask, False)))
     g_imu, w_imu = imu_prior(imu_rp, imu_sigma_rad, F)
     G, WI = jnp.asarray(pad_axis0(g_imu, Fp, 0.0)), jnp.asarray(pad_axis0(w_imu, Fp, 0.0))
-    pri = dict(g_imu=G, w_imu=WI)
+    rad = np.zeros((F, L)) if radius_m is None else np.broadcast_to(np.nan_to_num(np.asarray(radius_m, np.float64)), (F, L))
+    pri = dict(g_imu=G, w_imu=WI, radius=jnp.asarray(pad_axis0(rad, Fp, 0.0)))
     poses0 = jnp.asarray(pad_axis0(np.asarray(poses0), Fp, 0.0))
 
     outlier_pts: list[tuple[int, int]] = []

@@ -111,6 +111,8 @@ def calibrate_recordings(
                 points=pts,
                 segments=segs,
                 leds=rec.led_positions(),
+                # the decoder's centres are the discs' outline centres (given points: as they are)
+                radii=None if points is not None else {led["id"]: 0.5 * float(led.get("diameter_m") or 0.0) for led in rec.leds},
                 resolution=(rec.width, rec.height),
                 name=str(rec.path),
                 n_frames=rec.n_frames,
@@ -142,6 +144,7 @@ def calibrate_recordings(
             distortion=camera_distortion(recs) if distortion is None else tuple(distortion),
             fit_distortion=tuple(fit_distortion or ()),
             max_sigma_corner_px=max_sigma_corner_px,
+            radius_m=arr.radius,
         )
     except CalibrationError as exc:
         exc.run = CalibrationRun(None, arr, f0, source, notes)  # what was tried, for the caller's report
