@@ -34,13 +34,13 @@ measured numbers: docs/recording-model.md.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.padding import bucket, pad_axis0, recording_bucket
 from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
@@ -243,7 +243,8 @@ class LMState(NamedTuple):
     converged: jnp.ndarray
 
 
-@functools.partial(jax.jit, static_argnames=("max_iter",))
+# exported_jit: traced once per machine, not per process (occjax.compiled)
+@exported_jit(static_argnames=("max_iter",), name="geometry.recording.levenberg_marquardt")
 def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 400) -> LMState:
     """Minimise the recording's cost over (X (F, 6), theta (K,)) from (X0, theta0)."""
 
@@ -294,7 +295,7 @@ class Stats(NamedTuple):
     cost: jnp.ndarray
 
 
-@jax.jit
+@exported_jit(name="geometry.recording.statistics")
 def statistics(X, theta, data: Data, w: Weights) -> Stats:
     """Covariances and hat-matrix diagonal of the recording at (X, theta)."""
     b = normal_equations(X, theta, data, w)
@@ -493,27 +494,27 @@ def solve_recording(
         om = omega if plan != "static" else np.zeros_like(omega)
         idx_pad = np.concatenate([nbp, np.arange(F0, Fp)])
         return Data(
-            uv=jnp.asarray(padF(padN(uv))),
-            Linv=jnp.asarray(padF(padN(Linv, 0.0), 0.0) + _eye_pad(F0, Fp, N0, Np)),
-            leds=jnp.asarray(padF(padN(np.asarray(leds_m, float)))),
-            radius=jnp.asarray(padF(padN(radius))),
-            mask=jnp.asarray(padF(padN(mask & usable[:, None], False), False)),
-            tau=jnp.asarray(padF(padN(tau))),
-            s_pos=jnp.asarray(padF(padN(s))),
-            s_rot=jnp.asarray(padF(padN(s_rot))),
-            nb=jnp.asarray(idx_pad),
-            omega=jnp.asarray(padF(om)),
-            imu=jnp.asarray(padF(imu)),
-            imu_rp=jnp.asarray(padF(imu_has[:, 0] & usable, False)),
-            imu_yaw=jnp.asarray(padF(imu_has[:, 1] & usable, False)),
-            R0=jnp.asarray(np.concatenate([R0, np.broadcast_to(np.eye(3), (Fp - F0, 3, 3))])),
-            anchor=jnp.asarray(padF(anchor, True)),
-            cx=jnp.asarray(float(cx)),
-            cy=jnp.asarray(float(cy)),
-            f_ref=jnp.asarray(f_ref),
-            focal_prior=jnp.asarray(fp),
-            bias_w=jnp.asarray(1.0 / np.asarray(bias_prior_rad, float)),
-            free=jnp.asarray(free),
+            uv=np.asarray(padF(padN(uv))),
+            Linv=np.asarray(padF(padN(Linv, 0.0), 0.0) + _eye_pad(F0, Fp, N0, Np)),
+            leds=np.asarray(padF(padN(np.asarray(leds_m, float)))),
+            radius=np.asarray(padF(padN(radius))),
+            mask=np.asarray(padF(padN(mask & usable[:, None], False), False)),
+            tau=np.asarray(padF(padN(tau))),
+            s_pos=np.asarray(padF(padN(s))),
+            s_rot=np.asarray(padF(padN(s_rot))),
+            nb=np.asarray(idx_pad),
+            omega=np.asarray(padF(om)),
+            imu=np.asarray(padF(imu)),
+            imu_rp=np.asarray(padF(imu_has[:, 0] & usable, False)),
+            imu_yaw=np.asarray(padF(imu_has[:, 1] & usable, False)),
+            R0=np.asarray(np.concatenate([R0, np.broadcast_to(np.eye(3), (Fp - F0, 3, 3))])),
+            anchor=np.asarray(padF(anchor, True)),
+            cx=np.asarray(float(cx)),
+            cy=np.asarray(float(cy)),
+            f_ref=np.asarray(f_ref),
+            focal_prior=np.asarray(fp),
+            bias_w=np.asarray(1.0 / np.asarray(bias_prior_rad, float)),
+            free=np.asarray(free),
         )
 
     X0 = np.zeros((Fp, P))
@@ -532,7 +533,7 @@ def solve_recording(
     min_leds = padF(np.where(imu_has[:, 0] & focal_known, 2, 3), 3)
     fits = {}
     plans = ["static", "rolling-shutter"] if motion == "auto" else [motion]
-    start = (jnp.asarray(X0), jnp.asarray(theta0))
+    start = (X0, theta0)
     for plan in plans:
         data = data_for(plan)
         res = _fit_variances(
@@ -576,7 +577,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     n_iter = 0
     for _ in range(max_iter):
         rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, 3), bool)], 1)
-        w = Weights(jnp.asarray(1 / np.sqrt(s2_pix)), jnp.asarray(1 / sig[0]), jnp.asarray(1 / sig[1]))
+        w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
         st = levenberg_marquardt(X, theta, data, w)
         X, theta = st.X, st.theta
         n_iter += int(st.it)
@@ -611,10 +612,10 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         sig, s2_pix = new_sig, new_pix
         if drop.any():
             mask[np.flatnonzero(drop), worst[drop]] = False
-            data = data._replace(mask=jnp.asarray(mask))
+            data = data._replace(mask=mask.copy())
         elif change < 1e-3:
             break
-    w = Weights(jnp.asarray(1 / np.sqrt(s2_pix)), jnp.asarray(1 / sig[0]), jnp.asarray(1 / sig[1]))
+    w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
     st = levenberg_marquardt(X, theta, data, w)
     stats = statistics(st.X, st.theta, data, w)
     # -2 log-likelihood with the variance components (the motion models are compared on it)
@@ -628,7 +629,8 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     )  # fmt: skip
 
 
-@jax.jit
+# exported_jit: traced once per machine, not per process (occjax.compiled)
+@exported_jit(name="geometry.recording.model_points")
 def _model_points(X, theta, data: Data):
     """(F, N, 2) the model's outline centres at each LED's own time, (F, N, 2) the LED centres'
     images at the frame start, (F, N) depths, at the solution (X, theta)."""
