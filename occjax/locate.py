@@ -16,11 +16,11 @@ import warnings
 
 import numpy as np
 
+from occjax.focal_check import untested_focal
 from occjax.geometry.camera import distortion_coefficients
 from occjax.geometry.padding import pad_axis0, stack_by_id
 from occjax.geometry.status import Status, status_name
 from occjax.locate_settings import DEFAULT_PIXEL_SIGMA, LocateSettings
-from occjax.focal_check import untested_focal
 from occjax.model_check import NO_CHECK, check_and_repair, decoder_alternatives, focal_conflict
 
 CHUNK_FRAMES = 64
