@@ -23,47 +23,46 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 
-def skew(w):
-    """Cross-product matrix [w]x of (..., 3) vectors -> (..., 3, 3)."""
-    z = jnp.zeros_like(w[..., 0])
-    return jnp.stack(
+def skew(w, xp=jnp):
+    """Cross-product matrix [w]x of (..., 3) vectors -> (..., 3, 3); ``xp``: jax.numpy or numpy."""
+    z = xp.zeros_like(w[..., 0])
+    return xp.stack(
         [
-            jnp.stack([z, -w[..., 2], w[..., 1]], -1),
-            jnp.stack([w[..., 2], z, -w[..., 0]], -1),
-            jnp.stack([-w[..., 1], w[..., 0], z], -1),
+            xp.stack([z, -w[..., 2], w[..., 1]], -1),
+            xp.stack([w[..., 2], z, -w[..., 0]], -1),
+            xp.stack([-w[..., 1], w[..., 0], z], -1),
         ],
         -2,
     )
 
 
-def so3_exp(rvec):
+def so3_exp(rvec, xp=jnp):
     """Rotation matrix of an axis-angle vector (Rodrigues). rvec: (..., 3) rad -> (..., 3, 3).
 
     Uses a Taylor series below 1e-4 rad (squared-norm guarded), so value and gradient are exact
-    and finite at zero rotation.
+    and finite at zero rotation. ``xp``: jax.numpy (differentiable) or numpy (host side).
     """
-    rvec = jnp.asarray(rvec)
-    theta2 = jnp.sum(rvec * rvec, -1)
+    rvec = xp.asarray(rvec, dtype=xp.float64)
+    theta2 = xp.sum(rvec * rvec, -1)
     small = theta2 < 1e-8
-    safe2 = jnp.where(small, 1.0, theta2)
-    theta = jnp.sqrt(safe2)
-    a = jnp.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, jnp.sin(theta) / theta)
-    b = jnp.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - jnp.cos(theta)) / safe2)
-    K = skew(rvec)
-    eye = jnp.broadcast_to(jnp.eye(3, dtype=rvec.dtype), K.shape)
-    return eye + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    safe2 = xp.where(small, 1.0, theta2)
+    theta = xp.sqrt(safe2)
+    a = xp.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, xp.sin(theta) / theta)
+    b = xp.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - xp.cos(theta)) / safe2)
+    K = skew(rvec, xp)
+    return xp.eye(3, dtype=rvec.dtype) + a[..., None, None] * K + b[..., None, None] * (K @ K)
 
 
-def so3_log(R):
+def so3_log(R, xp=jnp):
     """Axis-angle vector of a rotation matrix. R: (..., 3, 3) -> (..., 3); valid for angles < pi - 1e-6."""
-    R = jnp.asarray(R)
+    R = xp.asarray(R, dtype=xp.float64)
     tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    cos = jnp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    w = jnp.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    cos = xp.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    w = xp.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
     small = cos > 1.0 - 1e-10
-    theta = jnp.arccos(jnp.where(small, 0.0, cos))
-    sin = jnp.sin(theta)
-    factor = jnp.where(small, 0.5 + (1.0 - cos) / 12.0, theta / (2.0 * jnp.where(small, 1.0, sin)))
+    theta = xp.arccos(xp.where(small, 0.0, cos))
+    sin = xp.sin(theta)
+    factor = xp.where(small, 0.5 + (1.0 - cos) / 12.0, theta / (2.0 * xp.where(small, 1.0, sin)))
     return factor[..., None] * w
 
 
@@ -88,11 +87,11 @@ def attitude_to_R_wc(roll, pitch, yaw=0.0):
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
-def R_wc_to_attitude(R_wc):
+def R_wc_to_attitude(R_wc, xp=jnp):
     """Inverse of :func:`attitude_to_R_wc`: (..., 3, 3) -> roll, pitch, yaw (rad), |pitch| < pi/2."""
-    pitch = jnp.arcsin(jnp.clip(-R_wc[..., 2, 0], -1.0, 1.0))
-    roll = jnp.arctan2(R_wc[..., 2, 1], R_wc[..., 2, 2])
-    yaw = jnp.arctan2(R_wc[..., 1, 0], R_wc[..., 0, 0])
+    pitch = xp.arcsin(xp.clip(-R_wc[..., 2, 0], -1.0, 1.0))
+    roll = xp.arctan2(R_wc[..., 2, 1], R_wc[..., 2, 2])
+    yaw = xp.arctan2(R_wc[..., 1, 0], R_wc[..., 0, 0])
     return roll, pitch, yaw
 
 
@@ -117,44 +116,19 @@ def camera_center(rvec, tvec):
 
 def skew_np(w):
     """NumPy :func:`skew`: (..., 3) -> (..., 3, 3)."""
-    w = np.asarray(w, dtype=np.float64)
-    K = np.zeros(w.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2] = -w[..., 2], w[..., 1]
-    K[..., 1, 0], K[..., 1, 2] = w[..., 2], -w[..., 0]
-    K[..., 2, 0], K[..., 2, 1] = -w[..., 1], w[..., 0]
-    return K
+    return skew(np.asarray(w, dtype=np.float64), np)
 
 
 def so3_exp_np(rvec):
     """NumPy :func:`so3_exp` (same series below 1e-4 rad): (..., 3) rad -> (..., 3, 3)."""
-    rvec = np.asarray(rvec, dtype=np.float64)
-    theta2 = np.sum(rvec * rvec, -1)
-    small = theta2 < 1e-8
-    safe2 = np.where(small, 1.0, theta2)
-    theta = np.sqrt(safe2)
-    a = np.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, np.sin(theta) / theta)
-    b = np.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - np.cos(theta)) / safe2)
-    K = skew_np(rvec)
-    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+    return so3_exp(rvec, np)
 
 
 def so3_log_np(R):
     """NumPy :func:`so3_log`: (..., 3, 3) -> (..., 3)."""
-    R = np.asarray(R, dtype=np.float64)
-    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    cos = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    small = cos > 1.0 - 1e-10
-    theta = np.arccos(np.where(small, 0.0, cos))
-    sin = np.sin(theta)
-    factor = np.where(small, 0.5 + (1.0 - cos) / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
-    return factor[..., None] * w
+    return so3_log(R, np)
 
 
 def R_wc_to_attitude_np(R_wc):
     """NumPy :func:`R_wc_to_attitude`: (..., 3, 3) -> roll, pitch, yaw (rad)."""
-    R_wc = np.asarray(R_wc, dtype=np.float64)
-    pitch = np.arcsin(np.clip(-R_wc[..., 2, 0], -1.0, 1.0))
-    roll = np.arctan2(R_wc[..., 2, 1], R_wc[..., 2, 2])
-    yaw = np.arctan2(R_wc[..., 1, 0], R_wc[..., 0, 0])
-    return roll, pitch, yaw
+    return R_wc_to_attitude(np.asarray(R_wc, dtype=np.float64), np)
