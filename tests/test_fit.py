@@ -185,6 +185,21 @@ def test_stale_figures_removed_stages_reported_integer_columns(recs, tmp_path):
     assert npz["frame"].tolist() == list(range(14))
 
 
+def test_no_figures_never_imports_matplotlib_and_removes_stale_run_figures(recs, tmp_path, monkeypatch):
+    import sys
+
+    out = tmp_path / "o"
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "occjax.fit.figures", None)  # any import of the figures module raises
+        s = fit([str(recs[0][0])], str(out), progress=False, figures=False)
+    assert s["n_frames_ok"] == 14 and (out / "frames.csv").is_file()
+    assert not list(out.rglob("*.png"))
+    fit([str(recs[0][0])], str(out), progress=False)  # the recording is done; the run figures are drawn
+    assert (out / "figures" / "residuals.png").is_file()
+    fit([str(recs[0][0])], str(out), progress=False, figures=False)
+    assert not list((out / "figures").glob("*.png"))  # they described the earlier run's results
+
+
 def test_parquet_next_to_csv(recs, tmp_path):
     pq = pytest.importorskip("pyarrow.parquet")
     import csv

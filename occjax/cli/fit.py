@@ -25,6 +25,11 @@ def register(sub):
     p.add_argument(
         "--no-progress", action="store_true", help="no progress bar on stderr (frames decoded, current stage)"
     )
+    p.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="draw no PNG figures (skips matplotlib: ~0.4 s per recording; the tables are the same)",
+    )
     p.add_argument("--json", action="store_true", help="print the run summary as JSON")
     p.set_defaults(func=run)
 
@@ -41,6 +46,7 @@ def run(args) -> int:
             executor=args.executor,
             scheduler=args.scheduler,
             progress=not args.no_progress,
+            figures=not args.no_figures,
             **LocateSettings.from_args(args).as_dict(),
         )
     except ModuleNotFoundError as exc:  # --executor dask without dask: the message says how to install it

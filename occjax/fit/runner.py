@@ -103,14 +103,15 @@ def _versions() -> dict:
     }
 
 
-def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None, stage=None) -> dict:
+def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None, stage=None, figures: bool = True) -> dict:
     """One task: fit one recording and store its folder atomically. Returns its summary.
 
     Never raises for a bad recording: the failure is stored as a summary with ``status: failed``
     and the reason. ``progress(n_frames_done_increment)`` is called as frames are decoded,
-    ``stage(text)`` when the work moves on ("decoding", "solving", "figures").
+    ``stage(text)`` when the work moves on ("decoding", "solving", "figures"). The results are
+    stored before the figures are drawn (matplotlib, ~0.4 s per recording): ``figures=False``
+    draws none and never imports matplotlib.
     """
-    from occjax.fit.figures import recording_figures
     from occjax.io import RecordingError, read_recording
     from occjax.locate import locate_recording
 
@@ -125,10 +126,11 @@ def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None, st
         for r in rows:
             r["recording"] = rec.path.name
         summary = {**base, **result.summary(), "status": "ok", "wall_s": time.perf_counter() - t0}
-        if stage:
-            stage("figures")
-        figures = recording_figures(rec, rows)
-        store.save(rec_path, summary, rows, figures)
+        folder = store.save(rec_path, summary, rows)
+        if figures:
+            if stage:
+                stage("figures")
+            _write_figures(folder, rec, rows)
     except (RecordingError, OSError, ValueError) as exc:
         summary = {**base, "status": "failed", "reason": f"{type(exc).__name__}: {exc}", "n_frames": 0}
         store.save(rec_path, summary, [])
@@ -142,6 +144,16 @@ def run_recording(rec_path: str, out_dir: str, settings: dict, progress=None, st
         }
         store.save(rec_path, summary, [])
     return summary
+
+
+def _write_figures(folder: Path, rec, rows: list[dict]) -> None:
+    """The recording's figures into its (already stored) result folder, each file atomically."""
+    from occjax.fit.figures import recording_figures
+
+    for name, data in recording_figures(rec, rows).items():
+        tmp = folder / f".{name}.tmp-{os.getpid()}"
+        tmp.write_bytes(data)
+        os.replace(tmp, folder / name)
 
 
 def _count_frames(path: Path) -> int:
@@ -205,6 +217,7 @@ def fit(
     executor: str = "process",
     scheduler: str | None = None,
     progress: bool = True,
+    figures: bool = True,
     **settings,
 ) -> dict:
     """Fit recordings into ``out_dir``; returns the run summary (also written to summary.json).
@@ -224,10 +237,10 @@ def fit(
     store = RecordingStore(out)
     with store.lock():
         store.clean_partial()
-        return _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress)
+        return _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress, figures)
 
 
-def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> dict:
+def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress, figures=True) -> dict:
     started = time.time()
     todo, skipped = [], []
     for p in paths:
@@ -251,10 +264,10 @@ def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> d
     sdict = asdict(st)
     try:
         if executor == "dask":
-            _run_dask(todo, out, sdict, jobs, scheduler, bar, counts)
+            _run_dask(todo, out, sdict, jobs, scheduler, bar, counts, figures)
         elif jobs <= 1:
             for p in todo:
-                run_recording(str(p), str(out), sdict, *bar.for_recording(p))
+                run_recording(str(p), str(out), sdict, *bar.for_recording(p), figures=figures)
         else:
             ctx = mp.get_context("spawn")  # JAX is not fork-safe
             cores = worker_cores(jobs)
@@ -264,7 +277,7 @@ def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> d
             with cf.ProcessPoolExecutor(
                 max_workers=jobs, mp_context=ctx, initializer=_pin_worker, initargs=(queue,)
             ) as pool:
-                futs = {pool.submit(run_recording, str(p), str(out), sdict): p for p in todo}
+                futs = {pool.submit(run_recording, str(p), str(out), sdict, figures=figures): p for p in todo}
                 bar.stage(f"{len(todo)} recording(s)", f"decoding and solving in {min(jobs, len(todo))} processes")
                 for f in cf.as_completed(futs):
                     f.result()
@@ -272,7 +285,7 @@ def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress) -> d
         bar.stage(out.name, "run summary and figures")
     finally:
         bar.close()
-    summary = rebuild_run_summary(out, paths, st.key())
+    summary = rebuild_run_summary(out, paths, st.key(), figures=figures)
     manifest["finished_unix"] = time.time()
     manifest["wall_s"] = manifest["finished_unix"] - started
     write_json_atomic(out / "manifest.json", manifest)
@@ -306,7 +319,7 @@ def _pin_worker(queue) -> None:
                 os.environ.setdefault(var, "1")
 
 
-def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
+def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts, figures=True):
     from dask.distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -318,7 +331,7 @@ def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
     else:
         client = Client(scheduler)
     try:
-        futs = {client.submit(run_recording, str(p), str(out), sdict, pure=False): p for p in todo}
+        futs = {client.submit(run_recording, str(p), str(out), sdict, figures=figures, pure=False): p for p in todo}
         bar.stage(f"{len(todo)} recording(s)", "decoding and solving on the Dask cluster")
         for f in as_completed(list(futs)):
             f.result()
@@ -329,9 +342,10 @@ def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts):
             cluster.close()
 
 
-def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict:
-    """Run summary and the run-wide frames.csv from the per-recording folders (deterministic)."""
-    from occjax.fit.figures import run_figures
+def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str, figures: bool = True) -> dict:
+    """Run summary and the run-wide frames.csv from the per-recording folders (deterministic), then
+    the run figures (none with ``figures=False``: the earlier runs' are removed, they describe
+    other results)."""
     from occjax.locate import error_stats
 
     store = RecordingStore(out)
@@ -356,13 +370,17 @@ def rebuild_run_summary(out: Path, paths: list[Path], settings_key: str) -> dict
     }
     write_json_atomic(out / "summary.json", summary)
     write_tables(out, "frames", all_rows)
-    figures = run_figures(all_rows, out)
+    drawn = {}
+    if figures:
+        from occjax.fit.figures import run_figures
+
+        drawn = run_figures(all_rows, out)
     fig_dir = out / "figures"
     if fig_dir.is_dir():  # a figure an earlier run made (other settings, other inputs) must not stay
         for old in fig_dir.glob("*.png"):
-            if old.name not in figures:
+            if old.name not in drawn:
                 old.unlink()
-    for name, data in figures.items():
+    for name, data in drawn.items():
         fig_dir.mkdir(exist_ok=True)
         (fig_dir / name).write_bytes(data)
     return summary
