@@ -259,3 +259,17 @@ def test_read_pool_keeps_order_and_errors_and_stops_early(rec_dir):
     next(it)
     it.close()  # an abandoned stream leaves no reader thread behind
     assert not [t for t in threading.enumerate() if t.name.startswith("occjax-read")]
+
+
+def test_simulate_cli_writes_the_npy_stack_with_the_png_recordings_frames(tmp_path):
+    from occjax.cli import main
+
+    args = ["simulate", "--scenario", "paper-table3", "--frames", "3", "--seed", "4", "--out"]
+    assert main([*args, str(tmp_path / "png")]) == 0
+    assert main([*args, str(tmp_path / "npy"), "--npy"]) == 0
+    png, npy = read_recording(tmp_path / "png"), read_recording(tmp_path / "npy")
+    assert npy.meta["frames"] == {"npy": "frames.npy"} and (tmp_path / "npy" / "frames.npy").is_file()
+    assert not (tmp_path / "npy" / "frames").exists()
+    for (_, a), (_, b) in zip(png.iter_frames(), npy.iter_frames(), strict=True):
+        np.testing.assert_array_equal(a, b)  # PNG is lossless: the same pixels
+    assert main([*args, str(tmp_path / "both"), "--npy", "--jpeg", "90"]) == 1

@@ -21,6 +21,12 @@ def register(subparsers) -> None:
     p.add_argument("--out", help="output recording directory (required unless --list)")
     p.add_argument("--jpeg", type=int, default=None, metavar="Q", help="store JPEG frames at quality Q (1..100)")
     p.add_argument(
+        "--npy",
+        action="store_true",
+        help="store the frames as one raw memory-mapped stack frames.npy (read ~100x faster than PNG, "
+        "3.4x the bytes; docs/recording-format.md)",
+    )
+    p.add_argument(
         "--scale",
         type=float,
         default=None,
@@ -47,6 +53,8 @@ def run(args) -> int:
         raise ValueError("--out DIR is required")
     if args.jpeg is not None and not 1 <= args.jpeg <= 100:
         raise ValueError(f"--jpeg must be in 1..100, got {args.jpeg}")
+    if args.npy and args.jpeg is not None:
+        raise ValueError("--npy stores raw frames: give --jpeg or --npy, not both")
     from occjax.cli import refuse_existing
 
     refuse_existing(args.out, args.overwrite)
@@ -54,7 +62,7 @@ def run(args) -> int:
         get_scenario(args.scenario, args.scale), args.frames, args.seed, jpeg_quality=args.jpeg, jpeg_in_render=False
     )
     t0 = time.perf_counter()
-    path = sim.write(args.out, overwrite=args.overwrite, progress=True)
+    path = sim.write(args.out, frame_format="npy" if args.npy else None, overwrite=args.overwrite, progress=True)
     dt = time.perf_counter() - t0
     cam = sim.camera
     occ = [led for led in sim.scene.leds if led.kind not in ("illumination", "reflection")]
@@ -71,7 +79,7 @@ def run(args) -> int:
     offsets = [led.waveform.clock.offset for led in occ]
     print(
         f"wrote {path}: scenario {sim.scenario.name}, seed {sim.seed}, {sim.n_frames} frames "
-        f"{cam.width}x{cam.height} ({f'jpg q={sim.jpeg_quality}' if sim.jpeg_quality else 'png'}) in {dt:.1f} s "
+        f"{cam.width}x{cam.height} ({'npy' if args.npy else f'jpg q={sim.jpeg_quality}' if sim.jpeg_quality else 'png'}) in {dt:.1f} s "
         f"({1e3 * dt / sim.n_frames:.0f} ms/frame)"
     )
     print(
