@@ -108,26 +108,31 @@ def test_decoded_centres_have_no_radial_bias(correct):
 
 def test_distorted_outline_centre_matches_the_rim_conic():
     """Through the phone lens (k1..k3, p1, p2) the centre of the rim's image is D(c0) plus the
-    second-order term of occjax.geometry.outline (up to 0.5 px here), not D(c0)."""
-    import dataclasses
+    second-order term of the solvers' model (geometry.rolling_shutter.project_at with the disc
+    radius; up to 0.5 px here), not D(c0): against the simulator's rim conic on 140 px discs
+    1550 px off-axis (a stronger case than the lens tests of the recording model)."""
+    import jax.numpy as jnp
 
-    from occjax.geometry.outline import distorted_outline_centre, ellipse_shape
+    from occjax.geometry.camera import RadialTangential, pinhole, project_camera_points
+    from occjax.geometry.rolling_shutter import project_at
 
     sim = Simulation("phone-photo-2fsook", n_frames=1, seed=1)
     cam = sim.camera
-    cam0 = dataclasses.replace(cam, k1=0.0, k2=0.0, p1=0.0, p2=0.0, k3=0.0)
+    lens = RadialTangential(*cam.distortion)
     pose = sim.trajectory.pose(0)
-    worst_plain, worst = 0.0, 0.0
-    for led in sim.scene.leds:
-        if led.kind != "occ":
-            continue
-        g, g0 = led_geometry(led, cam, pose), led_geometry(led, cam0, pose)
-        if not g.renderable:
-            continue
-        cu, cv, a, b, th = g0.ellipse
-        c = distorted_outline_centre([[cu, cv]], ellipse_shape(a, b, th), cam.fx, cam.fy, cam.cx, cam.cy, cam.distortion)
-        plain = distorted_outline_centre([[cu, cv]], np.zeros((2, 2)), cam.fx, cam.fy, cam.cx, cam.cy, cam.distortion)
-        worst = max(worst, float(np.hypot(*(c[0] - g.ellipse[:2]))))
-        worst_plain = max(worst_plain, float(np.hypot(*(plain[0] - g.ellipse[:2]))))
-    assert worst < 0.02
-    assert worst_plain > 0.3
+    leds = [led for led in sim.scene.leds if led.kind == "occ" and led_geometry(led, cam, pose).renderable]
+    assert len(leds) >= 3
+    X = np.array([led.position_m for led in leds])
+    r = np.array([0.5 * led.diameter_m for led in leds])
+    normal = leds[0].normal
+    assert all(np.allclose(led.normal, normal) for led in leds)
+    n = len(leds)
+    R, C = jnp.broadcast_to(pose.R_cw, (n, 3, 3)), jnp.broadcast_to(pose.C, (n, 3))
+    args = (jnp.asarray(X), cam.fx, jnp.asarray(cam.cx), jnp.asarray(cam.cy))
+    model, _ = project_at(R, C, *args, jnp.asarray(r), lens, normal_w=tuple(normal))
+    Xc = X @ pose.R_cw.T + pose.tvec
+    Q = outline_centre_points(jnp.asarray(Xc), jnp.asarray(pose.R_cw), jnp.asarray(r), tuple(normal))
+    plain = project_camera_points(Q, pinhole(cam.fx, cam.cx, cam.cy, distortion=lens))  # D(c0)
+    rim = np.array([led_geometry(led, cam, pose).ellipse[:2] for led in leds])
+    assert np.hypot(*(np.asarray(model) - rim).T).max() < 0.02
+    assert np.hypot(*(np.asarray(plain) - rim).T).max() > 0.3
