@@ -31,10 +31,6 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from occjax import lapack_preload
-
-lapack_preload.preload()  # jaxlib's LAPACK kernels without the scipy.linalg package (0.7-0.9 s)
-
 _MEMORY: dict = {}  # key -> (callable on flat leaves, output recipe)
 
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
