@@ -118,28 +118,30 @@ def _edge_sigma(V, e0, e1, level, lit, amp, bg, p, edges) -> np.ndarray:
     :func:`_edge_points`' left, right, ok). NaN without such lines."""
     K, H, Wd = V.shape
     left, right, ok = edges
+    He = e1 - e0
     lines = np.arange(e0, e1, dtype=np.float64)
     s = (lines[None, :] - p[:, 1:2]) / np.maximum(p[:, 2:3], 1e-9)  # sine of the rim's angle to the lines
     use = ok & lit & (np.abs(s) <= 0.5)
-    line0 = ((np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd)[..., None]
-    lo = bg + 0.25 * level[..., None]
-    hi = bg + 0.75 * level[..., None]
-    widths = []
-    for start, sign in ((left, 1), (right, -1)):
-        x = np.clip(start[..., None] + sign * _WIN, 0, Wd - 1)  # (K, He, 25), outwards -> inwards
-        v = np.take(V, line0 + x, mode="clip")
-        xs = []
-        for thr in (lo, hi):
-            above = v > thr
-            j = np.argmax(above, axis=2)  # first sample above, from outside
-            jj = np.maximum(j, 1)
-            a0 = np.take_along_axis(v, (jj - 1)[..., None], 2)[..., 0]
-            a1 = np.take_along_axis(v, jj[..., None], 2)[..., 0]
-            f = np.clip((thr[..., 0] - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
-            xs.append(np.where(above.any(axis=2) & (j > 0), jj - 1 + f, np.nan))
-        widths.append(xs[1] - xs[0])
+    # both edges of every line at once, (K, 2 He): the left edges then the right, each searched from
+    # outside inwards (sign +1 / -1), and both crossings (25 %, 75 %) in one comparison
+    line0 = (np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd
+    line0 = np.concatenate([line0, line0], 1)[..., None]
+    start = np.concatenate([left, right], 1)[..., None]
+    sign = np.repeat(np.array([1, -1]), He)[None, :, None]
+    x = np.clip(start + sign * _WIN, 0, Wd - 1)  # (K, 2 He, 25), outwards -> inwards
+    v = np.take(V, line0 + x, mode="clip")
+    lev = np.concatenate([level, level], 1)
+    thr = np.stack([bg + 0.25 * lev, bg + 0.75 * lev])  # (2, K, 2 He)
+    above = v > thr[..., None]
+    j = np.argmax(above, axis=3)  # first sample above, from outside (0 also when none is)
+    jj = np.maximum(j, 1)
+    row = np.arange(0, K * 2 * He * _WIN.size, _WIN.size).reshape(K, 2 * He)
+    a0 = np.take(v, row + (jj - 1))
+    a1 = np.take(v, row + jj)
+    f = np.clip((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
+    xs = np.where(j > 0, jj - 1 + f, np.nan)  # (j > 0: some sample is above, and not the outermost)
     cos = np.sqrt(np.maximum(1.0 - s * s, 0.0))  # (the rim crosses the line obliquely)
-    w = np.concatenate(widths, 1) * np.concatenate([cos, cos], 1)
+    w = (xs[1] - xs[0]) * np.concatenate([cos, cos], 1)
     good = np.concatenate([use, use], 1) & np.isfinite(w) & (w >= 0)
     med = _masked_median(np.where(good, w, np.inf), good)
     s2 = (med / 1.349) ** 2 - 1.0 / 12.0
