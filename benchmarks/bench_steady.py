@@ -7,7 +7,8 @@ For each program (``current``: this checkout; ``baseline``: ``git archive`` of R
 single-threaded) fits a warm-up recording of the same shapes as the timed ones (150 frames: the
 same padding buckets, so nothing is compiled in the timed part), then the 600 frames of
 ``bench_e2e`` (4 paper-table3 recordings x 150 frames, 600x800 PNG) with ``occjax.fit.fit``
-(figures and all). Rounds alternate the programs; the minimum CPU time over rounds is quoted, and
+(figures and all); with ``--fast`` also ``current_fast``: the current code on the same frames
+stored as ``.npy`` stacks (memory-mapped, no PNG decoding), ``figures=False``. Rounds alternate the programs; the minimum CPU time over rounds is quoted, and
 the ratios are of the same run. ``naive``: ``benchmarks/naive_pipeline.py`` on the same frames,
 pinned the same way (CPU time from ``os.wait4``).
 
@@ -38,7 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_e2e import DATA, SEEDS, Programs, simulate  # noqa: E402
+from bench_common import DATA, SEEDS, Programs, simulate  # noqa: E402
 
 CHILD = r"""
 import json, sys, time
@@ -62,11 +63,12 @@ timed(occjax.locate, "solve_recording_frames", "recording_model")
 timed(occjax.locate, "check_and_repair", "model_check")
 timed(occjax.fit.figures, "recording_figures", "figures")
 timed(occjax.fit.figures, "run_figures", "figures")
-warm, out, recs = sys.argv[1], sys.argv[2], sys.argv[3:]
-fit([warm], out + "-warm", progress=False)
+warm, out, figures, recs = sys.argv[1], sys.argv[2], sys.argv[3] == "1", sys.argv[4:]
+kw = {} if figures else {"figures": False}  # (a baseline without the option draws them)
+fit([warm], out + "-warm", progress=False, **kw)
 cpu.clear()
 t0 = time.perf_counter(); c0 = time.process_time()
-s = fit(recs, out, progress=False)
+s = fit(recs, out, progress=False, **kw)
 wall, total = time.perf_counter() - t0, time.process_time() - c0
 cpu["other"] = total - sum(cpu.values())
 print(json.dumps({"frames": s["n_frames"], "frames_ok": s["n_frames_ok"], "wall_s": wall, "cpu_s": total,
@@ -81,11 +83,13 @@ def pinned(cmd: list[str]) -> list[str]:
     return ["taskset", "-c", "0", *cmd] if shutil.which("taskset") else cmd
 
 
-def run_child(progs: Programs, name: str, warm: Path, recs: list[Path], out: Path, own_cache: bool) -> dict:
+def run_child(
+    progs: Programs, name: str, warm: Path, recs: list[Path], out: Path, own_cache: bool, figures: bool = True
+) -> dict:
     env = {**progs.env(name), **ONE_CORE, "XLA_FLAGS": XLA_ONE}
     if not own_cache:  # the user's caches (~/.cache/occjax): the steady state is measured, not compilation
         env.pop("OCCJAX_JAX_CACHE"), env.pop("OCCJAX_EXPORT_CACHE")
-    cmd = pinned([sys.executable, "-c", CHILD, str(warm), str(out), *map(str, recs)])
+    cmd = pinned([sys.executable, "-c", CHILD, str(warm), str(out), "1" if figures else "0", *map(str, recs)])
     p = subprocess.run(cmd, cwd=progs.trees[name], env=env, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"{name} failed:\n{p.stderr[-3000:]}")
@@ -146,10 +150,18 @@ def main():
     ap.add_argument(
         "--own-cache", action="store_true", help="each program its own empty JAX caches (the warm-up compiles)"
     )
+    ap.add_argument(
+        "--fast",
+        action="store_true",
+        help="also the current code on the same frames as .npy stacks, without figures ('current_fast')",
+    )
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "steady.json"))
     args = ap.parse_args()
     recs = [simulate(DATA / f"rec{k}", s) for k, s in enumerate(SEEDS)]
     warm = simulate(DATA / "warmup150", 98)
+    npy = {"recs": [simulate(DATA / f"rec{k}-npy", s, npy=True) for k, s in enumerate(SEEDS)]} if args.fast else {}
+    if npy:
+        npy["warm"] = simulate(DATA / "warmup150-npy", 98, npy=True)
     rev = lambda ref: subprocess.run(
         ["git", "-C", str(ROOT), "rev-parse", "--short", ref], capture_output=True, text=True
     ).stdout.strip()
@@ -168,12 +180,15 @@ def main():
     runs: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_steady-") as tmp:
         progs = Programs(Path(tmp), args.baseline or None)
-        names = list(progs.trees)
+        names = list(progs.trees) + (["current_fast"] if npy else [])
         outs = {}
         for rnd in range(args.rounds):
             for name in names if rnd % 2 == 0 else names[::-1]:
                 out = Path(tmp) / f"out-{name}-{rnd}"
-                r = run_child(progs, name, warm, recs, out, args.own_cache)
+                if name == "current_fast":
+                    r = run_child(progs, "current", npy["warm"], npy["recs"], out, args.own_cache, figures=False)
+                else:
+                    r = run_child(progs, name, warm, recs, out, args.own_cache)
                 runs.setdefault(name, []).append(r)
                 outs.setdefault(name, out)
                 print(
@@ -192,6 +207,11 @@ def main():
         if "baseline" in best:
             result["current_vs_baseline_cpu"] = best["baseline"]["cpu_s"] / best["current"]["cpu_s"]
             result["outputs_vs_baseline"] = compare(read_rows(outs["current"]), read_rows(outs["baseline"]))
+        if npy:
+            result["current_fast_vs_naive_cpu"] = best["naive"]["cpu_s"] / best["current_fast"]["cpu_s"]
+            result["current_fast_vs_current_cpu"] = best["current"]["cpu_s"] / best["current_fast"]["cpu_s"]
+            fast = [{**r, "recording": r["recording"].removesuffix("-npy")} for r in read_rows(outs["current_fast"])]
+            result["outputs_fast_vs_current"] = compare(fast, read_rows(outs["current"]))
     result["machine"]["load_avg_end"] = os.getloadavg()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
