@@ -136,3 +136,28 @@ def test_distorted_outline_centre_matches_the_rim_conic():
     rim = np.array([led_geometry(led, cam, pose).ellipse[:2] for led in leds])
     assert np.hypot(*(np.asarray(model) - rim).T).max() < 0.02
     assert np.hypot(*(np.asarray(plain) - rim).T).max() > 0.3
+
+
+def test_the_calibration_bundle_projects_the_distorted_outline_centre():
+    """The LED-bundle calibration's residuals at the true pose and intrinsics are the outline
+    centres' errors: <= 0.02 px against the simulator's rim conics through the phone lens (before,
+    the bundle put the lens on the pinhole outline centre: > 0.3 px off here, see the test above;
+    the image of the disc centre, radius left out, is off as well)."""
+    import jax.numpy as jnp
+
+    from occjax.calibrate import bundle
+    from occjax.geometry.rotation import so3_log
+
+    sim = Simulation("phone-photo-2fsook", n_frames=1, seed=1)
+    cam = sim.camera
+    assert cam.fx == cam.fy
+    pose = sim.trajectory.pose(0)
+    leds = [led for led in sim.scene.leds if led.kind == "occ" and led_geometry(led, cam, pose).renderable]
+    world = jnp.asarray(np.array([led.position_m for led in leds]))[None]
+    rim = jnp.asarray(np.array([led_geometry(led, cam, pose).ellipse[:2] for led in leds]))[None]
+    radius = jnp.asarray(np.array([0.5 * led.diameter_m for led in leds]))[None]
+    poses = jnp.concatenate([so3_log(jnp.asarray(pose.R_cw)), jnp.asarray(pose.tvec)])[None]
+    mask, sigma = jnp.ones(rim.shape[:2], bool), jnp.ones(rim.shape[:2])
+    args = (poses, bundle.theta_vector(cam.fx, cam.cx, cam.cy, cam.distortion), world, rim, sigma, mask)
+    assert float(jnp.abs(bundle.residuals(*args, radius=radius)).max()) < 0.02
+    assert float(jnp.abs(bundle.residuals(*args)).max()) > 0.3  # the disc centre's image

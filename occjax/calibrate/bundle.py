@@ -3,10 +3,12 @@
 Model: the camera model of :mod:`occjax.geometry.camera` (OpenCV conventions). Frame ``i`` has
 its own pose ``(rvec_i, tvec_i)`` (6 dof); all frames share ``theta = (f, cx, cy, k1, k2, p1, p2,
 k3)`` (:data:`THETA`: square pixels, fx = fy = f; OpenCV's radial-tangential distortion), each
-free or fixed (``free`` mask). Residuals are the LED centres' reprojection errors divided by their
-per-point sigma: ``e_il = (project(X_il; pose_i, theta) - uv_il) / sigma_il`` (2-vector, px / px),
-with :func:`occjax.geometry.camera.project_camera_points`; the Jacobians are forward-mode
-derivatives of that same function.
+free or fixed (``free`` mask). Residuals are the reprojection errors of the LED discs' outline
+centres (what the decoder measures) divided by their per-point sigma: ``e_il = (centre(X_il;
+pose_i, theta) - uv_il) / sigma_il`` (2-vector, px / px), with
+:func:`occjax.geometry.rolling_shutter.outline_centre_px` (the perspective offset of a tilted disc,
+and through the lens the second-order term of its distorted outline); the Jacobians are
+forward-mode derivatives of that same function.
 
 Solver: Levenberg-Marquardt written with ``jax.lax.while_loop``. The normal equations have the
 arrow structure ``[[U_1 .. 0, W_1], .., [W_1^T .., V]]`` (U_i 6x6 per frame, V 8x8 shared); each
@@ -30,6 +32,7 @@ from occjax.geometry import skew as _hat
 from occjax.geometry import so3_exp, so3_log
 from occjax.geometry.camera import DISTORTION_TERMS, RadialTangential, pinhole, project_camera_points
 from occjax.geometry.crlb import schur_complement
+from occjax.geometry.rolling_shutter import outline_centre_px
 
 LOSSES = ("linear", "huber", "cauchy")
 THETA = ("f", "cx", "cy", *DISTORTION_TERMS)
@@ -51,30 +54,23 @@ def free_mask(fit_principal_point=False, fit_distortion=()):
     """The ``free`` vector (8,) of theta: f always, (cx, cy) if asked, the named distortion terms."""
     bad = set(fit_distortion) - set(DISTORTION_TERMS)
     if bad:
-        raise ValueError(f"fit_distortion: unknown coefficient(s) {sorted(bad)}; choose from {', '.join(DISTORTION_TERMS)}")
+        raise ValueError(
+            f"fit_distortion: unknown coefficient(s) {sorted(bad)}; choose from {', '.join(DISTORTION_TERMS)}"
+        )
     return jnp.array(
-        [1.0, float(fit_principal_point), float(fit_principal_point)] + [float(k in fit_distortion) for k in DISTORTION_TERMS]
+        [1.0, float(fit_principal_point), float(fit_principal_point)]
+        + [float(k in fit_distortion) for k in DISTORTION_TERMS]
     )
-
-
-def outline_point(Xc, n, r):
-    """Camera-frame point whose image is the centre of the image outline of a disc of radius r (m)
-    at X_c with unit normal n (camera frame): X_c - (r^2 / Z) (e_z - n n_z), the perspective
-    offset of :func:`occjax.geometry.rolling_shutter.outline_centre_points` (r = 0: X_c). The
-    decoder measures the outline's centre; on a tilted view it is ~(r^2 / f) sin a cos a px from
-    the image of the LED centre (0.27 px median on the calibration scenario)."""
-    z = jnp.where(jnp.abs(Xc[..., 2:3]) < 1e-9, 1e-9, Xc[..., 2:3])
-    ez = jnp.zeros_like(Xc).at[..., 2].set(1.0)
-    return Xc - (r[..., None] ** 2 / z) * (ez - n * n[..., 2:3])
 
 
 def _point_residual(d6, theta, P, t, uv, s, n, r):
     """Normalised residual (2,) of one point; pose perturbation d6 = (d_rot, d_t), left-multiplicative:
     ``X_c = exp(d_rot) P + t + d_t`` with ``P = R X``; n = R n_w the LED's normal, r its radius
-    (the outline centre is projected, :func:`outline_point`)."""
+    (the centre of the disc's image outline through the lens is projected,
+    :func:`~occjax.geometry.rolling_shutter.outline_centre_px`)."""
     dR = so3_exp(d6[:3])
     Xc = dR @ P + t + d6[3:]
-    return (project_camera_points(outline_point(Xc, dR @ n, r), camera_of(theta)) - uv) / s
+    return (outline_centre_px(Xc, dR @ n, r, camera_of(theta)) - uv) / s
 
 
 _point_terms = jax.vmap(  # over frames, then points
@@ -93,7 +89,9 @@ NORMAL_W = (0.0, 0.0, -1.0)  # the LEDs face down (ceiling), as in the geometry 
 
 
 def _radius(radius, uv):
-    return jnp.zeros(uv.shape[:2]) if radius is None else jnp.broadcast_to(jnp.asarray(radius, jnp.float64), uv.shape[:2])
+    return (
+        jnp.zeros(uv.shape[:2]) if radius is None else jnp.broadcast_to(jnp.asarray(radius, jnp.float64), uv.shape[:2])
+    )
 
 
 def terms(R, t, theta, world, uv, sigma, radius=None):
@@ -118,8 +116,8 @@ def residuals_R(R, t, theta, world, uv, sigma, mask, radius=None):
     """Normalised residuals (F, L, 2) for rotation-matrix poses, zero where not observed."""
     Xc = jnp.einsum("fij,flj->fli", R, world) + t[:, None]
     n = (R @ jnp.asarray(NORMAL_W, jnp.float64))[:, None, :]
-    Q = outline_point(Xc, jnp.broadcast_to(n, Xc.shape), _radius(radius, uv))
-    r = (project_camera_points(Q, camera_of(theta)) - uv) / sigma[..., None]
+    centre = jax.vmap(jax.vmap(outline_centre_px, (0, 0, 0, None)), (0, 0, 0, None))
+    r = (centre(Xc, jnp.broadcast_to(n, Xc.shape), _radius(radius, uv), camera_of(theta)) - uv) / sigma[..., None]
     return jnp.where(mask[..., None], r, 0.0)
 
 
@@ -241,7 +239,7 @@ def lm_solve(
     radius=None,
 ):
     """Levenberg-Marquardt over (poses, theta). poses0 (F, 6) = (rvec, tvec); radius (F, L) m: the
-    LED discs' radii (their outline centres are projected, :func:`outline_point`; None: 0).
+    LED discs' radii (their outline centres are projected, :func:`~occjax.geometry.rolling_shutter.outline_centre_px`; None: 0).
 
     Optional IMU prior: g_imu (F, 3) camera-frame up vectors, w_imu (F,) = 1/sigma^2 (rad^-2),
     see :func:`gravity_prior_terms` (kept quadratic whatever the loss).

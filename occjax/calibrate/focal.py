@@ -246,7 +246,7 @@ def calibrate_focal(
     CRLB check then also refuses a capture set that leaves the distortion at the image corner
     uncertain by more than ``max_sigma_corner_px`` (1 sigma).
     ``radius_m``: scalar, (L,) or (F, L) m, the LED discs' radii: the model then predicts the centre
-    of each disc's image outline (what the decoder measures; :func:`occjax.calibrate.bundle.outline_point`)
+    of each disc's image outline (what the decoder measures; :func:`occjax.geometry.rolling_shutter.outline_centre_px`)
     instead of the image of the LED centre (None: 0).
     """
     uv = np.asarray(uv, np.float64)

@@ -91,27 +91,33 @@ def image_velocity(R, C, leds_m, focal_px, w, v):
     return focal_px * (dX[:, :2] * z - Xc[:, :2] * dX[:, 2:3]) / (z * z)
 
 
-def outline_centre_points(Xc, R, radius_m, normal_w=(0.0, 0.0, -1.0)):
-    """Camera-frame points (N, 3) whose projections are the centres of the LED discs' image outlines.
+def outline_centre_point(Xc, n, r):
+    """Camera-frame point(s) (..., 3) whose projection is the centre of a disc's image outline: disc
+    centre X_c (..., 3) camera frame m, unit normal n (..., 3) camera frame, radius r (...,) m.
 
-    A disc (centre X_c (N, 3) camera frame m, radius r (N,) m, unit normal n = R n_w) images as an
-    ellipse whose centre is not the image of the disc centre (the perspective offset): with the
-    plane's homography H = [e1 e2 X_c] and the circle's conic diag(1, 1, -r^2), the ellipse centre
-    (pole of the line at infinity, C^-1 e_3 = H diag(1, 1, -1/r^2) H^T e_3) is the image of
+    A disc images as an ellipse whose centre is not the image of the disc centre (the perspective
+    offset): with the plane's homography H = [e1 e2 X_c] and the circle's conic diag(1, 1, -r^2),
+    the ellipse centre (pole of the line at infinity, C^-1 e_3 = H diag(1, 1, -1/r^2) H^T e_3) is
+    the image of
 
         Q = X_c - (r^2 / Z_c) (e_z - n n_z).
 
-    0 radius: Q = X_c. Tested against the simulator's rendered rim-ellipse centres."""
+    0 radius: Q = X_c. Tested against the closed-form rim conic and the simulator's rim ellipses."""
+    z = Xc[..., 2:3]
+    zs = jnp.where(jnp.abs(z) < 1e-9, 1e-9, z)
+    ez = jnp.zeros_like(Xc).at[..., 2].set(1.0)
+    return Xc - (jnp.asarray(r)[..., None] ** 2 / zs) * (ez - n * n[..., 2:3])
+
+
+def outline_centre_points(Xc, R, radius_m, normal_w=(0.0, 0.0, -1.0)):
+    """:func:`outline_centre_point` (N, 3) of discs facing ``normal_w`` (world frame) seen with
+    rotation(s) R (3, 3) or (N, 3, 3) world -> camera: X_c (N, 3) camera frame m, radius (N,) m."""
     n = (
         R @ jnp.asarray(normal_w, jnp.float64)
         if R.ndim == 2
         else jnp.einsum("nij,j->ni", R, jnp.asarray(normal_w, jnp.float64))
     )
-    n = jnp.broadcast_to(n, Xc.shape)
-    z = Xc[:, 2]
-    zs = jnp.where(jnp.abs(z) < 1e-9, 1e-9, z)
-    ez = jnp.zeros_like(Xc).at[:, 2].set(1.0)
-    return Xc - (radius_m**2 / zs)[:, None] * (ez - n * n[:, 2:3])
+    return outline_centre_point(Xc, jnp.broadcast_to(n, Xc.shape), radius_m)
 
 
 def _disc_image_conic(Xc, n, r):
@@ -158,6 +164,23 @@ def distorted_outline_centre(Xc, n, r, distortion):
     return distortion.distort(x0) + JE @ shift
 
 
+def outline_centre_px(Xc, n, r, camera):
+    """Pixel centre (2,) of one disc's image outline through ``camera`` (a
+    :class:`~occjax.geometry.camera.Camera`): disc centre Xc (3,) camera frame m, unit normal n (3,)
+    camera frame, radius r m (0: the image of the point Xc). Pinhole: the image of
+    :func:`outline_centre_point`; through a lens: :func:`distorted_outline_centre` (the lens applied to
+    the pinhole outline centre alone misses its second-order term, up to 0.5 px on 140 px discs far
+    off-axis). Differentiable in every argument, the lens coefficients included."""
+    from occjax.geometry.camera import NoDistortion, project_camera_points
+
+    if isinstance(camera.distortion, NoDistortion):
+        return project_camera_points(outline_centre_point(Xc, n, r), camera)
+    z = jnp.where(jnp.abs(Xc[2]) < 1e-9, 1e-9, Xc[2])
+    Xs = Xc.at[2].set(z)
+    rr = jnp.where(r > 0, r, 1e-6 * jnp.abs(z))  # a point: the limit r -> 0
+    return camera.intrinsics.to_pixels(distorted_outline_centre(Xs, n, rr, camera.distortion))
+
+
 def project_at(R, C, leds_m, focal_px, cx, cy, radius_m=None, distortion=None, normal_w=(0.0, 0.0, -1.0)):
     """Projection (N, 2) px and depth (N,) m of LED j with its own pose (R[j], C[j]) through the
     camera model of :mod:`occjax.geometry.camera` (pinhole focal_px, cx, cy and the lens
@@ -173,11 +196,5 @@ def project_at(R, C, leds_m, focal_px, cx, cy, radius_m=None, distortion=None, n
     cam = pinhole(focal_px, cx, cy, distortion=lens)
     if radius_m is None:
         return project_camera_points(Xc, cam), z
-    Q = outline_centre_points(Xc, R, radius_m, normal_w)
-    if isinstance(lens, NoDistortion):
-        return project_camera_points(Q, cam), z
     n = jnp.einsum("nij,j->ni", R, jnp.asarray(normal_w, jnp.float64))
-    Xs = Xc.at[:, 2].set(jnp.where(jnp.abs(z) < 1e-9, 1e-9, z))
-    r = jnp.where(radius_m > 0, radius_m, 1e-6 * jnp.abs(Xs[:, 2]))  # a point: the limit r -> 0
-    xd = jax.vmap(distorted_outline_centre, in_axes=(0, 0, 0, None))(Xs, n, r, lens)
-    return cam.intrinsics.to_pixels(xd), z
+    return jax.vmap(outline_centre_px, in_axes=(0, 0, 0, None))(Xc, n, radius_m, cam), z
