@@ -39,22 +39,25 @@ import warnings  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-# the renderer of this tree, by file (with --code, ``occjax`` is the other checkout's package)
-_spec = importlib.util.spec_from_file_location("_stripes", ROOT / "occjax" / "testing" / "stripes.py")
-_stripes = importlib.util.module_from_spec(_spec)
-sys.modules["_stripes"] = _stripes  # (dataclasses look their module up while it executes)
-_spec.loader.exec_module(_stripes)
-Led, render = _stripes.Led, _stripes.render
+
+# the renderer and the rig builder of this tree, by file (with --code, ``occjax`` is the other
+# checkout's package)
+def _load(name, rel):
+    spec = importlib.util.spec_from_file_location(name, ROOT / rel)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # (dataclasses look their module up while it executes)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_load("_stripes", "occjax/testing/stripes.py")
+rig = _load("_tone_rig", "occjax/testing/tone_rig.py")
 
 import occjax  # noqa: E402
 from occjax.decode import decode_recording  # noqa: E402
-from occjax.io import read_recording, write_recording  # noqa: E402
+from occjax.io import read_recording  # noqa: E402
 
-LUMIA = 21.035e-6
-TONES5 = (2000.0, 2500.0, 3000.0, 3500.0, 4000.0)
-XY = [(200.0, 160.0), (520.0, 170.0), (840.0, 150.0), (330.0, 440.0), (700.0, 450.0)]
 PERIODS = (0.7, 0.85, 1.0, 1.2, 1.45, 1.7, 2.1)  # of the lowest tone across the disc
-BASE = dict(row_time_s=LUMIA, exposure_s=1e-4, brightness=1.5, gamma=2.2, jpeg_quality=90, background=0.01)
 GLARE = (0.3, 6.0, 150.0)
 CASES = {
     "lumia": {},
@@ -93,62 +96,26 @@ SIM = ("tone", "tone-calibration", "phone-photo-tone")
 
 
 def _render(case, periods, seed, cache: Path):
-    kw = {**BASE, **CASES.get(case, HELDOUT.get(case, {}))}
-    tones = kw.pop("tones", TONES5)
-    readout = kw.get("readout", "rows")
-    r = periods / (2 * min(tones) * kw["row_time_s"])
-    rng = np.random.default_rng(seed)
-    leds = [
-        Led(c, r, brightness=kw["brightness"], freq_hz=f * (1 + rng.normal(0, 0.004)), phase=rng.uniform())
-        for c, f in zip(XY, tones, strict=False)
-    ]
+    kw = {**rig.DEFAULTS, **CASES.get(case, HELDOUT.get(case, {}))}
+    tones = kw.get("tones", rig.TONES5)
+    r = rig.radius_for_periods(periods, tones, kw["row_time_s"])
+    leds = rig.rig_leds(r, seed, tones, brightness=kw["brightness"], readout=kw.get("readout", "rows"))
     path = cache / f"{case}-{periods:.2f}-{seed}.png"
     if not path.exists():
-        args = {k: v for k, v in kw.items() if k != "brightness"}
-        shape = (600, 1040) if readout == "rows" else (1040, 600)
-        if readout == "cols":  # (the renderer's centres are image x, y: keep the layout along the lines)
-            for led in leds:
-                led.center = (led.center[1], led.center[0])
-        img = render(shape, leds, seed=seed, **args)
-        cv2.imwrite(str(path), img)
-    elif readout == "cols":
-        for led in leds:
-            led.center = (led.center[1], led.center[0])
+        cv2.imwrite(str(path), rig.render_rig(leds, seed, **kw))
     return path, leds, tones, kw, r
-
-
-def _label(o):
-    """A region's label in the frame assignment (its best option: an ID or None), whatever its
-    confidence (the reported ``id`` is the label where the confidence reaches 0.99)."""
-    if o is None or not o.get("alternatives"):
-        return None if o is None else o["id"]
-    return o["alternatives"][0][0]
 
 
 def _decode_one(path, leds, tones, kw, tmp: Path):
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    meta = {
-        "camera": {"width": img.shape[1], "height": img.shape[0], "row_time_s": kw["row_time_s"],
-                   "exposure_s": kw["exposure_s"]},
-        "readout_axis": kw.get("readout", "rows"),
-        "modulation": {"scheme": "tone"},
-        "leds": [{"id": k, "position_m": [0.5 * k, 0.0, 2.0], "tone_hz": f} for k, f in enumerate(tones)],
-    }  # fmt: skip
-    rec = read_recording(write_recording(tmp / path.stem, meta, [img]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = decode_recording(rec, min_led_px=10)
+    meta = rig.rig_meta(img, tones, row_time_s=kw["row_time_s"], exposure_s=kw["exposure_s"],
+                        readout=kw.get("readout", "rows"))  # fmt: skip
     out = []
-    for k, led in enumerate(leds):
-        d = [
-            np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1])
-            for o in res.frames[0]["leds"]
-        ]
-        o = res.frames[0]["leds"][int(np.argmin(d))] if d and min(d) < 2.0 else None
-        out.append({"true": k, "id": None if o is None else o["id"], "found": o is not None,
-                    "confidence": None if o is None else o.get("confidence"), "label": _label(o),
-                    "freq_hz": None if o is None else o["freq_hz"], "true_hz": led.freq_hz,
-                    "lines": None if o is None else o["band_lines"][2]})  # fmt: skip
+    for x, led in zip(rig.decode_rig(img, leds, meta, tmp, path.stem, min_led_px=10), leds, strict=True):
+        o = x.pop("region")
+        x.update(found=o is not None, freq_hz=None if o is None else o["freq_hz"], true_hz=led.freq_hz,
+                 lines=None if o is None else o["band_lines"][2])  # fmt: skip
+        out.append(x)
     return out
 
 
@@ -175,7 +142,7 @@ def _sim_case(name, seed, cache: Path, tmp: Path):
         d = [np.hypot(o["center_px"][0] - u, o["center_px"][1] - v) for o in leds]
         o = leds[int(np.argmin(d))] if d and min(d) < 5.0 else None
         out.append({"true": int(r["led_id"]), "id": None if o is None else o["id"], "found": o is not None,
-                    "confidence": None if o is None else o.get("confidence"), "label": _label(o),
+                    "confidence": None if o is None else o.get("confidence"), "label": rig.label(o),
                     "lines": None if o is None else o["band_lines"][2]})  # fmt: skip
     # every other region that claims an ID is wrong (a reflection, a wall light)
     claimed = sum(1 for fr in res.frames for o in fr["leds"] if o["id"] is not None)

@@ -2,53 +2,30 @@
 must not be confidently wrong where a record cannot tell two tones apart, and must keep its power
 where it can (occjax/testing/stripes.py renders, a statistical check on pure sinusoids in white noise)."""
 
-import warnings
-
 import numpy as np
 import pytest
 
-from occjax.decode import decode_recording
 from occjax.decode.frequency import frequency_grid, frequency_sigma, ls_spectrum, peak_frequency, residual_lag1
 from occjax.decode.tone import DETUNE, band_loglik, hypothesis_grid, track_loglik
-from occjax.io import read_recording, write_recording
+from occjax.testing import tone_rig as rig
 from occjax.testing.stripes import Led, render
 
-TR = 21.035e-6  # Lumia 1020 line time
-TONES = [2000.0, 2500.0, 3000.0, 3500.0, 4000.0]
-XY = [(200.0, 160.0), (520.0, 170.0), (840.0, 150.0), (330.0, 440.0), (700.0, 450.0)]
+TR = rig.TR_LUMIA
 
 
 def _labels(tmp_path, radius, seed, **kw):
-    """One photo of the 5-tone rig with render options ``kw`` (default: as :func:`_frame_ids`): per LED
-    (true index, the frame assignment's label (an ID or None, reported or not), its confidence)."""
-    rng = np.random.default_rng(seed)
-    leds = [
-        Led(c, radius, brightness=1.5, freq_hz=f * (1 + rng.normal(0, 0.004)), phase=rng.uniform())
-        for c, f in zip(XY, TONES, strict=True)
-    ]
-    opts = dict(row_time_s=TR, exposure_s=1e-4, background=0.01, jpeg_quality=90, gamma=2.2, seed=seed) | kw
-    img = render((600, 1040), leds, **opts)
-    meta = {
-        "camera": {"width": 1040, "height": 600, "row_time_s": TR},
-        "modulation": {"scheme": "tone"},
-        "leds": [{"id": k, "position_m": [0.5 * k, 0.0, 2.0], "tone_hz": f} for k, f in enumerate(TONES)],
-    }
-    rec = read_recording(write_recording(tmp_path / f"l{radius}s{seed}", meta, [img]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = decode_recording(rec, min_led_px=10)
+    """One photo of the 5-tone rig (occjax.testing.tone_rig, render options ``kw``): per LED (true
+    index, the frame assignment's label (an ID or None, reported or not), its confidence)."""
+    leds = rig.rig_leds(radius, seed)
+    img = rig.render_rig(leds, seed, **kw)
     out = []
-    for k, led in enumerate(leds):
-        d = [
-            np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1])
-            for o in res.frames[0]["leds"]
-        ]
-        o = res.frames[0]["leds"][int(np.argmin(d))] if d and min(d) < 2.0 else None
+    for x in rig.decode_rig(img, leds, rig.rig_meta(img), tmp_path, f"l{radius}s{seed}", min_led_px=10):
+        o = x["region"]
         if o is None or not o.get("alternatives"):
-            out.append((k, None, 1.0))
+            out.append((x["true"], None, 1.0))
             continue
-        assert o["id"] is None or o["id"] == o["alternatives"][0][0]
-        out.append((k, o["alternatives"][0][0], o["confidence"]))
+        assert o["id"] is None or o["id"] == x["label"]
+        out.append((x["true"], x["label"], x["confidence"]))
     return out
 
 
@@ -73,34 +50,15 @@ def test_blurred_small_discs_confidence_calibrated(tmp_path):
 
 
 def _frame_ids(tmp_path, radius, seed):
-    """One photo of the 5-tone rig (clipped 1.5x, gamma 2.2, JPEG 90, no glare): per LED (true
-    index, decoded ID or None)."""
-    rng = np.random.default_rng(seed)
-    leds = [
-        Led(c, radius, brightness=1.5, freq_hz=f * (1 + rng.normal(0, 0.004)), phase=rng.uniform())
-        for c, f in zip(XY, TONES, strict=True)
-    ]
-    img = render((600, 1040), leds, row_time_s=TR, exposure_s=1e-4, background=0.01, jpeg_quality=90, gamma=2.2,
-                 seed=seed)  # fmt: skip
-    meta = {
-        "camera": {"width": 1040, "height": 600, "row_time_s": TR},
-        "modulation": {"scheme": "tone"},
-        "leds": [{"id": k, "position_m": [0.5 * k, 0.0, 2.0], "tone_hz": f} for k, f in enumerate(TONES)],
-    }
-    rec = read_recording(write_recording(tmp_path / f"r{radius}s{seed}", meta, [img]))
-    with warnings.catch_warnings():  # (short records' band frequencies are off: the decoder may warn)
-        warnings.simplefilter("ignore")
-        res = decode_recording(rec)
+    """One photo of the 5-tone rig (its defaults: clipped 1.5x, gamma 2.2, JPEG 90, no glare): per
+    LED (true index, decoded ID or None)."""
+    leds = rig.rig_leds(radius, seed)
+    img = rig.render_rig(leds, seed)
     out = []
-    for k, led in enumerate(leds):
-        d = [
-            np.hypot(o["center_px"][0] - led.center[0], o["center_px"][1] - led.center[1])
-            for o in res.frames[0]["leds"]
-        ]
-        assert d and min(d) < 2.0
-        o = res.frames[0]["leds"][int(np.argmin(d))]
-        assert o["id"] is None or o["confidence"] >= 0.99
-        out.append((k, o["id"]))
+    for x in rig.decode_rig(img, leds, rig.rig_meta(img), tmp_path, f"r{radius}s{seed}"):
+        assert x["region"] is not None
+        assert x["id"] is None or x["confidence"] >= 0.99
+        out.append((x["true"], x["id"]))
     return out
 
 
