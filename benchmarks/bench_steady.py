@@ -155,11 +155,13 @@ def main():
         action="store_true",
         help="also the current code on the same frames as .npy stacks, without figures ('current_fast')",
     )
+    ap.add_argument("--recordings", type=int, default=len(SEEDS), help="time the first N of the 4 recordings")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "steady.json"))
     args = ap.parse_args()
-    recs = [simulate(DATA / f"rec{k}", s) for k, s in enumerate(SEEDS)]
+    seeds = SEEDS[: args.recordings]
+    recs = [simulate(DATA / f"rec{k}", s) for k, s in enumerate(seeds)]
     warm = simulate(DATA / "warmup150", 98)
-    npy = {"recs": [simulate(DATA / f"rec{k}-npy", s, npy=True) for k, s in enumerate(SEEDS)]} if args.fast else {}
+    npy = {"recs": [simulate(DATA / f"rec{k}-npy", s, npy=True) for k, s in enumerate(seeds)]} if args.fast else {}
     if npy:
         npy["warm"] = simulate(DATA / "warmup150-npy", 98, npy=True)
     rev = lambda ref: subprocess.run(
@@ -174,7 +176,7 @@ def main():
         "machine": {"python": platform.python_version(), "cores": os.cpu_count(), "load_avg_start": os.getloadavg()},
         "current": rev("HEAD") + ("+uncommitted" if dirty else ""),
         "baseline": rev(args.baseline) if args.baseline else None,
-        "recordings": f"4 x 150 frames paper-table3 600x800 PNG (seeds {SEEDS}); warm-up 150 frames (seed 98)",
+        "recordings": f"{len(seeds)} x 150 frames paper-table3 600x800 PNG (seeds {seeds}); warm-up 150 frames (seed 98)",
         "setup": "one pinned core (taskset -c 0), OMP/BLAS 1 thread, " + XLA_ONE,
     }
     runs: dict[str, list[dict]] = {}
