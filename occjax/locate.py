@@ -803,6 +803,8 @@ def solve_recording_frames(
         "loglik": res.loglik,
         "n_iter": res.n_iter,
         "converged": bool(np.all(res.status != int(Status.not_converged))),
+        "nonfinite_frames": int(np.sum(res.status == int(Status.nonfinite))),
+        "frames_set_aside": int(np.sum(res.set_aside)),
     }
     check_in = {
         "mask": mask & ~res.rejected_leds,
@@ -834,7 +836,7 @@ def gross_fault(info) -> str | None:
     """Why the recording model's fit is not a noise level (None: it is): its LED centres scatter
     over :data:`GROSS_PIXEL_FACTOR` times their covariances, its IMU noise exceeds
     :data:`GROSS_IMU_SIGMA_RAD`, or an IMU offset is :data:`GROSS_BIAS_PRIOR_SIGMAS` prior sigmas
-    off; or the fit did not converge. Such a fault (LED map, IDs, focal length, IMU units) is for
+    off; or the fit did not converge or is not finite (a non-finite covariance is always a fault). Such a fault (LED map, IDs, focal length, IMU units) is for
     the per-frame model check."""
     from occjax.geometry.recording import BIAS_PRIOR_RAD
 
@@ -842,6 +844,8 @@ def gross_fault(info) -> str | None:
         return "the recording model's fit did not converge"
     if not np.isfinite(info["pixel_factor"]):
         return "the recording model's fit is not finite"
+    if info.get("nonfinite_frames"):
+        return f"the recording model's covariance is not finite in {info['nonfinite_frames']} frames"
     if info["pixel_factor"] > GROSS_PIXEL_FACTOR:
         return f"the LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance over the recording"
     sig = info["imu_sigma_deg"]

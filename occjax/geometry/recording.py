@@ -60,6 +60,11 @@ TYPICAL_SIGMA_RAD = np.array([0.5, 2.0]) * DEG
 PRIOR_DOF = 2.0
 """Weight of that prior, in pseudo-observations (the data outweigh it from a few frames on)."""
 MAX_COND = 1e14
+MAX_COND_DROP = 1e10
+"""An LED is rejected only if its frame's own information without it stays below this condition
+(correlation-scaled): 3-LED frames are ~1e6, a near-collinear triple 1e10-1e16; computed by
+subtracting the LED's rows, it is reliable to ~1e12, and 1e10 keeps the frame numerically
+determined."""
 Z_MIN = 1e-6
 
 
@@ -307,6 +312,8 @@ class Stats(NamedTuple):
     cond: jnp.ndarray  # (F,) condition of each frame's conditional information (correlation-scaled)
     cond_theta: jnp.ndarray  # ()
     cost: jnp.ndarray
+    cond_own: jnp.ndarray  # (F,) condition of each frame's own information (its rows, its pose)
+    cond_drop: jnp.ndarray  # (F, N) the same with LED n's rows left out
 
 
 @exported_jit(name="geometry.recording.statistics")
@@ -340,7 +347,19 @@ def statistics(X, theta, data: Data, w: Weights) -> Stats:
     Lc = sol.factor.L
     info = jnp.einsum("fij,fkj->fik", Lc, Lc)
     S_free = sol.S * jnp.outer(data.free, data.free) + jnp.diag(1 - data.free)
-    return Stats(cov.x, cov.theta, cov.x_theta, b.r, h, led_stat, _cond(info), _cond(S_free), b.cost)
+    own, drop = _own_conditions(b.J, N)
+    return Stats(cov.x, cov.theta, cov.x_theta, b.r, h, led_stat, _cond(info), _cond(S_free), b.cost, own, drop)
+
+
+def _own_conditions(J, N):
+    """Condition (correlation-scaled) of each frame's own information ``J_i^T J_i`` (its LED and
+    IMU rows, its own pose; what the frame determines without its neighbour and the shared
+    parameters), (F,), and of the same with each LED's two rows left out, (F, N). J (F, M, 2P + K)."""
+    Ji = J[..., :P]
+    H = jnp.einsum("fmi,fmj->fij", Ji, Ji)
+    Jl = Ji[:, : 2 * N].reshape(Ji.shape[0], N, 2, P)
+    H_drop = H[:, None] - jnp.einsum("fnai,fnaj->fnij", Jl, Jl)
+    return _cond(H), _cond(H_drop)
 
 
 def _cond(H):
@@ -369,7 +388,11 @@ class RecordingSolution:
     centre's image (so a per-frame pinhole model of the LED centres, as the model check's, fits
     them as this model fits the measurements);
     n_iter; loglik -2 log L of each motion model tried; redundancy of each variance group;
-    rejected_leds (F, N) the LEDs rejected by their w-test, led_residual_px (F, N)."""
+    rejected_leds (F, N) the LEDs rejected by their w-test, led_residual_px (F, N); set_aside (F,)
+    the frames left out of the joint solve, because their own information (:attr:`Stats.cond_own`)
+    is singular (status ill_conditioned: one such block would make every frame's covariance NaN),
+    or an LED contradicts the model and the frame's pose is not determined without it (status
+    inconsistent)."""
 
     position_m: np.ndarray
     rvec: np.ndarray
@@ -394,6 +417,7 @@ class RecordingSolution:
     redundancy: dict
     rejected_leds: np.ndarray  # (F, N) bool: LEDs left out as contradicting the model
     led_residual_px: np.ndarray  # (F, N) |model - measurement| px
+    set_aside: np.ndarray  # (F,) bool: left out of the joint solve (status ill_conditioned / inconsistent)
 
 
 def _inv_sqrt_cov(cov):
@@ -463,6 +487,7 @@ def solve_recording(
     imu_has = np.zeros((F0, 2), bool) if imu_has is None else np.asarray(imu_has, bool)
     focal_known = focal_px is not None
     usable = (n_led >= 3) | ((n_led == 2) & imu_has[:, 0] & focal_known)
+    set_aside = np.zeros(F0, int)  # frames set aside before the joint solve: their status code
     t = np.asarray(t_s, float)
     if motion not in ("auto", "rolling-shutter", "static"):
         raise ValueError(f"motion must be 'auto', 'rolling-shutter' or 'static', got {motion!r}")
@@ -472,7 +497,6 @@ def solve_recording(
     gap = max_gap_s
     if gap is None and F0 > 1:
         gap = 2.5 * float(np.median(np.diff(t)))
-    nb, dt = neighbours(t, usable, gap if gap is not None else 0.0)
     tau = np.zeros((F0, N0))
     if rs_possible:
         from occjax.geometry.rolling_shutter import led_times
@@ -495,7 +519,6 @@ def solve_recording(
     f_ref = float(focal_px if focal_known else (focal_init_px or 1000.0))
     free = np.array([imu_has[:, 0].any(), imu_has[:, 0].any(), imu_has[:, 1].any(), not focal_known], float)
     fp = np.zeros(2) if focal_prior is None or focal_known else np.array([focal_prior[0], 1.0 / focal_prior[1]])
-    anchor = ~usable
     radius = np.zeros((F0, N0)) if radius_m is None else np.where(mask, np.nan_to_num(np.asarray(radius_m, float)), 0.0)
     dist = np.zeros(0)  # pinhole
     if distortion is not None and np.any(np.asarray(distortion, float)):
@@ -507,7 +530,9 @@ def solve_recording(
     R0 = np.where(np.all(np.isfinite(R0), (1, 2))[:, None, None], R0, np.eye(3))
     C0 = np.where(np.all(np.isfinite(C0), 1)[:, None], C0, 0.0)
 
-    def data_for(plan):
+    def data_for(plan, usable):
+        nb, dt = neighbours(t, usable, gap if gap is not None else 0.0)
+        anchor = ~usable
         if plan == "static":
             s = np.zeros((F0, N0))
             nbp = np.arange(F0)
@@ -540,7 +565,7 @@ def solve_recording(
             bias_w=np.asarray(1.0 / np.asarray(bias_prior_rad, float)),
             free=np.asarray(free),
             dist=np.asarray(dist),
-        )
+        ), dt
 
     X0 = np.zeros((Fp, P))
     X0[:F0, 3:] = C0
@@ -554,23 +579,44 @@ def solve_recording(
             theta0[j] = float(np.median(d_att[on, col]))
     s0 = np.asarray(typical_sigma_rad, float)
 
-    # an LED is rejected only while its frame stays determined: 3 LEDs, or 2 with the IMU and a known focal
+    # A frame whose own rows do not determine its pose (3 near-collinear LEDs without the IMU, 2
+    # LEDs and a level IMU ...) has a singular diagonal block: its Cholesky is NaN and the NaN runs
+    # through every later block and the Schur complement into every frame's covariance. Such
+    # frames are set aside (held at their start, status ill_conditioned) before the joint solve.
+    w0 = Weights(np.asarray(1.0), np.asarray(1.0 / s0[0]), np.asarray(1.0 / s0[1]))
+    cond0 = np.asarray(statistics(X0, theta0, data_for("static", usable)[0], w0).cond_own)[:F0]
+    set_aside[usable & ~(cond0 < MAX_COND)] = int(Status.ill_conditioned)
+    usable = usable & (set_aside == 0)
+
+    # an LED is rejected only while its frame stays determined: 3 LEDs, or 2 with the IMU and a known
+    # focal, and its own information without the LED well conditioned (_fit_variances)
     min_leds = padF(np.where(imu_has[:, 0] & focal_known, 2, 3), 3)
-    fits = {}
     plans = ["static", "rolling-shutter"] if motion == "auto" else [motion]
-    start = (X0, theta0)
-    for plan in plans:
-        data = data_for(plan)
-        res = _fit_variances(
-            start, data, s0, estimate_variances and has_imu, estimate_variances, max_vce_iter, min_leds
-        )
-        fits[plan] = (data, res)
-        start = (res["X"], res["theta"])
-    loglik = {k: float(v[1]["m2loglik"]) for k, v in fits.items()}
-    chosen = min(loglik, key=loglik.get)
-    _, res = fits[chosen]
+    for attempt in range(2):
+        fits = {}
+        start = (X0, theta0)
+        for plan in plans:
+            data, dt = data_for(plan, usable)
+            res = _fit_variances(
+                start, data, s0, estimate_variances and has_imu, estimate_variances, max_vce_iter, min_leds
+            )
+            fits[plan] = (dt, res)
+            start = (res["X"], res["theta"])
+        loglik = {k: float(v[1]["m2loglik"]) for k, v in fits.items()}
+        chosen = min(loglik, key=loglik.get)
+        dt, res = fits[chosen]
+        # set aside, and the recording solved again: a frame that became rank-deficient at the
+        # solution, and one with an LED that contradicts the model but without which the frame's
+        # pose is not determined (3 LEDs of which 2 near-collinear with the camera ...)
+        singular = usable & ~(np.asarray(res["stats"].cond_own)[:F0] < MAX_COND)
+        contradicted = usable & res["contradicted"][:F0]
+        if not (singular.any() or contradicted.any()) or attempt:
+            break
+        set_aside[contradicted] = int(Status.inconsistent)
+        set_aside[singular] = int(Status.ill_conditioned)
+        usable = usable & (set_aside == 0)
     data = res["data"]
-    return _solution(data, res, chosen, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega)
+    return _solution(data, res, chosen, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega, set_aside)
 
 
 def _eye_pad(F0, Fp, N0, Np):
@@ -600,6 +646,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     rows_y = np.zeros((F, 2 * N + 3), bool)
     rows_y[:, 2 * N + 2] = np.asarray(data.imu_yaw)
     n_iter = 0
+    contradicted = np.zeros(F, bool)
     for _ in range(max_iter):
         rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, 3), bool)], 1)
         w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
@@ -632,7 +679,10 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         robust_s2 = float(np.median(T[mask])) / CHI2_2_MEDIAN if mask.any() else 1.0
         Tr = np.where(mask, T / max(robust_s2, 1e-12), 0.0)
         worst = np.argmax(Tr, 1)
-        drop = (Tr[np.arange(F), worst] > LED_TEST_CHI2) & (mask.sum(1) > min_leds)
+        determined = np.asarray(stats.cond_drop)[np.arange(F), worst] < MAX_COND_DROP
+        fails = (Tr[np.arange(F), worst] > LED_TEST_CHI2) & (mask.sum(1) > min_leds)
+        drop = fails & determined
+        contradicted = fails & ~determined  # the LED contradicts the model, the frame needs it
         change = max(np.max(np.abs(new_sig / sig - 1)), abs(np.sqrt(new_pix / s2_pix) - 1))
         sig, s2_pix = new_sig, new_pix
         if drop.any():
@@ -650,7 +700,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     return dict(
         X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter + int(st.it), stats=stats,
         sigma_imu=sig, s2_pix=s2_pix, groups=groups, m2loglik=m2, weights=w, data=data,
-        rejected=mask0 & ~mask,
+        rejected=mask0 & ~mask, contradicted=contradicted,
     )  # fmt: skip
 
 
@@ -674,7 +724,7 @@ def _model_points(X, theta, data: Data):
     return jax.vmap(per_frame)(X, X[data.nb], fr, data.R0[data.nb])
 
 
-def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega):
+def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik, dt, gyro_on, omega, set_aside):
     st: Stats = res["stats"]
     X = np.asarray(res["X"])[:F0]
     theta = np.asarray(res["theta"])
@@ -703,6 +753,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     status = np.where(~res["converged"] & usable, int(Status.not_converged), status)
     status = np.where(~finite, int(Status.nonfinite), status)
     status = np.where(~usable, int(Status.too_few_leds), status)
+    status = np.where(set_aside > 0, set_aside, status)
     # velocities used within each frame (for the report)
     nbv = np.asarray(data.nb)[:F0]
     has_nb = (nbv != np.arange(F0)) & np.isfinite(dt)
@@ -741,6 +792,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
         loglik=loglik,
         redundancy={k: v["redundancy"] for k, v in g.items()},
         rejected_leds=np.asarray(res["rejected"])[:F0, :N0],
+        set_aside=set_aside > 0,
         led_residual_px=np.linalg.norm(
             np.where(
                 np.asarray(data.mask)[:F0, :N0, None] | np.asarray(res["rejected"])[:F0, :N0, None], uv_t - uv_obs, 0.0
