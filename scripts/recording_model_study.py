@@ -216,6 +216,7 @@ def main(argv=None):
         "--motion", nargs="*", default=["paper-walk-1mps", "paper-walk"], help="scenarios of the motion study"
     )
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "recording_model.json")
+    ap.add_argument("--max-frames", type=int, default=None, help="solve only each recording's first frames")
     ap.add_argument("--table", action="store_true", help="print the stored results as a markdown table and stop")
     a = ap.parse_args(argv)
     from occjax.io import read_recording
@@ -237,6 +238,8 @@ def main(argv=None):
             print(f"{name}: no data (run recording_model_data.py)", file=sys.stderr)
             continue
         rec, dec = read_recording(path), load_decoded(path)
+        if a.max_frames:
+            dec.frames = dec.frames[: a.max_frames]
         results.setdefault(name, {})
         for cname in a.cases:
             case = IMU_CASES[cname]

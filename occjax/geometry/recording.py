@@ -607,10 +607,13 @@ def solve_recording(
         dt, res = fits[chosen]
         # set aside, and the recording solved again: a frame that became rank-deficient at the
         # solution, and one with an LED that contradicts the model but without which the frame's
-        # pose is not determined (3 LEDs of which 2 near-collinear with the camera ...)
-        singular = usable & ~(np.asarray(res["stats"].cond_own)[:F0] < MAX_COND)
+        # pose is not determined (3 LEDs of which 2 near-collinear with the camera ...). A fit in
+        # which most frames come out so (NaN, a fault all frames share) is left as it is: the
+        # caller's fault test takes it (occjax.locate.gross_fault).
+        singular = usable & (np.asarray(res["stats"].cond_own)[:F0] >= MAX_COND)
         contradicted = usable & res["contradicted"][:F0]
-        if not (singular.any() or contradicted.any()) or attempt:
+        n_out = int((singular | contradicted).sum())
+        if n_out == 0 or 2 * n_out > usable.sum() or attempt:
             break
         set_aside[contradicted] = int(Status.inconsistent)
         set_aside[singular] = int(Status.ill_conditioned)
