@@ -25,8 +25,11 @@ Array shapes: ``world (F, L, 3)`` m (or ``(L, 3)``, broadcast), ``uv (F, L, 2)``
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from occjax.geometry import skew as _hat
 from occjax.geometry import so3_exp, so3_log
@@ -39,9 +42,22 @@ THETA = ("f", "cx", "cy", *DISTORTION_TERMS)
 N_THETA = len(THETA)
 
 
-def camera_of(theta):
-    """The :class:`~occjax.geometry.camera.Camera` of a theta vector (8,)."""
+def camera_of(theta, lens: bool = True):
+    """The :class:`~occjax.geometry.camera.Camera` of a theta vector (8,); ``lens=False``: a pinhole
+    (theta's distortion terms ignored, exact when they are 0 and fixed; see :func:`uses_lens`)."""
+    if not lens:
+        return pinhole(theta[0], theta[1], theta[2])
     return pinhole(theta[0], theta[1], theta[2], distortion=RadialTangential(*(theta[k] for k in range(3, 8))))
+
+
+def uses_lens(theta, free) -> bool:
+    """Whether a solve needs the lens model: a distortion term is free or non-zero. Else the pinhole
+    path is exact and compiles to a much smaller program (the lens outline centre needs the
+    distortion's second derivatives, and the Jacobians differentiate those again)."""
+    try:
+        return bool(np.any(np.asarray(free)[3:] != 0) or np.any(np.asarray(theta)[3:] != 0))
+    except jax.errors.TracerArrayConversionError:  # traced: decide nothing, keep the full model
+        return True
 
 
 def theta_vector(f, cx, cy, distortion=(0.0, 0.0, 0.0, 0.0, 0.0)):
@@ -63,27 +79,32 @@ def free_mask(fit_principal_point=False, fit_distortion=()):
     )
 
 
-def _point_residual(d6, theta, P, t, uv, s, n, r):
+def _point_residual(d6, theta, P, t, uv, s, n, r, lens=True):
     """Normalised residual (2,) of one point; pose perturbation d6 = (d_rot, d_t), left-multiplicative:
     ``X_c = exp(d_rot) P + t + d_t`` with ``P = R X``; n = R n_w the LED's normal, r its radius
     (the centre of the disc's image outline through the lens is projected,
     :func:`~occjax.geometry.rolling_shutter.outline_centre_px`)."""
     dR = so3_exp(d6[:3])
     Xc = dR @ P + t + d6[3:]
-    return (outline_centre_px(Xc, dR @ n, r, camera_of(theta)) - uv) / s
+    return (outline_centre_px(Xc, dR @ n, r, camera_of(theta, lens)) - uv) / s
 
 
-_point_terms = jax.vmap(  # over frames, then points
-    jax.vmap(
-        lambda P, t, uv, s, theta, n, r: (
-            _point_residual(jnp.zeros(6), theta, P, t, uv, s, n, r),
-            jax.jacfwd(_point_residual, 0)(jnp.zeros(6), theta, P, t, uv, s, n, r),
-            jax.jacfwd(_point_residual, 1)(jnp.zeros(6), theta, P, t, uv, s, n, r),
+@functools.cache
+def _point_terms(lens: bool):
+    """Residual and Jacobians (pose, theta) of every point, vmapped over frames, then points."""
+    f = functools.partial(_point_residual, lens=lens)
+    return jax.vmap(
+        jax.vmap(
+            lambda P, t, uv, s, theta, n, r: (
+                f(jnp.zeros(6), theta, P, t, uv, s, n, r),
+                jax.jacfwd(f, 0)(jnp.zeros(6), theta, P, t, uv, s, n, r),
+                jax.jacfwd(f, 1)(jnp.zeros(6), theta, P, t, uv, s, n, r),
+            ),
+            in_axes=(0, None, 0, 0, None, None, 0),
         ),
-        in_axes=(0, None, 0, 0, None, None, 0),
-    ),
-    in_axes=(0, 0, 0, 0, None, 0, 0),
-)
+        in_axes=(0, 0, 0, 0, None, 0, 0),
+    )
+
 
 NORMAL_W = (0.0, 0.0, -1.0)  # the LEDs face down (ceiling), as in the geometry package
 
@@ -94,7 +115,7 @@ def _radius(radius, uv):
     )
 
 
-def terms(R, t, theta, world, uv, sigma, radius=None):
+def terms(R, t, theta, world, uv, sigma, radius=None, lens=True):
     """Normalised residuals and Jacobians for all points.
 
     R (F, 3, 3), t (F, 3) world-to-camera; theta (8,); world (F, L, 3); uv (F, L, 2); sigma (F, L);
@@ -104,7 +125,7 @@ def terms(R, t, theta, world, uv, sigma, radius=None):
     """
     P = jnp.einsum("fij,flj->fli", R, world)
     n = R @ jnp.asarray(NORMAL_W, jnp.float64)
-    return _point_terms(P, t, uv, sigma, theta, n, _radius(radius, uv))
+    return _point_terms(lens)(P, t, uv, sigma, theta, n, _radius(radius, uv))
 
 
 def project_point(pose, theta, X):
@@ -112,19 +133,20 @@ def project_point(pose, theta, X):
     return project_camera_points(so3_exp(pose[:3]) @ X + pose[3:], camera_of(theta))
 
 
-def residuals_R(R, t, theta, world, uv, sigma, mask, radius=None):
+def residuals_R(R, t, theta, world, uv, sigma, mask, radius=None, lens=True):
     """Normalised residuals (F, L, 2) for rotation-matrix poses, zero where not observed."""
     Xc = jnp.einsum("fij,flj->fli", R, world) + t[:, None]
     n = (R @ jnp.asarray(NORMAL_W, jnp.float64))[:, None, :]
     centre = jax.vmap(jax.vmap(outline_centre_px, (0, 0, 0, None)), (0, 0, 0, None))
-    r = (centre(Xc, jnp.broadcast_to(n, Xc.shape), _radius(radius, uv), camera_of(theta)) - uv) / sigma[..., None]
+    r = (centre(Xc, jnp.broadcast_to(n, Xc.shape), _radius(radius, uv), camera_of(theta, lens)) - uv) / sigma[..., None]
     return jnp.where(mask[..., None], r, 0.0)
 
 
 def residuals(poses, theta, world, uv, sigma, mask, radius=None):
     """Normalised residuals (F, L, 2) for poses (F, 6) = (rvec, tvec), zero where not observed."""
     world = jnp.broadcast_to(world, uv.shape[:2] + (3,))
-    return residuals_R(so3_exp(poses[:, :3]), poses[:, 3:], theta, world, uv, sigma, mask, radius)
+    lens = uses_lens(theta, np.zeros(N_THETA))
+    return residuals_R(so3_exp(poses[:, :3]), poses[:, 3:], theta, world, uv, sigma, mask, radius, lens)
 
 
 def robust_weight(e, loss: str, k: float):
@@ -159,14 +181,14 @@ def gravity_prior_terms(R, g_imu, w_imu):
     return (g - g_imu) * sw, -_hat(g) * sw[..., None]
 
 
-def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None, w_imu=None, radius=None):
+def normal_blocks(R, t, theta, world, uv, sigma, mask, weights, free, g_imu=None, w_imu=None, radius=None, lens=True):
     """Blocks of the (weighted) normal equations J^T W J, J^T W r.
 
     Returns U (F, 6, 6), W (F, 6, 8), V (8, 8), g_pose (F, 6), g_theta (8,), r (F, L, 2).
     ``weights`` (F, L) are the IRLS weights (0 where unobserved); ``free`` (8,) marks the free
     intrinsics (fixed ones get zero Jacobian columns).
     """
-    r, Jp, Jt = terms(R, t, theta, world, uv, sigma, radius)
+    r, Jp, Jt = terms(R, t, theta, world, uv, sigma, radius, lens)
     w = jnp.where(mask, weights, 0.0)
     r = jnp.where(mask[..., None], r, 0.0)
     Jt = Jt * free
@@ -266,13 +288,14 @@ def lm_solve(
         g_imu,
         w_imu,
         _radius(radius, uv),
+        lens=uses_lens(theta0, free),
     )
 
 
-@jax.jit
-def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_imu, w_imu, radius):
+@functools.partial(jax.jit, static_argnames=("lens",))
+def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_imu, w_imu, radius, lens=True):
     def cost_and_w(R, t, theta):
-        r = residuals_R(R, t, theta, world, uv, sigma, mask, radius)
+        r = residuals_R(R, t, theta, world, uv, sigma, mask, radius, lens)
         e = jnp.sqrt(jnp.sum(r**2, -1))
         rho, w = _rho_w(e, code, k)
         prior = jnp.sum(gravity_prior_terms(R, g_imu, w_imu)[0] ** 2)
@@ -286,7 +309,7 @@ def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_
 
     def body(s):
         U, W, V, gp, gt, _ = normal_blocks(
-            s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free, g_imu, w_imu, radius
+            s["R"], s["t"], s["theta"], world, uv, sigma, mask, s["w"], free, g_imu, w_imu, radius, lens
         )
         dpose, dtheta = schur_solve(U, W, V, gp, gt, free, s["lam"])
         R_n = so3_exp(dpose[:, :3]) @ s["R"]
@@ -310,7 +333,7 @@ def _lm(poses0, theta0, world, uv, sigma, mask, free, code, k, max_iter, tol, g_
 
     s0 = dict(R=R0, t=t0, theta=theta0, cost=c0, w=w0, lam=jnp.asarray(1e-3), it=0, done=False, conv=False)
     s = jax.lax.while_loop(cond, body, s0)
-    r = residuals_R(s["R"], s["t"], s["theta"], world, uv, sigma, mask, radius)
+    r = residuals_R(s["R"], s["t"], s["theta"], world, uv, sigma, mask, radius, lens)
     poses = jnp.concatenate([so3_log(s["R"]), s["t"]], 1)
     return dict(
         poses=poses, R=s["R"], theta=s["theta"], cost=s["cost"], n_iter=s["it"], converged=s["conv"], w=s["w"], r=r
@@ -332,13 +355,14 @@ def covariance(poses, theta, world, uv, sigma, mask, free, R=None, g_imu=None, w
     g_imu = jnp.zeros((F, 3)) if g_imu is None else jnp.asarray(g_imu, jnp.float64)
     w_imu = jnp.zeros(F) if w_imu is None else jnp.asarray(w_imu, jnp.float64)
     free = jnp.asarray(free, jnp.float64)
-    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, free, g_imu, w_imu, _radius(radius, uv))
+    lens = uses_lens(theta, free)
+    return _cov(R, poses[:, 3:], theta, world, uv, sigma, mask, free, g_imu, w_imu, _radius(radius, uv), lens=lens)
 
 
-@jax.jit
-def _cov(R, t, theta, world, uv, sigma, mask, free, g_imu, w_imu, radius):
+@functools.partial(jax.jit, static_argnames=("lens",))
+def _cov(R, t, theta, world, uv, sigma, mask, free, g_imu, w_imu, radius, lens=True):
     w = mask.astype(jnp.float64)
-    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free, g_imu, w_imu, radius)
+    U, W, V, _, _, _ = normal_blocks(R, t, theta, world, uv, sigma, mask, w, free, g_imu, w_imu, radius, lens)
     cov_t, S = marginal_cov_theta(U, W, V, free)
     P = jnp.einsum("fij,flj->fli", R, world)
     m = w / jnp.maximum(jnp.sum(w, 1, keepdims=True), 1.0)
