@@ -263,7 +263,14 @@ def main(argv=None):
     figure(results, ROOT / "docs" / "figures" / "recording_model_coverage.png")
 
 
-def figure(results, path):
+BEFORE = ROOT / "docs" / "results" / "recording_model_before.json"
+"""The study's results before the decoder's radial-bias fix, the lens model and the set-aside of
+undetermined frames (the figure's "before")."""
+
+
+def figure(results, path, before_path=BEFORE):
+    """Per scenario (imu.csv as simulated) the per-axis coverage of the 95 % intervals: the
+    recording model before (:data:`BEFORE`) and now, and the per-frame solve now."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -276,15 +283,20 @@ def figure(results, path):
     ]
     if not names:
         return
+    before = json.loads(before_path.read_text()) if before_path.is_file() else {}
     fig, ax = plt.subplots(figsize=(9, 4))
     x = np.arange(len(names))
-    for k, (model, label, c) in enumerate(
-        (("per_frame", "per frame (before)", "tab:red"), ("recording", "recording model (after)", "tab:blue"))
-    ):
-        cov = np.array([results[n]["simulated"][model].get("coverage95", [np.nan] * 3) for n in names], float)
+    get = lambda res, n, model: res.get(n, {}).get("simulated", {}).get(model, {}).get("coverage95") or [np.nan] * 3
+    series = (
+        (results, "per_frame", "per frame (now)", "tab:red"),
+        (before, "recording", "recording model (before)", "tab:gray"),
+        (results, "recording", "recording model (now)", "tab:blue"),
+    )
+    for k, (res, model, label, c) in enumerate(series):
+        cov = np.array([get(res, n, model) for n in names], float)
         for j, mk in enumerate("o^s"):
             ax.scatter(
-                x + (k - 0.5) * 0.3 + (j - 1) * 0.06,
+                x + (k - 1) * 0.27 + (j - 1) * 0.06,
                 cov[:, j],
                 color=c,
                 marker=mk,
