@@ -216,3 +216,51 @@ def test_decode_json_carries_the_covariance():
     for d in doc:
         S = np.array(d["center_cov_px2"])
         assert S.shape == (2, 2) and np.isfinite(S).all()
+
+
+def test_slightly_elliptic_banded_disc_is_covered():
+    """A disc just round enough to stay a circle (b/a = 0.974 > the ellipse test's 0.97; a tilted
+    LED) with dark bands and JPEG: the circle fit's residuals hold the outline's cos 2 phi, its
+    trimming then keeps the lines near the circle and the centre moves by up to ~1 px with a
+    residual rms of 0.15 px. The ellipticity term (fitted 2nd harmonic, its bias through the
+    sampled lines) must cover it: without it d^2 reached ~1000 on these renders."""
+    E, S = [], []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        leds = [
+            Led((200.3 + rng.uniform(-2, 2) + x, 200.6 + rng.uniform(-2, 2) + y), 51.0, brightness=0.7,
+                axes_ratio=0.974, angle_rad=rng.uniform(0, np.pi), freq_hz=2000.0, phase=rng.uniform())
+            for x in (0, 400) for y in (0, 250)
+        ]  # fmt: skip
+        img = render(leds=leds, row_time_s=20e-6, exposure_s=1 / 6000, gamma=2.2, jpeg_quality=92, seed=seed)
+        out = decode_frame(img, 20e-6)
+        for d in out:
+            c = np.array(d["center_px"])
+            t = min(leds, key=lambda led: np.hypot(*(np.array(led.center) - c)))
+            E.append(c - t.center)
+            S.append(d["center_cov_px2"])
+    E, S = np.array(E), np.array(S)
+    assert len(E) >= 28
+    assert np.hypot(E[:, 0], E[:, 1]).max() > 0.5  # the case bites: some centres are off by > 0.5 px
+    d2 = np.einsum("ki,kij,kj->k", E, np.linalg.inv(S), E)
+    assert d2.max() < 13.8, np.sort(d2)[-5:]  # none beyond the 99.9 % point
+    assert 0.3 <= d2.mean() / 2 <= 2.0, d2.mean() / 2
+
+
+def test_quantised_edges_give_a_finite_floor():
+    """8-bit frames: two quantised samples around a crossing can be equal, so the quantisation
+    term LSB^2 / 12 / slope^2 must use the edge model's slope (level pdf / sigma_e), not the
+    sampled difference (which gave a covariance of 1e14 px^2 on one of these LEDs)."""
+    sig = []
+    for seed in range(3):
+        rng = np.random.default_rng(seed + 100)
+        leds = [
+            Led((x + rng.uniform(-3, 3), y + rng.uniform(-3, 3)), 45 * rng.uniform(0.95, 1.05), brightness=0.6,
+                freq_hz=float(rng.choice([2000.0, 4000.0])), phase=rng.uniform())
+            for x in (150, 400, 650) for y in (170, 430)
+        ]  # fmt: skip
+        img = render(leds=leds, row_time_s=TR, blur_sigma=1.8, full_well=2000.0, read_noise=0.004, seed=seed)
+        _, S = _errors(img, leds)
+        sig += list(np.sqrt(np.trace(S, axis1=1, axis2=2) / 2))
+    assert len(sig) >= 15
+    assert max(sig) < 0.2, sorted(sig)[-3:]

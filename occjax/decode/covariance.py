@@ -6,7 +6,7 @@ or 0.2 for the rim refit), :mod:`occjax.decode.measure`. Its error is written as
 of the edge points' errors along the outline normal, eps_i: e = sum_i a_i eps_i, where the a_i are
 the fit's influence vectors (first order: the weighted least-squares fit of the outline, for the
 algebraic circle fit to within O(sigma^2 / r); A = J^T W J, a_i = -A^-1 J_i w_i, J = d(distance) /
-d(cx, cy, shape)). The covariance has four parts, each for a physically different part of eps:
+d(cx, cy, shape)). The covariance has five parts, each for a physically different part of eps:
 
 1. **Noise** (pixel noise, JPEG, quantisation that varies from pixel to pixel): the sandwich
    A^-1 (sum_l G_l G_l^T) A^-1 over *lines* (G_l: the score of the line's two edge points, so
@@ -42,11 +42,26 @@ d(cx, cy, shape)). The covariance has four parts, each for a physically differen
    on a row-sampled tilted disc.
 4. **Pixel-scale floor** (what the fit cannot see). Deterministic sub-pixel errors of each edge
    point: linear interpolation of the sampled edge (0.011 / sigma_e^2 px rms for a Gaussian edge
-   of sigma_e px, sigma_e including the pixel aperture), quantisation (LSB / sqrt(12) / slope)
-   and a sampling term E0 = 0.01 px (pixel response, demosaicing; the renderers' 4x4 supersampled
-   disc boundary). They depend on the edge's sub-pixel phase, which stays the same over the
-   ~2 sqrt(r) lines around each extreme of the outline; treated as coherent over such blocks:
-   F = E_pt^2 n_z sum_i a_i a_i^T, n_z = 2 sqrt(r).
+   of sigma_e px, sigma_e including the pixel aperture), quantisation (LSB / sqrt(12) / slope,
+   the slope of the edge model level pdf / sigma_e) and a sampling term E0 = 0.01 px (pixel
+   response, demosaicing; the renderers' 4x4 supersampled disc boundary). They depend on the
+   edge's sub-pixel phase, which repeats over the lines on which the edge moves less than a
+   pixel: n_i = |n_x / n_y| lines around point i (at most n_z = 2 sqrt(r), the extremes of the
+   outline). The residual sandwich (part 1) holds each point's share once; the floor adds the
+   other n_i - 1 copies: F = E_pt^2 sum_i (n_i - 1) a_i a_i^T (``LOCAL_COHERENCE``, off by
+   default: on the simulator it removes most of the over-coverage, on the independent renderer
+   ``occjax/testing/stripes.py`` it under-covers; the default is the conservative
+   F = E_pt^2 n_z sum_i a_i a_i^T for every point). With it, the readout axis keeps at least the
+   n_z floor (``READOUT_FLOOR``): the centre there is fixed by the first and last lines of the
+   disc, whose errors depend on the one sub-pixel phase of each end of the disc against the line
+   grid, which no residual shows.
+5. **Ellipticity of a circle fit** (``ELLIPTICITY_TERM``). A slightly elliptic outline (a tilted
+   disc, rolling-shutter shear) that the decoder keeps a circle (its F test wants b / a < 0.97)
+   leaves cos 2 phi, sin 2 phi in the residuals: part 1 would count it line by line as noise,
+   though it moves the circle centre only through the asymmetry of the sampled lines (dark bands,
+   trimmed points). It is fitted as two more regressors h (residuals of part 1 cleaned of it) and
+   its bias b_h = sum_i a_i h_i c enters as b_h b_h^T (up to 1 px on a 51 px disc with b / a =
+   0.974 whose trimming kept 60 % of its points).
 
 Validation: scripts/centre_covariance.py, docs/decoder.md ("Centre covariance").
 """
@@ -62,6 +77,11 @@ LOCAL_LEVEL_CORRECTION = True  # subtract the local-level bias b_grad from the c
 E0_PX = 0.01  # sampling term of the pixel-scale floor (px rms per edge point), part 4
 INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / sigma_e^2 px rms
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
+ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic, its bias enters part 2
+# floor coherent only over the lines where the edge stays in one pixel column (off: it leaves the
+# independent renderer's LEDs under-covered, docs/decoder.md "Covariance after the bias fix")
+LOCAL_COHERENCE = False
+READOUT_FLOOR = True  # (with LOCAL_COHERENCE) along the readout axis at least the n_z floor
 _PAIR = np.arange(2)[:, None, None]  # the two samples around a crossing
 _TRIPLE = np.arange(-1, 2)[:, None, None]  # three pixels centred on a sample position
 
@@ -214,7 +234,28 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     M3 = np.matmul(Zn.transpose(0, 2, 1), Zn)  # sum w^2 n_x^2 J J^T
     vdc = v[..., 0] - v[..., 2]  # sum w J (d - eps_g)
     beta = np.matmul(Ai, vdc[..., None])  # the augmented fit of the corrected residuals
-    res = (d - eps_g - np.matmul(J, beta)[..., 0]) * keep
+    if ELLIPTICITY_TERM:
+        # circles: a slightly elliptic outline (tilt, rolling-shutter shear; the decoder's F test
+        # keeps it a circle below b / a = 0.97) leaves cos 2 phi, sin 2 phi in the residuals. It
+        # is not noise (the sandwich would count it line by line) but a bias of the circle centre
+        # through the actual sampling (zero for a centrally symmetric set of lines): fitted as
+        # two more regressors, its residuals cleaned and its bias b_h = sum_i a_i h_i c kept
+        circ = (~ell)[:, None]
+        H2 = np.stack([np.where(circ, nx * nx - ny * ny, 0.0), np.where(circ, 2 * nx * ny, 0.0)], -1)
+        Jh = np.concatenate([J, H2], -1)
+        Zh = Jh * w[..., None]
+        Ah = np.matmul(Zh.transpose(0, 2, 1), Jh) + 1e-9 * np.eye(p + 2)
+        Ah[:, p:, p:] += ell[:, None, None] * np.eye(2)
+        if p > 4:
+            Ah[:, 3, 3] += ~ell
+            Ah[:, 4, 4] += ~ell
+        bh = np.linalg.solve(Ah, np.matmul(Zh.transpose(0, 2, 1), ((d - eps_g) * keep)[..., None]))
+        res = (d - eps_g - np.matmul(Jh, bh)[..., 0]) * keep
+        u_h = -np.matmul(Api, np.matmul(Zt, H2))[:, :2]  # (K, 2, 2): sum_i a_i h_i
+        b_h = np.matmul(u_h, bh[:, p:])[..., 0]
+    else:
+        res = (d - eps_g - np.matmul(J, beta)[..., 0]) * keep
+        b_h = np.zeros((K, 2))
     # --- part 1: line-clustered sandwich (the two edges of a line are one cluster); the same
     # clusters give the noise of kappa
     g = Z * res[..., None]
@@ -222,7 +263,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     Bs = np.matmul(G.transpose(0, 2, 1), G)  # (K, p, p)
     nl = (keep[:, :He] | keep[:, He:]).sum(1)
     npar = np.where(ell, 6, 4)
-    corr = nl / np.maximum(nl - npar, 1)
+    corr = nl / np.maximum(nl - npar - (2 * ~ell if ELLIPTICITY_TERM else 0), 1)
     L2 = np.concatenate([Api[:, :2], Ai[:, -1:]], 1)  # rows: the plain fit's centre, kappa
     Bq = np.matmul(np.matmul(L2, Bs), L2.transpose(0, 2, 1)) * corr[:, None, None]
     Sn, var_kappa = Bq[:, :2, :2], Bq[:, 2, 2] + 1e-30
@@ -248,18 +289,36 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     shift = np.where(usable[:, None], -b_grad, 0.0) if correct else np.zeros((K, 2))
     b = kappa[:, None] * u_band + b_fit + (0.0 if correct else b_grad)
     Sb = b[:, :, None] * b[:, None, :] + v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :]
+    Sb += b_h[:, :, None] * b_h[:, None, :]  # (not added to b: no cancellation against the band bias)
     if correct:  # the noise of the estimated gradient
         Sb += var_g[:, None, None] * u_g[:, :, None] * u_g[:, None, :]
     else:
         # squared bias, with the noise of the local-level estimate taken out (scalar shrinkage by
         # its share of the trace, which keeps the matrix positive semidefinite)
         Sb *= np.maximum(1.0 - var_delta * tr_aga / (Sb[:, 0, 0] + Sb[:, 1, 1] + 1e-300), 0.0)[:, None, None]
-    # --- part 4: pixel-scale floor, coherent over n_z = 2 sqrt(r) lines
+    # --- part 4: pixel-scale floor
     e_pt2 = E0_PX**2 + (INTERP_PX / (sig_e * sig_e)) ** 2
-    if lsb:
-        e_pt2 = e_pt2 + (lsb * lsb / 12) * (keep / (slope * slope)).sum(1) / np.maximum(keep.sum(1), 1)
-    S = Sn + Sb + (e_pt2 * 2 * np.sqrt(np.sqrt(P[:, 2] * P[:, 3])))[:, None, None] * aa
+    if lsb:  # quantisation over the edge's model slope (level pdf / sigma_e; a sampled slope can be 0)
+        slope_m = lvl * (pdf / sig_e)[:, None] + 1e-12
+        e_pt2 = e_pt2 + (lsb * lsb / 12) * (keep / (slope_m * slope_m)).sum(1) / np.maximum(keep.sum(1), 1)
+    n_z = 2 * np.sqrt(np.sqrt(P[:, 2] * P[:, 3]))
+    F = (e_pt2 * n_z)[:, None, None] * aa  # coherent over n_z lines
+    if LOCAL_COHERENCE:
+        # the sub-pixel phase of an edge point repeats over the lines on which the edge moves less
+        # than a pixel: |n_x / n_y| lines (<= n_z near the extremes of the outline); the residual
+        # sandwich already holds each point once, the floor adds the other n_i - 1 copies
+        n_i = np.minimum(anx / np.maximum(np.abs(ny), 1e-6), n_z[:, None])
+        Zc = Z * np.sqrt(np.maximum(n_i - 1.0, 0.0))[..., None]
+        Fl = e_pt2[:, None, None] * np.matmul(np.matmul(Pc, np.matmul(Zc.transpose(0, 2, 1), Zc)), Pct)
+        if READOUT_FLOOR:
+            Fl[:, 1, 1] += np.maximum(F[:, 1, 1] - Fl[:, 1, 1], 0.0)
+        F = Fl
+    S = Sn + Sb + F
     S[~(ok & (nl > npar))] = np.nan
     if parts:
-        return S, shift, dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, b_grad=b_grad, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep)
+        return (
+            S,
+            shift,
+            dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, b_grad=b_grad, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep),
+        )
     return S, shift
