@@ -31,11 +31,13 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from centre_radial_bias import MATCH_PX, matched_truth  # noqa: E402
 
 from occjax.decode import covariance, decode_recording  # noqa: E402
 from occjax.io import read_recording  # noqa: E402
 
-MATCH_PX = 3.0
 CHI2_95, CHI2_999 = 5.991, 13.816
 # the covariance with the module's switches set otherwise (same centres: they do not move them)
 VARIANT_FLAGS = ("ELLIPTICITY_TERM", "LOCAL_COHERENCE", "READOUT_FLOOR")
@@ -90,28 +92,15 @@ def collect(path: Path) -> list[dict]:
     res, store = capture(rec)
     truth = np.genfromtxt(path / "truth_leds.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
     out = []
-    for fr in res.frames:
-        t = truth[(truth["frame"] == fr["index"]) & (truth["visible"] == 1) & (truth["cut_by_border"] == 0)]
-        if "kind" in t.dtype.names:
-            t = t[t["kind"] != "reflection"]
-        xy = np.stack([t["ellipse_u_px"], t["ellipse_v_px"]], 1).astype(float)
-        leds = fr["leds"]
-        if not len(leds) or not len(xy):
+    for o, xy in matched_truth(res, truth, MATCH_PX):
+        S = np.array(o["center_cov_px2"], float)
+        p = store.get(float(S[0, 0] + S[1, 1]))
+        if p is None or not np.isfinite(S).all():
             continue
-        C = np.array([o["center_px"] for o in leds], float)
-        D = np.hypot(*(C[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
-        for j, o in enumerate(leds):
-            i = int(np.argmin(D[j]))
-            if not (D[j, i] < MATCH_PX and np.argmin(D[:, i]) == j):
-                continue
-            S = np.array(o["center_cov_px2"], float)
-            p = store.get(float(S[0, 0] + S[1, 1]))
-            if p is None or not np.isfinite(S).all():
-                continue
-            e = C[j] - xy[i]
-            if cols:  # parts are in the oriented crop frame: x along lines
-                e = e[::-1]
-            out.append({"e": e, "radius": float(o["radius_px"]), **p})
+        e = np.asarray(o["center_px"], float) - xy
+        if cols:  # parts are in the oriented crop frame: x along lines
+            e = e[::-1]
+        out.append({"e": e, "radius": float(o["radius_px"]), **p})
     return out
 
 

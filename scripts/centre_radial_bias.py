@@ -60,24 +60,33 @@ def ensure(scenario: str, frames: int, cache: Path) -> Path:
     return out
 
 
-def errors(rec, res, truth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Matched (n, 2) errors, (n, 2) true centres, (n, 2, 2) covariances."""
-    E, T, S = [], [], []
+def matched_truth(res, truth, max_px: float = MATCH_PX):
+    """Yield (decoded LED dict, its true rim-ellipse centre (2,) px) for every decoded LED of
+    ``res.frames`` that is the mutual nearest neighbour, within ``max_px``, of a visible, uncut,
+    non-reflection LED of the ``truth_leds.csv`` table ``truth``."""
     for fr in res.frames:
         t = truth[(truth["frame"] == fr["index"]) & (truth["visible"] == 1) & (truth["cut_by_border"] == 0)]
-        t = t[t["kind"] != "reflection"]
+        if "kind" in t.dtype.names:
+            t = t[t["kind"] != "reflection"]
         xy = np.stack([t["ellipse_u_px"], t["ellipse_v_px"]], 1).astype(float)
         leds = fr["leds"]
         if not len(leds) or not len(xy):
             continue
         C = np.array([o["center_px"] for o in leds], float)
         D = np.hypot(*(C[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
-        for j in range(len(leds)):
+        for j, o in enumerate(leds):
             i = int(np.argmin(D[j]))
-            if D[j, i] < MATCH_PX and np.argmin(D[:, i]) == j:
-                E.append(C[j] - xy[i])
-                T.append(xy[i])
-                S.append(leds[j]["center_cov_px2"])
+            if D[j, i] < max_px and np.argmin(D[:, i]) == j:
+                yield o, xy[i]
+
+
+def errors(rec, res, truth) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Matched (n, 2) errors, (n, 2) true centres, (n, 2, 2) covariances."""
+    E, T, S = [], [], []
+    for o, xy in matched_truth(res, truth):
+        E.append(np.asarray(o["center_px"], float) - xy)
+        T.append(xy)
+        S.append(o["center_cov_px2"])
     return np.array(E).reshape(-1, 2), np.array(T).reshape(-1, 2), np.array(S, float).reshape(-1, 2, 2)
 
 
