@@ -23,6 +23,21 @@ SEEDS = (101, 102, 103, 104)
 N_FRAMES = 150
 
 
+def revision(ref: str | None) -> str | None:
+    """Short git hash of ``ref`` in this checkout (None for an empty ref)."""
+    if not ref:
+        return None
+    return subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", ref], capture_output=True, text=True
+    ).stdout.strip()
+
+
+def current_revision() -> str:
+    """HEAD's short hash, with ``+uncommitted`` when occjax/ has changes git has not committed."""
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "occjax"], capture_output=True, text=True)
+    return revision("HEAD") + ("+uncommitted" if dirty.stdout.strip() else "")
+
+
 def simulate(path: Path, seed: int, frames: int = N_FRAMES, extra: tuple[str, ...] = (), npy: bool = False) -> Path:
     if not (path / "meta.json").is_file():
         cmd = [sys.executable, "-m", "occjax", "simulate", "--scenario", "paper-table3", "--frames", str(frames)]

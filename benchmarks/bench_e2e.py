@@ -36,7 +36,6 @@ import json
 import os
 import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -44,7 +43,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_common import DATA, SEEDS, Programs, cycled, simulate  # noqa: E402
+from bench_common import DATA, SEEDS, Programs, current_revision, cycled, revision, simulate  # noqa: E402
 
 
 def best(runs: list[dict]) -> dict:
@@ -90,21 +89,6 @@ def main():
     recs = [simulate(DATA / f"rec{k}", s) for k, s in enumerate(SEEDS)]
     npy_recs = [simulate(DATA / f"rec{k}-npy", s, npy=True) for k, s in enumerate(SEEDS)]
     sizes = [int(s) for s in args.sizes.split(",") if s]
-    base_rev = (
-        subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "--short", args.baseline], capture_output=True, text=True
-        ).stdout.strip()
-        if args.baseline
-        else None
-    )
-    head = subprocess.run(
-        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
-    ).stdout.strip()
-    dirty = bool(
-        subprocess.run(
-            ["git", "-C", str(ROOT), "status", "--porcelain", "occjax"], capture_output=True, text=True
-        ).stdout.strip()
-    )
     result = {
         "machine": {
             "python": platform.python_version(),
@@ -112,8 +96,8 @@ def main():
             "cores": os.cpu_count(),
             "load_avg_start": os.getloadavg(),
         },
-        "current": head + ("+uncommitted" if dirty else ""),
-        "baseline": base_rev,
+        "current": current_revision(),
+        "baseline": revision(args.baseline),
         "recordings": f"4 x 150 frames paper-table3 600x800 PNG (seeds {SEEDS})",
     }
     parts = set(args.parts.split(","))

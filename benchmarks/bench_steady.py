@@ -39,7 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_common import DATA, SEEDS, Programs, simulate  # noqa: E402
+from bench_common import DATA, SEEDS, Programs, current_revision, revision, simulate  # noqa: E402
 
 CHILD = r"""
 import json, sys, time
@@ -164,18 +164,10 @@ def main():
     npy = {"recs": [simulate(DATA / f"rec{k}-npy", s, npy=True) for k, s in enumerate(seeds)]} if args.fast else {}
     if npy:
         npy["warm"] = simulate(DATA / "warmup150-npy", 98, npy=True)
-    rev = lambda ref: subprocess.run(
-        ["git", "-C", str(ROOT), "rev-parse", "--short", ref], capture_output=True, text=True
-    ).stdout.strip()
-    dirty = bool(
-        subprocess.run(
-            ["git", "-C", str(ROOT), "status", "--porcelain", "occjax"], capture_output=True, text=True
-        ).stdout.strip()
-    )
     result = {
         "machine": {"python": platform.python_version(), "cores": os.cpu_count(), "load_avg_start": os.getloadavg()},
-        "current": rev("HEAD") + ("+uncommitted" if dirty else ""),
-        "baseline": rev(args.baseline) if args.baseline else None,
+        "current": current_revision(),
+        "baseline": revision(args.baseline),
         "recordings": f"{len(seeds)} x 150 frames paper-table3 600x800 PNG (seeds {seeds}); warm-up 150 frames (seed 98)",
         "setup": "one pinned core (taskset -c 0), OMP/BLAS 1 thread, " + XLA_ONE,
     }
