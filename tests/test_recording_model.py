@@ -18,24 +18,16 @@ PIXEL_SIGMA = 0.05
 
 @pytest.fixture(scope="module")
 def walk():
-    from occjax.sim.render import led_truth
     from occjax.sim.simulation import Simulation
+    from occjax.testing.sim_truth import outline_observations
 
     n = 40
     sim = Simulation("paper-walk", n_frames=n, seed=3)
     cam = sim.camera
     rng = np.random.default_rng(3)
-    leds = [led for led in sim.scene.leds if led.kind == "occ"]
     N = 8
-    uv, world, mask, radius = np.zeros((n, N, 2)), np.zeros((n, N, 3)), np.zeros((n, N), bool), np.zeros((n, N))
-    for i in range(n):
-        k = 0
-        for led in leds:
-            t = led_truth(led, cam, sim.pose_arg(i), sim.t_frame(i), i)
-            if t["visible"] and not t["cut_by_border"] and k < N:
-                uv[i, k] = np.array([t["ellipse_u_px"], t["ellipse_v_px"]])
-                world[i, k], mask[i, k], radius[i, k] = led.position_m, True, led.diameter_m / 2
-                k += 1
+    obs = outline_observations(sim, n, N)
+    uv, world, mask, radius = obs["uv"], obs["world"], obs["mask"], obs["radius"]
     unit_noise = rng.normal(0, 1, uv.shape)
     tr = sim.trajectory
     truth_att = np.stack([tr.roll, tr.pitch, tr.yaw], -1)

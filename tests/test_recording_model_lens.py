@@ -39,23 +39,15 @@ def test_projection_equals_opencv(dist):
 def phone():
     """The phone-1080p camera and trajectory: the simulator's outline centres (distorted rim
     ellipses) plus Gaussian noise, an IMU with a constant offset and white noise."""
-    from occjax.sim.render import led_truth
     from occjax.sim.simulation import Simulation
+    from occjax.testing.sim_truth import outline_observations
 
     n, N = 30, 8
     sim = Simulation("phone-1080p", n_frames=n, seed=5)
     cam = sim.camera
     assert cam.k1 != 0 and cam.k2 != 0
-    leds = [led for led in sim.scene.leds if led.kind == "occ"]
-    uv, world, mask, radius = np.zeros((n, N, 2)), np.zeros((n, N, 3)), np.zeros((n, N), bool), np.zeros((n, N))
-    for i in range(n):
-        k = 0
-        for led in leds:
-            t = led_truth(led, cam, sim.pose_arg(i), sim.t_frame(i), i)
-            if t["visible"] and not t["cut_by_border"] and k < N:
-                uv[i, k] = t["ellipse_u_px"], t["ellipse_v_px"]
-                world[i, k], mask[i, k], radius[i, k] = led.position_m, True, led.diameter_m / 2
-                k += 1
+    obs = outline_observations(sim, n, N)
+    uv, world, mask, radius = obs["uv"], obs["world"], obs["mask"], obs["radius"]
     rng = np.random.default_rng(5)
     tr = sim.trajectory
     imu = np.stack([tr.roll, tr.pitch, tr.yaw], -1) + BIAS + rng.normal(0, 1, (n, 3)) * NOISE[[0, 0, 1]]
