@@ -334,7 +334,16 @@ def solve_frames(
             n = e - s
             P = _undistorted(P, M, intr)  # the paper's formulas are pinhole
             if weights == "emcee":
-                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], sigma_frame, paper_variant)
+                res = _paper_emcee_weighted(
+                    P[:n],
+                    W[:n],
+                    M[:n],
+                    intr,
+                    RP[:n],
+                    SG[:n],
+                    np.broadcast_to(sigma_frame, (len(P),))[:n],
+                    paper_variant,
+                )
                 out["sigma"][s:e] = res.sigma_position_m
             else:
                 res = paper_pipeline_batch(
@@ -489,45 +498,62 @@ def locate_recording(
     if not recording_model:
         if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
             intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
-        pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
-        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+        # per frame: the given (or default) pixel noise as a covariance per LED, to which the
+        # frame-start shift adds its own (the decoder's covariances: docs/model-check.md, not yet)
+        pixel_noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma or DEFAULT_PIXEL_SIGMA)
+        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
     conflict = focal_conflict(rec, intr, msgs)
-    checks = check_and_repair(
-        sol,
-        pts,
-        world,
-        mask,
-        ids,
-        imu_rp,
-        imu_sigma,
-        solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
-            P,
-            W,
-            M,
-            dataclasses.replace(intr, focal_px=None) if free_focal else intr,
-            RP,
-            SG,
-            method,
-            sigma,
-            paper_variant,
-        ),
-        pixel_sigma=pixel_noise,
-        focal_prior=intr.focal_prior,
-        estimate_focal=method == "joint" and intr.focal_px is None,
-        position_only=method == "paper",
-        image_area_px2=float(rec.width * rec.height),
-        alternatives=decoder_alternatives(dec, ids, led_map),
-        conflict=conflict,
-        msgs=msgs,
-        focal_fixed=intr.focal_px if method == "joint" else None,
-        distortion=intr.lens,
-    )
+
+    def check(sol, pts, noise, msgs):
+        return check_and_repair(
+            sol,
+            pts,
+            world,
+            mask,
+            ids,
+            imu_rp,
+            imu_sigma,
+            solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
+                P,
+                W,
+                M,
+                dataclasses.replace(intr, focal_px=None) if free_focal else intr,
+                RP,
+                SG,
+                method,
+                sigma,
+                paper_variant,
+            ),
+            pixel_sigma=noise,
+            focal_prior=intr.focal_prior,
+            estimate_focal=method == "joint" and intr.focal_px is None,
+            position_only=method == "paper",
+            image_area_px2=float(rec.width * rec.height),
+            alternatives=decoder_alternatives(dec, ids, led_map),
+            conflict=conflict,
+            msgs=msgs,
+            focal_fixed=intr.focal_px if method == "joint" else None,
+            distortion=intr.lens,
+        )
+
+    if not recording_model and len(idx):
+        # per frame: the checked (and repaired) fixes give the motion; the frames are solved again
+        # with their LED centres moved to the frame start (occjax.geometry.frame_start)
+        first = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sol.items()}
+        if method != "joint":
+            first = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, "joint", pixel_noise)
+        check(first, pts, pixel_noise, [])
+        pts, pixel_noise = frame_start_inputs(rec, idx, pts, world, mask, ids, intr, first, pixel_noise, msgs, imu_rp)
+        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
+    checks = check(sol, pts, pixel_noise, msgs)
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
     prior = None if conflict else untested_focal(rec, intr)
     if prior is not None and len(idx):
-        _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs)
+        _focal_untested(
+            sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs
+        )
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
@@ -631,12 +657,69 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
     def solve(P, W, M, RP, SG, sigma, focal):
         if focal is None:
             return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=None), RP, SG, "joint", sigma)
-        return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=float(focal)), RP, SG, method, sigma, paper_variant)
+        return solve_frames(
+            P, W, M, dataclasses.replace(intr, focal_px=float(focal)), RP, SG, method, sigma, paper_variant
+        )
 
     g, s_image = focal_check.focal_dependence(
         solve, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"]
     )
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
+
+
+def led_radii(rec, ids, shape) -> np.ndarray:
+    """(F, N) m disc radius of each LED slot of :func:`frames_to_arrays` (0: no ``diameter_m`` in the map)."""
+    diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
+    radius = np.zeros(shape)
+    for k, keys in enumerate(ids):
+        radius[k, : len(keys)] = [0.5 * (diam.get(i) or 0.0) for i in keys]
+    return radius
+
+
+FRAME_START_PASSES = 2
+"""Shifts computed by :func:`frame_start_inputs`: from the checked fixes, then from those fixes
+solved again (the same LEDs and priors) from the moved centres, whose poses no longer carry the
+motion's skew (a fixed-point iteration; one pass left half of the skew's bias on paper-walk)."""
+
+
+def frame_start_inputs(rec, idx, pts, world, mask, ids, intr, fixes, cov, msgs, imu_rp=None):
+    """The per-frame path's measurement model (:mod:`occjax.geometry.frame_start`): each LED centre
+    moved from its outline centre at its own read-out time to the LED centre's image at the frame
+    start, with the motion from the neighbouring frames' fixes ``fixes`` (the arrays of
+    :func:`solve_frames` after the model check: a repaired fix uses the LEDs it kept; any fix with
+    a pose may serve, a moving camera's static fixes are ``inconsistent``) or the gyroscope, and
+    the shift's uncertainty added to the centre covariances ``cov`` (F, N, 2, 2) px^2. Returns
+    (points (F, N, 2) px, covariances (F, N, 2, 2) px^2)."""
+    from occjax.geometry.frame_start import frame_start_points
+
+    t_s, t_source = frame_times(rec, idx)
+    row_time = rec.row_time_s if t_source != "frame index" else None  # no frame clock: no motion
+    radius = led_radii(rec, ids, mask.shape)
+    lens = intr.lens if any(intr.distortion) else None
+    usable = np.array([st in ("ok", "inconsistent", "untestable", "unverified") for st in fixes["status"]], bool)
+    gyro = gyro_for(rec, idx)
+    cov_pose = fixes["cov"][:, :6, :6] if fixes.get("cov") is not None else np.zeros((len(idx), 6, 6))
+    imu_rp = np.zeros((len(idx), 2)) if imu_rp is None else imu_rp
+    kept = fixes.get("kept") or {"mask": mask, "world": world, "imu_sigma": np.full(len(idx), np.inf)}
+    for k in range(FRAME_START_PASSES):
+        P, extra, moved, shift = frame_start_points(
+            pts, world, mask, radius, fixes["rvec"], fixes["position"], cov_pose, usable, t_s,
+            fixes["focal"], fixes["cx"], fixes["cy"], lens, rec.readout_axis, row_time, rec.exposure_s, gyro,
+        )  # fmt: skip
+        if k + 1 == FRAME_START_PASSES or row_time is None:
+            break
+        # the kept LEDs and priors of each checked fix, solved again from the moved centres
+        fixes = solve_frames(P, kept["world"], kept["mask"], intr, imu_rp, kept["imu_sigma"], "joint", cov + extra)
+        usable &= np.array([st == "ok" for st in fixes["status"]], bool)
+        cov_pose = fixes["cov"][:, :6, :6]
+    n = np.linalg.norm(shift, axis=-1)[mask]
+    if moved.any():
+        msgs.append(
+            f"per frame: LED centres moved to the frame start (the rolling-shutter motion from the neighbouring fixes"
+            f"{' and the gyroscope' if gyro is not None else ''} in {int(moved.sum())} of {len(idx)} frames, the disc "
+            f"outlines): median {np.median(n):.3g} px, max {np.max(n):.3g} px"
+        )
+    return P, cov + extra
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

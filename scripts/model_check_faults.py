@@ -37,6 +37,7 @@ OUT = ROOT / "docs" / "results" / "model_check_faults.json"
 SCENARIOS = [
     ("paper-table3", 36, 2019),
     ("paper-walk", 120, 31),
+    ("paper-walk-1mps", 80, 37),  # 1 m/s rms walk, 30 ms read-out (scripts/recording_model_data.py)
     ("calibration", 150, 32),
     ("phone-1080p", 60, 33),
     ("tone", 60, 34),
@@ -58,8 +59,15 @@ def recording(name, frames, seed):
         from occjax.sim.scenarios import get_scenario
         from occjax.sim.simulation import Simulation
 
+        if name == "paper-walk-1mps":
+            sys.path.insert(0, str(ROOT / "scripts"))
+            from recording_model_data import walk_1mps
+
+            scenario = walk_1mps()
+        else:
+            scenario = get_scenario(name)
         t0 = time.perf_counter()
-        Simulation(get_scenario(name), frames, seed).write(path, overwrite=True)
+        Simulation(scenario, frames, seed).write(path, overwrite=True)
         print(f"rendered {path.name} in {time.perf_counter() - t0:.0f} s", flush=True)
     return read_recording(path)
 
