@@ -1,5 +1,8 @@
-"""LED centres moved to their frame's start (occjax.geometry.frame_start), against an independent
-rolling-shutter render of points: scipy's Slerp between the frames' poses and cv2.projectPoints."""
+"""LED centres moved to their frame's start (occjax.geometry.frame_start) and the per-frame path that
+uses them (occjax.locate.frame_start_inputs), against an independent rolling-shutter render of
+points: scipy's Slerp between the frames' poses and cv2.projectPoints."""
+
+import types
 
 import cv2
 import numpy as np
@@ -104,3 +107,38 @@ def test_true_poses_move_the_centres_to_the_frame_start(walk):
     )  # fmt: skip
     np.testing.assert_allclose(still, uv, atol=1e-9)
     assert not m0.any() and np.all(c0 == 0)
+
+
+def test_per_frame_path_with_the_motion_is_within_its_sigma(walk):
+    """locate's per-frame inputs from noisy rolling-shutter centres (0.05 px): the fixes from the
+    moved centres are within 5 sigma (sigma from the centre covariances plus the shift's) on every
+    frame; the same solve of the measured centres is not (the test can fail)."""
+    from occjax import locate as L
+
+    R, C, t, uv0, _ = walk
+    rng = np.random.default_rng(11)
+    n = len(uv0)
+    uv = uv0 + 0.05 * rng.standard_normal(uv0.shape)
+    mask = np.ones((n, len(LEDS)), bool)
+    world = np.broadcast_to(LEDS, (n, len(LEDS), 3)).copy()
+    ids = [list(range(len(LEDS)))] * n
+    rec = types.SimpleNamespace(
+        row_time_s=ROW_S, exposure_s=EXP_S, readout_axis="rows", imu=None,
+        leds=[{"id": i, "diameter_m": None} for i in range(len(LEDS))],
+        frame_times=lambda: (t, "frame index / fps"),
+    )  # fmt: skip
+    intr = L.CameraSetup(focal_px=F_PX, cx=CX, cy=CY, distortion=(0.0,) * 5, source="test", focal_prior=None)
+    cov = np.broadcast_to(0.05**2 * np.eye(2), (n, len(LEDS), 2, 2)).copy()
+    no_imu = np.full(n, np.inf)
+    msgs = []
+    fixes = L.solve_frames(uv, world, mask, intr, np.zeros((n, 2)), no_imu, "joint", cov)
+    P, noise = L.frame_start_inputs(rec, np.arange(n), uv, world, mask, ids, intr, fixes, cov, msgs)
+    assert msgs and "moved to the frame start" in msgs[0]
+
+    def z_scores(points, c):
+        s = L.solve_frames(points, world, mask, intr, np.zeros((n, 2)), no_imu, "joint", c)
+        assert all(x == "ok" for x in s["status"])
+        return np.abs(s["position"] - C[:n]) / s["sigma"]
+
+    assert np.max(z_scores(uv, cov)) > 10  # the skew, absorbed into the pose, far outside sigma
+    assert np.max(z_scores(P, noise)) < 5
