@@ -449,7 +449,9 @@ def locate_recording(
     (:mod:`occjax.geometry.recording`: the IMU's offsets and noise, one focal length, the
     rolling-shutter motion and the decoder's per-LED centre covariances, estimated with all
     frames' poses, the lens' distortion modelled); ``per_frame=True`` solves each frame on its own
-    (as for a single photo). motion: "auto", "rolling-shutter" or "static" (recording model only).
+    (as for a single photo). motion: "auto", "rolling-shutter" or "static": with "auto" both the
+    rolling-shutter model and frames as instants are fitted and the likelier kept (the recording
+    model; per frame :mod:`occjax.per_frame_motion`, the motion from the neighbouring fixes).
     pixel_sigma: the LED-centre noise (px); None: the decoder's per-LED covariances (recording
     model) or :data:`DEFAULT_PIXEL_SIGMA` (per frame).
     """
@@ -536,16 +538,31 @@ def locate_recording(
             distortion=intr.lens,
         )
 
-    if not recording_model and len(idx):
-        # per frame: the checked (and repaired) fixes give the motion; the frames are solved again
-        # with their LED centres moved to the frame start (occjax.geometry.frame_start)
+    checks = None
+    if not recording_model and len(idx) and motion != "static" and rec.row_time_s is not None:
+        # per frame: the checked (and repaired) fixes give the motion; the frames solved again with
+        # their LED centres moved to the frame start, kept where that is the likelier model
+        # (occjax.per_frame_motion)
+        from occjax.per_frame_motion import frame_start_model
+
         first = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sol.items()}
         if method != "joint":
             first = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, "joint", pixel_noise)
-        check(first, pts, pixel_noise, [])
-        pts, pixel_noise = frame_start_inputs(rec, idx, pts, world, mask, ids, intr, first, pixel_noise, msgs, imu_rp)
-        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
-    checks = check(sol, pts, pixel_noise, msgs)
+        first_msgs: list[str] = []
+        first_checks = check(first, pts, pixel_noise, first_msgs)
+        fs = frame_start_model(
+            rec, idx, pts, world, mask, ids, intr, first, pixel_noise, imu_rp, imu_sigma, focal_prior=intr.focal_prior
+        )
+        use = motion == "rolling-shutter" or fs.preferred
+        msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
+        if use:
+            pts, pixel_noise = fs.points, fs.cov
+            sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
+        elif method == "joint":
+            sol, checks = first, first_checks  # the instants, as checked
+            msgs.extend(first_msgs)
+    if checks is None:
+        checks = check(sol, pts, pixel_noise, msgs)
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
@@ -665,61 +682,6 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
         solve, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"]
     )
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
-
-
-def led_radii(rec, ids, shape) -> np.ndarray:
-    """(F, N) m disc radius of each LED slot of :func:`frames_to_arrays` (0: no ``diameter_m`` in the map)."""
-    diam = {led["id"]: led.get("diameter_m") for led in rec.leds}
-    radius = np.zeros(shape)
-    for k, keys in enumerate(ids):
-        radius[k, : len(keys)] = [0.5 * (diam.get(i) or 0.0) for i in keys]
-    return radius
-
-
-FRAME_START_PASSES = 2
-"""Shifts computed by :func:`frame_start_inputs`: from the checked fixes, then from those fixes
-solved again (the same LEDs and priors) from the moved centres, whose poses no longer carry the
-motion's skew (a fixed-point iteration; one pass left half of the skew's bias on paper-walk)."""
-
-
-def frame_start_inputs(rec, idx, pts, world, mask, ids, intr, fixes, cov, msgs, imu_rp=None):
-    """The per-frame path's measurement model (:mod:`occjax.geometry.frame_start`): each LED centre
-    moved from its outline centre at its own read-out time to the LED centre's image at the frame
-    start, with the motion from the neighbouring frames' fixes ``fixes`` (the arrays of
-    :func:`solve_frames` after the model check: a repaired fix uses the LEDs it kept; any fix with
-    a pose may serve, a moving camera's static fixes are ``inconsistent``) or the gyroscope, and
-    the shift's uncertainty added to the centre covariances ``cov`` (F, N, 2, 2) px^2. Returns
-    (points (F, N, 2) px, covariances (F, N, 2, 2) px^2)."""
-    from occjax.geometry.frame_start import frame_start_points
-
-    t_s, t_source = frame_times(rec, idx)
-    row_time = rec.row_time_s if t_source != "frame index" else None  # no frame clock: no motion
-    radius = led_radii(rec, ids, mask.shape)
-    lens = intr.lens if any(intr.distortion) else None
-    usable = np.array([st in ("ok", "inconsistent", "untestable", "unverified") for st in fixes["status"]], bool)
-    gyro = gyro_for(rec, idx)
-    cov_pose = fixes["cov"][:, :6, :6] if fixes.get("cov") is not None else np.zeros((len(idx), 6, 6))
-    imu_rp = np.zeros((len(idx), 2)) if imu_rp is None else imu_rp
-    kept = fixes.get("kept") or {"mask": mask, "world": world, "imu_sigma": np.full(len(idx), np.inf)}
-    for k in range(FRAME_START_PASSES):
-        P, extra, moved, shift = frame_start_points(
-            pts, world, mask, radius, fixes["rvec"], fixes["position"], cov_pose, usable, t_s,
-            fixes["focal"], fixes["cx"], fixes["cy"], lens, rec.readout_axis, row_time, rec.exposure_s, gyro,
-        )  # fmt: skip
-        if k + 1 == FRAME_START_PASSES or row_time is None:
-            break
-        # the kept LEDs and priors of each checked fix, solved again from the moved centres
-        fixes = solve_frames(P, kept["world"], kept["mask"], intr, imu_rp, kept["imu_sigma"], "joint", cov + extra)
-        usable &= np.array([st == "ok" for st in fixes["status"]], bool)
-        cov_pose = fixes["cov"][:, :6, :6]
-    n = np.linalg.norm(shift, axis=-1)[mask]
-    if moved.any():
-        msgs.append(
-            f"per frame: LED centres moved to the frame start (the rolling-shutter motion from the neighbouring fixes"
-            f"{' and the gyroscope' if gyro is not None else ''} in {int(moved.sum())} of {len(idx)} frames, the disc "
-            f"outlines): median {np.median(n):.3g} px, max {np.max(n):.3g} px"
-        )
-    return P, cov + extra
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

@@ -61,8 +61,8 @@ class LocateSettings:
         default=False,
     )
     motion: str = _opt(
-        "recording model: image each LED at the pose of its own read-out time, interpolated between frames "
-        "(rolling-shutter), or frames as instants (static); auto fits both and keeps the likelier",
+        "image each LED at the pose of its own read-out time, interpolated between frames (rolling-shutter; "
+        "per frame: from the neighbouring fixes), or frames as instants (static); auto fits both and keeps the likelier",
         default="auto",
         choices=MOTIONS,
     )

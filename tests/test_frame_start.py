@@ -1,5 +1,5 @@
 """LED centres moved to their frame's start (occjax.geometry.frame_start) and the per-frame path that
-uses them (occjax.locate.frame_start_inputs), against an independent rolling-shutter render of
+uses them (occjax.per_frame_motion.frame_start_model), against an independent rolling-shutter render of
 points: scipy's Slerp between the frames' poses and cv2.projectPoints."""
 
 import types
@@ -109,36 +109,102 @@ def test_true_poses_move_the_centres_to_the_frame_start(walk):
     assert not m0.any() and np.all(c0 == 0)
 
 
-def test_per_frame_path_with_the_motion_is_within_its_sigma(walk):
-    """locate's per-frame inputs from noisy rolling-shutter centres (0.05 px): the fixes from the
-    moved centres are within 5 sigma (sigma from the centre covariances plus the shift's) on every
-    frame; the same solve of the measured centres is not (the test can fail)."""
+def _per_frame(uv, t, readout_axis="rows", row_time_s=ROW_S, sigma_px=0.05):
+    """The per-frame path's inputs of noise-free centres ``uv`` (n, N, 2) plus ``sigma_px`` noise:
+    (frame_start_model's FrameStart, a solve(points, cov) of the frames, the noisy centres, their cov)."""
     from occjax import locate as L
+    from occjax.per_frame_motion import frame_start_model
 
-    R, C, t, uv0, _ = walk
     rng = np.random.default_rng(11)
-    n = len(uv0)
-    uv = uv0 + 0.05 * rng.standard_normal(uv0.shape)
+    n = len(uv)
+    uv = uv + sigma_px * rng.standard_normal(uv.shape)
     mask = np.ones((n, len(LEDS)), bool)
     world = np.broadcast_to(LEDS, (n, len(LEDS), 3)).copy()
     ids = [list(range(len(LEDS)))] * n
     rec = types.SimpleNamespace(
-        row_time_s=ROW_S, exposure_s=EXP_S, readout_axis="rows", imu=None,
+        row_time_s=row_time_s, exposure_s=EXP_S, readout_axis=readout_axis, imu=None,
         leds=[{"id": i, "diameter_m": None} for i in range(len(LEDS))],
-        frame_times=lambda: (t, "frame index / fps"),
+        frame_times=lambda: (t[:n], "frame index / fps"),
     )  # fmt: skip
     intr = L.CameraSetup(focal_px=F_PX, cx=CX, cy=CY, distortion=(0.0,) * 5, source="test", focal_prior=None)
-    cov = np.broadcast_to(0.05**2 * np.eye(2), (n, len(LEDS), 2, 2)).copy()
+    cov = np.broadcast_to(sigma_px**2 * np.eye(2), (n, len(LEDS), 2, 2)).copy()
     no_imu = np.full(n, np.inf)
-    msgs = []
-    fixes = L.solve_frames(uv, world, mask, intr, np.zeros((n, 2)), no_imu, "joint", cov)
-    P, noise = L.frame_start_inputs(rec, np.arange(n), uv, world, mask, ids, intr, fixes, cov, msgs)
-    assert msgs and "moved to the frame start" in msgs[0]
+    solve = lambda points, c: L.solve_frames(points, world, mask, intr, np.zeros((n, 2)), no_imu, "joint", c)
+    fixes = solve(uv, cov)
+    fs = frame_start_model(rec, np.arange(n), uv, world, mask, ids, intr, fixes, cov, np.zeros((n, 2)), no_imu)
+    return fs, solve, uv, cov
 
-    def z_scores(points, c):
-        s = L.solve_frames(points, world, mask, intr, np.zeros((n, 2)), no_imu, "joint", c)
-        assert all(x == "ok" for x in s["status"])
-        return np.abs(s["position"] - C[:n]) / s["sigma"]
 
-    assert np.max(z_scores(uv, cov)) > 10  # the skew, absorbed into the pose, far outside sigma
-    assert np.max(z_scores(P, noise)) < 5
+def _z_scores(solve, points, cov, C):
+    s = solve(points, cov)
+    assert all(x == "ok" for x in s["status"])
+    return np.abs(s["position"] - C[: len(points)]) / s["sigma"]
+
+
+def test_per_frame_path_with_the_motion_is_within_its_sigma(walk):
+    """locate's per-frame inputs from noisy rolling-shutter centres (0.05 px): the moved model is
+    the likelier, and the fixes from the moved centres are within 5 sigma (sigma from the centre
+    covariances plus the shift's) on every frame; the same solve of the measured centres is not
+    (the test can fail)."""
+    R, C, t, uv0, _ = walk
+    fs, solve, uv, cov = _per_frame(uv0, t)
+    n = len(uv)
+    assert fs.preferred and fs.n_compared == n and fs.moved.all()  # the moving camera: the likelier model
+    assert np.max(_z_scores(solve, uv, cov, C)) > 10  # the skew, absorbed into the pose, far outside sigma
+    assert np.max(_z_scores(solve, fs.points, fs.cov, C)) < 5
+
+
+def test_a_fix_that_fails_its_check_gives_no_motion(walk):
+    """One frame's LED 35 px off (30, -18): its fix fails its model check at the moved centres, so its
+    neighbours take their motion from their other neighbours (from the checked fixes again) and
+    stay within 5 sigma."""
+    R, C, t, uv0, _ = walk
+    bad = 6
+    uv1 = uv0.copy()
+    uv1[bad, 4] += (30.0, -18.0)
+    fs, solve, uv, cov = _per_frame(uv1, t)
+    z = _z_scores(solve, fs.points, fs.cov, C)
+    others = np.arange(len(uv)) != bad
+    assert fs.preferred and not fs.moved[bad] and np.max(z[others]) < 5
+    assert z[bad].max() > 5  # the fault is there (its own fix is off)
+
+
+def test_a_static_camera_keeps_its_instants():
+    """A camera held still (the frames' poses equal, 0.05 px noise): the neighbours' motion is noise,
+    the moved model is not the likelier, so locate keeps the frames as instants (unchanged)."""
+    n = 12
+    R = np.broadcast_to(np.asarray(attitude_to_R_wc(0.05, -0.08, 0.4)).T, (n, 3, 3))
+    C = np.broadcast_to([0.1, -0.2, 1.2], (n, 3))
+    uv = np.array([[_project(R[i], C[i], P) for P in LEDS] for i in range(n)])
+    fs, _, _, _ = _per_frame(uv, np.arange(n) / FPS)
+    assert fs.n_compared == n and not fs.preferred
+    assert np.median(np.linalg.norm(fs.shift, axis=-1)) < 0.1  # the motion is zero within its sigma
+
+
+def test_the_read_out_axis_is_the_recordings(walk):
+    """The same frames (read out along rows) said to be read out along columns: the LEDs' times are
+    those of their columns, the moves fail their checks and the instants stay the likelier; along
+    rows the moved centres are near the frame-start images. Without a read-out time nothing moves."""
+    R, C, t, uv0, start = walk
+    d = lambda fs: np.median(np.linalg.norm(fs.points[:-1] - start[:-1], axis=-1))
+    skew = np.median(np.linalg.norm(uv0[:-1] - start[:-1], axis=-1))
+    rows, _, _, _ = _per_frame(uv0, t, sigma_px=1e-3)
+    cols, _, _, _ = _per_frame(uv0, t, readout_axis="cols", sigma_px=1e-3)
+    assert rows.preferred and d(rows) < 0.05 * skew
+    assert not cols.preferred and d(cols) > 0.5 * skew
+    none, _, _, _ = _per_frame(uv0, t, row_time_s=None, sigma_px=1e-3)
+    assert not none.moved.any() and np.all(none.shift == 0)
+
+
+def test_locate_per_frame_on_the_shipped_recording_is_unchanged(rec, decoded):
+    """datasets/default (hand tremor, each frame rendered as an instant): per frame, `auto` keeps the
+    instants; positions, sigmas and statuses are those of --motion static."""
+    from occjax.locate import locate_recording
+
+    auto = locate_recording(rec, decoded=decoded, per_frame=True)
+    static = locate_recording(rec, decoded=decoded, per_frame=True, motion="static")
+    assert any("frames solved as instants" in w for w in auto.warnings)
+    assert [f["status"] for f in auto.frames] == [f["status"] for f in static.frames]
+    for a, b in zip(auto.frames, static.frames, strict=True):
+        np.testing.assert_allclose(a["position_m"], b["position_m"], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a["sigma_m"], b["sigma_m"], rtol=1e-12)

@@ -33,11 +33,9 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
 
 
 def test_the_same_outputs_per_frame(tilted):
-    """Per frame (as a single photo): rms_px is the model's own too (the LED centres moved to the
-    frame start: disc outline centres and the read-out motion, occjax.geometry.frame_start), below
-    the pinhole reprojection of the decoded centres."""
+    """Per frame (as a single photo): rms_px is the pinhole reprojection of the LED centres."""
     rec, _, dec = tilted
-    _check_frames(rec, locate_recording(rec, decoded=dec, per_frame=True), dec, exact_rms=False)
+    _check_frames(rec, locate_recording(rec, decoded=dec, per_frame=True), dec, exact_rms=True)
 
 
 def _check_frames(rec, res, dec, exact_rms):
