@@ -104,7 +104,7 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
         if cache_dir() is None or _UNSTABLE.search(static_text) or not all(_concrete(x) for x in leaves):
             STATS["fallback"] += 1
             return jitted(*args, **kwargs)
-        leaves = [np.asarray(x) if not isinstance(x, jax.Array) else x for x in leaves]
+        leaves = _uniform_leaves(leaves)
         sig = tuple((np.shape(x), str(x.dtype)) for x in leaves)
         key = (label, static_text, str(treedef), sig)
         memory_key = (key, tuple(sorted(static.items())))  # in a process: the static values themselves
@@ -116,6 +116,23 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
 
     call.jitted = jitted
     return call
+
+
+def _uniform_leaves(leaves) -> list:
+    """The inputs of an exported program in one placement, whatever the caller passes.
+
+    A ``jax.Array`` (an earlier program's output) is committed to its device and NumPy input is
+    not; ``jit`` lowers the program once for each mix (the committed arguments get sharding
+    annotations), and each lowering is another XLA compilation and another persistent-cache entry
+    of the same program. The recording model calls its solver and statistics first with NumPy
+    inputs, then with its own outputs: 4 compilations instead of 2 in a cold ``occjax demo``
+    (8-10 s each at load ~3), 2 more executables to load in a warm one. On the CPU every input is
+    given as a host array (no copy for NumPy; a CPU ``jax.Array`` converts without a transfer);
+    on an accelerator every input is committed to the default device."""
+    if jax.default_backend() == "cpu":
+        return [np.asarray(x) for x in leaves]
+    device = jax.devices()[0]
+    return [x if isinstance(x, jax.Array) and x.committed else jax.device_put(x, device) for x in leaves]
 
 
 _LAPACK_CHECKS = [

@@ -55,6 +55,37 @@ def test_exported_jit_equals_jit_and_reloads_from_disk(export_dir):
     assert len(list(export_dir.glob("*.jaxexport"))) == 3
 
 
+def _step(x, w):
+    return jnp.sin(x) * 0.5 + w.sum(), w * 2.0
+
+
+def test_exported_jit_compiles_once_for_numpy_and_its_own_outputs(export_dir):
+    """An exported program called first with NumPy inputs and then with its own outputs (committed
+    jax.Arrays, as the recording model feeds its solver) is one XLA compilation, not two (the
+    committed inputs' sharding annotations made a second lowering before), with the same numbers."""
+    f = exported_jit(_step, name="test._step")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    compiles = []
+
+    def listener(event, secs, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        y1, w1 = f(x, w)
+        assert isinstance(y1, jax.Array) and y1.committed
+        y2, w2 = f(y1, w1)  # its own outputs
+        y3, _ = f(np.asarray(y1), jnp.asarray(w1))  # a mix
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert len(compiles) == 1
+    ref = jax.jit(_step)
+    for a, b in zip((y2, w2), ref(*ref(x, w)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.asarray(y3), np.asarray(y2))
+
+
 class _WithStatic(eqx.Module):
     y: jax.Array
     n: int = eqx.field(static=True)
