@@ -211,47 +211,64 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     sl = np.zeros(ln.shape)
     sl[:, 1:-1] = 0.5 * (ln[:, 2:] - ln[:, :-2])
     q = -ny * sl[rows, yi]
-    # --- design (K, M, p): centre, shape (circle: radius; ellipse: a, b, angle), band
-    J = np.stack([-nx, -ny, *shape, -q], -1)
-    p = J.shape[-1]
-    Z = J * w[..., None]
+    # --- design (K, M, p): centre, shape (circle: radius; ellipse: a, b, angle), band; with
+    # ELLIPTICITY_TERM two more columns (part 5) in the same array: J, Z are views of Jh, Zh
+    p = 3 + len(shape)
+    nh = 2 if ELLIPTICITY_TERM else 0
+    Jh = np.empty((K, M, p + nh))
+    np.negative(nx, out=Jh[..., 0])
+    np.negative(ny, out=Jh[..., 1])
+    for i, col in enumerate(shape):
+        Jh[..., 2 + i] = col
+    np.negative(q, out=Jh[..., p - 1])
+    if nh:
+        circ = (~ell)[:, None]
+        Jh[..., p] = np.where(circ, nx * nx - ny * ny, 0.0)
+        Jh[..., p + 1] = np.where(circ, 2 * nx * ny, 0.0)
+    Zh = Jh * w[..., None]
+    J, Z = Jh[..., :p], Zh[..., :p]
     Zt = Z.transpose(0, 2, 1)
-    A = np.matmul(Zt, J)
-    if p > 4:  # circles in a batch with ellipses: their unused shape columns
-        A[:, 3, 3] += ~ell
-        A[:, 4, 4] += ~ell
-    A += 1e-9 * np.eye(p)
-    Ap = A.copy()  # the plain fit: no band column
-    Ap[:, -1, :-1] = Ap[:, :-1, -1] = 0.0
-    Ai, Api = np.linalg.inv(np.stack([A, Ap]))
     correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
     if correct:
         eps_g = -g_rel[:, None] * pat
     dqe = np.stack([d * keep, q, eps_g, pat], -1)
-    sums = np.matmul(Zt, np.concatenate([Z, dqe], -1))  # (K, p, p + 4)
-    M2, v = sums[..., :p], sums[..., p:]
+    # every sum over points in one product: sum w J^h [J^h, w J, d, q, eps_g, pat, n_x^2 ...]
+    sums = np.matmul(Zh.transpose(0, 2, 1), np.concatenate([Jh, Z, dqe], -1))  # (K, p + nh, 2 p + nh + 4)
+    Ah = sums[:, :, : p + nh] + 1e-9 * np.eye(p + nh)
+    A = Ah[:, :p, :p].copy()
+    M2, v = sums[:, :p, p + nh : 2 * p + nh], sums[:, :p, 2 * p + nh :]
+    if p > 4:  # circles in a batch with ellipses: their unused shape columns
+        A[:, 3, 3] += ~ell
+        A[:, 4, 4] += ~ell
+        Ah[:, 3, 3] += ~ell
+        Ah[:, 4, 4] += ~ell
+    Ap = A.copy()  # the plain fit: no band column
+    Ap[:, -1, :-1] = Ap[:, :-1, -1] = 0.0
+    if nh:
+        Ah[:, p:, p:] += ell[:, None, None] * np.eye(2)
+        # the three inverses in one call: A and Ap padded to Ah's size by an identity block
+        pad = np.zeros((2, K, p + nh, p + nh))
+        pad[0, :, :p, :p], pad[1, :, :p, :p] = A, Ap
+        pad[:, :, p:, p:] = np.eye(nh)
+        Ai, Api, Ahi = np.linalg.inv(np.concatenate([pad, Ah[None]]))
+        Ai, Api = Ai[:, :p, :p], Api[:, :p, :p]
+    else:
+        Ai, Api = np.linalg.inv(np.stack([A, Ap]))
     Zn = Z * anx[..., None]
     M3 = np.matmul(Zn.transpose(0, 2, 1), Zn)  # sum w^2 n_x^2 J J^T
     vdc = v[..., 0] - v[..., 2]  # sum w J (d - eps_g)
     beta = np.matmul(Ai, vdc[..., None])  # the augmented fit of the corrected residuals
-    if ELLIPTICITY_TERM:
+    if nh:
         # circles: a slightly elliptic outline (tilt, rolling-shutter shear; the decoder's F test
         # keeps it a circle below b / a = 0.97) leaves cos 2 phi, sin 2 phi in the residuals. It
         # is not noise (the sandwich would count it line by line) but a bias of the circle centre
         # through the actual sampling (zero for a centrally symmetric set of lines): fitted as
-        # two more regressors, its residuals cleaned and its bias b_h = sum_i a_i h_i c kept
-        circ = (~ell)[:, None]
-        H2 = np.stack([np.where(circ, nx * nx - ny * ny, 0.0), np.where(circ, 2 * nx * ny, 0.0)], -1)
-        Jh = np.concatenate([J, H2], -1)
-        Zh = Jh * w[..., None]
-        Ah = np.matmul(Zh.transpose(0, 2, 1), Jh) + 1e-9 * np.eye(p + 2)
-        Ah[:, p:, p:] += ell[:, None, None] * np.eye(2)
-        if p > 4:
-            Ah[:, 3, 3] += ~ell
-            Ah[:, 4, 4] += ~ell
-        bh = np.linalg.solve(Ah, np.matmul(Zh.transpose(0, 2, 1), ((d - eps_g) * keep)[..., None]))
+        # two more regressors, its residuals cleaned and its bias b_h = sum_i a_i h_i c kept.
+        # sum w J^h (d - eps_g) keep: from the product's d and eps_g columns (eps_g is 0 off keep)
+        rh = sums[:, :, 2 * p + nh] - sums[:, :, 2 * p + nh + 2]
+        bh = np.matmul(Ahi, rh[..., None])
         res = (d - eps_g - np.matmul(Jh, bh)[..., 0]) * keep
-        u_h = -np.matmul(Api, np.matmul(Zt, H2))[:, :2]  # (K, 2, 2): sum_i a_i h_i
+        u_h = -np.matmul(Api, sums[:, :p, p : p + nh])[:, :2]  # (K, 2, 2): sum_i a_i h_i
         b_h = np.matmul(u_h, bh[:, p:])[..., 0]
     else:
         res = (d - eps_g - np.matmul(J, beta)[..., 0]) * keep

@@ -122,27 +122,38 @@ def _edge_sigma(V, e0, e1, level, lit, amp, bg, p, edges) -> np.ndarray:
     lines = np.arange(e0, e1, dtype=np.float64)
     s = (lines[None, :] - p[:, 1:2]) / np.maximum(p[:, 2:3], 1e-9)  # sine of the rim's angle to the lines
     use = ok & lit & (np.abs(s) <= 0.5)
-    # both edges of every line at once, (K, 2 He): the left edges then the right, each searched from
-    # outside inwards (sign +1 / -1), and both crossings (25 %, 75 %) in one comparison
-    line0 = (np.arange(0, K * H, H)[:, None] + np.arange(e0, e1)) * Wd
-    line0 = np.concatenate([line0, line0], 1)[..., None]
-    start = np.concatenate([left, right], 1)[..., None]
-    sign = np.repeat(np.array([1, -1]), He)[None, :, None]
-    x = np.clip(start + sign * _WIN, 0, Wd - 1)  # (K, 2 He, 25), outwards -> inwards
+    # only the lines used (the middle half of each disc's lines): both edges of each, (n, 2), the
+    # left edge then the right, each searched from outside inwards (sign +1 / -1), and both
+    # crossings (25 %, 75 %) in one comparison
+    kq, lq = np.nonzero(use)
+    n = kq.size
+    if n == 0:
+        return np.full(K, np.nan)
+    line0 = ((kq * H + (lq + e0)) * Wd)[:, None, None]
+    start = np.stack([left[kq, lq], right[kq, lq]], 1)[..., None]
+    sign = np.array([1, -1])[None, :, None]
+    x = np.clip(start + sign * _WIN, 0, Wd - 1)  # (n, 2, 25), outwards -> inwards
     v = np.take(V, line0 + x, mode="clip")
-    lev = np.concatenate([level, level], 1)
-    thr = np.stack([bg + 0.25 * lev, bg + 0.75 * lev])  # (2, K, 2 He)
+    lev = level[kq, lq][:, None]
+    thr = np.stack([bg + 0.25 * lev, bg + 0.75 * lev])  # (2, n, 1): the same for both edges
+    thr = np.broadcast_to(thr, (2, n, 2))
     above = v > thr[..., None]
     j = np.argmax(above, axis=3)  # first sample above, from outside (0 also when none is)
     jj = np.maximum(j, 1)
-    row = np.arange(0, K * 2 * He * _WIN.size, _WIN.size).reshape(K, 2 * He)
+    row = np.arange(0, n * 2 * _WIN.size, _WIN.size).reshape(n, 2)
     a0 = np.take(v, row + (jj - 1))
     a1 = np.take(v, row + jj)
     f = np.clip((thr - a0) / np.maximum(a1 - a0, 1e-12), 0.0, 1.0)
     xs = np.where(j > 0, jj - 1 + f, np.nan)  # (j > 0: some sample is above, and not the outermost)
-    cos = np.sqrt(np.maximum(1.0 - s * s, 0.0))  # (the rim crosses the line obliquely)
-    w = (xs[1] - xs[0]) * np.concatenate([cos, cos], 1)
-    good = np.concatenate([use, use], 1) & np.isfinite(w) & (w >= 0)
+    sq = s[kq, lq]
+    cos = np.sqrt(np.maximum(1.0 - sq * sq, 0.0))[:, None]  # (the rim crosses the line obliquely)
+    wq = (xs[1] - xs[0]) * cos
+    gq = np.isfinite(wq) & (wq >= 0)
+    # back to (K, 2 He) (left edges then right) for the per-region median
+    w = np.full((K, 2 * He), np.inf)
+    good = np.zeros((K, 2 * He), bool)
+    w[kq, lq], w[kq, lq + He] = wq[:, 0], wq[:, 1]
+    good[kq, lq], good[kq, lq + He] = gq[:, 0], gq[:, 1]
     med = _masked_median(np.where(good, w, np.inf), good)
     s2 = (med / 1.349) ** 2 - 1.0 / 12.0
     return np.where(np.isfinite(med), np.sqrt(np.maximum(s2, 0.0)), np.nan)
