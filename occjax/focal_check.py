@@ -15,10 +15,10 @@ LEDs, and the model check (:mod:`occjax.model_check`) cannot see it. What can te
 Where neither does, each frame with a fix gets status ``unverified`` with the reason ("focal
 length untested: ..."). Wherever the focal is fixed but not confirmed by the recording (also on
 frames the image confirms), the reported position covariance adds the focal's contribution
-``g g^T s_f^2``: ``g = dC/df`` (m/px, the fix's camera centre re-solved at ``f (1 +- 1e-3)``,
-same method) and ``s_f`` the focal's sigma from the prior (``FOCAL_PRIOR_REL f``, or the
-disagreement with ``camera.fx`` where larger) combined with the frame's own measurement of it
-(``1 / s_f^2 = 1 / s_prior^2 + 1 / s_image^2``). Measured effect: docs/model-check.md.
+``g g^T s_f^2``: ``g = dC/df`` (m/px, the derivative of the fix's camera centre at its
+solution, same method: :mod:`occjax.geometry.focal_sensitivity`) and ``s_f`` the focal's sigma
+from the prior (``FOCAL_PRIOR_REL f``, or the disagreement with ``camera.fx`` where larger)
+combined with the frame's own measurement of it (``1 / s_f^2 = 1 / s_prior^2 + 1 / s_image^2``). Measured effect: docs/model-check.md.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ CONFIRM_FRACTION = 0.5
 """A frame's image confirms a fixed focal when its own free-focal sigma is at most this fraction
 of the prior sigma: then a focal error the check cannot see (< ~3.6 image sigmas at the check's
 level) moves the fix by at most ~4 of the sigmas reported (which include the focal's part)."""
-STEP_REL = 1e-3  # relative focal step of the derivative dC/df (central difference)
+STEP_REL = 1e-3  # relative focal step of the reference central difference (finite_difference)
 
 
 def untested_focal(rec, intr) -> dict | None:
@@ -61,9 +61,31 @@ def untested_focal(rec, intr) -> dict | None:
     return {"focal_px": float(f), "sigma_px": float(sigma), "why": why}
 
 
-def focal_dependence(solve, pts, world, mask, imu_rp, imu_sigma, noise, focal_px):
-    """(g (F, 3) m/px: dC/df of each frame's fix at the fixed focal, NaN where a solve failed;
+def focal_dependence(sol, pts, world, mask, imu_rp, imu_sigma, noise, focal_px, distortion=None, paper_variant=None):
+    """(g (F, 3) m/px: dC/df of each frame's fix at the fixed focal, NaN where it is not defined;
     s_image (F,) px: the frame's own free-focal sigma, inf where the image does not measure f).
+
+    From derivatives at each fix (:mod:`occjax.geometry.focal_sensitivity`: the implicit
+    derivative of the joint fix, the forward-mode derivative of the paper pipeline), no re-solve.
+    sol: the solver's arrays (``position``, ``rvec``, ``cx``, ``cy``); pts, world, mask, imu_rp,
+    imu_sigma: what each fix used; noise: px or (F, N, 2, 2) px^2; paper_variant: the paper
+    pipeline's variant for position-only fixes (None: joint fixes)."""
+    from occjax.geometry.camera import NoDistortion
+    from occjax.geometry.check import observations
+    from occjax.geometry.focal_sensitivity import focal_sensitivity
+
+    o = observations(pts, world, mask, noise, imu_rp, imu_sigma)
+    paper = None if paper_variant is None else {"points": pts, "imu_rp": imu_rp, "variant": paper_variant}
+    lens = NoDistortion() if distortion is None else distortion
+    rv = None if paper else sol["rvec"]
+    out = focal_sensitivity(sol["position"], rv, focal_px, sol["cx"], sol["cy"], o, lens, paper)
+    return out["g"], out["s_image"]
+
+
+def finite_difference(solve, pts, world, mask, imu_rp, imu_sigma, noise, focal_px):
+    """The reference :func:`focal_dependence` is tested against (tests/test_focal_sensitivity.py,
+    benchmarks/bench_focal_check.py), not used by ``occjax locate``: every fix re-solved at
+    ``F (1 +- STEP_REL)`` (central difference) and once with the focal free. Same returns.
 
     solve(points, world, mask, imu_rp, imu_sigma, noise, focal) -> solution arrays of
     :func:`occjax.locate.solve_frames` (focal: a fixed value in px, or None: estimated per frame)."""

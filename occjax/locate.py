@@ -621,20 +621,15 @@ def _frame_record(index: int, status: str, t_frames) -> dict:
 
 def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noise, intr, method, paper_variant, msgs):
     """A fixed focal length nothing in the recording confirms (:mod:`occjax.focal_check`): each
-    fix's dependence on it (re-solved frame by frame with the LEDs and IMU the fix kept), the
-    frame's own measurement of it, then the sigma and status that say so."""
+    fix's dependence on it (its derivative at the solution, with the LEDs and IMU the fix kept),
+    the frame's own measurement of it, then the sigma and status that say so."""
     from occjax import focal_check
 
     kept = sol.get("kept") or {"mask": mask, "world": world, "imu_sigma": imu_sigma}
     use = np.where(kept["mask"].any(1)[:, None], kept["mask"], mask)
-
-    def solve(P, W, M, RP, SG, sigma, focal):
-        if focal is None:
-            return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=None), RP, SG, "joint", sigma)
-        return solve_frames(P, W, M, dataclasses.replace(intr, focal_px=float(focal)), RP, SG, method, sigma, paper_variant)
-
     g, s_image = focal_check.focal_dependence(
-        solve, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"]
+        sol, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"], intr.lens,
+        paper_variant if method == "paper" else None,
     )
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
 

@@ -100,7 +100,8 @@ def _details_impl(
     w = jnp.where(pm, w, 0.0)
     wz = jnp.where(pm, wz, 0.0)
     z = jnp.sum(wz * (zE - h)) / jnp.maximum(jnp.sum(wz), 1e-300)
-    rho = jnp.sqrt(jnp.clip(EF**2 - (zE - z) ** 2, 0.0))
+    d2 = EF**2 - (zE - z) ** 2  # clipped at 0 (rho 0); the double where keeps d rho / d input finite there (0)
+    rho = jnp.where(d2 > 0, jnp.sqrt(jnp.where(d2 > 0, d2, 1.0)), 0.0)
     anchors = jnp.stack([Ex, Ey], -1)
     tri = trilaterate_refine if refine else trilaterate_linear
     res = tri(anchors, rho, pm, w)
