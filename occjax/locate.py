@@ -452,8 +452,8 @@ def locate_recording(
     (as for a single photo). motion: "auto", "rolling-shutter" or "static": with "auto" both the
     rolling-shutter model and frames as instants are fitted and the likelier kept (the recording
     model; per frame :mod:`occjax.per_frame_motion`, the motion from the neighbouring fixes).
-    pixel_sigma: the LED-centre noise (px); None: the decoder's per-LED covariances (recording
-    model) or :data:`DEFAULT_PIXEL_SIGMA` (per frame).
+    pixel_sigma: the LED-centre noise (px); None: the decoder's per-LED covariances
+    (:data:`DEFAULT_PIXEL_SIGMA` for an LED the decoder gave none).
     """
     from occjax.decode import decode_recording
 
@@ -500,9 +500,10 @@ def locate_recording(
     if not recording_model:
         if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
             intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
-        # per frame: the given (or default) pixel noise as a covariance per LED, to which the
-        # frame-start shift adds its own (the decoder's covariances: docs/model-check.md, not yet)
-        pixel_noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma or DEFAULT_PIXEL_SIGMA)
+        # per frame: the decoder's per-LED centre covariances (--pixel-sigma: one given noise for
+        # every LED instead; DEFAULT_PIXEL_SIGMA where the decoder has none), to which the
+        # frame-start shift adds its own
+        pixel_noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma)
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
     conflict = focal_conflict(rec, intr, msgs)
 
@@ -539,28 +540,28 @@ def locate_recording(
         )
 
     checks = None
-    if not recording_model and len(idx) and motion != "static" and rec.row_time_s is not None:
-        # per frame: the checked (and repaired) fixes give the motion; the frames solved again with
-        # their LED centres moved to the frame start, kept where that is the likelier model
-        # (occjax.per_frame_motion)
-        from occjax.per_frame_motion import frame_start_model
-
-        first = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sol.items()}
-        if method != "joint":
-            first = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, "joint", pixel_noise)
-        first_msgs: list[str] = []
-        first_checks = check(first, pts, pixel_noise, first_msgs)
-        fs = frame_start_model(
-            rec, idx, pts, world, mask, ids, intr, first, pixel_noise, imu_rp, imu_sigma, focal_prior=intr.focal_prior
+    if not recording_model and len(idx):
+        solve = lambda P, noise, how=method: solve_frames(
+            P, world, mask, intr, imu_rp, imu_sigma, how, noise, paper_variant, weights
         )
-        use = motion == "rolling-shutter" or fs.preferred
-        msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
-        if use:
-            pts, pixel_noise = fs.points, fs.cov
-            sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
-        elif method == "joint":
-            sol, checks = first, first_checks  # the instants, as checked
-            msgs.extend(first_msgs)
+        sol, checks, pts, pixel_noise = _per_frame_models(
+            rec,
+            idx,
+            pts,
+            world,
+            mask,
+            ids,
+            intr,
+            sol,
+            pixel_noise,
+            imu_rp,
+            imu_sigma,
+            method,
+            motion,
+            solve,
+            check,
+            msgs,
+        )
     if checks is None:
         checks = check(sol, pts, pixel_noise, msgs)
     if recording_model:
@@ -671,10 +672,66 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
     kept = sol.get("kept") or {"mask": mask, "world": world, "imu_sigma": imu_sigma}
     use = np.where(kept["mask"].any(1)[:, None], kept["mask"], mask)
     g, s_image = focal_check.focal_dependence(
-        sol, pts, kept["world"], use, imu_rp, kept["imu_sigma"], noise, prior["focal_px"], intr.lens,
+        sol,
+        pts,
+        kept["world"],
+        use,
+        imu_rp,
+        kept["imu_sigma"],
+        noise,
+        prior["focal_px"],
+        intr.lens,
         paper_variant if method == "paper" else None,
     )
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
+
+
+def _per_frame_models(
+    rec, idx, pts, world, mask, ids, intr, sol, noise, imu_rp, imu_sigma, method, motion, solve, check, msgs
+):
+    """The per-frame path's measurement model beyond the instant (:mod:`occjax.per_frame_motion`):
+    with LED diameters in the map, each centre is corrected from the disc outline's to the LED
+    centre's image (through the lens where there is one);
+    with a read-out time, the centres moved to the frame start where that is the likelier model.
+    solve(points, noise, how=method) -> solve_frames' arrays; check(sol, points, noise, msgs) ->
+    the model check. Returns (sol, checks or None (not yet checked), points, noise)."""
+    from occjax.per_frame_motion import frame_start_model, has_outline_offset, outline_centres
+
+    outline = has_outline_offset(rec, ids, mask, intr)
+    moving = motion != "static" and rec.row_time_s is not None
+    if not (outline or moving):
+        return sol, None, pts, noise
+
+    def checked_joint(sol, points):
+        first = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sol.items()}
+        if method != "joint":
+            first = solve(points, noise, "joint")
+        first_msgs: list[str] = []
+        return first, check(first, points, noise, first_msgs), first_msgs
+
+    first, first_checks, first_msgs = checked_joint(sol, pts)
+    raw = pts
+    if outline:
+        pts, size = outline_centres(rec, ids, raw, world, mask, intr, first)
+        msgs.append(
+            f"per frame: LED centres corrected from the disc outline's centre to the LED centre's image "
+            f"(median {size[0]:.3g} px, max {size[1]:.3g} px)"
+        )
+        sol = solve(pts, noise)
+        first, first_checks, first_msgs = checked_joint(sol, pts)
+    if moving:
+        fs = frame_start_model(
+            rec, idx, raw, world, mask, ids, intr, first, noise, imu_rp, imu_sigma, focal_prior=intr.focal_prior,
+            static_points=pts,
+        )  # fmt: skip
+        use = motion == "rolling-shutter" or fs.preferred
+        msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
+        if use:
+            return solve(fs.points, fs.cov), None, fs.points, fs.cov
+    if method != "joint":
+        return sol, None, pts, noise
+    msgs.extend(first_msgs)
+    return first, first_checks, pts, noise  # the instants, as checked
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

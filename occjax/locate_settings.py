@@ -49,8 +49,8 @@ class LocateSettings:
     estimate_focal: bool = _opt("estimate focal per frame even if camera.fx is known", default=False)
     shared_focal: bool = _opt("one focal length for the whole recording (bundle)", default=False)
     pixel_sigma: float | None = _opt(
-        "LED-centre noise (px) for the covariance (default: the decoder's per-LED covariance with the recording "
-        f"model, {DEFAULT_PIXEL_SIGMA} px per frame)",
+        "LED-centre noise (px) for every LED (default: the decoder's per-LED covariance, "
+        f"{DEFAULT_PIXEL_SIGMA} px where it has none)",
         default=None,
         type=float,
         metavar="PX",

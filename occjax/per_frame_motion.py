@@ -78,7 +78,9 @@ def _m2ll(check, mask):
     return -2.0 * (np.sum(np.where(mask, check.led_loglik, 0.0), 1) + check.prior_loglik)
 
 
-def frame_start_model(rec, idx, pts, world, mask, ids, intr, fixes, cov, imu_rp, imu_sigma, *, focal_prior=None):
+def frame_start_model(
+    rec, idx, pts, world, mask, ids, intr, fixes, cov, imu_rp, imu_sigma, *, focal_prior=None, static_points=None
+):
     """Each LED centre moved from its outline centre at its own read-out time to the LED centre's
     image at the frame start, with the motion from the neighbouring frames' fixes (or the
     gyroscope), and both models' likelihoods (:class:`FrameStart`).
@@ -88,7 +90,9 @@ def frame_start_model(rec, idx, pts, world, mask, ids, intr, fixes, cov, imu_rp,
     ids per frame; intr: :class:`occjax.locate.CameraSetup`; fixes: the joint arrays of
     :func:`occjax.locate.solve_frames` after the model check (``kept``: the LEDs, map positions
     and IMU each fix uses, a repaired fix its repair); cov (F, N, 2, 2) px^2 the centre
-    covariances; imu_rp (F, 2), imu_sigma (F,) rad (inf: none); focal_prior (mean, sigma) px or None."""
+    covariances; imu_rp (F, 2), imu_sigma (F,) rad (inf: none); focal_prior (mean, sigma) px or None;
+    static_points: the centres the instants were solved from (default ``pts``; through a lens, the
+    outline-corrected ones, :func:`outline_centres`: the moves here contain that correction)."""
     from occjax.geometry.check import check_solutions, observations
     from occjax.geometry.frame_start import frame_start_points
     from occjax.locate import frame_times, gyro_for, solve_frames
@@ -113,7 +117,7 @@ def frame_start_model(rec, idx, pts, world, mask, ids, intr, fixes, cov, imu_rp,
 
     usable = np.isin(np.asarray(fixes["status"], dtype=object), HAS_POSE)
     cov0 = fixes["cov"][:, :6, :6] if fixes.get("cov") is not None else np.zeros((F, 6, 6))
-    static_ll = _m2ll(checked(pts, cov, fixes), k_mask)
+    static_ll = _m2ll(checked(pts if static_points is None else static_points, cov, fixes), k_mask)
     static_ok = usable & np.isfinite(static_ll)
 
     def passes(usable):
@@ -146,3 +150,32 @@ def frame_start_model(rec, idx, pts, world, mask, ids, intr, fixes, cov, imu_rp,
     return FrameStart(
         P, cov + extra, moved, shift, float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum())
     )
+
+
+def has_outline_offset(rec, ids, mask, intr) -> bool:
+    """Whether the per-frame path corrects the centres for the disc outline: LEDs with a
+    ``diameter_m`` in the map (the outline of a disc seen obliquely, or through a lens, is not
+    centred on the image of its centre: 0.17 px median, 0.68 px max on the calibration scenario's
+    tilted frames, against 0.03 px centre noise)."""
+    del intr  # the lens enters the correction, not the decision
+    return bool(np.any(led_radii(rec, ids, mask.shape)[mask] > 0))
+
+
+def outline_centres(rec, ids, pts, world, mask, intr, fixes):
+    """Measured centres (F, N, 2) px corrected from the centre of each disc's image outline (through
+    the lens where there is one::func:`occjax.geometry.rolling_shutter.outline_centre_px`, the model the recording
+    model and the calibration bundle use) to the image of the LED centre, at each frame's checked
+    fix (``fixes`` as for :func:`frame_start_model`; a frame without a pose keeps its centres).
+    Returns (centres, (median, max) |correction| px)."""
+    from occjax.geometry.frame_start import frame_start_points
+
+    F = len(ids)
+    kept = fixes.get("kept") or {"mask": mask, "world": world}
+    k_world = np.where(kept["mask"][..., None], kept["world"], world)
+    usable = np.isin(np.asarray(fixes["status"], dtype=object), HAS_POSE)
+    P, _, _, shift = frame_start_points(
+        pts, k_world, mask, led_radii(rec, ids, mask.shape), fixes["rvec"], fixes["position"], np.zeros((F, 6, 6)),
+        usable, np.arange(F, dtype=float), fixes["focal"], fixes["cx"], fixes["cy"], intr.lens,
+    )  # fmt: skip
+    n = np.linalg.norm(shift, axis=-1)[mask & usable[:, None]]
+    return P, (float(np.median(n)), float(np.max(n))) if n.size else (0.0, 0.0)
