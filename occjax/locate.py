@@ -453,7 +453,7 @@ def locate_recording(
     rolling-shutter model and frames as instants are fitted and the likelier kept (the recording
     model; per frame :mod:`occjax.per_frame_motion`, the motion from the neighbouring fixes).
     pixel_sigma: the LED-centre noise (px); None: the decoder's per-LED covariances
-    (:data:`DEFAULT_PIXEL_SIGMA` for an LED the decoder gave none).
+    (:data:`DEFAULT_PIXEL_SIGMA` for an LED the decoder gave none, and for the paper method).
     """
     from occjax.decode import decode_recording
 
@@ -503,7 +503,11 @@ def locate_recording(
         # per frame: the decoder's per-LED centre covariances (--pixel-sigma: one given noise for
         # every LED instead; DEFAULT_PIXEL_SIGMA where the decoder has none), to which the
         # frame-start shift adds its own
-        pixel_noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma)
+        # (the paper method keeps the fixed default: its ranging formulas are approximations, exact
+        # only for a level camera, whose error its noise model does not contain)
+        pixel_noise = centre_covariances(
+            dec.frames, ids, pts.shape[1], pixel_sigma or (DEFAULT_PIXEL_SIGMA if method == "paper" else None)
+        )
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
     conflict = focal_conflict(rec, intr, msgs)
 

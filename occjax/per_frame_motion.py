@@ -130,6 +130,7 @@ def frame_start_model(
                 moved_fix["focal"], moved_fix["cx"], moved_fix["cy"], lens, rec.readout_axis, row_time,
                 rec.exposure_s, gyro,
             )  # fmt: skip
+            extra = extra + unknown_motion_cov(pts, mask, moved, shift, rec.readout_axis, row_time, rec.exposure_s)
             # the kept LEDs and priors of each checked fix, solved again from the moved centres; only
             # a fix that passes its check there gives its neighbours their motion
             moved_fix = solve_frames(P, k_world, k_mask, intr, imu_rp, k_sigma, "joint", cov + extra)
@@ -152,6 +153,28 @@ def frame_start_model(
     )
 
 
+def unknown_motion_cov(pts, mask, moved, shift, readout_axis, row_time_s, exposure_s):
+    """(F, N, 2, 2) px^2: the uncertainty of a frame whose motion no neighbour gives (``moved``
+    False) in a recording whose other frames move: its LEDs are imaged ``tau`` after the frame start
+    with an unknown image velocity, of the second moment the moved frames show,
+    ``A = sum(shift shift^T) / sum(tau^2)`` over their LEDs, so ``cov = tau^2 A``. 0 where every
+    frame moved, none did, or without a read-out time."""
+    from occjax.geometry.rolling_shutter import led_times
+
+    out = np.zeros(mask.shape + (2, 2))
+    if row_time_s is None:
+        return out
+    tau = led_times(np.asarray(pts, float), readout_axis, row_time_s, exposure_s)
+    src = mask & moved[:, None]
+    lost = mask & ~moved[:, None]
+    if not src.any() or not lost.any():
+        return out
+    d = shift[src]
+    A = np.einsum("ka,kb->ab", d, d) / max(float(np.sum(tau[src] ** 2)), 1e-30)
+    out[lost] = tau[lost][:, None, None] ** 2 * A
+    return out
+
+
 def has_outline_offset(rec, ids, mask, intr) -> bool:
     """Whether the per-frame path corrects the centres for the disc outline: LEDs with a
     ``diameter_m`` in the map (the outline of a disc seen obliquely, or through a lens, is not
@@ -163,8 +186,9 @@ def has_outline_offset(rec, ids, mask, intr) -> bool:
 
 def outline_centres(rec, ids, pts, world, mask, intr, fixes):
     """Measured centres (F, N, 2) px corrected from the centre of each disc's image outline (through
-    the lens where there is one::func:`occjax.geometry.rolling_shutter.outline_centre_px`, the model the recording
-    model and the calibration bundle use) to the image of the LED centre, at each frame's checked
+    the lens where there is one: :func:`occjax.geometry.rolling_shutter.outline_centre_px`, the
+    model the recording model and the calibration bundle use) to the image of the LED centre, at
+    each frame's checked
     fix (``fixes`` as for :func:`frame_start_model`; a frame without a pose keeps its centres).
     Returns (centres, (median, max) |correction| px)."""
     from occjax.geometry.frame_start import frame_start_points

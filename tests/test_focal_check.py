@@ -41,14 +41,20 @@ def _led_height(rec):
 )
 def test_a_given_focal_on_level_frames_without_camera_fx_is_unverified(rec, decoded, factor, options):
     """datasets/default is a near-level camera 2 m below the LEDs: the image measures f / depth
-    only. Every fix still comes back, `unverified`, none `ok`; its depth is the closed form of the
+    only. Every fix still comes back, `unverified`, none `ok` (per frame, at the decoder's 0.03 px,
+    a frame whose own tilt measures f may be repaired by the free focal, within its sigma); its depth is the closed form of the
     degeneracy (depth scales with the focal: h F / f_true), and the reported sigma of z contains
     the focal's part: the depth's derivative h / F times the focal's sigma (the 10 % prior combined
 with what the frame itself says about f)."""
     r, truth = _without_fx(rec), _truth(rec)
     res = locate_recording(r, decoded=decoded, focal_px=factor * F_TRUE, **options)
     with_fix = [f for f in res.frames if f["position_m"] is not None]
-    assert len(with_fix) >= 30 and not any(f["status"] == "ok" for f in res.frames)
+    assert len(with_fix) >= 30
+    for f in res.frames:  # per frame, at the decoder's 0.03 px, the last frames' tilt measures f
+        if f["status"] == "ok":
+            assert options.get("per_frame") and f["rejected_priors"] == ["focal"], f
+            err = np.linalg.norm(np.array(f["position_m"]) - truth[f["index"]])
+            assert err <= max(5 * np.linalg.norm(f["sigma_m"]), 0.02), f
     unv = [f for f in with_fix if f["status"] == "unverified"]
     assert len(unv) >= 30  # the paper method's approximation fails a few 3x fixes' own check (inconsistent)
     for f in unv:

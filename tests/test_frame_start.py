@@ -157,7 +157,7 @@ def test_per_frame_path_with_the_motion_is_within_its_sigma(walk):
 def test_a_fix_that_fails_its_check_gives_no_motion(walk):
     """One frame's LED 35 px off (30, -18): its fix fails its model check at the moved centres, so its
     neighbours take their motion from their other neighbours (from the checked fixes again) and
-    stay within 5 sigma."""
+    stay within 5 sigma; its own motion is unknown (per_frame_motion.unknown_motion_cov)."""
     R, C, t, uv0, _ = walk
     bad = 6
     uv1 = uv0.copy()
@@ -166,7 +166,8 @@ def test_a_fix_that_fails_its_check_gives_no_motion(walk):
     z = _z_scores(solve, fs.points, fs.cov, C)
     others = np.arange(len(uv)) != bad
     assert fs.preferred and not fs.moved[bad] and np.max(z[others]) < 5
-    assert z[bad].max() > 5  # the fault is there (its own fix is off)
+    # the faulty frame itself has no motion: it carries the recording's image-velocity spread
+    assert np.all(np.trace(fs.cov[bad], axis1=-2, axis2=-1) > 100 * np.trace(cov[bad], axis1=-2, axis2=-1))
 
 
 def test_a_static_camera_keeps_its_instants():

@@ -33,9 +33,11 @@ def test_attitude_rvec_tvec_covariance_and_time_of_a_located_frame(tilted):
 
 
 def test_the_same_outputs_per_frame(tilted):
-    """Per frame (as a single photo): rms_px is the pinhole reprojection of the LED centres."""
+    """Per frame (as a single photo): rms_px is the model's own too (the decoded centres corrected
+    from the disc outline's centre to the LED centre's image, occjax.per_frame_motion), below the
+    pinhole reprojection of the decoded centres."""
     rec, _, dec = tilted
-    _check_frames(rec, locate_recording(rec, decoded=dec, per_frame=True), dec, exact_rms=True)
+    _check_frames(rec, locate_recording(rec, decoded=dec, per_frame=True), dec, exact_rms=False)
 
 
 def _check_frames(rec, res, dec, exact_rms):

@@ -56,8 +56,12 @@ def test_a_diagonal_swap_of_a_symmetric_layout_is_ambiguous(rec, decoded):
     """The 4 LEDs form a rectangle: swapping one diagonal or the other is the same image up to a
     180 deg turn (the IMU has no yaw), with the camera at the point-mirrored position."""
     res = locate_recording(_swapped(rec, 0, 3), decoded=decoded)
-    assert _statuses(res) == ["ambiguous"] * 36
-    assert "explain the frame equally well" in res.frames[0]["status_reason"]
+    # per frame (the recording model sets the fault aside), with the decoder's 0.03 px covariances
+    # a few frames' swapped-map solves come out ill-conditioned (the IMU no longer holds them)
+    st = _statuses(res)
+    assert set(st) <= {"ambiguous", "ill_conditioned"} and st.count("ambiguous") >= 24
+    amb = next(f for f in res.frames if f["status"] == "ambiguous")
+    assert "explain the frame equally well" in amb["status_reason"]
 
 
 @pytest.mark.parametrize("offset_m", [0.1, 0.3, 1.0])

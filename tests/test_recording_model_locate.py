@@ -20,11 +20,14 @@ def _errors(res):
 
 
 def test_the_imu_offsets_are_estimated_and_the_fix_beats_the_per_frame_one(rec, decoded, joint):
-    per_frame = locate_recording(rec, decoded=decoded, per_frame=True)
+    per_frame = locate_recording(rec, decoded=decoded, per_frame=True, pixel_sigma=0.3)
     assert per_frame.recording is None and joint.recording["model"] == "recording"
     assert [f["status"] for f in joint.frames] == ["ok"] * 36
-    # the per-frame solve takes the biased IMU as unbiased (0.5 deg): several mm off
+    # the per-frame solve takes the biased IMU as unbiased (0.5 deg): with a 0.3 px centre noise it
+    # holds the fix, several mm off; with the decoder's covariances (0.03 px) vision holds it
     assert np.median(_errors(joint)) < 0.5 * np.median(_errors(per_frame))
+    decoder_cov = locate_recording(rec, decoded=decoded, per_frame=True)
+    assert np.median(_errors(joint)) < 1.25 * np.median(_errors(decoder_cov))
     truth = rec.meta["simulation"]["imu_bias_rad"]
     b, s = (np.array(joint.recording[k][:2], float) for k in ("imu_bias_deg", "imu_bias_sigma_deg"))
     z = (b - np.rad2deg([truth["roll"], truth["pitch"]])) / s
