@@ -58,7 +58,7 @@ def jit(fn=None, **kw):
     return call
 
 
-STATS = {"exported": 0, "loaded": 0, "fallback": 0}  # counters (tests, benchmarks)
+STATS = {"exported": 0, "loaded": 0, "fallback": 0, "prefetched": 0}  # counters (tests, benchmarks)
 
 
 def cache_dir() -> Path | None:
@@ -167,11 +167,20 @@ def _load_or_export(key, jitted, treedef, leaves, static):
     folder = cache_dir()
     stem = f"{_file_name(label)}-{source_fingerprint()[:10]}"
     path = folder / f"{stem}-{_digest(key)}.jaxexport"
+    pending = _PREFETCH.pop(path.name, None)
+    if pending is not None:
+        try:
+            prog = pending.result()
+            STATS["prefetched"] += 1
+            return prog
+        except Exception:  # (the file went away or is unreadable: the usual path below)
+            pass
     if path.is_file():
         try:
             recipe_text, blob = path.read_bytes().split(b"\n", 1)
             exp = jax.export.deserialize(bytearray(blob))
             STATS["loaded"] += 1
+            _touch(path)
             return jit(exp.call), _parse_recipe(recipe_text.decode())
         except Exception:  # unreadable or from an incompatible jax: make it again
             path.unlink(missing_ok=True)
@@ -208,6 +217,63 @@ def _load_or_export(key, jitted, treedef, leaves, static):
     except OSError:  # a read-only or full disk: keep going without storing
         pass
     return jit(exp.call), recipe
+
+
+# -- prefetch: the stored programs a process will likely call, loaded in a background thread -----
+_PREFETCH: dict = {}  # file name -> Future of (callable on flat leaves, output recipe)
+PREFETCH_LIMIT = 8
+
+
+def _touch(path: Path) -> None:
+    """Mark a stored program as used now (its mtime orders :func:`prefetch`)."""
+    try:
+        os.utime(path)
+    except OSError:
+        pass
+
+
+def _load_compiled(path: Path):
+    """A stored program compiled for its own input shapes (the executable from the persistent
+    cache when it is there): (``jax.stages.Compiled``, output recipe)."""
+    recipe_text, blob = path.read_bytes().split(b"\n", 1)
+    exp = jax.export.deserialize(bytearray(blob))
+    specs = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.in_avals]
+    prog = jit(exp.call).lower(*specs).compile()
+    _touch(path)
+    return prog, _parse_recipe(recipe_text.decode())
+
+
+def prefetch(limit: int | None = None) -> int:
+    """Start loading, in one background thread, the ``limit`` (default :data:`PREFETCH_LIMIT`)
+    most recently used stored programs of this occjax source; returns how many.
+
+    A warm process spends most of its first solve reading the executables of its programs from
+    the persistent cache (1.6 s of CPU for the 6 programs of ``occjax locate`` on the default
+    recording: proportional to their size, not to the work) before it can run them. Called at
+    the start of a command, that happens while the frames are read and decoded, on the other core
+    (XLA releases the GIL). A program that a call needs before its load is done is waited for, not
+    loaded twice; one that is never called costs only its load. CPU backend only (on an
+    accelerator inputs are committed device arrays, which the compiled program was not lowered
+    for), and not with ``OCCJAX_PREFETCH=0`` or without an export cache."""
+    folder = cache_dir()
+    if folder is None or os.environ.get("OCCJAX_PREFETCH", "1") == "0" or jax.default_backend() != "cpu":
+        return 0
+    limit = PREFETCH_LIMIT if limit is None else limit
+    try:
+        paths = [p for p in folder.glob(f"*-{source_fingerprint()[:10]}-*.jaxexport") if p.name not in _PREFETCH]
+        paths.sort(key=lambda p: p.stat().st_mtime, reverse=True)
+    except OSError:
+        return 0
+    paths = paths[:limit]
+    if not paths:
+        return 0
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(1, thread_name_prefix="occjax-prefetch")
+    for p in paths:
+        _PREFETCH[p.name] = pool.submit(_load_compiled, p)
+    pool.shutdown(wait=False)
+    return len(paths)
 
 
 # -- output structure: a small recipe (JSON-like) instead of a pickled treedef -------------------

@@ -1,9 +1,15 @@
 """Shared fixtures: the shipped default recording and cheap variants of it."""
 
 import json
+import os
 from pathlib import Path
 
 import pytest
+
+# no background loading of stored programs (occjax.compiled.prefetch) in the tests: several count
+# the compilations of the whole process, which a prefetch left running by an earlier test's
+# locate or fit would add to; tests/test_compiled.py turns it on where it tests it
+os.environ.setdefault("OCCJAX_PREFETCH", "0")
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_REC = ROOT / "datasets" / "default"

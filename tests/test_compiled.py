@@ -33,6 +33,7 @@ def _f(x, w, config):
 def export_dir(tmp_path, monkeypatch):
     monkeypatch.setenv("OCCJAX_EXPORT_CACHE", str(tmp_path / "export"))
     compiled._MEMORY.clear()
+    compiled._PREFETCH.clear()
     return tmp_path / "export"
 
 
@@ -84,6 +85,46 @@ def test_exported_jit_compiles_once_for_numpy_and_its_own_outputs(export_dir):
     for a, b in zip((y2, w2), ref(*ref(x, w)), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     np.testing.assert_array_equal(np.asarray(y3), np.asarray(y2))
+
+
+def test_prefetch_loads_the_stored_programs_before_their_first_call(export_dir, monkeypatch):
+    """compiled.prefetch (a new process's stored programs, loaded in a background thread): the
+    call that follows takes the prefetched program (no XLA compilation of its own), gives the
+    same outputs, and a program never stored is not affected."""
+    f = exported_jit(_f, static_argnames=("config",), name="test._f")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    ref = f(x, w, config=_Cfg(3.0))
+    compiled._MEMORY.clear()  # as in a new process
+    assert compiled.prefetch() == 0  # off in the tests (conftest)
+    monkeypatch.setenv("OCCJAX_PREFETCH", "1")
+    assert compiled.prefetch() == 1
+    for fut in list(compiled._PREFETCH.values()):
+        fut.result()  # (the load itself compiles or reads the persistent cache)
+    compiles = []
+
+    def listener(event, secs, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    before = dict(compiled.STATS)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        got = f(x, w, config=_Cfg(3.0))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert compiles == []
+    assert compiled.STATS["prefetched"] == before["prefetched"] + 1 and compiled.STATS["loaded"] == before["loaded"]
+    assert isinstance(got, _Out) and not compiled._PREFETCH
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    f(x[:4], w, config=_Cfg(3.0))  # another shape: exported as before
+    assert compiled.STATS["exported"] == before["exported"] + 1
+
+
+def test_prefetch_is_off_without_an_export_cache(monkeypatch):
+    monkeypatch.setenv("OCCJAX_PREFETCH", "1")
+    monkeypatch.setenv("OCCJAX_EXPORT_CACHE", "")
+    assert compiled.prefetch() == 0
 
 
 class _WithStatic(eqx.Module):

@@ -18,6 +18,9 @@ def register(sub):
 
 
 def run(args) -> int:
+    from occjax import compiled
+
+    compiled.prefetch()  # the stored programs load on the other core while the frames are decoded
     from occjax.cli.locate import format_summary
     from occjax.io import read_recording
     from occjax.locate import locate_recording

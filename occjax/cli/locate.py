@@ -89,6 +89,9 @@ def no_result_reason(res, rec) -> str | None:
 def run(args) -> int:
     import json
 
+    from occjax import compiled
+
+    compiled.prefetch()  # the stored programs load on the other core while the frames are decoded
     from occjax.cli import EXIT_NO_RESULT, EXIT_OK
     from occjax.cli._progress import Progress
     from occjax.cli.decode import track_reason

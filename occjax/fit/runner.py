@@ -266,6 +266,10 @@ def _fit_locked(paths, out, store, st, jobs, executor, scheduler, progress, figu
         if executor == "dask":
             _run_dask(todo, out, sdict, jobs, scheduler, bar, counts, figures)
         elif jobs <= 1:
+            if todo:
+                from occjax import compiled
+
+                compiled.prefetch()  # the stored programs load while the first recording is decoded
             for p in todo:
                 run_recording(str(p), str(out), sdict, *bar.for_recording(p), figures=figures)
         else:
@@ -317,6 +321,9 @@ def _pin_worker(queue) -> None:
         if len(cores) == 1:
             for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
                 os.environ.setdefault(var, "1")
+    from occjax import compiled
+
+    compiled.prefetch()  # (after the pinning: JAX is imported here)
 
 
 def _run_dask(todo, out, sdict, jobs, scheduler, bar, counts, figures=True):
