@@ -334,7 +334,16 @@ def solve_frames(
             n = e - s
             P = _undistorted(P, M, intr)  # the paper's formulas are pinhole
             if weights == "emcee":
-                res = _paper_emcee_weighted(P[:n], W[:n], M[:n], intr, RP[:n], SG[:n], sigma_frame, paper_variant)
+                res = _paper_emcee_weighted(
+                    P[:n],
+                    W[:n],
+                    M[:n],
+                    intr,
+                    RP[:n],
+                    SG[:n],
+                    np.broadcast_to(sigma_frame, (len(P),))[:n],
+                    paper_variant,
+                )
                 out["sigma"][s:e] = res.sigma_position_m
             else:
                 res = paper_pipeline_batch(
@@ -440,7 +449,9 @@ def locate_recording(
     (:mod:`occjax.geometry.recording`: the IMU's offsets and noise, one focal length, the
     rolling-shutter motion and the decoder's per-LED centre covariances, estimated with all
     frames' poses, the lens' distortion modelled); ``per_frame=True`` solves each frame on its own
-    (as for a single photo). motion: "auto", "rolling-shutter" or "static" (recording model only).
+    (as for a single photo). motion: "auto", "rolling-shutter" or "static": with "auto" both the
+    rolling-shutter model and frames as instants are fitted and the likelier kept (the recording
+    model; per frame :mod:`occjax.per_frame_motion`, the motion from the neighbouring fixes).
     pixel_sigma: the LED-centre noise (px); None: the decoder's per-LED covariances (recording
     model) or :data:`DEFAULT_PIXEL_SIGMA` (per frame).
     """
@@ -489,45 +500,77 @@ def locate_recording(
     if not recording_model:
         if shared_focal and method == "joint" and intr.focal_px is None and len(idx):
             intr = _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma or DEFAULT_PIXEL_SIGMA, msgs)
-        pixel_sigma = pixel_noise = pixel_sigma or DEFAULT_PIXEL_SIGMA
-        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_sigma, paper_variant, weights)
+        # per frame: the given (or default) pixel noise as a covariance per LED, to which the
+        # frame-start shift adds its own (the decoder's covariances: docs/model-check.md, not yet)
+        pixel_noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma or DEFAULT_PIXEL_SIGMA)
+        sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
     conflict = focal_conflict(rec, intr, msgs)
-    checks = check_and_repair(
-        sol,
-        pts,
-        world,
-        mask,
-        ids,
-        imu_rp,
-        imu_sigma,
-        solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
-            P,
-            W,
-            M,
-            dataclasses.replace(intr, focal_px=None) if free_focal else intr,
-            RP,
-            SG,
-            method,
-            sigma,
-            paper_variant,
-        ),
-        pixel_sigma=pixel_noise,
-        focal_prior=intr.focal_prior,
-        estimate_focal=method == "joint" and intr.focal_px is None,
-        position_only=method == "paper",
-        image_area_px2=float(rec.width * rec.height),
-        alternatives=decoder_alternatives(dec, ids, led_map),
-        conflict=conflict,
-        msgs=msgs,
-        focal_fixed=intr.focal_px if method == "joint" else None,
-        distortion=intr.lens,
-    )
+
+    def check(sol, pts, noise, msgs):
+        return check_and_repair(
+            sol,
+            pts,
+            world,
+            mask,
+            ids,
+            imu_rp,
+            imu_sigma,
+            solve=lambda P, W, M, RP, SG, sigma, free_focal=False: solve_frames(
+                P,
+                W,
+                M,
+                dataclasses.replace(intr, focal_px=None) if free_focal else intr,
+                RP,
+                SG,
+                method,
+                sigma,
+                paper_variant,
+            ),
+            pixel_sigma=noise,
+            focal_prior=intr.focal_prior,
+            estimate_focal=method == "joint" and intr.focal_px is None,
+            position_only=method == "paper",
+            image_area_px2=float(rec.width * rec.height),
+            alternatives=decoder_alternatives(dec, ids, led_map),
+            conflict=conflict,
+            msgs=msgs,
+            focal_fixed=intr.focal_px if method == "joint" else None,
+            distortion=intr.lens,
+        )
+
+    checks = None
+    if not recording_model and len(idx) and motion != "static" and rec.row_time_s is not None:
+        # per frame: the checked (and repaired) fixes give the motion; the frames solved again with
+        # their LED centres moved to the frame start, kept where that is the likelier model
+        # (occjax.per_frame_motion)
+        from occjax.per_frame_motion import frame_start_model
+
+        first = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sol.items()}
+        if method != "joint":
+            first = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, "joint", pixel_noise)
+        first_msgs: list[str] = []
+        first_checks = check(first, pts, pixel_noise, first_msgs)
+        fs = frame_start_model(
+            rec, idx, pts, world, mask, ids, intr, first, pixel_noise, imu_rp, imu_sigma, focal_prior=intr.focal_prior
+        )
+        use = motion == "rolling-shutter" or fs.preferred
+        msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
+        if use:
+            pts, pixel_noise = fs.points, fs.cov
+            sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
+        elif method == "joint":
+            sol, checks = first, first_checks  # the instants, as checked
+            msgs.extend(first_msgs)
+    if checks is None:
+        checks = check(sol, pts, pixel_noise, msgs)
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
     prior = None if conflict else untested_focal(rec, intr)
     if prior is not None and len(idx):
-        _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs)
+        _focal_untested(
+            sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs
+        )
     t2 = time.perf_counter()
     truth = {}
     if rec.truth is not None:
