@@ -168,6 +168,8 @@ def _load_or_export(key, jitted, treedef, leaves, static):
     stem = f"{_file_name(label)}-{source_fingerprint()[:10]}"
     path = folder / f"{stem}-{_digest(key)}.jaxexport"
     pending = _PREFETCH.pop(path.name, None)
+    if pending is not None and pending.cancel():  # not started yet: load it here, beside the thread
+        pending = None
     if pending is not None:
         try:
             prog = pending.result()
@@ -251,8 +253,9 @@ def prefetch(limit: int | None = None) -> int:
     the persistent cache (1.6 s of CPU for the 6 programs of ``occjax locate`` on the default
     recording: proportional to their size, not to the work) before it can run them. Called at
     the start of a command, that happens while the frames are read and decoded, on the other core
-    (XLA releases the GIL). A program that a call needs before its load is done is waited for, not
-    loaded twice; one that is never called costs only its load. CPU backend only (on an
+    (XLA releases the GIL). A call whose program is being loaded waits for it; one whose program
+    has not been reached yet loads it itself (beside the thread); one never called costs its load,
+    and at exit only the load under way is finished. CPU backend only (on an
     accelerator inputs are committed device arrays, which the compiled program was not lowered
     for), and not with ``OCCJAX_PREFETCH=0`` or without an export cache."""
     folder = cache_dir()
@@ -267,12 +270,33 @@ def prefetch(limit: int | None = None) -> int:
     paths = paths[:limit]
     if not paths:
         return 0
-    from concurrent.futures import ThreadPoolExecutor
+    import atexit
+    import threading
+    from concurrent.futures import Future
 
-    pool = ThreadPoolExecutor(1, thread_name_prefix="occjax-prefetch")
-    for p in paths:
-        _PREFETCH[p.name] = pool.submit(_load_compiled, p)
-    pool.shutdown(wait=False)
+    jobs = [(p, Future()) for p in paths]
+    for p, fut in jobs:
+        _PREFETCH[p.name] = fut
+    stop = threading.Event()
+
+    def work():
+        for p, fut in jobs:
+            if stop.is_set() or not fut.set_running_or_notify_cancel():
+                fut.cancel()
+                continue
+            try:
+                fut.set_result(_load_compiled(p))
+            except BaseException as e:  # (the caller loads it itself)
+                fut.set_exception(e)
+
+    thread = threading.Thread(target=work, name="occjax-prefetch", daemon=True)
+
+    def finish():  # at exit: the load under way completes, the others are dropped
+        stop.set()
+        thread.join()
+
+    atexit.register(finish)
+    thread.start()
     return len(paths)
 
 
