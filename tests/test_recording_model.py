@@ -91,3 +91,23 @@ def test_imu_helps_and_does_not_drag(walk):
     assert rms("auto") <= 1.05 * rms("no_imu")
     assert rms("noisy") < 0.85 * rms("noisy_no_imu")
     assert np.all(np.isnan(sols["no_imu"].bias_rad))
+
+
+def test_crlb_at_the_truth(walk):
+    """crlb_at: the fit's own information at given poses. At the fit's poses it is the reported
+    sigma (to rounding); at the simulator's truth within 10 % of it (the model is nearly linear at
+    this noise), and the errors' RMS is that bound's (within 25 % over 40 frames x 3 axes)."""
+    from occjax.geometry.recording import crlb_at
+    from occjax.geometry.rotation import attitude_to_R_wc, so3_exp_np
+
+    sim, mask, sols = walk
+    s = sols["auto"]
+    at_fit = crlb_at(s, so3_exp_np(s.rvec), s.position_m)
+    np.testing.assert_allclose(at_fit, s.sigma_position_m, rtol=1e-6)
+    tr = sim.trajectory
+    R_true = np.stack([np.asarray(attitude_to_R_wc(r, p, y)).T for r, p, y in zip(tr.roll, tr.pitch, tr.yaw)])
+    bound = crlb_at(s, R_true, tr.position_m, BIAS)
+    ratio = bound / s.sigma_position_m
+    assert 0.9 < np.median(ratio) < 1.1 and np.all(np.abs(ratio - 1) < 0.3), ratio
+    e = s.position_m - tr.position_m
+    assert 0.75 < np.sqrt(np.mean(e**2)) / np.sqrt(np.mean(bound**2)) < 1.25

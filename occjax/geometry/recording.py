@@ -418,6 +418,7 @@ class RecordingSolution:
     rejected_leds: np.ndarray  # (F, N) bool: LEDs left out as contradicting the model
     led_residual_px: np.ndarray  # (F, N) |model - measurement| px
     set_aside: np.ndarray  # (F,) bool: left out of the joint solve (status ill_conditioned / inconsistent)
+    model: tuple = None  # (Data, Weights, theta) of the fit: its information at other poses (:func:`crlb_at`)
 
 
 def _inv_sqrt_cov(cov):
@@ -696,15 +697,26 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
     st = levenberg_marquardt(X, theta, data, w)
     stats = statistics(st.X, st.theta, data, w)
-    # -2 log-likelihood with the variance components (the motion models are compared on it)
-    m2 = float(stats.cost)
-    for g, s2 in (("imu_rp", sig[0] ** 2), ("imu_yaw", sig[1] ** 2), ("pixels", s2_pix)):
-        m2 += groups[g]["n"] * np.log(s2)
+    m2 = _m2loglik(float(stats.cost), groups, sig, s2_pix, mask, mask0)
     return dict(
         X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter + int(st.it), stats=stats,
         sigma_imu=sig, s2_pix=s2_pix, groups=groups, m2loglik=m2, weights=w, data=data,
         rejected=mask0 & ~mask, contradicted=contradicted,
     )  # fmt: skip
+
+
+def _m2loglik(cost, groups, sig, s2_pix, mask, mask0):
+    """-2 log-likelihood of a fit (up to a constant), on which the motion models are compared:
+    the whitened cost plus ``n_g log sigma_g^2`` per variance group, and for every LED the fit
+    rejected (``mask0 & ~mask``) the value of a residual at the rejection threshold,
+    ``LED_TEST_CHI2 + 2 log sigma_0^2`` (a truncated Gaussian, as in MSAC: Torr and Zisserman
+    2000). Without that term a model would gain likelihood by rejecting the LEDs it cannot
+    explain: the static model on a walking camera rejected 63 of 447 LEDs and won."""
+    m2 = cost
+    for g, s2 in (("imu_rp", sig[0] ** 2), ("imu_yaw", sig[1] ** 2)):
+        m2 += groups[g]["n"] * np.log(s2)
+    n_kept, n_rej = int(mask.sum()), int((mask0 & ~mask).sum())
+    return m2 + 2 * n_kept * np.log(s2_pix) + n_rej * (LED_TEST_CHI2 + 2 * np.log(s2_pix))
 
 
 # exported_jit: traced once per machine, not per process (occjax.compiled)
@@ -796,6 +808,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
         redundancy={k: v["redundancy"] for k, v in g.items()},
         rejected_leds=np.asarray(res["rejected"])[:F0, :N0],
         set_aside=set_aside > 0,
+        model=(data, res["weights"], np.asarray(res["theta"])),
         led_residual_px=np.linalg.norm(
             np.where(
                 np.asarray(data.mask)[:F0, :N0, None] | np.asarray(res["rejected"])[:F0, :N0, None], uv_t - uv_obs, 0.0
@@ -803,3 +816,23 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
             axis=-1,
         ),
     )
+
+
+def crlb_at(sol: RecordingSolution, R_wc, C, bias_rad=None):
+    """Cramer-Rao bound of the camera centres at given poses: the inverse of the fit's own Fisher
+    information (its motion model, LEDs, noise levels and shared parameters; marginal over the
+    offsets, the focal and the neighbours) evaluated at world->camera rotations R_wc (F, 3, 3) and
+    centres C (F, 3) m, e.g. the simulator's truth, with the IMU offsets ``bias_rad`` (3,) (None:
+    the fit's). Returns (F, 3) m, one sigma; frames the fit left out are NaN."""
+    data, w, theta = sol.model
+    F0 = len(C)
+    R0 = np.asarray(data.R0)
+    X = np.zeros((R0.shape[0], P))
+    X[:F0, :3] = so3_log_np(np.asarray(R_wc, float) @ np.swapaxes(R0[:F0], 1, 2))
+    X[:F0, 3:] = np.asarray(C, float)
+    th = np.array(theta, float)
+    if bias_rad is not None:
+        th[:3] = np.where(np.asarray(data.free)[:3] > 0, np.asarray(bias_rad, float), th[:3])
+    cov = np.asarray(statistics(X, th, data, w).cov_x)[:F0, 3:, 3:]
+    out = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0, None))
+    return np.where(np.asarray(data.anchor)[:F0, None], np.nan, out)

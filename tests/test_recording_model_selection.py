@@ -1,0 +1,62 @@
+"""The recording model's choice between motion models compares likelihoods of the same data: an
+LED a fit rejects counts as a residual at the rejection threshold (occjax.geometry.recording
+``_m2loglik``). Before, a rejected LED simply left the likelihood, so a model gained by rejecting
+what it could not explain (on the walking camera of paper-walk the static model rejected 63 of
+447 decoded LEDs and was chosen: 38 mm median error on 3 ok frames, against 11 mm and 65 ok
+frames with the rolling-shutter model; docs/recording-model.md)."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from occjax.geometry.recording import LED_TEST_CHI2, solve_recording
+from occjax.geometry.rotation import so3_exp
+from occjax.geometry.solve import solve_batch
+
+SIGMA = 0.05  # px
+
+
+@pytest.fixture(scope="module")
+def still():
+    """A still camera (paper-table3, 40 frames of 4 LEDs, the simulator's outline centres + 0.05
+    px, an IMU with 0.3 deg noise), one LED of every other frame pushed 2.5 px off (gross: the
+    w-test rejects it)."""
+    from occjax.sim.simulation import Simulation
+    from occjax.testing.sim_truth import outline_observations
+
+    n, N = 40, 8
+    sim = Simulation("paper-table3", n_frames=n, seed=5)
+    cam, tr = sim.camera, sim.trajectory
+    obs = outline_observations(sim, n, N)
+    rng = np.random.default_rng(5)
+    uv = obs["uv"] + SIGMA * rng.normal(0, 1, obs["uv"].shape)
+    mask = obs["mask"]
+    bad = np.zeros_like(mask)
+    for i in range(0, n, 2):
+        bad[i, np.flatnonzero(mask[i])[i % 4]] = True
+    uv_bad = uv + np.where(bad[..., None], np.array([2.0, -1.5]), 0.0)
+    init = solve_batch(uv, obs["world"], mask, focal_px=cam.fx, pixel_sigma=SIGMA, cx=cam.cx, cy=cam.cy)
+    common = dict(
+        radius_m=obs["radius"], R0=np.asarray(so3_exp(jnp.asarray(init.rvec))), C0=np.asarray(init.position_m),
+        t_s=sim.t_frames, focal_px=cam.fx, cx=cam.cx, cy=cam.cy, motion="static",
+        imu=np.stack([tr.roll, tr.pitch, tr.yaw], -1) + rng.normal(0, 0.3 * np.pi / 180, (n, 3)),
+        imu_has=np.ones((n, 2), bool),
+    )  # fmt: skip
+    cov = np.broadcast_to(SIGMA**2 * np.eye(2), mask.shape + (2, 2))
+    with_outliers = solve_recording(uv_bad, cov, obs["world"], mask, **common)
+    without = solve_recording(uv, cov, obs["world"], mask & ~bad, **common)
+    return bad, with_outliers, without
+
+
+def test_a_rejected_led_counts_at_the_threshold(still):
+    """The same clean LEDs, once with gross outliers the fit rejects and once with those LEDs
+    left out by the caller: the fits agree, and the likelihoods differ by the outliers' value at
+    the threshold (LED_TEST_CHI2 + 2 log sigma_0^2 each), not by nothing."""
+    bad, a, b = still
+    assert np.array_equal(a.rejected_leds, bad)  # every outlier, and only they, rejected
+    np.testing.assert_allclose(a.position_m, b.position_m, atol=1e-6)
+    np.testing.assert_allclose(a.pixel_factor, b.pixel_factor, rtol=1e-3)
+    k = int(bad.sum())
+    want = k * (LED_TEST_CHI2 + 2 * np.log(b.pixel_factor**2))
+    got = a.loglik["static"] - b.loglik["static"]
+    np.testing.assert_allclose(got, want, rtol=1e-3, atol=0.05)
