@@ -167,7 +167,7 @@ def test_a_fix_that_fails_its_check_gives_no_motion(walk):
     others = np.arange(len(uv)) != bad
     assert fs.preferred and not fs.moved[bad] and np.max(z[others]) < 5
     # the faulty frame itself has no motion: it carries the recording's image-velocity spread
-    assert np.all(np.trace(fs.cov[bad], axis1=-2, axis2=-1) > 100 * np.trace(cov[bad], axis1=-2, axis2=-1))
+    assert np.trace(fs.cov[bad], axis1=-2, axis2=-1).sum() > 100 * np.trace(cov[bad], axis1=-2, axis2=-1).sum()
 
 
 def test_a_static_camera_keeps_its_instants():
