@@ -280,6 +280,30 @@ def table(results) -> str:
     return "\n".join(lines)
 
 
+def merged(doc, results, commit) -> dict:
+    """``doc`` (a stored JSON) with ``results`` in place of its rows of the same scenario x fault,
+    rows ordered as SCENARIOS and the fault list; ``commit`` names the newest run."""
+    new = {(r["scenario"], r["fault"]): r for r in results}
+    rows = {(r["scenario"], r["fault"]): r for r in doc.get("results", [])}
+    rows.update(new)
+    order = {name: k for k, (name, _, _) in enumerate(SCENARIOS)}
+    faults_order = [
+        "clean", "two IDs swapped in the map", "one LED 0.1 m off", "one LED 0.3 m off", "one LED 1 m off",
+        "focal 3x", "focal 1e6", "focal 3x, no camera.fx", "focal 1e6, no camera.fx", "IMU in degrees",
+        "reflection decoded as its source", "wrong ID (its owner not decoded)",
+    ]  # fmt: skip
+    rank = lambda key: (order.get(key[0], len(order)), faults_order.index(key[1]) if key[1] in faults_order else 99)
+    scen = {tuple(s) for s in doc.get("scenarios", [])} | {tuple(s) for s in SCENARIOS if s[0] in {k[0] for k in new}}
+    commits = sorted({r.get("commit") or doc.get("commit") or "?" for r in rows.values()})
+    return {
+        "commit": commit,
+        "commits": commits,
+        "per_frame": doc.get("per_frame"),
+        "scenarios": [list(s) for s in sorted(scen, key=lambda s: order.get(s[0], 99))],
+        "results": [rows[k] for k in sorted(rows, key=rank)],
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="the shipped default recording only")
@@ -288,6 +312,11 @@ def main():
     ap.add_argument("--per-frame", action="store_true", help="solve every frame on its own (locate --per-frame)")
     ap.add_argument("--out", default=None, help="JSON path (default docs/results/model_check_faults[_per_frame].json)")
     ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
+    ap.add_argument(
+        "--update",
+        action="store_true",
+        help="merge the rows run now into the stored JSON (replacing the same scenario x fault; each row names its commit)",
+    )
     args = ap.parse_args()
     if args.out is None:
         args.out = str(OUT.with_name(OUT.stem + "_per_frame.json") if args.per_frame else OUT)
@@ -301,8 +330,13 @@ def main():
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
     ).stdout.strip()
     results = run(sc, args.per_frame, args.fault)
+    for r in results:
+        r["commit"] = commit
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     doc = {"commit": commit, "per_frame": args.per_frame, "scenarios": sc, "results": results}
+    if args.update and Path(args.out).is_file():
+        doc = merged(json.loads(Path(args.out).read_text()), results, commit)
+        results = doc["results"]
     Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
     print(table(results))
 

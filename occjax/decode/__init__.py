@@ -102,6 +102,8 @@ def decode_recording(
     row_time_s overrides the recording's; if neither is known it is estimated from the bands
     (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
     """
+    if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) != max_frames or max_frames < 1):
+        raise ValueError(f"--max-frames: must be an integer >= 1, got {max_frames!r}")
     msgs: list[str] = []
     mod = scheme_of(rec)  # the scheme (occjax.modulation): its frequencies, symbols, track decoder
     scheme = mod.name

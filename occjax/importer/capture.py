@@ -249,6 +249,8 @@ def import_capture(
         raise CaptureImportError("give photos or a video (one of them)")
     if scheme not in ("2fsook", "tone"):
         raise CaptureImportError(f"scheme must be '2fsook' or 'tone', got {scheme!r}")
+    if focal_px is not None and not (np.isfinite(float(focal_px)) and float(focal_px) > 0):
+        raise CaptureImportError(f"--focal-px: must be a finite focal length > 0 px, got {focal_px!r}")
     notes: list[str] = []
     fr = _photos(photos, photo_times, utc_offset_h) if photos is not None else _video(video, video_start)
     led_list = read_led_map(leds, units=led_units, scheme=scheme)
