@@ -112,6 +112,23 @@ def _seen(dec):
     return order, max(pairs, key=pairs.get) if pairs else None
 
 
+def _diagonal(rec, dec):
+    """The two map IDs farthest apart among the pairs seen together in at least half as many frames
+    as the most common pair (in a 2 x 2 layout: a diagonal); None without a pair."""
+    pairs = {}
+    for fr in dec.frames:
+        ids = sorted({d["id"] for d in fr["leds"] if d.get("id") is not None})
+        for k, a in enumerate(ids):
+            for b in ids[k + 1 :]:
+                pairs[(a, b)] = pairs.get((a, b), 0) + 1
+    if not pairs:
+        return None
+    top = max(pairs.values())
+    pos = lambda i: np.asarray(_led(rec, i)["position_m"], float)
+    common = [p for p, n in pairs.items() if 2 * n >= top]
+    return max(common, key=lambda p: float(np.linalg.norm(pos(p[0]) - pos(p[1]))))
+
+
 def _led(rec, i):
     return next(led for led in rec.leds if led["id"] == i)
 
@@ -139,6 +156,12 @@ def faults(rec, dec):
         a, b = _led(r, pair[0]), _led(r, pair[1])
         a["position_m"], b["position_m"] = b["position_m"], a["position_m"]
         out["two IDs swapped in the map"] = (r, dec, {})
+    diag = _diagonal(rec, dec)
+    if diag:
+        r = copy.deepcopy(rec)
+        a, b = _led(r, diag[0]), _led(r, diag[1])
+        a["position_m"], b["position_m"] = b["position_m"], a["position_m"]
+        out["diagonal swap in the map"] = (r, dec, {})
     for off in (0.1, 0.3, 1.0):
         r = copy.deepcopy(rec)
         _led(r, target)["position_m"] = np.asarray(_led(r, target)["position_m"], float) + [off, 0.0, 0.0]
@@ -288,7 +311,7 @@ def merged(doc, results, commit) -> dict:
     rows.update(new)
     order = {name: k for k, (name, _, _) in enumerate(SCENARIOS)}
     faults_order = [
-        "clean", "two IDs swapped in the map", "one LED 0.1 m off", "one LED 0.3 m off", "one LED 1 m off",
+        "clean", "two IDs swapped in the map", "diagonal swap in the map", "one LED 0.1 m off", "one LED 0.3 m off", "one LED 1 m off",
         "focal 3x", "focal 1e6", "focal 3x, no camera.fx", "focal 1e6, no camera.fx", "IMU in degrees",
         "reflection decoded as its source", "wrong ID (its owner not decoded)",
     ]  # fmt: skip

@@ -189,7 +189,7 @@ def test_no_fault_of_the_fault_table_comes_back_ok_far_off(rec, decoded):
     dec = copy.copy(decoded)
     dec.frames = decoded.frames[:12]
     table = script.faults(rec, dec)
-    assert len(table) == 12
+    assert len(table) == 13 and "diagonal swap in the map" in table
     for name, (r, d, kw) in table.items():
         s = script.summarise(script.frame_rows(locate_recording(r, decoded=d, **kw), rec))
         assert s["bad_ok"] == 0, (name, s)
