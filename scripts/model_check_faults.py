@@ -291,14 +291,15 @@ def table(results) -> str:
     cm = lambda x: "-" if x is None else f"{100 * x:.2f}"
     lines = [
         "| scenario | fault | frames | flagged | of which unverified | repaired | ok as is | ok error median / max (cm) "
-        "| ok > max(5 sigma, 2 cm) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| ok > max(5 sigma, 2 cm) | run at |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in results:
         unv = s["status_counts"].get("unverified", 0) / s["n_frames"] if s["n_frames"] else None
         lines.append(
             f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(s['repaired'])} | "
-            f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} |"
+            f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} | "
+            f"{s.get('commit') or '-'} |"
         )
     return "\n".join(lines)
 
