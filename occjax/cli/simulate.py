@@ -6,16 +6,32 @@ import csv
 import time
 
 
-def register(subparsers) -> None:
-    from occjax.sim.scenarios import SCENARIOS
+class _ScenarioNames:
+    """The scenario names as argparse ``choices``, read from :mod:`occjax.sim.scenarios` only when a
+    ``simulate`` argument is checked or its help printed (that import costs every command ~0.1 s)."""
 
+    def _names(self) -> list[str]:
+        from occjax.sim.scenarios import SCENARIOS
+
+        return sorted(SCENARIOS)
+
+    def __contains__(self, name) -> bool:
+        return name in self._names()
+
+    def __iter__(self):
+        return iter(self._names())
+
+
+def register(subparsers) -> None:
     p = subparsers.add_parser(
         "simulate",
         help="render a simulated recording (rolling-shutter 2FSOOK/tone LEDs)",
         description="Render a named scenario into an occjax recording directory: frames, meta.json, imu.csv, "
         "truth.csv and truth_leds.csv. Same seed, same recording.",
     )
-    p.add_argument("--scenario", default="paper-table3", choices=sorted(SCENARIOS), help="scenario name")
+    p.add_argument(
+        "--scenario", default="paper-table3", choices=_ScenarioNames(), metavar="NAME", help="scenario name: %(choices)s"
+    )
     p.add_argument("--frames", type=int, default=None, help="number of frames (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--out", help="output recording directory (required unless --list)")
