@@ -83,6 +83,23 @@ def truth_bias(rec, case):
     return np.array(case[:3]) * DEG
 
 
+def sample_bias(rec, imu, frames):
+    """(3,) rad: the mean over ``frames`` of the IMU readings minus the true attitude (roll, pitch,
+    yaw wrapped), i.e. the constant offset plus the mean of the noise over those frames; None
+    without frames or IMU."""
+    if imu is None or not len(frames):
+        return None
+    tr = rec.truth
+    row = {int(f): k for k, f in enumerate(tr["frame"])}
+    irow = {int(f): k for k, f in enumerate(imu["frame"])}
+    ks = [(row[i], irow[i]) for i in frames if i in row and i in irow]
+    if not ks:
+        return None
+    t, m = np.array([k for k, _ in ks]), np.array([k for _, k in ks])
+    d = np.stack([imu[c][m] - tr[c][t] for c in ("roll_rad", "pitch_rad", "yaw_rad")], 1)
+    return np.mean((d + np.pi) % (2 * np.pi) - np.pi, 0)
+
+
 def evaluate(res, rec, mask_n=None):
     """Median error (m), per-axis coverage of the 95 % intervals and |z| medians over ok frames."""
     tr = rec.truth
@@ -145,6 +162,11 @@ def run_case(rec, dec, case, per_frame, **kw):
             b = np.array([v if v is not None else np.nan for v in r["imu_bias_deg"]])
             s = np.array([v if v is not None else np.nan for v in r["imu_bias_sigma_deg"]])
             out["recording"]["bias_z"] = ((b - np.rad2deg(tb)) / s).round(2).tolist()
+            # against the offset the solved frames' IMU readings carry: the simulator's constant plus
+            # the mean of its white noise over those frames (the part no estimator can separate)
+            sb = sample_bias(rec, imu_variant(rec, case), [f["index"] for f in res.frames if f["status"] == "ok"])
+            if sb is not None:
+                out["recording"]["bias_z_sample"] = ((b - np.rad2deg(sb)) / s).round(2).tolist()
     return out
 
 
@@ -154,25 +176,50 @@ def motion_study(rec, dec):
     simulated. Per model: median and per-axis RMS error (mm) and the median reported sigma per
     axis (mm): the recording model's sigma is its Laplace covariance, the Cramer-Rao bound of the
     model that knows the motion (at the estimate, with the estimated noise levels)."""
-    from occjax.locate import locate_recording
+    import occjax.geometry.recording as recording_model
+    from occjax.geometry.recording import crlb_at
+    from occjax.geometry.rotation import attitude_to_R_wc
+    from occjax.locate import frames_to_arrays, locate_recording
 
     tr = rec.truth
     truth = {
         int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"], strict=True)
     }
+    row = {int(f): k for k, f in enumerate(tr["frame"])}
+    idx = frames_to_arrays(dec.frames, rec.led_positions())[0]
+    R_true = np.stack(
+        [
+            np.asarray(attitude_to_R_wc(tr["roll_rad"][row[i]], tr["pitch_rad"][row[i]], tr["yaw_rad"][row[i]])).T
+            for i in idx
+        ]
+    )
+    C_true = np.stack([truth[int(i)] for i in idx])
     out = {}
+    solve = recording_model.solve_recording
     for name, kw in (
         ("per_frame", dict(per_frame=True)),
         ("static", dict(motion="static")),
         ("rolling_shutter", dict(motion="rolling-shutter")),
     ):
-        res = locate_recording(rec, decoded=dec, **kw)
-        e, s = [], []
+        got = []
+        recording_model.solve_recording = lambda *a, got=got, **k: got.append(solve(*a, **k)) or got[-1]
+        try:
+            res = locate_recording(rec, decoded=dec, **kw)
+        finally:
+            recording_model.solve_recording = solve
+        # the Cramer-Rao bound of the model that knows the motion: the fit's own information at the
+        # truth (poses and the simulator's IMU offsets), over the same frames
+        bound = {}
+        if got and name == "rolling_shutter" and not (res.recording or {}).get("set_aside"):
+            b = crlb_at(got[-1], R_true, C_true, truth_bias(rec, "simulated") if rec.imu is not None else None)
+            bound = {int(i): b[k] for k, i in enumerate(idx)}
+        e, s, c = [], [], []
         for f in res.frames:
             if f["status"] in ("ok", "untestable") and f["position_m"] is not None and f["sigma_m"] is not None:
                 e.append(np.array(f["position_m"]) - truth[f["index"]])
                 s.append(f["sigma_m"])
-        e, s = np.array(e).reshape(-1, 3) * 1e3, np.array(s).reshape(-1, 3) * 1e3
+                c.append(bound.get(f["index"], np.full(3, np.nan)))
+        e, s, c = (np.array(a).reshape(-1, 3) * 1e3 for a in (e, s, c))
         out[name] = {
             "n_fixes": int(len(e)),
             "median_error_mm": float(np.median(np.linalg.norm(e, axis=1))) if len(e) else None,
@@ -181,6 +228,17 @@ def motion_study(rec, dec):
             "pixel_factor": res.recording["pixel_factor"] if res.recording else None,
             "set_aside": res.recording.get("set_aside") if res.recording else None,
         }
+        if bound and len(e):
+            ok = np.all(np.isfinite(c), 1)
+            out[name].update(
+                crlb_truth_median_mm=np.median(c[ok], 0).round(3).tolist(),
+                crlb_truth_rms_mm=np.sqrt(np.mean(c[ok] ** 2, 0)).round(3).tolist(),
+                crlb_truth_median_norm_mm=float(np.median(np.linalg.norm(c[ok], axis=1))),
+                rms_error_over_crlb=(np.sqrt(np.mean(e[ok] ** 2, 0)) / np.sqrt(np.mean(c[ok] ** 2, 0)))
+                .round(3)
+                .tolist(),
+                coverage95_crlb=np.mean(np.abs(e[ok] / c[ok]) < 1.96, 0).round(3).tolist(),
+            )
         print(f"  motion {name:16s} {out[name]}", file=sys.stderr, flush=True)
     return out
 
@@ -190,8 +248,8 @@ def table(results) -> str:
     cov = lambda c: "/".join(f"{v:.2f}" for v in c) if c else "-"
     mm = lambda v: f"{v:.2f}" if v is not None else "-"
     lines = [
-        "| scenario | imu.csv | per frame: median mm | coverage x/y/z | recording: median mm | coverage x/y/z | ok frames (per frame / recording) | bias z (roll, pitch, yaw) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| scenario | imu.csv | per frame: median mm | coverage x/y/z | recording: median mm | coverage x/y/z | ok frames (per frame / recording) | bias z (roll, pitch, yaw) | bias z vs the frames' own offset |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in SCENARIOS:
         for case, row in results.get(name, {}).items():
@@ -199,10 +257,11 @@ def table(results) -> str:
                 continue
             p, r = row["per_frame"], row["recording"]
             bz = r.get("recording", {}).get("bias_z") if r.get("recording") else None
+            bs = r.get("recording", {}).get("bias_z_sample") if r.get("recording") else None
             lines.append(
                 f"| {name} | {case} | {mm(p.get('median_error_mm'))} | {cov(p.get('coverage95'))} | "
                 f"{mm(r.get('median_error_mm'))} | {cov(r.get('coverage95'))} | {p['n_ok']} / {r['n_ok']} of {r['n_frames']} | "
-                f"{bz if bz else '-'} |"
+                f"{bz if bz else '-'} | {bs if bs else '-'} |"
             )
     return "\n".join(lines)
 
