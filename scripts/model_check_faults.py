@@ -112,6 +112,23 @@ def _seen(dec):
     return order, max(pairs, key=pairs.get) if pairs else None
 
 
+def _diagonal(rec, dec):
+    """The two map IDs farthest apart among the pairs seen together in at least half as many frames
+    as the most common pair (in a 2 x 2 layout: a diagonal); None without a pair."""
+    pairs = {}
+    for fr in dec.frames:
+        ids = sorted({d["id"] for d in fr["leds"] if d.get("id") is not None})
+        for k, a in enumerate(ids):
+            for b in ids[k + 1 :]:
+                pairs[(a, b)] = pairs.get((a, b), 0) + 1
+    if not pairs:
+        return None
+    top = max(pairs.values())
+    pos = lambda i: np.asarray(_led(rec, i)["position_m"], float)
+    common = [p for p, n in pairs.items() if 2 * n >= top]
+    return max(common, key=lambda p: float(np.linalg.norm(pos(p[0]) - pos(p[1]))))
+
+
 def _led(rec, i):
     return next(led for led in rec.leds if led["id"] == i)
 
@@ -139,6 +156,12 @@ def faults(rec, dec):
         a, b = _led(r, pair[0]), _led(r, pair[1])
         a["position_m"], b["position_m"] = b["position_m"], a["position_m"]
         out["two IDs swapped in the map"] = (r, dec, {})
+    diag = _diagonal(rec, dec)
+    if diag:
+        r = copy.deepcopy(rec)
+        a, b = _led(r, diag[0]), _led(r, diag[1])
+        a["position_m"], b["position_m"] = b["position_m"], a["position_m"]
+        out["diagonal swap in the map"] = (r, dec, {})
     for off in (0.1, 0.3, 1.0):
         r = copy.deepcopy(rec)
         _led(r, target)["position_m"] = np.asarray(_led(r, target)["position_m"], float) + [off, 0.0, 0.0]
@@ -268,16 +291,41 @@ def table(results) -> str:
     cm = lambda x: "-" if x is None else f"{100 * x:.2f}"
     lines = [
         "| scenario | fault | frames | flagged | of which unverified | repaired | ok as is | ok error median / max (cm) "
-        "| ok > max(5 sigma, 2 cm) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| ok > max(5 sigma, 2 cm) | run at |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in results:
         unv = s["status_counts"].get("unverified", 0) / s["n_frames"] if s["n_frames"] else None
         lines.append(
             f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(s['repaired'])} | "
-            f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} |"
+            f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} | "
+            f"{s.get('commit') or '-'} |"
         )
     return "\n".join(lines)
+
+
+def merged(doc, results, commit) -> dict:
+    """``doc`` (a stored JSON) with ``results`` in place of its rows of the same scenario x fault,
+    rows ordered as SCENARIOS and the fault list; ``commit`` names the newest run."""
+    new = {(r["scenario"], r["fault"]): r for r in results}
+    rows = {(r["scenario"], r["fault"]): r for r in doc.get("results", [])}
+    rows.update(new)
+    order = {name: k for k, (name, _, _) in enumerate(SCENARIOS)}
+    faults_order = [
+        "clean", "two IDs swapped in the map", "diagonal swap in the map", "one LED 0.1 m off", "one LED 0.3 m off", "one LED 1 m off",
+        "focal 3x", "focal 1e6", "focal 3x, no camera.fx", "focal 1e6, no camera.fx", "IMU in degrees",
+        "reflection decoded as its source", "wrong ID (its owner not decoded)",
+    ]  # fmt: skip
+    rank = lambda key: (order.get(key[0], len(order)), faults_order.index(key[1]) if key[1] in faults_order else 99)
+    scen = {tuple(s) for s in doc.get("scenarios", [])} | {tuple(s) for s in SCENARIOS if s[0] in {k[0] for k in new}}
+    commits = sorted({r.get("commit") or doc.get("commit") or "?" for r in rows.values()})
+    return {
+        "commit": commit,
+        "commits": commits,
+        "per_frame": doc.get("per_frame"),
+        "scenarios": [list(s) for s in sorted(scen, key=lambda s: order.get(s[0], 99))],
+        "results": [rows[k] for k in sorted(rows, key=rank)],
+    }
 
 
 def main():
@@ -288,6 +336,11 @@ def main():
     ap.add_argument("--per-frame", action="store_true", help="solve every frame on its own (locate --per-frame)")
     ap.add_argument("--out", default=None, help="JSON path (default docs/results/model_check_faults[_per_frame].json)")
     ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
+    ap.add_argument(
+        "--update",
+        action="store_true",
+        help="merge the rows run now into the stored JSON (replacing the same scenario x fault; each row names its commit)",
+    )
     args = ap.parse_args()
     if args.out is None:
         args.out = str(OUT.with_name(OUT.stem + "_per_frame.json") if args.per_frame else OUT)
@@ -301,8 +354,13 @@ def main():
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
     ).stdout.strip()
     results = run(sc, args.per_frame, args.fault)
+    for r in results:
+        r["commit"] = commit
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     doc = {"commit": commit, "per_frame": args.per_frame, "scenarios": sc, "results": results}
+    if args.update and Path(args.out).is_file():
+        doc = merged(json.loads(Path(args.out).read_text()), results, commit)
+        results = doc["results"]
     Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
     print(table(results))
 
