@@ -105,7 +105,7 @@ def test_crlb_at_the_truth(walk):
     at_fit = crlb_at(s, so3_exp_np(s.rvec), s.position_m)
     np.testing.assert_allclose(at_fit, s.sigma_position_m, rtol=1e-6)
     tr = sim.trajectory
-    R_true = np.stack([np.asarray(attitude_to_R_wc(r, p, y)).T for r, p, y in zip(tr.roll, tr.pitch, tr.yaw)])
+    R_true = np.stack([np.asarray(attitude_to_R_wc(r, p, y)).T for r, p, y in zip(tr.roll, tr.pitch, tr.yaw, strict=True)])
     bound = crlb_at(s, R_true, tr.position_m, BIAS)
     ratio = bound / s.sigma_position_m
     assert 0.9 < np.median(ratio) < 1.1 and np.all(np.abs(ratio - 1) < 0.3), ratio

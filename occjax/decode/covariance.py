@@ -227,7 +227,6 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
         Jh[..., p + 1] = np.where(circ, 2 * nx * ny, 0.0)
     Zh = Jh * w[..., None]
     J, Z = Jh[..., :p], Zh[..., :p]
-    Zt = Z.transpose(0, 2, 1)
     correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
     if correct:
         eps_g = -g_rel[:, None] * pat
