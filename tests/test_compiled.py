@@ -1,5 +1,6 @@
 """occjax.compiled: programs stored by jax.export; a second process traces and compiles nothing."""
 
+import contextlib
 import json
 import os
 import subprocess
@@ -14,6 +15,26 @@ import pytest
 
 from occjax import compiled
 from occjax.compiled import exported_jit
+
+COMPILE = "/jax/core/compile/backend_compile_duration"
+TRACE = "/jax/core/compile/jaxpr_trace_duration"
+
+
+@contextlib.contextmanager
+def jax_events(*names):
+    """The JAX duration events of ``names`` (default: XLA compilations) recorded in the block."""
+    names = names or (COMPILE,)
+    seen = []
+
+    def listener(event, secs, **_):
+        if event in names:
+            seen.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
 
 
 class _Cfg(NamedTuple):
@@ -66,20 +87,11 @@ def test_exported_jit_compiles_once_for_numpy_and_its_own_outputs(export_dir):
     committed inputs' sharding annotations made a second lowering before), with the same numbers."""
     f = exported_jit(_step, name="test._step")
     x, w = np.linspace(0, 1, 5), np.ones(3)
-    compiles = []
-
-    def listener(event, secs, **_):
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiles.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events() as compiles:
         y1, w1 = f(x, w)
         assert isinstance(y1, jax.Array) and y1.committed
         y2, w2 = f(y1, w1)  # its own outputs
         y3, _ = f(np.asarray(y1), jnp.asarray(w1))  # a mix
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert len(compiles) == 1
     ref = jax.jit(_step)
     for a, b in zip((y2, w2), ref(*ref(x, w)), strict=True):
@@ -100,18 +112,9 @@ def test_prefetch_loads_the_stored_programs_before_their_first_call(export_dir, 
     assert compiled.prefetch() == 1
     for fut in list(compiled._PREFETCH.values()):
         fut.result()  # (the load itself compiles or reads the persistent cache)
-    compiles = []
-
-    def listener(event, secs, **_):
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiles.append(event)
-
     before = dict(compiled.STATS)
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events() as compiles:
         got = f(x, w, config=_Cfg(3.0))
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert compiles == []
     assert compiled.STATS["prefetched"] == before["prefetched"] + 1 and compiled.STATS["loaded"] == before["loaded"]
     assert isinstance(got, _Out) and not compiled._PREFETCH
@@ -165,18 +168,9 @@ def test_compiler_options_give_the_same_bits_as_xla_defaults():
     assert compiled.COMPILER_OPTIONS
     x = np.linspace(-3.0, 3.0, 97)
     A = np.random.default_rng(0).normal(size=(5, 5))
-    compiles = []
-
-    def listener(event, secs, **_):
-        if event == "/jax/core/compile/backend_compile_duration":
-            compiles.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events() as compiles:
         got = compiled.jit(_ops)(x, A)
         ref = jax.jit(_ops)(x, A)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert len(compiles) == 2  # two executables: the options took part in the compilation
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -369,17 +363,8 @@ def test_problem_from_concrete_arrays_runs_no_jax_program():
     mask = rng.random((F, N)) > 0.2
     pts[0, 0] = np.nan  # masked by the non-finite centre
     kw = dict(imu_rp=rng.normal(0, 0.05, (F, 2)), focal_prior=(600.0, 30.0), pixel_sigma=np.full(F, 0.5), cx=400.0)
-    events = []
-
-    def listener(event, secs, **_):
-        if event in ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration"):
-            events.append(event)
-
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
+    with jax_events(TRACE, COMPILE) as events:
         obs, cam, js = problem(pts, world, mask, **kw)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
     assert events == []
     leaves = jax.tree_util.tree_leaves((obs, cam))
     assert leaves and all(isinstance(x, np.ndarray) for x in leaves)
