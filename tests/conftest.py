@@ -36,6 +36,21 @@ def decoded(rec):
     return decode_recording(rec)
 
 
+@pytest.fixture(scope="module")
+def tilted(tmp_path_factory):
+    """(recording, decode_recording) of ten tone-calibration frames: two held poses tilted up to
+    25 deg under a 3 x 3 grid of tone LEDs (the image measures f); one per test module."""
+    from occjax.decode import decode_recording
+    from occjax.io import read_recording
+    from occjax.sim.scenarios import get_scenario
+    from occjax.sim.simulation import Simulation
+
+    p = tmp_path_factory.mktemp("tilted") / "rec"
+    Simulation(get_scenario("tone-calibration"), 10, 7, jpeg_in_render=False).write(p)
+    rec = read_recording(p)
+    return rec, decode_recording(rec)
+
+
 def make_variant(src: Path, dst: Path, n_frames: int | None = None, **meta_over) -> Path:
     """A recording sharing ``src``'s frame files (absolute paths), optionally truncated/edited."""
     meta = json.loads((src / "meta.json").read_text())

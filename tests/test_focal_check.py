@@ -87,20 +87,6 @@ def test_camera_fx_confirms_or_questions_a_given_focal(rec, decoded):
     assert far.frames[0]["focal_prior_px"] == pytest.approx(0.5 * F_TRUE)
 
 
-@pytest.fixture(scope="module")
-def tilted(tmp_path_factory):
-    """Two held poses tilted up to 25 deg under a 3 x 3 grid of tone LEDs (the image measures f)."""
-    from occjax.decode import decode_recording
-    from occjax.io import read_recording
-    from occjax.sim.scenarios import get_scenario
-    from occjax.sim.simulation import Simulation
-
-    p = tmp_path_factory.mktemp("tilted") / "rec"
-    Simulation(get_scenario("tone-calibration"), 10, 7, jpeg_in_render=False).write(p)
-    rec = read_recording(p)
-    return rec, decode_recording(rec)
-
-
 @pytest.mark.parametrize("factor", [1.0, 3.0])
 def test_where_the_image_measures_the_focal_the_check_decides(tilted, factor):
     """Tilted frames without camera.fx: the true focal is confirmed by each frame's own focal

@@ -16,20 +16,6 @@ F_TRUE = 650.0
 SIGMA = 0.3
 
 
-@pytest.fixture(scope="module")
-def tilted(tmp_path_factory):
-    """Two held poses tilted up to 25 deg under a 3 x 3 grid of tone LEDs (the image measures f)."""
-    from occjax.decode import decode_recording
-    from occjax.io import read_recording
-    from occjax.sim.scenarios import get_scenario
-    from occjax.sim.simulation import Simulation
-
-    p = tmp_path_factory.mktemp("tilted") / "rec"
-    Simulation(get_scenario("tone-calibration"), 10, 7, jpeg_in_render=False).write(p)
-    rec = read_recording(p)
-    return rec, decode_recording(rec)
-
-
 def _arrays(rec, dec):
     idx, pts, world, mask, _ = frames_to_arrays(dec.frames, rec.led_positions())
     rp, sg = imu_priors(rec, idx)
