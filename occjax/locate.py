@@ -543,12 +543,12 @@ def locate_recording(
             distortion=intr.lens,
         )
 
-    checks = None
+    checks, motion_unknown = None, None
     if not recording_model and len(idx):
         solve = lambda P, noise, how=method: solve_frames(
             P, world, mask, intr, imu_rp, imu_sigma, how, noise, paper_variant, weights
         )
-        sol, checks, pts, pixel_noise = _per_frame_models(
+        sol, checks, pts, pixel_noise, motion_unknown = _per_frame_models(
             rec,
             idx,
             pts,
@@ -568,6 +568,8 @@ def locate_recording(
         )
     if checks is None:
         checks = check(sol, pts, pixel_noise, msgs)
+    if motion_unknown is not None:
+        _motion_untested(sol, checks, motion_unknown, msgs)
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
@@ -690,6 +692,25 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
 
 
+def _motion_untested(sol, checks, motion_unknown, msgs):
+    """A frame whose LED centres carry the unknown-motion covariance above their own (no neighbour's
+    fix gave its motion) cannot be tested by its image: at that noise its priors decide the fix,
+    and a faulty prior (an IMU in degrees) passes. Such a frame is ``unverified``, not ``ok``."""
+    n = 0
+    for k, fields in enumerate(checks):
+        if not motion_unknown[k] or sol["status"][k] != "ok":
+            continue
+        n += 1
+        sol["status"][k] = "unverified"
+        reason = (
+            "motion untested: no neighbouring fix gives this frame's rolling-shutter motion, its LED centres "
+            "carry the recording's unknown-motion spread, and at that noise the image does not test the fix"
+        )
+        fields["status_reason"] = f"{reason}; {fields['status_reason']}" if fields.get("status_reason") else reason
+    if n:
+        msgs.append(f"{n} frame(s) unverified: their rolling-shutter motion is unknown (no neighbouring fix gives it)")
+
+
 def _per_frame_models(
     rec, idx, pts, world, mask, ids, intr, sol, noise, imu_rp, imu_sigma, method, motion, solve, check, msgs
 ):
@@ -704,7 +725,7 @@ def _per_frame_models(
     outline = has_outline_offset(rec, ids, mask, intr)
     moving = motion != "static" and rec.row_time_s is not None
     if not (outline or moving):
-        return sol, None, pts, noise
+        return sol, None, pts, noise, None
 
     def checked_joint(sol, points):
         first = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in sol.items()}
@@ -731,11 +752,11 @@ def _per_frame_models(
         use = motion == "rolling-shutter" or fs.preferred
         msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
         if use:
-            return solve(fs.points, fs.cov), None, fs.points, fs.cov
+            return solve(fs.points, fs.cov), None, fs.points, fs.cov, fs.motion_unknown
     if method != "joint":
-        return sol, None, pts, noise
+        return sol, None, pts, noise, None
     msgs.extend(first_msgs)
-    return first, first_checks, pts, noise  # the instants, as checked
+    return first, first_checks, pts, noise, None  # the instants, as checked
 
 
 def _shared_focal(pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma, msgs):

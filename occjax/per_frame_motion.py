@@ -33,7 +33,8 @@ their check: the skew); the final motion comes only from fixes that pass theirs.
 class FrameStart:
     """points (F, N, 2) px moved to the frame start; cov (F, N, 2, 2) px^2 the centre covariances
     with the move's added; moved (F,) bool the frame's motion came from a neighbour or a gyroscope;
-    shift (F, N, 2) px; m2ll_static / m2ll_moved: -2 log-likelihood (LED centres and priors, with
+    shift (F, N, 2) px; motion_unknown (F,) bool: the frame's centres carry the unknown-motion
+    covariance (:func:`unknown_motion_cov`: no neighbour gave its motion); m2ll_static / m2ll_moved: -2 log-likelihood (LED centres and priors, with
     their normalisation) summed over the ``n_compared`` frames solved in both models with the same
     LEDs; preferred: the moved model is the likelier."""
 
@@ -41,6 +42,7 @@ class FrameStart:
     cov: np.ndarray
     moved: np.ndarray
     shift: np.ndarray
+    motion_unknown: np.ndarray
     m2ll_static: float
     m2ll_moved: float
     n_compared: int
@@ -130,7 +132,8 @@ def frame_start_model(
                 moved_fix["focal"], moved_fix["cx"], moved_fix["cy"], lens, rec.readout_axis, row_time,
                 rec.exposure_s, gyro,
             )  # fmt: skip
-            extra = extra + unknown_motion_cov(pts, mask, moved, shift, rec.readout_axis, row_time, rec.exposure_s)
+            unknown = unknown_motion_cov(pts, mask, moved, shift, rec.readout_axis, row_time, rec.exposure_s)
+            extra = extra + unknown
             # the kept LEDs and priors of each checked fix, solved again from the moved centres; only
             # a fix that passes its check there gives its neighbours their motion
             moved_fix = solve_frames(P, k_world, k_mask, intr, imu_rp, k_sigma, "joint", cov + extra)
@@ -140,17 +143,20 @@ def frame_start_model(
             cov_pose = moved_fix["cov"][:, :6, :6]
             if row_time is None:
                 break
-        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), first_usable
+        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), first_usable, unknown
 
-    P, extra, moved, shift, moved_fix, moved_ll, sources = passes(usable)
+    P, extra, moved, shift, moved_fix, moved_ll, sources, unknown = passes(usable)
     if np.any(sources != usable) and row_time is not None:
         # a fix that failed its check gave its neighbours their first move: again from the checked
         # fixes, with only the fixes that passed as motion sources
-        P, extra, moved, shift, moved_fix, moved_ll, _ = passes(sources)
+        P, extra, moved, shift, moved_fix, moved_ll, _, unknown = passes(sources)
     both = static_ok & np.isfinite(moved_ll) & (np.asarray(moved_fix["status"], dtype=object) == "ok")
+    tr = lambda c: np.trace(np.asarray(c, float), axis1=-2, axis2=-1)
+    unknown_frames = np.any(mask & (tr(unknown) > 0), axis=1)
     return FrameStart(
-        P, cov + extra, moved, shift, float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum())
-    )
+        P, cov + extra, moved, shift, unknown_frames,
+        float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum()),
+    )  # fmt: skip
 
 
 def unknown_motion_cov(pts, mask, moved, shift, readout_axis, row_time_s, exposure_s):

@@ -166,6 +166,7 @@ def test_a_fix_that_fails_its_check_gives_no_motion(walk):
     z = _z_scores(solve, fs.points, fs.cov, C)
     others = np.arange(len(uv)) != bad
     assert fs.preferred and not fs.moved[bad] and np.max(z[others]) < 5
+    assert fs.motion_unknown[bad] and not fs.motion_unknown[others].any()  # locate: `unverified`, not `ok`
     # the faulty frame itself has no motion: it carries the recording's image-velocity spread
     assert np.trace(fs.cov[bad], axis1=-2, axis2=-1).sum() > 100 * np.trace(cov[bad], axis1=-2, axis2=-1).sum()
 
@@ -209,3 +210,19 @@ def test_locate_per_frame_on_the_shipped_recording_is_unchanged(rec, decoded):
     for a, b in zip(auto.frames, static.frames, strict=True):
         np.testing.assert_allclose(a["position_m"], b["position_m"], rtol=0, atol=1e-12)
         np.testing.assert_allclose(a["sigma_m"], b["sigma_m"], rtol=1e-12)
+
+
+def test_a_frame_whose_motion_is_unknown_is_not_ok():
+    """locate: a per-frame fix whose centres carry the unknown-motion covariance is `unverified`
+    (at that noise its priors decide: an IMU in degrees passed, 1.2-4.1 m off as `ok` on
+    paper-walk-1mps); fixes with a known motion, and ones already flagged, keep their status."""
+    from occjax.locate import _motion_untested
+
+    sol = {"status": ["ok", "ok", "inconsistent", "ok"]}
+    checks = [{"status_reason": None}, {"status_reason": None}, {"status_reason": "x"}, {"status_reason": "y"}]
+    msgs = []
+    _motion_untested(sol, checks, np.array([False, True, True, True]), msgs)
+    assert sol["status"] == ["ok", "unverified", "inconsistent", "unverified"]
+    assert checks[1]["status_reason"].startswith("motion untested") and checks[3]["status_reason"].endswith("; y")
+    assert checks[0]["status_reason"] is None and checks[2]["status_reason"] == "x"
+    assert msgs and msgs[0].startswith("2 frame(s) unverified")
