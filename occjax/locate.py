@@ -693,8 +693,8 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
 
 
 def _motion_untested(sol, checks, motion_unknown, msgs):
-    """A frame whose LED centres carry the unknown-motion covariance above their own (no neighbour's
-    fix gave its motion) cannot be tested by its image: at that noise its priors decide the fix,
+    """A frame whose LED centres carry the unknown-motion covariance (no neighbour's fix gave its
+    motion; ``motion_unknown`` (F,) bool) cannot be tested by its image: at that noise its priors decide the fix,
     and a faulty prior (an IMU in degrees) passes. Such a frame is ``unverified``, not ``ok``."""
     n = 0
     for k, fields in enumerate(checks):
@@ -719,7 +719,8 @@ def _per_frame_models(
     centre's image (through the lens where there is one);
     with a read-out time, the centres moved to the frame start where that is the likelier model.
     solve(points, noise, how=method) -> solve_frames' arrays; check(sol, points, noise, msgs) ->
-    the model check. Returns (sol, checks or None (not yet checked), points, noise)."""
+    the model check. Returns (sol, checks or None (not yet checked), points, noise, motion_unknown
+    (F,) bool or None: the frames moved without a known motion, :func:`_motion_untested`)."""
     from occjax.per_frame_motion import frame_start_model, has_outline_offset, outline_centres
 
     outline = has_outline_offset(rec, ids, mask, intr)

@@ -151,8 +151,7 @@ def frame_start_model(
         # fixes, with only the fixes that passed as motion sources
         P, extra, moved, shift, moved_fix, moved_ll, _, unknown = passes(sources)
     both = static_ok & np.isfinite(moved_ll) & (np.asarray(moved_fix["status"], dtype=object) == "ok")
-    tr = lambda c: np.trace(np.asarray(c, float), axis1=-2, axis2=-1)
-    unknown_frames = np.any(mask & (tr(unknown) > 0), axis=1)
+    unknown_frames = np.any(mask & np.any(unknown != 0, axis=(-2, -1)), axis=1)
     return FrameStart(
         P, cov + extra, moved, shift, unknown_frames,
         float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum()),
