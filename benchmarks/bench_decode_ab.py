@@ -11,8 +11,13 @@ and ``phone-1080p`` (8 frames, 1080x1920 read out along columns, seed 5).
    with ``git archive REF`` (fresh processes); every LED record compared field by field: IDs,
    symbols, tracks, statuses and every other non-float field must be equal, floats are reported
    as their largest absolute difference per field (``center_px`` within 1e-9 px is required).
-2. Speed: :func:`occjax.decode.frame.decode_frame_p` per frame (thread CPU time, one thread),
-   median per recording, in alternating fresh processes (``--rounds`` x each tree).
+2. Speed: :func:`occjax.decode.frame.decode_frame_p` per frame (thread CPU time, one thread, and
+   process CPU time, ``NAME:process``: a compiled program's XLA threads), median per recording, in
+   alternating fresh processes (``--rounds`` x each tree).
+
+``--current-env K=V`` / ``--baseline-env K=V`` (repeatable) set environment variables for one side
+only, e.g. ``--baseline HEAD --baseline-env OCCJAX_DECODE_JIT=0 --current-env OCCJAX_DECODE_JIT=1``
+(the NumPy and the compiled centre covariance of this checkout).
 """
 
 from __future__ import annotations
@@ -58,11 +63,14 @@ for r in sys.argv[2:]:
                     **({"drift": mod.drift} if hasattr(mod, "drift") else {}))
     frames = [np.array(img) for _, img in rec.iter_frames()]
     for img in frames[:5]: decode_frame_p(img, p, return_rejected=True)
-    ts = []
+    ts, ps = [], []
     for _ in range(int(sys.argv[1])):
         for img in frames:
-            c0 = time.thread_time(); decode_frame_p(img, p, return_rejected=True); ts.append(time.thread_time() - c0)
+            c0, p0 = time.thread_time(), time.process_time()
+            decode_frame_p(img, p, return_rejected=True)
+            ts.append(time.thread_time() - c0); ps.append(time.process_time() - p0)
     res[os.path.basename(r)] = 1e3 * float(np.median(ts))
+    res[os.path.basename(r) + ":process"] = 1e3 * float(np.median(ps))
 print(json.dumps(res))
 """
 
@@ -114,6 +122,8 @@ def main():
     ap.add_argument("--baseline", default="HEAD")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--passes", type=int, default=2)
+    ap.add_argument("--current-env", action="append", default=[])
+    ap.add_argument("--baseline-env", action="append", default=[])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "decode_ab.json"))
     args = ap.parse_args()
     recs = [str(r) for r in recordings()]
@@ -128,9 +138,10 @@ def main():
         )
         subprocess.run(["tar", "-x", "-C", str(base)], input=arch.stdout, check=True)
         trees = {"baseline": base, "current": ROOT}
+        extra = {n: dict(kv.split("=", 1) for kv in getattr(args, f"{n}_env")) for n in trees}
         dumps = {}
         for name, tree in trees.items():
-            env = {**os.environ, "PYTHONPATH": str(tree)}
+            env = {**os.environ, "PYTHONPATH": str(tree), **extra[name]}
             path = Path(tmp) / f"{name}.pkl"
             subprocess.run([sys.executable, "-c", DUMP, str(path), *recs], check=True, cwd=tree, env=env)
             dumps[name] = pickle.loads(path.read_bytes())
@@ -139,7 +150,7 @@ def main():
         runs: dict = {n: [] for n in trees}
         for rnd in range(args.rounds):
             for name in list(trees) if rnd % 2 == 0 else list(trees)[::-1]:
-                env = {**os.environ, "PYTHONPATH": str(trees[name])}
+                env = {**os.environ, "PYTHONPATH": str(trees[name]), **extra[name]}
                 r = subprocess.run(
                     [sys.executable, "-c", TIMER, str(args.passes), *recs],
                     capture_output=True,
@@ -153,6 +164,7 @@ def main():
     best = {n: {k: min(r[k] for r in v) for k in v[0]} for n, v in runs.items()}
     result = {
         "baseline": rev.stdout.strip(),
+        "env": extra,
         "load_avg": os.getloadavg(),
         "same_output": same,
         "centre_max_abs_diff_px": centre,

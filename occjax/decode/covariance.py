@@ -69,6 +69,8 @@ Validation: scripts/centre_covariance.py, docs/decoder.md ("Centre covariance").
 from __future__ import annotations
 
 import functools
+import os
+import sys
 from statistics import NormalDist
 
 import numpy as np
@@ -82,6 +84,10 @@ ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic, its bias ent
 # independent renderer's LEDs under-covered, docs/decoder.md "Covariance after the bias fix")
 LOCAL_COHERENCE = False
 READOUT_FLOOR = True  # (with LOCAL_COHERENCE) along the readout axis at least the n_z floor
+# the compiled program (occjax.decode.covariance_jit) instead of the NumPy reference: True, False, or
+# None (default): when JAX is already imported (occjax fit / locate; a NumPy-only ``occjax decode``
+# would pay ~1.4 s importing JAX for ~0.5 ms per frame). OCCJAX_DECODE_JIT=1 / 0 forces it.
+COMPILED = {"1": True, "0": False}.get(os.environ.get("OCCJAX_DECODE_JIT", ""))
 _PAIR = np.arange(2)[:, None, None]  # the two samples around a crossing
 _TRIPLE = np.arange(-1, 2)[:, None, None]  # three pixels centred on a sample position
 
@@ -123,6 +129,21 @@ def outline_geometry(X, Y, P):
 
 
 def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, correct=None):
+    """:func:`_centre_covariance_np` (the reference; always with ``parts``), compiled
+    (:mod:`occjax.decode.covariance_jit`) when :data:`COMPILED`: the same numbers within float64
+    rounding."""
+    correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
+    use = ("jax" in sys.modules) if COMPILED is None else COMPILED
+    if parts or not use or len(outlines) == 0:
+        return _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb, parts, correct)
+    from . import covariance_jit
+
+    P, rms, ell, ok = _outline_params(outlines)
+    flags = (ELLIPTICITY_TERM, LOCAL_COHERENCE, READOUT_FLOOR, E0_PX, INTERP_PX, LOCAL_OFFSET)
+    return covariance_jit.centre_covariance(V, bg, Fe, Wt, P, rms, ell, ok, level, lsb, correct, flags)
+
+
+def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, correct=None):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
     outline centres of K regions; NaN where there is no outline or fewer lines than parameters;
     and the (K, 2) shift (px) to add to those centres: -b_grad, the local-level bias of part 3,
@@ -169,7 +190,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     Vf = V.reshape(-1)
     base = yi * Ws + (np.arange(K) * (V.shape[1] * Ws))[:, None]
     xf = X.astype(np.int64)  # x >= 0: floor
-    v0, v1 = Vf[(base + np.minimum(xf, Ws - 2))[None] + _PAIR]
+    v0, v1 = Vf[(base + np.minimum(xf, Ws - 2))[None] + _PAIR].astype(np.float64)  # (float64 arithmetic)
     slope = np.abs(v1 - v0) + 1e-12
     j = np.argmax(keep, axis=1)  # one kept point per region
     k1 = rows[:, 0]
@@ -183,7 +204,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     np.minimum(xf[:, :He] + (1 + off), cxi - 3, out=xin[:, :He])
     np.maximum(xf[:, He:] - off, cxi + 4, out=xin[:, He:])
     xin = np.minimum(np.maximum(xin, 1), Ws - 2)
-    loc = Vf[(base + xin)[None] + _TRIPLE].mean(0) - bg
+    loc = Vf[(base + xin)[None] + _TRIPLE].astype(np.float64).mean(0) - bg
     lim = 3 * sig_e[:, None]
     delta = np.minimum(np.maximum((frac[:, None] * (lvl - loc)) / slope, -lim), lim) * keep
     anx = np.abs(nx)
@@ -207,6 +228,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     side = np.concatenate([np.full(He, 1.0), np.full(He, -1.0)])  # left edges: inside when g > 0
     pat = (frac * sig_e / pdf)[:, None] * 0.5 * chord * side * anx * keep  # d(inward shift) / d g
     # --- part 2: band pattern    # --- part 2: band pattern q = -n_y d ln(level) / d line
+    level = level.astype(np.float64)
     ln = np.log(np.maximum(level, 0.05 * level.max(1, keepdims=True) + 1e-12))
     sl = np.zeros(ln.shape)
     sl[:, 1:-1] = 0.5 * (ln[:, 2:] - ln[:, :-2])
