@@ -21,7 +21,12 @@ import numpy as np  # noqa: E402
 from occjax.study import STUDIES  # noqa: E402
 
 COUNTS = {
-    "quick": dict(mc=24, fig29=100, loc=20, loc_emcee=2, shape_d=(2.0, 6.0), shape_n=(3,), cov_lap=100, cov_mc=2),
+    # quick is a smoke run of every code path, not a result: its emcee shape chains stop at 3,000
+    # steps (tau is 200-600 steps there, so they are reported not converged; the full run's
+    # 20,000 steps is ~70 % of the quick run's time otherwise)
+    "quick": dict(
+        mc=24, fig29=100, loc=20, loc_emcee=2, shape_d=(2.0, 6.0), shape_n=(3,), cov_lap=100, cov_mc=2, shape_steps=3000
+    ),
     "full": dict(
         mc=500,
         fig29=1000,
