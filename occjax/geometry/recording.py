@@ -44,7 +44,7 @@ from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.camera import NoDistortion, RadialTangential
 from occjax.geometry.padding import bucket, pad_axis0, recording_bucket
-from occjax.geometry.rolling_shutter import neighbours, pose_at, project_at
+from occjax.geometry.rolling_shutter import line_axis, neighbours, pose_at, project_at
 from occjax.geometry.rotation import R_wc_to_attitude, R_wc_to_attitude_np, so3_exp, so3_exp_np, so3_log_np
 from occjax.geometry.status import Status
 
@@ -78,7 +78,9 @@ class Data(NamedTuple):
     anchor (F,) bool (frames that take no part: held at their start); cx, cy, f_ref () px;
     focal_prior (2,) (mean px, 1/sigma; 0: none); bias_w (3,) 1/sigma of the offsets' prior;
     free (K,) 1.0 where theta is estimated; dist (5,) the lens, OpenCV's (k1, k2, p1, p2, k3),
-    or (0,): pinhole."""
+    or (0,): pinhole; axis (2,) the image axis along which the read-out lines are stacked
+    (:func:`~occjax.geometry.rolling_shutter.line_axis`: the decoder samples each outline on the
+    lines, which through a lens moves the fitted centre)."""
 
     uv: jnp.ndarray
     Linv: jnp.ndarray
@@ -102,6 +104,7 @@ class Data(NamedTuple):
     bias_w: jnp.ndarray
     free: jnp.ndarray
     dist: jnp.ndarray
+    axis: jnp.ndarray
 
 
 class Weights(NamedTuple):
@@ -140,7 +143,7 @@ def frame_residuals(x_i, x_n, theta, d, R0_n, w: Weights):
     """Whitened residuals (2N + 3,) of one frame: LEDs (row-major), IMU roll, pitch, yaw."""
     R, C = led_poses(x_i, x_n, d, R0_n)
     f = d.f_ref * jnp.exp(theta[3])
-    uv, _ = project_at(R, C, d.leds, f, d.cx, d.cy, d.radius, lens(d.dist))
+    uv, _ = project_at(R, C, d.leds, f, d.cx, d.cy, d.radius, lens(d.dist), axis=d.axis)
     e = jnp.einsum("nij,nj->ni", d.Linv, uv - d.uv) * w.pix
     e = jnp.where(d.mask[:, None], e, 0.0)
     R_i, _ = frame_pose(x_i, d.R0)
@@ -181,6 +184,7 @@ class _Frame(NamedTuple):
     cy: jnp.ndarray
     f_ref: jnp.ndarray
     dist: jnp.ndarray
+    axis: jnp.ndarray
 
 
 def _frames(data: Data) -> _Frame:
@@ -188,7 +192,7 @@ def _frames(data: Data) -> _Frame:
     bc = lambda a: jnp.broadcast_to(a, (F,))
     return _Frame(
         **_frame_fields(data), cx=bc(data.cx), cy=bc(data.cy), f_ref=bc(data.f_ref),
-        dist=jnp.broadcast_to(data.dist, (F,) + data.dist.shape),
+        dist=jnp.broadcast_to(data.dist, (F,) + data.dist.shape), axis=jnp.broadcast_to(data.axis, (F, 2)),
     )  # fmt: skip
 
 
@@ -566,6 +570,7 @@ def solve_recording(
             bias_w=np.asarray(1.0 / np.asarray(bias_prior_rad, float)),
             free=np.asarray(free),
             dist=np.asarray(dist),
+            axis=np.asarray(line_axis(readout_axis)),
         ), dt
 
     X0 = np.zeros((Fp, P))
@@ -729,7 +734,7 @@ def _model_points(X, theta, data: Data):
     def per_frame(x_i, x_n, d, R0_n):
         Rj, Cj = led_poses(x_i, x_n, d, R0_n)
         fx = d.f_ref * jnp.exp(theta[3])
-        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius, lens(d.dist))
+        uv_t, z = project_at(Rj, Cj, d.leds, fx, d.cx, d.cy, d.radius, lens(d.dist), axis=d.axis)
         R_i, C_i = frame_pose(x_i, d.R0)
         N = d.leds.shape[0]
         Rb, Cb = jnp.broadcast_to(R_i, (N, 3, 3)), jnp.broadcast_to(C_i, (N, 3))

@@ -164,13 +164,72 @@ def distorted_outline_centre(Xc, n, r, distortion):
     return distortion.distort(x0) + JE @ shift
 
 
-def outline_centre_px(Xc, n, r, camera):
+LINE_SAMPLES = 48
+"""Points of the outline in :func:`sampled_outline_centre` (the effect is a few hundredths of a
+pixel; 48 points reproduce an ellipse fitted to the outline's crossings of every line to ~1e-4 px
+on 30-100 px discs through k1 -0.2 and the phone-photo lens, ``tests/test_recording_model_lens.py``)."""
+
+
+def line_axis(readout_axis: str | None):
+    """The image axis (2,) along which the read-out lines are stacked (the line coordinate): (0, 1)
+    for "rows" (lines of constant v), (1, 0) for "cols"; (0, 0) for None (the outline sampled
+    uniformly)."""
+    if readout_axis is None:
+        return np.zeros(2)
+    if readout_axis not in ("rows", "cols"):
+        raise ValueError(f"readout_axis must be 'rows' or 'cols', got {readout_axis!r}")
+    return np.array([0.0, 1.0]) if readout_axis == "rows" else np.array([1.0, 0.0])
+
+
+def sampled_outline_centre(Xc, n, r, distortion, axis, n_points: int = LINE_SAMPLES):
+    """Normalised distorted coordinates (2,) of the centre of the ellipse that the decoder fits to a
+    disc's outline through a lens, which it samples where the outline crosses the read-out lines
+    (one LED: Xc (3,), unit normal n (3,) camera frame, radius r m; ``axis`` (2,) from
+    :func:`line_axis`, (0, 0): the outline sampled uniformly, as :func:`distorted_outline_centre`).
+
+    Through a lens the outline ``D(x0 + E u(t))`` is no ellipse, and a fitted ellipse's centre
+    depends on where the outline is sampled: the lens' second-order term moves the outline by a
+    third harmonic of t normal to it, which a uniform sampling leaves out of the centre but the
+    lines' crossings, ``|dl/dt|`` points per unit t (``l`` the line coordinate), weight into it
+    (0.0005-0.02 px on the phone-photo lens, 70 px discs). Here the outline is sampled at
+    ``n_points`` equal steps of t, each point weighted by ``|dl/dt|``, and the conic
+    ``q^T q + a (qx^2 - qy^2) + b qx qy + c . q + e = 0`` is fitted to the points in the
+    coordinates ``q = (J E)^-1 (p - D(x0))`` of the affine image of the undistorted ellipse, where
+    it is near the unit circle (an algebraic fit is affine invariant to first order:
+    ``cv2.fitEllipseDirect`` in pixels, as the decoder, gives the same centre; the decoder's
+    circle fit too, its design being the ellipse's less the even harmonics, which a
+    ``t -> t + pi`` symmetric weight does not couple to the centre). Tested against
+    ``cv2.fitEllipseDirect`` on the exact outline's crossings of the lines."""
+    x0, S = _disc_image_conic(Xc, n, r)
+    E = jnp.linalg.cholesky(S)
+    t = (jnp.arange(n_points) + 0.5) * (2 * jnp.pi / n_points)
+    U = jnp.stack([jnp.cos(t), jnp.sin(t)], -1)
+    dU = jnp.stack([-jnp.sin(t), jnp.cos(t)], -1)
+    p, dp = jax.jvp(distortion.distort, (x0 + U @ E.T,), (dU @ E.T,))
+    ax = jnp.asarray(axis, jnp.float64)
+    w = jnp.where(jnp.any(ax != 0), jnp.abs(dp @ ax), 1.0)
+    D0 = distortion.distort(x0)
+    JE = jax.jacfwd(distortion.distort)(x0) @ E
+    q = (p - D0) @ jnp.linalg.inv(JE).T
+    qx, qy = q[:, 0], q[:, 1]
+    M = jnp.stack([qx * qx - qy * qy, qx * qy, qx, qy, jnp.ones_like(qx)], -1)
+    Mw = M * w[:, None]
+    th = jnp.linalg.solve(Mw.T @ M, -(Mw.T @ (qx * qx + qy * qy)))
+    Q = jnp.array([[2 * (1 + th[0]), th[1]], [th[1], 2 * (1 - th[0])]])
+    qc = jnp.linalg.solve(Q, -th[2:4])
+    return D0 + JE @ qc
+
+
+def outline_centre_px(Xc, n, r, camera, axis=None):
     """Pixel centre (2,) of one disc's image outline through ``camera`` (a
     :class:`~occjax.geometry.camera.Camera`): disc centre Xc (3,) camera frame m, unit normal n (3,)
     camera frame, radius r m (0: the image of the point Xc). Pinhole: the image of
     :func:`outline_centre_point`; through a lens: :func:`distorted_outline_centre` (the lens applied to
     the pinhole outline centre alone misses its second-order term, up to 0.5 px on 140 px discs far
-    off-axis). Differentiable in every argument, the lens coefficients included."""
+    off-axis); with ``axis`` (2,) (:func:`line_axis`) the centre of the ellipse fitted to the
+    outline's crossings of the read-out lines, which the decoder measures
+    (:func:`sampled_outline_centre`; a pinhole's outline is an ellipse, whose centre does not depend
+    on the sampling). Differentiable in every argument, the lens coefficients included."""
     from occjax.geometry.camera import NoDistortion, project_camera_points
 
     if isinstance(camera.distortion, NoDistortion):
@@ -178,16 +237,21 @@ def outline_centre_px(Xc, n, r, camera):
     z = jnp.where(jnp.abs(Xc[2]) < 1e-9, 1e-9, Xc[2])
     Xs = Xc.at[2].set(z)
     rr = jnp.where(r > 0, r, 1e-6 * jnp.abs(z))  # a point: the limit r -> 0
-    return camera.intrinsics.to_pixels(distorted_outline_centre(Xs, n, rr, camera.distortion))
+    if axis is None:
+        return camera.intrinsics.to_pixels(distorted_outline_centre(Xs, n, rr, camera.distortion))
+    return camera.intrinsics.to_pixels(sampled_outline_centre(Xs, n, rr, camera.distortion, axis))
 
 
-def project_at(R, C, leds_m, focal_px, cx, cy, radius_m=None, distortion=None, normal_w=(0.0, 0.0, -1.0)):
+def project_at(
+    R, C, leds_m, focal_px, cx, cy, radius_m=None, distortion=None, normal_w=(0.0, 0.0, -1.0), axis=None
+):
     """Projection (N, 2) px and depth (N,) m of LED j with its own pose (R[j], C[j]) through the
     camera model of :mod:`occjax.geometry.camera` (pinhole focal_px, cx, cy and the lens
     ``distortion``, an :class:`~occjax.geometry.camera.AbstractDistortion`; None: none; OpenCV's
     model: equals ``cv2.projectPoints``); with ``radius_m`` (N,) the centre of the disc's image
     outline (discs facing ``normal_w``: :func:`outline_centre_points`, through a lens
-    :func:`distorted_outline_centre`), else the image of the LED centre."""
+    :func:`distorted_outline_centre`; with ``axis`` (2,) (:func:`line_axis`) the outline sampled on the read-out
+    lines, :func:`sampled_outline_centre`), else the image of the LED centre."""
     from occjax.geometry.camera import NoDistortion, pinhole, project_camera_points
 
     Xc = jnp.einsum("nij,nj->ni", R, leds_m - C)
@@ -197,4 +261,4 @@ def project_at(R, C, leds_m, focal_px, cx, cy, radius_m=None, distortion=None, n
     if radius_m is None:
         return project_camera_points(Xc, cam), z
     n = jnp.einsum("nij,j->ni", R, jnp.asarray(normal_w, jnp.float64))
-    return jax.vmap(outline_centre_px, in_axes=(0, 0, 0, None))(Xc, n, radius_m, cam), z
+    return jax.vmap(outline_centre_px, in_axes=(0, 0, 0, None, None))(Xc, n, radius_m, cam, axis), z
