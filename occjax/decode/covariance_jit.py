@@ -35,17 +35,32 @@ def _bucket(n: int, smallest: int) -> int:
 
 def _inv_spd(A):
     """Inverse of a batch of small symmetric positive definite matrices (K, n, n): Gauss-Jordan
-    elimination without pivoting (stable for SPD matrices), unrolled over the n pivots. XLA:CPU
-    runs ``jnp.linalg.inv`` as LAPACK calls and a pivot loop, ~35 us each at these sizes."""
+    elimination without pivoting (stable for SPD matrices), unrolled over the n pivots, one fused
+    step each (XLA:CPU runs ``jnp.linalg.inv`` as LAPACK calls and a pivot loop, ~35 us each)."""
     import jax.numpy as jnp
 
     n = A.shape[-1]
     M = jnp.concatenate([A, jnp.broadcast_to(jnp.eye(n), A.shape)], -1)
+    idx = jnp.arange(n)[None, :, None]
     for i in range(n):
-        row = M[:, i] / M[:, i, i : i + 1]
-        M = M - M[:, :, i : i + 1] * row[:, None, :]
-        M = M.at[:, i].set(row)
+        row = M[:, i : i + 1] / M[:, i : i + 1, i : i + 1]
+        M = jnp.where(idx == i, row, M - M[:, :, i : i + 1] * row)
     return M[:, :, n:]
+
+
+def _drop_last(Bi, k):
+    """Inverse of the leading block of a matrix whose inverse is Bi (K, n, n), without its last
+    k rows and columns (Schur complement: B11^-1 = Bi11 - Bi12 Bi22^-1 Bi21; k = 1 or 2, closed form)."""
+    import jax.numpy as jnp
+
+    m = Bi.shape[-1] - k
+    B11, B12, B21, B22 = Bi[:, :m, :m], Bi[:, :m, m:], Bi[:, m:, :m], Bi[:, m:, m:]
+    if k == 1:
+        return B11 - B12 * B21 / B22
+    a, b, c, d = B22[:, 0, 0], B22[:, 0, 1], B22[:, 1, 0], B22[:, 1, 1]
+    det = a * d - b * c
+    inv22 = jnp.stack([jnp.stack([d, -b], -1), jnp.stack([-c, a], -1)], -2) / det[:, None, None]
+    return B11 - jnp.matmul(jnp.matmul(B12, inv22), B21)
 
 
 def _kernel(Vf, pts, reg, level, scal, *, mixed, quantised, correct, flags):
@@ -155,12 +170,15 @@ def _kernel(Vf, pts, reg, level, scal, *, mixed, quantised, correct, flags):
         nc = (~ell).astype(jnp.float64)
         A = A.at[:, 3, 3].add(nc).at[:, 4, 4].add(nc)
         Ah = Ah.at[:, 3, 3].add(nc).at[:, 4, 4].add(nc)
-    Ap = A.at[:, -1, :-1].set(0.0).at[:, :-1, -1].set(0.0)
+    # one inversion: A is Ah's leading block, Ap is A without the band column's coupling (its
+    # inverse: A's leading block inverted, and 1 / A_pp)
     if nh:
         Ah = Ah.at[:, p:, p:].add(ell.astype(jnp.float64)[:, None, None] * jnp.eye(2))
-        Ai, Api, Ahi = _inv_spd(A), _inv_spd(Ap), _inv_spd(Ah)
+        Ahi = _inv_spd(Ah)
+        Ai = _drop_last(Ahi, 2)
     else:
-        Ai, Api = _inv_spd(A), _inv_spd(Ap)
+        Ai = _inv_spd(A)
+    Api = jnp.zeros_like(Ai).at[:, :-1, :-1].set(_drop_last(Ai, 1)).at[:, -1, -1].set(1.0 / A[:, -1, -1])
     Zn = Z * anx[..., None]
     M3 = jnp.matmul(mT(Zn), Zn)
     vdc = v[..., 0] - v[..., 2]
