@@ -10,11 +10,6 @@ import pytest
 # the compilations of the whole process, which a prefetch left running by an earlier test's
 # locate or fit would add to; tests/test_compiled.py turns it on where it tests it
 os.environ.setdefault("OCCJAX_PREFETCH", "0")
-# the decoder's centre covariance through NumPy (its reference) in the tests: the compiled program
-# (occjax.decode.covariance_jit, used when JAX is imported) would compile once per padding bucket
-# in every test process and add to the compilations those tests count;
-# tests/test_decode_covariance_jit.py checks the compiled program against the reference
-os.environ.setdefault("OCCJAX_DECODE_JIT", "0")
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_REC = ROOT / "datasets" / "default"

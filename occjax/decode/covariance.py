@@ -70,7 +70,6 @@ from __future__ import annotations
 
 import functools
 import os
-import sys
 from statistics import NormalDist
 
 import numpy as np
@@ -84,10 +83,11 @@ ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic, its bias ent
 # independent renderer's LEDs under-covered, docs/decoder.md "Covariance after the bias fix")
 LOCAL_COHERENCE = False
 READOUT_FLOOR = True  # (with LOCAL_COHERENCE) along the readout axis at least the n_z floor
-# the compiled program (occjax.decode.covariance_jit) instead of the NumPy reference: True, False, or
-# None (default): when JAX is already imported (occjax fit / locate; a NumPy-only ``occjax decode``
-# would pay ~1.4 s importing JAX for ~0.5 ms per frame). OCCJAX_DECODE_JIT=1 / 0 forces it.
-COMPILED = {"1": True, "0": False}.get(os.environ.get("OCCJAX_DECODE_JIT", ""))
+# the compiled program (occjax.decode.covariance_jit) instead of this NumPy reference: off by default
+# (OCCJAX_DECODE_JIT=1 turns it on). Measured (docs/performance.md, round 6): the same numbers,
+# but per frame XLA:CPU's dispatch and ~90 fused kernels cost what the NumPy calls do (0.84-1.0x of
+# the NumPy decoder's process CPU), and each padding bucket is another program to load or compile
+COMPILED = os.environ.get("OCCJAX_DECODE_JIT", "0") == "1"
 _PAIR = np.arange(2)[:, None, None]  # the two samples around a crossing
 _TRIPLE = np.arange(-1, 2)[:, None, None]  # three pixels centred on a sample position
 
@@ -133,8 +133,7 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     (:mod:`occjax.decode.covariance_jit`) when :data:`COMPILED`: the same numbers within float64
     rounding."""
     correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
-    use = ("jax" in sys.modules) if COMPILED is None else COMPILED
-    if parts or not use or len(outlines) == 0:
+    if parts or not COMPILED or len(outlines) == 0:
         return _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb, parts, correct)
     from . import covariance_jit
 

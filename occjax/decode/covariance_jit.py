@@ -3,7 +3,10 @@
 The NumPy implementation (``covariance._centre_covariance_np``, the reference) makes ~150 NumPy
 calls on (K, M) ~ (6, 116) arrays per frame, about 1 ms of per-call overhead; this module runs the
 same arithmetic as one XLA program (:func:`occjax.compiled.exported_jit`: traced once, stored on
-disk, so a later process only compiles or loads it).
+disk, so a later process only compiles or loads it). Off by default (``OCCJAX_DECODE_JIT=1``,
+:data:`occjax.decode.covariance.COMPILED`): on 2 shared cores the program's ~0.3 ms of XLA:CPU
+kernels plus dispatch and thread hand-off cost as much process CPU as the NumPy calls
+(docs/performance.md, round 6); it is the starting point for a kernel over several frames.
 
 Shapes are padded to buckets so that a recording needs one or two programs: regions K -> a power
 of two >= 4, edge lines per side He -> a power of two >= 16 (each side padded on its own, padded

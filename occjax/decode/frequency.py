@@ -19,8 +19,27 @@ All functions are batched over K regions padded to a common length L (weight 0 o
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
+
+_SCRATCH = threading.local()  # per thread: one float64 block that ls_spectrum's (K, G, L) arrays reuse
+
+
+def _scratch(shape) -> tuple:
+    """Four float64 and two float32 arrays of ``shape``, views of one block kept per thread.
+
+    A (K, G, L) temporary of a tone recording's spectrum is ~250 kB, above glibc's mmap
+    threshold: each fresh one is mapped, page-faulted and unmapped again, which cost more than the
+    arithmetic (docs/performance.md, round 6). The caller must not keep the
+    arrays past its next call."""
+    n = int(np.prod(shape))
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.size < 5 * n:
+        buf = _SCRATCH.buf = np.empty(5 * n)
+    f64 = [buf[i * n : (i + 1) * n].reshape(shape) for i in range(4)]
+    f32 = buf[4 * n : 5 * n].view(np.float32)
+    return (*f64, f32[:n].reshape(shape), f32[n:].reshape(shape))
 
 
 def pad_batch(items):
@@ -117,9 +136,22 @@ def ls_spectrum(T, Y, W, nu, setup=None):
     """
     nu = np.asarray(nu, np.float64)
     base, rss0, n_rows = spectrum_setup(T, W, Y) if setup is None else setup
-    cyc = (nu[None, :, None] if nu.ndim == 1 else nu[:, :, None]) * T[:, None, :]  # (K, G, L) cycles
-    c, s = _cos_sin(cyc)
-    wc, ws = c * W[:, None, :], s * W[:, None, :]
+    nu3 = nu[None, :, None] if nu.ndim == 1 else nu[:, :, None]
+    # _cos_sin(nu T) and the weighted cos, sin in reused buffers (the same operations, in place)
+    K, L = T.shape
+    cyc, c, wc, ws, r32, f32 = _scratch((K, nu3.shape[1], L))
+    np.multiply(nu3, T[:, None, :], out=cyc)  # (K, G, L) cycles
+    np.rint(cyc, out=c)
+    np.subtract(cyc, c, out=cyc)
+    np.multiply(2 * np.pi, cyc, out=cyc)
+    np.copyto(r32, cyc, casting="same_kind")
+    np.cos(r32, out=f32)
+    np.copyto(c, f32)
+    np.sin(r32, out=f32)
+    s = cyc
+    np.copyto(s, f32)
+    np.multiply(c, W[:, None, :], out=wc)
+    np.multiply(s, W[:, None, :], out=ws)
     pc = np.matmul(wc, base)  # (K, G, 3): sum w c q0, sum w c q1, sum w c y'
     ps = np.matmul(ws, base)
     c0, c1, g0 = pc[..., 0], pc[..., 1], pc[..., 2]
