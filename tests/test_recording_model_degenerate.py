@@ -56,3 +56,41 @@ def test_a_frame_of_three_collinear_leds_is_set_aside():
     sol = _solve(uv, mask, R, C)
     assert sol.status[6] == Status.ill_conditioned and sol.set_aside[6] and sol.set_aside.sum() == 1
     _check_the_others(sol, C, [6])
+
+
+RADIUS = 0.085  # m: LED discs (the model then predicts their outline centres)
+
+
+def test_three_collinear_discs_are_set_aside_though_their_outline_offsets_depend_on_the_rotation():
+    """The outline centre's perspective offset ``(r^2 / Z) (e_z - n n_z)`` depends on the camera's
+    rotation, so three collinear *discs* carry a trace of information about the rotation about
+    their line (a condition of ~1e12 instead of a singular block): that frame must still be set
+    aside (paper-walk without an IMU: its diagonal triples came out 0.2-0.3 m off after 400 LM
+    steps and made the whole recording scatter 8x its covariances)."""
+    import jax.numpy as jnp
+
+    from occjax.geometry.rolling_shutter import project_at
+
+    R, C, _ = _recording()
+    rng = np.random.default_rng(1)
+    uv = np.stack(
+        [
+            np.asarray(
+                project_at(
+                    jnp.broadcast_to(R[i], (N, 3, 3)), jnp.broadcast_to(C[i], (N, 3)), jnp.asarray(LEDS), FOCAL,
+                    jnp.asarray(CX), jnp.asarray(CY), radius_m=jnp.full(N, RADIUS),
+                )[0]
+            )
+            for i in range(F)
+        ]
+    ) + rng.normal(0, SIGMA, (F, N, 2))  # fmt: skip
+    mask = np.ones((F, N), bool)
+    mask[6] = False
+    mask[6, COLLINEAR] = True
+    cov = np.broadcast_to(SIGMA**2 * np.eye(2), (F, N, 2, 2))
+    sol = solve_recording(
+        uv, cov, np.broadcast_to(LEDS, (F, N, 3)), mask, radius_m=np.full((F, N), RADIUS), R0=R, C0=C,
+        t_s=np.arange(F) / 30.0, focal_px=FOCAL, cx=CX, cy=CY, motion="static",
+    )  # fmt: skip
+    assert sol.status[6] == Status.ill_conditioned and sol.set_aside[6] and sol.set_aside.sum() == 1
+    _check_the_others(sol, C, [6])

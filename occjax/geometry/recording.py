@@ -284,10 +284,12 @@ def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 400)
         acc = jnp.isfinite(c_new) & (c_new <= b.cost)
         rel = (b.cost - c_new) / jnp.maximum(b.cost, 1e-300)
         step = jnp.max(jnp.abs(dx)) + jnp.max(jnp.abs(sol.dtheta))
-        # a near-Gauss-Newton step (small lam) that lowers chi2 by < 1e-6 leaves < 1e-6 to gain:
-        # converged, however slowly a flat valley (focal vs depth on near-level frames) is crossed
-        gn_done = (s.lam < 1e-2) & (b.cost - c_new < 1e-6)
-        conv = acc & ((rel < 1e-12) | (step < 1e-11) | gn_done)
+        # a near-Gauss-Newton step (small lam) that changes chi2 by < 1e-6 leaves < 1e-6 to gain:
+        # converged, however slowly a flat valley (focal vs depth on near-level frames) is crossed,
+        # and also when rounding makes that step raise chi2 by as little (at the minimum; it was
+        # rejected, the damping raised to 1e9 and the fit reported not converged)
+        gn_done = (s.lam < 1e-2) & (jnp.abs(b.cost - c_new) < 1e-6)
+        conv = (acc & ((rel < 1e-12) | (step < 1e-11))) | gn_done
         lam = jnp.clip(jnp.where(acc, s.lam * 0.2, s.lam * 5.0), 1e-9, 1e9)
         return LMState(
             jnp.where(acc, X_new, s.X),
@@ -590,7 +592,13 @@ def solve_recording(
     # through every later block and the Schur complement into every frame's covariance. Such
     # frames are set aside (held at their start, status ill_conditioned) before the joint solve.
     w0 = Weights(np.asarray(1.0), np.asarray(1.0 / s0[0]), np.asarray(1.0 / s0[1]))
-    cond0 = np.asarray(statistics(X0, theta0, data_for("static", usable)[0], w0).cond_own)[:F0]
+    # judged on the LED centres as points (radius 0): the outline centre's perspective offset,
+    # (r^2 / Z) (e_z - n n_z), depends on the rotation and leaves three collinear LEDs "determined"
+    # at a condition of ~1e12 (paper-walk's diagonal triples without the IMU: the LM crawled 400
+    # steps along the free rotation, 0.2-0.3 m off, and the recording's pixel factor came out 8x),
+    # a pose decided by the discs' assumed orientation, not by the geometry
+    d0 = data_for("static", usable)[0]
+    cond0 = np.asarray(statistics(X0, theta0, d0._replace(radius=np.zeros_like(d0.radius)), w0).cond_own)[:F0]
     set_aside[usable & ~(cond0 < MAX_COND)] = int(Status.ill_conditioned)
     usable = usable & (set_aside == 0)
 
