@@ -24,6 +24,10 @@ FRAME_START_PASSES = 2
 solved again (the same LEDs and priors) from the moved centres, whose poses no longer carry the
 motion's skew (a fixed-point iteration; one pass left half of the skew's bias on paper-walk)."""
 
+MAX_SOURCE_ROUNDS = 6
+"""Rounds of :func:`frame_start_model`'s motion sources (each keeps the fixes that passed with the
+motion of the round before; the sources only shrink, most recordings settle in 2-3)."""
+
 HAS_POSE = ("ok", "inconsistent", "untestable", "unverified")
 """Checked fixes whose pose may give the first pass its motion (a moving camera's instants fail
 their check: the skew); the final motion comes only from fixes that pass theirs."""
@@ -36,7 +40,7 @@ class FrameStart:
     shift (F, N, 2) px; motion_unknown (F,) bool: the frame's centres carry the unknown-motion
     covariance (:func:`unknown_motion_cov`: no neighbour gave its motion); m2ll_static / m2ll_moved: -2 log-likelihood (LED centres and priors, with
     their normalisation) summed over the ``n_compared`` frames solved in both models with the same
-    LEDs; preferred: the moved model is the likelier."""
+    LEDs; preferred: some frame moved and the moved model is the likelier."""
 
     points: np.ndarray
     cov: np.ndarray
@@ -49,7 +53,7 @@ class FrameStart:
 
     @property
     def preferred(self) -> bool:
-        return self.n_compared > 0 and self.m2ll_moved < self.m2ll_static
+        return self.n_compared > 0 and bool(self.moved.any()) and self.m2ll_moved < self.m2ll_static
 
     def note(self, used: bool, gyro: bool) -> str:
         n = np.linalg.norm(self.shift, axis=-1)
@@ -123,9 +127,10 @@ def frame_start_model(
     static_ok = usable & np.isfinite(static_ll)
 
     def passes(usable):
-        """FRAME_START_PASSES moves from the checked fixes; the fixes that pass their check at
-        the first pass's moved centres (the motion sources thereafter)."""
-        moved_fix, cov_pose, first_usable = fixes, cov0, None
+        """FRAME_START_PASSES moves from the checked fixes ``usable``; returns the last pass and the
+        fixes that passed every pass's check with their own motion known (the motion sources
+        thereafter)."""
+        moved_fix, cov_pose = fixes, cov0
         for _ in range(FRAME_START_PASSES):
             P, extra, moved, shift = frame_start_points(
                 pts, k_world, mask, radius, moved_fix["rvec"], moved_fix["position"], cov_pose, usable, t_s,
@@ -135,27 +140,39 @@ def frame_start_model(
             unknown = unknown_motion_cov(pts, mask, moved, shift, rec.readout_axis, row_time, rec.exposure_s)
             extra = extra + unknown
             # the kept LEDs and priors of each checked fix, solved again from the moved centres; only
-            # a fix that passes its check there gives its neighbours their motion
+            # a fix that passes its check there, at centres that do not carry the unknown-motion
+            # spread (under which the image tests nothing), gives its neighbours their motion
             moved_fix = solve_frames(P, k_world, k_mask, intr, imu_rp, k_sigma, "joint", cov + extra)
             chk = checked(P, cov + extra, moved_fix)
             usable = usable & (np.asarray(moved_fix["status"], dtype=object) == "ok") & np.asarray(chk.passed, bool)
-            first_usable = usable if first_usable is None else first_usable
+            usable = usable & ~_carries(unknown, mask)
             cov_pose = moved_fix["cov"][:, :6, :6]
             if row_time is None:
                 break
-        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), first_usable, unknown
+        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), usable, unknown
 
-    P, extra, moved, shift, moved_fix, moved_ll, sources, unknown = passes(usable)
-    if np.any(sources != usable) and row_time is not None:
-        # a fix that failed its check gave its neighbours their first move: again from the checked
-        # fixes, with only the fixes that passed as motion sources
-        P, extra, moved, shift, moved_fix, moved_ll, _, unknown = passes(sources)
+    # the motion sources: the checked fixes (a moving camera's instants fail their check: the
+    # skew), then, until none changes, only the fixes that passed their check at the centres moved
+    # with the motion of the sources before (a fix that fails never gives a neighbour its motion,
+    # nor the unknown-motion spread its second moment: the first sources' shifts, from failing
+    # instants, can be hundreds of px with a covariance under which anything passes)
+    sources = usable
+    for _ in range(MAX_SOURCE_ROUNDS):
+        P, extra, moved, shift, moved_fix, moved_ll, passed, unknown = passes(sources)
+        if row_time is None or np.array_equal(passed, sources):
+            break
+        sources = passed
     both = static_ok & np.isfinite(moved_ll) & (np.asarray(moved_fix["status"], dtype=object) == "ok")
-    unknown_frames = np.any(mask & np.any(unknown != 0, axis=(-2, -1)), axis=1)
+    unknown_frames = _carries(unknown, mask)
     return FrameStart(
         P, cov + extra, moved, shift, unknown_frames,
         float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum()),
     )  # fmt: skip
+
+
+def _carries(unknown, mask) -> np.ndarray:
+    """(F,) bool: the frame's LED centres carry the unknown-motion covariance."""
+    return np.any(mask & np.any(unknown != 0, axis=(-2, -1)), axis=1)
 
 
 def unknown_motion_cov(pts, mask, moved, shift, readout_axis, row_time_s, exposure_s):

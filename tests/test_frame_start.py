@@ -17,15 +17,16 @@ F_PX, CX, CY, W, H = 650.0, 399.5, 299.5, 800, 600
 LEDS = np.array([[-0.6, -0.5, 3.0], [0.7, -0.4, 3.0], [-0.5, 0.6, 3.0], [0.6, 0.5, 3.0], [0.05, 0.1, 3.0]])
 
 
-def _walk(n, rng):
-    """n frame-start poses (R world->camera (n, 3, 3), C (n, 3)): ~1 m/s, jittered angular rate."""
+def _walk(n, rng, tilt_deg=(2.0, 3.0)):
+    """n frame-start poses (R world->camera (n, 3, 3), C (n, 3)): ~1 m/s, jittered angular rate;
+    roll and pitch oscillate with amplitudes ``tilt_deg``."""
     C = np.zeros((n, 3))
     C[:, 0] = np.linspace(-0.6, 0.6, n) + 0.01 * rng.standard_normal(n)
     C[:, 1] = 0.2 * np.sin(np.arange(n) / 3.0)
     C[:, 2] = 1.2 + 0.02 * rng.standard_normal(n)
     R = np.empty((n, 3, 3))
     for i in range(n):
-        roll, pitch, yaw = np.deg2rad([2.0 * np.sin(i / 2.0), 3.0 * np.cos(i / 2.5), 10.0 + 2.0 * i])
+        roll, pitch, yaw = np.deg2rad([tilt_deg[0] * np.sin(i / 2.0), tilt_deg[1] * np.cos(i / 2.5), 10.0 + 2.0 * i])
         R_wc = np.asarray(attitude_to_R_wc(roll, pitch, yaw))  # roll = pitch = 0: the camera looks up
         R[i] = R_wc.T
     return R, C
@@ -226,3 +227,52 @@ def test_a_frame_whose_motion_is_unknown_is_not_ok():
     assert checks[1]["status_reason"].startswith("motion untested") and checks[3]["status_reason"].endswith("; y")
     assert checks[0]["status_reason"] is None and checks[2]["status_reason"] == "x"
     assert msgs and msgs[0].startswith("2 frame(s) unverified")
+
+
+def _imu_in_degrees_walk(leds=(1, 2, 3), n=20, seed=0, sigma_px=0.05, tilt_deg=(1.5, 0.7)):
+    """A 3-LED rolling-shutter walk whose IMU roll/pitch are given in degrees where radians are
+    expected (every instant wrong; vision alone cannot test a 3-LED fix): the per-frame inputs
+    (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, true C) and frame_start_model's result."""
+    from occjax import locate as L
+    from occjax.per_frame_motion import frame_start_model
+
+    rng = np.random.default_rng(seed)
+    R, C = _walk(n + 1, rng, tilt_deg)
+    t = np.arange(n + 1) / FPS
+    sel = list(leds)
+    uv = _rolling_shutter_render(R, C, t, rng, 0.0)[:, sel]
+    uv = uv + sigma_px * rng.standard_normal(uv.shape)
+    mask = np.ones(uv.shape[:2], bool)
+    world = np.broadcast_to(LEDS[sel], (n, len(sel), 3)).copy()
+    ids = [sel] * n
+    rec = types.SimpleNamespace(
+        row_time_s=ROW_S, exposure_s=EXP_S, readout_axis="rows", imu=None,
+        leds=[{"id": i, "diameter_m": None} for i in range(len(LEDS))],
+        frame_times=lambda: (t[:n], "frame index / fps"),
+    )  # fmt: skip
+    intr = L.CameraSetup(focal_px=F_PX, cx=CX, cy=CY, distortion=(0.0,) * 5, source="test", focal_prior=None)
+    cov = np.broadcast_to(sigma_px**2 * np.eye(2), (n, len(sel), 2, 2)).copy()
+    i = np.arange(n)
+    imu_rp = np.stack([tilt_deg[0] * np.sin(i / 2.0), tilt_deg[1] * np.cos(i / 2.5)], -1)  # degrees, read as rad
+    imu_sigma = np.full(n, np.deg2rad(0.5))
+    fixes = L.solve_frames(uv, world, mask, intr, imu_rp, imu_sigma, "joint", cov)
+    fs = frame_start_model(rec, i, uv, world, mask, ids, intr, fixes, cov, imu_rp, imu_sigma)
+    return (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, C[:n]), fs
+
+
+def test_a_moved_frame_passes_its_check_with_the_motion_it_gives():
+    """A frame gives its neighbours their motion only if its own fix passes its check at the moved
+    centres (the motion sources are re-chosen until none fails): on a 3-LED walk with the IMU in
+    degrees every moved frame (a motion source) passes at its final centres. Before, a frame that
+    passed only at the first pass's moves (from failing instants, hundreds of px with a covariance
+    to match) stayed a source while its own final fix failed (frames 10, 11, 17 here)."""
+    from occjax import locate as L
+    from occjax.geometry.check import check_solutions, observations
+
+    (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, C), fs = _imu_in_degrees_walk()
+    s = L.solve_frames(fs.points, world, mask, intr, imu_rp, imu_sigma, "joint", fs.cov)
+    o = observations(fs.points, world, mask, fs.cov, imu_rp, imu_sigma, None)
+    chk, _ = check_solutions(s["position"], s["rvec"], s["focal"], s["cx"], s["cy"], o, False)
+    passed = np.asarray(chk.passed) & (np.asarray(s["status"], dtype=object) == "ok") & ~fs.motion_unknown
+    assert fs.moved.any()  # the test has motion sources to check
+    assert np.all(passed[fs.moved]), np.flatnonzero(fs.moved & ~passed)
