@@ -12,7 +12,8 @@ and ``phone-1080p`` (8 frames, 1080x1920 read out along columns, seed 5).
    symbols, tracks, statuses and every other non-float field must be equal, floats are reported
    as their largest absolute difference per field (``center_px`` within 1e-9 px is required).
 2. Speed: :func:`occjax.decode.frame.decode_frame_p` per frame (thread CPU time, one thread, and
-   process CPU time, ``NAME:process``: a compiled program's XLA threads), median per recording, in
+   process CPU time, ``NAME:process``: a compiled program's XLA threads; ``NAME:process_mean`` the
+   mean, which the throughput sees), median per recording, in
    alternating fresh processes (``--rounds`` x each tree).
 
 ``--current-env K=V`` / ``--baseline-env K=V`` (repeatable) set environment variables for one side
@@ -71,6 +72,7 @@ for r in sys.argv[2:]:
             ts.append(time.thread_time() - c0); ps.append(time.process_time() - p0)
     res[os.path.basename(r)] = 1e3 * float(np.median(ts))
     res[os.path.basename(r) + ":process"] = 1e3 * float(np.median(ps))
+    res[os.path.basename(r) + ":process_mean"] = 1e3 * float(np.mean(ps))
 print(json.dumps(res))
 """
 
@@ -146,7 +148,7 @@ def main():
             subprocess.run([sys.executable, "-c", DUMP, str(path), *recs], check=True, cwd=tree, env=env)
             dumps[name] = pickle.loads(path.read_bytes())
         same = compare(dumps["current"], dumps["baseline"])
-        centre = max((v for k, v in same["max_abs_diff"].items() if k.startswith("center_px")), default=0.0)
+        centre = max((v for k, v in same["max_abs_diff"].items() if "center_px" in k.split("/")), default=0.0)
         runs: dict = {n: [] for n in trees}
         for rnd in range(args.rounds):
             for name in list(trees) if rnd % 2 == 0 else list(trees)[::-1]:
