@@ -39,14 +39,24 @@ MLIR ones (default in jaxlib 0.10) compile the joint solver in 0.65x the CPU tim
 outputs (docs/performance.md); a GPU backend ignores ``xla_cpu_*`` options."""
 
 
-def jit(fn=None, **kw):
-    """``jax.jit`` with :data:`COMPILER_OPTIONS` (usable as ``@jit`` or ``@jit(static_argnames=...)``).
+FAST_COMPILE = {"xla_backend_optimization_level": 0}
+"""Extra XLA options of programs that run a few times per recording, so that their compilation, not
+their run, is what a user waits for (``exported_jit(..., fast_compile=True)``: the model check,
+the recording model's solution points): LLVM without its optimisation passes compiles them in
+~0.3x the CPU time, runs them ~1.5x slower (ms per recording) and moves their outputs by rounding
+only (docs/performance.md, round 6). Not for the solvers: their iterations run ~3x slower, and the
+per-frame LM, which stops at a 1e-8 tolerance, ends elsewhere within it (3e-8 m)."""
+
+
+def jit(fn=None, *, compiler_options: dict | None = None, **kw):
+    """``jax.jit`` with :data:`COMPILER_OPTIONS` (usable as ``@jit`` or ``@jit(static_argnames=...)``),
+    updated by ``compiler_options``.
 
     JAX takes compiler options only on a top-level jit: a call with traced inputs (inside another
     ``jit``, ``vmap`` or ``grad``) runs the same function through a plain ``jax.jit``."""
     if fn is None:
-        return functools.partial(jit, **kw)
-    top = jax.jit(fn, compiler_options=COMPILER_OPTIONS, **kw)
+        return functools.partial(jit, compiler_options=compiler_options, **kw)
+    top = jax.jit(fn, compiler_options={**COMPILER_OPTIONS, **(compiler_options or {})}, **kw)
     plain = jax.jit(fn, **kw)
 
     @functools.wraps(fn)
@@ -77,18 +87,21 @@ def source_fingerprint() -> str:
     return h.hexdigest()
 
 
-def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None):
+def exported_jit(
+    fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None, fast_compile: bool = False
+):
     """Decorator: ``jax.jit(fn, static_argnames=...)`` with its traced programs stored on disk.
 
     Static fields of outputs (equinox ``field(static=True)``) may be numbers, strings or None.
     Static arguments (by position or keyword) must be hashable with a ``repr`` that identifies them
     (NamedTuples, numbers, strings, equinox modules); one whose repr shows a lambda or an address
     uses the plain ``jax.jit``. Outputs may be arrays, tuples, lists, dicts, NamedTuples or dataclasses
-    (e.g. ``equinox.Module``) of arrays.
+    (e.g. ``equinox.Module``) of arrays. ``fast_compile``: compile with :data:`FAST_COMPILE` too.
     """
     if fn is None:
-        return functools.partial(exported_jit, static_argnames=static_argnames, name=name)
-    jitted = jit(fn, static_argnames=static_argnames)
+        return functools.partial(exported_jit, static_argnames=static_argnames, name=name, fast_compile=fast_compile)
+    options = dict(FAST_COMPILE) if fast_compile else {}
+    jitted = jit(fn, static_argnames=static_argnames, compiler_options=options)
     plain = jax.jit(fn, static_argnames=static_argnames)  # for tracing inside the exported program
     label = name or f"{fn.__module__}.{fn.__qualname__}"
     signature = inspect.signature(fn)
@@ -106,11 +119,11 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
             return jitted(*args, **kwargs)
         leaves = _uniform_leaves(leaves)
         sig = tuple((np.shape(x), str(x.dtype)) for x in leaves)
-        key = (label, static_text, str(treedef), sig)
+        key = (label, static_text, str(treedef), sig, repr(sorted(options.items())))
         memory_key = (key, tuple(sorted(static.items())))  # in a process: the static values themselves
         prog = _MEMORY.get(memory_key)
         if prog is None:
-            prog = _MEMORY[memory_key] = _load_or_export(key, plain, treedef, leaves, static)
+            prog = _MEMORY[memory_key] = _load_or_export(key, plain, treedef, leaves, static, options)
         run, recipe = prog
         return _rebuild(recipe, iter(run(*leaves)))
 
@@ -162,7 +175,15 @@ def _file_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", label)
 
 
-def _load_or_export(key, jitted, treedef, leaves, static):
+def _read(path: Path):
+    """(exported program, output recipe, compiler options) of a stored program: two JSON header
+    lines, then the serialised export."""
+    recipe_text, options_text, blob = path.read_bytes().split(b"\n", 2)
+    exp = jax.export.deserialize(bytearray(blob))
+    return exp, _parse_recipe(recipe_text.decode()), json.loads(options_text)
+
+
+def _load_or_export(key, jitted, treedef, leaves, static, options):
     label = key[0]
     folder = cache_dir()
     stem = f"{_file_name(label)}-{source_fingerprint()[:10]}"
@@ -179,11 +200,10 @@ def _load_or_export(key, jitted, treedef, leaves, static):
             pass
     if path.is_file():
         try:
-            recipe_text, blob = path.read_bytes().split(b"\n", 1)
-            exp = jax.export.deserialize(bytearray(blob))
+            exp, recipe, stored = _read(path)
             STATS["loaded"] += 1
             _touch(path)
-            return jit(exp.call), _parse_recipe(recipe_text.decode())
+            return jit(exp.call, compiler_options=stored), recipe
         except Exception:  # unreadable or from an incompatible jax: make it again
             path.unlink(missing_ok=True)
 
@@ -214,11 +234,12 @@ def _load_or_export(key, jitted, treedef, leaves, static):
                 old.unlink(missing_ok=True)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
         with os.fdopen(fd, "wb") as f:
-            f.write(_format_recipe(recipe).encode() + b"\n" + bytes(exp.serialize()))
+            f.write(_format_recipe(recipe).encode() + b"\n" + json.dumps(options).encode() + b"\n")
+            f.write(bytes(exp.serialize()))
         os.replace(tmp, path)
     except OSError:  # a read-only or full disk: keep going without storing
         pass
-    return jit(exp.call), recipe
+    return jit(exp.call, compiler_options=options), recipe
 
 
 # -- prefetch: the stored programs a process will likely call, loaded in a background thread -----
@@ -237,12 +258,11 @@ def _touch(path: Path) -> None:
 def _load_compiled(path: Path):
     """A stored program compiled for its own input shapes (the executable from the persistent
     cache when it is there): (``jax.stages.Compiled``, output recipe)."""
-    recipe_text, blob = path.read_bytes().split(b"\n", 1)
-    exp = jax.export.deserialize(bytearray(blob))
+    exp, recipe, options = _read(path)
     specs = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.in_avals]
-    prog = jit(exp.call).lower(*specs).compile()
+    prog = jit(exp.call, compiler_options=options).lower(*specs).compile()
     _touch(path)
-    return prog, _parse_recipe(recipe_text.decode())
+    return prog, recipe
 
 
 def prefetch(limit: int | None = None) -> int:

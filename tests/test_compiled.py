@@ -373,3 +373,63 @@ def test_problem_from_concrete_arrays_runs_no_jax_program():
     assert jax.tree_util.tree_structure(traced) == jax.tree_util.tree_structure((obs, cam))
     for a, b in zip(jax.tree_util.tree_leaves(traced), leaves, strict=True):
         np.testing.assert_array_equal(np.asarray(a), b)
+
+
+def test_fast_compile_options_are_stored_and_used_when_reloaded(export_dir, monkeypatch):
+    """exported_jit(fast_compile=True): the stored program carries compiled.FAST_COMPILE, and the
+    program read back (a new process, or its prefetch) is compiled with it; the numbers equal
+    the default options' within rounding."""
+    seen = []
+    jit = compiled.jit
+
+    def spy(fn=None, **kw):
+        seen.append(kw.get("compiler_options"))
+        return jit(fn, **kw)
+
+    f = exported_jit(_f, static_argnames=("config",), name="test._f_fast", fast_compile=True)
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    got = f(x, w, config=_Cfg(3.0))
+    (path,) = export_dir.glob("test._f_fast-*.jaxexport")
+    assert compiled._read(path)[2] == compiled.FAST_COMPILE
+    monkeypatch.setattr(compiled, "jit", spy)
+    compiled._MEMORY.clear()  # as in a new process: the program comes from the file
+    again = f(x, w, config=_Cfg(3.0))
+    compiled._load_compiled(path)  # the prefetch thread's load
+    assert seen == [compiled.FAST_COMPILE] * 2
+    ref = jax.jit(_f, static_argnames=("config",))(x, w, config=_Cfg(3.0))
+    for a, b, c in zip(*(jax.tree_util.tree_leaves(o) for o in (got, again, ref)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_allclose(np.asarray(a), np.asarray(c), rtol=1e-14)
+
+
+def test_model_check_under_fast_compile_equals_the_default_options(monkeypatch):
+    """The model check (check_batch, exported with compiled.FAST_COMPILE: LLVM without its
+    optimisation passes compiles it in ~0.3x the CPU time) gives the checks the default options
+    give: every decision identical, every statistic within 1e-9 relative."""
+    from occjax.geometry import check
+    from occjax.geometry.camera import pinhole, project
+    from occjax.geometry.rotation import pose_from_attitude
+
+    rng = np.random.default_rng(5)
+    n = 8
+    leds = np.stack([rng.uniform(-1, 1, (n, 4)), rng.uniform(-1, 1, (n, 4)), np.full((n, 4), 3.0)], -1)
+    C = np.stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n), rng.uniform(0.8, 1.5, n)], -1)
+    roll, pitch, yaw = (rng.uniform(-a, a, n) for a in (0.3, 0.3, 3.0))
+    rv, tv = pose_from_attitude(C, roll, pitch, yaw)
+    uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, pinhole(650.0, 399.5, 299.5)))(leds, rv, tv))
+    uv = uv + rng.normal(0, 0.3, uv.shape)
+    uv[3, 1] += 4.0  # a fault: one LED 13 sigma off
+    imu = np.stack([roll, pitch], -1) + rng.normal(0, 0.01, (n, 2))
+    obs = check.observations(uv, leds, np.ones((n, 4), bool), 0.3, imu, np.full(n, 0.01))
+    args = (C, np.asarray(rv), np.full(n, 650.0), np.full(n, 399.5), np.full(n, 299.5))
+    fast, _ = check.check_solutions(*args, obs)
+    default = compiled.jit(check.check_batch.__wrapped__, static_argnames=("estimate_focal", "estimate_pp", "alpha"))
+    monkeypatch.setattr(check, "check_batch", default)
+    ref, _ = check.check_solutions(*args, obs)
+    assert not fast.passed[3] and fast.passed.sum() >= n - 2
+    for a, b in zip(jax.tree_util.tree_leaves(fast), jax.tree_util.tree_leaves(ref), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype.kind in "biu":
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)

@@ -259,7 +259,9 @@ def check_fix(
 
 
 # exported_jit: traced once per machine, not per process (occjax.compiled)
-@exported_jit(static_argnames=("estimate_focal", "estimate_pp", "alpha"), name="geometry.check_batch")
+@exported_jit(
+    static_argnames=("estimate_focal", "estimate_pp", "alpha"), name="geometry.check_batch", fast_compile=True
+)
 def check_batch(pose: Pose, obs: Observations, estimate_focal=False, estimate_pp=False, alpha=ALPHA) -> FixCheck:
     """:func:`check_fix` over a leading batch axis of ``pose`` and ``obs``."""
     axes = Pose(0, 0, 0, 0, 0, None)  # one lens for the batch
@@ -276,7 +278,9 @@ def attitude_given_position(C, focal_px, cx, cy, obs: Observations, steps: int =
     rays K^-1 u against world directions L - C), then Gauss-Newton on the whitened LED and IMU
     residuals over the rotation alone (the focal length and principal point are held)."""
     w = obs.mask.astype(jnp.float64)
-    b = jnp.concatenate([normalised_rays(obs.uv_px, pinhole(focal_px, cx, cy, distortion=distortion)), w[:, None] * 0 + 1], -1)
+    b = jnp.concatenate(
+        [normalised_rays(obs.uv_px, pinhole(focal_px, cx, cy, distortion=distortion)), w[:, None] * 0 + 1], -1
+    )
     b = b / jnp.linalg.norm(b, axis=-1, keepdims=True)
     a = obs.leds_m - C
     a = a / jnp.maximum(jnp.linalg.norm(a, axis=-1, keepdims=True), 1e-12)
@@ -301,7 +305,7 @@ def attitude_given_position(C, focal_px, cx, cy, obs: Observations, steps: int =
     return jax.lax.fori_loop(0, steps, body, R0)
 
 
-@exported_jit(name="geometry.check.attitudes")
+@exported_jit(name="geometry.check.attitudes", fast_compile=True)
 def _attitudes(C, f, cx, cy, obs, distortion):
     return jax.vmap(lambda *a: attitude_given_position(*a, distortion=distortion))(C, f, cx, cy, obs)
 
@@ -385,12 +389,12 @@ def check_solutions(
     return chk, np.concatenate(Rs)
 
 
-@exported_jit(name="geometry.check.rotations")
+@exported_jit(name="geometry.check.rotations", fast_compile=True)
 def _rotations(rvec):
     return so3_exp(rvec)
 
 
-@exported_jit(name="geometry.check.led_loglik_batch")
+@exported_jit(name="geometry.check.led_loglik_batch", fast_compile=True)
 def _led_loglik_batch(pose, obs):
     return jax.vmap(lambda p, o: log_density(p, o)[0], in_axes=(Pose(0, 0, 0, 0, 0, None), 0))(pose, obs)
 

@@ -720,7 +720,7 @@ def _m2loglik(cost, groups, sig, s2_pix, mask, mask0):
 
 
 # exported_jit: traced once per machine, not per process (occjax.compiled)
-@exported_jit(name="geometry.recording.model_points")
+@exported_jit(name="geometry.recording.model_points", fast_compile=True)
 def _model_points(X, theta, data: Data):
     """(F, N, 2) the model's outline centres at each LED's own time, (F, N, 2) the LED centres'
     images at the frame start, (F, N) depths, at the solution (X, theta)."""
