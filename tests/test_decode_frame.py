@@ -228,3 +228,52 @@ def test_short_record_with_two_subcarriers_is_erased_not_misread():
     )
     out = decode_frame(render(shape, [led], t0=82 / 30, row_time_s=tr, full_well=1e9, read_noise=0), tr)
     assert len(out) == 1 and out[0]["symbol"] in (None, 1)
+
+
+def _ls_spectrum_direct(T, Y, W, nu):
+    """ls_spectrum written out with fresh arrays (its formulation before the reused buffers)."""
+    from occjax.decode.frequency import _cos_sin, spectrum_setup
+
+    base, rss0, n_rows = spectrum_setup(T, W, Y)
+    c, s = _cos_sin((nu[None, :, None] if nu.ndim == 1 else nu[:, :, None]) * T[:, None, :])
+    wc, ws = c * W[:, None, :], s * W[:, None, :]
+    pc, ps = np.matmul(wc, base), np.matmul(ws, base)
+    S00 = np.einsum("kgl,kgl->kg", wc, c) - pc[..., 0] ** 2 - pc[..., 1] ** 2
+    S11 = np.einsum("kgl,kgl->kg", ws, s) - ps[..., 0] ** 2 - ps[..., 1] ** 2
+    S01 = np.einsum("kgl,kgl->kg", wc, s) - pc[..., 0] * ps[..., 0] - pc[..., 1] * ps[..., 1]
+    t = 1e-9 * (S00 + S11) + 1e-30
+    S00, S11 = S00 + t, S11 + t
+    dS = S00 * S11 - S01 * S01
+    g0, g1 = pc[..., 2], ps[..., 2]
+    bc, bs = (S11 * g0 - S01 * g1) / dS, (S00 * g1 - S01 * g0) / dS
+    return np.maximum(rss0 - (g0 * bc + g1 * bs), 0.0), rss0[:, 0], np.hypot(bc, bs), n_rows
+
+
+def test_ls_spectrum_reused_buffers_change_nothing():
+    """ls_spectrum's per-thread scratch: the same numbers as the direct formulation for grids of
+    several sizes called in turn (a smaller call after a larger one, per-region grids), outputs
+    that later calls do not overwrite, and the same in another thread."""
+    import threading
+
+    rng = np.random.default_rng(3)
+    items = [
+        (np.arange(n, dtype=float) + 200 + 7 * k, rng.normal(0.5, 0.2, n), rng.uniform(0.5, 1.5, n))
+        for k, n in enumerate((30, 54, 41))
+    ]
+    T, Y, W = pad_batch(items)
+    grids = [np.linspace(0.02, 0.45, 150), np.linspace(0.05, 0.2, 7), rng.uniform(0.05, 0.3, (3, 5))]
+    kept = []
+    for nu in grids + grids[::-1]:
+        got = ls_spectrum(T, Y, W, nu)
+        want = _ls_spectrum_direct(T, Y, W, nu)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+        kept.append((nu, got))
+    for nu, got in kept:  # earlier outputs are untouched by later calls
+        for a, b in zip(got, _ls_spectrum_direct(T, Y, W, nu), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    out = {}
+    th = threading.Thread(target=lambda: out.update(r=ls_spectrum(T, Y, W, grids[0])))
+    th.start()
+    th.join()
+    np.testing.assert_allclose(out["r"][0], _ls_spectrum_direct(T, Y, W, grids[0])[0], rtol=1e-12, atol=1e-15)
