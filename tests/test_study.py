@@ -81,3 +81,39 @@ def test_study_cli_lists_and_checks_its_choices(capsys):
         build_parser().parse_args(["study", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert all(name in text for name in STUDIES) and "--no-progress" in text
+
+
+def test_paper_study_compiled_batches_match_per_trial_eager_calls():
+    """The jitted batches of occjax.study.paper equal the per-trial eager calls they replace."""
+    import jax
+
+    from occjax.geometry.paper_pipeline import paper_pipeline
+    from occjax.geometry.ranging import pair_ranging
+    from occjax.study import paper
+    from occjax.uncertainty.synthetic import make_truth
+
+    n = 2
+    trs = paper._truths(np.random.default_rng(3), n)
+    rng = np.random.default_rng(3)  # the draw order of _truths
+    xy = rng.uniform(-0.3, 0.3, (n, 2))
+    rp = np.deg2rad(3.0) * rng.standard_normal((n, 2))
+    yaw = rng.uniform(-np.pi, np.pi, n)
+    for t in range(n):
+        ref = make_truth([xy[t, 0], xy[t, 1], paper.CAM_Z], rp[t, 0], rp[t, 1], yaw[t], paper.F_PX)
+        for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(trs), strict=True):
+            np.testing.assert_allclose(np.asarray(b)[t], np.asarray(a), rtol=1e-12, atol=1e-15)
+    leds, mask = paper.pad(paper.layouts()["4 LEDs"])
+    keys = jax.random.split(jax.random.PRNGKey(0), n)
+    fr = paper._frames(keys, trs, leds, mask)
+    pos, st = paper._paper_batch(fr, leds, mask)
+    w = np.linspace(0.5, 1.5, 36)[None].repeat(n, 0)
+    pos_w, st_w = paper._paper_batch(fr, leds, mask, w)
+    h = paper._pair_ranging_vmap(leds[0], leds[1], fr.obs.uv_px, fr.obs.imu_rp_rad)
+    for t in range(n):
+        uv, g = np.asarray(fr.obs.uv_px[t]), np.asarray(fr.obs.imu_rp_rad[t])
+        for weights, p, s in ((None, pos, st), (w[t], pos_w, st_w)):
+            r = paper_pipeline(uv, leds, mask > 0, paper.F_PX, g[0], g[1], *paper.PP, weights=weights)
+            assert int(r.status) == int(s[t])
+            np.testing.assert_allclose(p[t], np.asarray(r.position_m), rtol=1e-12)
+        r = pair_ranging(leds[0], leds[1], uv[0], uv[1], paper.F_PX, *paper.PP, g[0], g[1])
+        np.testing.assert_allclose(float(h[t]), float(r.h), rtol=1e-12)

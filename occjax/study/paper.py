@@ -56,11 +56,19 @@ def pad(leds):
     return out, np.r_[np.ones(n), np.zeros(N_MAX - n)]
 
 
+@jax.jit
+def _truths_batch(xy, rp, yaw):
+    """Stacked truths (n,) from xy (n, 2) m, roll/pitch (n, 2) rad, yaw (n,) rad (one compiled call)."""
+    C = jnp.concatenate([xy, jnp.full((xy.shape[0], 1), CAM_Z)], axis=1)
+    return jax.vmap(lambda c, r, y: make_truth(c, r[0], r[1], y, F_PX))(C, rp, yaw)
+
+
 def _truths(rng, n, half_xy=0.3):
+    """``n`` random truths (the study's draw order from ``rng``), stacked along a leading (n,)."""
     xy = rng.uniform(-half_xy, half_xy, (n, 2))
     rp = np.deg2rad(3.0) * rng.standard_normal((n, 2))
     yaw = rng.uniform(-np.pi, np.pi, n)
-    return [make_truth([xy[t, 0], xy[t, 1], CAM_Z], rp[t, 0], rp[t, 1], yaw[t], F_PX) for t in range(n)]
+    return _truths_batch(jnp.asarray(xy), jnp.asarray(rp), jnp.asarray(yaw))
 
 
 @eqx.filter_jit
@@ -71,24 +79,32 @@ def _frames(keys, truths, leds, mask):
     return jax.vmap(f)(keys, truths)
 
 
-def _stack(trs):
-    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trs)
-
-
 def _map_and_weights(frames, pairs):
     theta, ok, _, _, w = map_laplace_batch(frames, pairs)
     return theta, ok, w
 
 
-def _paper_batch(frames, leds, mask, weights=None):
+@jax.jit
+def _paper_vmap(uv, rp, leds, mask, weights=None):
+    """The paper pipeline over frames: uv (T, N_MAX, 2) px, rp (T, 2) rad, weights None or (T, P)."""
+
     def one(uv, g, w):
         return paper_pipeline(uv, leds, mask > 0, F_PX, g[0], g[1], PP[0], PP[1], weights=w)
 
     if weights is None:
-        r = jax.vmap(lambda uv, g: one(uv, g, None))(frames.obs.uv_px, frames.obs.imu_rp_rad)
-    else:
-        r = jax.vmap(one)(frames.obs.uv_px, frames.obs.imu_rp_rad, weights)
+        return jax.vmap(lambda uv, g: one(uv, g, None))(uv, rp)
+    return jax.vmap(one)(uv, rp, weights)
+
+
+def _paper_batch(frames, leds, mask, weights=None):
+    r = _paper_vmap(frames.obs.uv_px, frames.obs.imu_rp_rad, jnp.asarray(leds), jnp.asarray(mask), weights)
     return np.asarray(r.position_m), np.asarray(r.status)
+
+
+@jax.jit
+def _pair_ranging_vmap(A, B, uv, rp):
+    """Eq. (6) ranging of LEDs 0 and 1 per frame: uv (T, N_MAX, 2) px, rp (T, 2) rad -> h (T,) m."""
+    return jax.vmap(lambda u, g: pair_ranging(A, B, u[0], u[1], F_PX, PP[0], PP[1], g[0], g[1]).h)(uv, rp)
 
 
 def distance_errors(n_trials: int, seed: int = 0) -> dict:
@@ -97,16 +113,14 @@ def distance_errors(n_trials: int, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     leds2 = np.array([[-0.085, 0.0, CEILING], [0.085, 0.0, CEILING]])
     leds, mask = pad(leds2)
-    trs = _stack(_truths(rng, n_trials, 0.1))
+    trs = _truths(rng, n_trials, 0.1)
     keys = jax.random.split(jax.random.PRNGKey(seed), n_trials)
     fr = _frames(keys, trs, jnp.asarray(leds), jnp.asarray(mask))
     h_true = CEILING - CAM_Z
-    r = jax.vmap(lambda uv, g: pair_ranging(leds2[0], leds2[1], uv[0], uv[1], F_PX, PP[0], PP[1], g[0], g[1]))(
-        fr.obs.uv_px, fr.obs.imu_rp_rad
-    )
+    h = _pair_ranging_vmap(jnp.asarray(leds2[0]), jnp.asarray(leds2[1]), fr.obs.uv_px, fr.obs.imu_rp_rad)
     theta, ok, _ = _map_and_weights(fr, jnp.asarray(all_pairs(N_MAX)))
     e_joint = np.where(np.asarray(ok), np.abs(CEILING - np.asarray(theta[:, 2]) - h_true), np.nan)
-    return {"paper_eq6": np.abs(np.asarray(r.h) - h_true), "joint_map": e_joint}
+    return {"paper_eq6": np.abs(np.asarray(h) - h_true), "joint_map": e_joint}
 
 
 def localization_errors(n_trials: int, n_emcee: int, seed: int = 0) -> dict:
@@ -117,8 +131,7 @@ def localization_errors(n_trials: int, n_emcee: int, seed: int = 0) -> dict:
     out = {}
     for li, (name, leds0) in enumerate(layouts().items()):
         leds, mask = pad(leds0)
-        trl = _truths(rng, n_trials)
-        trs = _stack(trl)
+        trs = _truths(rng, n_trials)
         keys = jax.random.split(jax.random.PRNGKey(1000 * seed + li), n_trials)
         fr = _frames(keys, trs, jnp.asarray(leds), jnp.asarray(mask))
         C = np.asarray(trs.C)

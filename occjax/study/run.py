@@ -42,6 +42,11 @@ COUNTS = {
 }
 
 
+def _savefig(fig, path: Path):
+    """PNG at 110 dpi; zlib level 1 (same pixels, ~4x faster to encode than PIL's default 6)."""
+    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})
+
+
 def _write_csv(path: Path, rows: list[dict]):
     if not rows:
         return
@@ -90,7 +95,7 @@ def study_propagation(out: Path, n: dict, key) -> dict:
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"Error propagation through the joint MAP; baseline: {baseline_words(BASE)}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "propagation.png", dpi=110)
+    _savefig(fig, out / "propagation.png")
     plt.close(fig)
     _write_csv(out / "propagation.csv", rows)
     px = [r for r in rows if r["sweep"] == rows[0]["sweep"]]
@@ -112,7 +117,7 @@ def study_paper(out: Path, n: dict, seed: int) -> dict:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "fig29_distance_cdf.png", dpi=110)
+    _savefig(fig, out / "fig29_distance_cdf.png")
     plt.close(fig)
     _write_csv(
         out / "fig29_distance.csv",
@@ -130,7 +135,7 @@ def study_paper(out: Path, n: dict, seed: int) -> dict:
     ax.set_title(f"Fig. 32 re-made: 3 reference LEDs, {n['loc']} frames")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "fig32_localization.png", dpi=110)
+    _savefig(fig, out / "fig32_localization.png")
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.5), sharey=True)
@@ -175,7 +180,7 @@ def study_paper(out: Path, n: dict, seed: int) -> dict:
             )
     axes[0].set_ylabel("CDF")
     fig.tight_layout()
-    fig.savefig(out / "fig33_cdf.png", dpi=110)
+    _savefig(fig, out / "fig33_cdf.png")
     plt.close(fig)
     _write_csv(out / "localization.csv", rows)
     return {
@@ -218,7 +223,7 @@ def study_degeneracy(out: Path) -> dict:
         ax.legend(fontsize=8)
     fig.suptitle("f-depth degeneracy (2 px centres, 2 deg gyroscope, 2 m)")
     fig.tight_layout()
-    fig.savefig(out / "degeneracy.png", dpi=110)
+    _savefig(fig, out / "degeneracy.png")
     plt.close(fig)
     _write_csv(out / "degeneracy.csv", rows)
     return {"rows": rows}
@@ -263,7 +268,7 @@ def study_shape(out: Path, n: dict, seed: int) -> dict:
     )
     _write_csv(out / "posterior_shape.csv", rows)
     fig = posterior_shape_figure(rows)
-    fig.savefig(out / "posterior_shape.png", dpi=110)
+    _savefig(fig, out / "posterior_shape.png")
     plt.close(fig)
     return {"rows": rows}
 
@@ -352,7 +357,7 @@ def study_channel(out: Path, n: dict | None = None, seed: int = 0) -> dict:
     axes[2].grid(alpha=0.3)
     axes[2].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "fig17_18_channel.png", dpi=110)
+    _savefig(fig, out / "fig17_18_channel.png")
     plt.close(fig)
     _write_csv(out / "channel.csv", rows)
 
@@ -369,7 +374,7 @@ def study_channel(out: Path, n: dict | None = None, seed: int = 0) -> dict:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "fig20_datarate.png", dpi=110)
+    _savefig(fig, out / "fig20_datarate.png")
     plt.close(fig)
     # decoder's measured symbol error rate vs the model BER at the same operating points
     from occjax.study.channel_measured import measured_ser
