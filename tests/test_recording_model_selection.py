@@ -60,3 +60,40 @@ def test_a_rejected_led_counts_at_the_threshold(still):
     want = k * (LED_TEST_CHI2 + 2 * np.log(b.pixel_factor**2))
     got = a.loglik["static"] - b.loglik["static"]
     np.testing.assert_allclose(got, want, rtol=1e-3, atol=0.05)
+
+
+def test_a_walking_camera_with_a_noisy_imu_chooses_the_rolling_shutter_model():
+    """paper-walk's walking camera (the simulator's outline centres, each at its own line's time,
+    + 0.03 px), 2-3 LEDs a frame and an IMU with 1 deg of noise: the static model can only reject
+    the LEDs that show the motion, which shrinks its noise estimates; compared at common noise
+    levels over the same LEDs (``_common_chi2``) the rolling-shutter model is chosen, and its
+    fixes cover the truth. (On this simulation the profile likelihood chooses it too: -2 log L
+    -1227 against 2236; on paper-walk's decode with the same IMU it chose the static model, 62 LEDs
+    rejected, 4 frames ok 22 mm off: docs/recording-model.md.)"""
+    from occjax.sim.simulation import Simulation
+    from occjax.testing.sim_truth import outline_observations
+
+    n, N, s = 60, 6, 0.03
+    sim = Simulation("paper-walk", n_frames=n, seed=3)
+    cam, tr = sim.camera, sim.trajectory
+    obs = outline_observations(sim, n, N)
+    rng = np.random.default_rng(3)
+    uv = obs["uv"] + s * rng.normal(0, 1, obs["uv"].shape)
+    mask = obs["mask"]
+    deg = np.pi / 180
+    imu = np.stack([tr.roll, tr.pitch, tr.yaw], -1) + np.array([-1.0, 1.0, -5.0]) * deg
+    imu = imu + rng.normal(0, 1, (n, 3)) * np.array([1.0, 1.0, 2.0]) * deg
+    init = solve_batch(uv, obs["world"], mask, focal_px=cam.fx, pixel_sigma=s, cx=cam.cx, cy=cam.cy)
+    R0 = np.asarray(so3_exp(jnp.asarray(np.nan_to_num(init.rvec))))
+    C0 = np.nan_to_num(np.asarray(init.position_m), nan=0.0) + np.where(np.isfinite(init.position_m), 0.0, tr.position_m[:n])
+    sol = solve_recording(
+        uv, np.broadcast_to(s**2 * np.eye(2), mask.shape + (2, 2)), obs["world"], mask, radius_m=obs["radius"],
+        R0=R0, C0=C0, t_s=sim.t_frames, focal_px=cam.fx, cx=cam.cx, cy=cam.cy, imu=imu,
+        imu_has=np.ones((n, 2), bool), readout_axis=cam.readout_axis, row_time_s=cam.row_time_s,
+        exposure_s=cam.exposure_s, motion="auto",
+    )  # fmt: skip
+    assert sol.motion == "rolling-shutter", sol.loglik
+    ok = sol.status == 0
+    assert ok.sum() > n // 2
+    z = (sol.position_m[ok] - tr.position_m[:n][ok]) / sol.sigma_position_m[ok]
+    assert np.mean(np.abs(z) < 1.96) > 0.85, z

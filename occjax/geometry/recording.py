@@ -592,13 +592,11 @@ def solve_recording(
     # through every later block and the Schur complement into every frame's covariance. Such
     # frames are set aside (held at their start, status ill_conditioned) before the joint solve.
     w0 = Weights(np.asarray(1.0), np.asarray(1.0 / s0[0]), np.asarray(1.0 / s0[1]))
-    # judged on the LED centres as points (radius 0): the outline centre's perspective offset,
-    # (r^2 / Z) (e_z - n n_z), depends on the rotation and leaves three collinear LEDs "determined"
-    # at a condition of ~1e12 (paper-walk's diagonal triples without the IMU: the LM crawled 400
-    # steps along the free rotation, 0.2-0.3 m off, and the recording's pixel factor came out 8x),
-    # a pose decided by the discs' assumed orientation, not by the geometry
-    d0 = data_for("static", usable)[0]
-    cond0 = np.asarray(statistics(X0, theta0, d0._replace(radius=np.zeros_like(d0.radius)), w0).cond_own)[:F0]
+    # (with the discs' outline offsets, which depend on the rotation: three collinear discs come out
+    # "determined" at ~1e12 through them alone; judging the LEDs as points would set those frames
+    # aside, but on paper-walk-1mps without an IMU that exposes runs of wrong rolling-shutter fits
+    # at ~1 mm sigma, which the recording's scatter now sets aside: docs/recording-model.md)
+    cond0 = np.asarray(statistics(X0, theta0, data_for("static", usable)[0], w0).cond_own)[:F0]
     set_aside[usable & ~(cond0 < MAX_COND)] = int(Status.ill_conditioned)
     usable = usable & (set_aside == 0)
 
@@ -617,7 +615,8 @@ def solve_recording(
             fits[plan] = (dt, res)
             start = (res["X"], res["theta"])
         loglik = {k: float(v[1]["m2loglik"]) for k, v in fits.items()}
-        chosen = min(loglik, key=loglik.get)
+        score = loglik if len(fits) < 2 else _common_chi2(fits)
+        chosen = min(score, key=score.get)
         dt, res = fits[chosen]
         # set aside, and the recording solved again: a frame that became rank-deficient at the
         # solution, and one with an LED that contradicts the model but without which the frame's
@@ -716,6 +715,31 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         sigma_imu=sig, s2_pix=s2_pix, groups=groups, m2loglik=m2, weights=w, data=data,
         rejected=mask0 & ~mask, contradicted=contradicted,
     )  # fmt: skip
+
+
+def _common_chi2(fits):
+    """The motion models' fits compared on the same observations at the same noise levels: per
+    model, over every LED it was given (the ones it rejected included) ``min(|r|^2, LED_TEST_CHI2)``
+    and the IMU rows' ``|r|^2``, whitened by the geometric mean of the models' estimated noise
+    levels (pixel factor, IMU roll/pitch and yaw). Each model's profile likelihood
+    (:func:`_m2loglik`, at its own levels) favours the model that rejects what it cannot explain:
+    rejecting an LED removes the redundancy that showed the misfit, and the remaining residuals and
+    noise estimates shrink (paper-walk with 1 deg of IMU noise: the static model rejected 62 LEDs,
+    its pixel factor came out 0.90 and its IMU noise 0.59 deg against the rolling-shutter model's
+    1.18 and 0.90 deg, truth 1 deg, and it won by 39 in -2 log L). Returns {plan: chi2}."""
+    s2 = np.sqrt(np.prod([f[1]["s2_pix"] for f in fits.values()]))
+    sig = np.sqrt(np.prod([f[1]["sigma_imu"] for f in fits.values()], 0))
+    w = Weights(np.asarray(1 / np.sqrt(s2)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
+    out = {}
+    for plan, (_, res) in fits.items():
+        data = res["data"]
+        mask0 = np.asarray(data.mask) | np.asarray(res["rejected"])
+        r, _ = all_residuals(res["X"], res["theta"], data._replace(mask=mask0), w)
+        r = np.asarray(r)
+        N = mask0.shape[1]
+        led = np.sum(r[:, : 2 * N].reshape(-1, N, 2) ** 2, -1)
+        out[plan] = float(np.sum(np.where(mask0, np.minimum(led, LED_TEST_CHI2), 0.0)) + np.sum(r[:, 2 * N :] ** 2))
+    return out
 
 
 def _m2loglik(cost, groups, sig, s2_pix, mask, mask0):
