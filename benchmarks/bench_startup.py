@@ -4,10 +4,10 @@
                                        [--out benchmarks/results/startup.json]
 
 Each case runs in a fresh interpreter and reports its import time (NumPy, OpenCV, JAX and the
-occjax modules of the three cases), the wall time of its first call
-(tracing, compilation or loading included) and of a second call with new data of the same shapes
-(steady state). ``cold``: empty JAX compilation cache and exported programs (``occjax.compiled``);
-``warm``: both filled by the cold run. Measured in the same run for this checkout and for
+occjax modules of the three cases), the wall time and process CPU (all threads) of its first
+call (tracing, compilation or loading included) and of a second call with new data of the same
+shapes (steady state). ``cold``: empty JAX compilation cache and exported programs
+(``occjax.compiled``); ``warm``: both filled by the cold run. Measured in the same run for this checkout and for
 ``--baseline`` (``git archive`` of that commit), alternating, each with its own caches.
 
 Cases (synthetic frames, 4 LEDs on a 1 x 0.7 m grid at 3 m, camera 1-2 m below, tilted <= 12 deg):
@@ -89,10 +89,12 @@ def run(seed):
     return float(f)
 
 t_prepare = time.perf_counter() - t0 - t_import
-t1 = time.perf_counter(); v1 = run(1); t_first = time.perf_counter() - t1
-t2 = time.perf_counter(); v2 = run(2); t_second = time.perf_counter() - t2
+t1 = time.perf_counter(); c1 = time.process_time(); v1 = run(1)
+t_first, cpu_first = time.perf_counter() - t1, time.process_time() - c1
+t2 = time.perf_counter(); c2 = time.process_time(); v2 = run(2)
+t_second, cpu_second = time.perf_counter() - t2, time.process_time() - c2
 print(json.dumps({"import_s": t_import, "prepare_s": t_prepare, "first_s": t_first, "second_s": t_second, "value": v1,
-                  "process_s": time.perf_counter() - t0}))
+                  "first_cpu_s": cpu_first, "second_cpu_s": cpu_second, "process_s": time.perf_counter() - t0}))
 """
 
 
@@ -156,7 +158,16 @@ def main():
                 for mode in ("cold", "warm"):
                     rs = runs[name][case][mode]
                     s[mode] = {
-                        k: min(r[k] for r in rs) for k in ("import_s", "prepare_s", "first_s", "second_s", "process_s")
+                        k: min(r[k] for r in rs if k in r)
+                        for k in (
+                            "import_s",
+                            "prepare_s",
+                            "first_s",
+                            "second_s",
+                            "first_cpu_s",
+                            "second_cpu_s",
+                            "process_s",
+                        )
                     }
                 s["meets_goal"] = s["warm"]["first_s"] <= 1.0 and s["cold"]["first_s"] <= 10.0
         if "baseline" in trees:

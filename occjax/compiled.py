@@ -26,6 +26,8 @@ import json
 import os
 import re
 import tempfile
+import threading
+from concurrent.futures import Future
 from pathlib import Path
 
 import jax
@@ -68,7 +70,8 @@ def jit(fn=None, *, compiler_options: dict | None = None, **kw):
     return call
 
 
-STATS = {"exported": 0, "loaded": 0, "fallback": 0, "prefetched": 0}  # counters (tests, benchmarks)
+STATS = {"exported": 0, "loaded": 0, "fallback": 0, "prefetched": 0, "precompiled": 0}  # counters (tests, benchmarks)
+_LOCK = threading.Lock()  # guards _MEMORY (compiled.precompile's thread fills it)
 
 
 def cache_dir() -> Path | None:
@@ -106,8 +109,9 @@ def exported_jit(
     label = name or f"{fn.__module__}.{fn.__qualname__}"
     signature = inspect.signature(fn)
 
-    @functools.wraps(fn)
-    def call(*args, **kwargs):
+    def prepare(args, kwargs):
+        """(memory key, file key, host leaves, treedef, static arguments), or None where the plain
+        jit runs (no export cache, an unstable static argument, traced inputs)."""
         bound = signature.bind(*args, **kwargs)
         bound.apply_defaults()
         dynamic = dict(bound.arguments)
@@ -115,18 +119,41 @@ def exported_jit(
         leaves, treedef = jax.tree_util.tree_flatten(dynamic)
         static_text = repr(sorted(static.items()))
         if cache_dir() is None or _UNSTABLE.search(static_text) or not all(_concrete(x) for x in leaves):
-            STATS["fallback"] += 1
-            return jitted(*args, **kwargs)
+            return None
         leaves = _uniform_leaves(leaves)
         sig = tuple((np.shape(x), str(x.dtype)) for x in leaves)
         key = (label, static_text, str(treedef), sig, repr(sorted(options.items())))
         memory_key = (key, tuple(sorted(static.items())))  # in a process: the static values themselves
-        prog = _MEMORY.get(memory_key)
+        return memory_key, key, leaves, treedef, static
+
+    def load(key, leaves, treedef, static):
+        return _load_or_export(key, plain, treedef, leaves, static, options)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        prep = prepare(args, kwargs)
+        if prep is None:
+            STATS["fallback"] += 1
+            return jitted(*args, **kwargs)
+        memory_key, key, leaves, treedef, static = prep
+        with _LOCK:
+            prog = _MEMORY.get(memory_key)
+        if isinstance(prog, Future):  # being made by compiled.precompile's thread: wait for it
+            try:
+                prog = prog.result()
+                STATS["precompiled"] += 1
+            except Exception:  # (made here instead)
+                prog = None
+            with _LOCK:
+                _MEMORY[memory_key] = prog
         if prog is None:
-            prog = _MEMORY[memory_key] = _load_or_export(key, plain, treedef, leaves, static, options)
+            prog = load(key, leaves, treedef, static)
+            with _LOCK:
+                _MEMORY[memory_key] = prog
         run, recipe = prog
         return _rebuild(recipe, iter(run(*leaves)))
 
+    call.prepare, call.load = prepare, load
     call.jitted = jitted
     return call
 
@@ -240,6 +267,52 @@ def _load_or_export(key, jitted, treedef, leaves, static, options):
     except OSError:  # a read-only or full disk: keep going without storing
         pass
     return jit(exp.call, compiler_options=options), recipe
+
+
+# -- precompile: a program a process is about to need, made in a background thread ---------------
+_PRECOMPILING: list = []  # threads of precompile (joined at exit: XLA must not be compiling then)
+
+
+def precompile(fn, *args, **kwargs) -> bool:
+    """Start making, in a background thread, the program that ``fn(*args, **kwargs)`` (an
+    :func:`exported_jit` function) will run: read or traced and exported, then compiled (the
+    executable from the persistent cache when it is there). A later call with inputs of the same
+    shapes waits for it instead of making it again. Returns whether a thread was started (not on
+    an accelerator, under a transformation, without an export cache, with ``OCCJAX_PRECOMPILE=0``,
+    or when the program is already made or being made).
+
+    A cold process spends most of its first solve compiling its solvers one after the other; XLA
+    releases the GIL while it compiles, so a program whose inputs' shapes are known before the
+    current one has run (the recording model's LM while its first statistics compile) compiles
+    on another core at the same time. The arguments' values are not used."""
+    if os.environ.get("OCCJAX_PRECOMPILE", "1") == "0" or jax.default_backend() != "cpu":
+        return False
+    prep = fn.prepare(args, kwargs)
+    if prep is None:
+        return False
+    memory_key, key, leaves, treedef, static = prep
+    with _LOCK:
+        if memory_key in _MEMORY:
+            return False
+        fut = _MEMORY[memory_key] = Future()
+    fut.set_running_or_notify_cancel()
+    specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
+
+    def work():
+        try:
+            run, recipe = fn.load(key, leaves, treedef, static)
+            fut.set_result((run.lower(*specs).compile(), recipe))
+        except BaseException as e:  # (the call makes it itself)
+            fut.set_exception(e)
+
+    thread = threading.Thread(target=work, name="occjax-precompile", daemon=True)
+    if not _PRECOMPILING:
+        import atexit
+
+        atexit.register(lambda: [t.join() for t in list(_PRECOMPILING)])
+    _PRECOMPILING.append(thread)
+    thread.start()
+    return True
 
 
 # -- prefetch: the stored programs a process will likely call, loaded in a background thread -----

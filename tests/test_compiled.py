@@ -433,3 +433,64 @@ def test_model_check_under_fast_compile_equals_the_default_options(monkeypatch):
             np.testing.assert_array_equal(a, b)
         else:
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+
+
+def test_precompile_makes_the_program_before_its_call(export_dir):
+    """compiled.precompile: the program of a later call is traced, exported and compiled in a
+    background thread; the call takes it (no compilation of its own) and gives the plain jit's
+    numbers; a second precompile of the same shapes, or one under a transformation, starts nothing."""
+    f = exported_jit(_f, static_argnames=("config",), name="test._f_pre")
+    x, w = np.linspace(0, 1, 5), np.ones(3)
+    before = dict(compiled.STATS)
+    assert compiled.precompile(f, np.zeros(5), np.zeros(3), config=_Cfg(3.0))  # values unused
+    assert not compiled.precompile(f, x, w, config=_Cfg(3.0))  # the same program: already under way
+    for t in list(compiled._PRECOMPILING):
+        t.join()
+    with jax_events() as compiles:
+        got = f(x, w, config=_Cfg(3.0))
+    assert compiles == []
+    assert compiled.STATS["precompiled"] == before["precompiled"] + 1
+    assert compiled.STATS["exported"] == before["exported"] + 1  # exported once, by the thread
+    ref = jax.jit(_f, static_argnames=("config",))(x, w, config=_Cfg(3.0))
+    for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(ref), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    calls = []
+    jax.jit(lambda x: calls.append(compiled.precompile(f, x, w, config=_Cfg(3.0))) or x)(x)
+    assert calls == [False]
+
+
+def test_recording_model_precompiles_its_lm_and_solution_points(export_dir, monkeypatch):
+    """solve_recording starts its LM and solution points compiling (compiled.precompile) while its
+    first statistics compile: both calls then take the precompiled programs (the shapes the
+    thread was given match the calls'), and the solution equals one made without the thread."""
+    from occjax.geometry.camera import pinhole, project
+    from occjax.geometry.recording import solve_recording
+    from occjax.geometry.rotation import pose_from_attitude, so3_exp
+
+    rng = np.random.default_rng(7)
+    n = 6
+    leds = np.broadcast_to(
+        np.array([[-0.5, -0.35, 3.0], [0.5, -0.35, 3.0], [-0.5, 0.35, 3.0], [0.4, 0.3, 3.0]]), (n, 4, 3)
+    )
+    C = np.stack([np.linspace(-0.2, 0.2, n), np.zeros(n), np.full(n, 1.2)], -1)
+    rv, tv = pose_from_attitude(C, rng.normal(0, 0.05, n), rng.normal(0, 0.05, n), rng.normal(0, 0.3, n))
+    uv = np.asarray(jax.vmap(lambda L, r, t: project(L, r, t, pinhole(650.0, 399.5, 299.5)))(leds, rv, tv))
+    uv = uv + rng.normal(0, 0.2, uv.shape)
+    args = (uv, np.broadcast_to(0.04 * np.eye(2), (n, 4, 2, 2)), leds, np.ones((n, 4), bool))
+    kw = dict(
+        R0=np.asarray(so3_exp(jnp.asarray(rv))),
+        C0=C + 0.01,
+        t_s=np.arange(n) / 30.0,
+        focal_px=650.0,
+        cx=399.5,
+        cy=299.5,
+    )
+    before = compiled.STATS["precompiled"]
+    got = solve_recording(*args, **kw)
+    assert compiled.STATS["precompiled"] == before + 2
+    compiled._MEMORY.clear()
+    monkeypatch.setenv("OCCJAX_PRECOMPILE", "0")
+    ref = solve_recording(*args, **kw)
+    assert compiled.STATS["precompiled"] == before + 2
+    np.testing.assert_array_equal(np.asarray(got.position_m), np.asarray(ref.position_m))
+    assert np.all(np.isfinite(np.asarray(got.position_m)))

@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax import compiled
 from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.camera import NoDistortion, RadialTangential
@@ -598,6 +599,10 @@ def solve_recording(
     # steps along the free rotation, 0.2-0.3 m off, and the recording's pixel factor came out 8x),
     # a pose decided by the discs' assumed orientation, not by the geometry
     d0 = data_for("static", usable)[0]
+    # the LM and the solution points have these shapes too: in a cold process they compile on
+    # another core while the statistics below compile here (occjax.compiled.precompile)
+    compiled.precompile(levenberg_marquardt, X0, theta0, d0, w0)
+    compiled.precompile(_model_points, X0, theta0, d0)
     cond0 = np.asarray(statistics(X0, theta0, d0._replace(radius=np.zeros_like(d0.radius)), w0).cond_own)[:F0]
     set_aside[usable & ~(cond0 < MAX_COND)] = int(Status.ill_conditioned)
     usable = usable & (set_aside == 0)
