@@ -26,6 +26,8 @@ import json
 import os
 import re
 import tempfile
+import threading
+from concurrent.futures import Future
 from pathlib import Path
 
 import jax
@@ -39,14 +41,24 @@ MLIR ones (default in jaxlib 0.10) compile the joint solver in 0.65x the CPU tim
 outputs (docs/performance.md); a GPU backend ignores ``xla_cpu_*`` options."""
 
 
-def jit(fn=None, **kw):
-    """``jax.jit`` with :data:`COMPILER_OPTIONS` (usable as ``@jit`` or ``@jit(static_argnames=...)``).
+FAST_COMPILE = {"xla_backend_optimization_level": 0}
+"""Extra XLA options of programs that run a few times per recording, so that their compilation, not
+their run, is what a user waits for (``exported_jit(..., fast_compile=True)``: the model check,
+the recording model's solution points): LLVM without its optimisation passes compiles them in
+~0.3x the CPU time, runs them ~1.5x slower (ms per recording) and moves their outputs by rounding
+only (docs/performance.md, round 6). Not for the solvers: their iterations run ~3x slower, and the
+per-frame LM, which stops at a 1e-8 tolerance, ends elsewhere within it (3e-8 m)."""
+
+
+def jit(fn=None, *, compiler_options: dict | None = None, **kw):
+    """``jax.jit`` with :data:`COMPILER_OPTIONS` (usable as ``@jit`` or ``@jit(static_argnames=...)``),
+    updated by ``compiler_options``.
 
     JAX takes compiler options only on a top-level jit: a call with traced inputs (inside another
     ``jit``, ``vmap`` or ``grad``) runs the same function through a plain ``jax.jit``."""
     if fn is None:
-        return functools.partial(jit, **kw)
-    top = jax.jit(fn, compiler_options=COMPILER_OPTIONS, **kw)
+        return functools.partial(jit, compiler_options=compiler_options, **kw)
+    top = jax.jit(fn, compiler_options={**COMPILER_OPTIONS, **(compiler_options or {})}, **kw)
     plain = jax.jit(fn, **kw)
 
     @functools.wraps(fn)
@@ -58,7 +70,8 @@ def jit(fn=None, **kw):
     return call
 
 
-STATS = {"exported": 0, "loaded": 0, "fallback": 0, "prefetched": 0}  # counters (tests, benchmarks)
+STATS = {"exported": 0, "loaded": 0, "fallback": 0, "prefetched": 0, "precompiled": 0}  # counters (tests, benchmarks)
+_LOCK = threading.Lock()  # guards _MEMORY (compiled.precompile's thread fills it)
 
 
 def cache_dir() -> Path | None:
@@ -77,24 +90,28 @@ def source_fingerprint() -> str:
     return h.hexdigest()
 
 
-def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None):
+def exported_jit(
+    fn=None, *, static_argnames: tuple[str, ...] = (), name: str | None = None, fast_compile: bool = False
+):
     """Decorator: ``jax.jit(fn, static_argnames=...)`` with its traced programs stored on disk.
 
     Static fields of outputs (equinox ``field(static=True)``) may be numbers, strings or None.
     Static arguments (by position or keyword) must be hashable with a ``repr`` that identifies them
     (NamedTuples, numbers, strings, equinox modules); one whose repr shows a lambda or an address
     uses the plain ``jax.jit``. Outputs may be arrays, tuples, lists, dicts, NamedTuples or dataclasses
-    (e.g. ``equinox.Module``) of arrays.
+    (e.g. ``equinox.Module``) of arrays. ``fast_compile``: compile with :data:`FAST_COMPILE` too.
     """
     if fn is None:
-        return functools.partial(exported_jit, static_argnames=static_argnames, name=name)
-    jitted = jit(fn, static_argnames=static_argnames)
+        return functools.partial(exported_jit, static_argnames=static_argnames, name=name, fast_compile=fast_compile)
+    options = dict(FAST_COMPILE) if fast_compile else {}
+    jitted = jit(fn, static_argnames=static_argnames, compiler_options=options)
     plain = jax.jit(fn, static_argnames=static_argnames)  # for tracing inside the exported program
     label = name or f"{fn.__module__}.{fn.__qualname__}"
     signature = inspect.signature(fn)
 
-    @functools.wraps(fn)
-    def call(*args, **kwargs):
+    def prepare(args, kwargs):
+        """(memory key, file key, host leaves, treedef, static arguments), or None where the plain
+        jit runs (no export cache, an unstable static argument, traced inputs)."""
         bound = signature.bind(*args, **kwargs)
         bound.apply_defaults()
         dynamic = dict(bound.arguments)
@@ -102,18 +119,41 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = (), name: str | 
         leaves, treedef = jax.tree_util.tree_flatten(dynamic)
         static_text = repr(sorted(static.items()))
         if cache_dir() is None or _UNSTABLE.search(static_text) or not all(_concrete(x) for x in leaves):
-            STATS["fallback"] += 1
-            return jitted(*args, **kwargs)
+            return None
         leaves = _uniform_leaves(leaves)
         sig = tuple((np.shape(x), str(x.dtype)) for x in leaves)
-        key = (label, static_text, str(treedef), sig)
+        key = (label, static_text, str(treedef), sig, repr(sorted(options.items())))
         memory_key = (key, tuple(sorted(static.items())))  # in a process: the static values themselves
-        prog = _MEMORY.get(memory_key)
+        return memory_key, key, leaves, treedef, static
+
+    def load(key, leaves, treedef, static):
+        return _load_or_export(key, plain, treedef, leaves, static, options)
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        prep = prepare(args, kwargs)
+        if prep is None:
+            STATS["fallback"] += 1
+            return jitted(*args, **kwargs)
+        memory_key, key, leaves, treedef, static = prep
+        with _LOCK:
+            prog = _MEMORY.get(memory_key)
+        if isinstance(prog, Future):  # being made by compiled.precompile's thread: wait for it
+            try:
+                prog = prog.result()
+                STATS["precompiled"] += 1
+            except Exception:  # (made here instead)
+                prog = None
+            with _LOCK:
+                _MEMORY[memory_key] = prog
         if prog is None:
-            prog = _MEMORY[memory_key] = _load_or_export(key, plain, treedef, leaves, static)
+            prog = load(key, leaves, treedef, static)
+            with _LOCK:
+                _MEMORY[memory_key] = prog
         run, recipe = prog
         return _rebuild(recipe, iter(run(*leaves)))
 
+    call.prepare, call.load = prepare, load
     call.jitted = jitted
     return call
 
@@ -162,7 +202,15 @@ def _file_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", label)
 
 
-def _load_or_export(key, jitted, treedef, leaves, static):
+def _read(path: Path):
+    """(exported program, output recipe, compiler options) of a stored program: two JSON header
+    lines, then the serialised export."""
+    recipe_text, options_text, blob = path.read_bytes().split(b"\n", 2)
+    exp = jax.export.deserialize(bytearray(blob))
+    return exp, _parse_recipe(recipe_text.decode()), json.loads(options_text)
+
+
+def _load_or_export(key, jitted, treedef, leaves, static, options):
     label = key[0]
     folder = cache_dir()
     stem = f"{_file_name(label)}-{source_fingerprint()[:10]}"
@@ -179,11 +227,10 @@ def _load_or_export(key, jitted, treedef, leaves, static):
             pass
     if path.is_file():
         try:
-            recipe_text, blob = path.read_bytes().split(b"\n", 1)
-            exp = jax.export.deserialize(bytearray(blob))
+            exp, recipe, stored = _read(path)
             STATS["loaded"] += 1
             _touch(path)
-            return jit(exp.call), _parse_recipe(recipe_text.decode())
+            return jit(exp.call, compiler_options=stored), recipe
         except Exception:  # unreadable or from an incompatible jax: make it again
             path.unlink(missing_ok=True)
 
@@ -214,11 +261,58 @@ def _load_or_export(key, jitted, treedef, leaves, static):
                 old.unlink(missing_ok=True)
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
         with os.fdopen(fd, "wb") as f:
-            f.write(_format_recipe(recipe).encode() + b"\n" + bytes(exp.serialize()))
+            f.write(_format_recipe(recipe).encode() + b"\n" + json.dumps(options).encode() + b"\n")
+            f.write(bytes(exp.serialize()))
         os.replace(tmp, path)
     except OSError:  # a read-only or full disk: keep going without storing
         pass
-    return jit(exp.call), recipe
+    return jit(exp.call, compiler_options=options), recipe
+
+
+# -- precompile: a program a process is about to need, made in a background thread ---------------
+_PRECOMPILING: list = []  # threads of precompile (joined at exit: XLA must not be compiling then)
+
+
+def precompile(fn, *args, **kwargs) -> bool:
+    """Start making, in a background thread, the program that ``fn(*args, **kwargs)`` (an
+    :func:`exported_jit` function) will run: read or traced and exported, then compiled (the
+    executable from the persistent cache when it is there). A later call with inputs of the same
+    shapes waits for it instead of making it again. Returns whether a thread was started (not on
+    an accelerator, under a transformation, without an export cache, with ``OCCJAX_PRECOMPILE=0``,
+    or when the program is already made or being made).
+
+    A cold process spends most of its first solve compiling its solvers one after the other; XLA
+    releases the GIL while it compiles, so a program whose inputs' shapes are known before the
+    current one has run (the recording model's LM while its first statistics compile) compiles
+    on another core at the same time. The arguments' values are not used."""
+    if os.environ.get("OCCJAX_PRECOMPILE", "1") == "0" or jax.default_backend() != "cpu":
+        return False
+    prep = fn.prepare(args, kwargs)
+    if prep is None:
+        return False
+    memory_key, key, leaves, treedef, static = prep
+    with _LOCK:
+        if memory_key in _MEMORY:
+            return False
+        fut = _MEMORY[memory_key] = Future()
+    fut.set_running_or_notify_cancel()
+    specs = [jax.ShapeDtypeStruct(np.shape(x), x.dtype) for x in leaves]
+
+    def work():
+        try:
+            run, recipe = fn.load(key, leaves, treedef, static)
+            fut.set_result((run.lower(*specs).compile(), recipe))
+        except BaseException as e:  # (the call makes it itself)
+            fut.set_exception(e)
+
+    thread = threading.Thread(target=work, name="occjax-precompile", daemon=True)
+    if not _PRECOMPILING:
+        import atexit
+
+        atexit.register(lambda: [t.join() for t in list(_PRECOMPILING)])
+    _PRECOMPILING.append(thread)
+    thread.start()
+    return True
 
 
 # -- prefetch: the stored programs a process will likely call, loaded in a background thread -----
@@ -237,12 +331,11 @@ def _touch(path: Path) -> None:
 def _load_compiled(path: Path):
     """A stored program compiled for its own input shapes (the executable from the persistent
     cache when it is there): (``jax.stages.Compiled``, output recipe)."""
-    recipe_text, blob = path.read_bytes().split(b"\n", 1)
-    exp = jax.export.deserialize(bytearray(blob))
+    exp, recipe, options = _read(path)
     specs = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exp.in_avals]
-    prog = jit(exp.call).lower(*specs).compile()
+    prog = jit(exp.call, compiler_options=options).lower(*specs).compile()
     _touch(path)
-    return prog, _parse_recipe(recipe_text.decode())
+    return prog, recipe
 
 
 def prefetch(limit: int | None = None) -> int:

@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from occjax import compiled
 from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.camera import NoDistortion, RadialTangential
@@ -596,7 +597,12 @@ def solve_recording(
     # "determined" at ~1e12 through them alone; judging the LEDs as points would set those frames
     # aside, but on paper-walk-1mps without an IMU that exposes runs of wrong rolling-shutter fits
     # at ~1 mm sigma, which the recording's scatter now sets aside: docs/recording-model.md)
-    cond0 = np.asarray(statistics(X0, theta0, data_for("static", usable)[0], w0).cond_own)[:F0]
+    d0 = data_for("static", usable)[0]
+    # the LM and the solution points have these shapes too: in a cold process they compile on
+    # another core while the statistics below compile here (occjax.compiled.precompile)
+    compiled.precompile(levenberg_marquardt, X0, theta0, d0, w0)
+    compiled.precompile(_model_points, X0, theta0, d0)
+    cond0 = np.asarray(statistics(X0, theta0, d0, w0).cond_own)[:F0]
     set_aside[usable & ~(cond0 < MAX_COND)] = int(Status.ill_conditioned)
     usable = usable & (set_aside == 0)
 
@@ -757,7 +763,7 @@ def _m2loglik(cost, groups, sig, s2_pix, mask, mask0):
 
 
 # exported_jit: traced once per machine, not per process (occjax.compiled)
-@exported_jit(name="geometry.recording.model_points")
+@exported_jit(name="geometry.recording.model_points", fast_compile=True)
 def _model_points(X, theta, data: Data):
     """(F, N, 2) the model's outline centres at each LED's own time, (F, N, 2) the LED centres'
     images at the frame start, (F, N) depths, at the solution (X, theta)."""
