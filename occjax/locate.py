@@ -461,6 +461,7 @@ def locate_recording(
     method, weights, paper_variant, pixel_sigma = st.method, st.weights, st.paper_variant, st.pixel_sigma
     shared_focal, max_frames, per_frame, motion = st.shared_focal, st.max_frames, st.per_frame, st.motion
     msgs: list[str] = []
+    imu_dropped = None  # why the recording model left the IMU out (every frame then rejects it)
     intr = resolve_intrinsics(rec, st.focal_px, st.calibration, st.estimate_focal or shared_focal)
     if method == "paper" and rec.imu is None:
         msgs.append("no imu.csv: the paper method assumes a level camera (roll = pitch = 0)")
@@ -479,6 +480,7 @@ def locate_recording(
     led_map = rec.led_positions()
     idx, pts, world, mask, ids = frames_to_arrays(dec.frames, led_map)
     imu_rp, imu_sigma = imu_priors(rec, idx)
+    had_imu = np.isfinite(imu_sigma)
     recording_model = method == "joint" and not per_frame and len(idx) > 1
     if stage:
         stage("solving")
@@ -488,6 +490,24 @@ def locate_recording(
             rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
         )
         gross = gross_fault(recording)
+        if gross and had_imu.any() and (imu_gross_fault(recording) or _imu_contradicted(dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma)):
+            # the IMU's estimated noise or offsets, or (a fit that failed with it) the per-frame fixes'
+            # vision contradicting it grossly: the recording model without the IMU (its motion and
+            # focal kept); where that is a noise level, the IMU is left out; set aside only if that
+            # fails too
+            sol2, chk2, recording2, rec_intr2 = solve_recording_frames(
+                rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
+                use_imu=False,
+            )  # fmt: skip
+            gross2 = gross_fault(recording2)
+            if gross2 is None:
+                off = imu_offsets(sol2, imu_rp, had_imu)
+                imu_dropped = imu_dropped_note(gross, off)
+                msgs.append(imu_dropped)
+                recording2["imu_rejected"] = {"reason": gross, **off}
+                sol, chk_in, recording, rec_intr, gross = sol2, chk2, recording2, rec_intr2, None
+            else:
+                gross = f"{gross}; without the IMU: {gross2}"
         if gross:
             msgs.append(f"{gross}: the recording model is set aside, every frame is solved on its own")
             recording["set_aside"] = gross
@@ -509,6 +529,14 @@ def locate_recording(
             dec.frames, ids, pts.shape[1], pixel_sigma or (DEFAULT_PIXEL_SIGMA if method == "paper" else None)
         )
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
+        if method == "joint" and imu_dropped is None and had_imu.any():
+            imu_dropped = per_frame_imu_gross(sol, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr)
+            if imu_dropped:
+                # an IMU the frames' own vision contradicts grossly (units, axes) is left out of every
+                # frame: where the image cannot test it (3 LEDs, a blurred walk) it would decide the fix
+                msgs.append(imu_dropped)
+                imu_sigma = np.full(len(idx), np.inf)
+                sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
     conflict = focal_conflict(rec, intr, msgs)
 
     def check(sol, pts, noise, msgs):
@@ -573,6 +601,8 @@ def locate_recording(
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
+    if imu_dropped:
+        note_rejected_imu(checks, had_imu, imu_dropped)
     prior = None if conflict else untested_focal(rec, intr)
     if prior is not None and len(idx):
         _focal_untested(
@@ -837,9 +867,10 @@ def centre_covariances(decoded_frames, ids, n_slots, pixel_sigma=None) -> np.nda
 
 
 def solve_recording_frames(
-    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
+    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, use_imu=True
 ):
-    """All frames of a recording through :func:`occjax.geometry.recording.solve_recording`.
+    """All frames of a recording through :func:`occjax.geometry.recording.solve_recording`
+    (use_imu False: without the IMU's attitude, roll, pitch and yaw; a gyroscope is kept).
 
     Returns (sol: the arrays of :func:`solve_frames`; check inputs: the LED centres moved to each
     frame's start, the IMU with its estimated offsets removed and its estimated noise, the pixel
@@ -849,6 +880,8 @@ def solve_recording_frames(
     from occjax.geometry.rotation import so3_exp_np
 
     F = len(idx)
+    if not use_imu:
+        imu_sigma = np.full(F, np.inf)
     init_sigma = np.where(np.isfinite(imu_sigma), INIT_IMU_SIGMA_RAD, np.inf)
     init = solve_frames(pts, world, mask, intr, imu_rp, init_sigma)
     f_init = None
@@ -865,7 +898,7 @@ def solve_recording_frames(
     imu = np.zeros((F, 3))
     imu[:, :2] = imu_rp
     has_yaw = np.zeros(F, bool)
-    if rec.imu is not None:
+    if rec.imu is not None and use_imu:
         lookup = {int(f): k for k, f in enumerate(rec.imu["frame"])}
         for j, i in enumerate(idx):
             k = lookup.get(int(i))
@@ -953,14 +986,121 @@ def _pose_cov(cov_pose):
     return out
 
 
+def imu_gross_fault(info) -> str | None:
+    """The part of :func:`gross_fault` that is the IMU's: its roll/pitch noise over
+    :data:`GROSS_IMU_SIGMA_RAD`, or an offset :data:`GROSS_BIAS_PRIOR_SIGMAS` prior sigmas off
+    (None: the IMU fits as a noise level)."""
+    from occjax.geometry.recording import BIAS_PRIOR_RAD
+
+    sig = info["imu_sigma_deg"]
+    if sig and sig[0] is not None and sig[0] > np.rad2deg(GROSS_IMU_SIGMA_RAD):
+        return f"the IMU's roll/pitch scatter {sig[0]:.3g} deg about the vision fixes"
+    for name, b, prior in zip(("roll", "pitch", "yaw"), info["imu_bias_deg"], np.rad2deg(BIAS_PRIOR_RAD), strict=True):
+        if b is not None and abs(b) > GROSS_BIAS_PRIOR_SIGMAS * prior:
+            return f"the IMU's {name} offset comes out {b:.3g} deg (a phone's is within {prior:.3g} deg)"
+    return None
+
+
+def _imu_contradicted(dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma) -> bool:
+    """The per-frame fixes (vision and IMU) contradict the IMU grossly (:func:`per_frame_imu_gross`)."""
+    noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma)
+    inst = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, "joint", noise)
+    return per_frame_imu_gross(inst, pts, world, mask, imu_rp, imu_sigma, noise, intr) is not None
+
+
+def imu_offsets(sol, imu_rp, had_imu) -> dict:
+    """The IMU's roll/pitch against the vision-only fixes ``sol`` (deg, fitted - IMU, over the
+    frames with a finite fix and an IMU row): median offset (2,), robust scatter (1.4826 MAD, (2,))
+    and the number of frames."""
+    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
+
+    rv = np.asarray(sol["rvec"], float)
+    use = had_imu & np.all(np.isfinite(rv), 1)
+    if not use.any():
+        return {"imu_offset_deg": None, "imu_scatter_deg": None, "n_frames": 0}
+    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(rv[use]), -1, -2)), -1)[:, :2]
+    d = att - np.asarray(imu_rp, float)[use]
+    d = (d + np.pi) % (2 * np.pi) - np.pi
+    med = np.median(d, 0)
+    mad = 1.4826 * np.median(np.abs(d - med), 0)
+    return {"imu_offset_deg": np.rad2deg(med).tolist(), "imu_scatter_deg": np.rad2deg(mad).tolist(), "n_frames": int(use.sum())}
+
+
+def imu_dropped_note(reason, off) -> str:
+    """One line for a recording whose IMU the recording model left out (``reason``: the fit's
+    fault with it; ``off``: :func:`imu_offsets` against the fit without it)."""
+    if off["imu_offset_deg"] is None:
+        what = "no frame to compare"
+    else:
+        (b0, b1), (s0, s1) = off["imu_offset_deg"], off["imu_scatter_deg"]
+        what = (
+            f"vision - IMU over {off['n_frames']} frames: roll {b0:.3g}, pitch {b1:.3g} deg, "
+            f"scatter {s0:.3g} / {s1:.3g} deg"
+        )
+    return (
+        f"the IMU contradicts vision ({reason} with it; {what}): wrong units or axes, or not this camera's; "
+        "the recording model is solved without it (every frame: rejected_priors [\"imu\"])"
+    )
+
+
+MIN_GROSS_IMU_FRAMES = 5
+"""The per-frame path judges the IMU as a whole (:func:`per_frame_imu_gross`) from at least this
+many frames whose vision tests it."""
+
+
+def per_frame_imu_gross(sol, pts, world, mask, imu_rp, imu_sigma, noise, intr) -> str | None:
+    """Why the IMU is grossly wrong for the whole recording, judged from the per-frame fixes ``sol``
+    (None: it is not): among the frames whose vision tests the IMU (:func:`occjax.geometry.check.check_fix`
+    IMU block with dof > 0), at least :data:`MIN_GROSS_IMU_FRAMES`, most fail that test, and the
+    roll/pitch differences (fitted - IMU) have a median beyond :data:`GROSS_BIAS_PRIOR_SIGMAS` offset
+    prior sigmas or a robust scatter (1.4826 MAD) beyond :data:`GROSS_IMU_SIGMA_RAD`: the limits
+    the recording model applies to its estimated offsets and noise (:func:`imu_gross_fault`)."""
+    from occjax.geometry.check import ALPHA, check_solutions, observations
+    from occjax.geometry.recording import BIAS_PRIOR_RAD
+
+    o = observations(pts, world, mask, noise, imu_rp, imu_sigma, intr.focal_prior if intr.focal_px else None)
+    chk, _ = check_solutions(
+        sol["position"], sol["rvec"], sol["focal"], sol["cx"], sol["cy"], o, intr.focal_px is None, distortion=intr.lens
+    )
+    fixed = np.asarray(sol["status"], dtype=object) == "ok"
+    testable = fixed & (np.asarray(chk.imu_dof) > 0) & np.all(np.isfinite(np.asarray(chk.imu_residual_rad)), 1)
+    bad = testable & (np.asarray(chk.imu_p) < ALPHA / 3)
+    n = int(testable.sum())
+    if n < MIN_GROSS_IMU_FRAMES or 2 * int(bad.sum()) <= n:
+        return None
+    d = np.asarray(chk.imu_residual_rad)[testable]
+    med = np.median(d, 0)
+    scatter = 1.4826 * np.median(np.abs(d - med), 0)
+    if not (np.any(np.abs(med) > GROSS_BIAS_PRIOR_SIGMAS * BIAS_PRIOR_RAD[:2]) or np.any(scatter > GROSS_IMU_SIGMA_RAD)):
+        return None
+    m, sc = np.rad2deg(med), np.rad2deg(scatter)
+    return (
+        f"the IMU contradicts vision in {int(bad.sum())} of {n} frames that test it (fitted - IMU: median roll "
+        f"{m[0]:.3g}, pitch {m[1]:.3g} deg, scatter {sc[0]:.3g} / {sc[1]:.3g} deg; a phone's offset is within "
+        f"{np.rad2deg(BIAS_PRIOR_RAD[0]):.3g} deg): wrong units or axes, or not this camera's; every frame is solved "
+        "without it (rejected_priors [\"imu\"])"
+    )
+
+
+def note_rejected_imu(checks, had_imu, note):
+    """Every frame that had an IMU attitude (``had_imu`` (F,) bool) and a checked fix says that the
+    recording model left the IMU out."""
+    for k, fields in enumerate(checks):
+        if fields.get("sigma_scale") is None or not had_imu[k]:
+            continue
+        if "imu" not in fields["rejected_priors"]:
+            fields["rejected_priors"] = fields["rejected_priors"] + ["imu"]
+        fields["status_reason"] = f"{fields['status_reason']}; {note}" if fields.get("status_reason") else note
+
+
 def gross_fault(info) -> str | None:
     """Why the recording model's fit is not a noise level (None: it is): its LED centres scatter
     over :data:`GROSS_PIXEL_FACTOR` times their covariances, its IMU noise exceeds
     :data:`GROSS_IMU_SIGMA_RAD`, or an IMU offset is :data:`GROSS_BIAS_PRIOR_SIGMAS` prior sigmas
-    off; or the fit did not converge or is not finite (a non-finite covariance is always a fault). Such a fault (LED map, IDs, focal length, IMU units) is for
-    the per-frame model check."""
-    from occjax.geometry.recording import BIAS_PRIOR_RAD
-
+    off; or the fit did not converge or is not finite (a non-finite covariance is always a fault). Such a fault (LED map, IDs, focal length) is for
+    the per-frame model check; where the IMU is implicated (:func:`imu_gross_fault`, or the per-frame
+    fixes' vision contradicting it, :func:`per_frame_imu_gross`), :func:`locate_recording` first
+    solves the recording model again without the IMU."""
     if not info["converged"]:
         return "the recording model's fit did not converge"
     if not np.isfinite(info["pixel_factor"]):
@@ -969,13 +1109,7 @@ def gross_fault(info) -> str | None:
         return f"the recording model's covariance is not finite in {info['nonfinite_frames']} frames"
     if info["pixel_factor"] > GROSS_PIXEL_FACTOR:
         return f"the LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance over the recording"
-    sig = info["imu_sigma_deg"]
-    if sig and sig[0] is not None and sig[0] > np.rad2deg(GROSS_IMU_SIGMA_RAD):
-        return f"the IMU's roll/pitch scatter {sig[0]:.3g} deg about the vision fixes"
-    for name, b, prior in zip(("roll", "pitch", "yaw"), info["imu_bias_deg"], np.rad2deg(BIAS_PRIOR_RAD), strict=True):
-        if b is not None and abs(b) > GROSS_BIAS_PRIOR_SIGMAS * prior:
-            return f"the IMU's {name} offset comes out {b:.3g} deg (a phone's is within {prior:.3g} deg)"
-    return None
+    return imu_gross_fault(info)
 
 
 def recording_notes(info) -> list[str]:

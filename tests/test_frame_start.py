@@ -276,3 +276,16 @@ def test_a_moved_frame_passes_its_check_with_the_motion_it_gives():
     passed = np.asarray(chk.passed) & (np.asarray(s["status"], dtype=object) == "ok") & ~fs.motion_unknown
     assert fs.moved.any()  # the test has motion sources to check
     assert np.all(passed[fs.moved]), np.flatnonzero(fs.moved & ~passed)
+
+
+def test_an_imu_in_degrees_is_judged_from_the_frames_that_test_it():
+    """The 3-LED walk's instants with the IMU in degrees: vision (the frames with the IMU block
+    testable) contradicts it by far more than a phone's offset, so the per-frame path leaves it out
+    (locate.per_frame_imu_gross); in radians, with a 0.5 deg offset, it is kept."""
+    from occjax import locate as L
+
+    (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, C), _ = _imu_in_degrees_walk(leds=(0, 1, 2, 3))
+    for rp, gross in ((imu_rp, True), (np.deg2rad(imu_rp) + np.deg2rad(0.5), False)):
+        sol = L.solve_frames(uv, world, mask, intr, rp, imu_sigma, "joint", cov)
+        why = L.per_frame_imu_gross(sol, uv, world, mask, rp, imu_sigma, cov, intr)
+        assert (why is not None) == gross, why

@@ -78,16 +78,39 @@ def test_a_moved_led_is_rejected(rec, decoded, offset_m):
     _assert_no_confident_error(res)
 
 
-def test_imu_in_degrees_is_rejected(rec, decoded):
+def _imu_in_degrees(rec):
     r = copy.deepcopy(rec)
     for col in ("roll_rad", "pitch_rad"):
         r.imu[col] = np.rad2deg(r.imu[col])
-    res = locate_recording(r, decoded=decoded)
+    return r
+
+
+def test_imu_in_degrees_is_rejected(rec, decoded):
+    """The IMU in degrees: the recording model is solved again without it (not set aside, as before:
+    its LED centres scattered 1100x their covariance with it), every frame rejects the IMU, and the
+    warning gives vision's offset from it."""
+    res = locate_recording(_imu_in_degrees(rec), decoded=decoded)
     assert _statuses(res) == ["ok"] * 36
+    assert res.recording is not None and "set_aside" not in res.recording
+    assert res.recording["imu_rejected"]["n_frames"] == 36
     assert all(f["rejected_priors"] == ["imu"] and "IMU contradicts vision" in f["status_reason"] for f in res.frames)
-    assert any("IMU's roll/pitch contradict the vision fix" in w and "in 36 of 36" in w for w in res.warnings)
-    assert not any("IMU's roll/pitch" in w for w in locate_recording(rec, decoded=decoded).warnings)
+    assert any("the recording model is solved without it" in w and "vision - IMU over 36 frames" in w for w in res.warnings)
+    clean = locate_recording(rec, decoded=decoded)
+    assert not any("IMU" in w and "contradict" in w for w in clean.warnings) and "imu_rejected" not in clean.recording
     _assert_no_confident_error(res)
+
+
+def test_imu_in_degrees_is_left_out_per_frame(rec, decoded):
+    """--per-frame with the IMU in degrees: the frames' vision contradicts it in every frame that tests
+    it, by far more than a phone's offset, so no frame uses it (where vision cannot test it, it would
+    decide the fix); the right IMU is kept."""
+    res = locate_recording(_imu_in_degrees(rec), decoded=decoded, per_frame=True)
+    assert any("every frame is solved without it" in w for w in res.warnings)
+    assert all(f["rejected_priors"] == ["imu"] and f["status"] == "ok" for f in res.frames)
+    _assert_no_confident_error(res)
+    clean = locate_recording(rec, decoded=decoded, per_frame=True)
+    assert not any("solved without it" in w for w in clean.warnings)
+    assert all("imu" not in f["rejected_priors"] for f in clean.frames)
 
 
 @pytest.mark.parametrize("focal_px", [1e6, 3 * 650.0])
