@@ -530,7 +530,7 @@ def locate_recording(
         )
         sol = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, method, pixel_noise, paper_variant, weights)
         if method == "joint" and imu_dropped is None and had_imu.any():
-            imu_dropped = per_frame_imu_gross(sol, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr)
+            imu_dropped = per_frame_imu_gross(pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr)
             if imu_dropped:
                 # an IMU the frames' own vision contradicts grossly (units, axes) is left out of every
                 # frame: where the image cannot test it (3 LEDs, a blurred walk) it would decide the fix
@@ -1004,8 +1004,7 @@ def imu_gross_fault(info) -> str | None:
 def _imu_contradicted(dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma) -> bool:
     """The per-frame fixes (vision and IMU) contradict the IMU grossly (:func:`per_frame_imu_gross`)."""
     noise = centre_covariances(dec.frames, ids, pts.shape[1], pixel_sigma)
-    inst = solve_frames(pts, world, mask, intr, imu_rp, imu_sigma, "joint", noise)
-    return per_frame_imu_gross(inst, pts, world, mask, imu_rp, imu_sigma, noise, intr) is not None
+    return per_frame_imu_gross(pts, world, mask, imu_rp, imu_sigma, noise, intr) is not None
 
 
 def imu_offsets(sol, imu_rp, had_imu) -> dict:
@@ -1048,37 +1047,54 @@ MIN_GROSS_IMU_FRAMES = 5
 many frames whose vision tests it."""
 
 
-def per_frame_imu_gross(sol, pts, world, mask, imu_rp, imu_sigma, noise, intr) -> str | None:
-    """Why the IMU is grossly wrong for the whole recording, judged from the per-frame fixes ``sol``
-    (None: it is not): among the frames whose vision tests the IMU (:func:`occjax.geometry.check.check_fix`
-    IMU block with dof > 0), at least :data:`MIN_GROSS_IMU_FRAMES`, most fail that test, and the
-    roll/pitch differences (fitted - IMU) have a median beyond :data:`GROSS_BIAS_PRIOR_SIGMAS` offset
-    prior sigmas or a robust scatter (1.4826 MAD) beyond :data:`GROSS_IMU_SIGMA_RAD`: the limits
-    the recording model applies to its estimated offsets and noise (:func:`imu_gross_fault`)."""
+def per_frame_imu_gross(pts, world, mask, imu_rp, imu_sigma, noise, intr) -> str | None:
+    """Why the IMU is grossly wrong for the whole recording (None: it is not), judged against the
+    frames whose vision alone is tested and passes (:func:`solve_frames` without the IMU, then the
+    model check with dof > 0: >= 4 LEDs with f known; a fault of the map or of the focal length
+    fails there and says nothing about the IMU): at least :data:`MIN_GROSS_IMU_FRAMES` such frames,
+    most of them with the IMU's roll/pitch beyond 3.3 sigma of the vision attitude (the IMU's sigma
+    and the fix's rotation sigma), and the differences (vision - IMU) with a median beyond
+    :data:`GROSS_BIAS_PRIOR_SIGMAS` offset prior sigmas or a robust scatter (1.4826 MAD) beyond
+    :data:`GROSS_IMU_SIGMA_RAD`: the limits the recording model applies to its estimated offsets
+    and noise (:func:`imu_gross_fault`)."""
     from occjax.geometry.check import ALPHA, check_solutions, observations
     from occjax.geometry.recording import BIAS_PRIOR_RAD
+    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
 
-    o = observations(pts, world, mask, noise, imu_rp, imu_sigma, intr.focal_prior if intr.focal_px else None)
-    chk, _ = check_solutions(
-        sol["position"], sol["rvec"], sol["focal"], sol["cx"], sol["cy"], o, intr.focal_px is None, distortion=intr.lens
-    )
-    fixed = np.asarray(sol["status"], dtype=object) == "ok"
-    testable = fixed & (np.asarray(chk.imu_dof) > 0) & np.all(np.isfinite(np.asarray(chk.imu_residual_rad)), 1)
-    bad = testable & (np.asarray(chk.imu_p) < ALPHA / 3)
-    n = int(testable.sum())
-    if n < MIN_GROSS_IMU_FRAMES or 2 * int(bad.sum()) <= n:
+    has = np.isfinite(imu_sigma)
+    if int(has.sum()) < MIN_GROSS_IMU_FRAMES:
         return None
-    d = np.asarray(chk.imu_residual_rad)[testable]
+    none = np.full(len(pts), np.inf)
+    vis = solve_frames(pts, world, mask, intr, imu_rp, none, "joint", noise)
+    o = observations(pts, world, mask, noise, imu_rp, none, intr.focal_prior if intr.focal_px else None)
+    chk, _ = check_solutions(
+        vis["position"], vis["rvec"], vis["focal"], vis["cx"], vis["cy"], o, intr.focal_px is None, ALPHA, intr.lens
+    )
+    rv = np.asarray(vis["rvec"], float)
+    trusted = (
+        has & (np.asarray(vis["status"], dtype=object) == "ok") & np.asarray(chk.passed, bool)
+        & (np.asarray(chk.dof) > 0) & np.all(np.isfinite(rv), 1)
+    )  # fmt: skip
+    n = int(trusted.sum())
+    if n < MIN_GROSS_IMU_FRAMES:
+        return None
+    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(rv[trusted]), -1, -2)), -1)[:, :2]
+    d = att - np.asarray(imu_rp, float)[trusted]
+    d = (d + np.pi) % (2 * np.pi) - np.pi
+    rot = np.nan_to_num(np.asarray(vis["cov"], float)[trusted][:, :3, :3], nan=np.inf)
+    s_rot = np.sqrt(np.max(np.diagonal(rot, axis1=1, axis2=2), 1))
+    off = np.linalg.norm(d, axis=1) > 3.3 * np.sqrt(np.asarray(imu_sigma, float)[trusted] ** 2 + s_rot**2)
     med = np.median(d, 0)
     scatter = 1.4826 * np.median(np.abs(d - med), 0)
-    if not (np.any(np.abs(med) > GROSS_BIAS_PRIOR_SIGMAS * BIAS_PRIOR_RAD[:2]) or np.any(scatter > GROSS_IMU_SIGMA_RAD)):
+    gross = np.any(np.abs(med) > GROSS_BIAS_PRIOR_SIGMAS * BIAS_PRIOR_RAD[:2]) or np.any(scatter > GROSS_IMU_SIGMA_RAD)
+    if 2 * int(off.sum()) <= n or not gross:
         return None
     m, sc = np.rad2deg(med), np.rad2deg(scatter)
     return (
-        f"the IMU contradicts vision in {int(bad.sum())} of {n} frames that test it (fitted - IMU: median roll "
-        f"{m[0]:.3g}, pitch {m[1]:.3g} deg, scatter {sc[0]:.3g} / {sc[1]:.3g} deg; a phone's offset is within "
-        f"{np.rad2deg(BIAS_PRIOR_RAD[0]):.3g} deg): wrong units or axes, or not this camera's; every frame is solved "
-        "without it (rejected_priors [\"imu\"])"
+        f"the IMU contradicts vision in {int(off.sum())} of {n} frames whose vision alone is tested (vision - IMU: "
+        f"median roll {m[0]:.3g}, pitch {m[1]:.3g} deg, scatter {sc[0]:.3g} / {sc[1]:.3g} deg; a phone's offset is "
+        f"within {np.rad2deg(BIAS_PRIOR_RAD[0]):.3g} deg): wrong units or axes, or not this camera's; every frame is "
+        "solved without it (rejected_priors [\"imu\"])"
     )
 
 

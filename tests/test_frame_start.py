@@ -229,7 +229,7 @@ def test_a_frame_whose_motion_is_unknown_is_not_ok():
     assert msgs and msgs[0].startswith("2 frame(s) unverified")
 
 
-def _imu_in_degrees_walk(leds=(1, 2, 3), n=20, seed=0, sigma_px=0.05, tilt_deg=(1.5, 0.7)):
+def _imu_in_degrees_walk(leds=(1, 2, 3), n=20, seed=0, sigma_px=0.05, tilt_deg=(1.5, 0.7), rolling=True):
     """A 3-LED rolling-shutter walk whose IMU roll/pitch are given in degrees where radians are
     expected (every instant wrong; vision alone cannot test a 3-LED fix): the per-frame inputs
     (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, true C) and frame_start_model's result."""
@@ -241,6 +241,8 @@ def _imu_in_degrees_walk(leds=(1, 2, 3), n=20, seed=0, sigma_px=0.05, tilt_deg=(
     t = np.arange(n + 1) / FPS
     sel = list(leds)
     uv = _rolling_shutter_render(R, C, t, rng, 0.0)[:, sel]
+    if not rolling:  # each frame an instant at its start pose
+        uv = np.array([[_project(R[i], C[i], P) for P in LEDS[sel]] for i in range(n)])
     uv = uv + sigma_px * rng.standard_normal(uv.shape)
     mask = np.ones(uv.shape[:2], bool)
     world = np.broadcast_to(LEDS[sel], (n, len(sel), 3)).copy()
@@ -279,13 +281,15 @@ def test_a_moved_frame_passes_its_check_with_the_motion_it_gives():
 
 
 def test_an_imu_in_degrees_is_judged_from_the_frames_that_test_it():
-    """The 3-LED walk's instants with the IMU in degrees: vision (the frames with the IMU block
-    testable) contradicts it by far more than a phone's offset, so the per-frame path leaves it out
-    (locate.per_frame_imu_gross); in radians, with a 0.5 deg offset, it is kept."""
+    """The walk as instants (4 LEDs: vision alone tested and passing) with the IMU in degrees: vision
+    contradicts it in most frames by far more than a phone's offset, so the per-frame path leaves it
+    out (locate.per_frame_imu_gross); in radians, with a 0.5 deg offset, it is kept. With 3 LEDs
+    vision alone tests nothing: no judgement."""
     from occjax import locate as L
 
-    (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, C), _ = _imu_in_degrees_walk(leds=(0, 1, 2, 3))
+    (rec, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, C), _ = _imu_in_degrees_walk((0, 1, 2, 3), rolling=False)
     for rp, gross in ((imu_rp, True), (np.deg2rad(imu_rp) + np.deg2rad(0.5), False)):
-        sol = L.solve_frames(uv, world, mask, intr, rp, imu_sigma, "joint", cov)
-        why = L.per_frame_imu_gross(sol, uv, world, mask, rp, imu_sigma, cov, intr)
+        why = L.per_frame_imu_gross(uv, world, mask, rp, imu_sigma, cov, intr)
         assert (why is not None) == gross, why
+    three = slice(0, 3)
+    assert L.per_frame_imu_gross(uv[:, three], world[:, three], mask[:, three], imu_rp, imu_sigma, cov[:, three], intr) is None
