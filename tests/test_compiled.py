@@ -319,7 +319,6 @@ def test_second_process_solves_without_tracing_the_solver(tmp_path):
     assert second["position"] == first["position"] and second["status"] == first["status"] == ["ok"] * 10
 
 
-@pytest.mark.slow
 def test_second_process_locates_a_recording_without_tracing(tmp_path, default_rec):
     """The recording-level model (locate's default): its LM, statistics and model points are
     exported too, so a second process's locate traces no occjax program."""
@@ -327,6 +326,10 @@ def test_second_process_locates_a_recording_without_tracing(tmp_path, default_re
     for name in ("levenberg_marquardt", "statistics", "model_points"):
         assert f"export_geometry.recording.{name}" in first["traced"], first["traced"]
     assert not [t for t in second["traced"] if t.startswith("export_")], second["traced"]
+    # and nothing runs op by op outside the programs (each eager jax.numpy op is its own small
+    # compile: the motion models' comparison evaluated the residuals eagerly, 166 compiles and
+    # ~6 s of a warm `occjax demo`; now one per loaded program)
+    assert second["compiles"] <= second["stats"]["loaded"] + 5, (second["compiles"], second["stats"], second["traced"])
     assert second["frames"] == first["frames"]
 
 

@@ -204,6 +204,11 @@ def all_residuals(X, theta, data: Data, w: Weights):
     return r, shared_residuals(theta, data)
 
 
+# the motion models' comparison (:func:`_common_chi2`) evaluates the residuals once per model: as
+# an exported program, not op by op (eager, that was ~6 s of a warm `occjax demo`)
+residuals_program = exported_jit(name="geometry.recording.all_residuals", fast_compile=True)(all_residuals)
+
+
 def cost(X, theta, data, w):
     r, rs = all_residuals(X, theta, data, w)
     return jnp.sum(r * r) + jnp.sum(rs * rs)
@@ -740,7 +745,7 @@ def _common_chi2(fits):
     for plan, (_, res) in fits.items():
         data = res["data"]
         mask0 = np.asarray(data.mask) | np.asarray(res["rejected"])
-        r, _ = all_residuals(res["X"], res["theta"], data._replace(mask=mask0), w)
+        r, _ = residuals_program(res["X"], res["theta"], data._replace(mask=mask0), w)
         r = np.asarray(r)
         N = mask0.shape[1]
         led = np.sum(r[:, : 2 * N].reshape(-1, N, 2) ** 2, -1)
