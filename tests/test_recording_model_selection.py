@@ -16,21 +16,26 @@ from occjax.geometry.solve import solve_batch
 SIGMA = 0.05  # px
 
 
+def _noisy_outlines(scenario, n, N, sigma_px, seed):
+    """The simulator's outline centres of ``scenario`` (n frames, N LED slots) + ``sigma_px``
+    Gaussian noise: (simulation, observations, noisy centres (n, N, 2) px, the rng, for more draws)."""
+    from occjax.sim.simulation import Simulation
+    from occjax.testing.sim_truth import outline_observations
+
+    sim = Simulation(scenario, n_frames=n, seed=seed)
+    obs = outline_observations(sim, n, N)
+    rng = np.random.default_rng(seed)
+    return sim, obs, obs["uv"] + sigma_px * rng.normal(0, 1, obs["uv"].shape), rng
+
+
 @pytest.fixture(scope="module")
 def still():
     """A still camera (paper-table3, 40 frames of 4 LEDs, the simulator's outline centres + 0.05
     px, an IMU with 0.3 deg noise), one LED of every other frame pushed 2.5 px off (gross: the
     w-test rejects it)."""
-    from occjax.sim.simulation import Simulation
-    from occjax.testing.sim_truth import outline_observations
-
     n, N = 40, 8
-    sim = Simulation("paper-table3", n_frames=n, seed=5)
-    cam, tr = sim.camera, sim.trajectory
-    obs = outline_observations(sim, n, N)
-    rng = np.random.default_rng(5)
-    uv = obs["uv"] + SIGMA * rng.normal(0, 1, obs["uv"].shape)
-    mask = obs["mask"]
+    sim, obs, uv, rng = _noisy_outlines("paper-table3", n, N, SIGMA, seed=5)
+    cam, tr, mask = sim.camera, sim.trajectory, obs["mask"]
     bad = np.zeros_like(mask)
     for i in range(0, n, 2):
         bad[i, np.flatnonzero(mask[i])[i % 4]] = True
@@ -70,16 +75,9 @@ def test_a_walking_camera_with_a_noisy_imu_chooses_the_rolling_shutter_model():
     fixes cover the truth. (On this simulation the profile likelihood chooses it too: -2 log L
     -1227 against 2236; on paper-walk's decode with the same IMU it chose the static model, 62 LEDs
     rejected, 4 frames ok 22 mm off: docs/recording-model.md.)"""
-    from occjax.sim.simulation import Simulation
-    from occjax.testing.sim_truth import outline_observations
-
     n, N, s = 60, 6, 0.03
-    sim = Simulation("paper-walk", n_frames=n, seed=3)
-    cam, tr = sim.camera, sim.trajectory
-    obs = outline_observations(sim, n, N)
-    rng = np.random.default_rng(3)
-    uv = obs["uv"] + s * rng.normal(0, 1, obs["uv"].shape)
-    mask = obs["mask"]
+    sim, obs, uv, rng = _noisy_outlines("paper-walk", n, N, s, seed=3)
+    cam, tr, mask = sim.camera, sim.trajectory, obs["mask"]
     deg = np.pi / 180
     imu = np.stack([tr.roll, tr.pitch, tr.yaw], -1) + np.array([-1.0, 1.0, -5.0]) * deg
     imu = imu + rng.normal(0, 1, (n, 3)) * np.array([1.0, 1.0, 2.0]) * deg
