@@ -95,3 +95,32 @@ def test_a_walking_camera_with_a_noisy_imu_chooses_the_rolling_shutter_model():
     assert ok.sum() > n // 2
     z = (sol.position_m[ok] - tr.position_m[:n][ok]) / sol.sigma_position_m[ok]
     assert np.mean(np.abs(z) < 1.96) > 0.85, z
+
+
+def test_lm_started_at_its_own_minimum_stops_at_once_as_converged(monkeypatch):
+    """The recording's LM restarted at its own solution (as _fit_variances' final polish does)
+    stops at its first step as converged: at the minimum a Gauss-Newton step changes chi2 only by
+    rounding, either way, and that is convergence. Before 7ba18ea a step that rounding made raise
+    chi2 was rejected and the damping raised until the steps vanished (14 iterations on this
+    scene; where the damping reached 1e9 first, the fit was reported not converged)."""
+    import occjax.geometry.recording as recording
+
+    fits, real = [], recording._fit_variances
+
+    def spy(*a, **k):
+        fits.append(real(*a, **k))
+        return fits[-1]
+
+    monkeypatch.setattr(recording, "_fit_variances", spy)
+    sim, obs, uv, _ = _noisy_outlines("paper-table3", 40, 8, SIGMA, seed=5)
+    cam, mask = sim.camera, obs["mask"]
+    init = solve_batch(uv, obs["world"], mask, focal_px=cam.fx, pixel_sigma=SIGMA, cx=cam.cx, cy=cam.cy)
+    solve_recording(
+        uv, np.broadcast_to(SIGMA**2 * np.eye(2), mask.shape + (2, 2)), obs["world"], mask,
+        radius_m=obs["radius"], R0=np.asarray(so3_exp(jnp.asarray(init.rvec))), C0=np.asarray(init.position_m),
+        t_s=sim.t_frames, focal_px=cam.fx, cx=cam.cx, cy=cam.cy, motion="auto",
+    )  # fmt: skip
+    assert fits
+    for res in fits:
+        st = recording.levenberg_marquardt(res["X"], res["theta"], res["data"], res["weights"])
+        assert bool(st.converged) and int(st.it) <= 3, (bool(st.converged), int(st.it), float(st.lam))
