@@ -1011,18 +1011,24 @@ def imu_offsets(sol, imu_rp, had_imu) -> dict:
     """The IMU's roll/pitch against the vision-only fixes ``sol`` (deg, fitted - IMU, over the
     frames with a finite fix and an IMU row): median offset (2,), robust scatter (1.4826 MAD, (2,))
     and the number of frames."""
-    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
-
     rv = np.asarray(sol["rvec"], float)
     use = had_imu & np.all(np.isfinite(rv), 1)
     if not use.any():
         return {"imu_offset_deg": None, "imu_scatter_deg": None, "n_frames": 0}
-    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(rv[use]), -1, -2)), -1)[:, :2]
-    d = att - np.asarray(imu_rp, float)[use]
-    d = (d + np.pi) % (2 * np.pi) - np.pi
-    med = np.median(d, 0)
-    mad = 1.4826 * np.median(np.abs(d - med), 0)
+    _, med, mad = _vision_minus_imu(rv[use], np.asarray(imu_rp, float)[use])
     return {"imu_offset_deg": np.rad2deg(med).tolist(), "imu_scatter_deg": np.rad2deg(mad).tolist(), "n_frames": int(use.sum())}
+
+
+def _vision_minus_imu(rvec, imu_rp):
+    """Roll/pitch of the fixes' rotations ``rvec`` (n, 3) (camera-to-world rotation vectors) minus
+    the IMU's ``imu_rp`` (n, 2), rad, wrapped to (-pi, pi]: the differences (n, 2), their median
+    (2,) and robust scatter (1.4826 MAD, (2,))."""
+    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
+
+    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(rvec), -1, -2)), -1)[:, :2]
+    d = (att - imu_rp + np.pi) % (2 * np.pi) - np.pi
+    med = np.median(d, 0)
+    return d, med, 1.4826 * np.median(np.abs(d - med), 0)
 
 
 def imu_dropped_note(reason, off) -> str:
@@ -1059,7 +1065,6 @@ def per_frame_imu_gross(pts, world, mask, imu_rp, imu_sigma, noise, intr) -> str
     and noise (:func:`imu_gross_fault`)."""
     from occjax.geometry.check import ALPHA, check_solutions, observations
     from occjax.geometry.recording import BIAS_PRIOR_RAD
-    from occjax.geometry.rotation import R_wc_to_attitude_np, so3_exp_np
 
     has = np.isfinite(imu_sigma)
     if int(has.sum()) < MIN_GROSS_IMU_FRAMES:
@@ -1078,14 +1083,10 @@ def per_frame_imu_gross(pts, world, mask, imu_rp, imu_sigma, noise, intr) -> str
     n = int(trusted.sum())
     if n < MIN_GROSS_IMU_FRAMES:
         return None
-    att = np.stack(R_wc_to_attitude_np(np.swapaxes(so3_exp_np(rv[trusted]), -1, -2)), -1)[:, :2]
-    d = att - np.asarray(imu_rp, float)[trusted]
-    d = (d + np.pi) % (2 * np.pi) - np.pi
+    d, med, scatter = _vision_minus_imu(rv[trusted], np.asarray(imu_rp, float)[trusted])
     rot = np.nan_to_num(np.asarray(vis["cov"], float)[trusted][:, :3, :3], nan=np.inf)
     s_rot = np.sqrt(np.max(np.diagonal(rot, axis1=1, axis2=2), 1))
     off = np.linalg.norm(d, axis=1) > 3.3 * np.sqrt(np.asarray(imu_sigma, float)[trusted] ** 2 + s_rot**2)
-    med = np.median(d, 0)
-    scatter = 1.4826 * np.median(np.abs(d - med), 0)
     gross = np.any(np.abs(med) > GROSS_BIAS_PRIOR_SIGMAS * BIAS_PRIOR_RAD[:2]) or np.any(scatter > GROSS_IMU_SIGMA_RAD)
     if 2 * int(off.sum()) <= n or not gross:
         return None
