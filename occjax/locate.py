@@ -571,12 +571,12 @@ def locate_recording(
             distortion=intr.lens,
         )
 
-    checks, motion_unknown = None, None
+    checks, frame_start = None, None
     if not recording_model and len(idx):
         solve = lambda P, noise, how=method: solve_frames(
             P, world, mask, intr, imu_rp, imu_sigma, how, noise, paper_variant, weights
         )
-        sol, checks, pts, pixel_noise, motion_unknown = _per_frame_models(
+        sol, checks, pts, pixel_noise, frame_start = _per_frame_models(
             rec,
             idx,
             pts,
@@ -596,8 +596,12 @@ def locate_recording(
         )
     if checks is None:
         checks = check(sol, pts, pixel_noise, msgs)
-    if motion_unknown is not None:
-        _motion_untested(sol, checks, motion_unknown, msgs)
+    if frame_start is not None:
+        from occjax.per_frame_motion import motion_tested
+
+        ref = sol if method == "joint" and sol.get("cov") is not None else solve(pts, pixel_noise, "joint")
+        tested = motion_tested(frame_start, ref["rvec"], ref["position"], ref["cov"])  # the paper method: its joint twin
+        _motion_untested(sol, checks, frame_start.motion_unknown, msgs, tested.reason)
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
@@ -722,23 +726,37 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
 
 
-def _motion_untested(sol, checks, motion_unknown, msgs):
+def _motion_untested(sol, checks, motion_unknown, msgs, untested=None):
     """A frame whose LED centres carry the unknown-motion covariance (no neighbour's fix gave its
     motion; ``motion_unknown`` (F,) bool) cannot be tested by its image: at that noise its priors decide the fix,
-    and a faulty prior (an IMU in degrees) passes. Such a frame is ``unverified``, not ``ok``."""
-    n = 0
+    and a faulty prior (an IMU in degrees) passes. Nor can a frame whose motion nothing tests
+    (``untested`` (F,) object: the reason, :func:`occjax.per_frame_motion.motion_tested`; None: tested):
+    the spread its centres carry for the motion grows with the motion, so a wrong one passes. Such a
+    frame is ``unverified``, not ``ok``."""
+    n = m = 0
     for k, fields in enumerate(checks):
-        if not motion_unknown[k] or sol["status"][k] != "ok":
+        if sol["status"][k] != "ok":
             continue
-        n += 1
+        if motion_unknown[k]:
+            n += 1
+            reason = (
+                "motion untested: no neighbouring fix gives this frame's rolling-shutter motion, its LED centres "
+                "carry the recording's unknown-motion spread, and at that noise the image does not test the fix"
+            )
+        elif untested is not None and untested[k] is not None:
+            m += 1
+            reason = untested[k]
+        else:
+            continue
         sol["status"][k] = "unverified"
-        reason = (
-            "motion untested: no neighbouring fix gives this frame's rolling-shutter motion, its LED centres "
-            "carry the recording's unknown-motion spread, and at that noise the image does not test the fix"
-        )
         fields["status_reason"] = f"{reason}; {fields['status_reason']}" if fields.get("status_reason") else reason
     if n:
         msgs.append(f"{n} frame(s) unverified: their rolling-shutter motion is unknown (no neighbouring fix gives it)")
+    if m:
+        msgs.append(
+            f"{m} frame(s) unverified: their rolling-shutter motion is not tested (one-sided, or the velocities "
+            "before and after the frame disagree)"
+        )
 
 
 def _per_frame_models(
@@ -749,8 +767,9 @@ def _per_frame_models(
     centre's image (through the lens where there is one);
     with a read-out time, the centres moved to the frame start where that is the likelier model.
     solve(points, noise, how=method) -> solve_frames' arrays; check(sol, points, noise, msgs) ->
-    the model check. Returns (sol, checks or None (not yet checked), points, noise, motion_unknown
-    (F,) bool or None: the frames moved without a known motion, :func:`_motion_untested`)."""
+    the model check. Returns (sol, checks or None (not yet checked), points, noise, the
+    :class:`occjax.per_frame_motion.FrameStart` where the moved centres are used, else None:
+    :func:`_motion_untested`)."""
     from occjax.per_frame_motion import frame_start_model, has_outline_offset, outline_centres
 
     outline = has_outline_offset(rec, ids, mask, intr)
@@ -783,7 +802,7 @@ def _per_frame_models(
         use = motion == "rolling-shutter" or fs.preferred
         msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
         if use:
-            return solve(fs.points, fs.cov), None, fs.points, fs.cov, fs.motion_unknown
+            return solve(fs.points, fs.cov), None, fs.points, fs.cov, fs
     if method != "joint":
         return sol, None, pts, noise, None
     msgs.extend(first_msgs)

@@ -40,7 +40,9 @@ class FrameStart:
     shift (F, N, 2) px; motion_unknown (F,) bool: the frame's centres carry the unknown-motion
     covariance (:func:`unknown_motion_cov`: no neighbour gave its motion); m2ll_static / m2ll_moved: -2 log-likelihood (LED centres and priors, with
     their normalisation) summed over the ``n_compared`` frames solved in both models with the same
-    LEDs; preferred: some frame moved and the moved model is the likelier."""
+    LEDs; preferred: some frame moved and the moved model is the likelier; sources (F,) bool the
+    fixes that gave the final shifts their motion, t_s (F,) s the frame times, gyro_on (F,) bool a
+    gyroscope gave the frame's rotation (:func:`motion_tested`)."""
 
     points: np.ndarray
     cov: np.ndarray
@@ -50,6 +52,9 @@ class FrameStart:
     m2ll_static: float
     m2ll_moved: float
     n_compared: int
+    sources: np.ndarray | None = None
+    t_s: np.ndarray | None = None
+    gyro_on: np.ndarray | None = None
 
     @property
     def preferred(self) -> bool:
@@ -132,6 +137,7 @@ def frame_start_model(
         thereafter)."""
         moved_fix, cov_pose = fixes, cov0
         for _ in range(FRAME_START_PASSES):
+            gave = usable  # the motion sources of this pass's shifts
             P, extra, moved, shift = frame_start_points(
                 pts, k_world, mask, radius, moved_fix["rvec"], moved_fix["position"], cov_pose, usable, t_s,
                 moved_fix["focal"], moved_fix["cx"], moved_fix["cy"], lens, rec.readout_axis, row_time,
@@ -149,7 +155,7 @@ def frame_start_model(
             cov_pose = moved_fix["cov"][:, :6, :6]
             if row_time is None:
                 break
-        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), usable, unknown
+        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), usable, unknown, gave
 
     # the motion sources: the checked fixes (a moving camera's instants fail their check: the
     # skew), then, until none changes, only the fixes that passed their check at the centres moved
@@ -158,15 +164,17 @@ def frame_start_model(
     # instants, can be hundreds of px with a covariance under which anything passes)
     sources = usable
     for _ in range(MAX_SOURCE_ROUNDS):
-        P, extra, moved, shift, moved_fix, moved_ll, passed, unknown = passes(sources)
+        P, extra, moved, shift, moved_fix, moved_ll, passed, unknown, gave = passes(sources)
         if row_time is None or np.array_equal(passed, sources):
             break
         sources = passed
     both = static_ok & np.isfinite(moved_ll) & (np.asarray(moved_fix["status"], dtype=object) == "ok")
     unknown_frames = _carries(unknown, mask)
+    gyro_on = np.zeros(F, bool) if gyro is None else np.all(np.isfinite(gyro), 1)
     return FrameStart(
         P, cov + extra, moved, shift, unknown_frames,
         float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum()),
+        np.asarray(gave, bool) & (row_time is not None), t_s, gyro_on,
     )  # fmt: skip
 
 
@@ -225,3 +233,202 @@ def outline_centres(rec, ids, pts, world, mask, intr, fixes):
     )  # fmt: skip
     n = np.linalg.norm(shift, axis=-1)[mask & usable[:, None]]
     return P, (float(np.median(n)), float(np.max(n))) if n.size else (0.0, 0.0)
+
+
+MIN_VELOCITY_CHANGES = 12
+"""Two-sided motion frames needed to estimate the recording's velocity-change covariance
+(:func:`motion_tested`: 6 x 6, 2 samples per dimension); with fewer, no frame's motion is tested."""
+
+MAX_TRIM_ROUNDS = 10
+MAX_REFERENCE_INTERVALS = 5.0
+"""An isolated pair's velocity is compared with a tested one at most this many median frame
+intervals away (interval midpoints; 2 x the frame-start model's GAP_FRAMES); farther, the
+allowance ``m^2 Q`` would exceed any velocity a walking camera has and test nothing."""
+
+
+@dataclasses.dataclass
+class MotionTest:
+    """Whether each frame's rolling-shutter motion is tested (:func:`motion_tested`). tested (F,)
+    bool; chi2 (F,), dof (F,) int, p_value (F,): the velocity-change test of a frame with a source
+    on both sides (NaN / 0 elsewhere); partner (F,) int: the frame whose two-sided test covers a
+    one-sided frame's velocity (-1: none, the frame itself where it has two sides); reason (F,)
+    object: why a moved frame's motion is untested (None: tested, or not moved); Q (6, 6) the
+    recording's velocity-change covariance ([rad/s, m/s]^2; None: too few two-sided frames);
+    n_two_sided: the frames it was estimated from (before trimming)."""
+
+    tested: np.ndarray
+    chi2: np.ndarray
+    dof: np.ndarray
+    p_value: np.ndarray
+    partner: np.ndarray
+    reason: np.ndarray
+    Q: np.ndarray | None
+    n_two_sided: int
+
+
+def velocity_change_cov(d, cov, alpha):
+    """The recording's velocity-change covariance Q (K, K) from K-vectors ``d`` (n, K) with
+    measurement covariances ``cov`` (n, K, K): ``mean(d d^T - cov)`` (method of moments, clipped to
+    positive semi-definite) over the samples that pass ``d^T (cov + Q)^-1 d`` at ``alpha``,
+    re-estimated until the set is stable (starting from all). Returns (Q, inliers (n,) bool)."""
+    from occjax.geometry.check import chi2_sf
+
+    inl = np.ones(len(d), bool)
+    for _ in range(MAX_TRIM_ROUNDS):
+        Q = np.mean(d[inl, :, None] * d[inl, None, :] - cov[inl], 0)
+        ev, U = np.linalg.eigh(0.5 * (Q + Q.T))
+        Q = (U * np.clip(ev, 0.0, None)) @ U.T
+        x2 = np.einsum("na,na->n", d, np.linalg.solve(cov + Q, d[..., None])[..., 0])
+        new = np.asarray(chi2_sf(x2, d.shape[1])) >= alpha
+        if np.array_equal(new, inl) or new.sum() < MIN_VELOCITY_CHANGES:
+            break
+        inl = new
+    return Q, inl
+
+
+def _velocity(R, C, S, t, a, b):
+    """Velocity (6,) [rad/s camera axes, m/s] from fix a to fix b and its covariance (6, 6)."""
+    from occjax.geometry.rotation import so3_log_np
+
+    dt = t[b] - t[a]
+    u = np.concatenate([so3_log_np(R[b] @ R[a].T), C[b] - C[a]]) / dt
+    return u, (S[a] + S[b]) / dt**2
+
+
+def motion_tested(fs: FrameStart, rvec, position, cov_pose, alpha=None, max_gap_s=None) -> MotionTest:
+    """Which frames' rolling-shutter motion the recording tests.
+
+    A frame's motion is a velocity from the fixes of its motion sources (:class:`FrameStart`
+    ``sources``); its uncertainty in the moved centres is the velocity's change across the frame,
+    estimated from the two sides' difference, or the whole shift where there is one side only
+    (:func:`occjax.geometry.frame_start.frame_start_points`). That covariance grows with the shift
+    itself, so a wrong motion carries the spread under which it passes: neighbouring fixes, each
+    the other's motion source, can move each other's centres by hundreds of px and all pass (a
+    3-LED walk with the IMU in degrees: 0.5-2 m off as ``ok``). What tests a velocity is a second
+    one, against the velocity changes the recording shows. For a frame i with sources a < i < b on
+    both sides, ``d = v(i -> b) - v(a -> i)`` (rotation ``log(R_b R_i^T) / dt_f - log(R_i R_a^T) /
+    dt_b`` rad/s, camera axes, and position m/s) has covariance ``C_d = S_b / dt_f^2 + S_a / dt_b^2
+    + S_i (1/dt_f + 1/dt_b)^2`` from the three fixes' pose covariances ``cov_pose`` (F, 6, 6)
+    (first order: inter-frame rotations are small) plus the camera's own velocity change ``Q``,
+    estimated over the recording's two-sided frames (:func:`velocity_change_cov`: outliers
+    trimmed, so one wild pair cannot certify itself; at least :data:`MIN_VELOCITY_CHANGES`, else
+    nothing is tested). ``d^T (C_d + Q)^-1 d ~ chi-square(6)`` (3, position only, where a gyroscope
+    gives the rotation); the frame's motion is tested when ``p >= alpha`` (default
+    :data:`occjax.geometry.check.ALPHA`). A one-sided frame (the first or last of a run of
+    sources) uses the velocity between it and its one source b, which is b's backward or forward
+    velocity: tested when b has two sides and passes. A frame whose only partner has one side too
+    (an isolated pair: each the other's only source) is tested against the nearest velocity that a
+    passed two-sided test covers, ``m`` median frame intervals away (at most
+    :data:`MAX_REFERENCE_INTERVALS`), with
+    ``m^2 Q`` for the velocity change over that time (a constant acceleration); without one its
+    velocity is untested.
+
+    rvec (F, 3) world->camera, position (F, 3) m: the frames' final fixes (NaN: none). Returns
+    :class:`MotionTest`."""
+    from occjax.geometry.check import ALPHA, chi2_sf
+    from occjax.geometry.frame_start import GAP_FRAMES, motion_partners
+    from occjax.geometry.rotation import so3_exp_np, so3_log_np
+
+    alpha = ALPHA if alpha is None else alpha
+    t = np.asarray(fs.t_s, float)
+    F = t.size
+    i = np.arange(F)
+    rvec = np.asarray(rvec, float)
+    R = so3_exp_np(np.nan_to_num(rvec))
+    C = np.asarray(position, float)
+    S = np.asarray(cov_pose, float)[:, :6, :6]
+    finite = np.all(np.isfinite(C), 1) & np.all(np.isfinite(rvec), 1) & np.all(np.isfinite(S), (1, 2))
+    src = np.asarray(fs.sources, bool)
+    gyro_on = np.zeros(F, bool) if fs.gyro_on is None else np.asarray(fs.gyro_on, bool)
+    gap = max_gap_s
+    if gap is None:
+        gap = GAP_FRAMES * float(np.median(np.diff(t))) if F > 1 else 0.0
+    p1, n1, p2, n2 = motion_partners(t, src, gap)
+    two = (n1 > i) & (p2 < i)
+    chi2, dof, pv = np.full(F, np.nan), np.zeros(F, int), np.full(F, np.nan)
+    ks = np.flatnonzero(two & finite & finite[p2] & finite[n1])
+    a, b = p2[ks], n1[ks]
+    dtb, dtf = (t[ks] - t[a])[:, None], (t[b] - t[ks])[:, None]
+    w = so3_log_np(R[b] @ np.swapaxes(R[ks], -1, -2)) / dtf - so3_log_np(R[ks] @ np.swapaxes(R[a], -1, -2)) / dtb
+    v = (C[b] - C[ks]) / dtf - (C[ks] - C[a]) / dtb
+    d = np.concatenate([w, v], 1)  # (n, 6)
+    cov = S[b] / dtf[..., None] ** 2 + S[a] / dtb[..., None] ** 2 + S[ks] * ((1 / dtf + 1 / dtb) ** 2)[..., None]
+    Q = None
+    if ks.size >= MIN_VELOCITY_CHANGES:
+        Q, _ = velocity_change_cov(d, cov, alpha)
+        for j, k in enumerate(ks):
+            keep = slice(3, 6) if gyro_on[k] else slice(0, 6)
+            dk, ck = d[j, keep], (cov[j] + Q)[keep, keep]
+            try:
+                chi2[k] = float(dk @ np.linalg.solve(ck, dk))
+            except np.linalg.LinAlgError:
+                continue
+            dof[k] = dk.size
+            pv[k] = float(chi2_sf(chi2[k], dof[k]))
+    passed = two & (pv >= alpha)
+    one = (p1 != n1) & ~two
+    other = np.where(n1 != i, n1, p1)
+    partner = np.where(two, i, np.where(one, other, -1))
+    tested = passed | (one & passed[other] & two[other])
+    # an isolated pair (each the other's only source): its one velocity against the nearest velocity
+    # a passed two-sided test covers, m median frame intervals away, with m^2 Q for the velocity
+    # change over that time (a constant acceleration; the two-sided test's m is 1)
+    if Q is not None:
+        dt0 = float(np.median(np.diff(t)))
+        ref = {}  # interval (a, b) -> its velocity (6,) and covariance (6, 6)
+        for k in np.flatnonzero(passed):
+            for x, y in ((p2[k], k), (k, n1[k])):
+                ref[(int(x), int(y))] = _velocity(R, C, S, t, x, y)
+        mids = np.array([0.5 * (t[x] + t[y]) for x, y in ref]) if ref else np.zeros(0)
+        vals = list(ref.values())
+        for k in np.flatnonzero(one & ~two[other] & finite & finite[other]):
+            lo, hi = sorted((int(k), int(other[k])))
+            if (lo, hi) in ref or not mids.size:
+                continue
+            m = np.round(np.abs(mids - 0.5 * (t[lo] + t[hi])) / dt0, 6)
+            j = int(np.argmin(m))
+            if m[j] > MAX_REFERENCE_INTERVALS:
+                continue
+            u, Cu = _velocity(R, C, S, t, lo, hi)
+            keep = slice(3, 6) if gyro_on[k] else slice(0, 6)
+            dk = (u - vals[j][0])[keep]
+            ck = (Cu + vals[j][1] + m[j] ** 2 * Q)[keep, keep]
+            chi2[k] = float(dk @ np.linalg.solve(ck, dk))
+            dof[k] = dk.size
+            pv[k] = float(chi2_sf(chi2[k], dof[k]))
+            tested[k] = pv[k] >= alpha
+            partner[k] = -2 if not tested[k] else partner[k]
+    moved = np.asarray(fs.moved, bool) & ~np.asarray(fs.motion_unknown, bool)
+    reason = np.full(F, None, dtype=object)
+    for k in np.flatnonzero(moved & (two | one) & ~tested):  # a gyroscope's rotation alone: not this test
+        if Q is None:
+            reason[k] = (
+                f"motion untested: {ks.size} frame(s) have motion sources on both sides (fewer than "
+                f"{MIN_VELOCITY_CHANGES}): too few to know the camera's velocity changes, so nothing tests "
+                "the rolling-shutter motion its neighbouring fixes give it"
+            )
+        elif two[k] and np.isfinite(pv[k]):
+            reason[k] = (
+                f"motion untested: the velocities from the fixes before and after this frame disagree beyond "
+                f"the recording's velocity changes (chi2 {chi2[k]:.3g} for {dof[k]} dof, p {pv[k]:.2g})"
+            )
+        elif two[k]:
+            reason[k] = "motion untested: the neighbouring fixes' velocities could not be compared"
+        elif one[k] and two[other[k]]:
+            reason[k] = (
+                f"motion untested: its rolling-shutter motion is the velocity to frame {int(other[k])}, "
+                f"whose velocities before and after disagree (p {pv[other[k]]:.2g})"
+            )
+        elif np.isfinite(pv[k]):
+            reason[k] = (
+                f"motion untested: its rolling-shutter motion is the velocity to frame {int(other[k])} alone (each "
+                f"the other's only source), and it disagrees with the nearest tested velocity beyond the "
+                f"recording's velocity changes (chi2 {chi2[k]:.3g} for {dof[k]} dof, p {pv[k]:.2g})"
+            )
+        else:
+            reason[k] = (
+                "motion untested: its rolling-shutter motion comes from one neighbouring fix whose own "
+                "motion has no second side, and no tested velocity is near; nothing tests it (each may be "
+                "the other's only source)"
+            )
+    return MotionTest(tested, chi2, dof, pv, partner, reason, Q, int(ks.size))

@@ -293,3 +293,115 @@ def test_an_imu_in_degrees_is_judged_from_the_frames_that_test_it():
         assert (why is not None) == gross, why
     three = slice(0, 3)
     assert L.per_frame_imu_gross(uv[:, three], world[:, three], mask[:, three], imu_rp, imu_sigma, cov[:, three], intr) is None
+
+
+def _locate_inputs(world, mask, ids, uv, cov, imu_rp, C, t):
+    """A stand-in recording and decode result of the per-frame inputs, for locate_recording."""
+    from occjax.decode import DecodeResult
+
+    n = len(uv)
+    frames = [
+        {"index": k, "leds": [{"id": int(i), "center_px": uv[k, j].tolist(), "center_cov_px2": cov[k, j].tolist()} for j, i in enumerate(ids[k])]}
+        for k in range(n)
+    ]  # fmt: skip
+    imu = np.rec.fromarrays([np.arange(n), imu_rp[:, 0], imu_rp[:, 1]], names="frame,roll_rad,pitch_rad")
+    truth = np.rec.fromarrays([np.arange(n), *C.T], names="frame,x_m,y_m,z_m")
+    led_map = {i: LEDS[i].copy() for i in range(len(LEDS))}
+    rec = types.SimpleNamespace(
+        row_time_s=ROW_S, exposure_s=EXP_S, readout_axis="rows", imu=imu, truth=truth, width=W, height=H,
+        camera={"fx": F_PX, "cx": CX, "cy": CY}, leds=[{"id": i, "diameter_m": None} for i in led_map],
+        led_positions=lambda: led_map, frame_times=lambda: (t[:n], "frame index / fps"),
+    )  # fmt: skip
+    return rec, DecodeResult(frames, [], [], [], {})
+
+
+def test_no_frame_of_a_3_led_walk_with_the_imu_in_degrees_is_ok_far_off():
+    """locate --per-frame on the 3-LED walk with the IMU in degrees: neighbouring fixes that are each
+    other's only motion sources (frames 12-14: shifts up to 1.6e3 px with a covariance of that size)
+    no longer pass as `ok` (before: 3 frames `ok` 0.90 / 1.03 / 2.02 m off at sigma <= 0.14 m): their
+    velocities disagree (chi2 117 for 6 dof), and with one frame of motion sources on both sides the
+    recording cannot say which velocity changes a camera has: their motion is untested (`unverified`)."""
+    from occjax.locate import locate_recording
+
+    (rec0, world, mask, ids, intr, uv, cov, imu_rp, imu_sigma, C), _ = _imu_in_degrees_walk()
+    rec, dec = _locate_inputs(world, mask, ids, uv, cov, imu_rp, C, np.arange(len(uv) + 1) / FPS)
+    res = locate_recording(rec, decoded=dec, per_frame=True)
+    far = [
+        (f["index"], round(f["error_m"], 3))
+        for f in res.frames
+        if f["status"] == "ok" and f["error_m"] > max(5 * np.linalg.norm(f["sigma_m"]), 0.02)
+    ]
+    assert not far, far
+    why = {f["index"]: f["status_reason"] for f in res.frames if f["status"] == "unverified"}
+    for k in (12, 13, 14):  # the frames `ok` far off before: the velocity test decided
+        assert "frame(s) have motion sources on both sides" in why[k], why.get(k)
+
+
+def _fs(t, sources, gyro=None, moved=None):
+    F = len(t)
+    return types.SimpleNamespace(
+        t_s=np.asarray(t, float), sources=np.asarray(sources, bool), gyro_on=gyro,
+        moved=np.ones(F, bool) if moved is None else moved, motion_unknown=np.zeros(F, bool),
+    )  # fmt: skip
+
+
+def test_motion_tested_against_closed_form_velocities():
+    """per_frame_motion.motion_tested on poses of known motion: constant velocity (1 m/s, 0.5 rad/s
+    about z) with 1 cm / 0.2 deg pose noise passes with chi2 ~ chi-square(6) (mean within 4
+    standard errors over 400 frames) and the velocity change equals the closed form; a frame 0.2 m off
+    fails the test at its own frame and makes its one-sided neighbours untested; the ends of a run
+    are tested through their neighbour's two-sided test; an isolated pair (each the other's only
+    source) is tested against a nearby tested velocity, untested without one; fewer than 12
+    two-sided frames test nothing; with a gyroscope only the 3 position dof are tested."""
+    from occjax.geometry.rotation import so3_exp_np, so3_log_np
+    from occjax.per_frame_motion import motion_tested
+
+    rng = np.random.default_rng(3)
+    F, dt, sp, sr = 400, 1 / 30, 0.01, np.deg2rad(0.2)
+    t = np.arange(F) * dt
+    R0 = np.asarray(attitude_to_R_wc(0.02, -0.03, 0.4)).T
+    R = np.stack([so3_exp_np(np.array([0.0, 0.0, 0.5 * tk])) @ R0 for tk in t])
+    C = np.stack([np.array([1.0, 0.2, 0.0]) * tk + [0, 0, 1.2] for tk in t])
+    Rn = np.stack([so3_exp_np(sr * rng.standard_normal(3)) @ r for r in R])  # R = exp(d) R_hat
+    Cn = C + sp * rng.standard_normal(C.shape)
+    rvec = np.stack([so3_log_np(r) for r in Rn])
+    cov = np.broadcast_to(np.diag([sr**2] * 3 + [sp**2] * 3), (F, 6, 6)).copy()
+    mt = motion_tested(_fs(t, np.ones(F, bool)), rvec, Cn, cov)
+    inner = np.arange(1, F - 1)
+    assert np.all(mt.dof[inner] == 6) and np.isnan(mt.chi2[[0, F - 1]]).all()
+    apart = inner[::3]  # statistics three frames apart share no fix: independent
+    mean, se = mt.chi2[apart].mean(), np.sqrt(2 * 6 / apart.size)
+    assert abs(mean - 6) < 4 * se, mean
+    assert mt.tested[0] and mt.tested[-1] and mt.partner[0] == 1 and mt.partner[-1] == F - 2
+    assert np.mean(mt.tested) > 0.99
+    # one fix 0.2 m off (20 sigma): its own velocities disagree, and so do its neighbours'
+    bad = 50
+    C2 = Cn.copy()
+    C2[bad, 0] += 0.2
+    mt2 = motion_tested(_fs(t, np.ones(F, bool)), rvec, C2, cov)
+    assert not mt2.tested[bad] and not mt2.tested[bad - 1] and not mt2.tested[bad + 1]
+    assert mt2.reason[bad].startswith("motion untested: the velocities")
+    # closed form: v_f - v_b at `bad` is -2 * 0.2 m / dt along x, variance 6 sp^2 / dt^2:
+    # chi2 = 0.16 / (6 sp^2) = 267, plus chi-square(6) noise and a cross term of sd 2 sqrt(267) = 33
+    assert abs(mt2.chi2[bad] - 0.16 / (6 * sp**2)) < 5 * 33, mt2.chi2[bad]
+    # sources with gaps: run ends tested through their two-sided neighbour; an isolated pair
+    # (101, 102) tested against the velocity 3 intervals away; one (210, 211) 12 intervals from any
+    # tested velocity is untested
+    src = np.ones(F, bool)
+    src[[100, 103, 104, 107]] = False
+    src[200:210] = src[212:222] = False
+    mt3 = motion_tested(_fs(t, src), rvec, Cn, cov)
+    assert mt3.tested[[99, 105, 106, 108, 199]].all() and mt3.partner[99] == 98 and mt3.partner[199] == 198
+    assert mt3.tested[101] and mt3.tested[102] and mt3.dof[101] == 6
+    assert not mt3.tested[210] and not mt3.tested[211] and mt3.reason[210].endswith("the other's only source)")
+    # fewer than MIN_VELOCITY_CHANGES two-sided frames: the recording's velocity changes are unknown
+    few = motion_tested(_fs(t[:12], np.ones(12, bool)), rvec[:12], Cn[:12], cov[:12])
+    assert few.Q is None and not few.tested.any() and "too few" in few.reason[5]
+    # a gyroscope gives the rotation: a rotation error alone is not tested, a position error is
+    R4 = rvec.copy()
+    R4[bad] = so3_log_np(so3_exp_np(np.array([0.0, 0.05, 0.0])) @ Rn[bad])
+    gyro = np.ones(F, bool)
+    assert motion_tested(_fs(t, np.ones(F, bool), gyro), R4, Cn, cov).tested[bad]
+    assert not motion_tested(_fs(t, np.ones(F, bool)), R4, Cn, cov).tested[bad]
+    assert motion_tested(_fs(t, np.ones(F, bool), gyro), R4, Cn, cov).dof[bad] == 3
+    assert not motion_tested(_fs(t, np.ones(F, bool), gyro), rvec, C2, cov).tested[bad]
