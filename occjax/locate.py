@@ -486,28 +486,9 @@ def locate_recording(
         stage("solving")
     recording = None
     if recording_model:
-        sol, chk_in, recording, rec_intr = solve_recording_frames(
-            rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
+        sol, chk_in, recording, rec_intr, gross, imu_dropped = _recording_model(
+            rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
         )
-        gross = gross_fault(recording)
-        if gross and had_imu.any() and (imu_gross_fault(recording) or _imu_contradicted(dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma)):
-            # the IMU's estimated noise or offsets, or (a fit that failed with it) the per-frame fixes'
-            # vision contradicting it grossly: the recording model without the IMU (its motion and
-            # focal kept); where that is a noise level, the IMU is left out; set aside only if that
-            # fails too
-            sol2, chk2, recording2, rec_intr2 = solve_recording_frames(
-                rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
-                use_imu=False,
-            )  # fmt: skip
-            gross2 = gross_fault(recording2)
-            if gross2 is None:
-                off = imu_offsets(sol2, imu_rp, had_imu)
-                imu_dropped = imu_dropped_note(gross, off)
-                msgs.append(imu_dropped)
-                recording2["imu_rejected"] = {"reason": gross, **off}
-                sol, chk_in, recording, rec_intr, gross = sol2, chk2, recording2, rec_intr2, None
-            else:
-                gross = f"{gross}; without the IMU: {gross2}"
         if gross:
             msgs.append(f"{gross}: the recording model is set aside, every frame is solved on its own")
             recording["set_aside"] = gross
@@ -609,6 +590,44 @@ def locate_recording(
             sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs
         )
     t2 = time.perf_counter()
+    frames = _frame_records(rec, dec, idx, ids, sol, checks)
+    return LocateResult(
+        frames, dec.tracks, intr.as_dict(), method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs, recording
+    )
+
+
+def _recording_model(rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs):
+    """The recording-level model of the decoded frames: ``(sol, check_inputs, recording, intr, gross,
+    imu_dropped)``. gross: why the model must be set aside (None: kept); imu_dropped: why the IMU
+    was left out (None: used). A gross fault with an IMU whose estimated noise or offsets, or
+    (a fit that failed with it) the per-frame fixes' vision, contradict it grossly: the model is
+    solved again without the IMU (its motion and focal kept) and kept if that passes."""
+    args = (rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs)
+    sol, chk_in, recording, rec_intr = solve_recording_frames(*args)
+    gross = gross_fault(recording)
+    had_imu = np.isfinite(imu_sigma)
+    if not (gross and had_imu.any()):
+        return sol, chk_in, recording, rec_intr, gross, None
+    contradicted = imu_gross_fault(recording) or _imu_contradicted(
+        dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma
+    )
+    if not contradicted:
+        return sol, chk_in, recording, rec_intr, gross, None
+    sol2, chk2, recording2, rec_intr2 = solve_recording_frames(*args, use_imu=False)
+    gross2 = gross_fault(recording2)
+    if gross2 is not None:
+        return sol, chk_in, recording, rec_intr, f"{gross}; without the IMU: {gross2}", None
+    off = imu_offsets(sol2, imu_rp, had_imu)
+    dropped = imu_dropped_note(gross, off)
+    msgs.append(dropped)
+    recording2["imu_rejected"] = {"reason": gross, **off}
+    return sol2, chk2, recording2, rec_intr2, None, dropped
+
+
+def _frame_records(rec, dec, idx, ids, sol, checks) -> list[dict]:
+    """One JSON record per frame of ``rec`` (solved frames (F,) and the decoder's skipped ones),
+    sorted by frame index: status, fix, sigma, attitude, covariance, the check's fields, and the
+    error against ``truth.csv`` where the recording has one."""
     truth = {}
     if rec.truth is not None:
         truth = {
@@ -651,9 +670,7 @@ def locate_recording(
     for sk in dec.skipped:
         frames.append(_frame_record(sk["index"], f"skipped: {sk['reason']}", t_frames))
     frames.sort(key=lambda f: f["index"])
-    return LocateResult(
-        frames, dec.tracks, intr.as_dict(), method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs, recording
-    )
+    return frames
 
 
 COV_PARAMS = ("rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px")
