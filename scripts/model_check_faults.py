@@ -3,8 +3,9 @@ of frames flagged or repaired, and the error of the frames still ``ok``.
 
 For each scenario (rendered once into benchmarks/data/model_check/, decoded once) and each fault,
 ``locate_recording`` runs on the faulty map / IMU / intrinsics / decoded output. A frame is
-*flagged* when its status is not ``ok`` although it has a fix (inconsistent, ambiguous,
-untestable, unverified), *repaired* when it is ``ok`` with rejected LEDs or priors. Acceptance: no ``ok`` frame
+*flagged* when its status is not ``ok`` although it has a fix (inconsistent, untestable,
+unverified), or is ``ambiguous`` (two hypotheses far apart explain it: no position), *repaired*
+when it is ``ok`` with rejected LEDs or priors. Acceptance: no ``ok`` frame
 with an error above max(5 sigma, 2 cm) (``bad_ok``), clean data ``ok``.
 
     python scripts/model_check_faults.py                 # all scenarios, JSON + markdown table
@@ -227,9 +228,12 @@ def frame_rows(res, rec):
         }
     rows = []
     for f in res.frames:
-        if f["position_m"] is None:
+        # an `ambiguous` frame reports no position (two hypotheses explain it): a flagged frame, not
+        # a missing one; any other frame without a position has no fix (too few LEDs, a failed solve)
+        if f["position_m"] is None and f["status"] != "ambiguous":
             continue
-        err = float(np.linalg.norm(np.array(f["position_m"]) - truth[f["index"]])) if f["index"] in truth else None
+        has = f["position_m"] is not None and f["index"] in truth
+        err = float(np.linalg.norm(np.array(f["position_m"]) - truth[f["index"]])) if has else None
         sig = float(np.linalg.norm(f["sigma_m"])) if f["sigma_m"] else None
         rows.append(
             {
@@ -290,14 +294,15 @@ def table(results) -> str:
     pct = lambda x: "-" if x is None else f"{100 * x:.0f} %"
     cm = lambda x: "-" if x is None else f"{100 * x:.2f}"
     lines = [
-        "| scenario | fault | frames | flagged | of which unverified | repaired | ok as is | ok error median / max (cm) "
-        "| ok > max(5 sigma, 2 cm) | run at |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | fault | frames | flagged | of which unverified | of which ambiguous | repaired | ok as is "
+        "| ok error median / max (cm) | ok > max(5 sigma, 2 cm) | run at |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in results:
-        unv = s["status_counts"].get("unverified", 0) / s["n_frames"] if s["n_frames"] else None
+        share = lambda st: s["status_counts"].get(st, 0) / s["n_frames"] if s["n_frames"] else None
+        unv, amb = share("unverified"), share("ambiguous")
         lines.append(
-            f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(s['repaired'])} | "
+            f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(amb)} | {pct(s['repaired'])} | "
             f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} | "
             f"{s.get('commit') or '-'} |"
         )

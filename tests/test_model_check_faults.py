@@ -224,3 +224,7 @@ def test_no_fault_of_the_fault_table_comes_back_ok_far_off(rec, decoded):
             assert s["status_counts"] == {"unverified": 12}, s
         if name == "clean":
             assert s["flagged"] == 0 and s["repaired"] == 0
+        if name == "diagonal swap in the map":
+            # `ambiguous` frames report no position: counted, as flagged (the table showed 0 frames)
+            amb = s["status_counts"].get("ambiguous", 0)
+            assert amb >= 6 and s["flagged"] == 1.0, s
