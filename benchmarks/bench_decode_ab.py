@@ -17,7 +17,7 @@ and ``phone-1080p`` (8 frames, 1080x1920 read out along columns, seed 5).
    alternating fresh processes (``--rounds`` x each tree).
 
 ``--current-env K=V`` / ``--baseline-env K=V`` (repeatable) set environment variables for one side
-only, e.g. ``--baseline HEAD --baseline-env OCCJAX_DECODE_JIT=0 --current-env OCCJAX_DECODE_JIT=1``
+only, e.g. ``--baseline HEAD --baseline-env SOME_SWITCH=0 --current-env SOME_SWITCH=1``
 (the NumPy and the compiled centre covariance of this checkout).
 """
 

@@ -26,7 +26,7 @@ import numpy as np
 from occjax.modulation import scheme_of
 
 from .assign import assign
-from .frame import FrameParams, decode_frame, decode_frame_p
+from .frame import FrameParams, decode_frame, decode_frames_p
 from .rowtime import RowTimeEstimate, estimate_row_time, row_time_from_lines
 from .tracking import Tracker
 
@@ -39,6 +39,9 @@ __all__ = [
     "decode_recording",
     "estimate_row_time",
 ]
+
+
+BATCH_FRAMES = 16  # frames decoded together by decode_recording (docs/performance.md, round 7)
 
 
 class DecodeWarning(UserWarning):
@@ -95,13 +98,18 @@ def decode_recording(
     min_led_px: float = 20.0,
     tone_tolerance: float = 0.05,
     eps_max: float = 0.015,
+    batch_frames: int = BATCH_FRAMES,
     **frame_kw,
 ) -> DecodeResult:
     """Decode a recording (``occjax.io.Recording``, or anything with the same attributes).
 
     row_time_s overrides the recording's; if neither is known it is estimated from the bands
     (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
+    Frames are read and decoded ``batch_frames`` at a time (:func:`occjax.decode.frame.decode_frames_p`:
+    the same results as one at a time; at most that many frames are held in memory).
     """
+    if isinstance(batch_frames, bool) or int(batch_frames) != batch_frames or batch_frames < 1:
+        raise ValueError(f"batch_frames: must be an integer >= 1, got {batch_frames!r}")
     if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) != max_frames or max_frames < 1):
         raise ValueError(f"--max-frames: must be an integer >= 1, got {max_frames!r}")
     msgs: list[str] = []
@@ -156,10 +164,37 @@ def decode_recording(
     frames, skipped = [], []
     n_bright_rejected = 0
     n_done = 0
+    batch: list = []  # (index, image) of the frames read and not yet decoded
 
     def frame_source():
         yield from buffered
         yield from frames_iter
+
+    def flush():
+        # the batch's frames decoded together (each stage over all their regions), then tracked in order
+        nonlocal n_bright_rejected
+        if not batch:
+            return
+        for (i, img), (leds, rej) in zip(batch, decode_frames_p([b[1] for b in batch], params, True), strict=True):
+            n_bright_rejected += sum(
+                1
+                for r in rej
+                if r["reason"].startswith("no band")
+                or r["reason"] == "too small"
+                or r["reason"].startswith("too small")
+            )
+            shape = np.shape(img)
+            tids = tracker.update(
+                i, [d["center_px"] for d in leds], [d["radius_px"] for d in leds], image_size=(shape[1], shape[0])
+            )
+            for d, t in zip(leds, tids, strict=True):
+                d["track"] = int(t)
+                d["id"] = None
+                if not params.binary:
+                    d["symbol"] = None
+                    d["confidence"] = None
+            frames.append({"index": i, "leds": leds})
+        batch.clear()
 
     for i, img in frame_source():
         if max_frames is not None and n_done >= max_frames:
@@ -170,23 +205,10 @@ def decode_recording(
             skipped.append({"index": i, "name": name, "reason": str(img)})
             _warn(msgs, f"frame {i} ({name}) skipped: {img}")
             continue
-        leds, rej = decode_frame_p(img, params, return_rejected=True)
-        n_bright_rejected += sum(
-            1
-            for r in rej
-            if r["reason"].startswith("no band") or r["reason"] == "too small" or r["reason"].startswith("too small")
-        )
-        shape = np.shape(img)
-        tids = tracker.update(
-            i, [d["center_px"] for d in leds], [d["radius_px"] for d in leds], image_size=(shape[1], shape[0])
-        )
-        for d, t in zip(leds, tids, strict=True):
-            d["track"] = int(t)
-            d["id"] = None
-            if not params.binary:
-                d["symbol"] = None
-                d["confidence"] = None
-        frames.append({"index": i, "leds": leds})
+        batch.append((i, img))
+        if len(batch) >= batch_frames:
+            flush()
+    flush()
 
     tracks = _decode_tracks(frames, mod, ids, tr, fps, eps_max)
     assign_frames(frames, tracks, ids, min_confidence=mod.frame_min_confidence)

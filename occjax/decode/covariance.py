@@ -69,7 +69,6 @@ Validation: scripts/centre_covariance.py, docs/decoder.md ("Centre covariance").
 from __future__ import annotations
 
 import functools
-import os
 from statistics import NormalDist
 
 import numpy as np
@@ -83,11 +82,6 @@ ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic, its bias ent
 # independent renderer's LEDs under-covered, docs/decoder.md "Covariance after the bias fix")
 LOCAL_COHERENCE = False
 READOUT_FLOOR = True  # (with LOCAL_COHERENCE) along the readout axis at least the n_z floor
-# the compiled program (occjax.decode.covariance_jit) instead of this NumPy reference: off by default
-# (OCCJAX_DECODE_JIT=1 turns it on). Measured (docs/performance.md, round 6): the same numbers,
-# but per frame XLA:CPU's dispatch and ~90 fused kernels cost what the NumPy calls do (0.84-1.0x of
-# the NumPy decoder's process CPU), and each padding bucket is another program to load or compile
-COMPILED = os.environ.get("OCCJAX_DECODE_JIT", "0") == "1"
 _PAIR = np.arange(2)[:, None, None]  # the two samples around a crossing
 _TRIPLE = np.arange(-1, 2)[:, None, None]  # three pixels centred on a sample position
 
@@ -128,21 +122,45 @@ def outline_geometry(X, Y, P):
     return (rho - 1.0) / g, nx, ny, da, db, dth
 
 
-def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, correct=None):
-    """:func:`_centre_covariance_np` (the reference; always with ``parts``), compiled
-    (:mod:`occjax.decode.covariance_jit`) when :data:`COMPILED`: the same numbers within float64
-    rounding."""
+def centre_covariance(
+    V,
+    bg,
+    Fe,
+    Wt,
+    outlines,
+    level,
+    lsb=0.0,
+    parts=False,
+    correct=None,
+    *,
+    stack_width=None,
+    stack_height=None,
+    general=False,
+):
+    """:func:`_centre_covariance_np` (a compiled version measured no faster, also over 16
+    frames' regions at once: docs/performance.md, rounds 6 and 7)."""
     correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
-    if parts or not COMPILED or len(outlines) == 0:
-        return _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb, parts, correct)
-    from . import covariance_jit
-
-    P, rms, ell, ok = _outline_params(outlines)
-    flags = (ELLIPTICITY_TERM, LOCAL_COHERENCE, READOUT_FLOOR, E0_PX, INTERP_PX, LOCAL_OFFSET)
-    return covariance_jit.centre_covariance(V, bg, Fe, Wt, P, rms, ell, ok, level, lsb, correct, flags)
+    return _centre_covariance_np(
+        V, bg, Fe, Wt, outlines, level, lsb, parts, correct,
+        stack_width=stack_width, stack_height=stack_height, general=general,
+    )  # fmt: skip
 
 
-def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, correct=None):
+def _centre_covariance_np(
+    V,
+    bg,
+    Fe,
+    Wt,
+    outlines,
+    level,
+    lsb=0.0,
+    parts=False,
+    correct=None,
+    *,
+    stack_width=None,
+    stack_height=None,
+    general=False,
+):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
     outline centres of K regions; NaN where there is no outline or fewer lines than parameters;
     and the (K, 2) shift (px) to add to those centres: -b_grad, the local-level bias of part 3,
@@ -150,11 +168,17 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
     covariance is that of the corrected centre: b_grad leaves the bias term, and the noise of the
     local samples is already in part 1 (its residuals are those of the corrected edge points).
 
-    V: (K, H, W) the regions' stack (gray units, background ``bg`` outside); Fe (K, 2 He, 4) edge
+    V: (K, H, W) the regions' stack (gray units, background ``bg`` outside: one level, or (K,)
+    each region's); Fe (K, 2 He, 4) edge
     features [x, y, 1, x^2 + y^2] (x, y: crop column and line), left edges then right, He lines;
     Wt (K, 2 He) their fit weights (0: no point); outlines: K :class:`~occjax.decode.centre.Outline`
     or None; level (K, H) the level of every crop line above bg; lsb: the quantisation step in gray
-    units (0: none). ``parts``: also return a dict of the parts (diagnostics).
+    units (0: none). ``parts``: also return a dict of the parts (diagnostics). stack_width,
+    stack_height: (K,) the width and height of the stack of each region's own frame (when V
+    stacks several frames' regions; default V's): its local-level samples stay within that
+    width, and the level's slope is 0 on that stack's last line as on V's. general: the
+    ellipses' design (first-order distance, the a, b, angle columns) for circles too, as when
+    their own frame's stack holds an ellipse.
 
     Every sum over points is one product of per-point feature stacks: the fit's normal matrix
     A = sum w J J^T, the floor's sum w^2 J J^T, the local-level noise's sum w^2 n_x^2 J J^T and
@@ -162,10 +186,11 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
     """
     K, M = Wt.shape
     He = M // 2
+    bg = np.broadcast_to(np.asarray(bg, np.float64), (K,))  # (K,): each region's frame background
     P, rms, ell, ok = _outline_params(outlines)
     X = Fe[..., 0]
     yi = Fe[..., 1].astype(np.int64)
-    if ell.any():
+    if ell.any() or general:
         d, nx, ny, da, db, dth = outline_geometry(X, Fe[..., 1], P)
         e = ell[:, None]
         shape = [np.where(e, da, da + db), np.where(e, db, 0.0), np.where(e, dth, 0.0)]
@@ -202,8 +227,8 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
     xin = np.empty_like(xf)
     np.minimum(xf[:, :He] + (1 + off), cxi - 3, out=xin[:, :He])
     np.maximum(xf[:, He:] - off, cxi + 4, out=xin[:, He:])
-    xin = np.minimum(np.maximum(xin, 1), Ws - 2)
-    loc = Vf[(base + xin)[None] + _TRIPLE].astype(np.float64).mean(0) - bg
+    xin = np.minimum(np.maximum(xin, 1), (Ws if stack_width is None else np.asarray(stack_width)[:, None]) - 2)
+    loc = Vf[(base + xin)[None] + _TRIPLE].astype(np.float64).mean(0) - bg[:, None]
     lim = 3 * sig_e[:, None]
     delta = np.minimum(np.maximum((frac[:, None] * (lvl - loc)) / slope, -lim), lim) * keep
     anx = np.abs(nx)
@@ -231,6 +256,8 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
     ln = np.log(np.maximum(level, 0.05 * level.max(1, keepdims=True) + 1e-12))
     sl = np.zeros(ln.shape)
     sl[:, 1:-1] = 0.5 * (ln[:, 2:] - ln[:, :-2])
+    if stack_height is not None:
+        sl[np.arange(ln.shape[1]) >= np.asarray(stack_height)[:, None] - 1] = 0.0
     q = -ny * sl[rows, yi]
     # --- design (K, M, p): centre, shape (circle: radius; ellipse: a, b, angle), band; with
     # ELLIPTICITY_TERM two more columns (part 5) in the same array: J, Z are views of Jh, Zh

@@ -16,7 +16,7 @@ from occjax.modulation import SCHEMES
 from occjax.modulation.binary import BinaryScheme
 
 from . import frequency, halo, symbols, tone
-from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_batch
+from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_crops, stack_columns_step
 from .regions import detect_regions, prepare, region_masks
 
 
@@ -89,58 +89,114 @@ def measure_regions(gray: np.ndarray, dark_band_rows: float, min_led_px: float, 
     return items, recs, rejected
 
 
-def _measure_by_size(gray, scale, regs, kh, max_ratio: float = 2.0):
-    """:func:`measure_batch` of all regions, in groups of similar box size: one stack is padded to
-    its largest box, so a window or an ambient blob in the frame would otherwise make every LED's
-    measurement as costly as its own (robustness sweep, 8 LEDs + window + blob at 1920x1080:
-    37 -> 22 ms per frame)."""
-    boxes = regs.boxes
-    size = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]).astype(np.float64)
+def _size_groups(size, max_ratio: float = 2.0) -> list:
+    """Indices of regions in groups of similar size (ascending; a group's largest is at most
+    ``max_ratio`` x its smallest)."""
     order = np.argsort(size, kind="stable")
     groups, start = [], 0
     for j in range(1, len(order) + 1):
         if j == len(order) or size[order[j]] > max_ratio * size[order[start]]:
             groups.append(order[start:j])
             start = j
-    masks = region_masks(regs, range(len(boxes)))
-    if len(groups) <= 1:
-        return measure_batch(gray, scale, boxes, masks, regs.background, kh)
-    parts = [measure_batch(gray, scale, boxes[g], [masks[i] for i in g], regs.background, kh) for g in groups]
-    L = max(m.rows.shape[1] for m in parts)
-    where = np.concatenate(groups)
-    back = np.empty_like(where)
-    back[where] = np.arange(len(where))  # position of region i in the concatenated parts
+    return groups
 
-    def cat(name):
-        a = np.concatenate([np.pad(getattr(m, name), ((0, 0), (0, L - getattr(m, name).shape[1]))) for m in parts])
-        return a[back]
 
-    outlines = [o for m in parts for o in m.outlines]
-    amp = [a for m in parts for a in m.amp]
+def _measure_frames(frames, kh, max_ratio: float = 2.0) -> list:
+    """:func:`occjax.decode.measure.measure_crops` of all regions of several frames, in stacks of
+    similar box size: one stack is padded to its largest box, so a window or an ambient blob
+    would otherwise make every LED's measurement as costly as its own (robustness sweep, 8 LEDs +
+    window + blob at 1920x1080: 37 -> 22 ms per frame).
+
+    frames: [(gray, scale, Regions)] (oriented native frames, one dtype and scale). Returns one
+    :class:`Measurements` per frame. Each region's numbers are those of its frame measured alone:
+    what depends on the stack's width in that frame's own stacks (regions grouped by size), the
+    profiles' column step, the covariance's bounds and whether that stack holds an ellipse, is
+    passed per region (``widths``, ``heights``, ``groups``); a frame's stack is never split, and
+    only stacks of one column step are stacked together."""
+    crops, masks, y0, bg, size, step, width, height, group = [], [], [], [], [], [], [], [], []
+    n_groups = 0
+    for gray, _, regs in frames:
+        boxes = regs.boxes
+        if not len(boxes):
+            continue
+        sz = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]).astype(np.float64)
+        wd, ht, gr = (np.empty(len(boxes), np.int64) for _ in range(3))
+        for g in _size_groups(sz, max_ratio):  # (the widest and tallest crop of the frame's own stack)
+            wd[g], ht[g] = int((boxes[g, 2] - boxes[g, 0]).max()), int((boxes[g, 3] - boxes[g, 1]).max())
+            gr[g] = n_groups
+            n_groups += 1
+        masks += region_masks(regs, range(len(boxes)))
+        crops += [gray[y:y1, x0:x1] for x0, y, x1, y1 in boxes.tolist()]
+        y0.append(boxes[:, 1])
+        bg += [regs.background] * len(boxes)
+        size.append(sz)
+        width.append(wd)
+        height.append(ht)
+        group.append(gr)
+        step.append([stack_columns_step(w) for w in wd.tolist()])
+    n = [len(regs.boxes) for _, _, regs in frames]
+    if not crops:
+        return [measure_crops([], [], [], [], 1.0, np.uint8, kh) for _ in frames]
+    y0, size, step, width, height, group = (np.concatenate(a) for a in (y0, size, step, width, height, group))
+    dtype, scale = frames[0][0].dtype, frames[0][1]
+    # stacks of whole frame stacks (units): of one column step, each unit's smallest region at
+    # most max_ratio x the stack's first unit's (so a stack's regions are within max_ratio^2)
+    units = [np.flatnonzero(group == u) for u in range(n_groups)]
+    units.sort(key=lambda u: (step[u[0]], size[u].min()))
+    stacks, cur = [], []
+    for u in units:
+        if cur and (step[u[0]] != step[cur[0][0]] or size[u].min() > max_ratio * size[cur[0]].min()):
+            stacks.append(np.concatenate(cur))
+            cur = []
+        cur.append(u)
+    stacks.append(np.concatenate(cur))
+    parts = []
+    for sel in stacks:
+        m = measure_crops(
+            [crops[i] for i in sel], [masks[i] for i in sel], y0[sel], [bg[i] for i in sel], scale, dtype, kh,
+            widths=width[sel], heights=height[sel], groups=group[sel],
+        )  # fmt: skip
+        parts.append((sel, m))
+    # back to each frame's regions in order: (stack, row in it) of every region
+    where = np.empty((len(crops), 2), np.int64)
+    for j, (sel, _) in enumerate(parts):
+        where[sel, 0], where[sel, 1] = j, np.arange(len(sel))
+    out, first = [], 0
+    for nf in n:
+        picks = [(parts[j][1], r) for j, r in where[first : first + nf].tolist()]
+        first += nf
+        out.append(_pick(picks) if picks else measure_crops([], [], [], [], scale, dtype, kh))
+    return out
+
+
+def _pick(picks) -> Measurements:
+    """One frame's :class:`Measurements` from rows of the stacks': [(Measurements, row)]."""
+    L = max(m.rows.shape[1] for m, _ in picks)
+
+    def col(name):
+        return np.stack([np.pad(getattr(m, name)[r], (0, L - getattr(m, name).shape[1])) for m, r in picks])
+
     return Measurements(
-        [outlines[i] for i in back],
-        [amp[i] for i in back],
-        cat("rows"),
-        cat("profile"),
-        cat("weight"),
-        np.concatenate([m.n_rows for m in parts])[back],
-        np.concatenate([m.center_cov for m in parts])[back],
-        np.concatenate([m.edge_sigma for m in parts])[back],
+        [m.outlines[r] for m, r in picks],
+        [m.amp[r] for m, r in picks],
+        col("rows"),
+        col("profile"),
+        col("weight"),
+        np.array([m.n_rows[r] for m, r in picks]),
+        np.stack([m.center_cov[r] for m, r in picks]),
+        np.array([m.edge_sigma[r] for m, r in picks]),
     )
 
 
-def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
-    """:func:`measure_regions` with the profiles as one batch: ((T, Y, W) (K, L) zero-padded as
-    :func:`frequency.pad_batch` makes them, lens (K,)), records, rejected."""
-    h, w = gray.shape
-    regs = detect_regions(gray, dark_band_rows, min_led_px=min_led_px, scale=scale)
-    kh = kernel_rows(dark_band_rows)
+def _records(shape, regs, meas: Measurements, min_led_px: float):
+    """One frame's measured regions -> ((T, Y, W) (K, L) zero-padded profiles of the accepted
+    ones, lens (K,)), their records, the rejected ones (with a reason)."""
+    h, w = shape
     rejected = []
     boxes = regs.boxes.tolist()
     # regions whose detection touches the border are measured too: an LED a few pixels from the
     # border (its blur reaches it) is whole; the fitted outline decides (lines that reach the
     # border give no edge points, and an outline leaving the image is rejected)
-    meas = _measure_by_size(gray, scale, regs, kh)
     keep, recs = [], []
     for k, (out, n, touches) in enumerate(zip(meas.outlines, meas.n_rows.tolist(), regs.cut.tolist(), strict=True)):
         rec = {"box": tuple(boxes[k])}
@@ -170,6 +226,28 @@ def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: f
     lens = meas.n_rows[keep]
     L = max(int(lens.max()) if len(keep) else 0, 1)
     return (meas.rows[keep, :L], meas.profile[keep, :L], meas.weight[keep, :L], lens), recs, rejected
+
+
+def measure_frames(frames, dark_band_rows: float, min_led_px: float) -> list:
+    """:func:`measure_regions_batch` of several oriented frames [(gray, scale)]: one list entry
+    per frame, the regions of all frames measured in shared stacks (grouped by dtype and scale)."""
+    kh = kernel_rows(dark_band_rows)
+    regs = [detect_regions(g, dark_band_rows, min_led_px=min_led_px, scale=sc) for g, sc in frames]
+    out = [None] * len(frames)
+    keys: dict = {}
+    for f, (g, sc) in enumerate(frames):
+        keys.setdefault((g.dtype.str, float(sc)), []).append(f)
+    for fs in keys.values():
+        meas = _measure_frames([(frames[f][0], frames[f][1], regs[f]) for f in fs], kh)
+        for f, m in zip(fs, meas, strict=True):
+            out[f] = _records(frames[f][0].shape, regs[f], m, min_led_px)
+    return out
+
+
+def measure_regions_batch(gray: np.ndarray, dark_band_rows: float, min_led_px: float, scale: float = 1.0):
+    """:func:`measure_regions` with the profiles as one batch: ((T, Y, W) (K, L) zero-padded as
+    :func:`frequency.pad_batch` makes them, lens (K,)), records, rejected."""
+    return measure_frames([(gray, scale)], dark_band_rows, min_led_px)[0]
 
 
 def _trend_rms(y, w) -> float:
@@ -400,48 +478,103 @@ def _put(x, idx, y):
     return x
 
 
+def _spectral_frames(batches, p: FrameParams) -> list:
+    """:func:`_spectral` of several frames' profile batches [(T, Y, W, radii)] (None: no regions):
+    one call per padded length L (the frequency grid follows L, so each frame's regions see the
+    grid of their own frame's batch), the same numbers as one call per frame."""
+    out = [None] * len(batches)
+    by_len: dict = {}
+    for f, b in enumerate(batches):
+        if b is not None:
+            by_len.setdefault(b[0].shape[1], []).append(f)
+    for fs in by_len.values():
+        T, Y, W = (np.concatenate([batches[f][i] for f in fs]) for i in range(3))
+        sp = _spectral(T, Y, W, [r for f in fs for r in batches[f][3]], p)
+        first = 0
+        for f in fs:
+            k = len(batches[f][0])
+            out[f] = _subset(sp, slice(first, first + k))
+            first += k
+    return out
+
+
 def analyse(gray: np.ndarray, p: FrameParams, scale: float = 1.0):
     """Oriented frame -> (accepted region records, rejected region records). Internal units:
-    oriented pixels (readout along rows).
+    oriented pixels (readout along rows). :func:`analyse_frames` of one frame."""
+    return analyse_frames([(gray, scale)], p)[0]
+
+
+def analyse_frames(frames, p: FrameParams) -> list:
+    """Oriented frames [(gray, scale)] -> [(accepted region records, rejected region records)]
+    per frame, each frame's as :func:`analyse` alone gives them; every stage runs over the
+    regions of all frames at once (measurement stacks, spectra).
 
     Every region is measured on its core (the disc); the regions the core finds modulated whose
     light reaches beyond the disc (glare, scatter) are measured again over their whole extent,
     and those measurements replace the core ones (``band_lines`` against ``core_lines``)."""
-    (T, Y, W, lens), recs, rejected = measure_regions_batch(gray, p.dark_band_rows, p.min_led_px, scale)
-    # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
-    # (steady illumination LED): reject it before the spectral stage
-    if not recs:
-        return [], rejected
-    flat = _trend_rms_batch(Y, W, lens) < 0.25 * p.min_depth
-    for rec, f in zip(recs, flat, strict=True):
-        if f:
-            rejected.append({**rec, "reason": "no band modulation (flat profile)"})
-    if flat.all():
-        return [], rejected
-    keep = ~flat
-    recs = [r for r, f in zip(recs, flat, strict=True) if not f]
-    L = int(lens[keep].max())
-    T, Y, W, lens = T[keep, :L], Y[keep, :L], W[keep, :L], lens[keep]
-    radii = [r["outline"].radius for r in recs]
-    sp = _spectral(T, Y, W, radii, p)
-    for k, rec in enumerate(recs):
-        n = int(lens[k])
-        rec["core_lines"] = rec["band_lines"] = (int(T[k, 0]), int(T[k, n - 1]), n)
-        rec["core"] = (T[k, :n], Y[k, :n], W[k, :n])
-    if p.whole_extent and sp.modulated.any():
-        idx = np.flatnonzero(sp.modulated)
-        steady = [recs[k]["box"] for k in np.flatnonzero(~sp.modulated)]
-        hps = _halo_profiles(gray, scale, recs, idx, [r["box"] for r in rejected] + steady, sp.nu)
-        if hps:
-            hk = sorted(hps)
-            Th, Yh, Wh = frequency.pad_batch([(hps[k]["rows"], hps[k]["profile"], hps[k]["weight"]) for k in hk])
-            sh = _spectral(Th, Yh, Wh, [radii[k] for k in hk], p)
+    measured = measure_frames(frames, p.dark_band_rows, p.min_led_px)
+    state = []  # per frame: (recs, rejected, T, Y, W, lens, radii) or None once done
+    results = [None] * len(frames)
+    for f, ((T, Y, W, lens), recs, rejected) in enumerate(measured):
+        # a profile flat to within min_depth/4 about its linear trend holds no bands of any frequency
+        # (steady illumination LED): reject it before the spectral stage
+        if not recs:
+            results[f] = ([], rejected)
+            state.append(None)
+            continue
+        flat = _trend_rms_batch(Y, W, lens) < 0.25 * p.min_depth
+        for rec, fl in zip(recs, flat, strict=True):
+            if fl:
+                rejected.append({**rec, "reason": "no band modulation (flat profile)"})
+        if flat.all():
+            results[f] = ([], rejected)
+            state.append(None)
+            continue
+        keep = ~flat
+        recs = [r for r, fl in zip(recs, flat, strict=True) if not fl]
+        L = int(lens[keep].max())
+        T, Y, W, lens = T[keep, :L], Y[keep, :L], W[keep, :L], lens[keep]
+        state.append((recs, rejected, T, Y, W, lens, [r["outline"].radius for r in recs]))
+    sps = _spectral_frames([None if s is None else (s[2], s[3], s[4], s[6]) for s in state], p)
+    halo_in = [None] * len(frames)
+    for f, st in enumerate(state):
+        if st is None:
+            continue
+        recs, rejected, T, Y, W, lens, radii = st
+        sp = sps[f]
+        for k, rec in enumerate(recs):
+            n = int(lens[k])
+            rec["core_lines"] = rec["band_lines"] = (int(T[k, 0]), int(T[k, n - 1]), n)
+            rec["core"] = (T[k, :n], Y[k, :n], W[k, :n])
+        if p.whole_extent and sp.modulated.any():
+            gray, scale = frames[f]
+            idx = np.flatnonzero(sp.modulated)
+            steady = [recs[k]["box"] for k in np.flatnonzero(~sp.modulated)]
+            hps = _halo_profiles(gray, scale, recs, idx, [r["box"] for r in rejected] + steady, sp.nu)
+            if hps:
+                hk = sorted(hps)
+                Th, Yh, Wh = frequency.pad_batch([(hps[k]["rows"], hps[k]["profile"], hps[k]["weight"]) for k in hk])
+                halo_in[f] = (Th, Yh, Wh, [radii[k] for k in hk], hk, hps)
+    shs = _spectral_frames([None if h is None else h[:4] for h in halo_in], p)
+    for f, st in enumerate(state):
+        if st is None:
+            continue
+        recs, rejected = st[0], st[1]
+        sp = sps[f]
+        if halo_in[f] is not None:
+            hk, hps, sh = halo_in[f][4], halo_in[f][5], shs[f]
             good = np.flatnonzero(_halo_better(sp, hk, sh))
             if good.size:
                 sp = _replace(sp, [hk[i] for i in good], _subset(sh, good))
             for i in good:
                 recs[hk[i]]["band_lines"] = hps[hk[i]]["lines"]
                 recs[hk[i]]["halo_px"] = hps[hk[i]]["rho_max"]
+        results[f] = _finish(recs, rejected, sp, p)
+    return results
+
+
+def _finish(recs, rejected, sp: _Spectral, p: FrameParams):
+    """A frame's records with their spectral decisions -> (accepted, rejected)."""
     dec = sp.dec
     accepted = []
     for k, rec in enumerate(recs):
@@ -571,15 +704,26 @@ def decode_frame(
 
 
 def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = False):
-    gray, scale = prepare(image, p.readout_axis)
-    acc, rej = analyse(gray, p, scale)
-    leds = [_public(r, p.readout_axis) for r in acc]
-    if not return_rejected:
-        return leds
-    rejected = []
-    for r in rej:
-        x0, y0, x1, y1 = r["box"]
-        if p.readout_axis == "cols":
-            x0, y0, x1, y1 = y0, x0, y1, x1
-        rejected.append({"box_px": [x0, y0, x1, y1], "reason": r["reason"]})
-    return leds, rejected
+    """:func:`decode_frame` with its :class:`FrameParams` (the recording's); a batch of one of
+    :func:`decode_frames_p`."""
+    return decode_frames_p([image], p, return_rejected)[0]
+
+
+def decode_frames_p(images, p: FrameParams, return_rejected: bool = False) -> list:
+    """:func:`decode_frame_p` of several frames at once (each stage over all their regions):
+    one entry per image, the same as decoding each alone."""
+    oriented = [prepare(img, p.readout_axis) for img in images]
+    out = []
+    for acc, rej in analyse_frames(oriented, p):
+        leds = [_public(r, p.readout_axis) for r in acc]
+        if not return_rejected:
+            out.append(leds)
+            continue
+        rejected = []
+        for r in rej:
+            x0, y0, x1, y1 = r["box"]
+            if p.readout_axis == "cols":
+                x0, y0, x1, y1 = y0, x0, y1, x1
+            rejected.append({"box_px": [x0, y0, x1, y1], "reason": r["reason"]})
+        out.append((leds, rejected))
+    return out

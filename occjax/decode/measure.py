@@ -135,6 +135,7 @@ def _edge_sigma(V, e0, e1, level, lit, amp, bg, p, edges) -> np.ndarray:
     x = np.clip(start + sign * _WIN, 0, Wd - 1)  # (n, 2, 25), outwards -> inwards
     v = np.take(V, line0 + x, mode="clip")
     lev = level[kq, lq][:, None]
+    bg = bg[kq][:, None] if np.ndim(bg) else bg  # (the region's background: (K,) or one for all)
     thr = np.stack([bg + 0.25 * lev, bg + 0.75 * lev])  # (2, n, 1): the same for both edges
     thr = np.broadcast_to(thr, (2, n, 2))
     above = v > thr[..., None]
@@ -201,24 +202,59 @@ def _trimmed_circle(Fe, Wt) -> _CircleFits:
 
 
 def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
-    """Measure K regions. gray: oriented native frame; boxes (K, 4); masks: list of (h, w) bool.
+    """Measure K regions of one frame. gray: oriented native frame; boxes (K, 4); masks: list of
+    (h, w) bool; bg: the frame's background level (gray units in [0, 1]).
+
+    Returns :class:`Measurements` (:func:`measure_crops` of the boxes' crops).
+    """
+    crops = [gray[y0:y1, x0:x1] for x0, y0, x1, y1 in np.asarray(boxes).reshape(-1, 4).tolist()]
+    y0 = np.asarray(boxes).reshape(-1, 4)[:, 1]
+    return measure_crops(
+        crops, masks, y0, np.full(len(crops), float(bg)), scale, gray.dtype, kh, lit_fraction=lit_fraction
+    )
+
+
+def stack_columns_step(width: int) -> int:
+    """Every how many columns the band profiles sample a stack whose widest crop is ``width`` px
+    (a line is uniform across the disc: <= ~128 samples per line lose nothing)."""
+    return max(1, (width + 2) // 128)
+
+
+def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, heights=None, groups=None, lit_fraction=0.35):
+    """Measure K regions given as crops, possibly of several frames (one stack, the same numbers
+    as each frame's :func:`measure_batch` of them: every step is per region, the padding holds the
+    region's background). crops: K (h, w) native-depth arrays of ``dtype`` (oriented); masks: K
+    (h, w) bool; y0 (K,) each crop's first frame row; bg (K,) each region's frame background
+    (gray units in [0, 1]); scale: gray units per native unit (one for the stack); widths,
+    heights: (K,) the widest and tallest crop of the stack each region's frame measured alone
+    puts it in (None: this stack's): the centre covariance's local-level samples stay within that
+    width and its level slope ends at that height, and the band profile's column step is the
+    width's :func:`stack_columns_step` (one for the stack: the caller stacks regions of one step).
+    groups: (K,) the stack of its own frame each region is in (None: this one): a region whose
+    own stack holds an ellipse has its centre covariance computed with the ellipses' design.
 
     Returns :class:`Measurements`.
     """
-    K = len(boxes)
+    K = len(crops)
     if K == 0:
         z = np.zeros((0, 1))
         return Measurements([], [], z, z, z, np.zeros(0, np.int64), np.zeros((0, 2, 2)), np.zeros(0))
-    bl = boxes.tolist()
-    hs = [y1 - y0 for _, y0, _, y1 in bl]
-    H, Wd = max(hs), max(x1 - x0 for x0, _, x1, _ in bl) + 2
-    raw = np.zeros((K, H, Wd), gray.dtype)
+    hs = [c.shape[0] for c in crops]
+    H, Wd = max(hs), max(c.shape[1] for c in crops) + 2
+    if widths is not None:  # (at least each region's own frame's stack)
+        H, Wd = max(H, int(np.max(heights))), max(Wd, int(np.max(widths)) + 2)
+    raw = np.zeros((K, H, Wd), dtype)
     M = np.zeros((K, H, Wd), bool)
-    for k, (x0, y0, x1, y1) in enumerate(bl):
-        raw[k, : y1 - y0, : x1 - x0] = gray[y0:y1, x0:x1]
-        M[k, : y1 - y0, : x1 - x0] = masks[k]
+    for k, c in enumerate(crops):
+        h, w = c.shape
+        raw[k, :h, :w] = c
+        M[k, :h, :w] = masks[k]
+    # bg as the frame's Python float acts in each operation: float32 with float32 stacks and
+    # levels (NumPy's weak scalars), float64 with float64 sums
+    bg64 = np.asarray(bg, np.float64).reshape(K)
+    bg32 = bg64.astype(np.float32)
     # outside each region: the background level
-    V = _scaled_stack(raw, M, scale, bg)
+    V = _scaled_stack(raw, M, scale, bg32[:, None, None])
     # --- row edges (all regions) ---
     # max over each line of the 3-pixel running mean (cv2.blur (3, 1), reflect-101 ends): the
     # stack's first and last columns are background, so the interior means suffice
@@ -228,14 +264,14 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     rowmax = acc.max(axis=2) * np.float32(1 / 3)
     srt = np.sort(rowmax, axis=1)  # ascending: the i-th largest is at H - 1 - i
     kk = np.arange(K)
-    amp = srt[kk, [H - 1 - min(int(0.1 * h), H - 1) for h in hs]] - bg  # 90th percentile of the region's rows
-    level = rowmax - bg
+    amp = srt[kk, [H - 1 - min(int(0.1 * h), H - 1) for h in hs]] - bg32  # 90th percentile of the region's rows
+    level = rowmax - bg32[:, None]
     lit = level > lit_fraction * amp[:, None]
     # edges only on the lines some region lights (the others have no edge points)
     lit_lines = np.flatnonzero(lit.any(axis=0))
     e0, e1 = (int(lit_lines[0]), int(lit_lines[-1]) + 1) if lit_lines.size else (0, H)
     level, lit = level[:, e0:e1], lit[:, e0:e1]
-    Fe, Wt, edges = _edge_points(V, e0, e1, level, lit, amp, bg, EDGE_FRACTION, index=True)
+    Fe, Wt, edges = _edge_points(V, e0, e1, level, lit, amp, bg32[:, None], EDGE_FRACTION, index=True)
     fit = _trimmed_circle(Fe, Wt)
     # a disc brighter in the middle than at its rim (diffuser hot spot, dome) has half-level
     # contours that are not circles, and the bands decide which lines are measured: the circle
@@ -243,7 +279,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     # line's level sit on the physical rim instead, and are kept where they fit clearly better.
     cand = np.flatnonzero(fit.good & (fit.rms > 0.15) & (fit.npts >= 30))
     if cand.size:
-        Fe2, Wt2 = _edge_points(V[cand], e0, e1, level[cand], lit[cand], amp[cand], bg, RIM_EDGE_FRACTION)
+        Fe2, Wt2 = _edge_points(V[cand], e0, e1, level[cand], lit[cand], amp[cand], bg32[cand, None], RIM_EDGE_FRACTION)
         fit2 = _trimmed_circle(Fe2, Wt2)
         # ... and where the rim is not far outside the half-level contour (<= 1.3x: measured
         # 1.03-1.22 on dome/gaussian discs); a larger jump is a dim blob's tail around an LED
@@ -251,7 +287,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         if better.any():
             Fe[cand[better]], Wt[cand[better]] = Fe2[better], Wt2[better]
             fit = fit.replace(cand[better], fit2, better)
-    blur = _edge_sigma(V, e0, e1, level, lit, amp, bg, fit.p, edges)
+    blur = _edge_sigma(V, e0, e1, level, lit, amp, bg32, fit.p, edges)
     X, Y = Fe[..., 0], Fe[..., 1]
     valid = Wt > 0
     outlines = []
@@ -267,7 +303,8 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
             continue
         cx, cy, r = pl[k]
         outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle"))
-    cov, shift = covariance.centre_covariance(V, bg, Fe, Wt, outlines, rowmax - bg, scale if gray.dtype.kind in "ui" else 0.0)
+    lsb = scale if np.dtype(dtype).kind in "ui" else 0.0
+    cov, shift = _covariance(V, bg64, Fe, Wt, outlines, rowmax - bg32[:, None], lsb, widths, heights, groups)
     # the edges sit at a fraction of each line's maximum, inside the rim where the disc is dimmer
     # next to them (cos^4, emission angle, vignetting): the centre moved back by that bias
     for k in np.flatnonzero(np.any(shift != 0.0, axis=1)).tolist():
@@ -290,7 +327,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     ssum = np.zeros((K, H))
     # a line is uniform across the disc: averaging every cs-th pixel of it (<= ~128 per line)
     # loses nothing but sqrt(cs) of already negligible noise and saves the work on large LEDs
-    cs = max(1, Wd // 128)
+    cs = stack_columns_step(Wd - 2)
     any_line = live.any(axis=0)
     wc = 0
     if any_line.any():
@@ -305,7 +342,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     if wc > 0:
         Vc = V[:, r0:r1, j0 * cs : j1 * cs : cs]
         bright = np.zeros((K, hc + kh, wc), bool)
-        np.greater(Vc - bg, 0.25 * amp[:, None, None], out=bright[:, :hc])
+        np.greater(Vc - bg32[:, None, None], 0.25 * amp[:, None, None], out=bright[:, :hc])
         # bool is one byte 0/1: OpenCV dilates it as uint8 without a conversion either way
         dil = cv2.dilate(bright.view(np.uint8).reshape(K * (hc + kh), wc), np.ones((kh, 1), np.uint8))
         dil = dil.view(bool).reshape(K, hc + kh, wc)[:, :hc] & M[:, r0:r1, j0 * cs : j1 * cs : cs]
@@ -318,7 +355,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         n[:, r0:r1] = cnt_c.reshape(K, hc)
         sum_c = cv2.reduce((Vc * inside).reshape(K * hc, wc), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
         ssum[:, r0:r1] = sum_c.reshape(K, hc)
-    prof = np.where(n > 0, (ssum / np.maximum(n, 1) - bg) / np.maximum(amp[:, None], 1e-12), 0.0)
+    prof = np.where(n > 0, (ssum / np.maximum(n, 1) - bg64[:, None]) / np.maximum(amp[:, None], 1e-12), 0.0)
     # compact each region's measured lines to the front (in row order), zero padding after them
     sel = n > 0
     cnt = np.count_nonzero(sel, axis=1)
@@ -326,7 +363,7 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
     order = np.argsort(~sel, axis=1, kind="stable")[:, :L]  # (K, L) crop rows
     pad = np.arange(L) >= cnt[:, None]
     flat = order + np.arange(0, K * H, H)[:, None]
-    y0 = boxes[:, 1:2].astype(np.float64)
+    y0 = np.asarray(y0).reshape(K, 1).astype(np.float64)
     return Measurements(
         outlines,
         amp.tolist(),
@@ -337,6 +374,29 @@ def measure_batch(gray, scale, boxes, masks, bg, kh, lit_fraction=0.35):
         cov,
         blur,
     )
+
+
+def _covariance(V, bg, Fe, Wt, outlines, level, lsb, widths, heights, groups):
+    """:func:`occjax.decode.covariance.centre_covariance` of a stack of regions of several frames
+    (:func:`measure_crops`' widths, heights and groups), each region's as its own frame's stack
+    gives it: the regions whose own stack holds an ellipse and the others in two calls."""
+    if widths is None:
+        return covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, lsb)
+    sw, sh = np.asarray(widths, np.int64) + 2, np.asarray(heights, np.int64)
+    ell = np.array([o is not None and o.kind == "ellipse" for o in outlines])
+    gen = np.zeros(len(outlines), bool)
+    if ell.any():
+        groups = np.asarray(groups)
+        gen = np.isin(groups, groups[ell])
+    if gen.all() or not gen.any():
+        return covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, lsb, stack_width=sw, stack_height=sh)
+    cov, shift = np.empty((len(outlines), 2, 2)), np.empty((len(outlines), 2))
+    for sel, general in ((np.flatnonzero(gen), True), (np.flatnonzero(~gen), False)):
+        cov[sel], shift[sel] = covariance.centre_covariance(
+            V[sel], bg[sel], Fe[sel], Wt[sel], [outlines[i] for i in sel], level[sel], lsb,
+            stack_width=sw[sel], stack_height=sh[sel], general=general,
+        )  # fmt: skip
+    return cov, shift
 
 
 class Measurements(NamedTuple):

@@ -1,0 +1,110 @@
+"""Frames decoded together (occjax.decode.frame.decode_frames_p: one measurement stack and one
+spectrum per padded length over all frames' regions) give what each frame decoded alone gives.
+
+Random renders (occjax/testing/stripes.py) with LEDs of 6-40 px radius and one of 135 px (a wide one changes the
+band profile's column step of its stack), ambient blobs (several size groups per frame), 8- and
+16-bit frames in one batch, 2FSOOK and tone schemes, veiling glare (the whole-extent stage)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from occjax.decode import decode_recording
+from occjax.decode.frame import FrameParams, decode_frame_p, decode_frames_p
+from occjax.io import write_recording
+from occjax.testing.stripes import Led, render
+
+TR = 1 / 24000
+TONES = (2000.0, 2500.0, 3000.0, 3500.0, 4000.0)
+
+
+def _frames(seed, n, *, tone=False, big=True, glare=None):
+    rng = np.random.default_rng(seed)
+    out = []
+    for f in range(n):
+        leds = []
+        for _ in range(int(rng.integers(2, 6))):
+            r = float(rng.uniform(6, 40))
+            c = (float(rng.uniform(r + 10, 700 - r - 10)), float(rng.uniform(r + 10, 600 - r - 10)))
+            if any(math.hypot(c[0] - o.center[0], c[1] - o.center[1]) < r + o.radius + 12 for o in leds):
+                continue
+            kw = {"freq_hz": float(rng.choice(TONES))} if tone else {"symbols": rng.integers(0, 2, 8)}
+            leds.append(Led(c, r, brightness=float(rng.uniform(0.4, 0.9)), phase=float(rng.uniform()), **kw))
+        if big and f % 3 == 0:  # > 254 px wide: its stack samples every 2nd column of a line
+            kw = {"freq_hz": TONES[0]} if tone else {"symbols": rng.integers(0, 2, 8)}
+            leds.append(Led((880.0, 330.0), 135.0, brightness=0.7, **kw))
+        blobs = [(float(rng.uniform(0, 1000)), float(rng.uniform(0, 600)), 25.0, 0.3)] if f % 2 else []
+        bits = 16 if f % 4 == 1 else 8
+        img = render(
+            (680, 1040) if big else (600, 800),
+            leds,
+            t0=f / 20.0,
+            row_time_s=TR,
+            blobs=blobs,
+            bits=bits,
+            glare=glare,
+            seed=seed * 100 + f,
+        )
+        out.append(img)
+    return out
+
+
+def _same(a, b, path=()):
+    """Equal but for floats, which agree within 1e-9 (relative, absolute below 1)."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _same(a[k], b[k], (*path, k))
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), path
+        for i, (u, v) in enumerate(zip(a, b, strict=True)):
+            _same(u, v, (*path, i))
+    elif isinstance(a, float):
+        assert (math.isnan(a) and math.isnan(b)) or abs(a - b) <= 1e-9 * max(1.0, abs(a)), (path, a, b)
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=str(path))
+    else:
+        assert a == b, (path, a, b)
+
+
+@pytest.mark.parametrize("tone", [False, True])
+def test_batched_frames_decode_as_each_alone(tone):
+    frames = _frames(3 + tone, 5, tone=tone)
+    p = FrameParams(row_time_s=TR, freqs_hz=TONES if tone else (2000.0, 4000.0), scheme="tone" if tone else "2fsook")
+    alone = [decode_frame_p(img, p, return_rejected=True) for img in frames]
+    together = decode_frames_p(frames, p, return_rejected=True)
+    assert sum(len(leds) for leds, _ in alone) >= 12  # (the renders hold LEDs the decoder finds)
+    assert any(len(rej) for _, rej in alone)  # ... and rejected regions (blobs)
+    _same(together, alone)
+
+
+def test_batched_frames_with_glare_and_columns_readout():
+    frames = _frames(7, 4, tone=True, big=False, glare=(0.3, 6.0, 150.0))
+    p = FrameParams(row_time_s=TR, freqs_hz=TONES, scheme="tone")
+    alone = [decode_frame_p(img, p, return_rejected=True) for img in frames]
+    assert any("halo_px" in str(a) or a[0] for a in alone)
+    _same(decode_frames_p(frames, p, return_rejected=True), alone)
+    q = FrameParams(row_time_s=TR, freqs_hz=TONES, scheme="tone", readout_axis="cols")
+    cols = [np.ascontiguousarray(img.T) for img in frames]
+    _same(
+        decode_frames_p(cols, q, return_rejected=True), [decode_frame_p(img, q, return_rejected=True) for img in cols]
+    )
+
+
+def test_decode_recording_batches_give_the_same_result(tmp_path):
+    frames = _frames(11, 9, big=False)
+    meta = {
+        "camera": {"width": 800, "height": 600, "row_time_s": TR, "fps": 20.0},
+        "modulation": {"scheme": "2fsook"},
+        "leds": [{"id": 1, "position_m": [0, 0, 2]}, {"id": 2, "position_m": [0.5, 0, 2]}],
+    }
+    path = tmp_path / "rec"
+    write_recording(path, meta, frames)
+    from occjax.io import read_recording
+
+    one = decode_recording(read_recording(path), batch_frames=1).to_dict()
+    for b in (4, 16):
+        _same(decode_recording(read_recording(path), batch_frames=b).to_dict(), one)
+    with pytest.raises(ValueError):
+        decode_recording(read_recording(path), batch_frames=0)
