@@ -11,6 +11,7 @@ and ``phone-1080p`` (8 frames, 1080x1920 read out along columns, seed 5).
    with ``git archive REF`` (fresh processes); every LED record compared field by field: IDs,
    symbols, tracks, statuses and every other non-float field must be equal, floats are reported
    as their largest absolute difference per field (``center_px`` within 1e-9 px is required).
+   ``--real``: also the two real Luxapose photos (``../shared/real``) as one 2-frame recording.
 2. Speed: :func:`occjax.decode.frame.decode_frame_p` per frame (thread CPU time, one thread, and
    process CPU time, ``NAME:process``: a compiled program's XLA threads; ``NAME:process_mean`` the
    mean, which the throughput sees), median per recording, in
@@ -89,6 +90,34 @@ def recordings() -> list[Path]:
     return out
 
 
+REAL = ROOT.parent / "shared" / "real" / "luxapose-chandelier0"
+
+
+def real_recording() -> list[Path]:
+    """The two Luxapose photos (``tests/test_decode_real.py``'s meta) as one 2-frame recording
+    under ``benchmarks/data/decode_ab/real`` (compared, not timed); [] without the photos."""
+    photos = sorted(REAL.glob("*.jpg")) if REAL.is_dir() else []
+    if len(photos) < 2:
+        return []
+    inch = 0.0254
+    beacons = [(2000.0, 31.75, -19.25), (3000.0, 6.25, 28.50), (4000.0, -7.00, -9.00), (5000.0, -42.00, -13.00)]
+    meta = {
+        "format": "occjax-recording/1",
+        "camera": {"width": 4352, "height": 7712, "fx": 5620.0},
+        "row_time_s": 21.035e-6,
+        "readout_axis": "cols",
+        "modulation": {"scheme": "tone"},
+        "leds": [
+            {"id": i, "position_m": [x * inch, y * inch, 0.0], "tone_hz": f} for i, (f, x, y) in enumerate(beacons)
+        ],
+        "frames": [str(p) for p in photos],
+    }
+    path = DATA / "real"
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "meta.json").write_text(json.dumps(meta))
+    return [path]
+
+
 def compare(a: dict, b: dict) -> dict:
     """Largest absolute difference per float field; raises on any other difference."""
     worst: dict[str, float] = {}
@@ -126,9 +155,11 @@ def main():
     ap.add_argument("--passes", type=int, default=2)
     ap.add_argument("--current-env", action="append", default=[])
     ap.add_argument("--baseline-env", action="append", default=[])
+    ap.add_argument("--real", action="store_true", help="also compare (not time) the two real Luxapose photos")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "decode_ab.json"))
     args = ap.parse_args()
     recs = [str(r) for r in recordings()]
+    same_recs = recs + ([str(r) for r in real_recording()] if args.real else [])
     rev = subprocess.run(
         ["git", "-C", str(ROOT), "rev-parse", "--short", args.baseline], capture_output=True, text=True
     )
@@ -145,7 +176,7 @@ def main():
         for name, tree in trees.items():
             env = {**os.environ, "PYTHONPATH": str(tree), **extra[name]}
             path = Path(tmp) / f"{name}.pkl"
-            subprocess.run([sys.executable, "-c", DUMP, str(path), *recs], check=True, cwd=tree, env=env)
+            subprocess.run([sys.executable, "-c", DUMP, str(path), *same_recs], check=True, cwd=tree, env=env)
             dumps[name] = pickle.loads(path.read_bytes())
         same = compare(dumps["current"], dumps["baseline"])
         centre = max((v for k, v in same["max_abs_diff"].items() if "center_px" in k.split("/")), default=0.0)

@@ -6,7 +6,9 @@ band profile's column step of its stack), ambient blobs (several size groups per
 16-bit frames in one batch, 2FSOOK and tone schemes, veiling glare (the whole-extent stage)."""
 
 import math
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -108,3 +110,17 @@ def test_decode_recording_batches_give_the_same_result(tmp_path):
         _same(decode_recording(read_recording(path), batch_frames=b).to_dict(), one)
     with pytest.raises(ValueError):
         decode_recording(read_recording(path), batch_frames=0)
+
+
+PHOTOS = Path(__file__).resolve().parent.parent.parent / "shared" / "real" / "luxapose-chandelier0"
+
+
+@pytest.mark.skipif(not PHOTOS.is_dir(), reason=f"{PHOTOS} not available")
+def test_real_photos_batched_as_alone():
+    """The two Luxapose photos (7712x4352 JPEG, read out along columns, large stacks with
+    ellipses and lines without light, whose padding the centre covariance's bounds see)."""
+    imgs = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted(PHOTOS.glob("*.jpg"))]
+    p = FrameParams(row_time_s=21.035e-6, freqs_hz=(2000.0, 3000.0, 4000.0, 5000.0), scheme="tone", readout_axis="cols")
+    alone = [decode_frame_p(img, p, return_rejected=True) for img in imgs]
+    assert all(len(leds) >= 4 for leds, _ in alone)
+    _same(decode_frames_p(imgs, p, return_rejected=True), alone)

@@ -135,6 +135,7 @@ def centre_covariance(
     *,
     stack_width=None,
     stack_height=None,
+    line_range=None,
     general=False,
 ):
     """:func:`_centre_covariance_np` (a compiled version measured no faster, also over 16
@@ -142,7 +143,7 @@ def centre_covariance(
     correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
     return _centre_covariance_np(
         V, bg, Fe, Wt, outlines, level, lsb, parts, correct,
-        stack_width=stack_width, stack_height=stack_height, general=general,
+        stack_width=stack_width, stack_height=stack_height, line_range=line_range, general=general,
     )  # fmt: skip
 
 
@@ -159,6 +160,7 @@ def _centre_covariance_np(
     *,
     stack_width=None,
     stack_height=None,
+    line_range=None,
     general=False,
 ):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
@@ -176,7 +178,9 @@ def _centre_covariance_np(
     units (0: none). ``parts``: also return a dict of the parts (diagnostics). stack_width,
     stack_height: (K,) the width and height of the stack of each region's own frame (when V
     stacks several frames' regions; default V's): its local-level samples stay within that
-    width, and the level's slope is 0 on that stack's last line as on V's. general: the
+    width, and the level's slope is 0 on that stack's last line as on V's; line_range (K, 2):
+    the lines [first, last + 1) that stack takes edges on (the lines beyond them count in no
+    sum of this function but in the bound of the level gradient, below). general: the
     ellipses' design (first-order distance, the a, b, angle columns) for circles too, as when
     their own frame's stack holds an ellipse.
 
@@ -246,7 +250,12 @@ def _centre_covariance_np(
     g_rel = (both * rel * sep).sum(1) / ss
     n_b = both.sum(1)
     var_g = (both * (rel - g_rel[:, None] * sep) ** 2).sum(1) / np.maximum(n_b - 1, 1) / ss
-    gmax = 0.5 / (sep.max(1) + 1)
+    if line_range is not None:  # (the lines of the region's own frame's stack only)
+        yl = Fe[:, :He, 1]
+        lr = np.asarray(line_range)
+        gmax = 0.5 / (np.where((yl >= lr[:, :1]) & (yl < lr[:, 1:]), sep, -np.inf).max(1) + 1)
+    else:
+        gmax = 0.5 / (sep.max(1) + 1)
     g_rel = np.minimum(np.maximum(g_rel, -gmax), gmax)
     chord = np.concatenate([X[:, He:] - X[:, :He]] * 2, 1)
     side = np.concatenate([np.full(He, 1.0), np.full(He, -1.0)])  # left edges: inside when g > 0

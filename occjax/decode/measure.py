@@ -73,17 +73,20 @@ EDGE_FRACTION = 0.5  # a line's edges: where it crosses this fraction of its own
 RIM_EDGE_FRACTION = 0.2  # ... for discs whose half-level contour is not their rim (see measure_batch)
 
 
-def _edge_points(V, e0, e1, level, lit, amp, bg, frac, index=False):
+def _edge_points(V, e0, e1, level, lit, amp, bg, frac, index=False, own_width=None):
     """Left and right edge of every line e0..e1 of every region at ``bg + frac * level``, sub-pixel
     (linear interpolation), as circle-fit features [x, y, 1, x^2 + y^2] (K, 2 He, 4), left edges
     then right, and weights (K, 2 He): the line's level / amp, 0 where the line is unlit or its
-    edges are not both inside the crop."""
+    edges are not both inside the crop. own_width: (K,) the width of each region's own frame's
+    stack (:func:`measure_crops`), which a line without light takes as its right "edge" there."""
     K, H, Wd = V.shape
     He = e1 - e0
     thr = bg + frac * level
     above = V[:, e0:e1] > np.where(lit, thr, np.inf)[..., None]  # unlit lines: nothing above
     left = np.argmax(above, axis=2)
     right = Wd - 1 - np.argmax(above[..., ::-1], axis=2)
+    if own_width is not None:  # (a line without light: its own stack's last column, as there)
+        right = np.where(above.any(axis=2), right, own_width[:, None] - 1)
     ok = (left > 0) & (right < Wd - 1) & (right - left >= 1) & (amp[:, None] > 0)
     # the four samples around both edges of every line: one gather from the flat stack (on lines
     # that are not ok the indices may reach the neighbouring line: finite values, weight 0)
@@ -270,8 +273,10 @@ def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, height
     # edges only on the lines some region lights (the others have no edge points)
     lit_lines = np.flatnonzero(lit.any(axis=0))
     e0, e1 = (int(lit_lines[0]), int(lit_lines[-1]) + 1) if lit_lines.size else (0, H)
+    own = None if widths is None else _own_stacks(lit, widths, heights, groups)
     level, lit = level[:, e0:e1], lit[:, e0:e1]
-    Fe, Wt, edges = _edge_points(V, e0, e1, level, lit, amp, bg32[:, None], EDGE_FRACTION, index=True)
+    ow = None if own is None else own["width"]
+    Fe, Wt, edges = _edge_points(V, e0, e1, level, lit, amp, bg32[:, None], EDGE_FRACTION, index=True, own_width=ow)
     fit = _trimmed_circle(Fe, Wt)
     # a disc brighter in the middle than at its rim (diffuser hot spot, dome) has half-level
     # contours that are not circles, and the bands decide which lines are measured: the circle
@@ -279,7 +284,10 @@ def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, height
     # line's level sit on the physical rim instead, and are kept where they fit clearly better.
     cand = np.flatnonzero(fit.good & (fit.rms > 0.15) & (fit.npts >= 30))
     if cand.size:
-        Fe2, Wt2 = _edge_points(V[cand], e0, e1, level[cand], lit[cand], amp[cand], bg32[cand, None], RIM_EDGE_FRACTION)
+        Fe2, Wt2 = _edge_points(
+            V[cand], e0, e1, level[cand], lit[cand], amp[cand], bg32[cand, None], RIM_EDGE_FRACTION,
+            own_width=None if ow is None else ow[cand],
+        )  # fmt: skip
         fit2 = _trimmed_circle(Fe2, Wt2)
         # ... and where the rim is not far outside the half-level contour (<= 1.3x: measured
         # 1.03-1.22 on dome/gaussian discs); a larger jump is a dim blob's tail around an LED
@@ -304,7 +312,7 @@ def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, height
         cx, cy, r = pl[k]
         outlines.append(Outline(cx, cy, r, r, 0.0, rmsl[k], nkl[k], "circle"))
     lsb = scale if np.dtype(dtype).kind in "ui" else 0.0
-    cov, shift = _covariance(V, bg64, Fe, Wt, outlines, rowmax - bg32[:, None], lsb, widths, heights, groups)
+    cov, shift = _covariance(V, bg64, Fe, Wt, outlines, rowmax - bg32[:, None], lsb, own)
     # the edges sit at a fraction of each line's maximum, inside the rim where the disc is dimmer
     # next to them (cos^4, emission angle, vignetting): the centre moved back by that bias
     for k in np.flatnonzero(np.any(shift != 0.0, axis=1)).tolist():
@@ -376,25 +384,42 @@ def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, height
     )
 
 
-def _covariance(V, bg, Fe, Wt, outlines, level, lsb, widths, heights, groups):
+def _own_stacks(lit, widths, heights, groups) -> dict:
+    """What :func:`measure_crops` needs of each region's own frame's stack: its width (crop width
+    + 2) and height, its ellipse group, and the lines its edges are taken on (the lines some
+    region of that stack lights; all of them where none does), each (K,) or (K, 2)."""
+    groups = np.asarray(groups)
+    lines = np.empty((len(groups), 2), np.int64)
+    for g in np.unique(groups).tolist():
+        sel = groups == g
+        on = np.flatnonzero(lit[sel].any(axis=0))
+        lines[sel] = (on[0], on[-1] + 1) if on.size else (0, int(np.max(np.asarray(heights)[sel])))
+    return {
+        "width": np.asarray(widths, np.int64) + 2,
+        "height": np.asarray(heights, np.int64),
+        "groups": groups,
+        "lines": lines,
+    }
+
+
+def _covariance(V, bg, Fe, Wt, outlines, level, lsb, own):
     """:func:`occjax.decode.covariance.centre_covariance` of a stack of regions of several frames
-    (:func:`measure_crops`' widths, heights and groups), each region's as its own frame's stack
+    (``own``: :func:`_own_stacks`; None: one frame's stack), each region's as its own frame's stack
     gives it: the regions whose own stack holds an ellipse and the others in two calls."""
-    if widths is None:
+    if own is None:
         return covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, lsb)
-    sw, sh = np.asarray(widths, np.int64) + 2, np.asarray(heights, np.int64)
+    kw = {"stack_width": own["width"], "stack_height": own["height"], "line_range": own["lines"]}
     ell = np.array([o is not None and o.kind == "ellipse" for o in outlines])
     gen = np.zeros(len(outlines), bool)
     if ell.any():
-        groups = np.asarray(groups)
-        gen = np.isin(groups, groups[ell])
+        gen = np.isin(own["groups"], own["groups"][ell])
     if gen.all() or not gen.any():
-        return covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, lsb, stack_width=sw, stack_height=sh)
+        return covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, lsb, **kw)
     cov, shift = np.empty((len(outlines), 2, 2)), np.empty((len(outlines), 2))
     for sel, general in ((np.flatnonzero(gen), True), (np.flatnonzero(~gen), False)):
         cov[sel], shift[sel] = covariance.centre_covariance(
-            V[sel], bg[sel], Fe[sel], Wt[sel], [outlines[i] for i in sel], level[sel], lsb,
-            stack_width=sw[sel], stack_height=sh[sel], general=general,
+            V[sel], bg[sel], Fe[sel], Wt[sel], [outlines[i] for i in sel], level[sel], lsb, general=general,
+            **{k: v[sel] for k, v in kw.items()},
         )  # fmt: skip
     return cov, shift
 
