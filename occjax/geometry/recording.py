@@ -44,6 +44,7 @@ from occjax import compiled
 from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
 from occjax.geometry.camera import NoDistortion, RadialTangential
+from occjax.geometry.check import MAX_VARIANCE_FACTOR
 from occjax.geometry.padding import bucket, pad_axis0, recording_bucket
 from occjax.geometry.rolling_shutter import line_axis, neighbours, pose_at, project_at
 from occjax.geometry.rotation import R_wc_to_attitude, R_wc_to_attitude_np, so3_exp, so3_exp_np, so3_log_np
@@ -658,10 +659,26 @@ LED_TEST_CHI2 = 13.8155  # chi-square(2) quantile at 1 - 1e-3: an LED whose resi
 CHI2_2_MEDIAN = 2.0 * np.log(2.0)
 
 
+def _gross_and_settled(st, drop, s2_fitted, s2_new) -> bool:
+    """Whether a round of :func:`_fit_variances` has decided that the fit is a gross fault: its LM
+    did not converge, its pixel variance factor exceeds :data:`check.MAX_VARIANCE_FACTOR` (100x in
+    sigma: a fault, not a noise level) both at the weights it was fitted with and re-estimated,
+    and the round rejected no LED (the data stay as they are).
+
+    Such a fit (two IDs swapped in the map, an IMU in degrees) has no minimum to converge to:
+    frames move off along the directions the fault opened (cameras running away to where their
+    LEDs image near one point, the cost falling ever more slowly), and each further round is
+    ``max_iter`` LM iterations at a re-estimated noise level of a fault (datasets/default, two IDs
+    swapped: eight rounds of 400 iterations, s2 from 5.5e7 to 3.3e7). The caller's verdict (a
+    pixel factor over 3: ``occjax.locate.gross_fault``) is the same at either."""
+    return not bool(st.converged) and not drop.any() and min(s2_fitted, s2_new) > MAX_VARIANCE_FACTOR
+
+
 def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, min_leds):
     """LM, Foerstner's variance-component updates and the rejection of LEDs that contradict the
     model (the largest w-test per frame above :data:`LED_TEST_CHI2`, on a robust pixel scale, while
-    the frame keeps ``min_leds`` (F,)), alternated until nothing changes."""
+    the frame keeps ``min_leds`` (F,)), alternated until nothing changes, or until a round shows the
+    fit to be a gross fault (:func:`_gross_and_settled`: that round's fit is returned)."""
     sig = np.array(s0, float)  # roll/pitch, yaw
     s2_pix = 1.0
     X, theta = start
@@ -674,6 +691,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     rows_y[:, 2 * N + 2] = np.asarray(data.imu_yaw)
     n_iter = 0
     contradicted = np.zeros(F, bool)
+    stopped = False
     for _ in range(max_iter):
         rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, 3), bool)], 1)
         w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
@@ -711,18 +729,23 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         drop = fails & determined
         contradicted = fails & ~determined  # the LED contradicts the model, the frame needs it
         change = max(np.max(np.abs(new_sig / sig - 1)), abs(np.sqrt(new_pix / s2_pix) - 1))
+        if _gross_and_settled(st, drop, s2_pix, new_pix):
+            stopped = True  # this round's fit, at the weights it was fitted with, is the answer
+            break
         sig, s2_pix = new_sig, new_pix
         if drop.any():
             mask[np.flatnonzero(drop), worst[drop]] = False
             data = data._replace(mask=mask.copy())
         elif change < 1e-3:
             break
-    w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
-    st = levenberg_marquardt(X, theta, data, w)
-    stats = statistics(st.X, st.theta, data, w)
+    if not stopped:
+        w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
+        st = levenberg_marquardt(X, theta, data, w)
+        stats = statistics(st.X, st.theta, data, w)
+        n_iter += int(st.it)
     m2 = _m2loglik(float(stats.cost), groups, sig, s2_pix, mask, mask0)
     return dict(
-        X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter + int(st.it), stats=stats,
+        X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter, stats=stats,
         sigma_imu=sig, s2_pix=s2_pix, groups=groups, m2loglik=m2, weights=w, data=data,
         rejected=mask0 & ~mask, contradicted=contradicted,
     )  # fmt: skip
