@@ -299,7 +299,10 @@ def table(results) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in results:
-        unv, amb = (s["status_counts"].get(st, 0) / s["n_frames"] if s["n_frames"] else None for st in ("unverified", "ambiguous"))
+        unv, amb = (
+            s["status_counts"].get(st, 0) / s["n_frames"] if s["n_frames"] else None
+            for st in ("unverified", "ambiguous")
+        )
         lines.append(
             f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(amb)} | {pct(s['repaired'])} | "
             f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} | "
