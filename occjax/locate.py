@@ -952,6 +952,7 @@ def solve_recording_frames(
         "imu_sigma_se_deg": deg(res.sigma_imu_se_rad) if has_rp.any() else None,
         "pixel_factor": res.pixel_factor,
         "pixel_factor_se": res.pixel_factor_se,
+        "pixel_factor_applied": res.pixel_factor_applied,
         "focal_px": res.focal_px,
         "sigma_focal_px": res.sigma_focal_px,
         "loglik": res.loglik,
@@ -969,8 +970,8 @@ def solve_recording_frames(
         "points": res.uv_at_start,
         "imu_rp": imu_rp - bias[:2],
         "imu_sigma": np.where(has_rp, res.sigma_imu_rad[0], np.inf),
-        "pixel_cov": cov * res.pixel_factor**2,
-        "pixel_sigma": float(np.sqrt(np.median(cov[mask][:, [0, 1], [0, 1]]))) * res.pixel_factor
+        "pixel_cov": cov * res.pixel_factor_applied**2,
+        "pixel_sigma": float(np.sqrt(np.median(cov[mask][:, [0, 1], [0, 1]]))) * res.pixel_factor_applied
         if mask.any()
         else DEFAULT_PIXEL_SIGMA,
     }
@@ -1144,15 +1145,18 @@ def recording_notes(info) -> list[str]:
 
 
 def pixel_factor_applies(info) -> bool:
-    """The recording's LED centres scatter significantly (2 standard errors) more than their
-    covariances: the recording model's sigma is scaled by the factor."""
-    return info["pixel_factor"] > 1.0 + 2.0 * info["pixel_factor_se"]
+    """The recording's LED centres scatter significantly (2 standard errors) more, or less, than
+    their covariances, and the recording model's sigma carries the factor
+    (:func:`occjax.geometry.recording.applied_pixel_variance`)."""
+    pf, se = info["pixel_factor"], info["pixel_factor_se"]
+    return abs(pf - 1.0) > 2.0 * se and info.get("pixel_factor_applied", pf) != 1.0
 
 
 def pixel_factor_note(info) -> str:
+    pf = info.get("pixel_factor_applied", info["pixel_factor"])
     return (
         f"the recording's LED centres scatter {info['pixel_factor']:.3g}x their decoder covariance "
-        f"(+- {info['pixel_factor_se']:.2g}): sigma scaled by {info['pixel_factor']:.3g}"
+        f"(+- {info['pixel_factor_se']:.2g}): sigma scaled by {pf:.3g}"
     )
 
 
@@ -1165,7 +1169,7 @@ def note_pixel_factor(checks, sol, info):
     for fields in checks:
         if fields.get("sigma_scale") is None:  # no fix checked
             continue
-        fields["sigma_scale"] = fields["sigma_scale"] * info["pixel_factor"]
+        fields["sigma_scale"] = fields["sigma_scale"] * info.get("pixel_factor_applied", info["pixel_factor"])
         fields["status_reason"] = f"{fields['status_reason']}; {note}" if fields.get("status_reason") else note
 
 

@@ -218,12 +218,10 @@ def test_decode_json_carries_the_covariance():
         assert S.shape == (2, 2) and np.isfinite(S).all()
 
 
-def test_slightly_elliptic_banded_disc_is_covered():
-    """A disc just round enough to stay a circle (b/a = 0.974 > the ellipse test's 0.97; a tilted
-    LED) with dark bands and JPEG: the circle fit's residuals hold the outline's cos 2 phi, its
-    trimming then keeps the lines near the circle and the centre moves by up to ~1 px with a
-    residual rms of 0.15 px. The ellipticity term (fitted 2nd harmonic, its bias through the
-    sampled lines) must cover it: without it d^2 reached ~1000 on these renders."""
+def _slightly_elliptic_banded_discs():
+    """Errors (n, 2) px and covariances (n, 2, 2) of the decoded centres of discs just round enough
+    to stay circles (b/a = 0.974 > the ellipse test's 0.97; a tilted LED) with dark bands, gamma
+    2.2 and JPEG 92 (independent-720p's LEDs: 51 px), 8 renders of 4 discs."""
     E, S = [], []
     for seed in range(8):
         rng = np.random.default_rng(seed)
@@ -239,12 +237,32 @@ def test_slightly_elliptic_banded_disc_is_covered():
             t = min(leds, key=lambda led: np.hypot(*(np.array(led.center) - c)))
             E.append(c - t.center)
             S.append(d["center_cov_px2"])
-    E, S = np.array(E), np.array(S)
-    assert len(E) >= 28
-    assert np.hypot(E[:, 0], E[:, 1]).max() > 0.5  # the case bites: some centres are off by > 0.5 px
-    d2 = np.einsum("ki,kij,kj->k", E, np.linalg.inv(S), E)
-    assert d2.max() < 13.8, np.sort(d2)[-5:]  # none beyond the 99.9 % point
-    assert 0.3 <= d2.mean() / 2 <= 2.0, d2.mean() / 2
+    return np.array(E), np.array(S)
+
+
+def test_slightly_elliptic_banded_disc_is_covered(monkeypatch):
+    """A slightly elliptic disc kept a circle: the circle fit's residuals hold the outline's
+    cos 2 phi, its trimming then keeps the lines near the circle and the circle's centre moves by
+    up to ~1 px with a residual rms of 0.15 px. The ellipticity term (fitted 2nd harmonic) predicts
+    that move through the sampled lines, b_h: it is subtracted from the centre
+    (``ELLIPTICITY_CORRECTION``) and the covariance holds its noise. Without the correction the
+    centres are off by up to > 0.5 px (covered only through b_h b_h^T); with it the rms error
+    falls > 2x and the covariance still covers (before the ellipticity term d^2 reached ~1000)."""
+    from occjax.decode import covariance
+
+    monkeypatch.setattr(covariance, "ELLIPTICITY_CORRECTION", False)
+    E0, S0 = _slightly_elliptic_banded_discs()
+    monkeypatch.setattr(covariance, "ELLIPTICITY_CORRECTION", True)
+    E, S = _slightly_elliptic_banded_discs()
+    assert len(E) == len(E0) >= 28
+    assert np.hypot(E0[:, 0], E0[:, 1]).max() > 0.5  # the case bites: some centres are off by > 0.5 px
+    rms = lambda e: np.sqrt(np.mean(np.sum(e * e, 1)))  # noqa: E731
+    assert rms(E) < 0.5 * rms(E0), (rms(E), rms(E0))
+    for e, s in ((E0, S0), (E, S)):
+        d2 = np.einsum("ki,kij,kj->k", e, np.linalg.inv(s), e)
+        assert d2.max() < 13.8, np.sort(d2)[-5:]  # none beyond the 99.9 % point
+        assert 0.3 <= d2.mean() / 2 <= 2.0, d2.mean() / 2
+    print("rms", rms(E0), "->", rms(E))
 
 
 def test_quantised_edges_give_a_finite_floor():

@@ -5,6 +5,8 @@ what it could not explain (on the walking camera of paper-walk the static model 
 447 decoded LEDs and was chosen: 38 mm median error on 3 ok frames, against 11 mm and 65 ok
 frames with the rolling-shutter model; docs/recording-model.md)."""
 
+from pathlib import Path
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -124,3 +126,40 @@ def test_lm_started_at_its_own_minimum_stops_at_once_as_converged(monkeypatch):
     for res in fits:
         st = recording.levenberg_marquardt(res["X"], res["theta"], res["data"], res["weights"])
         assert bool(st.converged) and int(st.it) <= 3, (bool(st.converged), int(st.it), float(st.lam))
+
+
+def test_the_motion_models_are_compared_at_common_noise_levels_not_each_at_its_own(monkeypatch):
+    """paper-walk's decoded LED centres (200 frames, 2-3 LEDs each, 0.3 m/s walk, rolling shutter;
+    the decoder's centres and covariances and locate's start poses, stored in
+    tests/data/paper_walk_b1n1_decoded.npz) with an IMU of 1 deg noise and (-1, 1, -5) deg offsets.
+    Each model's profile likelihood at its own variance components (the scoring before a076bdd)
+    prefers the static model: it rejects the LEDs that show the motion, and its pixel factor and
+    IMU noise estimates shrink with them. At common noise levels (``_common_chi2``) the
+    rolling-shutter model, which generated the data, is chosen, and its fixes cover the truth.
+    With the old scoring monkeypatched back, the first assertion fails."""
+    import occjax.geometry.recording as recording
+
+    d = np.load(Path(__file__).parent / "data" / "paper_walk_b1n1_decoded.npz")
+    seen = {}
+    common = recording._common_chi2
+
+    def spy(fits):
+        seen["own"] = {k: float(v[1]["m2loglik"]) for k, v in fits.items()}
+        seen["common"] = common(fits)
+        return seen["common"]
+
+    monkeypatch.setattr(recording, "_common_chi2", spy)
+    sol = solve_recording(
+        d["uv_px"], d["cov_px2"], d["leds_m"], d["mask"], radius_m=d["radius_m"], R0=d["R0"], C0=d["C0"],
+        t_s=d["t_s"], focal_px=float(d["focal_px"]), cx=float(d["cx"]), cy=float(d["cy"]), imu=d["imu"],
+        imu_has=d["imu_has"], readout_axis="rows", row_time_s=float(d["row_time_s"]),
+        exposure_s=float(d["exposure_s"]), motion="auto",
+    )  # fmt: skip
+    own, com = seen["own"], seen["common"]
+    assert sol.motion == "rolling-shutter", (own, com)
+    assert own["static"] < own["rolling-shutter"], own  # the old scoring picks the wrong model here
+    assert com["rolling-shutter"] < com["static"], com
+    ok = sol.status == 0
+    assert ok.sum() >= 50, ok.sum()
+    z = (sol.position_m[ok] - d["truth_position_m"][ok]) / sol.sigma_position_m[ok]
+    assert np.mean(np.abs(z) < 1.96) > 0.9, np.mean(np.abs(z) < 1.96, 0)

@@ -61,7 +61,15 @@ d(cx, cy, shape)). The covariance has five parts, each for a physically differen
    though it moves the circle centre only through the asymmetry of the sampled lines (dark bands,
    trimmed points). It is fitted as two more regressors h (residuals of part 1 cleaned of it) and
    its bias b_h = sum_i a_i h_i c enters as b_h b_h^T (up to 1 px on a 51 px disc with b / a =
-   0.974 whose trimming kept 60 % of its points).
+   0.974 whose trimming kept 60 % of its points). That bias is measured, not unknown: against the
+   truth the decoded centres' errors follow b_h with correlation 0.99 / 0.95 (x / y; slope 1.18 /
+   1.04) on independent-720p, so it is subtracted from the centre (``ELLIPTICITY_CORRECTION``; the
+   covariance then holds the noise of the corrected centre, the harmonic's included: the sandwich
+   of its influence [a_i] - u_h (A_h^-1)[c rows]) where the harmonic is measured (its
+   chi-square(2) beyond ``ELLIPTICITY_TEST_CHI2``) and the band model holds (sigma_e < 0.1 r,
+   ``ELLIPTICITY_MAX_BLUR``: on smaller blurred LEDs the band pattern's misfit leaks into the
+   harmonic); elsewhere b_h b_h^T stays in the covariance (docs/decoder.md, "Ellipticity
+   correction").
 
 Validation: scripts/centre_covariance.py, docs/decoder.md ("Centre covariance").
 """
@@ -78,7 +86,14 @@ LOCAL_LEVEL_CORRECTION = True  # subtract the local-level bias b_grad from the c
 E0_PX = 0.01  # sampling term of the pixel-scale floor (px rms per edge point), part 4
 INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / sigma_e^2 px rms
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
-ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic, its bias enters part 2
+ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic (part 5)
+# (with ELLIPTICITY_TERM) subtract its bias b_h from the centre; the covariance then holds its noise
+# (before: b_h b_h^T, which counted a bias the decoder measures as if it were unknown)
+ELLIPTICITY_CORRECTION = True
+ELLIPTICITY_TEST_CHI2 = 13.8155  # ... where the harmonic's chi-square(2) exceeds its 1 - 1e-3 quantile
+# ... and the band-phase model holds (edge width sigma_e below this share of the radius, the first-order
+# band term's limit, docs/decoder.md "Limits"): beyond it the band pattern's misfit leaks into the harmonic
+ELLIPTICITY_MAX_BLUR = 0.1
 # floor coherent only over the lines where the edge stays in one pixel column (off: it leaves the
 # independent renderer's LEDs under-covered, docs/decoder.md "Covariance after the bias fix")
 LOCAL_COHERENCE = False
@@ -138,7 +153,10 @@ def centre_covariance(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, corr
     from . import covariance_jit
 
     P, rms, ell, ok = _outline_params(outlines)
-    flags = (ELLIPTICITY_TERM, LOCAL_COHERENCE, READOUT_FLOOR, E0_PX, INTERP_PX, LOCAL_OFFSET)
+    flags = (
+        ELLIPTICITY_TERM, ELLIPTICITY_CORRECTION, ELLIPTICITY_TEST_CHI2, ELLIPTICITY_MAX_BLUR, LOCAL_COHERENCE, READOUT_FLOOR, E0_PX,
+        INTERP_PX, LOCAL_OFFSET,
+    )  # fmt: skip
     return covariance_jit.centre_covariance(V, bg, Fe, Wt, P, rms, ell, ok, level, lsb, correct, flags)
 
 
@@ -295,15 +313,34 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
         b_h = np.zeros((K, 2))
     # --- part 1: line-clustered sandwich (the two edges of a line are one cluster); the same
     # clusters give the noise of kappa
-    g = Z * res[..., None]
+    g = Zh * res[..., None]
     G = g[:, :He] + g[:, He:]
-    Bs = np.matmul(G.transpose(0, 2, 1), G)  # (K, p, p)
+    Bsh = np.matmul(G.transpose(0, 2, 1), G)  # (K, p + nh, p + nh)
+    Bs = Bsh[:, :p, :p]
     nl = (keep[:, :He] | keep[:, He:]).sum(1)
     npar = np.where(ell, 6, 4)
     corr = nl / np.maximum(nl - npar - (2 * ~ell if ELLIPTICITY_TERM else 0), 1)
     L2 = np.concatenate([Api[:, :2], Ai[:, -1:]], 1)  # rows: the plain fit's centre, kappa
     Bq = np.matmul(np.matmul(L2, Bs), L2.transpose(0, 2, 1)) * corr[:, None, None]
     Sn, var_kappa = Bq[:, :2, :2], Bq[:, 2, 2] + 1e-30
+    ell_corr = bool(nh) and ELLIPTICITY_CORRECTION
+    if ell_corr:
+        # the corrected centre, plain centre - u_h c: its influence on the scores sum w J^h eps is
+        # [Pc, 0] - u_h (Ah^-1)[p:], so its noise (the harmonic's included) is that sandwich.
+        # Only where the harmonic is measured (its chi-square(2) beyond ELLIPTICITY_TEST_CHI2):
+        # a round disc's c is noise, and subtracting u_h c adds it to the centre (small LEDs,
+        # whose few lines leave u_h large, lost 1.5-2x in their centres' rms); there b_h b_h^T
+        # stays in the covariance as before
+        Hc = Ahi[:, p:]
+        Sc = np.matmul(np.matmul(Hc, Bsh), Hc.transpose(0, 2, 1)) * corr[:, None, None] + 1e-30 * np.eye(nh)
+        c = bh[:, p:, 0]
+        d2c = np.einsum("ki,kij,kj->k", c, np.linalg.inv(Sc), c)
+        apply_h = (~ell) & (d2c > ELLIPTICITY_TEST_CHI2) & (sig_e < ELLIPTICITY_MAX_BLUR * P[:, 2])
+        Lc = np.concatenate([Api[:, :2], np.zeros((K, 2, nh))], -1) - np.matmul(u_h, Hc)
+        Snc = np.matmul(np.matmul(Lc, Bsh), Lc.transpose(0, 2, 1)) * corr[:, None, None]
+        Sn = np.where(apply_h[:, None, None], Snc, Sn)
+    else:
+        apply_h = np.zeros(K, bool)
     Pc = Api[:, :2]
     Pct = Pc.transpose(0, 2, 1)
     aa = np.matmul(np.matmul(Pc, M2), Pct)  # sum a a^T
@@ -324,9 +361,11 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
     kappa = np.maximum(v_post * (-beta[:, -1, 0] / var_kappa + 1.0 / k0), 0.0)
     usable = ok & (nl > npar) & np.isfinite(b_grad).all(1)
     shift = np.where(usable[:, None], -b_grad, 0.0) if correct else np.zeros((K, 2))
+    shift = shift + np.where((usable & apply_h)[:, None], -b_h, 0.0)
     b = kappa[:, None] * u_band + b_fit + (0.0 if correct else b_grad)
     Sb = b[:, :, None] * b[:, None, :] + v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :]
-    Sb += b_h[:, :, None] * b_h[:, None, :]  # (not added to b: no cancellation against the band bias)
+    bh_left = np.where(apply_h[:, None], 0.0, b_h)  # (not added to b: no cancellation against the band bias)
+    Sb += bh_left[:, :, None] * bh_left[:, None, :]
     if correct:  # the noise of the estimated gradient
         Sb += var_g[:, None, None] * u_g[:, :, None] * u_g[:, None, :]
     else:
@@ -356,6 +395,19 @@ def _centre_covariance_np(V, bg, Fe, Wt, outlines, level, lsb=0.0, parts=False, 
         return (
             S,
             shift,
-            dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, b_grad=b_grad, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep),
+            dict(
+                Sn=Sn,
+                Sb=Sb,
+                F=S - Sn - Sb,
+                b=b,
+                b_fit=b_fit,
+                b_grad=b_grad,
+                b_h=b_h,
+                kappa=kappa,
+                sig_e=sig_e,
+                frac=frac,
+                keep=keep,
+                Sb_band=v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :],
+            ),
         )
     return S, shift

@@ -71,7 +71,17 @@ def _kernel(Vf, pts, reg, level, scal, *, mixed, quantised, correct, flags):
     import jax
     import jax.numpy as jnp
 
-    elliptic_term, local_coherence, readout_floor, e0_px, interp_px, local_offset = flags
+    (
+        elliptic_term,
+        elliptic_correction,
+        elliptic_chi2,
+        elliptic_max_blur,
+        local_coherence,
+        readout_floor,
+        e0_px,
+        interp_px,
+        local_offset,
+    ) = flags
     X, Y, Wt = pts  # (K, M) each
     P, rms, ell, ok = reg[:, :5], reg[:, 5], reg[:, 6] > 0, reg[:, 7] > 0
     Hr, Ws, He_r = (scal[i].astype(jnp.int64) for i in range(3))  # real crop lines, width, lines per side
@@ -196,15 +206,28 @@ def _kernel(Vf, pts, reg, level, scal, *, mixed, quantised, correct, flags):
         res = (d - eps_g - jnp.matmul(J, beta)[..., 0]) * kf
         b_h = jnp.zeros((K, 2))
     # --- part 1
-    g = Z * res[..., None]
+    g = Zh * res[..., None]
     G = g[:, :He] + g[:, He:]
-    Bs = jnp.matmul(mT(G), G)
+    Bsh = jnp.matmul(mT(G), G)
+    Bs = Bsh[:, :p, :p]
     nl = (keep[:, :He] | keep[:, He:]).sum(1)
     npar = jnp.where(ell, 6, 4)
     corr = nl / jnp.maximum(nl - npar - (2 * (~ell) if elliptic_term else 0), 1)
     L2 = jnp.concatenate([Api[:, :2], Ai[:, -1:]], 1)
     Bq = jnp.matmul(jnp.matmul(L2, Bs), mT(L2)) * corr[:, None, None]
     Sn, var_kappa = Bq[:, :2, :2], Bq[:, 2, 2] + 1e-30
+    ell_corr = bool(nh) and bool(elliptic_correction)
+    if ell_corr:  # (where the harmonic is measured: its chi-square(2) beyond elliptic_chi2)
+        Hc = Ahi[:, p:]
+        Sc = jnp.matmul(jnp.matmul(Hc, Bsh), mT(Hc)) * corr[:, None, None] + 1e-30 * jnp.eye(nh)
+        c = bh[:, p:, 0]
+        det = Sc[:, 0, 0] * Sc[:, 1, 1] - Sc[:, 0, 1] * Sc[:, 1, 0]
+        d2c = (Sc[:, 1, 1] * c[:, 0] ** 2 - 2 * Sc[:, 0, 1] * c[:, 0] * c[:, 1] + Sc[:, 0, 0] * c[:, 1] ** 2) / det
+        apply_h = (~ell) & (d2c > elliptic_chi2) & (sig_e < elliptic_max_blur * P[:, 2])
+        Lc = jnp.concatenate([Api[:, :2], jnp.zeros((K, 2, nh))], -1) - jnp.matmul(u_h, Hc)
+        Sn = jnp.where(apply_h[:, None, None], jnp.matmul(jnp.matmul(Lc, Bsh), mT(Lc)) * corr[:, None, None], Sn)
+    else:
+        apply_h = jnp.zeros(K, bool)
     Pc = Api[:, :2]
     Pct = mT(Pc)
     aa = jnp.matmul(jnp.matmul(Pc, M2), Pct)
@@ -221,9 +244,10 @@ def _kernel(Vf, pts, reg, level, scal, *, mixed, quantised, correct, flags):
     kappa = jnp.maximum(v_post * (-beta[:, -1, 0] / var_kappa + 1.0 / k0), 0.0)
     usable = ok & (nl > npar) & jnp.isfinite(b_grad).all(1)
     shift = jnp.where(usable[:, None], -b_grad, 0.0) if correct else jnp.zeros((K, 2))
+    shift = shift + jnp.where((usable & apply_h)[:, None], -b_h, 0.0)
     b = kappa[:, None] * u_band + b_fit + (0.0 if correct else b_grad)
     outer = lambda x: x[:, :, None] * x[:, None, :]  # noqa: E731
-    Sb = outer(b) + v_post[:, None, None] * outer(u_band) + outer(b_h)
+    Sb = outer(b) + v_post[:, None, None] * outer(u_band) + outer(jnp.where(apply_h[:, None], 0.0, b_h))
     if correct:
         Sb = Sb + var_g[:, None, None] * outer(u_g)
     else:

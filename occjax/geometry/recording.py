@@ -393,7 +393,8 @@ class RecordingSolution:
     focal_px, sigma_focal_px; bias_rad (3,) roll, pitch, yaw offsets of the IMU (reading - truth)
     with sigma_bias_rad (3,) (nan where not estimated); sigma_imu_rad (2,) estimated noise of
     roll/pitch and yaw with their standard errors sigma_imu_se_rad (2,); pixel_factor (sigma_0,
-    the factor on the decoder's centre covariances) and its standard error; status (F,) int
+    the factor on the decoder's centre covariances, estimated) and its standard error,
+    pixel_factor_applied (the factor cov_pose is evaluated at: :func:`applied_pixel_variance`); status (F,) int
     codes; rms_px (F,); motion: "rolling-shutter" or "static"; velocity_mps (F, 3),
     angular_velocity_rad_s (F, 3) the motion used within each frame; uv_at_start (F, N, 2)
     the measured centres moved to the frame's start time and from the outline centre to the LED
@@ -418,6 +419,7 @@ class RecordingSolution:
     sigma_imu_se_rad: np.ndarray
     pixel_factor: float
     pixel_factor_se: float
+    pixel_factor_applied: float  # the factor the covariances carry (applied_pixel_variance)
     status: np.ndarray
     rms_px: np.ndarray
     motion: str
@@ -654,6 +656,26 @@ def _eye_pad(F0, Fp, N0, Np):
     return out
 
 
+SHRINK_SIGMAS = 2.0
+"""The pixel variance factor sigma_0 shrinks the decoder's covariances (below 1) only where its
+estimate is below 1 by more than this many of its standard errors (:func:`applied_pixel_variance`)."""
+
+
+def applied_pixel_variance(s2, redundancy):
+    """The pixel variance factor sigma_0^2 the reported covariance is evaluated at, from its REML
+    estimate ``s2`` over ``redundancy`` degrees of freedom: the estimate where it is >= 1 (the
+    LED centres scatter more than their covariances: sigma grows with it, significant or not) or
+    significantly below 1 (``sqrt(s2) < 1 - SHRINK_SIGMAS se0``, ``se0 = 1 / sqrt(2 (rho +
+    PRIOR_DOF))`` the estimate's standard error if the decoder's covariance were right: the test of
+    sigma_0 = 1 at ~2.3 % one-sided), else 1. A factor below 1 is never taken on the estimate's own
+    noise: a recording with few LEDs (se 0.1-0.2) would shrink its sigma by chance half the time,
+    and the covariance it would shrink is the decoder's conservative one (its pixel-scale floor,
+    docs/decoder.md)."""
+    s = float(np.sqrt(s2))
+    se0 = 1.0 / np.sqrt(2 * max(redundancy + PRIOR_DOF, 1e-9))
+    return float(s2) if s >= 1.0 or s < 1.0 - SHRINK_SIGMAS * se0 else 1.0
+
+
 LED_TEST_CHI2 = 13.8155  # chi-square(2) quantile at 1 - 1e-3: an LED whose residual exceeds it is rejected
 CHI2_2_MEDIAN = 2.0 * np.log(2.0)
 
@@ -721,9 +743,14 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     st = levenberg_marquardt(X, theta, data, w)
     stats = statistics(st.X, st.theta, data, w)
     m2 = _m2loglik(float(stats.cost), groups, sig, s2_pix, mask, mask0)
+    # the reported covariance at the applied factor (the fit and its likelihood at the estimate)
+    s2_applied = applied_pixel_variance(s2_pix, groups["pixels"]["redundancy"]) if estimate_pix else s2_pix
+    if s2_applied != s2_pix:
+        w = w._replace(pix=np.asarray(1 / np.sqrt(s2_applied)))
+        stats = statistics(st.X, st.theta, data, w)
     return dict(
         X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter + int(st.it), stats=stats,
-        sigma_imu=sig, s2_pix=s2_pix, groups=groups, m2loglik=m2, weights=w, data=data,
+        sigma_imu=sig, s2_pix=s2_pix, s2_applied=s2_applied, groups=groups, m2loglik=m2, weights=w, data=data,
         rejected=mask0 & ~mask, contradicted=contradicted,
     )  # fmt: skip
 
@@ -845,6 +872,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
         ),
         pixel_factor=float(np.sqrt(res["s2_pix"])),
         pixel_factor_se=float(se(np.sqrt(res["s2_pix"]), g["pixels"]["redundancy"])),
+        pixel_factor_applied=float(np.sqrt(res["s2_applied"])),
         status=status,
         rms_px=rms,
         motion=motion,

@@ -1,0 +1,167 @@
+"""Coverage of the recording model's 95 % intervals per scenario, same run before / after the
+decoder's ellipticity correction and the bounded pixel variance factor (issue 14 item 4).
+
+    python scripts/recording_model_data.py --out DATA                 # renders (once)
+    python scripts/recording_coverage_ab.py --data DATA --work WORK [--only NAME ...]
+
+Each scenario's frames are decoded twice (WORK/before/NAME, WORK/after/NAME: links to DATA's
+recording + that variant's decoded.json): "before" with ``ELLIPTICITY_CORRECTION`` off and the
+pixel factor applied as estimated (below 1 too, as main did), "after" as shipped. Then
+``locate_recording`` (the recording model, imu.csv as simulated, the study's evaluation:
+``recording_model_study.evaluate``) on each recording's first ``FRAMES`` frames. Reported per
+variant: ok frames, median error, per-axis coverage with its binomial 95 % half-width, median
+|z| (0.674 for a normal), the pixel factor (estimated, applied, standard error) and the motion
+model. Writes docs/results/recording_coverage_ab.json and docs/figures/recording_coverage_ab.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from recording_model_study import evaluate  # noqa: E402
+
+FRAMES = {  # scenario -> frames solved (None: all)
+    "paper-table3": None,
+    "paper-walk": None,
+    "paper-walk-1mps": 100,
+    "calibration": 120,
+    "phone-photo-2fsook": None,
+    "phone-1080p": None,
+    "independent-720p": None,
+}
+
+
+def variant(name: str):
+    """Context: the decoder / recording-model switches of a variant."""
+    import contextlib
+
+    import occjax.geometry.recording as recording
+    from occjax.decode import covariance
+
+    @contextlib.contextmanager
+    def ctx():
+        saved = covariance.ELLIPTICITY_CORRECTION, recording.applied_pixel_variance
+        if name == "before":
+            covariance.ELLIPTICITY_CORRECTION = False
+            recording.applied_pixel_variance = lambda s2, redundancy: float(s2)
+        try:
+            yield
+        finally:
+            covariance.ELLIPTICITY_CORRECTION, recording.applied_pixel_variance = saved
+
+    return ctx()
+
+
+def prepare(data: Path, work: Path, name: str, var: str) -> Path:
+    """WORK/VAR/NAME: links to DATA/NAME's files, and its decode under the variant."""
+    from occjax.decode import decode_recording
+    from occjax.io import read_recording
+
+    out = work / var / name
+    out.mkdir(parents=True, exist_ok=True)
+    for f in (data / name).iterdir():
+        if f.name != "decoded.json" and not (out / f.name).exists():
+            (out / f.name).symlink_to(f.resolve())
+    if not (out / "decoded.json").is_file():
+        t0 = time.perf_counter()
+        with variant(var), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            dec = decode_recording(read_recording(out))
+        (out / "decoded.json").write_text(dec.to_json())
+        print(f"{name} {var}: decoded in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    return out
+
+
+def solve(path: Path, var: str, frames) -> dict:
+    from recording_model_data import load_decoded
+
+    from occjax.io import read_recording
+    from occjax.locate import locate_recording
+
+    rec, dec = read_recording(path), load_decoded(path)
+    if frames:
+        dec.frames = dec.frames[:frames]
+    with variant(var), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = locate_recording(rec, decoded=dec)
+    out = evaluate(res, rec)
+    n = out["n_ok"]
+    if n:
+        c = np.array(out["coverage95"])
+        out["coverage95_halfwidth"] = (1.96 * np.sqrt(np.maximum(c * (1 - c), 0.05 * 0.95) / n)).round(3).tolist()
+    r = res.recording or {}
+    out["recording"] = {k: r.get(k) for k in ("motion", "pixel_factor", "pixel_factor_se", "pixel_factor_applied")}
+    out["frames_solved"] = len(dec.frames)
+    return out
+
+
+def figure(results: dict, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n in FRAMES if n in results]
+    fig, ax = plt.subplots(figsize=(9, 4))
+    x = np.arange(len(names))
+    for k, (var, c) in enumerate((("before", "tab:gray"), ("after", "tab:blue"))):
+        cov = np.array([results[n][var].get("coverage95") or [np.nan] * 3 for n in names], float)
+        hw = np.array([results[n][var].get("coverage95_halfwidth") or [np.nan] * 3 for n in names], float)
+        for j, mk in enumerate("o^s"):
+            ax.errorbar(
+                x + (k - 0.5) * 0.3 + (j - 1) * 0.07, cov[:, j], yerr=hw[:, j], fmt=mk, color=c, ms=4, lw=0.8,
+                label=f"recording model, {var}" if j == 0 else None,
+            )  # fmt: skip
+    ax.axhspan(0.92, 0.97, color="0.85", zorder=0, label="target [0.92, 0.97]")
+    ax.axhline(0.95, color="0.5", lw=0.8)
+    ax.set_xticks(
+        x, [f"{n}\n({results[n]['after'].get('n_ok')} ok)" for n in names], rotation=20, ha="right", fontsize=8
+    )
+    ax.set_ylabel("coverage of the 95 % interval (x o, y ^, z s)")
+    ax.set_ylim(0.5, 1.02)
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title("Per-axis coverage (binomial 95 % bars), imu.csv as simulated: before / after (same run)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=Path, required=True)
+    ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "recording_coverage_ab.json")
+    a = ap.parse_args(argv)
+    results = json.loads(a.out.read_text()) if a.out.is_file() else {}
+    for name, frames in FRAMES.items():
+        if a.only and name not in a.only:
+            continue
+        row = {}
+        for var in ("before", "after"):
+            row[var] = solve(prepare(a.data, a.work, name, var), var, frames)
+            s = row[var]
+            print(
+                f"{name:20s} {var:6s} ok {s['n_ok']}/{s['frames_solved']} median {s.get('median_error_mm', np.nan):.2f} mm "
+                f"cov {s.get('coverage95')} +- {s.get('coverage95_halfwidth')} |z| {s.get('median_abs_z')} {s['recording']}",
+                flush=True,
+            )
+        results[name] = row
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(json.dumps(results, indent=1))
+    figure(results, ROOT / "docs" / "figures" / "recording_coverage_ab.png")
+
+
+if __name__ == "__main__":
+    main()
