@@ -63,7 +63,8 @@ d(cx, cy, shape)). The covariance has five parts, each for a physically differen
    its bias b_h = sum_i a_i h_i c enters as b_h b_h^T (up to 1 px on a 51 px disc with b / a =
    0.974 whose trimming kept 60 % of its points). That bias is measured, not unknown: against the
    truth the decoded centres' errors follow b_h with correlation 0.99 / 0.95 (x / y; slope 1.18 /
-   1.04) on independent-720p, so it is subtracted from the centre (``ELLIPTICITY_CORRECTION``; the
+   1.04) on independent-720p, so it can be subtracted from the centre (``ELLIPTICITY_CORRECTION``,
+   off by default: see there; the
    covariance then holds the noise of the corrected centre, the harmonic's included: the sandwich
    of its influence [a_i] - u_h (A_h^-1)[c rows]) where the harmonic is measured (its
    chi-square(2) beyond ``ELLIPTICITY_TEST_CHI2``) and the band model holds (sigma_e < 0.1 r,
@@ -87,8 +88,11 @@ INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / 
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
 ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic (part 5)
 # (with ELLIPTICITY_TERM) subtract its bias b_h from the centre; the covariance then holds its noise
-# (before: b_h b_h^T, which counted a bias the decoder measures as if it were unknown)
-ELLIPTICITY_CORRECTION = True
+# (else b_h b_h^T, which counts a bias the decoder measures as if it were unknown). Off by default:
+# 4-5x better centres on slightly elliptic discs (independent-720p, phone-1080p), but on the tilted
+# tone-calibration scene one 25 px LED is over-corrected ~2x (its y error changes sign) while its
+# sigma falls 3x: the correction's own model error is not in the covariance yet (docs/decoder.md)
+ELLIPTICITY_CORRECTION = False
 ELLIPTICITY_TEST_CHI2 = 13.8155  # ... where the harmonic's chi-square(2) exceeds its 1 - 1e-3 quantile
 # ... and the band-phase model holds (edge width sigma_e below this share of the radius, the first-order
 # band term's limit, docs/decoder.md "Limits"): beyond it the band pattern's misfit leaks into the harmonic
