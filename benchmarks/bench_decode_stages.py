@@ -6,8 +6,8 @@
 Programs, each in fresh processes alternating over ``--rounds`` (thread CPU time; the machine is
 shared, so only the same run's ratios count): ``baseline`` (``git archive REF``: its
 ``decode_frame_p`` frame by frame), ``current_1`` (this checkout, batches of one frame) and
-``current_B`` (this checkout, ``decode_frames_p`` over ``--batch`` frames at a time, as
-``decode_recording`` reads them). Recordings: ``datasets/default`` (paper-table3 framing, 2FSOOK,
+``current_B`` (this checkout, ``decode_frames_p`` over ``--batch`` frames at a time, fewer
+where they exceed ``occjax.decode.BATCH_PIXELS``, as ``decode_recording`` reads them). Recordings: ``datasets/default`` (paper-table3 framing, 2FSOOK,
 600x800) and ``bench_decode_ab``'s simulated ``tone`` and ``phone-1080p``.
 
 Stages (the decoder's own functions, timed by wrappers in the child; ms per frame): ``prepare``
@@ -37,6 +37,7 @@ import os, json, sys, time
 for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"): os.environ[v] = "1"
 import cv2, numpy as np; cv2.setNumThreads(1)
 from occjax.io import read_recording
+import occjax.decode
 from occjax.decode import covariance, frame, measure
 B = int(sys.argv[1]); passes = int(sys.argv[2])
 acc = {}
@@ -63,10 +64,12 @@ for r in sys.argv[3:]:
                           **({"drift": mod.drift} if hasattr(mod, "drift") else {}))
     frames = [np.array(img) for _, img in rec.iter_frames()]
     batched = B > 0 and hasattr(frame, "decode_frames_p")
+    px = int(np.prod(frames[0].shape[:2]))
+    step = max(1, min(B, -(-occjax.decode.BATCH_PIXELS // px))) if batched else 1  # (as decode_recording)
     def run():
         if batched:
-            for i in range(0, len(frames), B):
-                frame.decode_frames_p(frames[i:i + B], p, True)
+            for i in range(0, len(frames), step):
+                frame.decode_frames_p(frames[i:i + step], p, True)
         else:
             for img in frames:
                 frame.decode_frame_p(img, p, True)

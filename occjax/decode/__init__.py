@@ -42,6 +42,7 @@ __all__ = [
 
 
 BATCH_FRAMES = 16  # frames decoded together by decode_recording (docs/performance.md, round 7)
+BATCH_PIXELS = 8_000_000  # ... and at most this many pixels (fewer large frames per batch)
 
 
 class DecodeWarning(UserWarning):
@@ -105,8 +106,9 @@ def decode_recording(
 
     row_time_s overrides the recording's; if neither is known it is estimated from the bands
     (warned). Corrupt/missing frames are skipped and reported; tracks get IDs from the LED map.
-    Frames are read and decoded ``batch_frames`` at a time (:func:`occjax.decode.frame.decode_frames_p`:
-    the same results as one at a time; at most that many frames are held in memory).
+    Frames are read and decoded ``batch_frames`` at a time, fewer where they hold more than
+    :data:`BATCH_PIXELS` pixels (:func:`occjax.decode.frame.decode_frames_p`: the same results as
+    one at a time; at most that many frames are held in memory).
     """
     if isinstance(batch_frames, bool) or int(batch_frames) != batch_frames or batch_frames < 1:
         raise ValueError(f"batch_frames: must be an integer >= 1, got {batch_frames!r}")
@@ -165,6 +167,7 @@ def decode_recording(
     n_bright_rejected = 0
     n_done = 0
     batch: list = []  # (index, image) of the frames read and not yet decoded
+    n_px = 0  # their pixels
 
     def frame_source():
         yield from buffered
@@ -206,8 +209,10 @@ def decode_recording(
             _warn(msgs, f"frame {i} ({name}) skipped: {img}")
             continue
         batch.append((i, img))
-        if len(batch) >= batch_frames:
+        n_px += int(np.prod(np.shape(img)[:2]))
+        if len(batch) >= batch_frames or n_px >= BATCH_PIXELS:
             flush()
+            n_px = 0
     flush()
 
     tracks = _decode_tracks(frames, mod, ids, tr, fps, eps_max)

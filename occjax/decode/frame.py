@@ -157,35 +157,37 @@ def _measure_frames(frames, kh, max_ratio: float = 2.0) -> list:
             widths=width[sel], heights=height[sel], groups=group[sel],
         )  # fmt: skip
         parts.append((sel, m))
-    # back to each frame's regions in order: (stack, row in it) of every region
-    where = np.empty((len(crops), 2), np.int64)
-    for j, (sel, _) in enumerate(parts):
-        where[sel, 0], where[sel, 1] = j, np.arange(len(sel))
+    # back to each frame's regions in order: the stacks' rows in one array per field (padded to
+    # the longest profile), then one gather per frame
+    L = max(m.rows.shape[1] for _, m in parts)
+    order = np.concatenate([sel for sel, _ in parts])
+    back = np.empty_like(order)
+    back[order] = np.arange(len(order))
+
+    def cat(name):
+        return np.concatenate([np.pad(getattr(m, name), ((0, 0), (0, L - m.rows.shape[1]))) for _, m in parts])[back]
+
+    rows, prof, wt = cat("rows"), cat("profile"), cat("weight")
+    n_rows = np.concatenate([m.n_rows for _, m in parts])[back]
+    cov = np.concatenate([m.center_cov for _, m in parts])[back]
+    blur = np.concatenate([m.edge_sigma for _, m in parts])[back]
+    outlines = [o for _, m in parts for o in m.outlines]
+    amp = [a for _, m in parts for a in m.amp]
     out, first = [], 0
     for nf in n:
-        picks = [(parts[j][1], r) for j, r in where[first : first + nf].tolist()]
+        if nf == 0:
+            out.append(measure_crops([], [], [], [], scale, dtype, kh))
+            continue
+        i = back[first : first + nf]
+        s = slice(first, first + nf)
         first += nf
-        out.append(_pick(picks) if picks else measure_crops([], [], [], [], scale, dtype, kh))
+        out.append(
+            Measurements(
+                [outlines[k] for k in i.tolist()], [amp[k] for k in i.tolist()], rows[s], prof[s], wt[s], n_rows[s],
+                cov[s], blur[s],
+            )
+        )  # fmt: skip
     return out
-
-
-def _pick(picks) -> Measurements:
-    """One frame's :class:`Measurements` from rows of the stacks': [(Measurements, row)]."""
-    L = max(m.rows.shape[1] for m, _ in picks)
-
-    def col(name):
-        return np.stack([np.pad(getattr(m, name)[r], (0, L - getattr(m, name).shape[1])) for m, r in picks])
-
-    return Measurements(
-        [m.outlines[r] for m, r in picks],
-        [m.amp[r] for m, r in picks],
-        col("rows"),
-        col("profile"),
-        col("weight"),
-        np.array([m.n_rows[r] for m, r in picks]),
-        np.stack([m.center_cov[r] for m, r in picks]),
-        np.array([m.edge_sigma[r] for m, r in picks]),
-    )
 
 
 def _records(shape, regs, meas: Measurements, min_led_px: float):
