@@ -7,8 +7,8 @@ For each program (``current``: this checkout; ``baseline``: ``git archive`` of R
 single-threaded) fits a warm-up recording of the same shapes as the timed ones (150 frames: the
 same padding buckets, so nothing is compiled in the timed part), then the 600 frames of
 ``bench_e2e`` (4 paper-table3 recordings x 150 frames, 600x800 PNG) with ``occjax.fit.fit``
-(figures and all); with ``--fast`` also ``current_fast``: the current code on the same frames
-stored as ``.npy`` stacks (memory-mapped, no PNG decoding), ``figures=False``. Rounds alternate the programs; the minimum CPU time over rounds is quoted, and
+(figures and all); with ``--fast`` also ``current_fast`` (and ``baseline_fast``): the code on
+the same frames stored as ``.npy`` stacks (memory-mapped, no PNG decoding), ``figures=False``. Rounds alternate the programs; the minimum CPU time over rounds is quoted, and
 the ratios are of the same run. ``naive``: ``benchmarks/naive_pipeline.py`` on the same frames,
 pinned the same way (CPU time from ``os.wait4``).
 
@@ -174,13 +174,14 @@ def main():
     runs: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory(prefix="bench_steady-") as tmp:
         progs = Programs(Path(tmp), args.baseline or None)
-        names = list(progs.trees) + (["current_fast"] if npy else [])
+        names = list(progs.trees) + ([f"{t}_fast" for t in progs.trees] if npy else [])
         outs = {}
         for rnd in range(args.rounds):
             for name in names if rnd % 2 == 0 else names[::-1]:
                 out = Path(tmp) / f"out-{name}-{rnd}"
-                if name == "current_fast":
-                    r = run_child(progs, "current", npy["warm"], npy["recs"], out, args.own_cache, figures=False)
+                if name.endswith("_fast"):
+                    tree = name.removesuffix("_fast")
+                    r = run_child(progs, tree, npy["warm"], npy["recs"], out, args.own_cache, figures=False)
                 else:
                     r = run_child(progs, name, warm, recs, out, args.own_cache)
                 runs.setdefault(name, []).append(r)
@@ -206,6 +207,10 @@ def main():
             result["current_fast_vs_current_cpu"] = best["current"]["cpu_s"] / best["current_fast"]["cpu_s"]
             fast = [{**r, "recording": r["recording"].removesuffix("-npy")} for r in read_rows(outs["current_fast"])]
             result["outputs_fast_vs_current"] = compare(fast, read_rows(outs["current"]))
+            if "baseline_fast" in best:
+                result["current_fast_vs_baseline_fast_cpu"] = (
+                    best["baseline_fast"]["cpu_s"] / best["current_fast"]["cpu_s"]
+                )
     result["machine"]["load_avg_end"] = os.getloadavg()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
