@@ -61,7 +61,16 @@ d(cx, cy, shape)). The covariance has five parts, each for a physically differen
    though it moves the circle centre only through the asymmetry of the sampled lines (dark bands,
    trimmed points). It is fitted as two more regressors h (residuals of part 1 cleaned of it) and
    its bias b_h = sum_i a_i h_i c enters as b_h b_h^T (up to 1 px on a 51 px disc with b / a =
-   0.974 whose trimming kept 60 % of its points).
+   0.974 whose trimming kept 60 % of its points). That bias is measured, not unknown: against the
+   truth the decoded centres' errors follow b_h with correlation 0.99 / 0.95 (x / y; slope 1.18 /
+   1.04) on independent-720p, so it can be subtracted from the centre (``ELLIPTICITY_CORRECTION``,
+   off by default: see there; the
+   covariance then holds the noise of the corrected centre, the harmonic's included: the sandwich
+   of its influence [a_i] - u_h (A_h^-1)[c rows]) where the harmonic is measured (its
+   chi-square(2) beyond ``ELLIPTICITY_TEST_CHI2``) and the band model holds (sigma_e < 0.1 r,
+   ``ELLIPTICITY_MAX_BLUR``: on smaller blurred LEDs the band pattern's misfit leaks into the
+   harmonic); elsewhere b_h b_h^T stays in the covariance (docs/decoder.md, "Ellipticity
+   correction").
 
 Validation: scripts/centre_covariance.py, docs/decoder.md ("Centre covariance").
 """
@@ -77,7 +86,17 @@ LOCAL_LEVEL_CORRECTION = True  # subtract the local-level bias b_grad from the c
 E0_PX = 0.01  # sampling term of the pixel-scale floor (px rms per edge point), part 4
 INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / sigma_e^2 px rms
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
-ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic, its bias enters part 2
+ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic (part 5)
+# (with ELLIPTICITY_TERM) subtract its bias b_h from the centre; the covariance then holds its noise
+# (else b_h b_h^T, which counts a bias the decoder measures as if it were unknown). Off by default:
+# 4-5x better centres on slightly elliptic discs (independent-720p, phone-1080p), but on the tilted
+# tone-calibration scene one 25 px LED is over-corrected ~2x (its y error changes sign) while its
+# sigma falls 3x: the correction's own model error is not in the covariance yet (docs/decoder.md)
+ELLIPTICITY_CORRECTION = False
+ELLIPTICITY_TEST_CHI2 = 13.8155  # ... where the harmonic's chi-square(2) exceeds its 1 - 1e-3 quantile
+# ... and the band-phase model holds (edge width sigma_e below this share of the radius, the first-order
+# band term's limit, docs/decoder.md "Limits"): beyond it the band pattern's misfit leaks into the harmonic
+ELLIPTICITY_MAX_BLUR = 0.1
 # floor coherent only over the lines where the edge stays in one pixel column (off: it leaves the
 # independent renderer's LEDs under-covered, docs/decoder.md "Covariance after the bias fix")
 LOCAL_COHERENCE = False
@@ -135,6 +154,7 @@ def centre_covariance(
     *,
     stack_width=None,
     stack_height=None,
+    line_range=None,
     general=False,
 ):
     """:func:`_centre_covariance_np` (a compiled version measured no faster, also over 16
@@ -142,7 +162,7 @@ def centre_covariance(
     correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
     return _centre_covariance_np(
         V, bg, Fe, Wt, outlines, level, lsb, parts, correct,
-        stack_width=stack_width, stack_height=stack_height, general=general,
+        stack_width=stack_width, stack_height=stack_height, line_range=line_range, general=general,
     )  # fmt: skip
 
 
@@ -159,6 +179,7 @@ def _centre_covariance_np(
     *,
     stack_width=None,
     stack_height=None,
+    line_range=None,
     general=False,
 ):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
@@ -176,7 +197,9 @@ def _centre_covariance_np(
     units (0: none). ``parts``: also return a dict of the parts (diagnostics). stack_width,
     stack_height: (K,) the width and height of the stack of each region's own frame (when V
     stacks several frames' regions; default V's): its local-level samples stay within that
-    width, and the level's slope is 0 on that stack's last line as on V's. general: the
+    width, and the level's slope is 0 on that stack's last line as on V's; line_range (K, 2):
+    the lines [first, last + 1) that stack takes edges on (the lines beyond them count in no
+    sum of this function but in the bound of the level gradient, below). general: the
     ellipses' design (first-order distance, the a, b, angle columns) for circles too, as when
     their own frame's stack holds an ellipse.
 
@@ -246,7 +269,12 @@ def _centre_covariance_np(
     g_rel = (both * rel * sep).sum(1) / ss
     n_b = both.sum(1)
     var_g = (both * (rel - g_rel[:, None] * sep) ** 2).sum(1) / np.maximum(n_b - 1, 1) / ss
-    gmax = 0.5 / (sep.max(1) + 1)
+    if line_range is not None:  # (the lines of the region's own frame's stack only)
+        yl = Fe[:, :He, 1]
+        lr = np.asarray(line_range)
+        gmax = 0.5 / (np.where((yl >= lr[:, :1]) & (yl < lr[:, 1:]), sep, -np.inf).max(1) + 1)
+    else:
+        gmax = 0.5 / (sep.max(1) + 1)
     g_rel = np.minimum(np.maximum(g_rel, -gmax), gmax)
     chord = np.concatenate([X[:, He:] - X[:, :He]] * 2, 1)
     side = np.concatenate([np.full(He, 1.0), np.full(He, -1.0)])  # left edges: inside when g > 0
@@ -322,15 +350,34 @@ def _centre_covariance_np(
         b_h = np.zeros((K, 2))
     # --- part 1: line-clustered sandwich (the two edges of a line are one cluster); the same
     # clusters give the noise of kappa
-    g = Z * res[..., None]
+    g = Zh * res[..., None]
     G = g[:, :He] + g[:, He:]
-    Bs = np.matmul(G.transpose(0, 2, 1), G)  # (K, p, p)
+    Bsh = np.matmul(G.transpose(0, 2, 1), G)  # (K, p + nh, p + nh)
+    Bs = Bsh[:, :p, :p]
     nl = (keep[:, :He] | keep[:, He:]).sum(1)
     npar = np.where(ell, 6, 4)
     corr = nl / np.maximum(nl - npar - (2 * ~ell if ELLIPTICITY_TERM else 0), 1)
     L2 = np.concatenate([Api[:, :2], Ai[:, -1:]], 1)  # rows: the plain fit's centre, kappa
     Bq = np.matmul(np.matmul(L2, Bs), L2.transpose(0, 2, 1)) * corr[:, None, None]
     Sn, var_kappa = Bq[:, :2, :2], Bq[:, 2, 2] + 1e-30
+    ell_corr = bool(nh) and ELLIPTICITY_CORRECTION
+    if ell_corr:
+        # the corrected centre, plain centre - u_h c: its influence on the scores sum w J^h eps is
+        # [Pc, 0] - u_h (Ah^-1)[p:], so its noise (the harmonic's included) is that sandwich.
+        # Only where the harmonic is measured (its chi-square(2) beyond ELLIPTICITY_TEST_CHI2):
+        # a round disc's c is noise, and subtracting u_h c adds it to the centre (small LEDs,
+        # whose few lines leave u_h large, lost 1.5-2x in their centres' rms); there b_h b_h^T
+        # stays in the covariance as before
+        Hc = Ahi[:, p:]
+        Sc = np.matmul(np.matmul(Hc, Bsh), Hc.transpose(0, 2, 1)) * corr[:, None, None] + 1e-30 * np.eye(nh)
+        c = bh[:, p:, 0]
+        d2c = np.einsum("ki,kij,kj->k", c, np.linalg.inv(Sc), c)
+        apply_h = (~ell) & (d2c > ELLIPTICITY_TEST_CHI2) & (sig_e < ELLIPTICITY_MAX_BLUR * P[:, 2])
+        Lc = np.concatenate([Api[:, :2], np.zeros((K, 2, nh))], -1) - np.matmul(u_h, Hc)
+        Snc = np.matmul(np.matmul(Lc, Bsh), Lc.transpose(0, 2, 1)) * corr[:, None, None]
+        Sn = np.where(apply_h[:, None, None], Snc, Sn)
+    else:
+        apply_h = np.zeros(K, bool)
     Pc = Api[:, :2]
     Pct = Pc.transpose(0, 2, 1)
     aa = np.matmul(np.matmul(Pc, M2), Pct)  # sum a a^T
@@ -351,9 +398,11 @@ def _centre_covariance_np(
     kappa = np.maximum(v_post * (-beta[:, -1, 0] / var_kappa + 1.0 / k0), 0.0)
     usable = ok & (nl > npar) & np.isfinite(b_grad).all(1)
     shift = np.where(usable[:, None], -b_grad, 0.0) if correct else np.zeros((K, 2))
+    shift = shift + np.where((usable & apply_h)[:, None], -b_h, 0.0)
     b = kappa[:, None] * u_band + b_fit + (0.0 if correct else b_grad)
     Sb = b[:, :, None] * b[:, None, :] + v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :]
-    Sb += b_h[:, :, None] * b_h[:, None, :]  # (not added to b: no cancellation against the band bias)
+    bh_left = np.where(apply_h[:, None], 0.0, b_h)  # (not added to b: no cancellation against the band bias)
+    Sb += bh_left[:, :, None] * bh_left[:, None, :]
     if correct:  # the noise of the estimated gradient
         Sb += var_g[:, None, None] * u_g[:, :, None] * u_g[:, None, :]
     else:
@@ -383,6 +432,19 @@ def _centre_covariance_np(
         return (
             S,
             shift,
-            dict(Sn=Sn, Sb=Sb, F=S - Sn - Sb, b=b, b_grad=b_grad, kappa=kappa, sig_e=sig_e, frac=frac, keep=keep),
+            dict(
+                Sn=Sn,
+                Sb=Sb,
+                F=S - Sn - Sb,
+                b=b,
+                b_fit=b_fit,
+                b_grad=b_grad,
+                b_h=b_h,
+                kappa=kappa,
+                sig_e=sig_e,
+                frac=frac,
+                keep=keep,
+                Sb_band=v_post[:, None, None] * u_band[:, :, None] * u_band[:, None, :],
+            ),
         )
     return S, shift
