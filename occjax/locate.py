@@ -487,8 +487,9 @@ def locate_recording(
     recording = None
     if recording_model:
         sol, chk_in, recording, rec_intr = solve_recording_frames(
-            rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
-        )
+            rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
+            smooth=st.smooth,
+        )  # fmt: skip
         gross = gross_fault(recording)
         if gross and had_imu.any() and (imu_gross_fault(recording) or _imu_contradicted(dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma)):
             # the IMU's estimated noise or offsets, or (a fit that failed with it) the per-frame fixes'
@@ -497,7 +498,7 @@ def locate_recording(
             # fails too
             sol2, chk2, recording2, rec_intr2 = solve_recording_frames(
                 rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
-                use_imu=False,
+                use_imu=False, smooth=st.smooth,
             )  # fmt: skip
             gross2 = gross_fault(recording2)
             if gross2 is None:
@@ -867,10 +868,12 @@ def centre_covariances(decoded_frames, ids, n_slots, pixel_sigma=None) -> np.nda
 
 
 def solve_recording_frames(
-    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, use_imu=True
-):
+    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, use_imu=True,
+    smooth=False,
+):  # fmt: skip
     """All frames of a recording through :func:`occjax.geometry.recording.solve_recording`
-    (use_imu False: without the IMU's attitude, roll, pitch and yaw; a gyroscope is kept).
+    (use_imu False: without the IMU's attitude, roll, pitch and yaw; a gyroscope is kept; smooth:
+    the smoothed trajectory, :mod:`occjax.geometry.smooth_prior`).
 
     Returns (sol: the arrays of :func:`solve_frames`; check inputs: the LED centres moved to each
     frame's start, the IMU with its estimated offsets removed and its estimated noise, the pixel
@@ -919,7 +922,7 @@ def solve_recording_frames(
         imu_has=np.stack([has_rp, has_yaw], -1),
         gyro=gyro_for(rec, idx),
         readout_axis=rec.readout_axis, row_time_s=rec.row_time_s, exposure_s=rec.exposure_s,
-        motion=motion,
+        motion=motion, smooth=smooth,
     )  # fmt: skip
     if intr.focal_px is None:
         intr = dataclasses.replace(
@@ -960,6 +963,10 @@ def solve_recording_frames(
         "nonfinite_frames": int(np.sum(res.status == int(Status.nonfinite))),
         "frames_set_aside": int(np.sum(res.set_aside)),
     }
+    if res.process_noise is not None:
+        from occjax.geometry.smooth_prior import GROUPS
+
+        info["process_noise"] = {g: float(q) for g, q in zip(GROUPS, res.process_noise, strict=True)}
     check_in = {
         "mask": mask & ~res.rejected_leds,
         "rejected": [

@@ -66,6 +66,12 @@ class LocateSettings:
         default="auto",
         choices=MOTIONS,
     )
+    smooth: bool = _opt(
+        "recording model: a smoothed trajectory, each frame's velocities estimated with its pose and a "
+        "constant-velocity prior between frames whose process noise is estimated from the data (frames with "
+        "2-3 LEDs, collinear ones included, are determined through their neighbours; docs/recording-model.md)",
+        default=False,
+    )
     max_frames: int | None = _opt("decode and solve at most the first N frames", default=None, type=int, metavar="N")
 
     def __post_init__(self):

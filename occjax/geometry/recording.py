@@ -43,6 +43,7 @@ import numpy as np
 from occjax import compiled
 from occjax.compiled import exported_jit
 from occjax.geometry import block_tridiagonal as bt
+from occjax.geometry import smooth_prior as sm
 from occjax.geometry.camera import NoDistortion, RadialTangential
 from occjax.geometry.padding import bucket, pad_axis0, recording_bucket
 from occjax.geometry.rolling_shutter import line_axis, neighbours, pose_at, project_at
@@ -81,7 +82,10 @@ class Data(NamedTuple):
     free (K,) 1.0 where theta is estimated; dist (5,) the lens, OpenCV's (k1, k2, p1, p2, k3),
     or (0,): pinhole; axis (2,) the image axis along which the read-out lines are stacked
     (:func:`~occjax.geometry.rolling_shutter.line_axis`: the decoder samples each outline on the
-    lines, which through a lens moves the fitted centre)."""
+    lines, which through a lens moves the fitted centre); cv_dt (F,) s from frame i to frame i + 1
+    where the constant-velocity prior links them (0: no link; only with the smoothed state,
+    :mod:`occjax.geometry.smooth_prior`), cv_w (4,) its 1 / sqrt(q) of position (m^2 / s^3) and
+    rotation (rad^2 / s^3), :data:`occjax.geometry.smooth_prior.GROUPS`."""
 
     uv: jnp.ndarray
     Linv: jnp.ndarray
@@ -106,6 +110,8 @@ class Data(NamedTuple):
     free: jnp.ndarray
     dist: jnp.ndarray
     axis: jnp.ndarray
+    cv_dt: jnp.ndarray
+    cv_w: jnp.ndarray
 
 
 class Weights(NamedTuple):
@@ -129,19 +135,25 @@ def lens(dist):
 
 
 def frame_pose(x, R0):
-    """(R world->camera, C) of pose parameters x (6,) on the reference rotation R0."""
-    return so3_exp(x[:3]) @ R0, x[3:]
+    """(R world->camera, C) of pose parameters x (6,) (or a smoothed state (12,)) on the reference
+    rotation R0."""
+    return so3_exp(x[:3]) @ R0, x[3:6]
 
 
 def led_poses(x_i, x_n, d, R0_n):
-    """Poses (R (N, 3, 3), C (N, 3)) at frame i's LED times; d is frame i's slice of :class:`Data`."""
+    """Poses (R (N, 3, 3), C (N, 3)) at frame i's LED times; d is frame i's slice of :class:`Data`.
+    A smoothed state (12,) moves with its own velocities (:func:`occjax.geometry.smooth_prior.pose_at_time`)."""
+    if x_i.shape[0] == sm.SP:
+        return sm.pose_at_time(x_i, d.R0, d.tau)
     R_i, C_i = frame_pose(x_i, d.R0)
     R_n, C_n = frame_pose(x_n, R0_n)
     return pose_at(R_i, C_i, R_n, C_n, d.s_pos, d.s_rot, d.tau, d.omega)
 
 
 def frame_residuals(x_i, x_n, theta, d, R0_n, w: Weights):
-    """Whitened residuals (2N + 3,) of one frame: LEDs (row-major), IMU roll, pitch, yaw."""
+    """Whitened residuals (2N + 3,) of one frame: LEDs (row-major), IMU roll, pitch, yaw; with a
+    smoothed state (x (12,)) also the constant-velocity prior to the next frame (12 rows,
+    :func:`occjax.geometry.smooth_prior.cv_residuals`)."""
     R, C = led_poses(x_i, x_n, d, R0_n)
     f = d.f_ref * jnp.exp(theta[3])
     uv, _ = project_at(R, C, d.leds, f, d.cx, d.cy, d.radius, lens(d.dist), axis=d.axis)
@@ -151,7 +163,10 @@ def frame_residuals(x_i, x_n, theta, d, R0_n, w: Weights):
     roll, pitch, yaw = R_wc_to_attitude(R_i.T)
     rp = _wrap(jnp.stack([roll + theta[0], pitch + theta[1]]) - d.imu[:2]) * w.rp
     y = _wrap(yaw + theta[2] - d.imu[2]) * w.yaw
-    return jnp.concatenate([e.ravel(), jnp.where(d.imu_rp, rp, 0.0), jnp.where(d.imu_yaw, y, 0.0)[None]])
+    out = [e.ravel(), jnp.where(d.imu_rp, rp, 0.0), jnp.where(d.imu_yaw, y, 0.0)[None]]
+    if x_i.shape[0] == sm.SP:
+        out.append(sm.cv_residuals(x_i, x_n, d.R0, R0_n, d.cv_dt, d.cv_w))
+    return jnp.concatenate(out)
 
 
 def shared_residuals(theta, data: Data):
@@ -163,7 +178,7 @@ def shared_residuals(theta, data: Data):
 
 
 def _frame_fields(data):
-    keys = ("uv", "Linv", "leds", "radius", "mask", "tau", "s_pos", "s_rot", "omega", "imu", "imu_rp", "imu_yaw", "R0")
+    keys = ("uv", "Linv", "leds", "radius", "mask", "tau", "s_pos", "s_rot", "omega", "imu", "imu_rp", "imu_yaw", "R0", "cv_dt")
     return {k: getattr(data, k) for k in keys}
 
 
@@ -181,11 +196,13 @@ class _Frame(NamedTuple):
     imu_rp: jnp.ndarray
     imu_yaw: jnp.ndarray
     R0: jnp.ndarray
+    cv_dt: jnp.ndarray
     cx: jnp.ndarray
     cy: jnp.ndarray
     f_ref: jnp.ndarray
     dist: jnp.ndarray
     axis: jnp.ndarray
+    cv_w: jnp.ndarray
 
 
 def _frames(data: Data) -> _Frame:
@@ -194,6 +211,7 @@ def _frames(data: Data) -> _Frame:
     return _Frame(
         **_frame_fields(data), cx=bc(data.cx), cy=bc(data.cy), f_ref=bc(data.f_ref),
         dist=jnp.broadcast_to(data.dist, (F,) + data.dist.shape), axis=jnp.broadcast_to(data.axis, (F, 2)),
+        cv_w=jnp.broadcast_to(data.cv_w, (F,) + data.cv_w.shape),
     )  # fmt: skip
 
 
@@ -229,7 +247,7 @@ class Blocks(NamedTuple):
 def normal_equations(X, theta, data: Data, w: Weights) -> Blocks:
     """J^T J and J^T r of the whole recording in blocks (see :mod:`occjax.geometry.block_tridiagonal`)."""
     fr = _frames(data)
-    F = X.shape[0]
+    F, P = X.shape  # P: 6 (pose), or 12 (a smoothed state)
 
     def one(x_i, x_n, d, R0_n):
         z = jnp.concatenate([x_i, x_n, theta])
@@ -279,7 +297,7 @@ def levenberg_marquardt(X0, theta0, data: Data, w: Weights, max_iter: int = 400)
 
     def body(s: LMState):
         b = normal_equations(s.X, s.theta, data, w)
-        eyeP, eyeK = jnp.eye(P), jnp.eye(K)
+        eyeP, eyeK = jnp.eye(s.X.shape[1]), jnp.eye(K)
         D = b.D + s.lam * b.D * eyeP
         V = b.V + s.lam * b.V * eyeK
         sol = bt.solve_arrow(D, b.B, b.W, V, -b.gx, -b.gt)
@@ -334,7 +352,7 @@ def statistics(X, theta, data: Data, w: Weights) -> Stats:
     b = normal_equations(X, theta, data, w)
     sol = bt.solve_arrow(b.D, b.B, b.W, b.V, jnp.zeros_like(b.gx), jnp.zeros_like(b.gt))
     cov = bt.marginal_covariance(sol)
-    F = X.shape[0]
+    F, P = X.shape
     idx = jnp.arange(F)
     nb = data.nb
     # cov(x_i, x_nb(i)): the next frame's cross block, or the previous one's transposed
@@ -359,16 +377,18 @@ def statistics(X, theta, data: Data, w: Weights) -> Stats:
     Lc = sol.factor.L
     info = jnp.einsum("fij,fkj->fik", Lc, Lc)
     S_free = sol.S * jnp.outer(data.free, data.free) + jnp.diag(1 - data.free)
-    own, drop = _own_conditions(b.J, N)
+    own, drop = _own_conditions(b.J, N, P, b.D if P == sm.SP else None)
     return Stats(cov.x, cov.theta, cov.x_theta, b.r, h, led_stat, _cond(info), _cond(S_free), b.cost, own, drop)
 
 
-def _own_conditions(J, N):
+def _own_conditions(J, N, P=P, D=None):
     """Condition (correlation-scaled) of each frame's own information ``J_i^T J_i`` (its LED and
     IMU rows, its own pose; what the frame determines without its neighbour and the shared
-    parameters), (F,), and of the same with each LED's two rows left out, (F, N). J (F, M, 2P + K)."""
+    parameters), (F,), and of the same with each LED's two rows left out, (F, N). J (F, M, 2P + K).
+    D (F, P, P): the information of each frame's state given its neighbours instead (a smoothed
+    recording: the constant-velocity prior to both neighbours determines what the LEDs leave free)."""
     Ji = J[..., :P]
-    H = jnp.einsum("fmi,fmj->fij", Ji, Ji)
+    H = jnp.einsum("fmi,fmj->fij", Ji, Ji) if D is None else D
     Jl = Ji[:, : 2 * N].reshape(Ji.shape[0], N, 2, P)
     H_drop = H[:, None] - jnp.einsum("fnai,fnaj->fnij", Jl, Jl)
     return _cond(H), _cond(H_drop)
@@ -404,7 +424,9 @@ class RecordingSolution:
     the frames left out of the joint solve, because their own information (:attr:`Stats.cond_own`)
     is singular (status ill_conditioned: one such block would make every frame's covariance NaN),
     or an LED contradicts the model and the frame's pose is not determined without it (status
-    inconsistent)."""
+    inconsistent); process_noise (4,) the smoothed trajectory's estimated q (position q1, q2
+    m^2/s^3, rotation q1, q2 rad^2/s^3, :mod:`occjax.geometry.smooth_prior`; None without ``smooth``), with velocity_mps / angular_velocity_rad_s its
+    states' velocities."""
 
     position_m: np.ndarray
     rvec: np.ndarray
@@ -431,6 +453,7 @@ class RecordingSolution:
     led_residual_px: np.ndarray  # (F, N) |model - measurement| px
     set_aside: np.ndarray  # (F,) bool: left out of the joint solve (status ill_conditioned / inconsistent)
     model: tuple = None  # (Data, Weights, theta) of the fit: its information at other poses (:func:`crlb_at`)
+    process_noise: np.ndarray | None = None  # (4,) q of the smoothed trajectory (smooth_prior.GROUPS)
 
 
 def _inv_sqrt_cov(cov):
@@ -475,6 +498,7 @@ def solve_recording(
     max_vce_iter=12,
     bias_prior_rad=BIAS_PRIOR_RAD,
     typical_sigma_rad=TYPICAL_SIGMA_RAD,
+    smooth=False,
 ) -> RecordingSolution:
     """Solve a recording's frames together (see the module docstring).
 
@@ -490,7 +514,10 @@ def solve_recording(
     exposure_s: the rolling shutter (row_time_s None: frames are instants); max_gap_s: frames
     further apart are not interpolated (None: 2.5 x the median spacing); motion: "auto" (the
     rolling-shutter model and the static one are both fitted, the likelier kept), "rolling-shutter"
-    or "static"."""
+    or "static"; smooth: the smoothed trajectory instead (each frame's state carries its velocities,
+    a constant-velocity prior links consecutive frames with a process noise estimated from the data,
+    :mod:`occjax.geometry.smooth_prior`; ``motion`` is then "smooth"; a frame with 2 LEDs takes part,
+    determined through its neighbours)."""
     uv = np.asarray(uv_px, float)
     F0, N0 = uv.shape[:2]
     mask = np.asarray(mask, bool)
@@ -500,6 +527,8 @@ def solve_recording(
     imu_has = np.zeros((F0, 2), bool) if imu_has is None else np.asarray(imu_has, bool)
     focal_known = focal_px is not None
     usable = (n_led >= 3) | ((n_led == 2) & imu_has[:, 0] & focal_known)
+    if smooth and F0 > 1:
+        usable = n_led >= 2  # the constant-velocity prior determines what two LEDs leave free
     set_aside = np.zeros(F0, int)  # frames set aside before the joint solve: their status code
     t = np.asarray(t_s, float)
     if motion not in ("auto", "rolling-shutter", "static"):
@@ -507,6 +536,9 @@ def solve_recording(
     rs_possible = row_time_s is not None and F0 > 1
     if not rs_possible:
         motion = "static"
+    smooth = bool(smooth) and F0 > 1
+    if smooth:
+        motion = "smooth"
     gap = max_gap_s
     if gap is None and F0 > 1:
         gap = 2.5 * float(np.median(np.diff(t)))
@@ -546,14 +578,19 @@ def solve_recording(
     def data_for(plan, usable):
         nb, dt = neighbours(t, usable, gap if gap is not None else 0.0)
         anchor = ~usable
-        if plan == "static":
+        cv_dt = np.zeros(F0)
+        if plan == "smooth":  # no interpolation: the state's velocities; the prior links i, i + 1
+            cv_dt = sm.links(t, usable, gap if gap is not None else 0.0)
+            nb = np.where(cv_dt > 0, np.arange(F0) + 1, np.arange(F0))
+            dt = np.where(cv_dt > 0, cv_dt, np.inf)
+        if plan in ("static", "smooth"):
             s = np.zeros((F0, N0))
-            nbp = np.arange(F0)
+            nbp = nb if plan == "smooth" else np.arange(F0)
         else:
             s = np.where(np.isfinite(dt)[:, None], tau / np.where(np.isfinite(dt), dt, 1.0)[:, None], 0.0)
             nbp = nb
         s_rot = np.where(gyro_on[:, None], 0.0, s)
-        om = omega if plan != "static" else np.zeros_like(omega)
+        om = omega if plan == "rolling-shutter" else np.zeros_like(omega)
         idx_pad = np.concatenate([nbp, np.arange(F0, Fp)])
         return Data(
             uv=np.asarray(padF(padN(uv))),
@@ -579,10 +616,14 @@ def solve_recording(
             free=np.asarray(free),
             dist=np.asarray(dist),
             axis=np.asarray(line_axis(readout_axis)),
+            cv_dt=np.asarray(padF(cv_dt)),
+            cv_w=np.asarray(1.0 / np.sqrt(sm.TYPICAL_Q)),
         ), dt
 
     X0 = np.zeros((Fp, P))
     X0[:F0, 3:] = C0
+    if smooth:
+        X0 = sm.start_state(C0, Fp)
     att = _attitude(R0)
     d_att = _wrap_np(imu - att)
     good = usable & (n_led >= 4)
@@ -602,7 +643,7 @@ def solve_recording(
     # "determined" at ~1e12 through them alone; judging the LEDs as points would set those frames
     # aside, but on paper-walk-1mps without an IMU that exposes runs of wrong rolling-shutter fits
     # at ~1 mm sigma, which the recording's scatter now sets aside: docs/recording-model.md)
-    d0 = data_for("static", usable)[0]
+    d0 = data_for("smooth" if smooth else "static", usable)[0]
     # the LM and the solution points have these shapes too: in a cold process they compile on
     # another core while the statistics below compile here (occjax.compiled.precompile)
     compiled.precompile(levenberg_marquardt, X0, theta0, d0, w0)
@@ -614,15 +655,18 @@ def solve_recording(
     # an LED is rejected only while its frame stays determined: 3 LEDs, or 2 with the IMU and a known
     # focal, and its own information without the LED well conditioned (_fit_variances)
     min_leds = padF(np.where(imu_has[:, 0] & focal_known, 2, 3), 3)
+    if smooth:
+        min_leds = padF(np.full(F0, 3), 3)
     plans = ["static", "rolling-shutter"] if motion == "auto" else [motion]
     for attempt in range(2):
         fits = {}
         start = (X0, theta0)
         for plan in plans:
             data, dt = data_for(plan, usable)
-            res = _fit_variances(
-                start, data, s0, estimate_variances and has_imu, estimate_variances, max_vce_iter, min_leds
+            fit = lambda start, data, update=None: _fit_variances(
+                start, data, s0, estimate_variances and has_imu, estimate_variances, max_vce_iter, min_leds, update
             )
+            res = _fit_smooth(fit, start, data, estimate_variances) if plan == "smooth" else fit(start, data)
             fits[plan] = (dt, res)
             start = (res["X"], res["theta"])
         loglik = {k: float(v[1]["m2loglik"]) for k, v in fits.items()}
@@ -654,28 +698,52 @@ def _eye_pad(F0, Fp, N0, Np):
     return out
 
 
+def _fit_smooth(fit, start, data: Data, estimate):
+    """The smoothed recording's fit: ``fit(start, data, update)`` (:func:`_fit_variances`) with the
+    process noise q as more variance components, updated by Foerstner's rule in the same rounds
+    (:func:`occjax.geometry.smooth_prior.update_q`; held fixed at its start when not ``estimate``).
+    Returns the fit with ``q`` (4,) and its variance groups added."""
+    linked = np.asarray(data.cv_dt) > 0
+    N = np.asarray(data.mask).shape[1]
+
+    def update(data, st):
+        q = 1.0 / np.asarray(data.cv_w, float) ** 2
+        q_new, _ = sm.update_q(q, st.r, st.h, linked, 2 * N)
+        return data._replace(cv_w=np.asarray(1.0 / np.sqrt(q_new))), float(np.max(np.abs(np.sqrt(q_new / q) - 1)))
+
+    res = fit(start, data, update if estimate else None)
+    q = 1.0 / np.asarray(res["data"].cv_w, float) ** 2
+    _, groups = sm.update_q(q, res["stats"].r, res["stats"].h, linked, 2 * N)
+    res["q"] = q
+    res["groups"] = {**res["groups"], **groups}
+    return res
+
+
 LED_TEST_CHI2 = 13.8155  # chi-square(2) quantile at 1 - 1e-3: an LED whose residual exceeds it is rejected
 CHI2_2_MEDIAN = 2.0 * np.log(2.0)
 
 
-def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, min_leds):
+def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, min_leds, update=None):
     """LM, Foerstner's variance-component updates and the rejection of LEDs that contradict the
     model (the largest w-test per frame above :data:`LED_TEST_CHI2`, on a robust pixel scale, while
-    the frame keeps ``min_leds`` (F,)), alternated until nothing changes."""
+    the frame keeps ``min_leds`` (F,)), alternated until nothing changes. update: None, or
+    ``update(data, stats) -> (data, relative change)``, more variance components held in ``data``
+    (the smoothed trajectory's process noise, :func:`_fit_smooth`), updated in the same rounds."""
     sig = np.array(s0, float)  # roll/pitch, yaw
     s2_pix = 1.0
     X, theta = start
     mask0 = np.asarray(data.mask)
     mask = mask0.copy()
     F, N = mask.shape
-    rows_rp = np.zeros((F, 2 * N + 3), bool)
+    M = 2 * N + 3 + (sm.ROWS if np.shape(X)[1] == sm.SP else 0)  # a smoothed state: its prior's rows
+    rows_rp = np.zeros((F, M), bool)
     rows_rp[:, 2 * N : 2 * N + 2] = np.asarray(data.imu_rp)[:, None]
-    rows_y = np.zeros((F, 2 * N + 3), bool)
+    rows_y = np.zeros((F, M), bool)
     rows_y[:, 2 * N + 2] = np.asarray(data.imu_yaw)
     n_iter = 0
     contradicted = np.zeros(F, bool)
     for _ in range(max_iter):
-        rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, 3), bool)], 1)
+        rows_pix = np.concatenate([np.repeat(mask, 2, axis=1), np.zeros((F, M - 2 * N), bool)], 1)
         w = Weights(np.asarray(1 / np.sqrt(s2_pix)), np.asarray(1 / sig[0]), np.asarray(1 / sig[1]))
         st = levenberg_marquardt(X, theta, data, w)
         X, theta = st.X, st.theta
@@ -712,6 +780,9 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         contradicted = fails & ~determined  # the LED contradicts the model, the frame needs it
         change = max(np.max(np.abs(new_sig / sig - 1)), abs(np.sqrt(new_pix / s2_pix) - 1))
         sig, s2_pix = new_sig, new_pix
+        if update is not None:
+            data, c_more = update(data, stats)
+            change = max(change, c_more)
         if drop.any():
             mask[np.flatnonzero(drop), worst[drop]] = False
             data = data._replace(mask=mask.copy())
@@ -792,8 +863,9 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     X = np.asarray(res["X"])[:F0]
     theta = np.asarray(res["theta"])
     R = so3_exp_np(X[:, :3]) @ np.asarray(data.R0)[:F0]
-    C = X[:, 3:]
-    cov_x = np.asarray(st.cov_x)[:F0]
+    C = X[:, 3:6]
+    smooth = X.shape[1] == sm.SP
+    cov_x = np.asarray(st.cov_x)[:F0, :P, :P]
     cov_t = np.asarray(st.cov_theta)
     f = float(data.f_ref) * float(np.exp(theta[3]))
     sig_t = np.sqrt(np.clip(np.diag(cov_t), 0, None))
@@ -827,6 +899,8 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     ang = np.where(gyro_on[:, None], omega, np.where(has_nb[:, None], phi / dts[:, None], 0.0))
     if motion == "static":
         vel, ang = np.zeros_like(vel), np.zeros_like(ang)
+    if smooth:
+        vel, ang = X[:, 9:12], X[:, 6:9]
     sig_imu = res["sigma_imu"]
     g = res["groups"]
     se = lambda s, rho: s / np.sqrt(2 * max(rho + PRIOR_DOF, 1e-9))
@@ -857,6 +931,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
         rejected_leds=np.asarray(res["rejected"])[:F0, :N0],
         set_aside=set_aside > 0,
         model=(data, res["weights"], np.asarray(res["theta"])),
+        process_noise=None if not smooth else np.asarray(res["q"]),
         led_residual_px=np.linalg.norm(
             np.where(
                 np.asarray(data.mask)[:F0, :N0, None] | np.asarray(res["rejected"])[:F0, :N0, None], uv_t - uv_obs, 0.0
@@ -866,21 +941,26 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
     )
 
 
-def crlb_at(sol: RecordingSolution, R_wc, C, bias_rad=None):
+def crlb_at(sol: RecordingSolution, R_wc, C, bias_rad=None, velocities=None):
     """Cramer-Rao bound of the camera centres at given poses: the inverse of the fit's own Fisher
     information (its motion model, LEDs, noise levels and shared parameters; marginal over the
     offsets, the focal and the neighbours) evaluated at world->camera rotations R_wc (F, 3, 3) and
     centres C (F, 3) m, e.g. the simulator's truth, with the IMU offsets ``bias_rad`` (3,) (None:
-    the fit's). Returns (F, 3) m, one sigma; frames the fit left out are NaN."""
+    the fit's). A smoothed fit's velocities are the fit's (``velocities``: (w (F, 3) rad/s camera
+    axes, v (F, 3) m/s) instead). Returns (F, 3) m, one sigma; frames the fit left out are NaN."""
     data, w, theta = sol.model
     F0 = len(C)
     R0 = np.asarray(data.R0)
-    X = np.zeros((R0.shape[0], P))
+    smooth = sol.process_noise is not None
+    X = np.zeros((R0.shape[0], sm.SP if smooth else P))
     X[:F0, :3] = so3_log_np(np.asarray(R_wc, float) @ np.swapaxes(R0[:F0], 1, 2))
-    X[:F0, 3:] = np.asarray(C, float)
+    X[:F0, 3:6] = np.asarray(C, float)
+    if smooth:
+        wv = (sol.angular_velocity_rad_s, sol.velocity_mps) if velocities is None else velocities
+        X[:F0, 6:9], X[:F0, 9:12] = (np.asarray(a, float) for a in wv)
     th = np.array(theta, float)
     if bias_rad is not None:
         th[:3] = np.where(np.asarray(data.free)[:3] > 0, np.asarray(bias_rad, float), th[:3])
-    cov = np.asarray(statistics(X, th, data, w).cov_x)[:F0, 3:, 3:]
+    cov = np.asarray(statistics(X, th, data, w).cov_x)[:F0, 3:6, 3:6]
     out = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0, None))
     return np.where(np.asarray(data.anchor)[:F0, None], np.nan, out)
