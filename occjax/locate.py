@@ -486,29 +486,10 @@ def locate_recording(
         stage("solving")
     recording = None
     if recording_model:
-        sol, chk_in, recording, rec_intr = solve_recording_frames(
-            rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
+        sol, chk_in, recording, rec_intr, gross, imu_dropped = _recording_model(
+            rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
             smooth=st.smooth,
         )  # fmt: skip
-        gross = gross_fault(recording)
-        if gross and had_imu.any() and (imu_gross_fault(recording) or _imu_contradicted(dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma)):
-            # the IMU's estimated noise or offsets, or (a fit that failed with it) the per-frame fixes'
-            # vision contradicting it grossly: the recording model without the IMU (its motion and
-            # focal kept); where that is a noise level, the IMU is left out; set aside only if that
-            # fails too
-            sol2, chk2, recording2, rec_intr2 = solve_recording_frames(
-                rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
-                use_imu=False, smooth=st.smooth,
-            )  # fmt: skip
-            gross2 = gross_fault(recording2)
-            if gross2 is None:
-                off = imu_offsets(sol2, imu_rp, had_imu)
-                imu_dropped = imu_dropped_note(gross, off)
-                msgs.append(imu_dropped)
-                recording2["imu_rejected"] = {"reason": gross, **off}
-                sol, chk_in, recording, rec_intr, gross = sol2, chk2, recording2, rec_intr2, None
-            else:
-                gross = f"{gross}; without the IMU: {gross2}"
         if gross:
             msgs.append(f"{gross}: the recording model is set aside, every frame is solved on its own")
             recording["set_aside"] = gross
@@ -572,12 +553,12 @@ def locate_recording(
             distortion=intr.lens,
         )
 
-    checks, motion_unknown = None, None
+    checks, frame_start = None, None
     if not recording_model and len(idx):
         solve = lambda P, noise, how=method: solve_frames(
             P, world, mask, intr, imu_rp, imu_sigma, how, noise, paper_variant, weights
         )
-        sol, checks, pts, pixel_noise, motion_unknown = _per_frame_models(
+        sol, checks, pts, pixel_noise, frame_start = _per_frame_models(
             rec,
             idx,
             pts,
@@ -597,8 +578,12 @@ def locate_recording(
         )
     if checks is None:
         checks = check(sol, pts, pixel_noise, msgs)
-    if motion_unknown is not None:
-        _motion_untested(sol, checks, motion_unknown, msgs)
+    if frame_start is not None:
+        from occjax.per_frame_motion import motion_tested
+
+        ref = sol if method == "joint" and sol.get("cov") is not None else solve(pts, pixel_noise, "joint")
+        tested = motion_tested(frame_start, ref["rvec"], ref["position"], ref["cov"])  # the paper method: its joint twin
+        _motion_untested(sol, checks, frame_start.motion_unknown, msgs, tested.reason)
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
@@ -610,6 +595,47 @@ def locate_recording(
             sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, pixel_noise, intr, method, paper_variant, msgs
         )
     t2 = time.perf_counter()
+    frames = _frame_records(rec, dec, idx, ids, sol, checks)
+    return LocateResult(
+        frames, dec.tracks, intr.as_dict(), method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs, recording
+    )
+
+
+def _recording_model(
+    rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, smooth=False
+):
+    """The recording-level model of the decoded frames: ``(sol, check_inputs, recording, intr, gross,
+    imu_dropped)``. gross: why the model must be set aside (None: kept); imu_dropped: why the IMU
+    was left out (None: used). A gross fault with an IMU whose estimated noise or offsets, or
+    (a fit that failed with it) the per-frame fixes' vision, contradict it grossly: the model is
+    solved again without the IMU (its motion and focal kept) and kept if that passes. smooth: the
+    smoothed trajectory (:mod:`occjax.geometry.smooth_prior`)."""
+    args = (rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs)
+    sol, chk_in, recording, rec_intr = solve_recording_frames(*args, smooth=smooth)
+    gross = gross_fault(recording)
+    had_imu = np.isfinite(imu_sigma)
+    if not (gross and had_imu.any()):
+        return sol, chk_in, recording, rec_intr, gross, None
+    contradicted = imu_gross_fault(recording) or _imu_contradicted(
+        dec, ids, pts, world, mask, intr, imu_rp, imu_sigma, pixel_sigma
+    )
+    if not contradicted:
+        return sol, chk_in, recording, rec_intr, gross, None
+    sol2, chk2, recording2, rec_intr2 = solve_recording_frames(*args, use_imu=False, smooth=smooth)
+    gross2 = gross_fault(recording2)
+    if gross2 is not None:
+        return sol, chk_in, recording, rec_intr, f"{gross}; without the IMU: {gross2}", None
+    off = imu_offsets(sol2, imu_rp, had_imu)
+    dropped = imu_dropped_note(gross, off)
+    msgs.append(dropped)
+    recording2["imu_rejected"] = {"reason": gross, **off}
+    return sol2, chk2, recording2, rec_intr2, None, dropped
+
+
+def _frame_records(rec, dec, idx, ids, sol, checks) -> list[dict]:
+    """One JSON record per frame of ``rec`` (solved frames (F,) and the decoder's skipped ones),
+    sorted by frame index: status, fix, sigma, attitude, covariance, the check's fields, and the
+    error against ``truth.csv`` where the recording has one."""
     truth = {}
     if rec.truth is not None:
         truth = {
@@ -652,9 +678,7 @@ def locate_recording(
     for sk in dec.skipped:
         frames.append(_frame_record(sk["index"], f"skipped: {sk['reason']}", t_frames))
     frames.sort(key=lambda f: f["index"])
-    return LocateResult(
-        frames, dec.tracks, intr.as_dict(), method, {"decode_s": t1 - t0, "solve_s": t2 - t1}, msgs, recording
-    )
+    return frames
 
 
 COV_PARAMS = ("rot_x_rad", "rot_y_rad", "rot_z_rad", "x_m", "y_m", "z_m", "focal_px", "cx_px", "cy_px")
@@ -723,23 +747,37 @@ def _focal_untested(sol, checks, prior, pts, world, mask, imu_rp, imu_sigma, noi
     focal_check.apply(sol, checks, prior, g, s_image, msgs)
 
 
-def _motion_untested(sol, checks, motion_unknown, msgs):
+def _motion_untested(sol, checks, motion_unknown, msgs, untested=None):
     """A frame whose LED centres carry the unknown-motion covariance (no neighbour's fix gave its
     motion; ``motion_unknown`` (F,) bool) cannot be tested by its image: at that noise its priors decide the fix,
-    and a faulty prior (an IMU in degrees) passes. Such a frame is ``unverified``, not ``ok``."""
-    n = 0
+    and a faulty prior (an IMU in degrees) passes. Nor can a frame whose motion nothing tests
+    (``untested`` (F,) object: the reason, :func:`occjax.per_frame_motion.motion_tested`; None: tested):
+    the spread its centres carry for the motion grows with the motion, so a wrong one passes. Such a
+    frame is ``unverified``, not ``ok``."""
+    n = m = 0
     for k, fields in enumerate(checks):
-        if not motion_unknown[k] or sol["status"][k] != "ok":
+        if sol["status"][k] != "ok":
             continue
-        n += 1
+        if motion_unknown[k]:
+            n += 1
+            reason = (
+                "motion untested: no neighbouring fix gives this frame's rolling-shutter motion, its LED centres "
+                "carry the recording's unknown-motion spread, and at that noise the image does not test the fix"
+            )
+        elif untested is not None and untested[k] is not None:
+            m += 1
+            reason = untested[k]
+        else:
+            continue
         sol["status"][k] = "unverified"
-        reason = (
-            "motion untested: no neighbouring fix gives this frame's rolling-shutter motion, its LED centres "
-            "carry the recording's unknown-motion spread, and at that noise the image does not test the fix"
-        )
         fields["status_reason"] = f"{reason}; {fields['status_reason']}" if fields.get("status_reason") else reason
     if n:
         msgs.append(f"{n} frame(s) unverified: their rolling-shutter motion is unknown (no neighbouring fix gives it)")
+    if m:
+        msgs.append(
+            f"{m} frame(s) unverified: their rolling-shutter motion is not tested (one-sided, or the velocities "
+            "before and after the frame disagree)"
+        )
 
 
 def _per_frame_models(
@@ -750,8 +788,9 @@ def _per_frame_models(
     centre's image (through the lens where there is one);
     with a read-out time, the centres moved to the frame start where that is the likelier model.
     solve(points, noise, how=method) -> solve_frames' arrays; check(sol, points, noise, msgs) ->
-    the model check. Returns (sol, checks or None (not yet checked), points, noise, motion_unknown
-    (F,) bool or None: the frames moved without a known motion, :func:`_motion_untested`)."""
+    the model check. Returns (sol, checks or None (not yet checked), points, noise, the
+    :class:`occjax.per_frame_motion.FrameStart` where the moved centres are used, else None:
+    :func:`_motion_untested`)."""
     from occjax.per_frame_motion import frame_start_model, has_outline_offset, outline_centres
 
     outline = has_outline_offset(rec, ids, mask, intr)
@@ -784,7 +823,7 @@ def _per_frame_models(
         use = motion == "rolling-shutter" or fs.preferred
         msgs.append(fs.note(use, gyro_for(rec, idx) is not None))
         if use:
-            return solve(fs.points, fs.cov), None, fs.points, fs.cov, fs.motion_unknown
+            return solve(fs.points, fs.cov), None, fs.points, fs.cov, fs
     if method != "joint":
         return sol, None, pts, noise, None
     msgs.extend(first_msgs)
