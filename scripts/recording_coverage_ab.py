@@ -1,12 +1,13 @@
-"""Coverage of the recording model's 95 % intervals per scenario, same run before / after the
-decoder's ellipticity correction and the bounded pixel variance factor (issue 14 item 4).
+"""Coverage of the recording model's 95 % intervals per scenario, same run: before / after the
+bounded pixel variance factor, and with the decoder's ellipticity correction (issue 14 item 4).
 
     python scripts/recording_model_data.py --out DATA                 # renders (once)
     python scripts/recording_coverage_ab.py --data DATA --work WORK [--only NAME ...]
 
-Each scenario's frames are decoded twice (WORK/before/NAME, WORK/after/NAME: links to DATA's
-recording + that variant's decoded.json): "before" with ``ELLIPTICITY_CORRECTION`` off and the
-pixel factor applied as estimated (below 1 too, as main did), "after" as shipped. Then
+Each scenario's frames are decoded twice (WORK/ell0/NAME, WORK/ell1/NAME: links to DATA's
+recording + a decoded.json with ``ELLIPTICITY_CORRECTION`` off / on). Variants: "before" (off,
+the pixel factor applied as estimated, below 1 too, as main did before), "after" (as shipped:
+off, the bounded factor ``applied_pixel_variance``), "after+ell" (the correction on). Then
 ``locate_recording`` (the recording model, imu.csv as simulated, the study's evaluation:
 ``recording_model_study.evaluate``) on each recording's first ``FRAMES`` frames. Reported per
 variant: ok frames, median error, per-axis coverage with its binomial 95 % half-width, median
@@ -42,6 +43,10 @@ FRAMES = {  # scenario -> frames solved (None: all)
 }
 
 
+VARIANTS = ("before", "after", "after+ell")
+DECODE = {"before": "ell0", "after": "ell0", "after+ell": "ell1"}
+
+
 def variant(name: str):
     """Context: the decoder / recording-model switches of a variant."""
     import contextlib
@@ -52,9 +57,9 @@ def variant(name: str):
     @contextlib.contextmanager
     def ctx():
         saved = covariance.ELLIPTICITY_CORRECTION, recording.applied_pixel_variance
+        covariance.ELLIPTICITY_CORRECTION = name == "after+ell"
         if name == "before":
-            covariance.ELLIPTICITY_CORRECTION = False
-            recording.applied_pixel_variance = lambda s2, redundancy: float(s2)
+            recording.applied_pixel_variance = lambda s2, redundancy, *a: float(s2)
         try:
             yield
         finally:
@@ -68,7 +73,7 @@ def prepare(data: Path, work: Path, name: str, var: str) -> Path:
     from occjax.decode import decode_recording
     from occjax.io import read_recording
 
-    out = work / var / name
+    out = work / DECODE[var] / name
     out.mkdir(parents=True, exist_ok=True)
     for f in (data / name).iterdir():
         if f.name != "decoded.json" and not (out / f.name).exists():
@@ -115,23 +120,23 @@ def figure(results: dict, path: Path):
     names = [n for n in FRAMES if n in results]
     fig, ax = plt.subplots(figsize=(9, 4))
     x = np.arange(len(names))
-    for k, (var, c) in enumerate((("before", "tab:gray"), ("after", "tab:blue"))):
-        cov = np.array([results[n][var].get("coverage95") or [np.nan] * 3 for n in names], float)
-        hw = np.array([results[n][var].get("coverage95_halfwidth") or [np.nan] * 3 for n in names], float)
+    for k, (var, c) in enumerate((("before", "tab:gray"), ("after", "tab:blue"), ("after+ell", "tab:orange"))):
+        cov = np.array([results[n].get(var, {}).get("coverage95") or [np.nan] * 3 for n in names], float)
+        hw = np.array([results[n].get(var, {}).get("coverage95_halfwidth") or [np.nan] * 3 for n in names], float)
         for j, mk in enumerate("o^s"):
             ax.errorbar(
-                x + (k - 0.5) * 0.3 + (j - 1) * 0.07, cov[:, j], yerr=hw[:, j], fmt=mk, color=c, ms=4, lw=0.8,
-                label=f"recording model, {var}" if j == 0 else None,
+                x + (k - 1) * 0.27 + (j - 1) * 0.07, cov[:, j], yerr=hw[:, j], fmt=mk, color=c, ms=4, lw=0.8,
+                label=f"{var}" if j == 0 else None,
             )  # fmt: skip
     ax.axhspan(0.92, 0.97, color="0.85", zorder=0, label="target [0.92, 0.97]")
     ax.axhline(0.95, color="0.5", lw=0.8)
     ax.set_xticks(
-        x, [f"{n}\n({results[n]['after'].get('n_ok')} ok)" for n in names], rotation=20, ha="right", fontsize=8
+        x, [f"{n}\n({results[n].get('after', {}).get('n_ok')} ok)" for n in names], rotation=20, ha="right", fontsize=8
     )
     ax.set_ylabel("coverage of the 95 % interval (x o, y ^, z s)")
     ax.set_ylim(0.5, 1.02)
     ax.legend(loc="lower left", fontsize=8)
-    ax.set_title("Per-axis coverage (binomial 95 % bars), imu.csv as simulated: before / after (same run)")
+    ax.set_title("Recording model: per-axis coverage (binomial 95 % bars), imu.csv as simulated, same decodes")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -142,6 +147,7 @@ def main(argv=None):
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--work", type=Path, required=True)
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument("--redo", action="store_true", help="solve again the variants already in --out")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "recording_coverage_ab.json")
     a = ap.parse_args(argv)
     results = json.loads(a.out.read_text()) if a.out.is_file() else {}
@@ -149,7 +155,10 @@ def main(argv=None):
         if a.only and name not in a.only:
             continue
         row = {}
-        for var in ("before", "after"):
+        for var in VARIANTS:
+            if var in row or var in results.get(name, {}) and not a.redo:
+                row[var] = results[name][var]
+                continue
             row[var] = solve(prepare(a.data, a.work, name, var), var, frames)
             s = row[var]
             print(
