@@ -487,8 +487,9 @@ def locate_recording(
     recording = None
     if recording_model:
         sol, chk_in, recording, rec_intr, gross, imu_dropped = _recording_model(
-            rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs
-        )
+            rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs,
+            smooth=st.smooth,
+        )  # fmt: skip
         if gross:
             msgs.append(f"{gross}: the recording model is set aside, every frame is solved on its own")
             recording["set_aside"] = gross
@@ -600,14 +601,17 @@ def locate_recording(
     )
 
 
-def _recording_model(rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs):
+def _recording_model(
+    rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, smooth=False
+):
     """The recording-level model of the decoded frames: ``(sol, check_inputs, recording, intr, gross,
     imu_dropped)``. gross: why the model must be set aside (None: kept); imu_dropped: why the IMU
     was left out (None: used). A gross fault with an IMU whose estimated noise or offsets, or
     (a fit that failed with it) the per-frame fixes' vision, contradict it grossly: the model is
-    solved again without the IMU (its motion and focal kept) and kept if that passes."""
+    solved again without the IMU (its motion and focal kept) and kept if that passes. smooth: the
+    smoothed trajectory (:mod:`occjax.geometry.smooth_prior`)."""
     args = (rec, dec.frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs)
-    sol, chk_in, recording, rec_intr = solve_recording_frames(*args)
+    sol, chk_in, recording, rec_intr = solve_recording_frames(*args, smooth=smooth)
     gross = gross_fault(recording)
     had_imu = np.isfinite(imu_sigma)
     if not (gross and had_imu.any()):
@@ -617,7 +621,7 @@ def _recording_model(rec, dec, idx, pts, world, mask, ids, intr, imu_rp, imu_sig
     )
     if not contradicted:
         return sol, chk_in, recording, rec_intr, gross, None
-    sol2, chk2, recording2, rec_intr2 = solve_recording_frames(*args, use_imu=False)
+    sol2, chk2, recording2, rec_intr2 = solve_recording_frames(*args, use_imu=False, smooth=smooth)
     gross2 = gross_fault(recording2)
     if gross2 is not None:
         return sol, chk_in, recording, rec_intr, f"{gross}; without the IMU: {gross2}", None
@@ -903,10 +907,12 @@ def centre_covariances(decoded_frames, ids, n_slots, pixel_sigma=None) -> np.nda
 
 
 def solve_recording_frames(
-    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, use_imu=True
-):
+    rec, decoded_frames, idx, pts, world, mask, ids, intr, imu_rp, imu_sigma, pixel_sigma, motion, msgs, use_imu=True,
+    smooth=False,
+):  # fmt: skip
     """All frames of a recording through :func:`occjax.geometry.recording.solve_recording`
-    (use_imu False: without the IMU's attitude, roll, pitch and yaw; a gyroscope is kept).
+    (use_imu False: without the IMU's attitude, roll, pitch and yaw; a gyroscope is kept; smooth:
+    the smoothed trajectory, :mod:`occjax.geometry.smooth_prior`).
 
     Returns (sol: the arrays of :func:`solve_frames`; check inputs: the LED centres moved to each
     frame's start, the IMU with its estimated offsets removed and its estimated noise, the pixel
@@ -955,7 +961,7 @@ def solve_recording_frames(
         imu_has=np.stack([has_rp, has_yaw], -1),
         gyro=gyro_for(rec, idx),
         readout_axis=rec.readout_axis, row_time_s=rec.row_time_s, exposure_s=rec.exposure_s,
-        motion=motion,
+        motion=motion, smooth=smooth,
     )  # fmt: skip
     if intr.focal_px is None:
         intr = dataclasses.replace(
@@ -997,6 +1003,10 @@ def solve_recording_frames(
         "nonfinite_frames": int(np.sum(res.status == int(Status.nonfinite))),
         "frames_set_aside": int(np.sum(res.set_aside)),
     }
+    if res.process_noise is not None:
+        from occjax.geometry.smooth_prior import GROUPS
+
+        info["process_noise"] = {g: float(q) for g, q in zip(GROUPS, res.process_noise, strict=True)}
     check_in = {
         "mask": mask & ~res.rejected_leds,
         "rejected": [
