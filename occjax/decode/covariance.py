@@ -157,37 +157,14 @@ def centre_covariance(
     line_range=None,
     general=False,
 ):
-    """:func:`_centre_covariance_np` (a compiled version measured no faster, also over 16
-    frames' regions at once: docs/performance.md, rounds 6 and 7)."""
-    correct = LOCAL_LEVEL_CORRECTION if correct is None else correct
-    return _centre_covariance_np(
-        V, bg, Fe, Wt, outlines, level, lsb, parts, correct,
-        stack_width=stack_width, stack_height=stack_height, line_range=line_range, general=general,
-    )  # fmt: skip
-
-
-def _centre_covariance_np(
-    V,
-    bg,
-    Fe,
-    Wt,
-    outlines,
-    level,
-    lsb=0.0,
-    parts=False,
-    correct=None,
-    *,
-    stack_width=None,
-    stack_height=None,
-    line_range=None,
-    general=False,
-):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
     outline centres of K regions; NaN where there is no outline or fewer lines than parameters;
     and the (K, 2) shift (px) to add to those centres: -b_grad, the local-level bias of part 3,
     when ``correct`` (default :data:`LOCAL_LEVEL_CORRECTION`), else zeros. With the correction the
     covariance is that of the corrected centre: b_grad leaves the bias term, and the noise of the
-    local samples is already in part 1 (its residuals are those of the corrected edge points).
+    local samples is already in part 1 (its residuals are those of the corrected edge points). NumPy:
+    a compiled version measured no faster, also over 16 frames' regions (docs/performance.md,
+    rounds 6 and 7).
 
     V: (K, H, W) the regions' stack (gray units, background ``bg`` outside: one level, or (K,)
     each region's); Fe (K, 2 He, 4) edge
