@@ -14,20 +14,9 @@ import pytest
 from occjax.geometry.recording import LED_TEST_CHI2, solve_recording
 from occjax.geometry.rotation import so3_exp
 from occjax.geometry.solve import solve_batch
+from occjax.testing.sim_truth import noisy_outlines, still_camera_with_outliers
 
 SIGMA = 0.05  # px
-
-
-def _noisy_outlines(scenario, n, N, sigma_px, seed):
-    """The simulator's outline centres of ``scenario`` (n frames, N LED slots) + ``sigma_px``
-    Gaussian noise: (simulation, observations, noisy centres (n, N, 2) px, the rng, for more draws)."""
-    from occjax.sim.simulation import Simulation
-    from occjax.testing.sim_truth import outline_observations
-
-    sim = Simulation(scenario, n_frames=n, seed=seed)
-    obs = outline_observations(sim, n, N)
-    rng = np.random.default_rng(seed)
-    return sim, obs, obs["uv"] + sigma_px * rng.normal(0, 1, obs["uv"].shape), rng
 
 
 @pytest.fixture(scope="module")
@@ -35,20 +24,8 @@ def still():
     """A still camera (paper-table3, 40 frames of 4 LEDs, the simulator's outline centres + 0.05
     px, an IMU with 0.3 deg noise), one LED of every other frame pushed 2.5 px off (gross: the
     w-test rejects it)."""
-    n, N = 40, 8
-    sim, obs, uv, rng = _noisy_outlines("paper-table3", n, N, SIGMA, seed=5)
-    cam, tr, mask = sim.camera, sim.trajectory, obs["mask"]
-    bad = np.zeros_like(mask)
-    for i in range(0, n, 2):
-        bad[i, np.flatnonzero(mask[i])[i % 4]] = True
-    uv_bad = uv + np.where(bad[..., None], np.array([2.0, -1.5]), 0.0)
-    init = solve_batch(uv, obs["world"], mask, focal_px=cam.fx, pixel_sigma=SIGMA, cx=cam.cx, cy=cam.cy)
-    common = dict(
-        radius_m=obs["radius"], R0=np.asarray(so3_exp(jnp.asarray(init.rvec))), C0=np.asarray(init.position_m),
-        t_s=sim.t_frames, focal_px=cam.fx, cx=cam.cx, cy=cam.cy, motion="static",
-        imu=np.stack([tr.roll, tr.pitch, tr.yaw], -1) + rng.normal(0, 0.3 * np.pi / 180, (n, 3)),
-        imu_has=np.ones((n, 2), bool),
-    )  # fmt: skip
+    _, obs, uv, uv_bad, bad, common = still_camera_with_outliers(SIGMA)
+    mask = obs["mask"]
     cov = np.broadcast_to(SIGMA**2 * np.eye(2), mask.shape + (2, 2))
     with_outliers = solve_recording(uv_bad, cov, obs["world"], mask, **common)
     without = solve_recording(uv, cov, obs["world"], mask & ~bad, **common)
@@ -78,7 +55,7 @@ def test_a_walking_camera_with_a_noisy_imu_chooses_the_rolling_shutter_model():
     -1227 against 2236; on paper-walk's decode with the same IMU it chose the static model, 62 LEDs
     rejected, 4 frames ok 22 mm off: docs/recording-model.md.)"""
     n, N, s = 60, 6, 0.03
-    sim, obs, uv, rng = _noisy_outlines("paper-walk", n, N, s, seed=3)
+    sim, obs, uv, rng = noisy_outlines("paper-walk", n, N, s, seed=3)
     cam, tr, mask = sim.camera, sim.trajectory, obs["mask"]
     deg = np.pi / 180
     imu = np.stack([tr.roll, tr.pitch, tr.yaw], -1) + np.array([-1.0, 1.0, -5.0]) * deg
@@ -114,7 +91,7 @@ def test_lm_started_at_its_own_minimum_stops_at_once_as_converged(monkeypatch):
         return fits[-1]
 
     monkeypatch.setattr(recording, "_fit_variances", spy)
-    sim, obs, uv, _ = _noisy_outlines("paper-table3", 40, 8, SIGMA, seed=5)
+    sim, obs, uv, _ = noisy_outlines("paper-table3", 40, 8, SIGMA, seed=5)
     cam, mask = sim.camera, obs["mask"]
     init = solve_batch(uv, obs["world"], mask, focal_px=cam.fx, pixel_sigma=SIGMA, cx=cam.cx, cy=cam.cy)
     solve_recording(

@@ -4,13 +4,11 @@ centres scatter more than their covariances, and where they scatter significantl
 decoder's covariance too large, by more than 2 standard errors of the estimate); a factor below 1
 within its own noise is not applied (``applied_pixel_variance``)."""
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from occjax.geometry.recording import PRIOR_DOF, SHRINK_SIGMAS, applied_pixel_variance, solve_recording
-from occjax.geometry.rotation import so3_exp
-from occjax.geometry.solve import solve_batch
+from occjax.testing.sim_truth import still_camera_with_outliers
 
 SIGMA = 0.05  # px, the centres' true noise
 
@@ -31,30 +29,12 @@ def still():
     """paper-table3 (40 frames of 4 LEDs): the simulator's outline centres + 0.05 px, solved with
     that covariance and with covariances (2 sigma)^2 (the decoder's covariance 2x too large); one
     LED of every other frame 2.5 px off (a real misfit)."""
-    from occjax.sim.simulation import Simulation
-    from occjax.testing.sim_truth import outline_observations
-
-    n, N = 40, 8
-    sim = Simulation("paper-table3", n_frames=n, seed=5)
-    obs = outline_observations(sim, n, N)
-    rng = np.random.default_rng(5)
-    uv = obs["uv"] + SIGMA * rng.normal(0, 1, obs["uv"].shape)
-    cam, tr, mask = sim.camera, sim.trajectory, obs["mask"]
-    bad = np.zeros_like(mask)
-    for i in range(0, n, 2):
-        bad[i, np.flatnonzero(mask[i])[i % 4]] = True
-    uv_bad = uv + np.where(bad[..., None], np.array([2.0, -1.5]), 0.0)
-    init = solve_batch(uv, obs["world"], mask, focal_px=cam.fx, pixel_sigma=SIGMA, cx=cam.cx, cy=cam.cy)
-    common = dict(
-        radius_m=obs["radius"], R0=np.asarray(so3_exp(jnp.asarray(init.rvec))), C0=np.asarray(init.position_m),
-        t_s=sim.t_frames, focal_px=cam.fx, cx=cam.cx, cy=cam.cy, motion="static",
-        imu=np.stack([tr.roll, tr.pitch, tr.yaw], -1) + rng.normal(0, 0.3 * np.pi / 180, (n, 3)),
-        imu_has=np.ones((n, 2), bool),
-    )  # fmt: skip
+    sim, obs, _, uv_bad, bad, common = still_camera_with_outliers(SIGMA)
+    mask, n = obs["mask"], len(bad)
     eye = np.broadcast_to(np.eye(2), mask.shape + (2, 2))
     right = solve_recording(uv_bad, SIGMA**2 * eye, obs["world"], mask, **common)
     large = solve_recording(uv_bad, (2 * SIGMA) ** 2 * eye, obs["world"], mask, **common)
-    return bad, right, large, tr.position_m[:n]
+    return bad, right, large, sim.trajectory.position_m[:n]
 
 
 def test_a_covariance_twice_too_large_is_shrunk_and_the_misfit_still_rejected(still):
