@@ -76,7 +76,7 @@ def run(rec, dec, case, smooth):
         b = crlb_at(got[-1], R, C, truth_bias(rec, case) if case is not None else None, velocities=wv)
         bound = {int(i): b[k] for k, i in enumerate(idx)}
         tr = rec.truth
-        truth = {int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"])}
+        truth = {int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"], strict=True)}
         e, c = [], []
         for f in res.frames:
             if f["status"] == "ok" and f["position_m"] is not None and np.all(np.isfinite(bound[f["index"]])):
