@@ -37,9 +37,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this checkout's occjax, not an installed one
 OUT = ROOT / "docs" / "results" / "onesided_motion_sweep.json"
 
-ROW_S, EXP_S, FPS = 40e-6, 1e-4, 20.0
-F_PX, CX, CY, W, H = 650.0, 399.5, 299.5, 800, 600
-LEDS = np.array([[-0.6, -0.5, 3.0], [0.7, -0.4, 3.0], [-0.5, 0.6, 3.0], [0.6, 0.5, 3.0], [0.05, 0.1, 3.0]])
+from occjax.testing.rs_walk import CX, CY, EXP_S, F_PX, FPS, LEDS, ROW_S, H, W, rolling_shutter_render  # noqa: E402
+
 LAYOUTS = [(1, 2, 3), (0, 1, 2), (0, 3, 4)]
 SPEEDS = [0.5, 1.2, 2.0]  # m/s along x
 SEEDS = [0, 1, 2]
@@ -63,33 +62,6 @@ def walk(n, rng, speed, tilt_deg=TILT_DEG):
         roll, pitch, yaw = np.deg2rad([rp[i, 0], rp[i, 1], 10.0 + 2.0 * i])
         R[i] = np.asarray(attitude_to_R_wc(roll, pitch, yaw)).T
     return R, C, rp
-
-
-def _project(R, C, P):
-    import cv2
-
-    rvec, _ = cv2.Rodrigues(R)
-    K = np.array([[F_PX, 0, CX], [0, F_PX, CY], [0, 0, 1.0]])
-    uv, _ = cv2.projectPoints(P[None], rvec, -R @ C, K, np.zeros(5))
-    return uv.reshape(2)
-
-
-def rolling_shutter_render(R, C, t, leds):
-    """(n - 1, N, 2) px: frames 0..n-2, each LED at the pose of its own row time (Slerp / linear
-    between frame i and i + 1)."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    n = len(t) - 1
-    uv = np.zeros((n, len(leds), 2))
-    for i in range(n):
-        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(R[i : i + 2]))
-        for j, P in enumerate(leds):
-            u = _project(R[i], C[i], P)
-            for _ in range(30):
-                s = (max(u[1], 0.0) * ROW_S + 0.5 * EXP_S) / (t[i + 1] - t[i])
-                u = _project(slerp([s]).as_matrix()[0], C[i] + s * (C[i + 1] - C[i]), P)
-            uv[i, j] = u
-    return uv
 
 
 def synthetic_recording(layout=(1, 2, 3), n=20, seed=0, speed=1.2, sigma_px=0.05, degrees=True):

@@ -7,14 +7,10 @@ import types
 import cv2
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation, Slerp
 
 from occjax.geometry.frame_start import frame_start_points, motion_partners
 from occjax.geometry.rotation import attitude_to_R_wc
-
-ROW_S, EXP_S, FPS = 40e-6, 1e-4, 20.0
-F_PX, CX, CY, W, H = 650.0, 399.5, 299.5, 800, 600
-LEDS = np.array([[-0.6, -0.5, 3.0], [0.7, -0.4, 3.0], [-0.5, 0.6, 3.0], [0.6, 0.5, 3.0], [0.05, 0.1, 3.0]])
+from occjax.testing.rs_walk import CX, CY, EXP_S, F_PX, FPS, LEDS, ROW_S, H, W, project, rolling_shutter_render
 
 
 def _walk(n, rng, tilt_deg=(2.0, 3.0)):
@@ -32,26 +28,10 @@ def _walk(n, rng, tilt_deg=(2.0, 3.0)):
     return R, C
 
 
-def _project(R, C, P):
-    rvec, _ = cv2.Rodrigues(R)
-    K = np.array([[F_PX, 0, CX], [0, F_PX, CY], [0, 0, 1.0]])
-    uv, _ = cv2.projectPoints(P[None], rvec, -R @ C, K, np.zeros(5))
-    return uv.reshape(2)
-
-
 def _rolling_shutter_render(R, C, t, rng, sigma_px):
     """Frames 0..n-2: each LED imaged at the pose of its own row time (Slerp / linear between frame
     i and i + 1, the time solved by fixed-point iteration), plus Gaussian noise."""
-    n = len(t) - 1
-    uv = np.zeros((n, len(LEDS), 2))
-    for i in range(n):
-        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(R[i : i + 2]))
-        for j, P in enumerate(LEDS):
-            u = _project(R[i], C[i], P)
-            for _ in range(30):
-                s = (max(u[1], 0.0) * ROW_S + 0.5 * EXP_S) / (t[i + 1] - t[i])
-                u = _project(slerp([s]).as_matrix()[0], C[i] + s * (C[i + 1] - C[i]), P)
-            uv[i, j] = u
+    uv = rolling_shutter_render(R, C, t, LEDS)
     return uv + sigma_px * rng.standard_normal(uv.shape)
 
 
@@ -62,7 +42,7 @@ def walk():
     R, C = _walk(n, rng)
     t = np.arange(n) / FPS
     uv = _rolling_shutter_render(R, C, t, rng, 0.0)
-    start = np.array([[_project(R[i], C[i], P) for P in LEDS] for i in range(n - 1)])
+    start = np.array([[project(R[i], C[i], P) for P in LEDS] for i in range(n - 1)])
     return R, C, t, uv, start
 
 
@@ -178,7 +158,7 @@ def test_a_static_camera_keeps_its_instants():
     n = 12
     R = np.broadcast_to(np.asarray(attitude_to_R_wc(0.05, -0.08, 0.4)).T, (n, 3, 3))
     C = np.broadcast_to([0.1, -0.2, 1.2], (n, 3))
-    uv = np.array([[_project(R[i], C[i], P) for P in LEDS] for i in range(n)])
+    uv = np.array([[project(R[i], C[i], P) for P in LEDS] for i in range(n)])
     fs, _, _, _ = _per_frame(uv, np.arange(n) / FPS)
     assert fs.n_compared == n and not fs.preferred
     assert np.median(np.linalg.norm(fs.shift, axis=-1)) < 0.1  # the motion is zero within its sigma
@@ -242,7 +222,7 @@ def _imu_in_degrees_walk(leds=(1, 2, 3), n=20, seed=0, sigma_px=0.05, tilt_deg=(
     sel = list(leds)
     uv = _rolling_shutter_render(R, C, t, rng, 0.0)[:, sel]
     if not rolling:  # each frame an instant at its start pose
-        uv = np.array([[_project(R[i], C[i], P) for P in LEDS[sel]] for i in range(n)])
+        uv = np.array([[project(R[i], C[i], P) for P in LEDS[sel]] for i in range(n)])
     uv = uv + sigma_px * rng.standard_normal(uv.shape)
     mask = np.ones(uv.shape[:2], bool)
     world = np.broadcast_to(LEDS[sel], (n, len(sel), 3)).copy()
