@@ -94,24 +94,14 @@ REAL = ROOT.parent / "shared" / "real" / "luxapose-chandelier0"
 
 
 def real_recording() -> list[Path]:
-    """The two Luxapose photos (``tests/test_decode_real.py``'s meta) as one 2-frame recording
+    """The two Luxapose photos (``occjax.testing.luxapose``'s meta) as one 2-frame recording
     under ``benchmarks/data/decode_ab/real`` (compared, not timed); [] without the photos."""
     photos = sorted(REAL.glob("*.jpg")) if REAL.is_dir() else []
     if len(photos) < 2:
         return []
-    inch = 0.0254
-    beacons = [(2000.0, 31.75, -19.25), (3000.0, 6.25, 28.50), (4000.0, -7.00, -9.00), (5000.0, -42.00, -13.00)]
-    meta = {
-        "format": "occjax-recording/1",
-        "camera": {"width": 4352, "height": 7712, "fx": 5620.0},
-        "row_time_s": 21.035e-6,
-        "readout_axis": "cols",
-        "modulation": {"scheme": "tone"},
-        "leds": [
-            {"id": i, "position_m": [x * inch, y * inch, 0.0], "tone_hz": f} for i, (f, x, y) in enumerate(beacons)
-        ],
-        "frames": [str(p) for p in photos],
-    }
+    from occjax.testing.luxapose import chandelier_meta
+
+    meta = chandelier_meta([str(p) for p in photos])
     path = DATA / "real"
     path.mkdir(parents=True, exist_ok=True)
     (path / "meta.json").write_text(json.dumps(meta))

@@ -15,11 +15,10 @@ import pytest
 
 from occjax.decode import decode_recording
 from occjax.io import read_recording
+from occjax.testing.luxapose import BEACONS, chandelier_meta
 
 ROOT = Path(__file__).resolve().parent.parent
 PHOTOS = ROOT.parent / "shared" / "real" / "luxapose-chandelier0"
-INCH = 0.0254
-BEACONS = [(2000.0, 31.75, -19.25), (3000.0, 6.25, 28.50), (4000.0, -7.00, -9.00), (5000.0, -42.00, -13.00)]
 
 # image centre (x, y px) of each beacon (index into BEACONS) and of the reflection of the 5 kHz one,
 # by inspection of the photos: the four bright 38-41 px discs, and the small banded patch whose
@@ -41,17 +40,7 @@ pytestmark = pytest.mark.skipif(not PHOTOS.is_dir(), reason=f"{PHOTOS} not avail
 def _recording(tmp: Path, name: str) -> Path:
     rec = tmp / name.removesuffix(".jpg")
     rec.mkdir()
-    meta = {
-        "format": "occjax-recording/1",
-        "camera": {"width": 4352, "height": 7712, "fx": 5620.0},
-        "row_time_s": 21.035e-6,
-        "readout_axis": "cols",
-        "modulation": {"scheme": "tone"},
-        "leds": [
-            {"id": i, "position_m": [x * INCH, y * INCH, 0.0], "tone_hz": f} for i, (f, x, y) in enumerate(BEACONS)
-        ],
-        "frames": [str(PHOTOS / name)],
-    }
+    meta = chandelier_meta([str(PHOTOS / name)])
     (rec / "meta.json").write_text(json.dumps(meta))
     return rec
 
