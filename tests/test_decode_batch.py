@@ -124,3 +124,44 @@ def test_real_photos_batched_as_alone():
     alone = [decode_frame_p(img, p, return_rejected=True) for img in imgs]
     assert all(len(leds) >= 4 for leds, _ in alone)
     _same(decode_frames_p(imgs, p, return_rejected=True), alone)
+
+
+def test_annulus_test_of_many_leds_as_one_by_one():
+    """halo.annulus_lit (all of a frame's LEDs at once) answers as halo._annulus_lit per LED, on
+    noise about the background (answers of both kinds), LEDs near and across the border."""
+    from occjax.decode import halo
+
+    rng = np.random.default_rng(5)
+    for dtype, scale in ((np.uint8, 1 / 255.0), (np.uint16, 1 / 65535.0), (np.float32, 1.0)):
+        top = np.iinfo(dtype).max if dtype != np.float32 else 1.0
+        gray = (rng.uniform(0.1, 0.14, (300, 400)) * top).astype(dtype)
+        gray[:, 200:] = (gray[:, 200:] * 1.08).astype(dtype)  # a step: light on some annuli
+        K = 300
+        centres = np.stack([rng.uniform(-30, 430, K), rng.uniform(-30, 330, K)], axis=1)
+        radii = rng.uniform(-1, 40, K)
+        bg = 0.12
+        got = halo.annulus_lit(gray, scale, centres, radii, bg)
+        q = scale / math.sqrt(12.0) if dtype != np.float32 else 1e-4
+        want = []
+        for (cx, cy), R in zip(centres, radii, strict=True):
+            d = max(5.0, 0.2 * R)
+            ann = d + max(4.0, 0.25 * R)
+            want.append(R > 0 and halo._annulus_lit(gray, scale, cx, cy, R + d, R + ann, bg, q))
+        np.testing.assert_array_equal(got, want)
+        assert 20 < got.sum() < K - 20
+
+
+def test_reused_frame_buffers_leave_earlier_results_alone():
+    """decode_frames_p writes oriented (transposed) frames into this thread's buffers: a later
+    batch overwrites them, and the earlier batch's results must not change (nothing aliases
+    them); a fresh decode of the same frames gives the same."""
+    frames = [np.ascontiguousarray(img.T) for img in _frames(13, 4, big=False)]
+    p = FrameParams(row_time_s=TR, readout_axis="cols")
+    import copy
+
+    first = decode_frames_p(frames[:2], p, return_rejected=True)
+    kept = copy.deepcopy(first)
+    decode_frames_p(frames[2:], p, return_rejected=True)  # (the same buffers, other pixels)
+    _same(first, kept)
+    assert sum(len(leds) for leds, _ in first) >= 3
+    _same(decode_frames_p(frames[:2], p, return_rejected=True), kept)

@@ -17,7 +17,7 @@ from occjax.modulation.binary import BinaryScheme
 
 from . import frequency, halo, symbols, tone
 from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_crops, stack_columns_step
-from .regions import detect_regions, prepare, region_masks
+from .regions import detect_regions, frame_buffers, prepare, region_masks
 
 
 @dataclasses.dataclass(frozen=True)
@@ -327,12 +327,17 @@ def _halo_profiles(gray, scale, recs, idx, others, nus):
     radii = [math.sqrt(recs[k]["outline"].a * recs[k]["outline"].b) for k in idx]
     amps = [recs[k]["level"] for k in idx]
     out = {}
+    if not idx:
+        return out
+    lit = halo.annulus_lit(gray, scale, centres, radii, recs[idx[0]]["background"])
     for j, k in enumerate(idx):
         rec = recs[k]
+        if not lit[j] or amps[j] <= 0:
+            continue
         bx = rec["box"]
         boxes = [b for b in others if not (b[0] < bx[2] and bx[0] < b[2] and b[1] < bx[3] and bx[1] < b[3])]
         hp = halo.halo_profile(
-            gray, scale, j, centres, radii, amps, rec["background"], rec["core"], nus[k], boxes=boxes
+            gray, scale, j, centres, radii, amps, rec["background"], rec["core"], nus[k], boxes=boxes, lit=True
         )
         if hp is not None:
             out[k] = hp
@@ -714,7 +719,8 @@ def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = Fa
 def decode_frames_p(images, p: FrameParams, return_rejected: bool = False) -> list:
     """:func:`decode_frame_p` of several frames at once (each stage over all their regions):
     one entry per image, the same as decoding each alone."""
-    oriented = [prepare(img, p.readout_axis) for img in images]
+    buf = frame_buffers()  # (the oriented frames live until this thread's next batch)
+    oriented = [prepare(img, p.readout_axis, buf) for img in images]
     out = []
     for acc, rej in analyse_frames(oriented, p):
         leds = [_public(r, p.readout_axis) for r in acc]

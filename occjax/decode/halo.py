@@ -103,6 +103,33 @@ def _annulus_lit(gray, scale, cx, cy, r0, r1, bg, q) -> bool:
     return float(v.mean()) > 3.0 * se
 
 
+def annulus_lit(gray, scale, centres, radii, bg) -> np.ndarray:
+    """:func:`_annulus_lit` of every LED's annulus (the one :func:`halo_profile` tests), (K,) bool:
+    the LEDs whose 144 sample points all lie in the frame in one array (row reductions: the same
+    sums as one LED alone), the others one by one. centres (K, 2), radii (K,) oriented px."""
+    h, w = gray.shape
+    K = len(radii)
+    out = np.zeros(K, bool)
+    if K == 0:
+        return out
+    q = scale / math.sqrt(12.0) if gray.dtype.kind in "ui" else 1e-4
+    c = np.asarray(centres, np.float64).reshape(K, 2)
+    R = np.asarray(radii, np.float64)
+    d = np.maximum(5.0, 0.2 * R)
+    r0, r1 = R + d, R + (d + np.maximum(4.0, 0.25 * R))  # (as halo_profile: R + ann)
+    rr = np.stack([r0, 0.5 * (r0 + r1), r1], axis=1)[:, :, None]  # (K, 3, 1)
+    xs = np.rint(c[:, 0, None, None] + rr * _COS).astype(np.int64).reshape(K, -1)
+    ys = np.rint(c[:, 1, None, None] + rr * _SIN).astype(np.int64).reshape(K, -1)
+    whole = ((xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)).all(axis=1) & (R > 0)
+    if whole.any():
+        v = gray[ys[whole], xs[whole]].astype(np.float64) * scale - bg  # (k, 144)
+        se = np.sqrt(np.maximum(v.var(axis=1), q * q) / v.shape[1])
+        out[whole] = v.mean(axis=1) > 3.0 * se
+    for k in np.flatnonzero(~whole & (R > 0)).tolist():
+        out[k] = _annulus_lit(gray, scale, c[k, 0], c[k, 1], r0[k], r1[k], bg, q)
+    return out
+
+
 def _line_stats(yi, v, w, n_lines):
     """Per-line weighted sums: (sum w v, sum w) over pixels with line index yi."""
     return np.bincount(yi, weights=w * v, minlength=n_lines), np.bincount(yi, weights=w, minlength=n_lines)
@@ -127,13 +154,14 @@ def _misfit(t, y, ok, noise, nu):
     return max(0.0, float(np.sum(w * (r2 * w - 1.0)) / np.sum(w * w)))
 
 
-def halo_profile(gray, scale, k, centres, radii, amps, bg, core, nu, *, boxes=(), clip=None, max_radii=8.0):
+def halo_profile(gray, scale, k, centres, radii, amps, bg, core, nu, *, boxes=(), clip=None, max_radii=8.0, lit=None):
     """Whole-extent band profile of LED k, or None when its light does not reach beyond the core.
 
     gray: oriented native frame, ``gray * scale`` in [0, 1]; centres (K, 2), radii (K,), amps (K,)
     full-frame oriented px / disc levels above ``bg``; core: (rows, profile, weight) of the core
     profile; boxes: other bright regions (x0, y0, x1, y1) to leave out; clip: the saturation
-    level (scaled), None = the dtype's maximum.
+    level (scaled), None = the dtype's maximum; lit: the annulus test's answer when the caller
+    made it for several LEDs at once (:func:`annulus_lit`), None = test here.
     Returns dict(rows, profile, weight (L,), rho_max, lines (first, last, count)).
     """
     cx, cy = centres[k]
@@ -143,7 +171,7 @@ def halo_profile(gray, scale, k, centres, radii, amps, bg, core, nu, *, boxes=()
     q = scale / math.sqrt(12.0) if gray.dtype.kind in "ui" else 1e-4  # quantisation noise floor
     d = _delta(R)
     ann = d + max(4.0, 0.25 * R)
-    if not _annulus_lit(gray, scale, cx, cy, R + d, R + ann, bg, q):
+    if not (_annulus_lit(gray, scale, cx, cy, R + d, R + ann, bg, q) if lit is None else lit):
         return None  # (the common case without glare, for a few microseconds)
     if clip is None:
         clip = (np.iinfo(gray.dtype).max * scale if gray.dtype.kind in "ui" else 1.0) * (1 - 1e-3)

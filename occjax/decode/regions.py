@@ -12,17 +12,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 
 import cv2
 import numpy as np
 
 
-def prepare(image: np.ndarray, readout_axis: str = "rows"):
+def prepare(image: np.ndarray, readout_axis: str = "rows", out=None):
     """Native-depth gray view with the readout axis along rows, and the factor to [0, 1].
 
     (H, W) or (H, W, 3|4) uint8/uint16/float -> ((H', W') array, scale). Colour is converted to
     luminance by OpenCV; nothing is converted to float here (crops are, later), which keeps the
-    per-frame cost low.
+    per-frame cost low. out: optional ``out(shape, dtype) -> array`` giving the buffer that a
+    converted or transposed frame is written into (:func:`frame_buffers`); None: a fresh array.
     """
     img = np.asarray(image)
     if img.ndim == 3:
@@ -32,16 +34,54 @@ def prepare(image: np.ndarray, readout_axis: str = "rows"):
             raise ValueError(f"image must be gray or 3-channel colour, got shape {img.shape}")
         if img.dtype not in (np.uint8, np.uint16, np.float32):
             img = img.astype(np.float32)
-        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2GRAY)
+        img = np.ascontiguousarray(img)
+        dst = None if out is None or readout_axis == "cols" else out(img.shape[:2], img.dtype)
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY, dst)
     elif img.ndim != 2:
         raise ValueError(f"image must be 2-D (gray) or 3-D (colour), got shape {img.shape}")
     if img.dtype not in (np.uint8, np.uint16, np.float32):
         img = img.astype(np.float32)
     scale = {np.dtype(np.uint8): 1 / 255.0, np.dtype(np.uint16): 1 / 65535.0}.get(img.dtype, 1.0)
     if readout_axis == "cols":  # cv2.transpose is blocked: ~18x faster than a NumPy copy of img.T
-        return cv2.transpose(np.ascontiguousarray(img)), scale
+        img = np.ascontiguousarray(img)
+        dst = None if out is None else out(img.shape[::-1], img.dtype)
+        return cv2.transpose(img, dst), scale
     img = orient(img, readout_axis)
     return np.ascontiguousarray(img), scale
+
+
+_BUFFERS = threading.local()  # per thread: the oriented frames' buffers of the last batch, by slot
+
+
+def frame_buffers():
+    """A ``prepare(..., out=)`` allocator for one batch: its i-th call returns the i-th of this
+    thread's buffers (reused from the previous batch when its shape and dtype match).
+
+    A transposed or colour-converted frame is a fresh array of the frame's size (2 MB for 1080p),
+    above glibc's mmap threshold; with several frames alive at once (a batch) the freed ones are
+    trimmed from the heap and the next batch's page-fault again, ~500 faults = ~2 ms per 1080p
+    frame (docs/performance.md, round 8). Buffers beyond ``max_bytes`` together are not kept.
+    The caller must not keep the frames past the thread's next batch."""
+    kept = getattr(_BUFFERS, "bufs", None)
+    if kept is None:
+        kept = _BUFFERS.bufs = []
+    slot = [0]
+
+    def out(shape, dtype):
+        i = slot[0]
+        slot[0] += 1
+        shape, dtype = tuple(int(n) for n in shape), np.dtype(dtype)
+        if i < len(kept) and kept[i].shape == shape and kept[i].dtype == dtype:
+            return kept[i]
+        buf = np.empty(shape, dtype)
+        if i <= len(kept) and sum(b.nbytes for b in kept[:i]) + buf.nbytes <= BUFFER_BYTES:
+            kept[i:] = [buf]
+        return buf
+
+    return out
+
+
+BUFFER_BYTES = 64 << 20  # the most that frame_buffers keeps per thread
 
 
 def orient(gray: np.ndarray, readout_axis: str) -> np.ndarray:
