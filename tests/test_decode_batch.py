@@ -165,3 +165,45 @@ def test_reused_frame_buffers_leave_earlier_results_alone():
     _same(first, kept)
     assert sum(len(leds) for leds, _ in first) >= 3
     _same(decode_frames_p(frames[:2], p, return_rejected=True), kept)
+
+
+KEEP_HEAP_CHILD = r"""
+import resource, sys
+import numpy as np
+from occjax.decode import heap
+from occjax.decode.frame import FrameParams, decode_frames_p
+from occjax.io import read_recording
+rec = read_recording(sys.argv[1])
+frames = [np.array(img) for _, img in rec.iter_frames()][:32]
+p = FrameParams(row_time_s=rec.row_time_s, readout_axis=rec.readout_axis)
+f0 = 0
+for rnd in range(3):  # (the first pass grows the heap to its size)
+    if rnd == 1:
+        f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for i in range(0, len(frames), 16):
+        decode_frames_p(frames[i : i + 16], p, True)
+print(heap.keep_heap(), (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / (2 * len(frames)))
+"""
+
+
+def test_kept_heap_batches_do_not_page_fault():
+    """With heap.keep_heap (decode_frames_p sets it) a batch's temporaries reuse the pages of the
+    previous batch's: minor page faults per frame in steady state stay near 0 (without it each
+    batch's stacks are mapped afresh: ~140 per frame of datasets/default in batches of 16)."""
+    import os
+    import subprocess
+    import sys
+
+    default = Path(__file__).resolve().parent.parent / "datasets" / "default"
+    res = {}
+    for keep in ("1", "0"):
+        env = {**os.environ, "OCCJAX_KEEP_HEAP": keep}
+        env.pop("MALLOC_MMAP_THRESHOLD_", None), env.pop("MALLOC_TRIM_THRESHOLD_", None)
+        out = subprocess.run(
+            [sys.executable, "-c", KEEP_HEAP_CHILD, str(default)], capture_output=True, text=True, check=True, env=env
+        ).stdout.split()
+        res[keep] = (out[0] == "True", float(out[1]))
+    if not res["1"][0]:
+        pytest.skip("no glibc mallopt here")
+    assert res["0"][0] is False
+    assert res["1"][1] < 5.0 < res["0"][1], res

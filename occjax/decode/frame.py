@@ -15,7 +15,7 @@ import numpy as np
 from occjax.modulation import SCHEMES
 from occjax.modulation.binary import BinaryScheme
 
-from . import frequency, halo, symbols, tone
+from . import frequency, halo, heap, symbols, tone
 from .measure import VERT_SHRINK, Measurements, kernel_rows, measure_crops, stack_columns_step
 from .regions import detect_regions, frame_buffers, prepare, region_masks
 
@@ -719,6 +719,7 @@ def decode_frame_p(image: np.ndarray, p: FrameParams, return_rejected: bool = Fa
 def decode_frames_p(images, p: FrameParams, return_rejected: bool = False) -> list:
     """:func:`decode_frame_p` of several frames at once (each stage over all their regions):
     one entry per image, the same as decoding each alone."""
+    heap.keep_heap()  # (glibc keeps the batch temporaries' pages: no page faults per batch)
     buf = frame_buffers()  # (the oriented frames live until this thread's next batch)
     oriented = [prepare(img, p.readout_axis, buf) for img in images]
     out = []
