@@ -425,21 +425,27 @@ def _spectral(T, Y, W, radii, p: FrameParams) -> _Spectral:
     )
 
 
+@functools.cache
+def _names(cls) -> tuple:
+    """A dataclass' field names (``dataclasses.fields`` costs tens of microseconds a call)."""
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
 def _replace(a: _Spectral, idx, b: _Spectral) -> _Spectral:
     """``a`` with the regions ``idx`` taken from ``b`` (same order)."""
     out = {}
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if f.name == "dec":
-            out[f.name] = (
+    for name in _names(_Spectral):
+        x, y = getattr(a, name), getattr(b, name)
+        if name == "dec":
+            out[name] = (
                 None
                 if x is None
                 else symbols.SymbolDecisions(
-                    *(_put(getattr(x, g.name), idx, getattr(y, g.name)) for g in dataclasses.fields(x))
+                    *(_put(getattr(x, g), idx, getattr(y, g)) for g in _names(symbols.SymbolDecisions))
                 )
             )
         else:
-            out[f.name] = _put(x, idx, y)
+            out[name] = _put(x, idx, y)
     return _Spectral(**out)
 
 
@@ -465,17 +471,17 @@ def _halo_better(core: _Spectral, hk, halo_sp: _Spectral) -> np.ndarray:
 def _subset(a: _Spectral, idx) -> _Spectral:
     """The regions ``idx`` of ``a``."""
     out = {}
-    for f in dataclasses.fields(a):
-        x = getattr(a, f.name)
-        if f.name == "dec":
+    for name in _names(_Spectral):
+        x = getattr(a, name)
+        if name == "dec":
             x = (
                 None
                 if x is None
-                else symbols.SymbolDecisions(*(getattr(x, g.name)[idx] for g in dataclasses.fields(x)))
+                else symbols.SymbolDecisions(*(getattr(x, g)[idx] for g in _names(symbols.SymbolDecisions)))
             )
         else:
             x = x[idx]
-        out[f.name] = x
+        out[name] = x
     return _Spectral(**out)
 
 
