@@ -5,7 +5,8 @@
 
 Programs, each in fresh processes alternating over ``--rounds`` (thread CPU time; the machine is
 shared, so only the same run's ratios count): ``baseline`` (``git archive REF``: its
-``decode_frame_p`` frame by frame), ``current_1`` (this checkout, batches of one frame) and
+``decode_frame_p`` frame by frame), ``baseline_B`` (REF batched as ``current_B``, where REF has
+``decode_frames_p``), ``current_1`` (this checkout, batches of one frame) and
 ``current_B`` (this checkout, ``decode_frames_p`` over ``--batch`` frames at a time, fewer
 where they exceed ``occjax.decode.BATCH_PIXELS``, as ``decode_recording`` reads them). Recordings: ``datasets/default`` (paper-table3 framing, 2FSOOK,
 600x800) and ``bench_decode_ab``'s simulated ``tone`` and ``phone-1080p``.
@@ -108,7 +109,12 @@ def main():
             ["git", "-C", str(ROOT), "archive", args.baseline, "occjax"], capture_output=True, check=True
         )
         subprocess.run(["tar", "-x", "-C", str(base)], input=arch.stdout, check=True)
-        progs = {"baseline": (base, 0), "current_1": (ROOT, 1), f"current_{args.batch}": (ROOT, args.batch)}
+        progs = {
+            "baseline": (base, 0),
+            f"baseline_{args.batch}": (base, args.batch),
+            "current_1": (ROOT, 1),
+            f"current_{args.batch}": (ROOT, args.batch),
+        }
         for rnd in range(args.rounds):
             order = list(progs) if rnd % 2 == 0 else list(progs)[::-1]
             for name in order:
@@ -135,6 +141,9 @@ def main():
         "ms_per_frame_median": med,
         "speedup_total_vs_baseline": {
             n: {rec: med["baseline"][rec]["total"] / med[n][rec]["total"] for rec in med[n]} for n in med
+        },
+        f"speedup_total_vs_baseline_{args.batch}": {
+            n: {rec: med[f"baseline_{args.batch}"][rec]["total"] / med[n][rec]["total"] for rec in med[n]} for n in med
         },
         "runs": runs,
     }
