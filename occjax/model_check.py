@@ -189,6 +189,15 @@ def check_and_repair(
             fields["status_reason"] = f"no redundancy: {len(ids[k])} LEDs and the priors determine the fix exactly"
         elif todo[k]:
             _resolve(k, sol, fields, found, pts, world, mask, ids, verdict(c, ids[k], level), solved[k], level)
+        elif solved[k] and c["undetermined"] > 0:
+            # 3 LEDs on a line: its rows leave the rotation about the line free, their one dof tests
+            # only that the images are collinear; the fix there is the recording's (the smoothed
+            # trajectory's neighbours), which this frame cannot test
+            sol["status"][k] = "untestable"
+            fields["status_reason"] = (
+                f"{len(ids[k])} LEDs leave {int(c['undetermined'])} of the pose's parameters free (LEDs on a line): "
+                "the recording's neighbouring frames determine them, which this frame's LEDs cannot test"
+            )
         if conflict and sol["status"][k] in ("ok", "untestable", "ambiguous"):
             sol["status"][k] = "inconsistent"
             fields["status_reason"] = conflict

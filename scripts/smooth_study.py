@@ -7,7 +7,10 @@ Per recording and imu.csv case (scripts/recording_model_study.py's IMU_CASES): `
 default recording model and with ``smooth=True``; over the `ok` frames the median error, per-axis
 coverage of the 95 % intervals, frames ok / flagged; over every frame with a fix the error against
 the Cramer-Rao bound of each fit's own model at the simulator's truth (``crlb_at``: poses, IMU
-offsets and, for the smoothed state, the truth's velocities between frames). Writes
+offsets and, for the smoothed state, the truth's velocities between frames). Each ``locate`` runs
+twice: ``first_call_s`` includes compiling the solver's programs for this shape (once per machine
+and occjax source), ``solve_s`` is the second (warm) call; ``lm_rounds`` / ``lm_iterations`` the
+variance-component rounds (LM solves) and LM iterations of each ``solve_recording`` call. Writes
 docs/results/smooth_study.json.
 """
 
@@ -55,14 +58,21 @@ def run(rec, dec, case, smooth):
     got, solve = [], recording_model.solve_recording
     recording_model.solve_recording = lambda *a, **k: got.append(solve(*a, **k)) or got[-1]
     try:
-        t0 = time.perf_counter()
-        res = locate_recording(rec, decoded=dec, smooth=smooth)
-        wall = time.perf_counter() - t0
+        walls = []
+        for _ in range(2):  # the first call compiles (once per machine and source), the second is a user's
+            got.clear()
+            t0 = time.perf_counter()
+            res = locate_recording(rec, decoded=dec, smooth=smooth)
+            walls.append(time.perf_counter() - t0)
     finally:
         recording_model.solve_recording = solve
         rec.imu = saved
     out = evaluate(res, rec)
-    out["solve_s"] = round(wall, 1)
+    out["first_call_s"] = round(walls[0], 1)
+    out["solve_s"] = round(walls[1], 2)
+    if got:
+        out["lm_rounds"] = [int(g.n_rounds) for g in got]
+        out["lm_iterations"] = [int(g.n_iter) for g in got]
     st = [f["status"] for f in res.frames]
     out["status"] = {s: st.count(s) for s in sorted(set(st))}
     r = res.recording or {}

@@ -79,6 +79,7 @@ class FixCheck(eqx.Module):
 
     chi2: jnp.ndarray  # () |r|^2 of the whitened residuals
     dof: jnp.ndarray  # () observations - parameters
+    undetermined: jnp.ndarray  # () parameters the fix's own rows leave free (:data:`WEAK_SINGULAR`: 3 LEDs on a line)
     p_value: jnp.ndarray  # () global test (nan when dof <= 0)
     led_stat: jnp.ndarray  # (N,) per-LED block statistic (2 dof unless an LED has no redundancy)
     led_dof: jnp.ndarray  # (N,)
@@ -117,6 +118,13 @@ def block_statistic(r_b, A_b, valid=True):
     stat = jnp.sum(jnp.where(keep, proj**2 / jnp.where(keep, lam, 1.0), 0.0))
     dof = jnp.sum(keep).astype(jnp.float64)
     return jnp.where(valid, stat, 0.0), jnp.where(valid, dof, 0.0)
+
+
+WEAK_SINGULAR = 1e-7
+"""A direction of the (column-scaled) Jacobian whose singular value is below this fraction of the
+largest (information condition above 1e14, the solvers' ``ill_conditioned``: 3 LEDs on a line) is
+left free by the fix's own rows (``FixCheck.undetermined``): a smoothed recording fixes it through
+the neighbouring frames, which the frame's own test cannot check."""
 
 
 def check_residuals(r, J, valid, n_leds: int, alpha: float = ALPHA):
@@ -160,6 +168,7 @@ def check_residuals(r, J, valid, n_leds: int, alpha: float = ALPHA):
     return dict(
         chi2=chi2,
         dof=dof,
+        undetermined=(J.shape[1] - jnp.sum(s > s[0] * WEAK_SINGULAR)).astype(jnp.float64),
         p_value=p,
         led_stat=led_stat,
         led_dof=led_dof,

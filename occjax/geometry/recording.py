@@ -457,6 +457,7 @@ class RecordingSolution:
     set_aside: np.ndarray  # (F,) bool: left out of the joint solve (status ill_conditioned / inconsistent)
     model: tuple = None  # (Data, Weights, theta) of the fit: its information at other poses (:func:`crlb_at`)
     process_noise: np.ndarray | None = None  # (4,) q of the smoothed trajectory (smooth_prior.GROUPS)
+    n_rounds: int = 0  # LM solves of the chosen motion model's variance-component rounds (its n_iter's calls)
 
 
 def _inv_sqrt_cov(cov):
@@ -780,7 +781,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
     rows_rp[:, 2 * N : 2 * N + 2] = np.asarray(data.imu_rp)[:, None]
     rows_y = np.zeros((F, M), bool)
     rows_y[:, 2 * N + 2] = np.asarray(data.imu_yaw)
-    n_iter = 0
+    n_iter = n_rounds = 0
     contradicted = np.zeros(F, bool)
     stopped = False
     for _ in range(max_iter):
@@ -789,6 +790,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         st = levenberg_marquardt(X, theta, data, w)
         X, theta = st.X, st.theta
         n_iter += int(st.it)
+        n_rounds += 1
         stats = statistics(X, theta, data, w)
         r2 = np.asarray(stats.r) ** 2
         red = 1.0 - np.asarray(stats.h)
@@ -837,6 +839,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         st = levenberg_marquardt(X, theta, data, w)
         stats = statistics(st.X, st.theta, data, w)
         n_iter += int(st.it)
+        n_rounds += 1
     m2 = _m2loglik(float(stats.cost), groups, sig, s2_pix, mask, mask0)
     # the reported covariance at the applied factor (the fit and its likelihood at the estimate)
     s2_applied = applied_pixel_variance(s2_pix, groups["pixels"]["redundancy"]) if estimate_pix else s2_pix
@@ -844,7 +847,7 @@ def _fit_variances(start, data: Data, s0, estimate_imu, estimate_pix, max_iter, 
         w = w._replace(pix=np.asarray(1 / np.sqrt(s2_applied)))
         stats = statistics(st.X, st.theta, data, w)
     return dict(
-        X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter, stats=stats,
+        X=st.X, theta=st.theta, converged=bool(st.converged), n_iter=n_iter, n_rounds=n_rounds, stats=stats,
         sigma_imu=sig, s2_pix=s2_pix, s2_applied=s2_applied, groups=groups, m2loglik=m2, weights=w, data=data,
         rejected=mask0 & ~mask, contradicted=contradicted,
     )  # fmt: skip
@@ -978,6 +981,7 @@ def _solution(data: Data, res, motion, F0, N0, usable, focal_known, free, loglik
         angular_velocity_rad_s=ang,
         uv_at_start=uv_start,
         n_iter=res["n_iter"],
+        n_rounds=res["n_rounds"],
         loglik=loglik,
         redundancy={k: v["redundancy"] for k, v in g.items()},
         rejected_leds=np.asarray(res["rejected"])[:F0, :N0],
