@@ -583,7 +583,7 @@ def locate_recording(
 
         ref = sol if method == "joint" and sol.get("cov") is not None else solve(pts, pixel_noise, "joint")
         tested = motion_tested(frame_start, ref["rvec"], ref["position"], ref["cov"])  # the paper method: its joint twin
-        _motion_untested(sol, checks, frame_start.motion_unknown, msgs, tested.reason)
+        _motion_untested(sol, checks, frame_start.motion_unknown, msgs, _track_reasons(frame_start, tested.reason, msgs))
     if recording_model:
         note_rejected_leds(checks, chk_in["rejected"], ids)
         note_pixel_factor(checks, sol, recording)
@@ -778,6 +778,30 @@ def _motion_untested(sol, checks, motion_unknown, msgs, untested=None):
             f"{m} frame(s) unverified: their rolling-shutter motion is not tested (one-sided, or the velocities "
             "before and after the frame disagree)"
         )
+
+
+def _track_reasons(fs, reason, msgs):
+    """``reason`` (F,) object (:func:`occjax.per_frame_motion.motion_tested`), with the frames whose
+    motion shifts the LEDs' own image tracks contradict (:func:`occjax.per_frame_motion.track_test`)
+    given theirs: their motion is wrong, whatever its covariance says."""
+    tt = fs.tracks
+    if tt is None:
+        return reason
+    bad = tt.contradicted()
+    if not bad.any():
+        return reason
+    reason = np.array(reason, dtype=object)
+    for k in np.flatnonzero(bad):
+        reason[k] = (
+            "motion contradicted: the rolling-shutter shifts its neighbouring fixes give its LED centres disagree "
+            f"with the LEDs' own image tracks over the neighbouring frames (chi2 {tt.chi2[k]:.3g} for {tt.dof[k]} "
+            f"dof, p {tt.p_value[k]:.2g})"
+        )
+    msgs.append(
+        f"{int(bad.sum())} frame(s): the rolling-shutter motion from the neighbouring fixes contradicts the LEDs' image "
+        "tracks (not ok)"
+    )
+    return reason
 
 
 def _per_frame_models(

@@ -42,7 +42,8 @@ class FrameStart:
     their normalisation) summed over the ``n_compared`` frames solved in both models with the same
     LEDs; preferred: some frame moved and the moved model is the likelier; sources (F,) bool the
     fixes that gave the final shifts their motion, t_s (F,) s the frame times, gyro_on (F,) bool a
-    gyroscope gave the frame's rotation (:func:`motion_tested`)."""
+    gyroscope gave the frame's rotation (:func:`motion_tested`); tracks: the moved frames' shifts
+    against the LEDs' image tracks (:func:`track_test`; None: no read-out time)."""
 
     points: np.ndarray
     cov: np.ndarray
@@ -55,6 +56,7 @@ class FrameStart:
     sources: np.ndarray | None = None
     t_s: np.ndarray | None = None
     gyro_on: np.ndarray | None = None
+    tracks: TrackTest | None = None
 
     @property
     def preferred(self) -> bool:
@@ -138,10 +140,10 @@ def frame_start_model(
         moved_fix, cov_pose = fixes, cov0
         for _ in range(FRAME_START_PASSES):
             gave = usable  # the motion sources of this pass's shifts
-            P, extra, moved, shift = frame_start_points(
+            P, extra, moved, shift, pose_part = frame_start_points(
                 pts, k_world, mask, radius, moved_fix["rvec"], moved_fix["position"], cov_pose, usable, t_s,
                 moved_fix["focal"], moved_fix["cx"], moved_fix["cy"], lens, rec.readout_axis, row_time,
-                rec.exposure_s, gyro,
+                rec.exposure_s, gyro, return_pose_cov=True,
             )  # fmt: skip
             unknown = unknown_motion_cov(pts, mask, moved, shift, rec.readout_axis, row_time, rec.exposure_s)
             extra = extra + unknown
@@ -155,7 +157,7 @@ def frame_start_model(
             cov_pose = moved_fix["cov"][:, :6, :6]
             if row_time is None:
                 break
-        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), usable, unknown, gave
+        return P, extra, moved, shift, moved_fix, _m2ll(chk, k_mask), usable, unknown, gave, pose_part
 
     # the motion sources: the checked fixes (a moving camera's instants fail their check: the
     # skew), then, until none changes, only the fixes that passed their check at the centres moved
@@ -164,17 +166,26 @@ def frame_start_model(
     # instants, can be hundreds of px with a covariance under which anything passes)
     sources = usable
     for _ in range(MAX_SOURCE_ROUNDS):
-        P, extra, moved, shift, moved_fix, moved_ll, passed, unknown, gave = passes(sources)
+        P, extra, moved, shift, moved_fix, moved_ll, passed, unknown, gave, pose_part = passes(sources)
         if row_time is None or np.array_equal(passed, sources):
             break
         sources = passed
     both = static_ok & np.isfinite(moved_ll) & (np.asarray(moved_fix["status"], dtype=object) == "ok")
     unknown_frames = _carries(unknown, mask)
     gyro_on = np.zeros(F, bool) if gyro is None else np.all(np.isfinite(gyro), 1)
+    tracks = None
+    if row_time is not None and F > 1:
+        from occjax.geometry.frame_start import GAP_FRAMES
+        from occjax.geometry.rolling_shutter import led_times
+
+        tau = led_times(np.asarray(pts, float), rec.readout_axis, row_time, rec.exposure_s)
+        v, cov_v = image_tracks(pts, mask, ids, t_s, tau, cov, GAP_FRAMES * float(np.median(np.diff(t_s))))
+        motion_shift = np.where(mask[..., None], (pts if static_points is None else static_points) - P, 0.0)
+        tracks = track_test(motion_shift, tau, cov + pose_part, v, cov_v, mask & moved[:, None])
     return FrameStart(
         P, cov + extra, moved, shift, unknown_frames,
         float(static_ll[both].sum()), float(moved_ll[both].sum()), int(both.sum()),
-        np.asarray(gave, bool) & (row_time is not None), t_s, gyro_on,
+        np.asarray(gave, bool) & (row_time is not None), t_s, gyro_on, tracks,
     )  # fmt: skip
 
 
@@ -432,3 +443,101 @@ def motion_tested(fs: FrameStart, rvec, position, cov_pose, alpha=None, max_gap_
                 "the other's only source)"
             )
     return MotionTest(tested, chi2, dof, pv, partner, reason, Q, int(ks.size))
+
+
+TRACK_ALPHA = None  # default: occjax.geometry.check.ALPHA
+
+
+@dataclasses.dataclass
+class TrackTest:
+    """The motion shifts of :func:`frame_start_model` against the LEDs' own image tracks
+    (:func:`track_test`). chi2 (F,), dof (F,) int (0: no LED of the frame has a track), p_value (F,)
+    (NaN: untested); velocity (F, N, 2) px/s the tracks' image velocities (NaN: no track)."""
+
+    chi2: np.ndarray
+    dof: np.ndarray
+    p_value: np.ndarray
+    velocity: np.ndarray
+
+    def contradicted(self, alpha=None) -> np.ndarray:
+        """(F,) bool: the frame's motion shifts contradict its tracks at ``alpha``."""
+        from occjax.geometry.check import ALPHA
+
+        a = ALPHA if alpha is None else alpha
+        return (self.dof > 0) & (np.nan_to_num(self.p_value, nan=1.0) < a)
+
+
+def image_tracks(pts, mask, ids, t_s, tau, cov, max_gap_s):
+    """Image velocity of each LED from its own measured centres in the neighbouring frames.
+
+    pts (F, N, 2) px measured centres, mask (F, N), ids per frame (slot order), t_s (F,) frame
+    starts s, tau (F, N) s each centre's time after its frame's start, cov (F, N, 2, 2) px^2 the
+    centre covariances; a neighbour is the frame before / after within ``max_gap_s`` that decoded
+    the same ID. Between the centres' own times ``T = t + tau``: two sides
+    ``v = (u_n - u_p) / (T_n - T_p)``, with the change across the frame
+    ``dv = (u_n - u_i) / (T_n - T_i) - (u_i - u_p) / (T_i - T_p)`` (the image's acceleration over a
+    frame interval); one side the one difference, its change unknown (taken as ``|v|``).
+    Returns (v (F, N, 2) px/s, NaN: no neighbour; cov_v (F, N, 2, 2) (px/s)^2: the velocity's
+    noise from the centres' plus ``2 |dv|^2`` in every direction: the constant-velocity errors of
+    this velocity and of the model it tests are each at most that change, whose direction turns
+    within a frame interval (a swaying camera's image reverses within one)."""
+    pts = np.asarray(pts, float)
+    F, N = mask.shape
+    key = np.full((F, N), -1, np.int64)
+    for k, keys in enumerate(ids):  # F list reads, no numerics
+        key[k, : len(keys)] = [int(x) if x is not None else -1 for x in keys]
+    key = np.where(mask, key, -1)
+    T = np.asarray(t_s, float)[:, None] + np.asarray(tau, float)
+
+    def side(step):
+        """(F, N) bool has the neighbour, its centres, times and covariances."""
+        j = np.clip(np.arange(F) + step, 0, F - 1)
+        near = (np.arange(F) + step >= 0) & (np.arange(F) + step < F)
+        near &= np.abs(np.asarray(t_s, float)[j] - np.asarray(t_s, float)) <= max_gap_s
+        same = (key[:, :, None] == key[j][:, None, :]) & (key[:, :, None] >= 0)  # (F, N, N)
+        has = same.any(-1) & near[:, None]
+        slot = np.argmax(same, -1)
+        take = lambda a: np.take_along_axis(a[j], slot.reshape((F, N) + (1,) * (a.ndim - 2)), 1)
+        return has, take(pts), take(T), take(np.asarray(cov, float))
+
+    hp, up, Tp, Sp = side(-1)
+    hn, un, Tn, Sn = side(+1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vb = (pts - up) / (T - Tp)[..., None]
+        vf = (un - pts) / (Tn - T)[..., None]
+        v2 = (un - up) / (Tn - Tp)[..., None]
+        cov2 = (Sn + Sp) / ((Tn - Tp) ** 2)[..., None, None]
+    two = hp & hn
+    S = np.asarray(cov, float)
+    dv = vf - vb
+    cov2 = cov2 + 2.0 * np.sum(dv**2, -1)[..., None, None] * np.eye(2)
+    v1 = np.where(hn[..., None], vf, vb)
+    dt1 = np.where(hn, Tn - T, np.where(hp, T - Tp, 1.0))
+    cov1 = (np.where(hn[..., None, None], Sn, Sp) + S) / (dt1**2)[..., None, None]
+    cov1 = cov1 + 2.0 * np.sum(v1**2, -1)[..., None, None] * np.eye(2)
+    one = (hp | hn) & ~two
+    v = np.where(two[..., None], v2, np.where(one[..., None], v1, np.nan))
+    cv = np.where(two[..., None, None], cov2, np.where(one[..., None, None], cov1, np.nan))
+    return v, cv
+
+
+def track_test(motion_shift, tau, cov, v, cov_v, mask) -> TrackTest:
+    """The motion shifts ``motion_shift`` (F, N, 2) px (a centre's image at its own time ``tau``
+    (F, N) s minus the image at its frame's start, from the neighbouring fixes) against the tracks'
+    ``tau v`` (:func:`image_tracks`): ``e = shift - tau v``, ``e^T (tau^2 cov_v + cov)^-1 e`` summed
+    over the frame's tracked LEDs ~ chi-square(2 n). Independent of the fixes, whose own
+    covariance grows with a wrong motion (a wrong ID's fixes jumping metres between frames moved
+    the centres by 634 px, certified by a move covariance of the same size, while the LEDs' image
+    tracks moved 5 px a frame). cov (F, N, 2, 2) px^2: the centres' covariances (a floor)."""
+    from occjax.geometry.check import chi2_sf
+
+    tau = np.asarray(tau, float)
+    on = mask & np.all(np.isfinite(v), -1)
+    e = np.where(on[..., None], np.asarray(motion_shift, float) - tau[..., None] * np.nan_to_num(v), 0.0)
+    C = tau[..., None, None] ** 2 * np.nan_to_num(cov_v) + np.asarray(cov, float)
+    C = np.where(on[..., None, None], C, np.eye(2))
+    q = np.einsum("fna,fna->fn", e, np.linalg.solve(C, e[..., None])[..., 0])
+    chi2 = np.sum(np.where(on, q, 0.0), 1)
+    dof = 2 * on.sum(1)
+    p = np.where(dof > 0, np.asarray(chi2_sf(chi2, np.maximum(dof, 1)), float), np.nan)
+    return TrackTest(chi2, dof, p, v)

@@ -118,6 +118,7 @@ def frame_start_points(
     exposure_s=None,
     gyro=None,
     max_gap_s=None,
+    return_pose_cov=False,
 ):
     """Measured LED centres moved to the images of the LED centres at each frame's start.
 
@@ -132,7 +133,8 @@ def frame_start_points(
 
     Returns (uv_start (F, N, 2) px, cov_shift (F, N, 2, 2) px^2 to add to the centres'
     covariances, moved (F,) bool: the frame's motion came from a neighbour or a gyroscope; shift
-    (F, N, 2) px, 0 where masked)."""
+    (F, N, 2) px, 0 where masked); with ``return_pose_cov`` also the part of cov_shift that is the
+    fixes' pose covariances propagated (F, N, 2, 2) px^2 (without the velocity change's)."""
     uv = np.asarray(uv_px, float)
     F, N = uv.shape[:2]
     mask = np.asarray(mask, bool)
@@ -188,8 +190,11 @@ def frame_start_points(
     # other side's motion minus this one's); with one side only, the whole motion shift
     alt, _ = shifts(p2, n2, s2)  # p2 = n2 = i: the outline shift alone
     dd = np.where(mask[..., None], shift - alt, 0.0)
+    cov_pose = cov_shift
     cov_shift = cov_shift + dd[..., :, None] * dd[..., None, :]
     good = mask & ok[:, None] & np.all(np.isfinite(shift), -1) & np.all(np.isfinite(cov_shift), (-2, -1))
     shift = np.where(good[..., None], shift, 0.0)
     cov_shift = np.where(good[..., None, None], cov_shift, 0.0)
+    if return_pose_cov:
+        return uv - shift, cov_shift, moved, shift, np.where(good[..., None, None], cov_pose, 0.0)
     return uv - shift, cov_shift, moved, shift
