@@ -7,7 +7,9 @@ bounded pixel variance factor, and with the decoder's ellipticity correction (is
 Each scenario's frames are decoded twice (WORK/ell0/NAME, WORK/ell1/NAME: links to DATA's
 recording + a decoded.json with ``ELLIPTICITY_CORRECTION`` off / on). Variants: "before" (off,
 the pixel factor applied as estimated, below 1 too, as main did before), "after" (as shipped:
-off, the bounded factor ``applied_pixel_variance``), "after+ell" (the correction on). Then
+off, the bounded factor ``applied_pixel_variance``), "after+ell" (the correction on), "exact" (the shipped decode with every
+matched centre replaced by its true rim-ellipse centre plus a draw of N(0, its center_cov_px2):
+the decoder's covariance exactly right, so what is left is the recording model's). Then
 ``locate_recording`` (the recording model, imu.csv as simulated, the study's evaluation:
 ``recording_model_study.evaluate``) on each recording's first ``FRAMES`` frames. Reported per
 variant: ok frames, median error, per-axis coverage with its binomial 95 % half-width, median
@@ -43,8 +45,8 @@ FRAMES = {  # scenario -> frames solved (None: all)
 }
 
 
-VARIANTS = ("before", "after", "after+ell")
-DECODE = {"before": "ell0", "after": "ell0", "after+ell": "ell1"}
+VARIANTS = ("before", "after", "after+ell", "exact")
+DECODE = {"before": "ell0", "after": "ell0", "after+ell": "ell1", "exact": "exact"}
 
 
 def variant(name: str):
@@ -73,6 +75,8 @@ def prepare(data: Path, work: Path, name: str, var: str) -> Path:
     from occjax.decode import decode_recording
     from occjax.io import read_recording
 
+    if var == "exact":
+        return exact(prepare(data, work, name, "after"), work / "exact" / name)
     out = work / DECODE[var] / name
     out.mkdir(parents=True, exist_ok=True)
     for f in (data / name).iterdir():
@@ -85,6 +89,27 @@ def prepare(data: Path, work: Path, name: str, var: str) -> Path:
             dec = decode_recording(read_recording(out))
         (out / "decoded.json").write_text(dec.to_json())
         print(f"{name} {var}: decoded in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    return out
+
+
+def exact(src: Path, out: Path, seed: int = 1) -> Path:
+    """OUT: SRC's recording with every decoded LED that matches a truth LED moved to its true
+    rim-ellipse centre plus a draw of N(0, its center_cov_px2): centres whose errors are exactly
+    what the decoder's covariance says, so the recording model alone decides the coverage."""
+    from centre_radial_bias import MATCH_PX, matched_truth
+
+    out.mkdir(parents=True, exist_ok=True)
+    for f in src.iterdir():
+        if f.name != "decoded.json" and not (out / f.name).exists():
+            (out / f.name).symlink_to(f.resolve())
+    if not (out / "decoded.json").is_file():
+        dec = json.loads((src / "decoded.json").read_text())
+        truth = np.genfromtxt(src / "truth_leds.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+        rng = np.random.default_rng(seed)
+        for fr in dec["frames"]:
+            for o, xy in matched_truth(type("One", (), {"frames": [fr]})(), truth, MATCH_PX):
+                o["center_px"] = (xy + rng.multivariate_normal(np.zeros(2), np.asarray(o["center_cov_px2"]))).tolist()
+        (out / "decoded.json").write_text(json.dumps(dec))
     return out
 
 
@@ -120,12 +145,14 @@ def figure(results: dict, path: Path):
     names = [n for n in FRAMES if n in results]
     fig, ax = plt.subplots(figsize=(9, 4))
     x = np.arange(len(names))
-    for k, (var, c) in enumerate((("before", "tab:gray"), ("after", "tab:blue"), ("after+ell", "tab:orange"))):
+    for k, (var, c) in enumerate(
+        (("before", "tab:gray"), ("after", "tab:blue"), ("after+ell", "tab:orange"), ("exact", "tab:green"))
+    ):
         cov = np.array([results[n].get(var, {}).get("coverage95") or [np.nan] * 3 for n in names], float)
         hw = np.array([results[n].get(var, {}).get("coverage95_halfwidth") or [np.nan] * 3 for n in names], float)
         for j, mk in enumerate("o^s"):
             ax.errorbar(
-                x + (k - 1) * 0.27 + (j - 1) * 0.07, cov[:, j], yerr=hw[:, j], fmt=mk, color=c, ms=4, lw=0.8,
+                x + (k - 1.5) * 0.22 + (j - 1) * 0.06, cov[:, j], yerr=hw[:, j], fmt=mk, color=c, ms=4, lw=0.8,
                 label=f"{var}" if j == 0 else None,
             )  # fmt: skip
     ax.axhspan(0.92, 0.97, color="0.85", zorder=0, label="target [0.92, 0.97]")

@@ -282,3 +282,36 @@ def test_quantised_edges_give_a_finite_floor():
         sig += list(np.sqrt(np.trace(S, axis1=1, axis2=2) / 2))
     assert len(sig) >= 15
     assert max(sig) < 0.2, sorted(sig)[-3:]
+
+
+def test_level_gradient_bound_sees_only_the_chords(monkeypatch):
+    """The local-level correction's gradient g is bounded by |g| (x_R - x_L) <= 1/2 on the chords
+    it is fitted on. Lines without edge points (dark bands, a batched stack's padding, whose right
+    edge is the stack's last column) are no chords: appending such lines must change neither the
+    shift nor the covariance. A steep pedestal (an ambient blob beside the LED) puts g beyond the
+    bound; with the bound over every line (before) the padded region's shift was 1.8 px off."""
+    from occjax.decode import covariance
+
+    calls = []
+    orig = covariance.centre_covariance
+    monkeypatch.setattr(covariance, "centre_covariance", lambda *a, **k: calls.append((a, k)) or orig(*a, **k))
+    img = render(
+        leds=[Led((300.0, 300.0), 22.0, brightness=0.45, freq_hz=2000.0)], blobs=[(262.0, 300.0, 14.0, 1.0)],
+        row_time_s=TR, blur_sigma=1.2, seed=1,
+    )  # fmt: skip
+    _measured(img)
+    assert calls
+    for (V, bg, Fe, Wt, outlines, level, lsb), kw in calls:
+        K, H, W = V.shape
+        He, P = Wt.shape[1] // 2, 6
+        S, shift = orig(V, bg, Fe, Wt, outlines, level, lsb, **kw)
+        assert np.abs(shift).max() > 1.0  # the bound bites: g at the bound moves the centre > 1 px
+        V2 = np.concatenate([V, np.full((K, P, W), bg, V.dtype)], 1)
+        y = np.broadcast_to(np.arange(H, H + P, dtype=Fe.dtype), (K, P))
+        pad = [np.stack([np.full_like(y, x), y, np.ones_like(y), x * x + y * y], -1) for x in (0.0, W - 3.0)]
+        Fe2 = np.concatenate([Fe[:, :He], pad[0], Fe[:, He:], pad[1]], 1)
+        z = np.zeros((K, P), Wt.dtype)
+        Wt2 = np.concatenate([Wt[:, :He], z, Wt[:, He:], z], 1)
+        S2, shift2 = orig(V2, bg, Fe2, Wt2, outlines, np.concatenate([level, np.zeros((K, P))], 1), lsb, **kw)
+        np.testing.assert_allclose(shift2, shift, atol=1e-9)
+        np.testing.assert_allclose(S2, S, rtol=1e-9, atol=1e-15)

@@ -35,7 +35,8 @@ d(cx, cy, shape)). The covariance has five parts, each for a physically differen
    (local: the mean of 3 pixels ~2.5 sigma_e inside the edge; slope: the two samples around the
    crossing). A brightness gradient across the disc thus shifts the centre towards the bright
    side by ~ g sigma_e r, which the residuals cannot show (it is a translation plus a radius
-   change). Its effect b_grad = sum_i a_i eps_i adds to b; b b^T is shrunk by the share of its
+   change). g, one per region, is bounded by |g| (x_R - x_L) <= 1/2 on the chords it is fitted
+   on. Its effect b_grad = sum_i a_i eps_i adds to b; b b^T is shrunk by the share of its
    trace that the noise of the local samples explains (their line-to-line scatter). b also holds
    the step from the decoder's outline to the geometric least-squares optimum of the same points,
    -sum_i a_i d_i: zero for the circle fits, up to ~0.2 px for ``cv2.fitEllipseDirect`` (algebraic)
@@ -66,7 +67,8 @@ d(cx, cy, shape)). The covariance has five parts, each for a physically differen
    1.04) on independent-720p, so it can be subtracted from the centre (``ELLIPTICITY_CORRECTION``,
    off by default: see there; the
    covariance then holds the noise of the corrected centre, the harmonic's included: the sandwich
-   of its influence [a_i] - u_h (A_h^-1)[c rows]) where the harmonic is measured (its
+   of its influence [a_i] - u_h (A_h^-1)[c rows], and the first-order b_h's model error
+   (``ELLIPTICITY_MODEL_REL`` b_h)^2, measured 0.19-0.28 |b_h| rms) where the harmonic is measured (its
    chi-square(2) beyond ``ELLIPTICITY_TEST_CHI2``) and the band model holds (sigma_e < 0.1 r,
    ``ELLIPTICITY_MAX_BLUR``: on smaller blurred LEDs the band pattern's misfit leaks into the
    harmonic); elsewhere b_h b_h^T stays in the covariance (docs/decoder.md, "Ellipticity
@@ -88,11 +90,20 @@ INTERP_PX = 0.011  # linear-interpolation error of a Gaussian edge: INTERP_PX / 
 LOCAL_OFFSET = 2.5  # the local level is read this many sigma_e inside each edge
 ELLIPTICITY_TERM = True  # circles: fit the outline's 2nd harmonic (part 5)
 # (with ELLIPTICITY_TERM) subtract its bias b_h from the centre; the covariance then holds its noise
-# (else b_h b_h^T, which counts a bias the decoder measures as if it were unknown). Off by default:
-# 4-5x better centres on slightly elliptic discs (independent-720p, phone-1080p), but on the tilted
-# tone-calibration scene one 25 px LED is over-corrected ~2x (its y error changes sign) while its
-# sigma falls 3x: the correction's own model error is not in the covariance yet (docs/decoder.md)
+# and its model error (else b_h b_h^T, which counts a bias the decoder measures as if it were unknown).
+# Off by default: 4-5x better centres on slightly elliptic discs (independent-720p, phone-1080p), and
+# their covariance covers them, but (1) the recording model's pixel factor, which comes out below 1
+# by ~20 % even on centres drawn exactly from their covariance (scripts/recording_coverage_ab.py
+# "exact"), is then applied and the positions under-cover (phone-1080p 0.93 / 0.87 / 0.83); (2) on the
+# tilted tone-calibration scene one frame then fails the model check at a 3x focal (an LED 0.7 px off
+# that the correction does not touch weighs more against the corrected ones). docs/decoder.md
 ELLIPTICITY_CORRECTION = False
+# the first-order b_h's relative error (sd), its model error in the corrected centre's covariance:
+# the corrected centres' error along b_h is 0.19-0.28 of |b_h| rms (independent-720p 0.28,
+# phone-1080p 0.19, the tilted scene 0.25, their noise included), the same sign over an LED's frames
+# (a systematic of the sampling, not noise); the band column's leakage into the harmonic explains
+# 0.003-0.006 px of it (c refitted without it), the ellipse's higher harmonics (c^2 / r) < 0.01 px
+ELLIPTICITY_MODEL_REL = 0.25
 ELLIPTICITY_TEST_CHI2 = 13.8155  # ... where the harmonic's chi-square(2) exceeds its 1 - 1e-3 quantile
 # ... and the band-phase model holds (edge width sigma_e below this share of the radius, the first-order
 # band term's limit, docs/decoder.md "Limits"): beyond it the band pattern's misfit leaks into the harmonic
@@ -154,7 +165,6 @@ def centre_covariance(
     *,
     stack_width=None,
     stack_height=None,
-    line_range=None,
     general=False,
 ):
     """(K, 2, 2) covariance (px^2, oriented crop frame: x along lines, y along the readout) of the
@@ -174,9 +184,7 @@ def centre_covariance(
     units (0: none). ``parts``: also return a dict of the parts (diagnostics). stack_width,
     stack_height: (K,) the width and height of the stack of each region's own frame (when V
     stacks several frames' regions; default V's): its local-level samples stay within that
-    width, and the level's slope is 0 on that stack's last line as on V's; line_range (K, 2):
-    the lines [first, last + 1) that stack takes edges on (the lines beyond them count in no
-    sum of this function but in the bound of the level gradient, below). general: the
+    width, and the level's slope is 0 on that stack's last line as on V's. general: the
     ellipses' design (first-order distance, the a, b, angle columns) for circles too, as when
     their own frame's stack holds an ellipse.
 
@@ -246,12 +254,10 @@ def centre_covariance(
     g_rel = (both * rel * sep).sum(1) / ss
     n_b = both.sum(1)
     var_g = (both * (rel - g_rel[:, None] * sep) ** 2).sum(1) / np.maximum(n_b - 1, 1) / ss
-    if line_range is not None:  # (the lines of the region's own frame's stack only)
-        yl = Fe[:, :He, 1]
-        lr = np.asarray(line_range)
-        gmax = 0.5 / (np.where((yl >= lr[:, :1]) & (yl < lr[:, 1:]), sep, -np.inf).max(1) + 1)
-    else:
-        gmax = 0.5 / (sep.max(1) + 1)
+    # the model's bound: |g| (x_R - x_L) <= 1/2 on the chords g is fitted on (the level changing by at
+    # most half of it across the disc); lines without edge points (dark bands, a batched stack's
+    # padding) are no chords: their sep is the crop's, not the disc's
+    gmax = 0.5 / (np.where(both, sep, 0.0).max(1) + 1)
     g_rel = np.minimum(np.maximum(g_rel, -gmax), gmax)
     chord = np.concatenate([X[:, He:] - X[:, :He]] * 2, 1)
     side = np.concatenate([np.full(He, 1.0), np.full(He, -1.0)])  # left edges: inside when g > 0
@@ -352,6 +358,9 @@ def centre_covariance(
         apply_h = (~ell) & (d2c > ELLIPTICITY_TEST_CHI2) & (sig_e < ELLIPTICITY_MAX_BLUR * P[:, 2])
         Lc = np.concatenate([Api[:, :2], np.zeros((K, 2, nh))], -1) - np.matmul(u_h, Hc)
         Snc = np.matmul(np.matmul(Lc, Bsh), Lc.transpose(0, 2, 1)) * corr[:, None, None]
+        # the first-order correction's own model error (ELLIPTICITY_MODEL_REL of b_h, along b_h)
+        bm = ELLIPTICITY_MODEL_REL * b_h
+        Snc = Snc + bm[:, :, None] * bm[:, None, :]
         Sn = np.where(apply_h[:, None, None], Snc, Sn)
     else:
         apply_h = np.zeros(K, bool)

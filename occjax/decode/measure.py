@@ -273,7 +273,7 @@ def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, height
     # edges only on the lines some region lights (the others have no edge points)
     lit_lines = np.flatnonzero(lit.any(axis=0))
     e0, e1 = (int(lit_lines[0]), int(lit_lines[-1]) + 1) if lit_lines.size else (0, H)
-    own = None if widths is None else _own_stacks(lit, widths, heights, groups)
+    own = None if widths is None else _own_stacks(widths, heights, groups)
     level, lit = level[:, e0:e1], lit[:, e0:e1]
     ow = None if own is None else own["width"]
     Fe, Wt, edges = _edge_points(V, e0, e1, level, lit, amp, bg32[:, None], EDGE_FRACTION, index=True, own_width=ow)
@@ -384,21 +384,13 @@ def measure_crops(crops, masks, y0, bg, scale, dtype, kh, *, widths=None, height
     )
 
 
-def _own_stacks(lit, widths, heights, groups) -> dict:
+def _own_stacks(widths, heights, groups) -> dict:
     """What :func:`measure_crops` needs of each region's own frame's stack: its width (crop width
-    + 2) and height, its ellipse group, and the lines its edges are taken on (the lines some
-    region of that stack lights; all of them where none does), each (K,) or (K, 2)."""
-    groups = np.asarray(groups)
-    lines = np.empty((len(groups), 2), np.int64)
-    for g in np.unique(groups).tolist():
-        sel = groups == g
-        on = np.flatnonzero(lit[sel].any(axis=0))
-        lines[sel] = (on[0], on[-1] + 1) if on.size else (0, int(np.max(np.asarray(heights)[sel])))
+    + 2) and height, and its ellipse group, each (K,)."""
     return {
         "width": np.asarray(widths, np.int64) + 2,
         "height": np.asarray(heights, np.int64),
-        "groups": groups,
-        "lines": lines,
+        "groups": np.asarray(groups),
     }
 
 
@@ -408,7 +400,7 @@ def _covariance(V, bg, Fe, Wt, outlines, level, lsb, own):
     gives it: the regions whose own stack holds an ellipse and the others in two calls."""
     if own is None:
         return covariance.centre_covariance(V, bg, Fe, Wt, outlines, level, lsb)
-    kw = {"stack_width": own["width"], "stack_height": own["height"], "line_range": own["lines"]}
+    kw = {"stack_width": own["width"], "stack_height": own["height"]}
     ell = np.array([o is not None and o.kind == "ellipse" for o in outlines])
     gen = np.zeros(len(outlines), bool)
     if ell.any():
