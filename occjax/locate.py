@@ -792,11 +792,12 @@ def _track_reasons(fs, reason, msgs):
         return reason
     reason = np.array(reason, dtype=object)
     for k in np.flatnonzero(bad):
-        reason[k] = (
+        why = (
             "motion contradicted: the rolling-shutter shifts its neighbouring fixes give its LED centres disagree "
             f"with the LEDs' own image tracks over the neighbouring frames (chi2 {tt.chi2[k]:.3g} for {tt.dof[k]} "
             f"dof, p {tt.p_value[k]:.2g})"
         )
+        reason[k] = why if reason[k] is None else f"{why}; {reason[k]}"  # (and the velocity test's, if it failed too)
     msgs.append(
         f"{int(bad.sum())} frame(s): the rolling-shutter motion from the neighbouring fixes contradicts the LEDs' image "
         "tracks (not ok)"

@@ -86,10 +86,11 @@ def test_locate_marks_a_contradicted_frame_unverified():
     tt = TrackTest(np.array([1.0, 900.0, 2.0]), np.array([6, 6, 6]), np.array([0.9, 1e-12, 0.8]), np.zeros((3, 3, 2)))
     fs = types.SimpleNamespace(tracks=tt)
     msgs: list[str] = []
-    reason = _track_reasons(fs, np.array([None, None, None], dtype=object), msgs)
+    reason = _track_reasons(fs, np.array([None, None, "motion untested: velocities disagree"], dtype=object), msgs)
+    assert reason[2] == "motion untested: velocities disagree"  # not contradicted: its own reason kept
     sol = {"status": np.array(["ok", "ok", "ok"], dtype=object)}
     checks = [{}, {}, {}]
     _motion_untested(sol, checks, np.zeros(3, bool), msgs, reason)
-    assert sol["status"].tolist() == ["ok", "unverified", "ok"]
+    assert sol["status"].tolist() == ["ok", "unverified", "unverified"]
     assert "image tracks" in checks[1]["status_reason"]
     assert any("contradicts the LEDs' image" in m for m in msgs)
