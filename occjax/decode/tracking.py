@@ -51,18 +51,30 @@ def fit_similarity(src, dst, w=None):
     zs, zd = s[:, 0] + 1j * s[:, 1], d[:, 0] + 1j * d[:, 1]
     if len(zs) == 0:
         return 1.0 + 0j, 0j
+    # (the ufuncs' reductions directly: np.sum's dispatch is most of the cost at a few points)
     w = np.ones(len(zs)) if w is None else np.asarray(w, np.float64)
-    ms, md = np.sum(w * zs) / w.sum(), np.sum(w * zd) / w.sum()
-    den = np.sum(w * np.abs(zs - ms) ** 2)
-    a = np.sum(w * np.conj(zs - ms) * (zd - md)) / den if len(zs) >= 2 and den > 1e-9 else 1.0 + 0j
+    sw = _sum(w)
+    ms, md = _sum(w * zs) / sw, _sum(w * zd) / sw
+    den = _sum(w * np.abs(zs - ms) ** 2)
+    a = _sum(w * np.conj(zs - ms) * (zd - md)) / den if len(zs) >= 2 and den > 1e-9 else 1.0 + 0j
     return complex(a), complex(md - a * ms)
+
+
+_sum = np.add.reduce  # (= np.sum of a 1-D array)
+
+
+def _norm2(d):
+    """``np.linalg.norm(d, axis=-1)`` of a real array (its arithmetic: sqrt of the sum of squares)."""
+    return np.sqrt(_sum(d * d, axis=-1))
 
 
 def apply_similarity(a: complex, b: complex, pts) -> np.ndarray:
     """(K, 2) -> (K, 2): ``a z + b``."""
     p = np.asarray(pts, np.float64).reshape(-1, 2)
     z = a * (p[:, 0] + 1j * p[:, 1]) + b
-    return np.stack([z.real, z.imag], -1)
+    out = np.empty((len(z), 2))
+    out[:, 0], out[:, 1] = z.real, z.imag
+    return out
 
 
 def greedy_assign(cost) -> list[tuple[int, int]]:
@@ -137,7 +149,7 @@ class Tracker:
     def _score(self, a, b, q, c, r, gate, cap, recent, image_size, radius_ok, loose=False):
         """Predictions under ``a q + b``, one-to-one matches inside the gate, inliers, misses."""
         P = apply_similarity(a, b, q)
-        D = np.linalg.norm(P[:, None, :] - c[None, :, :], axis=-1)  # (T, N)
+        D = _norm2(P[:, None, :] - c[None, :, :])  # (T, N)
         g = (self.loose_radii * self.rad)[:, None] if loose else gate[:, None]
         g = np.minimum(g, cap[None, :])
         cost = np.where((D <= g) & radius_ok, D / g, np.inf)
@@ -173,7 +185,7 @@ class Tracker:
             gate = self._gate(self.rad, gap)
             recent = gap <= dt + 1
             if N >= 2:
-                dn = np.linalg.norm(c[:, None] - c[None], axis=-1) + np.diag(np.full(N, np.inf))
+                dn = _norm2(c[:, None] - c[None]) + np.diag(np.full(N, np.inf))
                 cap = np.maximum(0.45 * dn.min(axis=1), self.gate_min_px)
             else:
                 cap = np.full(N, np.inf)
@@ -182,7 +194,7 @@ class Tracker:
             best = None
             if N:
                 search = np.maximum(self.search_radii * self.rad, self.search_min_px) * math.sqrt(dt)
-                D0 = np.linalg.norm(q[:, None, :] - c[None, :, :], axis=-1)
+                D0 = _norm2(q[:, None, :] - c[None, :, :])
                 ti, ni = np.nonzero((D0 <= search[:, None]) & radius_ok & recent[:, None])
                 cand = np.concatenate([[0j], (c[ni, 0] - q[ti, 0]) + 1j * (c[ni, 1] - q[ti, 1])])
                 cand = cand[np.argsort(np.abs(cand), kind="stable")]  # smallest motion first
