@@ -10,7 +10,8 @@ the Cramer-Rao bound of each fit's own model at the simulator's truth (``crlb_at
 offsets and, for the smoothed state, the truth's velocities between frames). Each ``locate`` runs
 twice: ``first_call_s`` includes compiling the solver's programs for this shape (once per machine
 and occjax source), ``solve_s`` is the second (warm) call; ``lm_rounds`` / ``lm_iterations`` the
-variance-component rounds (LM solves) and LM iterations of each ``solve_recording`` call. Writes
+variance-component rounds (LM solves) and LM iterations of each ``solve_recording`` call;
+``by_class`` the z statistics of every frame with a fix by its LEDs (:func:`by_class`). Writes
 docs/results/smooth_study.json.
 """
 
@@ -49,7 +50,45 @@ def truth_states(rec, idx):
     return R, C, (np.vstack([w, w[-1:]]), np.vstack([v, v[-1:]]))
 
 
-def run(rec, dec, case, smooth):
+def by_class(res, rec):
+    """RMS z per axis, max |z| and median error over every frame with a fix (any status), per kind of
+    frame: 4+ LEDs, 3 LEDs in a triangle, 3 LEDs on a line, 2 LEDs (the last two are determined
+    through the neighbours in the smoothed model, and are untestable)."""
+    led = rec.led_positions()
+    tr = rec.truth
+    truth = {
+        int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"], strict=True)
+    }
+    rows = {}
+    for f in res.frames:
+        if f["position_m"] is None or f["sigma_m"] is None or not np.all(np.isfinite(f["sigma_m"])):
+            continue
+        w = np.array([led[i] for i in f["leds"] if i in led])
+        if len(w) >= 4:
+            kind = "4+"
+        elif len(w) == 3:
+            sv = np.linalg.svd(w - w.mean(0), compute_uv=False)
+            kind = "3 on a line" if sv[1] < 1e-3 * sv[0] else "3"
+        elif len(w) == 2:
+            kind = "2"
+        else:
+            continue
+        d = np.array(f["position_m"]) - truth[f["index"]]
+        rows.setdefault(kind, []).append((d, d / np.array(f["sigma_m"]), f["status"]))
+    out = {}
+    for kind, r in rows.items():
+        d, z = np.array([x[0] for x in r]), np.array([x[1] for x in r])
+        st = [x[2] for x in r]
+        out[kind] = {
+            "n": len(r), "status": {k: st.count(k) for k in sorted(set(st))},
+            "median_error_mm": round(float(np.median(np.linalg.norm(d, axis=1)) * 1e3), 2),
+            "rms_z": np.sqrt(np.mean(z**2, 0)).round(2).tolist(), "max_abs_z": round(float(np.abs(z).max()), 1),
+            "coverage95": np.mean(np.abs(z) < 1.96, 0).round(3).tolist(),
+        }  # fmt: skip
+    return out
+
+
+def run(rec, dec, case, smooth, calls=2):
     import occjax.geometry.recording as recording_model
     from occjax.geometry.recording import crlb_at
     from occjax.locate import frames_to_arrays, locate_recording
@@ -59,7 +98,7 @@ def run(rec, dec, case, smooth):
     recording_model.solve_recording = lambda *a, **k: got.append(solve(*a, **k)) or got[-1]
     try:
         walls = []
-        for _ in range(2):  # the first call compiles (once per machine and source), the second is a user's
+        for _ in range(calls):  # the first call compiles (once per machine and source), the second is a user's
             got.clear()
             t0 = time.perf_counter()
             res = locate_recording(rec, decoded=dec, smooth=smooth)
@@ -68,8 +107,9 @@ def run(rec, dec, case, smooth):
         recording_model.solve_recording = solve
         rec.imu = saved
     out = evaluate(res, rec)
+    out["by_class"] = by_class(res, rec)
     out["first_call_s"] = round(walls[0], 1)
-    out["solve_s"] = round(walls[1], 2)
+    out["solve_s"] = round(walls[-1], 2)
     if got:
         out["lm_rounds"] = [int(g.n_rounds) for g in got]
         out["lm_iterations"] = [int(g.n_iter) for g in got]
@@ -86,7 +126,9 @@ def run(rec, dec, case, smooth):
         b = crlb_at(got[-1], R, C, truth_bias(rec, case) if case is not None else None, velocities=wv)
         bound = {int(i): b[k] for k, i in enumerate(idx)}
         tr = rec.truth
-        truth = {int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"], strict=True)}
+        truth = {
+            int(f): np.array([x, y, z]) for f, x, y, z in zip(tr["frame"], tr["x_m"], tr["y_m"], tr["z_m"], strict=True)
+        }
         e, c = [], []
         for f in res.frames:
             if f["status"] == "ok" and f["position_m"] is not None and np.all(np.isfinite(bound[f["index"]])):
@@ -108,6 +150,7 @@ def main(argv=None):
     ap.add_argument("--cases", nargs="*", default=["none", "b1_n1"])
     ap.add_argument("--max-frames", type=int, default=None)
     ap.add_argument("--models", nargs="*", default=["recording", "smooth"])
+    ap.add_argument("--calls", type=int, default=2, help="locate calls per row (the last one timed; 1: no warm call)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "smooth_study.json")
     a = ap.parse_args(argv)
     from occjax.io import read_recording
@@ -120,7 +163,7 @@ def main(argv=None):
         key = f"{name}[:{a.max_frames}]" if a.max_frames else name
         for cname in a.cases:
             for model in a.models:
-                row = run(rec, dec, IMU_CASES[cname], model == "smooth")
+                row = run(rec, dec, IMU_CASES[cname], model == "smooth", a.calls)
                 results.setdefault(key, {}).setdefault(cname, {})[model] = row
                 print(f"{key} {cname} {model}: {json.dumps(row)}", file=sys.stderr, flush=True)
                 a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -153,3 +153,15 @@ def test_unsmoothed_three_led_frames_are_confidently_wrong(walk):
     bad = (sol.status == Status.ok) & (n_led == 3)
     z = np.abs(_z(truth, sol, bad))
     assert bad.any() and np.mean(z < 1.96) < 0.5, z
+
+
+def test_process_noise_is_estimated_per_axis(walk):
+    """The simulator's walk keeps the camera at one height (its z velocity never changes) while it
+    walks at 1 m/s in x and y: the vertical velocity-change level comes out at the prior's floor,
+    far below the horizontal ones (one pooled level gave the bridged frames 2-3x too small sigma)."""
+    from occjax.geometry.smooth_prior import GROUPS
+
+    truth, n_led, sols = walk
+    q = dict(zip(GROUPS, sols["smooth"].process_noise, strict=True))
+    assert len(q) == 12
+    assert q["process_position_q2_z"] < 0.1 * min(q["process_position_q2_x"], q["process_position_q2_y"]), q

@@ -85,8 +85,8 @@ class Data(NamedTuple):
     (:func:`~occjax.geometry.rolling_shutter.line_axis`: the decoder samples each outline on the
     lines, which through a lens moves the fitted centre); cv_dt (F,) s from frame i to frame i + 1
     where the constant-velocity prior links them (0: no link; only with the smoothed state,
-    :mod:`occjax.geometry.smooth_prior`), cv_w (4,) its 1 / sqrt(q) of position (m^2 / s^3) and
-    rotation (rad^2 / s^3), :data:`occjax.geometry.smooth_prior.GROUPS`."""
+    :mod:`occjax.geometry.smooth_prior`), cv_w (12,) its 1 / sqrt(q) of position (m^2 / s^3) and
+    rotation (rad^2 / s^3) per axis, :data:`occjax.geometry.smooth_prior.GROUPS`."""
 
     uv: jnp.ndarray
     Linv: jnp.ndarray
@@ -426,8 +426,8 @@ class RecordingSolution:
     the frames left out of the joint solve, because their own information (:attr:`Stats.cond_own`)
     is singular (status ill_conditioned: one such block would make every frame's covariance NaN),
     or an LED contradicts the model and the frame's pose is not determined without it (status
-    inconsistent); process_noise (4,) the smoothed trajectory's estimated q (position q1, q2
-    m^2/s^3, rotation q1, q2 rad^2/s^3, :mod:`occjax.geometry.smooth_prior`; None without ``smooth``), with velocity_mps / angular_velocity_rad_s its
+    inconsistent); process_noise (12,) the smoothed trajectory's estimated q (position q1, q2
+    m^2/s^3, rotation q1, q2 rad^2/s^3, per axis, :mod:`occjax.geometry.smooth_prior`; None without ``smooth``), with velocity_mps / angular_velocity_rad_s its
     states' velocities."""
 
     position_m: np.ndarray
@@ -456,7 +456,7 @@ class RecordingSolution:
     led_residual_px: np.ndarray  # (F, N) |model - measurement| px
     set_aside: np.ndarray  # (F,) bool: left out of the joint solve (status ill_conditioned / inconsistent)
     model: tuple = None  # (Data, Weights, theta) of the fit: its information at other poses (:func:`crlb_at`)
-    process_noise: np.ndarray | None = None  # (4,) q of the smoothed trajectory (smooth_prior.GROUPS)
+    process_noise: np.ndarray | None = None  # (12,) q of the smoothed trajectory (smooth_prior.GROUPS)
     n_rounds: int = 0  # LM solves of the chosen motion model's variance-component rounds (its n_iter's calls)
 
 

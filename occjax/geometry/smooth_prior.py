@@ -19,13 +19,17 @@ and for the attitude ``p`` the rotation: ``e_R = log(R_{i+1} R_i^T) + dt w_i`` (
 camera turns at the constant ``w_i``), ``e_w = R_i R_{i+1}^T w_{i+1} - w_i`` (both in camera-i
 axes). With ``L`` the closed-form Cholesky factor of that covariance (q = 1), ``L^-1 e`` has two
 rows per axis: ``r1 = e_p / sqrt(dt^3 / 3)`` (the displacement not explained by the velocity) and
-``r2`` (the velocity change given that displacement). Each row kind has its own level: ``r1 /
-sqrt(q1)``, ``r2 / sqrt(q2)``; at ``q1 = q2 = q`` this is the white-noise-acceleration model
-exactly (:func:`cv_residuals`; tested against the matrix exponential's discretisation), and
+``r2`` (the velocity change given that displacement). Each row kind and axis has its own level:
+``r1 / sqrt(q1)``, ``r2 / sqrt(q2)``; at ``q1 = q2 = q`` this is the white-noise-acceleration
+model exactly (:func:`cv_residuals`; tested against the matrix exponential's discretisation), and
 ``q1 -> 0`` is the piecewise-constant velocity of rolling-shutter interpolation (Hedborg et al.
-2012; the simulator's motion) with a random walk of the velocity between frames. The four levels
-(position q1, q2 m^2/s^3, rotation q1, q2 rad^2/s^3) are variance components of the recording,
-estimated with the poses as the IMU's and the pixels' noise levels are (:func:`update_q`).
+2012; the simulator's motion) with a random walk of the velocity between frames. The twelve
+levels (:data:`GROUPS`: position q1, q2 m^2/s^3 per world axis x, y, z; rotation q1, q2
+rad^2/s^3 per camera axis) are variance components of the recording, estimated with the poses as
+the IMU's and the pixels' noise levels are (:func:`update_q`). Per axis, because a walk is not
+isotropic: it moves horizontally and bobs a little vertically, tilts and turns differently; one
+level pooled over the axes made the frames the prior bridges (2 LEDs, 3 on a line) 2-3x
+over-confident (docs/recording-model.md).
 
 A frame's residuals then depend on its own state and the next frame's, so the normal equations
 stay block-tridiagonal (12 x 12 blocks) and a frame whose own LEDs do not fix its pose (three
@@ -42,16 +46,17 @@ from occjax.geometry.rotation import so3_exp, so3_log
 
 SP = 12
 """Parameters of a smoothed frame: rotation increment, centre, angular velocity, velocity."""
-TYPICAL_Q = np.array([0.3, 0.3, 0.3, 0.3])
-"""Prior level of q (position q1, q2 m^2/s^3, rotation q1, q2 rad^2/s^3): a hand-held camera of a
+KINDS = ("process_position_q1", "process_position_q2", "process_rotation_q1", "process_rotation_q2")
+TYPICAL_Q = np.full(12, 0.3)
+"""Prior level of q (:data:`GROUPS`; m^2/s^3, rad^2/s^3): a hand-held camera of a
 walking person changes its velocity by ~0.5 m/s and its angular velocity by ~0.5 rad/s within
 ~0.5 s."""
-GROUPS = ("process_position_q1", "process_position_q2", "process_rotation_q1", "process_rotation_q2")
+GROUPS = tuple(f"{k}_{a}" for k in KINDS for a in "xyz")
 PRIOR_DOF = 2.0
 """Weight of that prior level, in pseudo-observations (as the IMU's: the data outweigh it)."""
 ROWS = 12
-"""Prior rows per frame: position [r1 (3), r2 (3)], rotation [r1 (3), r2 (3)] (one group of
-:data:`GROUPS` each)."""
+"""Prior rows per frame: position [r1 (x, y, z), r2 (x, y, z)], rotation [r1 (3), r2 (3)] (one
+group of :data:`GROUPS` each)."""
 
 
 def pose_at_time(x, R0, tau):
@@ -74,8 +79,8 @@ def whiten(e_p, e_v, dt):
 
 def cv_residuals(x_i, x_n, R0_i, R0_n, dt, cv_w):
     """Whitened constant-velocity residuals (12,) from frame i to the next frame n: position r1 (3),
-    r2 (3), rotation r1 (3), r2 (3), each times its cv_w (4,) = 1 / sqrt(q); zero where dt <= 0
-    (no link)."""
+    r2 (3), rotation r1 (3), r2 (3), each times its cv_w (12,) = 1 / sqrt(q) (:data:`GROUPS`; a
+    (4,) cv_w: one level per row kind, for every axis); zero where dt <= 0 (no link)."""
     on = dt > 0
     d = jnp.where(on, dt, 1.0)
     R_i = so3_exp(x_i[:3]) @ R0_i
@@ -84,7 +89,7 @@ def cv_residuals(x_i, x_n, R0_i, R0_n, dt, cv_w):
     e_v = x_n[9:12] - x_i[9:12]
     e_r = so3_log(R_n @ R_i.T) + d * x_i[6:9]
     e_w = R_i @ R_n.T @ x_n[6:9] - x_i[6:9]
-    r = jnp.concatenate([whiten(e_p, e_v, d), whiten(e_r, e_w, d)]) * jnp.repeat(cv_w, 3)
+    r = jnp.concatenate([whiten(e_p, e_v, d), whiten(e_r, e_w, d)]) * jnp.repeat(cv_w, ROWS // cv_w.shape[0])
     return jnp.where(on, r, 0.0)
 
 
@@ -110,19 +115,20 @@ def start_state(C0, n_frames):
 
 
 def update_q(q, r, h, linked, n_led_rows):
-    """One Foerstner update of q (4,) (:data:`GROUPS`) from the whitened residuals r (F, M) and hat-matrix diagonal
+    """One Foerstner update of q (12,) (:data:`GROUPS`) from the whitened residuals r (F, M) and hat-matrix diagonal
     h (F, M) at q; the prior rows are the last :data:`ROWS` columns (after ``n_led_rows`` + 3),
     linked (F,) bool the frames with a link. ``q <- (q |r_g|^2 + nu0 q0) / (rho_g + nu0)``,
-    ``rho_g = sum (1 - h)`` over the group's rows. Returns (q_new (4,), {group: n, redundancy, ssq})."""
+    ``rho_g = sum (1 - h)`` over the group's rows. Returns (q_new (12,), {group: n, redundancy, ssq})."""
     r2 = np.asarray(r) ** 2
     red = 1.0 - np.asarray(h)
     start = n_led_rows + 3
     out, groups = np.array(q, float), {}
+    k = ROWS // len(GROUPS)
     for g, name in enumerate(GROUPS):
-        cols = slice(start + 3 * g, start + 3 * g + 3)
+        cols = slice(start + k * g, start + k * g + k)
         ssq = float(r2[linked, cols].sum()) * q[g]
         rho = float(red[linked, cols].sum())
-        n = int(3 * linked.sum())
+        n = int(k * linked.sum())
         groups[name] = {"n": n, "redundancy": rho, "ssq": ssq}
         if n:
             out[g] = (ssq + PRIOR_DOF * TYPICAL_Q[g]) / (max(rho, 0.0) + PRIOR_DOF)
