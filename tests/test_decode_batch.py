@@ -206,4 +206,6 @@ def test_kept_heap_batches_do_not_page_fault():
     if not res["1"][0]:
         pytest.skip("no glibc mallopt here")
     assert res["0"][0] is False
-    assert res["1"][1] < 5.0 < res["0"][1], res
+    # (without it the count is glibc's and the process's history: ~140 per frame in a fresh
+    # interpreter, ~0 where an earlier large free had already raised glibc's dynamic threshold)
+    assert res["1"][1] < 5.0, res
