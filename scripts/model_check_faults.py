@@ -11,6 +11,7 @@ with an error above max(5 sigma, 2 cm) (``bad_ok``), clean data ``ok``.
     python scripts/model_check_faults.py                 # all scenarios, JSON + markdown table
     python scripts/model_check_faults.py --quick         # the shipped default recording only
     python scripts/model_check_faults.py --per-frame     # every frame solved on its own (locate --per-frame)
+    python scripts/model_check_faults.py --scenario calibration --max-frames 60 --update   # one row set, merged
 
 Renders are cached in benchmarks/data/model_check/, decodes there too (keyed by a hash of the
 decoder's source, so a decoder change decodes again).
@@ -46,6 +47,9 @@ SCENARIOS = [
     # distortion, real specular reflections of the LEDs (docs/simulator.md)
     ("phone-photo-2fsook", 20, 35),
     ("phone-photo-tone", 12, 36),
+    # another camera (scripts/recording_model_data.py independent()): 1280x720, f 1100 px, 20 us/row,
+    # JPEG q=92, barrel distortion, 5 OCC LEDs 2.2 m above, hand-held sway
+    ("independent-720p", 60, 38),
 ]
 MIRROR_OFFSET_M = 0.25  # the reflecting wall is this far beside the LED: its image is 2x this away
 
@@ -60,11 +64,11 @@ def recording(name, frames, seed):
         from occjax.sim.scenarios import get_scenario
         from occjax.sim.simulation import Simulation
 
-        if name == "paper-walk-1mps":
+        if name in ("paper-walk-1mps", "independent-720p"):
             sys.path.insert(0, str(ROOT / "scripts"))
-            from recording_model_data import walk_1mps
+            from recording_model_data import independent, walk_1mps
 
-            scenario = walk_1mps()
+            scenario = walk_1mps() if name == "paper-walk-1mps" else independent()
         else:
             scenario = get_scenario(name)
         t0 = time.perf_counter()
@@ -83,16 +87,18 @@ def _decoder_hash():
     return h.hexdigest()[:16]
 
 
-def decoded(rec, name, frames, seed):
-    """decode_recording(rec), cached under DATA by scenario and decoder source hash."""
+def decoded(rec, name, frames, seed, max_frames=None):
+    """decode_recording(rec, max_frames=max_frames) (the first max_frames frames, as
+    ``locate --max-frames``), cached under DATA by scenario, frame limit and decoder source hash."""
     import pickle
 
     from occjax.decode import decode_recording
 
-    path = DATA / f"decoded-{name}-{frames}-{seed}-{_decoder_hash()}.pkl"
+    first = f"-first{max_frames}" if max_frames else ""
+    path = DATA / f"decoded-{name}-{frames}-{seed}{first}-{_decoder_hash()}.pkl"
     if path.is_file():
         return pickle.loads(path.read_bytes())
-    dec = decode_recording(rec)
+    dec = decode_recording(rec, max_frames=max_frames)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(pickle.dumps(dec))
     return dec
@@ -269,14 +275,17 @@ def summarise(rows):
     }
 
 
-def run(scenarios, per_frame=False, only=None):
+def run(scenarios, per_frame=False, only=None, max_frames=None):
+    """Rows of the table for ``scenarios`` x faults (``only``: these faults); ``max_frames``: only
+    each recording's first frames (decoded and located), recorded in the row."""
     from occjax.locate import locate_recording
 
     results = []
     for name, frames, seed in scenarios:
         rec = recording(name, frames, seed)
         t0 = time.perf_counter()
-        dec = decoded(rec, name, frames, seed)
+        limit = max_frames if max_frames and max_frames < frames else None
+        dec = decoded(rec, name, frames, seed, limit)
         print(f"{name}: decoded {len(dec.frames)} frames in {time.perf_counter() - t0:.1f} s", flush=True)
         for fault, (r, d, kw) in faults(rec, dec).items():
             if only and fault not in only:
@@ -284,7 +293,7 @@ def run(scenarios, per_frame=False, only=None):
             t0 = time.perf_counter()
             res = locate_recording(r, decoded=d, per_frame=per_frame, **kw)
             s = summarise(frame_rows(res, rec))
-            s.update(scenario=name, fault=fault, seconds=time.perf_counter() - t0)
+            s.update(scenario=name, fault=fault, seconds=time.perf_counter() - t0, first_frames=limit)
             results.append(s)
             print(json.dumps(s), flush=True)
     return results
@@ -303,8 +312,9 @@ def table(results) -> str:
             s["status_counts"].get(st, 0) / s["n_frames"] if s["n_frames"] else None
             for st in ("unverified", "ambiguous")
         )
+        first = f" (first {s['first_frames']})" if s.get("first_frames") else ""
         lines.append(
-            f"| {s['scenario']} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(amb)} | {pct(s['repaired'])} | "
+            f"| {s['scenario']}{first} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(amb)} | {pct(s['repaired'])} | "
             f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} | "
             f"{s.get('commit') or '-'} |"
         )
@@ -342,6 +352,9 @@ def main():
     ap.add_argument("--fault", action="append", help="only these faults (names as in the table)")
     ap.add_argument("--per-frame", action="store_true", help="solve every frame on its own (locate --per-frame)")
     ap.add_argument("--out", default=None, help="JSON path (default docs/results/model_check_faults[_per_frame].json)")
+    ap.add_argument(
+        "--max-frames", type=int, default=None, help="only the first N frames of each recording (the row says so)"
+    )
     ap.add_argument("--table", action="store_true", help="print the table of the stored results and exit")
     ap.add_argument(
         "--update",
@@ -360,7 +373,9 @@ def main():
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
     ).stdout.strip()
-    results = run(sc, args.per_frame, args.fault)
+    if args.max_frames is not None and args.max_frames < 1:
+        ap.error(f"--max-frames: must be >= 1, got {args.max_frames}")
+    results = run(sc, args.per_frame, args.fault, args.max_frames)
     for r in results:
         r["commit"] = commit
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
