@@ -51,6 +51,8 @@ SCENARIOS = [
     # JPEG q=92, barrel distortion, 5 OCC LEDs 2.2 m above, hand-held sway
     ("independent-720p", 60, 38),
 ]
+NO_DATA = ("too_few_leds", "too_few_anchors", "degenerate_geometry")  # no fix tried: not a row
+SOLVE_FAILED = ("not_converged", "nonfinite", "ill_conditioned", "behind_camera")  # flagged, no position
 MIRROR_OFFSET_M = 0.25  # the reflecting wall is this far beside the LED: its image is 2x this away
 
 
@@ -234,9 +236,10 @@ def frame_rows(res, rec):
         }
     rows = []
     for f in res.frames:
-        # an `ambiguous` frame reports no position (two hypotheses explain it): a flagged frame, not
-        # a missing one; any other frame without a position has no fix (too few LEDs, a failed solve)
-        if f["position_m"] is None and f["status"] != "ambiguous":
+        # a frame without a position is flagged when the solve gave a verdict on it (`ambiguous`: two
+        # hypotheses explain it; a failed solve: ill conditioned, not converged, behind the camera),
+        # left out when it had too few LEDs to solve (NO_DATA)
+        if f["position_m"] is None and f["status"] in NO_DATA:
             continue
         has = f["position_m"] is not None and f["index"] in truth
         err = float(np.linalg.norm(np.array(f["position_m"]) - truth[f["index"]])) if has else None
@@ -303,18 +306,18 @@ def table(results) -> str:
     pct = lambda x: "-" if x is None else f"{100 * x:.0f} %"
     cm = lambda x: "-" if x is None else f"{100 * x:.2f}"
     lines = [
-        "| scenario | fault | frames | flagged | of which unverified | of which ambiguous | repaired | ok as is "
-        "| ok error median / max (cm) | ok > max(5 sigma, 2 cm) | run at |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| scenario | fault | frames | flagged | of which unverified | of which ambiguous | of which no fix "
+        "| repaired | ok as is | ok error median / max (cm) | ok > max(5 sigma, 2 cm) | run at |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in results:
-        unv, amb = (
-            s["status_counts"].get(st, 0) / s["n_frames"] if s["n_frames"] else None
-            for st in ("unverified", "ambiguous")
+        share = lambda sts, s=s: (
+            sum(s["status_counts"].get(st, 0) for st in sts) / s["n_frames"] if s["n_frames"] else None
         )
+        unv, amb, nofix = share(["unverified"]), share(["ambiguous"]), share(SOLVE_FAILED)
         first = f" (first {s['first_frames']})" if s.get("first_frames") else ""
         lines.append(
-            f"| {s['scenario']}{first} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(amb)} | {pct(s['repaired'])} | "
+            f"| {s['scenario']}{first} | {s['fault']} | {s['n_frames']} | {pct(s['flagged'])} | {pct(unv)} | {pct(amb)} | {pct(nofix)} | {pct(s['repaired'])} | "
             f"{pct(s['ok_unrepaired'])} | {cm(s['ok_error_median_m'])} / {cm(s['ok_error_max_m'])} | {s['bad_ok']} | "
             f"{s.get('commit') or '-'} |"
         )
