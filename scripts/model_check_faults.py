@@ -278,9 +278,10 @@ def summarise(rows):
     }
 
 
-def run(scenarios, per_frame=False, only=None, max_frames=None):
+def run(scenarios, per_frame=False, only=None, max_frames=None, on_row=None):
     """Rows of the table for ``scenarios`` x faults (``only``: these faults); ``max_frames``: only
-    each recording's first frames (decoded and located), recorded in the row."""
+    each recording's first frames (decoded and located), recorded in the row; ``on_row(row)`` is
+    called after each row (the JSON is written as the rows come, so an interrupted run keeps them)."""
     from occjax.locate import locate_recording
 
     results = []
@@ -299,6 +300,8 @@ def run(scenarios, per_frame=False, only=None, max_frames=None):
             s.update(scenario=name, fault=fault, seconds=time.perf_counter() - t0, first_frames=limit)
             results.append(s)
             print(json.dumps(s), flush=True)
+            if on_row:
+                on_row(s)
     return results
 
 
@@ -378,16 +381,21 @@ def main():
     ).stdout.strip()
     if args.max_frames is not None and args.max_frames < 1:
         ap.error(f"--max-frames: must be >= 1, got {args.max_frames}")
-    results = run(sc, args.per_frame, args.fault, args.max_frames)
-    for r in results:
-        r["commit"] = commit
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    doc = {"commit": commit, "per_frame": args.per_frame, "scenarios": sc, "results": results}
-    if args.update and Path(args.out).is_file():
-        doc = merged(json.loads(Path(args.out).read_text()), results, commit)
-        results = doc["results"]
-    Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
-    print(table(results))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stored = json.loads(out.read_text()) if args.update and out.is_file() else None
+    done = []
+
+    def write(row):
+        row["commit"] = commit
+        done.append(row)
+        doc = {"commit": commit, "per_frame": args.per_frame, "scenarios": sc, "results": done}
+        if stored is not None:
+            doc = merged(stored, done, commit)
+        out.write_text(json.dumps(doc, indent=1) + "\n")
+
+    run(sc, args.per_frame, args.fault, args.max_frames, on_row=write)
+    print(table(json.loads(out.read_text())["results"]) if done else "no rows")
 
 
 if __name__ == "__main__":

@@ -228,3 +228,32 @@ def test_no_fault_of_the_fault_table_comes_back_ok_far_off(rec, decoded):
             # `ambiguous` frames report no position: counted, as flagged (the table showed 0 frames)
             amb = s["status_counts"].get("ambiguous", 0)
             assert amb >= 6 and s["flagged"] == 1.0, s
+
+
+def test_the_fault_table_counts_failed_solves_as_flagged_and_frames_without_leds_not():
+    """A frame whose solve failed (ill conditioned: no position) is a verdict on the faulty input,
+    flagged like an ``ambiguous`` one; a frame with too few LEDs to solve is not a row."""
+    from types import SimpleNamespace
+
+    script = _fault_script()
+    truth = np.zeros(4, dtype=[("frame", int), ("x_m", float), ("y_m", float), ("z_m", float)])
+    truth["frame"] = range(4)
+    rec = SimpleNamespace(truth=truth)
+    frame = lambda k, st, pos: {
+        "index": k, "status": st, "position_m": pos, "sigma_m": [0.01, 0.01, 0.01] if pos else None,
+        "rejected_leds": [], "rejected_priors": [], "p_value": 0.5 if pos else None,
+    }  # fmt: skip
+    res = SimpleNamespace(
+        frames=[
+            frame(0, "ok", [0.03, 0.0, 0.0]),
+            frame(1, "ill_conditioned", None),
+            frame(2, "too_few_leds", None),
+            frame(3, "ambiguous", None),
+        ]
+    )
+    s = script.summarise(script.frame_rows(res, rec))
+    assert s["n_frames"] == 3 and s["status_counts"] == {"ok": 1, "ill_conditioned": 1, "ambiguous": 1}
+    assert s["flagged"] == 2 / 3 and s["bad_ok"] == 0 and s["ok_error_max_m"] == 0.03
+    row = {**s, "scenario": "x", "fault": "clean", "first_frames": 60, "commit": "abc"}
+    line = script.table([row]).splitlines()[-1]
+    assert line.startswith("| x (first 60) | clean | 3 | 67 % | 0 % | 33 % | 33 % |"), line
