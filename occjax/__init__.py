@@ -16,7 +16,10 @@ by your code, after ``import occjax``; at once if it was imported before) occjax
 take over 0.5 s to compile, yours included). Environment variables:
 ``OCCJAX_JAX_CACHE=""`` leaves the cache off (or ``OCCJAX_JAX_CACHE=DIR`` puts it elsewhere);
 ``OCCJAX_X64=0`` leaves ``jax_enable_x64`` as you set it (occjax's solvers are only accurate
-with it on). :func:`jax_settings` reports what was applied.
+with it on). With the cache on, ``jax_persistent_cache_enable_xla_caches`` is set to ``""`` (unless
+``JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES`` is set): jax's default (a GPU autotuning cache in the
+cache dir) makes every cache key depend on the cache's path, so that the executables shipped with
+occjax (:mod:`occjax.shipped`) could never hit. :func:`jax_settings` reports what was applied.
 """
 
 from __future__ import annotations
@@ -72,6 +75,12 @@ def _configure_jax(jax) -> None:
             jax.config.update("jax_compilation_cache_dir", cache)
             jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
             _applied["jax_compilation_cache_dir"] = cache
+            if "JAX_PERSISTENT_CACHE_ENABLE_XLA_CACHES" not in os.environ:
+                # jax's default puts the path of a GPU autotuning cache inside the cache dir into
+                # every program's compile options, so every cache key (CPU too) depends on the
+                # cache's path: an entry copied to another cache (occjax.shipped) never hits
+                jax.config.update("jax_persistent_cache_enable_xla_caches", "")
+                _applied["jax_persistent_cache_enable_xla_caches"] = ""
         except Exception:  # an old jax without the persistent cache: compile every time
             pass
     _applied.setdefault("configured", True)

@@ -33,6 +33,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from occjax import shipped
+
 _MEMORY: dict = {}  # key -> (callable on flat leaves, output recipe)
 
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
@@ -194,8 +196,17 @@ def _concrete(x) -> bool:
 
 
 def _digest(key) -> str:
+    return _digest_repr(repr(key))
+
+
+def _digest_repr(key_repr: str) -> str:
     extra = (jax.__version__, jax.lib.__version__, bool(jax.config.jax_enable_x64), jax.default_backend())
-    return hashlib.sha1(repr((key, extra, source_fingerprint())).encode()).hexdigest()[:20]
+    return hashlib.sha1(repr((key_repr, extra, source_fingerprint())).encode()).hexdigest()[:20]
+
+
+def _local_path(folder: Path, label: str, key_repr: str) -> Path:
+    """Where the export cache keeps the program of a key (``repr(key)``) for this occjax source."""
+    return folder / f"{_file_name(label)}-{source_fingerprint()[:10]}-{_digest_repr(key_repr)}.jaxexport"
 
 
 def _file_name(label: str) -> str:
@@ -214,7 +225,7 @@ def _load_or_export(key, jitted, treedef, leaves, static, options):
     label = key[0]
     folder = cache_dir()
     stem = f"{_file_name(label)}-{source_fingerprint()[:10]}"
-    path = folder / f"{stem}-{_digest(key)}.jaxexport"
+    path = _local_path(folder, label, repr(key))
     pending = _PREFETCH.pop(path.name, None)
     if pending is not None and pending.cancel():  # not started yet: load it here, beside the thread
         pending = None
@@ -225,15 +236,57 @@ def _load_or_export(key, jitted, treedef, leaves, static, options):
             return prog
         except Exception:  # (the file went away or is unreadable: the usual path below)
             pass
+    from_shipped = False
+    if not path.is_file():  # a program shipped with occjax (occjax.shipped) for these shapes?
+        entry = shipped.find(key)
+        from_shipped = entry is not None and shipped.install(entry, path)
     if path.is_file():
         try:
             exp, recipe, stored = _read(path)
+            if from_shipped and os.environ.get("OCCJAX_SHIPPED_VERIFY") == "1":
+                fresh, fresh_recipe = _export(label, jitted, treedef, leaves, static)
+                same = module_text(fresh) == module_text(exp) and _format_recipe(fresh_recipe) == _format_recipe(recipe)
+                if not same or stored != options:
+                    shipped.STATS["mismatch"] += 1
+                    raise ValueError(f"shipped program {path.name} differs from its trace")
+                shipped.STATS["verified"] += 1
             STATS["loaded"] += 1
             _touch(path)
             return jit(exp.call, compiler_options=stored), recipe
         except Exception:  # unreadable or from an incompatible jax: make it again
             path.unlink(missing_ok=True)
 
+    exp, recipe = _export(label, jitted, treedef, leaves, static)
+    STATS["exported"] += 1
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob(f"{_file_name(label)}-*.jaxexport"):
+            if not old.name.startswith(stem):  # made by other occjax sources: never used again
+                old.unlink(missing_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(_format_recipe(recipe).encode() + b"\n" + json.dumps(options).encode() + b"\n")
+            f.write(bytes(exp.serialize()))
+        os.replace(tmp, path)
+    except OSError:  # a read-only or full disk: keep going without storing
+        pass
+    return jit(exp.call, compiler_options=options), recipe
+
+
+def module_text(exp) -> str:
+    """An exported program's StableHLO without its debug information (locations name the source
+    files' paths and lines), as JAX's persistent-cache key sees it."""
+    from jax._src.interpreters import mlir
+    from jax._src.lib.mlir import ir, passmanager
+
+    with mlir.make_ir_context():
+        module = ir.Module.parse(exp.mlir_module_serialized)
+        passmanager.PassManager.parse("builtin.module(strip-debuginfo)").run(module.operation)
+        return str(module)
+
+
+def _export(label, jitted, treedef, leaves, static):
+    """Trace and export ``jitted`` on the shapes of ``leaves``: (``jax.export.Exported``, output recipe)."""
     captured = {}
 
     def flat(*xs):  # flat leaves in, flat leaves out; the output structure is noted while tracing
@@ -252,21 +305,7 @@ def _load_or_export(key, jitted, treedef, leaves, static, options):
         targets = sorted(set(re.findall(r"custom_call @([A-Za-z0-9_]+)", text)))
         checks = [jax.export.DisabledSafetyCheck.custom_call(t) for t in targets]
         exp = jax.export.export(flat_jit, disabled_checks=checks)(*specs)
-    recipe = captured["recipe"]
-    STATS["exported"] += 1
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        for old in folder.glob(f"{_file_name(label)}-*.jaxexport"):
-            if not old.name.startswith(stem):  # made by other occjax sources: never used again
-                old.unlink(missing_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
-        with os.fdopen(fd, "wb") as f:
-            f.write(_format_recipe(recipe).encode() + b"\n" + json.dumps(options).encode() + b"\n")
-            f.write(bytes(exp.serialize()))
-        os.replace(tmp, path)
-    except OSError:  # a read-only or full disk: keep going without storing
-        pass
-    return jit(exp.call, compiler_options=options), recipe
+    return exp, captured["recipe"]
 
 
 # -- precompile: a program a process is about to need, made in a background thread ---------------
@@ -355,6 +394,10 @@ def prefetch(limit: int | None = None) -> int:
     if folder is None or os.environ.get("OCCJAX_PREFETCH", "1") == "0" or jax.default_backend() != "cpu":
         return 0
     limit = PREFETCH_LIMIT if limit is None else limit
+    for entry in shipped.entries():  # a fresh clone: the programs shipped with occjax (occjax.shipped)
+        path = _local_path(folder, entry["label"], entry["key"])
+        if not path.is_file():
+            shipped.install(entry, path)
     try:
         paths = [p for p in folder.glob(f"*-{source_fingerprint()[:10]}-*.jaxexport") if p.name not in _PREFETCH]
         paths.sort(key=lambda p: p.stat().st_mtime, reverse=True)

@@ -10,6 +10,9 @@ import pytest
 # the compilations of the whole process, which a prefetch left running by an earlier test's
 # locate or fit would add to; tests/test_compiled.py turns it on where it tests it
 os.environ.setdefault("OCCJAX_PREFETCH", "0")
+# nor the programs shipped with occjax (occjax.shipped): the tests that count what a fresh cache
+# traces and compiles mean occjax's own export path; tests/test_shipped.py turns them on
+os.environ.setdefault("OCCJAX_SHIPPED", "0")
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_REC = ROOT / "datasets" / "default"
