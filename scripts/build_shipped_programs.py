@@ -118,13 +118,20 @@ def build() -> dict:
                 "_src": name,
             }
         out = shipped.SHIPPED
+        # an executable of an unchanged key keeps its old file (a cache entry holds its compile
+        # time, so a rebuild would rewrite every binary in the repository's history)
+        old = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} if out.is_dir() else {}
         shutil.rmtree(out, ignore_errors=True)
         (out / "export").mkdir(parents=True)
         (out / "xla").mkdir()
         for entry in programs.values():
             shutil.copyfile(tmp / "export" / entry.pop("_src"), out / "export" / entry["export"])
             for x in entry["xla"]:
-                shutil.copyfile(tmp / "jax" / x, out / "xla" / x)
+                rel = Path("xla") / x
+                if rel in old:
+                    (out / rel).write_bytes(old[rel])
+                else:
+                    shutil.copyfile(tmp / "jax" / x, out / rel)
         manifest = {
             "about": "built by scripts/build_shipped_programs.py; see occjax/shipped.py",
             "workload": [["occjax", *a[:-1], "datasets/default"] if len(a) > 1 else ["occjax", *a] for a in WORKLOAD],
