@@ -175,11 +175,11 @@ def frame_start_model(
     gyro_on = np.zeros(F, bool) if gyro is None else np.all(np.isfinite(gyro), 1)
     tracks = None
     if row_time is not None and F > 1:
-        from occjax.geometry.frame_start import GAP_FRAMES
+        from occjax.geometry.frame_start import default_gap_s
         from occjax.geometry.rolling_shutter import led_times
 
         tau = led_times(np.asarray(pts, float), rec.readout_axis, row_time, rec.exposure_s)
-        v, cov_v = image_tracks(pts, mask, ids, t_s, tau, cov, GAP_FRAMES * float(np.median(np.diff(t_s))))
+        v, cov_v = image_tracks(pts, mask, ids, t_s, tau, cov, default_gap_s(t_s))
         motion_shift = np.where(mask[..., None], (pts if static_points is None else static_points) - P, 0.0)
         tracks = track_test(motion_shift, tau, cov + pose_part, v, cov_v, mask & moved[:, None])
     return FrameStart(
@@ -337,7 +337,7 @@ def motion_tested(fs: FrameStart, rvec, position, cov_pose, alpha=None, max_gap_
     rvec (F, 3) world->camera, position (F, 3) m: the frames' final fixes (NaN: none). Returns
     :class:`MotionTest`."""
     from occjax.geometry.check import ALPHA, chi2_sf
-    from occjax.geometry.frame_start import GAP_FRAMES, motion_partners
+    from occjax.geometry.frame_start import default_gap_s, motion_partners
     from occjax.geometry.rotation import so3_exp_np, so3_log_np
 
     alpha = ALPHA if alpha is None else alpha
@@ -351,9 +351,7 @@ def motion_tested(fs: FrameStart, rvec, position, cov_pose, alpha=None, max_gap_
     finite = np.all(np.isfinite(C), 1) & np.all(np.isfinite(rvec), 1) & np.all(np.isfinite(S), (1, 2))
     src = np.asarray(fs.sources, bool)
     gyro_on = np.zeros(F, bool) if fs.gyro_on is None else np.asarray(fs.gyro_on, bool)
-    gap = max_gap_s
-    if gap is None:
-        gap = GAP_FRAMES * float(np.median(np.diff(t))) if F > 1 else 0.0
+    gap = default_gap_s(t) if max_gap_s is None else max_gap_s
     p1, n1, p2, n2 = motion_partners(t, src, gap)
     two = (n1 > i) & (p2 < i)
     chi2, dof, pv = np.full(F, np.nan), np.zeros(F, int), np.full(F, np.nan)
@@ -444,8 +442,6 @@ def motion_tested(fs: FrameStart, rvec, position, cov_pose, alpha=None, max_gap_
             )
     return MotionTest(tested, chi2, dof, pv, partner, reason, Q, int(ks.size))
 
-
-TRACK_ALPHA = None  # default: occjax.geometry.check.ALPHA
 
 
 @dataclasses.dataclass

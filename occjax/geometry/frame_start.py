@@ -40,6 +40,13 @@ GAP_FRAMES = 2.5
 recording: the motion between them is not constant-velocity)."""
 
 
+def default_gap_s(t_s) -> float:
+    """The farthest neighbour (s): :data:`GAP_FRAMES` median frame intervals of the sorted frame
+    times ``t_s`` (F,) s; 0 for a single frame."""
+    t = np.asarray(t_s, float)
+    return GAP_FRAMES * float(np.median(np.diff(t))) if t.size > 1 else 0.0
+
+
 def _shift(x_i, x_p, x_n, R_i, R_p, R_n, leds, radius, s_pos, s_rot, tau, omega, f, cx, cy, lens):
     """(N, 2) px: outline centre at each LED's time minus the LED centre's image at the frame start.
 
@@ -140,9 +147,7 @@ def frame_start_points(
     mask = np.asarray(mask, bool)
     t = np.asarray(t_s, float)
     ok = np.asarray(usable, bool) & np.all(np.isfinite(rvec), 1) & np.all(np.isfinite(position_m), 1)
-    gap = max_gap_s
-    if gap is None:
-        gap = GAP_FRAMES * float(np.median(np.diff(t))) if F > 1 else 0.0
+    gap = default_gap_s(t) if max_gap_s is None else max_gap_s
     p1, n1, p2, n2 = motion_partners(t, ok, gap)
     D1, D2 = t[n1] - t[p1], t[n2] - t[p2]
     has_nb = D1 > 0
@@ -190,11 +195,11 @@ def frame_start_points(
     # other side's motion minus this one's); with one side only, the whole motion shift
     alt, _ = shifts(p2, n2, s2)  # p2 = n2 = i: the outline shift alone
     dd = np.where(mask[..., None], shift - alt, 0.0)
-    cov_pose = cov_shift
+    cov_from_poses = cov_shift
     cov_shift = cov_shift + dd[..., :, None] * dd[..., None, :]
     good = mask & ok[:, None] & np.all(np.isfinite(shift), -1) & np.all(np.isfinite(cov_shift), (-2, -1))
     shift = np.where(good[..., None], shift, 0.0)
     cov_shift = np.where(good[..., None, None], cov_shift, 0.0)
     if return_pose_cov:
-        return uv - shift, cov_shift, moved, shift, np.where(good[..., None, None], cov_pose, 0.0)
+        return uv - shift, cov_shift, moved, shift, np.where(good[..., None, None], cov_from_poses, 0.0)
     return uv - shift, cov_shift, moved, shift
